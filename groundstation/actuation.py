@@ -1,0 +1,224 @@
+"""Force -> RC_CHANNELS_OVERRIDE: the inverse of ArduCopter's STABILIZE stick handling.
+
+A controller commands each vehicle's propeller force u_i (P&D (6), (10)-(11), (43); N,
+world frame z up). STABILIZE takes lean-angle targets from the roll/pitch sticks and a
+throttle from the throttle stick (sitl/vehicle.py models that, citing the ArduPilot files);
+this module computes the sticks whose steady-state thrust is u_i, up to the 1 us PWM
+quantisation. Yaw is left at trim (yaw rate 0: heading held). See docs/actuation.md.
+
+Saturation (documented in docs/actuation.md):
+- tilt: a force leaning more than ANGLE_MAX from vertical keeps its azimuth and its vertical
+  component; the tilt is reduced to ANGLE_MAX (so the horizontal part shrinks).
+- vertical component <= 0 (the thrust cannot point down): level sticks, zero throttle.
+- throttle: the motor throttle is clamped to [0, 1] (thrust magnitude reduced along the
+  already chosen direction).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from groundstation.signals import RC_CHANNEL_COUNT, RcCommand
+from sitl.vehicle import (
+    PWM_IGNORE,
+    PWM_RELEASE,
+    PWM_RELEASE_HIGH,
+    ArduCopterParams,
+    RcChannelMap,
+    hover_expo,
+    lean_angles,
+    norm_input_dz,
+    pilot_desired_throttle,
+    throttle_control_in,
+    throttle_control_mid,
+)
+
+__all__ = [
+    "Actuation",
+    "force_to_channels",
+    "release_channels",
+    "stick_to_pwm",
+    "throttle_to_pwm",
+]
+
+_THROTTLE_RANGE = 1000
+
+
+def _round(x: float) -> int:
+    """Round half away from zero (not to even), so PWM offsets are symmetric about trim."""
+    return int(math.copysign(math.floor(abs(x) + 0.5), x))
+
+
+def stick_to_pwm(v: float, ch: RcChannelMap) -> int:
+    """PWM (us) of a normalised angle stick v in [-1, 1]: the inverse of norm_input_dz.
+
+    v > 0 maps to (trim + dz, max], v < 0 to [min, trim - dz), and |v| under half a us past
+    the dead zone to trim; reversed channels mirror. Rounded to the nearest us, so
+    |norm_input_dz(pwm) - v| <= 0.5 / (max - trim - dz) (and likewise below trim).
+    """
+    v = min(max(float(v), -1.0), 1.0)
+    if ch.reversed:
+        v = -v
+    lo, hi = ch.trim - ch.dead_zone, ch.trim + ch.dead_zone
+    k = v * ((ch.max - hi) if v > 0.0 else (lo - ch.min))  # us beyond the dead zone's edge
+    if abs(k) < 0.5:
+        return ch.trim  # rounds to the edge, which reads as 0 too: send trim
+    return min(max((hi if v > 0.0 else lo) + _round(k), ch.min), ch.max)
+
+
+def _inverse_expo(p: float, e: float) -> float:
+    """x in [0, 1] with (1 - e) x + e x^3 = p (monotone for e in [-0.5, 1]); bisection."""
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if (1.0 - e) * mid + e * mid**3 < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def throttle_to_pwm(throttle: float, params: ArduCopterParams) -> int:
+    """Throttle-stick PWM (us) whose pilot throttle (get_pilot_desired_throttle, before any
+    angle boost) is nearest `throttle` in [0, 1].
+
+    Inverts the hover expo, the piecewise-linear mid-stick scaling and pwm_to_range_dz, then
+    picks the best of the neighbouring integer PWMs with the forward map (the integer
+    control_in truncation makes a plain rounding off by up to one step).
+    """
+    ch = params.throttle
+    p = min(max(float(throttle), 0.0), 1.0)
+
+    def wire(r: int) -> int:
+        return ch.min + ch.max - r if ch.reversed else r
+
+    if p <= 0.0:
+        return wire(ch.min)
+    x = _inverse_expo(p, hover_expo(params.hover_throttle))
+    mid = throttle_control_mid(ch)
+    tc = 2.0 * x * mid if x < 0.5 else mid + (x - 0.5) * 2.0 * (_THROTTLE_RANGE - mid)
+    low = ch.min + ch.dead_zone
+    r0 = low + tc * (ch.max - low) / _THROTTLE_RANGE
+    candidates = range(max(math.floor(r0) - 1, ch.min), min(math.ceil(r0) + 1, ch.max) + 1)
+    best = min(
+        candidates,
+        key=lambda r: abs(pilot_desired_throttle(throttle_control_in(wire(r), ch), params) - p),
+    )
+    return wire(best)
+
+
+def force_to_channels(
+    force: np.ndarray,
+    heading: float,
+    params: ArduCopterParams,
+    thrust_factor_estimate: float = 1.0,
+) -> tuple[int, ...]:
+    """The 18 RC_CHANNELS_OVERRIDE values (integer us) that make a STABILIZE vehicle thrust
+    `force`.
+
+    force: (3,) N, world frame z up.  heading: the vehicle's yaw in the world (rad, about +z
+    from +x, from mocap).  thrust_factor_estimate: the thrust a given throttle delivers
+    relative to a full battery (1.0 = full; the integral of (43) absorbs the rest).
+    Roll/pitch/throttle per the channel map, yaw at trim; other channels 1-8 are 65535
+    ("leave alone"), 9-18 are 0 ("ignore").
+
+    Method: in the heading frame (forward f, right r, up e3) the thrust direction is
+    (tx, ty, 1) / |(tx, ty, 1)| with tx = f.u / u_z, ty = r.u / u_z, exactly the horizontal
+    thrust components of rc_input_to_roll_pitch_rad; so pitch_in = -atan(tx) / ANGLE_MAX,
+    roll_in = atan(ty) / ANGLE_MAX. |(tx, ty)| is limited to tan(ANGLE_MAX) (vertical kept).
+    The motor throttle is |thrust| / (thrust_max * thrust_factor_estimate), clamped to
+    [0, 1], times cos(tilt) when ANGLE_BOOST is on, then through throttle_to_pwm.
+    """
+    u = np.asarray(force, dtype=float).reshape(3)
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"force must be finite, got {u}")
+    if thrust_factor_estimate <= 0.0:
+        raise ValueError(f"thrust_factor_estimate must be positive, got {thrust_factor_estimate}")
+    c, s = math.cos(heading), math.sin(heading)
+    fwd = c * u[0] + s * u[1]
+    right = s * u[0] - c * u[1]
+    up = float(u[2])
+
+    if up > 0.0:
+        tx, ty = fwd / up, right / up
+        limit = math.tan(params.angle_max)
+        n = math.hypot(tx, ty)
+        if n > limit:
+            tx, ty = tx * limit / n, ty * limit / n
+        thrust = up * math.sqrt(1.0 + tx * tx + ty * ty)
+    else:
+        tx = ty = thrust = 0.0
+
+    a = params.angle_max
+    pwm_roll = stick_to_pwm(math.atan(ty) / a, params.roll)
+    pwm_pitch = stick_to_pwm(-math.atan(tx) / a, params.pitch)
+
+    # The tilt the vehicle will actually target (after quantisation) sets the boost.
+    roll, pitch = lean_angles(
+        norm_input_dz(pwm_roll, params.roll), norm_input_dz(pwm_pitch, params.pitch), a
+    )
+    motor = min(thrust / (params.thrust_max * thrust_factor_estimate), 1.0)
+    pilot = motor * math.cos(roll) * math.cos(pitch) if params.angle_boost else motor
+    pwm_thr = throttle_to_pwm(pilot, params)
+
+    out = [PWM_IGNORE] * 8 + [PWM_RELEASE] * (RC_CHANNEL_COUNT - 8)
+    out[params.roll.channel - 1] = pwm_roll
+    out[params.pitch.channel - 1] = pwm_pitch
+    out[params.throttle.channel - 1] = pwm_thr
+    out[params.yaw.channel - 1] = params.yaw.trim
+    return tuple(out)
+
+
+def release_channels() -> tuple[int, ...]:
+    """An override that hands every channel back to the receiver: 0 on channels 1-8,
+    65534 (UINT16_MAX - 1) on 9-18 (MAVLink RC_CHANNELS_OVERRIDE; docs/protocols.md)."""
+    return (PWM_RELEASE,) * 8 + (PWM_RELEASE_HIGH,) * (RC_CHANNEL_COUNT - 8)
+
+
+class Actuation:
+    """The loop's Actuation stage: ControlOutput.force -> one RcCommand per vehicle.
+
+    vehicles: each vehicle's ArduCopterParams, in vehicle order (0 = uav1).
+    names: the vehicles' names, as the links know them.
+    """
+
+    def __init__(
+        self, vehicles: Sequence[ArduCopterParams], names: Sequence[str] = ("uav1", "uav2")
+    ) -> None:
+        if len(vehicles) != len(names):
+            raise ValueError(f"{len(vehicles)} vehicle params for {len(names)} names")
+        self._vehicles = tuple(vehicles)
+        self._names = tuple(names)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The vehicles' names, in vehicle order."""
+        return self._names
+
+    def command(
+        self,
+        t: float,
+        force: np.ndarray,
+        headings: np.ndarray,
+        thrust_factor_estimate: Sequence[float] | None = None,
+    ) -> tuple[RcCommand, ...]:
+        """One RcCommand per vehicle at loop time t (s).
+
+        force: (n, 3) N, world frame.  headings: (n,) rad (SystemState.yaw_uav).
+        thrust_factor_estimate: (n,) optional battery estimates (default 1.0 each).
+        """
+        n = len(self._vehicles)
+        f = np.asarray(force, dtype=float).reshape(n, 3)
+        h = np.asarray(headings, dtype=float).reshape(n)
+        k = np.ones(n) if thrust_factor_estimate is None else np.asarray(thrust_factor_estimate)
+        return tuple(
+            RcCommand(
+                t=t,
+                vehicle=self._names[i],
+                channels=force_to_channels(f[i], float(h[i]), self._vehicles[i], float(k[i])),
+            )
+            for i in range(n)
+        )

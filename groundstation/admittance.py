@@ -1,0 +1,264 @@
+"""Tognon et al.'s master-slave admittance law with internal force (T (3), (6)-(8), (19)).
+
+Each robot runs the admittance filter (3)
+
+    M_Ai p_Ri'' = -B_Ai p_Ri' - K_Ai p_Ri - f_i + π_Ai,
+
+robot 1 the master (K_A1 ≠ 0), robot 2 the slave (K_A2 = 0). The forcing input π_A of
+Theorem 1 makes the desired load pose (p̄_L, R̄_L) an equilibrium with internal force t_L:
+
+    f̄ = (m_L g / 2) [e3; e3] + t_L [R̄_L e1; -R̄_L e1]                        (8)
+    p̄_Ri = p̄_L + R̄_L ^L b_i + (|f̄_i|/k_i + l0_i) f̄_i/|f̄_i|                 (7)
+    π̄_A = K_A p̄_R + f̄                                                        (6)
+
+(errata: the f_i in (7) are the f̄_i). Only R̄_L e1, the load axis, enters (^L b_1 = -^L b_2 =
+|^L b_1| e1, Assumption 1), so a `Setpoint` (p̄_L, n̄ = R̄_L e1) is the whole desired pose; its
+n̄ may be tilted (Table I pitches the load by π/8). When the set-point changes, π_A moves
+from the old π̄_A to the new one along a quintic in time (19) over `transport_time`.
+
+Cable force: the law needs f_i, the force of cable i on the load (the robot feels -f_i).
+On real hardware there is no force sensor: it is computed from the mocap poses and the cable
+model (1), f_i = k_i max(|p_Ri - b_i| - l0_i, 0) (p_Ri - b_i)/|p_Ri - b_i| with
+b_i = p_L ± |^L b_1| n, i.e. k_i times the measured stretch (`measured_cable_forces`).
+
+From filter to vehicle: the paper assumes a position-controlled robot that follows the
+filter exactly (p_R'' = u_R, a double integrator that does not feel the cable). Our vehicles
+are thrust-vectoring point masses with a first-order attitude loop, pulled by -f_i. The
+filter therefore runs here as a reference model (state p_ref, v_ref, integrated with the
+measured f_i), and the law returns the world-frame force
+
+    u_i = m_Ri (a_ref + g e3) + f_i + m_Ri (k_p (p_ref - p_Ri) + k_d (v_ref - v_Ri)),
+
+the filter acceleration plus weight, the cable's pull cancelled with the measured f_i and a
+tracking PD: with perfect tracking the vehicle is the paper's double integrator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.signals import ControlOutput, Setpoint, SystemState
+
+__all__ = [
+    "AdmittanceLaw",
+    "AdmittanceParams",
+    "AdmittanceState",
+    "admittance_acceleration",
+    "axis_zyx",
+    "equilibrium_forces",
+    "equilibrium_robot_positions",
+    "forcing_input",
+    "measured_cable_forces",
+    "table1_law",
+    "transport_profile",
+]
+
+_E3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class AdmittanceParams:
+    """The law's gains and its model of the system (T Table I).
+
+    virtual_mass, virtual_damping, virtual_stiffness: ((3,), (3,)) the diagonals of M_Ai,
+    B_Ai, K_Ai (kg, N s/m, N/m); robot 1 is the master, K_A2 must be 0.
+    internal_force: t_L, N (> 0 for a stable desired pose, Theorem 3).
+    gravity: m/s².  load_mass: m_L, kg.  half_length: |^L b_1|, m.  stiffness: k_i, N/m.
+    rest_lengths: l0_i, m.  robot_masses: m_Ri, kg (force conversion only).
+    transport_time: t_f of (19), s.  tracking_kp: 1/s², tracking_kd: 1/s, the PD that makes
+    the vehicle follow the filter.
+    """
+
+    virtual_mass: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (3.0, 3.0, 3.0),
+        (0.5, 0.5, 0.5),
+    )
+    virtual_damping: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (18.0, 18.0, 18.0),
+        (1.3, 1.3, 1.3),
+    )
+    virtual_stiffness: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (15.0, 15.0, 15.0),
+        (0.0, 0.0, 0.0),
+    )
+    internal_force: float = 1.5
+    gravity: float = 9.81
+    load_mass: float = 0.9
+    half_length: float = 0.433
+    stiffness: tuple[float, float] = (20.0, 20.0)
+    rest_lengths: tuple[float, float] = (1.0, 1.0)
+    robot_masses: tuple[float, float] = (1.02, 0.993)
+    transport_time: float = 10.0
+    tracking_kp: float = 16.0
+    tracking_kd: float = 8.0
+
+    def __post_init__(self) -> None:
+        if any(v != 0.0 for v in self.virtual_stiffness[1]):
+            raise ValueError("virtual_stiffness: the slave's K_A2 must be 0 (T Section III)")
+        if not all(v > 0.0 for v in self.virtual_stiffness[0]):
+            raise ValueError("virtual_stiffness: the master's K_A1 must be positive")
+        if self.transport_time <= 0.0:
+            raise ValueError("transport_time: must be positive")
+
+
+def table1_law(**changes: object) -> AdmittanceParams:
+    """The controller gains of T Table I (the defaults), with `changes` applied."""
+    return replace(AdmittanceParams(), **changes)
+
+
+def axis_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R e1 for R = Rz(yaw) Ry(pitch) Rx(roll): the load axis n̄ of a Table I pose (roll
+    does not enter)."""
+    del roll
+    return np.array(
+        [math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)]
+    )
+
+
+def _signs() -> np.ndarray:
+    return np.array([[1.0], [-1.0]])
+
+
+def equilibrium_forces(params: AdmittanceParams, axis: np.ndarray, t_L: float) -> np.ndarray:
+    """f̄ of (8), (2, 3) N: the cable forces on the load that hold it at axis n̄ = R̄_L e1 with
+    internal force t_L."""
+    n = np.asarray(axis, dtype=float)
+    return 0.5 * params.load_mass * params.gravity * _E3 + t_L * _signs() * n
+
+
+def equilibrium_robot_positions(
+    params: AdmittanceParams, position: np.ndarray, axis: np.ndarray, t_L: float
+) -> np.ndarray:
+    """p̄_R of (7), (2, 3) m: where the robots stand when the load is at (p̄_L, n̄)."""
+    f = equilibrium_forces(params, axis, t_L)
+    tension = np.linalg.norm(f, axis=-1)
+    if np.any(tension < 1e-9):
+        raise ValueError("equilibrium_robot_positions: a cable force f̄_i is 0, (7) is singular")
+    b = np.asarray(position, dtype=float) + params.half_length * _signs() * np.asarray(axis)
+    length = tension / np.asarray(params.stiffness) + np.asarray(params.rest_lengths)
+    return b + (length / tension)[:, None] * f
+
+
+def forcing_input(
+    params: AdmittanceParams, position: np.ndarray, axis: np.ndarray, t_L: float
+) -> np.ndarray:
+    """π̄_A of (6), (2, 3): K_A p̄_R + f̄."""
+    K = np.asarray(params.virtual_stiffness)
+    return K * equilibrium_robot_positions(params, position, axis, t_L) + equilibrium_forces(
+        params, axis, t_L
+    )
+
+
+def measured_cable_forces(
+    params: AdmittanceParams, load_position: np.ndarray, load_axis: np.ndarray, p_R: np.ndarray
+) -> np.ndarray:
+    """f_i of (1) from mocap poses, (..., 2, 3) N: k_i times the measured stretch of
+    |p_Ri - b_i| along the cable, b_i = p_L ± |^L b_1| n (0 while slack)."""
+    b = (
+        np.asarray(load_position)[..., None, :]
+        + params.half_length * _signs() * np.asarray(load_axis)[..., None, :]
+    )
+    ell = np.asarray(p_R) - b
+    length = np.linalg.norm(ell, axis=-1)
+    t = np.asarray(params.stiffness) * np.maximum(length - np.asarray(params.rest_lengths), 0.0)
+    return (t / np.maximum(length, 1e-12))[..., None] * ell
+
+
+def admittance_acceleration(
+    params: AdmittanceParams, p_R: np.ndarray, v_R: np.ndarray, f: np.ndarray, pi: np.ndarray
+) -> np.ndarray:
+    """u_R of (3), (..., 2, 3) m/s²: M_A⁻¹ (-B_A v_R - K_A p_R - f + π_A)."""
+    M = np.asarray(params.virtual_mass)
+    B = np.asarray(params.virtual_damping)
+    K = np.asarray(params.virtual_stiffness)
+    return (-B * v_R - K * p_R - f + pi) / M
+
+
+def transport_profile(s: float) -> float:
+    """The smooth blend of (19): 0 at s <= 0, 1 at s >= 1, 10s³ - 15s⁴ + 6s⁵ between (zero
+    velocity and acceleration at both ends)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+@dataclass(frozen=True)
+class AdmittanceState:
+    """The law's memory.
+
+    t: s, time of the last step.  p_ref, v_ref: (2, 3) the filter state (the virtual robots).
+    pi_from, pi_to: (2, 3) the forcing input at the start and end of the current transport
+    (19); blend_start: s, when it started.  target_p, target_n: the set-point π_to is for.
+    """
+
+    t: float
+    p_ref: np.ndarray
+    v_ref: np.ndarray
+    pi_from: np.ndarray
+    pi_to: np.ndarray
+    blend_start: float
+    target_p: np.ndarray
+    target_n: np.ndarray
+
+
+class AdmittanceLaw:
+    """The law (3) with forcing input (6)-(8) and transport (19); same call shape as the PID
+    law: `initial_state(x, sp)` then `step(state, x, sp, dt) -> (state, ControlOutput)`."""
+
+    def __init__(self, params: AdmittanceParams) -> None:
+        self.params = params
+
+    def forcing(self, state: AdmittanceState, t: float) -> np.ndarray:
+        """π_A(t) of (19), (2, 3)."""
+        s = transport_profile((t - state.blend_start) / self.params.transport_time)
+        return state.pi_from + s * (state.pi_to - state.pi_from)
+
+    def initial_state(self, x: SystemState, sp: Setpoint) -> AdmittanceState:
+        """Filter started at the vehicles' measured state, π_A at the set-point's π̄_A
+        (no transport at start)."""
+        pi = forcing_input(self.params, sp.p, sp.n, self.params.internal_force)
+        return AdmittanceState(
+            t=x.t,
+            p_ref=np.array(x.p_uav, dtype=float),
+            v_ref=np.array(x.v_uav, dtype=float),
+            pi_from=pi,
+            pi_to=pi,
+            blend_start=x.t,
+            target_p=np.array(sp.p, dtype=float),
+            target_n=np.array(sp.n, dtype=float),
+        )
+
+    def step(
+        self, state: AdmittanceState, x: SystemState, sp: Setpoint, dt: float
+    ) -> tuple[AdmittanceState, ControlOutput]:
+        """Advance the filter by dt (s, semi-implicit Euler with f_i held) and return the
+        vehicles' forces (N, world). A new set-point starts a transport (19) from the
+        current π_A."""
+        prm = self.params
+        if not (np.array_equal(sp.p, state.target_p) and np.array_equal(sp.n, state.target_n)):
+            now = self.forcing(state, x.t)
+            state = replace(
+                state,
+                pi_from=now,
+                pi_to=forcing_input(prm, sp.p, sp.n, prm.internal_force),
+                blend_start=x.t,
+                target_p=np.array(sp.p, dtype=float),
+                target_n=np.array(sp.n, dtype=float),
+            )
+        f = measured_cable_forces(prm, x.p, x.n, x.p_uav)
+        pi = self.forcing(state, x.t)
+        a = admittance_acceleration(prm, state.p_ref, state.v_ref, f, pi)
+        v_ref = state.v_ref + dt * a
+        p_ref = state.p_ref + dt * v_ref
+        m = np.asarray(prm.robot_masses)[:, None]
+        e_p = np.asarray(x.p_uav) - state.p_ref
+        e_v = np.asarray(x.v_uav) - state.v_ref
+        force = (
+            m * (a + prm.gravity * _E3) + f - m * (prm.tracking_kp * e_p + prm.tracking_kd * e_v)
+        )
+        out = ControlOutput(
+            t=x.t, force=force, integral=np.zeros(2), position_error=e_p, velocity_error=e_v
+        )
+        return replace(state, t=x.t, p_ref=p_ref, v_ref=v_ref), out

@@ -1,0 +1,125 @@
+"""`groundstation`: sim, check, fly, replay, plot, info, bench.
+
+Every command takes ``--config F`` (default: the packaged paper experiment) and
+``--set dotted.key=value`` overrides. A bad config prints one line naming the key and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+
+from groundstation.config import Config, ConfigError, Mission, load_config, load_mission
+
+__all__ = ["main", "build_parser"]
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, default=None, help="setup file (YAML)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. controller.gains.ki_z=0.3 (repeatable)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="groundstation",
+        description="Ground station for two quadrotors carrying a bar on cables.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("sim", help="dry-run a mission in simulation")
+    _common(p)
+    p.add_argument("--mission", type=Path, default=None)
+    p.add_argument("--duration", type=float, default=None, help="s (default: the mission's)")
+    p.add_argument("--log", type=Path, default=None, help="MCAP log path")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--allow-unstable", action="store_true", help="fly gains that fail check")
+    p.add_argument("--wire", action="store_true", help="over loopback against python -m sitl")
+    p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
+
+    p = sub.add_parser("check", help="certify the gains (Pereira & Dimarogonas)")
+    _common(p)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--monte-carlo", type=int, default=0, metavar="N")
+    p.add_argument("--mission", type=Path, default=None)
+
+    p = sub.add_parser("replay", help="recompute a log's commands")
+    p.add_argument("log", type=Path)
+    _common(p)
+    p.add_argument("--out", type=Path, default=None)
+
+    p = sub.add_parser("plot", help="plot a log in the style of the paper's Fig. 2")
+    p.add_argument("log", type=Path)
+    p.add_argument("--out", type=Path, default=None)
+
+    p = sub.add_parser("info", help="summarise a log")
+    p.add_argument("log", type=Path)
+
+    p = sub.add_parser("bench", help="measure the loop's speed on this machine")
+    _common(p)
+    p.add_argument("--quick", action="store_true")
+    return parser
+
+
+def _load(args: argparse.Namespace) -> tuple[Config, Mission]:
+    overrides = list(args.overrides)
+    if getattr(args, "seed", None) is not None:
+        overrides.append(f"sim.seed={args.seed}")
+    config = load_config(args.config, overrides)
+    mission_file = getattr(args, "mission", None) or config.mission_path()
+    return config, load_mission(mission_file)
+
+
+def _default_log(prefix: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("logs") / f"{prefix}-{stamp}.mcap"
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    config, mission = _load(args)
+    from groundstation.sim import format_summary, run_simulation  # noqa: PLC0415
+
+    refusal = _refusal(config)
+    if refusal is not None and not args.allow_unstable:
+        print(f"refused: {refusal} (use --allow-unstable to simulate anyway)", file=sys.stderr)
+        return 1
+    log = args.log or Path(config.recorder.directory) / _default_log("sim").name
+    print(f"simulating {args.duration or mission.duration:.0f} s of the mission; log: {log}")
+    result = run_simulation(config, mission, log_path=log, duration=args.duration)
+    print(format_summary(result))
+    return 0
+
+
+def _refusal(config: Config) -> str | None:
+    """Why the gains must not fly, or None (groundstation check)."""
+    try:
+        from groundstation.check import refusal_for_config  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - during bring-up only
+        return None
+    return refusal_for_config(config)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handlers = {"sim": cmd_sim}
+    try:
+        return handlers[args.command](args)
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""The ground station's whole config tree and the mission file.
+
+One YAML file describes a setup (see configs/paper_experiment.yaml and the README's config
+section). `load_config` reads it, applies ``--set dotted.key=value`` overrides and validates
+everything; errors are one-line `ConfigError`s naming the key path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from sitl.config import (
+    ConfigError,
+    MocapConfig,
+    SimConfig,
+    SystemConfig,
+    VehicleConfig,
+    apply_overrides,
+    from_mapping,
+    load_yaml,
+    spec,
+    to_plain,
+)
+from sitl.paths import default_config_path, resolve_config_path
+
+__all__ = [
+    "ConfigError",
+    "GainsConfig",
+    "SaturationConfig",
+    "TransitionConfig",
+    "AdmittanceConfig",
+    "ControllerConfig",
+    "EstimatorConfig",
+    "GcsConfig",
+    "SupervisorConfig",
+    "RecorderConfig",
+    "Config",
+    "MissionTarget",
+    "Disturbance",
+    "Mission",
+    "load_config",
+    "load_mission",
+    "to_plain",
+]
+
+
+@dataclass(frozen=True)
+class GainsConfig:
+    """Gains of (10)-(11) and (43): kp in 1/s^2, kd in 1/s (x, y, z), ki_z in 1/s^3."""
+
+    kp: tuple[float, float, float] = spec((2.9, 2.9, 1.0), gt=0.0)
+    kd: tuple[float, float, float] = spec((2.4, 2.4, 1.2), gt=0.0)
+    ki_z: float = spec(0.5, ge=0.0)
+
+
+@dataclass(frozen=True)
+class SaturationConfig:
+    """The sigmas of (10) and (43): p in m, d in m/s (x, y, z), i_z in m/s^2."""
+
+    p: tuple[float, float, float] = spec((1.0, 1.0, 0.5), gt=0.0)
+    d: tuple[float, float, float] = spec((1.0, 1.0, 0.5), gt=0.0)
+    i_z: float = spec(5.0, gt=0.0)
+
+
+@dataclass(frozen=True)
+class TransitionConfig:
+    """How the set-point moves between mission targets (minimum-jerk blends)."""
+
+    max_speed: float = spec(0.25, doc="m/s", gt=0.0)
+    max_yaw_rate: float = spec(0.3, doc="rad/s", gt=0.0)
+    min_duration: float = spec(2.0, doc="s", ge=0.0)
+
+
+@dataclass(frozen=True)
+class AdmittanceConfig:
+    """Tognon et al.'s master-slave admittance law (3) with internal force."""
+
+    internal_force: float = spec(1.5, doc="t_L, N")
+    inertia: tuple[float, float] = spec((1.0, 1.0), doc="M_A per robot, kg", gt=0.0)
+    damping: tuple[float, float] = spec((2.0, 2.0), doc="B_A per robot, N s/m", gt=0.0)
+    stiffness: tuple[float, float] = spec((1.0, 0.0), doc="K_A per robot (slave 0), N/m", ge=0.0)
+    tracking_kp: float = spec(8.0, doc="1/s^2, attitude-loop vehicles track the filter", gt=0.0)
+    tracking_kd: float = spec(5.0, doc="1/s", gt=0.0)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The control law and what it assumes."""
+
+    type: Literal["pid", "admittance"] = "pid"
+    bar_mass: float = spec(0.0, doc="kg, the bar mass the law assumes (the paper flew 0)", ge=0.0)
+    gains: GainsConfig = spec(GainsConfig())
+    saturation: SaturationConfig = spec(SaturationConfig())
+    integral_init_bar_mass: float | None = spec(
+        0.33, doc="kg: start the integral where it holds a bar of this mass; null = 0", ge=0.0
+    )
+    windup_fraction: float = spec(
+        0.95, doc="integral limit as a fraction of sigma_iz", gt=0.0, lt=1.0
+    )
+    integrand_bound: float | None = spec(
+        0.5, doc="m: the integrand e3^T(p_i* - p_i) saturates here (null = as printed)", gt=0.0
+    )
+    transition: TransitionConfig = spec(TransitionConfig())
+    admittance: AdmittanceConfig = spec(AdmittanceConfig())
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    velocity_cutoff_hz: float = spec(15.0, gt=0.0)
+    latency_compensation: bool = True
+    max_gap: float = spec(0.5, doc="s a body may be unseen before the state is invalid", gt=0.0)
+
+
+@dataclass(frozen=True)
+class GcsConfig:
+    sysid: int = spec(255, ge=1, le=255)
+    heartbeat_rate: float = spec(1.0, doc="Hz", gt=0.0)
+    signing_key_file: str | None = None
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Limits that make the supervisor hold or land (docs/operator.md)."""
+
+    stale_hold: float = spec(0.1, doc="T1, s: a body older than this -> hold", gt=0.0)
+    stale_land: float = spec(1.0, doc="T2, s: older than this -> both land", gt=0.0)
+    heartbeat_timeout: float = spec(2.0, doc="s", gt=0.0)
+    geofence_min: tuple[float, float, float] = (-3.0, -3.0, -0.1)
+    geofence_max: tuple[float, float, float] = (3.0, 3.0, 3.5)
+    max_tilt: float = spec(0.7, doc="rad, vehicle tilt", gt=0.0)
+    max_cable_angle: float = spec(1.0, doc="rad, from vertical", gt=0.0)
+    max_bar_pitch: float = spec(0.6, doc="rad", gt=0.0)
+    min_battery_voltage: float = spec(10.5, doc="V", ge=0.0)
+    deadline: float = spec(0.005, doc="s, tick latency budget", gt=0.0)
+
+    def validate(self, path: str) -> None:
+        if self.stale_land <= self.stale_hold:
+            raise ConfigError(f"{path}.stale_land: must exceed stale_hold ({self.stale_hold})")
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    directory: str = "logs"
+    chunk_size: int = spec(65536, doc="bytes per MCAP chunk", gt=0)
+    flush_period: float = spec(1.0, doc="s of log time between forced flushes", gt=0.0)
+    scene_rate: float = spec(20.0, doc="Hz of /scene and /tf", gt=0.0)
+    truth: bool = True
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole setup file."""
+
+    system: SystemConfig = spec(SystemConfig())
+    controller: ControllerConfig = spec(ControllerConfig())
+    estimator: EstimatorConfig = spec(EstimatorConfig())
+    vehicles: tuple[VehicleConfig, VehicleConfig] = spec(
+        (
+            VehicleConfig(name="uav1", sysid=1, link="udpout:127.0.0.1:14561"),
+            VehicleConfig(name="uav2", sysid=2, link="udpout:127.0.0.1:14562"),
+        )
+    )
+    gcs: GcsConfig = spec(GcsConfig())
+    mocap: MocapConfig = spec(MocapConfig())
+    supervisor: SupervisorConfig = spec(SupervisorConfig())
+    recorder: RecorderConfig = spec(RecorderConfig())
+    sim: SimConfig = spec(SimConfig())
+    mission: str = spec("missions/paper_experiment.yaml", doc="path, relative to the config file")
+    source_path: str = spec("", doc="set by the loader: the file this config came from")
+
+    def validate(self, path: str) -> None:
+        names = [v.name for v in self.vehicles]
+        if names != ["uav1", "uav2"]:
+            raise ConfigError(f"vehicles: names must be uav1 and uav2, got {names}")
+        if self.vehicles[0].sysid == self.vehicles[1].sysid:
+            raise ConfigError("vehicles.1.sysid: both vehicles have the same system id")
+
+    def mission_path(self) -> Path:
+        """The mission file, resolved against the config file's folder."""
+        base = Path(self.source_path).parent if self.source_path else default_config_path().parent
+        candidate = Path(self.mission)
+        return candidate if candidate.is_absolute() else base / candidate
+
+
+def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
+    """Read, override and validate a setup file (default: the paper's experiment)."""
+    file = resolve_config_path(path) if path is not None else default_config_path()
+    data = apply_overrides(load_yaml(file), overrides)
+    data["source_path"] = str(Path(file).resolve())
+    return from_mapping(Config, data)
+
+
+def config_from_plain(data: dict) -> Config:
+    """Rebuild a Config from `to_plain(config)` (what a log's /config channel carries)."""
+    return from_mapping(Config, data)
+
+
+# --- missions -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MissionTarget:
+    """From time t (s): bar position p* (m) and/or horizontal direction n*; None keeps it."""
+
+    t: float = spec(doc="s", ge=0.0)
+    position: tuple[float, float, float] | None = None
+    direction: tuple[float, float, float] | None = None
+
+    def validate(self, path: str) -> None:
+        if self.direction is not None:
+            x, y, z = self.direction
+            if abs(z) > 1e-9 or (x * x + y * y) < 1e-12:
+                raise ConfigError(f"{path}.direction: must be horizontal and non-zero (Remark 1)")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An impulse (N s, world frame) on a body at time t: simulation only."""
+
+    t: float = spec(ge=0.0)
+    body: Literal["bar", "uav1", "uav2"] = "bar"
+    impulse: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A timed list of set-points, and simulated disturbances."""
+
+    duration: float = spec(doc="s", gt=0.0)
+    targets: tuple[MissionTarget, ...] = ()
+    disturbances: tuple[Disturbance, ...] = ()
+
+    def validate(self, path: str) -> None:
+        if not self.targets:
+            raise ConfigError(f"{path}targets: at least one target is needed")
+        first = self.targets[0]
+        if first.t != 0.0 or first.position is None or first.direction is None:
+            raise ConfigError(f"{path}targets.0: must be at t=0 with position and direction")
+        times = [tg.t for tg in self.targets]
+        if times != sorted(times):
+            raise ConfigError(f"{path}targets: times must not decrease")
+
+
+def load_mission(path: str | Path, overrides: Sequence[str] = ()) -> Mission:
+    """Read and validate a mission file."""
+    data = apply_overrides(load_yaml(resolve_config_path(path)), overrides)
+    return from_mapping(Mission, data)

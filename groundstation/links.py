@@ -1,0 +1,361 @@
+"""pymavlink vehicle links: one `MavlinkVehicleLink` per vehicle, owned by the control loop.
+
+pymavlink's ``mavutil.mavlink_connection`` opens the transport (``udpout:``, ``udpin:``,
+serial device with baud); everything above it is ours, because the library's defaults do
+not suit a control loop (see docs/mavlink.md): the dialect is fixed here once (ardupilotmega,
+MAVLink 2) on a parser this link owns, instead of pymavlink's environment-driven globals;
+messages are drained with non-blocking reads in a bounded loop (never ``recv_match``, which
+blocks and drops other types), stamped with our clock, and the link health is computed from
+our clock and the sequence numbers.
+
+RC overrides follow ArduPilot's semantics (GCS_Common.cpp handle_rc_channels_override):
+channels 1-8: 65535 = leave alone, 0 = release to the receiver; channels 9-18: 0 or 65535 =
+ignore, 65534 = release. `send_rc` refuses the release values, so channels are released only
+by `release_rc`, on purpose.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import math
+import select
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+__all__ = [
+    "ARDUCOPTER_MODES",
+    "STREAM_RATES_HZ",
+    "LinkError",
+    "LinkHealth",
+    "MavlinkVehicleLink",
+    "read_signing_key",
+]
+
+RC_CHANNEL_COUNT = 18
+_UINT16_MAX = 65535
+_RELEASE_AUX = 65534
+_GCS_COMPONENT = mavlink2.MAV_COMP_ID_MISSIONPLANNER
+_DISARM_FORCE = 21196
+# ArduCopter custom_mode numbers (pymavlink's table), name -> number.
+ARDUCOPTER_MODES = {name: num for num, name in mavutil.mode_mapping_acm.items()}
+# What the ground station asks each vehicle to stream, Hz (see docs/mavlink.md, budget).
+STREAM_RATES_HZ = {
+    "SYS_STATUS": 1.0,
+    "ATTITUDE": 5.0,
+    "RC_CHANNELS": 2.0,
+}
+_RESULT_NAMES = {k: v.name for k, v in mavlink2.enums["MAV_RESULT"].items()}
+
+
+class LinkError(RuntimeError):
+    """A vehicle refused a command or did not answer; the message names the vehicle."""
+
+
+@dataclass(frozen=True)
+class LinkHealth:
+    """One vehicle link's health, on our clock.
+
+    heartbeat_age, last_message_age: s since the last vehicle HEARTBEAT / any message from
+    the vehicle (inf before the first).  packets_received: messages from the vehicle.
+    packets_lost: from gaps in the MAVLink sequence numbers.  loss_ratio: lost / (lost +
+    received).  armed, mode: from the last HEARTBEAT.  battery_voltage: V, from SYS_STATUS.
+    attitude: (roll, pitch, yaw) rad from ATTITUDE, ArduPilot's NED/FRD convention.
+    signature_rejects: messages dropped for a missing or wrong signature (signing on).
+    """
+
+    heartbeat_age: float
+    last_message_age: float
+    packets_received: int
+    packets_lost: int
+    loss_ratio: float
+    armed: bool
+    mode: str
+    battery_voltage: float | None
+    attitude: tuple[float, float, float] | None
+    signature_rejects: int = 0
+
+
+def read_signing_key(path: Path) -> bytes:
+    """The 32-byte MAVLink 2 secret key in `path`.
+
+    Accepted formats: exactly 32 raw bytes; or text holding 64 hex digits; or text holding
+    the base64 of 32 bytes (whitespace around the text ignored). Anything else raises
+    LinkError naming the file (never printing its content).
+    """
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return binascii.unhexlify(text)
+        except (binascii.Error, ValueError):
+            pass
+    try:
+        key = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        key = b""
+    if len(key) == 32:
+        return key
+    raise LinkError(f"{path}: not a signing key (need 32 raw bytes, 64 hex digits or base64)")
+
+
+class MavlinkVehicleLink:
+    """The ground station's MAVLink link to one vehicle.
+
+    Parameters
+    ----------
+    url: pymavlink connection string: ``udpout:127.0.0.1:14561``, ``udpin:0.0.0.0:14550``
+        or a serial device (``/dev/ttyUSB0``, with `baud`).
+    target_sysid: the vehicle's system id (component 1).
+    gcs_sysid: our system id; ArduCopter accepts overrides only from SYSID_MYGCS (255).
+    signing_key_file: file with the MAVLink 2 key (see `read_signing_key`); then every
+        message we send is signed and unsigned vehicle messages are dropped.
+    clock: monotonic time source, s (stamps every message and every age in `health`).
+    name: the vehicle's name, used in errors.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        target_sysid: int,
+        gcs_sysid: int = 255,
+        baud: int = 57600,
+        signing_key_file: Path | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        name: str = "uav1",
+    ) -> None:
+        self.name = name
+        self.target_sysid = target_sysid
+        self._clock = clock
+        self._conn = mavutil.mavlink_connection(
+            url, baud=baud, source_system=gcs_sysid, source_component=_GCS_COMPONENT
+        )
+        # Our own MAVLink 2 ardupilotmega parser/encoder on the connection (the dialect is
+        # set once, here, not through pymavlink's MAVLINK20 environment global).
+        self._mav = mavlink2.MAVLink(self._conn, srcSystem=gcs_sysid, srcComponent=_GCS_COMPONENT)
+        self._mav.robust_parsing = True
+        self._conn.mav = self._mav
+        self._conn.first_byte = False  # no protocol auto-switch
+        if signing_key_file is not None:
+            key = read_signing_key(signing_key_file)
+            self._conn.setup_signing(key, sign_outgoing=True, link_id=target_sysid & 0xFF)
+        self._fd = getattr(self._conn, "fd", None)
+        self._last_seq: dict[int, int] = {}
+        self._received = 0
+        self._lost = 0
+        self._sig_rejects = 0
+        self._last_heartbeat = -math.inf
+        self._last_message = -math.inf
+        self._next_gcs_heartbeat = -math.inf
+        self._armed = False
+        self._mode = "UNKNOWN"
+        self._voltage: float | None = None
+        self._attitude: tuple[float, float, float] | None = None
+        self._acks: list[tuple[int, int]] = []
+        self._texts: list[str] = []
+
+    # --- receive ----------------------------------------------------------------------------
+    def poll(self, max_reads: int = 32) -> None:
+        """Drain what has arrived (non-blocking, at most `max_reads` reads) and update health."""
+        for _ in range(max_reads):
+            data = self._conn.recv(4096)
+            if not data:
+                break
+            msgs = self._mav.parse_buffer(data)
+            if msgs:
+                now = self._clock()
+                for m in msgs:
+                    self._handle(m, now)
+
+    def _handle(self, m: mavlink2.MAVLink_message, now: float) -> None:
+        if m.get_type() == "BAD_DATA":
+            if "signature" in str(getattr(m, "reason", "")):
+                self._sig_rejects += 1
+            return
+        if m.get_srcSystem() != self.target_sysid:
+            return
+        comp = m.get_srcComponent()
+        seq = m.get_seq()
+        last = self._last_seq.get(comp)
+        if last is not None:
+            self._lost += (seq - last - 1) % 256
+        self._last_seq[comp] = seq
+        self._received += 1
+        self._last_message = now
+        mtype = m.get_type()
+        if mtype == "HEARTBEAT":
+            if comp != 1:
+                return  # only the autopilot's heartbeat carries armed / mode
+            self._last_heartbeat = now
+            self._armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+            self._mode = mavutil.mode_mapping_acm.get(m.custom_mode, str(m.custom_mode))
+        elif mtype == "SYS_STATUS":
+            self._voltage = m.voltage_battery / 1000.0 if m.voltage_battery != _UINT16_MAX else None
+        elif mtype == "ATTITUDE":
+            self._attitude = (m.roll, m.pitch, m.yaw)
+        elif mtype == "COMMAND_ACK":
+            self._acks.append((m.command, m.result))
+        elif mtype == "STATUSTEXT":
+            self._texts.append(m.text)
+            del self._texts[:-8]
+
+    def wait_heartbeat(self, timeout: float) -> bool:
+        """Send our heartbeat (a udpout peer must speak first) and wait up to `timeout` s for
+        the vehicle's. True if one arrived."""
+        self._next_gcs_heartbeat = -math.inf
+        seen = self._last_heartbeat
+        return self._wait(lambda: self._last_heartbeat > seen, timeout)
+
+    def _wait(self, done: Callable[[], bool], timeout: float) -> bool:
+        deadline = self._clock() + timeout
+        while True:
+            self.send_heartbeat_if_due()
+            self.poll()
+            if done():
+                return True
+            remaining = deadline - self._clock()
+            if remaining <= 0:
+                return False
+            self._select(min(remaining, 0.05))
+
+    def _select(self, timeout: float) -> None:
+        if self._fd is None:
+            time.sleep(timeout)
+            return
+        try:
+            select.select([self._fd], [], [], timeout)
+        except (OSError, ValueError):
+            time.sleep(timeout)
+
+    # --- send -------------------------------------------------------------------------------
+    def send_heartbeat_if_due(self) -> None:
+        """HEARTBEAT as a GCS (MAV_TYPE_GCS) at 1 Hz on our clock."""
+        now = self._clock()
+        if now < self._next_gcs_heartbeat:
+            return
+        self._next_gcs_heartbeat = max(self._next_gcs_heartbeat + 1.0, now - 0.5)
+        self._mav.heartbeat_send(
+            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE
+        )
+
+    def request_streams(self, rates_hz: dict[str, float] | None = None) -> None:
+        """Ask for only the streams we use, at low rates (default `STREAM_RATES_HZ`).
+
+        First REQUEST_DATA_STREAM(ALL, stop) cuts ArduPilot's default SRx streams, then
+        MAV_CMD_SET_MESSAGE_INTERVAL sets each wanted message (HEARTBEAT is always 1 Hz).
+        Fire and forget: the acks are drained by `poll`; call again to repeat.
+        """
+        rates = STREAM_RATES_HZ if rates_hz is None else rates_hz
+        self._mav.request_data_stream_send(self.target_sysid, 1, mavlink2.MAV_DATA_STREAM_ALL, 0, 0)
+        for name, hz in rates.items():
+            msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
+            interval_us = round(1e6 / hz) if hz > 0 else -1
+            self._command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+
+    def send_rc(self, channels: Sequence[int]) -> None:
+        """RC_CHANNELS_OVERRIDE with up to 18 channel values (us PWM).
+
+        Missing channels 1-8 are sent as 65535 (leave alone), missing 9-18 as 0 (ignore).
+        Release values (0 on channels 1-8, 65534 on 9-18) raise ValueError: use `release_rc`.
+        """
+        n = len(channels)
+        if n > RC_CHANNEL_COUNT:
+            raise ValueError(f"{self.name}: {n} RC channels, at most {RC_CHANNEL_COUNT}")
+        ch = [int(v) for v in channels]
+        for i, v in enumerate(ch):
+            if not 0 <= v <= _UINT16_MAX or (v == 0 if i < 8 else v == _RELEASE_AUX):
+                raise ValueError(f"{self.name}: RC channel {i + 1} value {v} (use release_rc)")
+        if n < 8:
+            ch += [_UINT16_MAX] * (8 - n)
+        self._mav.rc_channels_override_send(self.target_sysid, 1, *ch)
+
+    def release_rc(self) -> None:
+        """Hand every channel back to the vehicle's receiver: 1-8 = 0, 9-18 = 65534."""
+        ch = [0] * 8 + [_RELEASE_AUX] * 10
+        self._mav.rc_channels_override_send(self.target_sysid, 1, *ch)
+
+    def _command(self, command: int, *params: float) -> None:
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self._mav.command_long_send(self.target_sysid, 1, command, 0, *p)
+
+    def _command_acked(
+        self, what: str, command: int, params: Sequence[float], timeout: float, retries: int
+    ) -> None:
+        """Send COMMAND_LONG, wait for its COMMAND_ACK, retry on silence, raise on refusal."""
+        self._texts.clear()
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for attempt in range(max(retries, 1)):
+            self._acks.clear()
+            self._mav.command_long_send(self.target_sysid, 1, command, attempt, *p)
+            if self._wait(lambda: any(c == command for c, _ in self._acks), timeout):
+                result = next(r for c, r in self._acks if c == command)
+                if result == mavlink2.MAV_RESULT_ACCEPTED:
+                    return
+                if result in (
+                    mavlink2.MAV_RESULT_TEMPORARILY_REJECTED,
+                    mavlink2.MAV_RESULT_IN_PROGRESS,
+                ):
+                    continue
+                self.poll()  # a STATUSTEXT reason may follow the ack
+                reason = f" ({'; '.join(self._texts)})" if self._texts else ""
+                raise LinkError(
+                    f"{self.name} (sysid {self.target_sysid}): {what} refused: "
+                    f"{_RESULT_NAMES.get(result, result)}{reason}"
+                )
+        raise LinkError(
+            f"{self.name} (sysid {self.target_sysid}): {what}: no COMMAND_ACK after "
+            f"{max(retries, 1)} tries of {timeout:g} s"
+        )
+
+    def arm(self, timeout: float = 3.0, retries: int = 3) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM(1); blocks up to timeout x retries (not in the loop).
+
+        Raises LinkError naming the vehicle and the MAV_RESULT (with the vehicle's
+        STATUSTEXT reason, e.g. "Arm: Throttle too high") or the silence.
+        """
+        self._command_acked("arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, [1], timeout, retries)
+
+    def disarm(self, force: bool = False, timeout: float = 3.0, retries: int = 3) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM(0); `force` (param2 21196) disarms even in flight."""
+        params = [0, _DISARM_FORCE if force else 0]
+        self._command_acked(
+            "disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, params, timeout, retries
+        )
+
+    def set_mode(self, mode: str, timeout: float = 3.0, retries: int = 3) -> None:
+        """MAV_CMD_DO_SET_MODE to an ArduCopter mode by name ("STABILIZE", "LAND", ...)."""
+        if mode not in ARDUCOPTER_MODES:
+            raise ValueError(f"{self.name}: unknown ArduCopter mode {mode!r}")
+        params = [mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUCOPTER_MODES[mode]]
+        self._command_acked(
+            f"set mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE, params, timeout, retries
+        )
+
+    # --- state ------------------------------------------------------------------------------
+    def health(self) -> LinkHealth:
+        """The link's health now (ages on our clock)."""
+        now = self._clock()
+        total = self._received + self._lost
+        return LinkHealth(
+            heartbeat_age=now - self._last_heartbeat,
+            last_message_age=now - self._last_message,
+            packets_received=self._received,
+            packets_lost=self._lost,
+            loss_ratio=self._lost / total if total else 0.0,
+            armed=self._armed,
+            mode=self._mode,
+            battery_voltage=self._voltage,
+            attitude=self._attitude,
+            signature_rejects=self._sig_rejects,
+        )
+
+    def close(self) -> None:
+        """Close the transport (does not release the RC channels: call `release_rc` first)."""
+        self._conn.close()

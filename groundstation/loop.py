@@ -1,0 +1,222 @@
+"""The one control loop: flight, dry run, fast simulation and replay differ only in its ends.
+
+Per mocap frame: estimate (PoseFrame -> SystemState), take the set-point, let the supervisor
+decide, run the controller, map forces to RC PWM, send, record. The loop owns no I/O of its
+own: sources, sinks, clock and recorder are passed in (docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
+from mocap.frames import MocapSource, PoseFrame
+
+__all__ = [
+    "Clock",
+    "WallClock",
+    "CommandSink",
+    "Controller",
+    "Decision",
+    "Supervisor",
+    "Tick",
+    "TickObserver",
+    "Loop",
+    "LoopResult",
+]
+
+
+class Clock(Protocol):
+    """A time source (s) for the sources that stamp frames: simulated clocks read the world,
+    wall clocks are monotonic. The loop itself takes each tick's time from its frame."""
+
+    def now(self) -> float: ...
+
+
+class WallClock:
+    """Monotonic wall time in seconds since construction."""
+
+    def __init__(self) -> None:
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+
+class CommandSink(Protocol):
+    """Where RC commands go: MAVLink links, the simulated vehicles, or nowhere (replay)."""
+
+    def send(self, commands: Sequence[RcCommand]) -> None: ...
+
+
+class Controller(Protocol):
+    """A control law with explicit state: `step` returns the new state and the output."""
+
+    def initial_state(self) -> Any: ...
+
+    def step(
+        self, state: Any, x: SystemState, sp: Setpoint, dt: float, integrate: bool = True
+    ) -> tuple[Any, ControlOutput]: ...
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The supervisor's word for one tick.
+
+    integrate: False freezes the integral (hold).  setpoint: replaces the mission's (hold,
+    landing).  commands: replace the actuation's RC commands (e.g. release); None keeps them.
+    stop: end the loop after this tick.
+    """
+
+    integrate: bool = True
+    setpoint: Setpoint | None = None
+    commands: tuple[RcCommand, ...] | None = None
+    stop: bool = False
+
+
+class Supervisor(Protocol):
+    def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision: ...
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Everything one tick saw and did (what observers and the recorder get)."""
+
+    t: float
+    frame: PoseFrame
+    state: SystemState
+    setpoint: Setpoint
+    output: ControlOutput
+    commands: tuple[RcCommand, ...]
+    decision: Decision
+    latency: float  # s of wall time from frame receipt to commands sent
+
+
+class TickObserver(Protocol):
+    def __call__(self, tick: Tick) -> None: ...
+
+
+class _Recorder(Protocol):
+    def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None: ...
+    def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None: ...
+    def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None: ...
+    def write_control(
+        self,
+        t: float,
+        state: SystemState,
+        setpoint: Setpoint,
+        out: ControlOutput,
+        extra: Mapping[str, float] | None = None,
+    ) -> None: ...
+    def write_json(self, topic: str, t: float, message: Mapping, schema_name: str) -> None: ...
+    def write_scene(self, t: float, state: SystemState, setpoint: Setpoint) -> None: ...
+
+
+@dataclass
+class LoopResult:
+    ticks: int = 0
+    deadline_misses: int = 0
+    invalid_ticks: int = 0
+    latencies: list[float] = field(default_factory=list)
+
+
+_CONTINUE = Decision()
+
+
+@dataclass
+class Loop:
+    """The loop's parts. `truth` (simulation only) taps the world's true poses for the log;
+    `rc_prefix` is where commands are recorded (``/rc`` in flight, ``/replay/rc`` in replay).
+    """
+
+    source: MocapSource
+    estimator: Any
+    controller: Controller
+    actuation: Any
+    sink: CommandSink
+    setpoints: Callable[[float], Setpoint]
+    recorder: _Recorder | None = None
+    supervisor: Supervisor | None = None
+    truth: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None
+    observers: Sequence[TickObserver] = ()
+    rc_prefix: str = "/rc"
+    deadline: float = 0.005
+    scene_period: float = 0.05
+    latency_clock: Callable[[], float] = time.perf_counter
+    controller_state: Any = None
+
+    def run(self, until: float | None = None) -> LoopResult:
+        """Run until the source ends, the supervisor stops, or the clock passes `until`."""
+        result = LoopResult()
+        est_state = self.estimator.initial_state()
+        ctl_state = (
+            self.controller.initial_state()
+            if self.controller_state is None
+            else self.controller_state
+        )
+        prev_capture: float | None = None
+        next_scene = 0.0
+        rec = self.recorder
+        frames: Iterator[PoseFrame] = self.source.frames()
+        for frame in frames:
+            started = self.latency_clock()
+            t = frame.receive_time  # the tick's time: replays reproduce it exactly
+            est_state, x = self.estimator.step(est_state, frame, t)
+            sp = self.setpoints(t)
+            decision = _CONTINUE
+            if self.supervisor is not None:
+                decision = self.supervisor.decide(t, frame, x, sp)
+                if decision.setpoint is not None:
+                    sp = decision.setpoint
+            dt = 0.0 if prev_capture is None else frame.capture_time - prev_capture
+            prev_capture = frame.capture_time
+            if x.valid:
+                ctl_state, out = self.controller.step(ctl_state, x, sp, dt, decision.integrate)
+                commands = self.actuation.command(t, out.force, x.yaw_uav)
+            else:
+                result.invalid_ticks += 1
+                out = _zero_output(t)
+                commands = None
+            if decision.commands is not None:
+                commands = decision.commands
+            if commands is not None:
+                self.sink.send(commands)
+            latency = self.latency_clock() - started
+            result.ticks += 1
+            result.latencies.append(latency)
+            missed = latency > self.deadline
+            result.deadline_misses += missed
+            sent = commands if commands is not None else ()
+            if rec is not None:
+                rec.write_frame(frame.receive_time, frame)
+                if self.truth is not None:
+                    rec.write_truth(t, self.truth())
+                for cmd in sent:
+                    rec.write_rc(cmd, self.rc_prefix)
+                rec.write_control(t, x, sp, out)
+                rec.write_json(
+                    "/loop/tick",
+                    t,
+                    {"latency": latency, "deadline_miss": missed, "valid": x.valid},
+                    "groundstation.Tick",
+                )
+                if t >= next_scene and x.valid:
+                    rec.write_scene(t, x, sp)
+                    next_scene = t + self.scene_period
+            if self.observers:
+                tick = Tick(t, frame, x, sp, out, tuple(sent), decision, latency)
+                for obs in self.observers:
+                    obs(tick)
+            if decision.stop or (until is not None and t >= until):
+                break
+        return result
+
+
+def _zero_output(t: float) -> ControlOutput:
+    z = np.zeros((2, 3))
+    return ControlOutput(t=t, force=z, integral=np.zeros(2), position_error=z, velocity_error=z)

@@ -1,0 +1,134 @@
+"""The loop's middle, built from a config: estimator, controller, actuation, set-points.
+
+Flight, dry run, simulation and replay all build these the same way, so a replay with the
+flight's config recomputes the flight's commands exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from groundstation.actuation import Actuation
+from groundstation.config import Config, Mission
+from groundstation.estimator import Estimator, EstimatorParams
+from groundstation.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
+from groundstation.setpoints import Target, TransitionLimits, plan, setpoint_at, setpoint_rate_at
+from groundstation.signals import ControlOutput, Setpoint, SystemState
+from sitl.config import VehicleConfig
+from sitl.vehicle import ArduCopterParams, RcChannelMap
+
+__all__ = [
+    "arducopter_params",
+    "MissionSetpoints",
+    "PidController",
+    "Pipeline",
+    "build_pipeline",
+    "law_model",
+]
+
+
+def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> ArduCopterParams:
+    """The ArduCopter parameters of a vehicle config (thrust_max overridable: sim truth)."""
+
+    def ch(c: Any) -> RcChannelMap:
+        return RcChannelMap(c.channel, c.min, c.trim, c.max, c.reversed, c.dead_zone)
+
+    return ArduCopterParams(
+        roll=ch(v.rc.roll),
+        pitch=ch(v.rc.pitch),
+        throttle=ch(v.rc.throttle),
+        yaw=ch(v.rc.yaw),
+        angle_max=v.angle_max,
+        hover_throttle=v.hover_throttle,
+        thrust_max=v.thrust_max if thrust_max is None else thrust_max,
+        pilot_yaw_rate=v.pilot_yaw_rate,
+    )
+
+
+def law_model(config: Config) -> LawModel:
+    """The system as the law knows it, with the law's bar mass (`controller.bar_mass`)."""
+    s = config.system
+    return LawModel(
+        gravity=s.gravity,
+        vehicle_masses=s.vehicle_masses,
+        cable_lengths=s.cable_lengths,
+        attachments=s.attachments,
+        bar_mass=config.controller.bar_mass,
+    )
+
+
+class MissionSetpoints:
+    """The mission's targets as a smooth set-point of time (groundstation/setpoints.py)."""
+
+    def __init__(self, mission: Mission, config: Config) -> None:
+        tr = config.controller.transition
+        self.targets = tuple(Target(t.t, t.position, t.direction) for t in mission.targets)
+        self.limits = TransitionLimits(tr.max_speed, tr.max_yaw_rate, tr.min_duration)
+        plan(self.targets, self.limits)  # fail early on a bad mission
+
+    def __call__(self, t: float) -> Setpoint:
+        return setpoint_at(t, self.targets, self.limits)
+
+    def rate(self, t: float) -> Any:
+        return setpoint_rate_at(t, self.targets, self.limits)
+
+
+class PidController:
+    """The law (43) with its integral's starting value and the set-point's rate for v_i*."""
+
+    def __init__(self, law: PidLaw, xi0: np.ndarray | None, setpoints: MissionSetpoints) -> None:
+        self.law = law
+        self.xi0 = xi0
+        self.setpoints = setpoints
+
+    def initial_state(self) -> PidState:
+        return self.law.initial_state(self.xi0)
+
+    def step(
+        self, state: PidState, x: SystemState, sp: Setpoint, dt: float, integrate: bool = True
+    ) -> tuple[PidState, ControlOutput]:
+        return self.law.step(state, x, sp, dt, integrate, rate=self.setpoints.rate(sp.t))
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    estimator: Estimator
+    controller: Any
+    actuation: Actuation
+    setpoints: MissionSetpoints
+
+
+def build_pipeline(config: Config, mission: Mission) -> Pipeline:
+    """Estimator, controller, actuation and set-points exactly as the config says."""
+    c = config.controller
+    estimator = Estimator(
+        EstimatorParams(
+            attachments=config.system.attachments,
+            bar_axis=config.mocap.bar_axis,
+            velocity_cutoff_hz=config.estimator.velocity_cutoff_hz,
+            latency_compensation=config.estimator.latency_compensation,
+            max_gap=config.estimator.max_gap,
+        )
+    )
+    setpoints = MissionSetpoints(mission, config)
+    if c.type == "pid":
+        law = PidLaw(
+            PidGains(c.gains.kp, c.gains.kd, c.gains.ki_z),
+            PidSaturation(c.saturation.p, c.saturation.d, c.saturation.i_z),
+            law_model(config),
+            windup_fraction=c.windup_fraction,
+            integrand_bound=c.integrand_bound,
+        )
+        xi0 = None
+        if c.integral_init_bar_mass is not None and c.gains.ki_z > 0.0:
+            xi0 = law.steady_integral(c.integral_init_bar_mass)
+        controller: Any = PidController(law, xi0, setpoints)
+    else:
+        from groundstation.admittance import build_admittance_controller  # noqa: PLC0415
+
+        controller = build_admittance_controller(config, setpoints)
+    actuation = Actuation([arducopter_params(v) for v in config.vehicles])
+    return Pipeline(estimator, controller, actuation, setpoints)

@@ -1,0 +1,198 @@
+"""Mission targets -> smooth bar set-points (p*, n*) of P&D Remark 1.
+
+A mission is a time-ordered list of `Target`s. The first one holds from t = 0; every later
+one starts a transition at its time that moves p* along a straight line and turns n* about
+world z by the shortest angle, both on one minimum-jerk (quintic) profile
+
+    s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5,   tau = (t - t0) / T in [0, 1],
+
+with zero velocity and acceleration at both ends. The profile's peak rate is 15/8 at
+tau = 1/2, so the duration
+
+    T = max(15/8 |dp| / max_speed, 15/8 |dpsi| / max_yaw_rate, min_duration)
+
+keeps the speed below max_speed and the yaw rate below max_yaw_rate. A step in n* would
+excite the lightly damped bar-yaw mode and a step in p* slams every saturation of (10)
+(docs/errata.md, "properties"); this is why set-points move smoothly.
+
+A target that comes before the previous transition has ended starts when that one ends
+(transitions are queued, never blended into each other), so p* and its velocity stay
+continuous. Everything here is a pure function of t and the mission.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.signals import Setpoint
+
+__all__ = [
+    "PEAK_RATE_FACTOR",
+    "SetpointRate",
+    "Target",
+    "Transition",
+    "TransitionLimits",
+    "minimum_jerk",
+    "plan",
+    "setpoint_at",
+    "setpoint_rate_at",
+]
+
+PEAK_RATE_FACTOR = 15.0 / 8.0
+"""max over tau of ds/dtau for the quintic minimum-jerk profile."""
+
+_HORIZONTAL_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Target:
+    """One mission target.
+
+    t: s, when the transition to this target starts.  position: bar position p* (m, world
+    frame), or None to keep the previous one.  direction: bar attitude n* (horizontal, any
+    non-zero length; it is normalised), or None to keep the previous one.
+    """
+
+    t: float
+    position: tuple[float, float, float] | None
+    direction: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class TransitionLimits:
+    """max_speed: m/s, peak speed of p*.  max_yaw_rate: rad/s, peak turn rate of n*.
+    min_duration: s, shortest transition (also for a target that changes nothing)."""
+
+    max_speed: float
+    max_yaw_rate: float
+    min_duration: float
+
+
+@dataclass(frozen=True)
+class SetpointRate:
+    """Time derivative of a `Setpoint`: v (3,) m/s = dp*/dt, n_dot (3,) 1/s = dn*/dt."""
+
+    t: float
+    v: np.ndarray
+    n_dot: np.ndarray
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One planned move, starting at t0 and lasting `duration` s: p* from p0 to p1 (m),
+    n* from n0 to n1 (horizontal unit vectors) by the signed turn dyaw (rad) about e3."""
+
+    t0: float
+    duration: float
+    p0: np.ndarray
+    p1: np.ndarray
+    n0: np.ndarray
+    n1: np.ndarray
+    dyaw: float
+
+
+def minimum_jerk(tau: float) -> tuple[float, float]:
+    """s(tau) and ds/dtau of the quintic blend, tau clipped to [0, 1]."""
+    if tau <= 0.0:
+        return 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0
+    t2 = tau * tau
+    s = t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
+    ds = 30.0 * t2 * (1.0 - 2.0 * tau + t2)
+    return s, ds
+
+
+def _unit_horizontal(direction: tuple[float, float, float]) -> np.ndarray:
+    d = np.asarray(direction, dtype=float)
+    norm = float(np.linalg.norm(d))
+    if not np.isfinite(norm) or norm == 0.0:
+        raise ValueError(f"target direction {direction!r} is not a non-zero vector")
+    if abs(d[2]) > _HORIZONTAL_TOL * norm:
+        raise ValueError(f"target direction {direction!r} is not horizontal (Remark 1)")
+    return np.array([d[0], d[1], 0.0]) / math.hypot(d[0], d[1])
+
+
+def _rotate_z(n: np.ndarray, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1], 0.0])
+
+
+def _shortest(dyaw: float) -> float:
+    """Wrap an angle difference to (-pi, pi] (a half turn goes counter-clockwise)."""
+    w = math.remainder(dyaw, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def plan(targets: Sequence[Target], limits: TransitionLimits) -> tuple[Transition, ...]:
+    """The transitions a mission implies (the first target is the initial set-point and is
+    returned as a zero-length move at t = 0)."""
+    if not targets:
+        raise ValueError("a mission needs at least one target")
+    if limits.max_speed <= 0.0 or limits.max_yaw_rate <= 0.0 or limits.min_duration < 0.0:
+        raise ValueError(f"invalid transition limits {limits!r}")
+    first = targets[0]
+    if first.position is None or first.direction is None:
+        raise ValueError("the first target must give both position and direction")
+    p = np.asarray(first.position, dtype=float)
+    n = _unit_horizontal(first.direction)
+    out = [Transition(0.0, 0.0, p, p, n, n, 0.0)]
+    t_free = 0.0
+    t_prev = first.t
+    for tg in targets[1:]:
+        if tg.t < t_prev:
+            raise ValueError("targets must be in time order")
+        t_prev = tg.t
+        p1 = p if tg.position is None else np.asarray(tg.position, dtype=float)
+        n1 = n if tg.direction is None else _unit_horizontal(tg.direction)
+        dyaw = _shortest(math.atan2(n1[1], n1[0]) - math.atan2(n[1], n[0]))
+        duration = max(
+            PEAK_RATE_FACTOR * float(np.linalg.norm(p1 - p)) / limits.max_speed,
+            PEAK_RATE_FACTOR * abs(dyaw) / limits.max_yaw_rate,
+            limits.min_duration,
+        )
+        t0 = max(tg.t, t_free)
+        out.append(Transition(t0, duration, p, p1, n, n1, dyaw))
+        t_free = t0 + duration
+        p, n = p1, n1
+    return tuple(out)
+
+
+def _active(t: float, transitions: tuple[Transition, ...]) -> Transition:
+    active = transitions[0]
+    for tr in transitions[1:]:
+        if tr.t0 > t:
+            break
+        active = tr
+    return active
+
+
+def _blend(t: float, tr: Transition) -> tuple[float, float]:
+    """(s, ds/dt) of the transition at t."""
+    if tr.duration <= 0.0 or t >= tr.t0 + tr.duration:
+        return 1.0, 0.0
+    s, ds = minimum_jerk((t - tr.t0) / tr.duration)
+    return s, ds / tr.duration
+
+
+def setpoint_at(t: float, targets: Sequence[Target], limits: TransitionLimits) -> Setpoint:
+    """The set-point (p*, n*) at time t (s); n* is a horizontal unit vector. A finished
+    transition returns its target's values exactly."""
+    tr = _active(t, plan(targets, limits))
+    s, _ = _blend(t, tr)
+    if s >= 1.0:
+        return Setpoint(t=t, p=tr.p1.copy(), n=tr.n1.copy())
+    return Setpoint(t=t, p=tr.p0 + s * (tr.p1 - tr.p0), n=_rotate_z(tr.n0, s * tr.dyaw))
+
+
+def setpoint_rate_at(t: float, targets: Sequence[Target], limits: TransitionLimits) -> SetpointRate:
+    """dp*/dt and dn*/dt at time t: dn*/dt = (dyaw/dt) e3 x n*."""
+    tr = _active(t, plan(targets, limits))
+    s, s_dot = _blend(t, tr)
+    n = _rotate_z(tr.n0, s * tr.dyaw)
+    n_dot = (s_dot * tr.dyaw) * np.array([-n[1], n[0], 0.0])
+    return SetpointRate(t=t, v=s_dot * (tr.p1 - tr.p0), n_dot=n_dot)

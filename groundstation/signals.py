@@ -1,0 +1,76 @@
+"""The frozen records that flow along the loop's arrows (see docs/architecture.md).
+
+World frame z up (the papers' e3), SI units; vehicle arrays are indexed 0 for uav1, 1 for
+uav2. Every record carries `t`, the loop clock's time in seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SystemState", "Setpoint", "ControlOutput", "RcCommand", "RC_CHANNEL_COUNT"]
+
+RC_CHANNEL_COUNT = 18
+
+
+@dataclass(frozen=True)
+class SystemState:
+    """The estimator's view of the quadrotors-bar system (the state z of (1)).
+
+    p, v: bar centre of mass position (m) and velocity (m/s).  n: bar unit vector (the
+    bar's body axis along its length).  omega: bar angular velocity (rad/s), n^T omega = 0.
+    p_uav, v_uav: (2, 3) vehicle positions and velocities.  yaw_uav: (2,) vehicle headings
+    (rad, about world z from world x).  cable_dirs: (2, 3) the unit vectors n_i of (3),
+    from the bar's attachment point to the vehicle.  capture_time: s, loop clock, of the
+    mocap frame the state was estimated from (before latency compensation).
+    valid: False until every body has been seen (and while any is lost).
+    """
+
+    t: float
+    capture_time: float
+    p: np.ndarray
+    v: np.ndarray
+    n: np.ndarray
+    omega: np.ndarray
+    p_uav: np.ndarray
+    v_uav: np.ndarray
+    yaw_uav: np.ndarray
+    cable_dirs: np.ndarray
+    valid: bool = True
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """The desired bar pose: position p* (m) and horizontal unit attitude n* (Remark 1)."""
+
+    t: float
+    p: np.ndarray
+    n: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """What a controller commands: each vehicle's 3-D force (N, world frame), plus the
+    internal quantities worth logging.
+
+    force: (2, 3).  integral: (2,) the integral states xi_i of (42)-(43) (zeros for a law
+    without them).  position_error: (2, 3) p_i - p_i*.  velocity_error: (2, 3) v_i - v_i*.
+    """
+
+    t: float
+    force: np.ndarray
+    integral: np.ndarray
+    position_error: np.ndarray
+    velocity_error: np.ndarray
+
+
+@dataclass(frozen=True)
+class RcCommand:
+    """One RC_CHANNELS_OVERRIDE for one vehicle: the 18 channel values (us PWM; ArduPilot's
+    0 / 65535 semantics apply, see docs/protocols.md)."""
+
+    t: float
+    vehicle: str
+    channels: tuple[int, ...]

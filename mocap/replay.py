@@ -1,0 +1,240 @@
+"""Replay source: the mocap frames of a recorded MCAP log, as the loop received them.
+
+The recorder writes, per frame, one ``/mocap/<body>`` foxglove.PoseInFrame per tracked body
+and then one ``/mocap/frame`` side message (groundstation.MocapFrame: frame number, the exact
+float capture and receive times, body names, valid flags); see docs/log-schema.md.
+`McapPoseSource` regroups them into the identical `PoseFrame` (values, times and frame
+numbers; lost bodies come back NaN with valid False), so a replay feeds the estimator exactly
+what it got in flight. Logs without ``/mocap/frame`` are regrouped by publish time (the
+capture time), with the MCAP sequence as frame number and log time as receive time.
+
+Files whose writer was killed (no footer) are read up to their last whole chunk.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Literal, NamedTuple, Protocol
+
+import numpy as np
+from mcap.exceptions import InvalidMagic
+from mcap.opcode import Opcode
+from mcap.writer import MCAP0_MAGIC
+
+from mocap.frames import BodyPose, PoseFrame
+
+__all__ = ["McapPoseSource", "PacingClock", "RawMessage", "iter_raw", "read_json_messages"]
+
+_NAN3 = np.full(3, np.nan)
+_NAN4 = np.full(4, np.nan)
+
+
+class RawMessage(NamedTuple):
+    """One MCAP message: times in ns (loop clock), data the undecoded bytes."""
+
+    topic: str
+    log_time: int
+    publish_time: int
+    sequence: int
+    data: bytes
+
+
+_RECORD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHANNEL = struct.Struct("<HHI")  # channel id, schema id, topic length
+_CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_WANTED = frozenset((Opcode.MESSAGE, Opcode.CHANNEL, Opcode.CHUNK))
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "lz4":
+        import lz4.frame  # a dependency of mcap
+
+        return lz4.frame.decompress(data)
+    if compression == "zstd":
+        import zstandard  # a dependency of mcap
+
+        return zstandard.decompress(data, size)
+    if compression:
+        raise ValueError(f"unsupported MCAP chunk compression {compression!r}")
+    return data
+
+
+def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
+    """The messages of `path` on `topics` (all if None), in file order.
+
+    A linear scan of the data section (MCAP spec: records are opcode u8, length u64, body),
+    decoding only Channel and Message records, in and out of Chunks, and skipping the rest
+    (message indexes, ...) unparsed, so a replay reads fast. It stops at DataEnd, or quietly at
+    a torn last record (a killed writer). A file that is not MCAP raises
+    `mcap.exceptions.InvalidMagic`.
+    """
+    wanted = None if topics is None else frozenset(topics)
+    names: dict[int, str | None] = {}  # channel id -> topic, None if not wanted
+
+    def scan(data: bytes, off: int, end: int) -> Iterator[RawMessage]:
+        while off + 9 <= end:
+            opcode, length = _RECORD.unpack_from(data, off)
+            off += 9
+            if off + length > end:
+                return  # torn record
+            if opcode == Opcode.MESSAGE:
+                cid, seq, log, pub = _MESSAGE.unpack_from(data, off)
+                topic = names.get(cid)
+                if topic is not None:
+                    yield RawMessage(topic, log, pub, seq, data[off + 22 : off + length])
+            elif opcode == Opcode.CHANNEL:
+                cid, _, size = _CHANNEL.unpack_from(data, off)
+                topic = data[off + 8 : off + 8 + size].decode()
+                names[cid] = topic if wanted is None or topic in wanted else None
+            elif opcode == Opcode.CHUNK:
+                _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
+                at = off + _CHUNK.size
+                compression = data[at : at + clen].decode()
+                (rlen,) = struct.unpack_from("<Q", data, at + clen)
+                body = data[at + clen + 8 : at + clen + 8 + rlen]
+                records = _decompress(compression, body, usize)
+                yield from scan(records, 0, len(records))
+            elif opcode == Opcode.DATA_END:
+                return
+            off += length
+
+    with open(path, "rb") as f:
+        magic = f.read(8)
+        if len(magic) < 8:
+            return  # killed before the header reached the disk
+        if magic != MCAP0_MAGIC:
+            raise InvalidMagic(magic)
+        while len(head := f.read(9)) == 9:
+            opcode, length = _RECORD.unpack(head)
+            if opcode == Opcode.DATA_END:
+                return
+            if opcode in _WANTED:
+                body = f.read(length)
+                yield from scan(head + body, 0, 9 + len(body))
+            else:
+                f.seek(length, 1)
+
+
+def read_json_messages(
+    path: Path | str, topics: Iterable[str] | None = None
+) -> Iterator[tuple[str, int, int, dict]]:
+    """(topic, log_time ns, publish_time ns, decoded JSON) in file order (see `iter_raw`)."""
+    for m in iter_raw(path, topics):
+        yield m.topic, m.log_time, m.publish_time, json.loads(m.data)
+
+
+class PacingClock(Protocol):
+    """What recorded-pace replay needs from a clock (s)."""
+
+    def now(self) -> float: ...
+
+    def sleep(self, dt: float) -> None: ...
+
+
+def _pose(msg: dict) -> tuple[np.ndarray, np.ndarray]:
+    p = msg["pose"]["position"]
+    q = msg["pose"]["orientation"]
+    return np.array([p["x"], p["y"], p["z"]]), np.array([q["x"], q["y"], q["z"], q["w"]])
+
+
+class McapPoseSource:
+    """`MocapSource` over a log's ``<prefix>/<body>`` and ``<prefix>/frame`` channels.
+
+    body_names: the configured bodies, in config order; each yielded frame carries exactly
+    these (a body the log does not have in a frame comes back lost). pace: ``"fast"`` yields
+    as fast as the consumer takes frames; ``"recorded"`` sleeps on `clock` so frames come out
+    with their recorded receive-time spacing (the first frame at once).
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        body_names: Sequence[str],
+        pace: Literal["recorded", "fast"] = "fast",
+        clock: PacingClock | None = None,
+        prefix: str = "/mocap",
+    ) -> None:
+        if pace not in ("recorded", "fast"):
+            raise ValueError(f"McapPoseSource: pace must be 'recorded' or 'fast', got {pace!r}")
+        if pace == "recorded" and clock is None:
+            raise ValueError("McapPoseSource: pace='recorded' needs a clock")
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"replay log not found: {self.path}")
+        self.body_names = tuple(body_names)
+        self.pace = pace
+        self.clock = clock
+        self.prefix = prefix
+        self._closed = False
+
+    def frames(self) -> Iterator[PoseFrame]:
+        """Yield the recorded frames in order (see the class docstring)."""
+        frame_topic = f"{self.prefix}/frame"
+        body_topics = {f"{self.prefix}/{name}": name for name in self.body_names}
+        pending: dict[str, tuple[RawMessage, np.ndarray, np.ndarray]] = {}
+        origin: tuple[float, float] | None = None
+        has_side = False
+        for message in iter_raw(self.path, {frame_topic, *body_topics}):
+            topic = message.topic
+            if self._closed:
+                return
+            frame = None
+            if topic == frame_topic:
+                has_side = True
+                frame = self._frame(json.loads(message.data), message.publish_time, pending)
+                pending = {}
+            else:
+                if not has_side and pending:
+                    first = next(iter(pending.values()))[0]
+                    if first.publish_time != message.publish_time:
+                        frame = self._grouped(pending)
+                        pending = {}
+                pending[body_topics[topic]] = (message, *_pose(json.loads(message.data)))
+            if frame is None:
+                continue
+            if self.pace == "recorded":
+                origin = self._wait(frame.receive_time, origin)
+            yield frame
+        if pending and not has_side:
+            yield self._grouped(pending)
+
+    def _bodies(self, pending: dict, publish_ns: int, flags: dict | None) -> tuple[BodyPose, ...]:
+        out = []
+        for name in self.body_names:
+            got = pending.get(name)
+            ok = got is not None and got[0].publish_time == publish_ns
+            if ok and (flags is None or flags.get(name, False)):
+                out.append(BodyPose(name, got[1], got[2], True))
+            else:
+                out.append(BodyPose(name, _NAN3.copy(), _NAN4.copy(), False))
+        return tuple(out)
+
+    def _frame(self, side: dict, publish_ns: int, pending: dict) -> PoseFrame:
+        flags = dict(zip(side["bodies"], side["valid"], strict=True))
+        bodies = self._bodies(pending, publish_ns, flags)
+        return PoseFrame(
+            int(side["frame_number"]), side["capture_time"], side["receive_time"], bodies
+        )
+
+    def _grouped(self, pending: dict) -> PoseFrame:
+        """A frame from publish-time grouping, for logs without the side channel."""
+        first = next(iter(pending.values()))[0]
+        bodies = self._bodies(pending, first.publish_time, None)
+        return PoseFrame(first.sequence, first.publish_time * 1e-9, first.log_time * 1e-9, bodies)
+
+    def _wait(self, receive_time: float, origin: tuple[float, float] | None) -> tuple[float, float]:
+        assert self.clock is not None
+        if origin is None:
+            return (self.clock.now(), receive_time)
+        delay = origin[0] + (receive_time - origin[1]) - self.clock.now()
+        if delay > 0.0:
+            self.clock.sleep(delay)
+        return origin
+
+    def close(self) -> None:
+        """Stop the replay (the file is closed when `frames` returns)."""
+        self._closed = True

@@ -1,0 +1,145 @@
+"""``python -m sitl [--config F] [--set k=v ...]``: the wire-level simulator in real time.
+
+Starts the elastic-cable world on the floor (disarmed, cables slack), one simulated
+ArduCopter per configured vehicle on UDP (vehicle k at the host:port of its ``udpout:``
+link, by default 127.0.0.1:14560+k) and the emulated QTM server, prints the endpoints and
+runs until interrupted (or for --duration seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+from sitl.config import ConfigError, apply_overrides, load_world_config, load_yaml
+from sitl.mavlink_vehicle import SimArduCopter
+from sitl.paths import default_config_path, resolve_config_path
+from sitl.realtime import RealtimeWorld, vehicle_bind
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m sitl", description=__doc__.splitlines()[0])
+    p.add_argument("--config", type=str, default=None, help="setup YAML (default: paper)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V")
+    p.add_argument("--rc-override-time", type=float, default=3.0, help="RC_OVERRIDE_TIME, s")
+    p.add_argument("--signing-key-file", type=Path, default=None, help="require signing")
+    p.add_argument("--qtm-port", type=int, default=None, help="default: mocap.qualisys.port")
+    p.add_argument("--no-qtm", action="store_true", help="do not serve the emulated QTM")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many s")
+    return p
+
+
+def _gcs_section(path: Path, overrides: Sequence[str]) -> tuple[int, str | None]:
+    """gcs.sysid and gcs.signing_key_file of the setup file (outside the world sections)."""
+    gcs = apply_overrides(load_yaml(path), overrides).get("gcs") or {}
+    return int(gcs.get("sysid", 255)), gcs.get("signing_key_file")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the simulator; returns the exit status."""
+    args = _parser().parse_args(argv)
+    path = resolve_config_path(args.config) if args.config else default_config_path()
+    try:
+        cfg = load_world_config(path, args.overrides)
+        gcs_sysid, key_name = _gcs_section(path, args.overrides)
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
+    key_file = args.signing_key_file or (Path(key_name) if key_name else None)
+    key = None
+    vehicles = []
+    try:
+        if key_file is not None:
+            key = _read_key(key_file)
+        for k, v in enumerate(cfg.vehicles, start=1):
+            vehicles.append(
+                SimArduCopter(
+                    v.sysid,
+                    vehicle_bind(v, k),
+                    gcs_sysid=gcs_sysid,
+                    rc_override_time=args.rc_override_time,
+                    signing_key=key,
+                    name=v.name,
+                )
+            )
+    except (OSError, ValueError) as exc:
+        print(f"cannot start the vehicles: {exc}", file=sys.stderr)
+        for v in vehicles:
+            v.close()
+        return 1
+    world = RealtimeWorld(cfg, vehicles)
+    qtm = None
+    if not args.no_qtm:
+        from sitl.qtm_server import QtmServer
+
+        names = dict(cfg.mocap.bodies)
+        port = cfg.mocap.qualisys.port if args.qtm_port is None else args.qtm_port
+
+        def truth(t: float) -> dict:
+            return {names[k]: pose for k, pose in world.truth(t).items() if k in names}
+
+        qtm = QtmServer(
+            [names[k] for k in ("bar", "uav1", "uav2")],
+            truth,
+            host=cfg.mocap.qualisys.host,
+            port=port,
+            rate_hz=cfg.mocap.rate,
+        )
+        try:
+            qtm.start()
+        except OSError as exc:
+            print(f"cannot serve QTM on port {port}: {exc}", file=sys.stderr)
+            for v in vehicles:
+                v.close()
+            return 1
+    signing = " (signing required)" if key is not None else ""
+    for v in vehicles:
+        host, port = v.address
+        print(
+            f"{v.name}: sysid {v.sysid} MAVLink2 udp {host}:{port}"
+            f" (GCS: udpout:{host}:{port}, sysid {gcs_sysid}){signing}"
+        )
+    if qtm is not None:
+        print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")
+    print(f"world: elastic cables, on the floor, step {world.step_size * 1e3:g} ms", flush=True)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        stats = world.run(stop, args.duration)
+    finally:
+        if qtm is not None:
+            qtm.stop()
+        for v in vehicles:
+            v.close()
+    lag_ms = stats.worst_lag * 1e3
+    print(f"stopped: {stats.steps} steps, {stats.skipped} skipped, worst lag {lag_ms:.1f} ms")
+    return 0
+
+
+def _read_key(path: Path) -> bytes:
+    """The 32-byte signing key (same formats as groundstation.links.read_signing_key)."""
+    import base64
+    import binascii
+
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    try:
+        key = binascii.unhexlify(text) if len(text) == 64 else base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"{path}: not a signing key (32 raw bytes, 64 hex digits or base64)")
+    return key
+
+
+if __name__ == "__main__":
+    sys.exit(main())

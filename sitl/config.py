@@ -1,0 +1,414 @@
+"""Typed YAML configs: frozen dataclasses filled from nested mappings, with validation.
+
+A wrong, missing or out-of-range value raises `ConfigError` whose message is one line naming
+the dotted key path and the reason (``controller.gains.kp: expected 3 numbers, got 2``).
+Constraints ride on the dataclass fields' metadata: ``gt``, ``ge``, ``lt``, ``le``,
+``choices``, ``length``. Both the simulator and the ground station use this loader; the
+world's sections (``system``, ``vehicles``, ``sim``, ``mocap``) are defined here because the
+simulator must read them without knowing the controller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from sitl.paths import default_config_path
+
+__all__ = [
+    "ConfigError",
+    "from_mapping",
+    "apply_overrides",
+    "load_yaml",
+    "to_plain",
+    "spec",
+    "RcChannelConfig",
+    "RcMapConfig",
+    "VehicleConfig",
+    "SystemConfig",
+    "BatteryConfig",
+    "SimMocapConfig",
+    "UncertaintyConfig",
+    "SimConfig",
+    "QualisysConfig",
+    "UdpMocapConfig",
+    "MocapConfig",
+    "WorldConfig",
+    "load_world_config",
+]
+
+
+class ConfigError(ValueError):
+    """A config value is wrong: the message names the key path and the reason."""
+
+
+def spec(default: Any = dataclasses.MISSING, doc: str = "", **limits: Any) -> Any:
+    """A dataclass field with a docstring and limits (gt, ge, lt, le, choices, length)."""
+    meta = {"doc": doc, **limits}
+    if isinstance(default, list | dict):
+        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        return field(default_factory=lambda d=default: d, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _check_limits(value: Any, meta: Mapping[str, Any], path: str) -> None:
+    items = value if isinstance(value, tuple) else (value,)
+    for v in items:
+        if not isinstance(v, int | float) or isinstance(v, bool):
+            continue
+        if "gt" in meta and not v > meta["gt"]:
+            raise ConfigError(f"{path}: must be > {meta['gt']}, got {v}")
+        if "ge" in meta and not v >= meta["ge"]:
+            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {v}")
+        if "lt" in meta and not v < meta["lt"]:
+            raise ConfigError(f"{path}: must be < {meta['lt']}, got {v}")
+        if "le" in meta and not v <= meta["le"]:
+            raise ConfigError(f"{path}: must be <= {meta['le']}, got {v}")
+    if "choices" in meta and value not in meta["choices"]:
+        raise ConfigError(f"{path}: must be one of {list(meta['choices'])}, got {value!r}")
+
+
+def _convert(tp: Any, value: Any, path: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(inner[0], value, path)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{path}: must be one of {list(args)}, got {value!r}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        return from_mapping(tp, value, path)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{path}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
+        if len(value) != len(args):
+            noun = "numbers" if all(a is float for a in args) else "items"
+            raise ConfigError(f"{path}: expected {len(args)} {noun}, got {len(value)}")
+        return tuple(_convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict or tp is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{path}: expected a mapping, got {value!r}")
+        vt = args[1] if args else Any
+        return {str(k): _convert(vt, v, f"{path}.{k}") for k, v in value.items()}
+    if tp is Any:
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{path}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{path}: must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{path}: unsupported type {tp!r}")  # pragma: no cover
+
+
+def from_mapping(cls: type, data: Any, path: str = "") -> Any:
+    """Build the frozen dataclass `cls` from a mapping, validating every key."""
+    where = path or "config"
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"{_join(path, key)}: unknown key (known: {known})")
+    kwargs = {}
+    for name, f in fields.items():
+        key_path = _join(path, name)
+        if name in data:
+            value = _convert(hints[name], data[name], key_path)
+        elif f.default is not dataclasses.MISSING:
+            value = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            raw = f.default_factory()
+            value = _convert(hints[name], to_plain(raw), key_path)
+        else:
+            raise ConfigError(f"{key_path}: missing")
+        if value is not None:
+            _check_limits(value, f.metadata, key_path)
+            if "length" in f.metadata and len(value) != f.metadata["length"]:
+                raise ConfigError(
+                    f"{key_path}: expected {f.metadata['length']} items, got {len(value)}"
+                )
+        kwargs[name] = value
+    obj = cls(**kwargs)
+    check = getattr(obj, "validate", None)
+    if check is not None:
+        check(path)
+    return obj
+
+
+def _join(path: str, key: Any) -> str:
+    return f"{path}.{key}" if path else str(key)
+
+
+def to_plain(obj: Any) -> Any:
+    """A dataclass tree as plain dicts, lists and scalars (for YAML/JSON and the log)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, Mapping):
+        return {k: to_plain(v) for k, v in obj.items()}
+    return obj
+
+
+def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
+    """Apply ``dotted.key=value`` overrides (value parsed as YAML) to a raw config mapping.
+
+    List items are addressed by index (``vehicles.0.sysid=3``).
+    """
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item}: expected dotted.key=value")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{key}: cannot parse value {text!r} ({exc})") from None
+        node: Any = data
+        parts = key.split(".")
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            here = ".".join(parts[: i + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise ConfigError(f"{here}: no such list item")
+                if last:
+                    node[int(part)] = value
+                else:
+                    node = node[int(part)]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    if node.get(part) is None:
+                        node[part] = {}
+                    node = node[part]
+            else:
+                raise ConfigError(f"{here}: cannot set a key inside a {type(node).__name__}")
+    return data
+
+
+def load_yaml(path: Path) -> dict:
+    """Read a YAML mapping; a missing file or bad YAML is a ConfigError."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})".replace("\n", " ")) from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+# --- the world's sections -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RcChannelConfig:
+    """One RC input as ArduPilot maps it (RCx_MIN/TRIM/MAX/REVERSED/DZ), PWM in us."""
+
+    channel: int = spec(doc="1-based RC channel", ge=1, le=18)
+    min: int = spec(1100, ge=800, le=2200)
+    trim: int = spec(1500, ge=800, le=2200)
+    max: int = spec(1900, ge=800, le=2200)
+    reversed: bool = False
+    dead_zone: int = spec(20, ge=0, le=200)
+
+    def validate(self, path: str) -> None:
+        if not self.min < self.trim < self.max:
+            raise ConfigError(f"{path}: need min < trim < max, got {self.min}/{self.trim}/{self.max}")
+
+
+@dataclass(frozen=True)
+class RcMapConfig:
+    """RCMAP: which channel carries which stick (ArduCopter defaults 1-4)."""
+
+    roll: RcChannelConfig = spec(RcChannelConfig(channel=1))
+    pitch: RcChannelConfig = spec(RcChannelConfig(channel=2))
+    throttle: RcChannelConfig = spec(RcChannelConfig(channel=3, dead_zone=30))
+    yaw: RcChannelConfig = spec(RcChannelConfig(channel=4))
+
+    def validate(self, path: str) -> None:
+        chans = [self.roll.channel, self.pitch.channel, self.throttle.channel, self.yaw.channel]
+        if len(set(chans)) != 4:
+            raise ConfigError(f"{path}: roll, pitch, throttle and yaw need distinct channels")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One vehicle: its link and the ArduCopter parameters the actuation inverts."""
+
+    name: str
+    sysid: int = spec(doc="MAVLink system id", ge=1, le=254)
+    link: str = spec("udpout:127.0.0.1:14561", doc="pymavlink connection string")
+    baud: int = spec(57600, gt=0)
+    rc: RcMapConfig = spec(RcMapConfig())
+    angle_max: float = spec(0.5235987755982988, doc="ANGLE_MAX, rad", gt=0.0, lt=1.5)
+    hover_throttle: float = spec(0.5, doc="MOT_THST_HOVER", gt=0.1, lt=0.9)
+    thrust_max: float = spec(32.0, doc="N, total thrust at throttle 1, full battery", gt=0.0)
+    pilot_yaw_rate: float = spec(3.14159, doc="rad/s at full yaw stick", gt=0.0)
+
+
+@dataclass(frozen=True)
+class SystemConfig:
+    """The quadrotors-bar system as the controller knows it (P&D Section III, Table X)."""
+
+    gravity: float = spec(9.81, gt=0.0)
+    vehicle_masses: tuple[float, float] = spec((1.442, 1.442), doc="M_i, kg", gt=0.0)
+    cable_lengths: tuple[float, float] = spec((1.4, 1.4), doc="l_i, m", gt=0.0)
+    attachments: tuple[float, float] = spec((1.0, -1.0), doc="d_i, m, signed along n")
+    bar_length: float = spec(2.0, doc="m (drawing and inertia)", gt=0.0)
+    bar_inertia: float = spec(0.11, doc="J, kg m^2, about an axis perpendicular to n", gt=0.0)
+    attitude_gain: float = spec(6.0, doc="k_theta of (36), 1/s", gt=0.0)
+
+    def validate(self, path: str) -> None:
+        d1, d2 = self.attachments
+        if abs(d1 - d2) < 1e-6:
+            raise ConfigError(f"{path}.attachments: d_1 and d_2 must differ, got {d1}, {d2}")
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """Battery drain as the simulator models it (the disturbance the integral (43) absorbs)."""
+
+    thrust_loss_per_minute: float = spec(0.02, doc="fraction of thrust lost per minute", ge=0.0, lt=1.0)
+    voltage_full: float = spec(12.6, gt=0.0)
+    voltage_empty: float = spec(10.5, gt=0.0)
+    capacity_minutes: float = spec(12.0, gt=0.0)
+
+
+@dataclass(frozen=True)
+class SimMocapConfig:
+    """The simulated motion capture's imperfections."""
+
+    latency: float = spec(0.007, doc="s, exposure to arrival", ge=0.0, le=0.5)
+    position_noise: float = spec(0.0005, doc="m, std", ge=0.0)
+    angle_noise: float = spec(0.002, doc="rad, std", ge=0.0)
+
+
+@dataclass(frozen=True)
+class UncertaintyConfig:
+    """Ranges the Monte-Carlo sweep draws the truth from (uniform)."""
+
+    bar_mass: tuple[float, float] = spec((0.25, 0.40), doc="kg", ge=0.0)
+    cable_length_rel: float = spec(0.03, doc="relative half-width", ge=0.0, lt=0.5)
+    vehicle_mass_rel: float = spec(0.05, ge=0.0, lt=0.5)
+    attitude_gain: tuple[float, float] = spec((4.0, 9.0), doc="1/s", gt=0.0)
+    thrust_loss_per_minute: tuple[float, float] = spec((0.0, 0.04), ge=0.0, lt=1.0)
+    mocap_noise: tuple[float, float] = spec((0.0, 0.002), doc="m", ge=0.0)
+    mocap_latency: tuple[float, float] = spec((0.003, 0.02), doc="s", ge=0.0)
+    position_tolerance: float = spec(0.05, doc="m, success bound at phase ends", gt=0.0)
+    attitude_tolerance: float = spec(0.0524, doc="rad, success bound at phase ends", gt=0.0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What the simulator treats as truth; unset values fall back to `system`."""
+
+    seed: int = spec(1, ge=0)
+    plant: Literal["rigid", "elastic"] = "rigid"
+    step: float = spec(0.01, doc="s, largest integration step", gt=0.0, le=0.02)
+    bar_mass: float = spec(0.33, doc="kg, the true bar mass", ge=0.0)
+    vehicle_masses: tuple[float, float] | None = None
+    cable_lengths: tuple[float, float] | None = None
+    attitude_gain: float | None = spec(None, gt=0.0)
+    thrust_max: tuple[float, float] | None = None
+    headings: tuple[float, float] = spec((0.0, 0.0), doc="held vehicle yaw, rad (world z)")
+    battery: BatteryConfig = spec(BatteryConfig())
+    mocap: SimMocapConfig = spec(SimMocapConfig())
+    uncertainty: UncertaintyConfig = spec(UncertaintyConfig())
+    cable_stiffness: float = spec(2000.0, doc="N/m, elastic plant", gt=0.0)
+    bar_damping: tuple[float, float, float] = spec((0.01, 0.01, 0.01), doc="N m s, elastic")
+
+
+@dataclass(frozen=True)
+class QualisysConfig:
+    host: str = "127.0.0.1"
+    port: int = spec(22223, ge=1, le=65535)
+
+
+@dataclass(frozen=True)
+class UdpMocapConfig:
+    bind: str = "127.0.0.1"
+    port: int = spec(51001, ge=1, le=65535)
+    allowed_sources: tuple[str, ...] = ("127.0.0.1",)
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """Where poses come from, and the names of the bodies in the mocap system."""
+
+    source: Literal["sim", "qualisys", "udp", "mcap"] = "sim"
+    rate: float = spec(100.0, doc="Hz, expected frame rate", gt=0.0, le=2000.0)
+    bodies: dict[str, str] = spec({"bar": "bar", "uav1": "uav1", "uav2": "uav2"})
+    bar_axis: Literal["x", "y", "z", "-x", "-y", "-z"] = "x"
+    qualisys: QualisysConfig = spec(QualisysConfig())
+    udp: UdpMocapConfig = spec(UdpMocapConfig())
+    replay_log: str | None = None
+
+    def validate(self, path: str) -> None:
+        missing = {"bar", "uav1", "uav2"} - set(self.bodies)
+        if missing:
+            raise ConfigError(f"{path}.bodies: missing {sorted(missing)}")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The sections of a setup file the simulator reads (others are ignored)."""
+
+    system: SystemConfig = spec(SystemConfig())
+    vehicles: tuple[VehicleConfig, VehicleConfig] = spec(
+        (
+            VehicleConfig(name="uav1", sysid=1, link="udpout:127.0.0.1:14561"),
+            VehicleConfig(name="uav2", sysid=2, link="udpout:127.0.0.1:14562"),
+        )
+    )
+    sim: SimConfig = spec(SimConfig())
+    mocap: MocapConfig = spec(MocapConfig())
+
+
+WORLD_SECTIONS = ("system", "vehicles", "sim", "mocap")
+
+
+def load_world_config(path: Path | None, overrides: Sequence[str] = ()) -> WorldConfig:
+    """The world's sections of a setup file (default: the packaged paper experiment)."""
+    data = load_yaml(path or default_config_path())
+    data = apply_overrides(data, overrides)
+    world = {k: v for k, v in data.items() if k in WORLD_SECTIONS}
+    return from_mapping(WorldConfig, world)

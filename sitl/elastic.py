@@ -1,0 +1,395 @@
+"""Elastic-cable model of two aerial robots carrying a rigid load (T (1)-(2)), ground contact.
+
+World frame z up (e3), SI units. Read with the corrections of errata.md:
+
+- cable i is a unilateral spring, f_i = k_i max(|l_i| - l0_i, 0) l_i/|l_i| with
+  l_i = p_Ri - b_i, b_i = p_L + R_L ^L b_i: the force on the load at B_i; robot i feels -f_i (1).
+  An optional damping c_i d|l_i|/dt acts only while the cable is taut (default 0, the paper's
+  model); the tension is clipped at 0 so a slack-going cable never pushes.
+- the load is a rigid body: m_L p_L'' = -m_L g e3 + Σ f_i,  R_L' = R_L S(ω_L),
+  J_L ω_L' = -ω_L × J_L ω_L - B_L ω_L + Σ S(^L b_i) R_Lᵀ f_i  (ω_L in the load frame, B_L
+  a diagonal damping, J_L diagonal).
+- robots, one of two models (`ElasticParams.robot_model`):
+  ``"double_integrator"``: the paper's closed-loop position-controlled robot, v_R' = u_R (2),
+  the input is the acceleration; the robot does not feel the cable (its position controller
+  rejects it) and does not touch the ground;
+  ``"attitude_loop"``: a point mass with thrust T_i along its thrust direction r_i,
+  m_Ri v_Ri' = T_i r_i - m_Ri g e3 - f_i - d_R v_Ri + contact, and the attitude inner loop of
+  P&D (36), r_i' = k_θ (r_i × r_di) × r_i, with T_i and the target direction r_di as inputs.
+- ground contact at z = 0 (optional): a penalty spring-damper, F_n = max(0, k_g δ - c_g δ'),
+  with δ the penetration, and regularised Coulomb friction, F_t = -μ F_n v_t/sqrt(|v_t|² + ε²).
+  The load touches at its attachment points B_i (the bar's ends) lifted by `load_rest_height`,
+  a vehicle at its position p_Ri lifted by `vehicle_rest_height` (landing gear).
+
+Every function broadcasts over leading batch axes: a state whose fields carry shape
+(..., 3), (..., 3, 3), (..., 2, 3) simulates many initial conditions at once.
+
+Step size (measured with `table1_params()`): airborne, RK4 at dt = 0.01 s keeps the cable
+modes (≈ 6.7 rad/s) accurate: energy drift ≈ 2e-9 J/s with taut cables, ≈ 4e-6 J/s when a
+cable goes slack and snaps taut (the tension is only C⁰ in its derivative); with ground contact
+(k_g = 1e4 N/m, c_g = 200 N s/m, μ = 0.5, ε = 0.01 m/s) use dt ≤ 2e-3 s: the regularised
+friction (slope μ F_n/ε) makes RK4 unstable above ≈ 5e-3 s; at 1e-3 and 2e-3 s a sliding
+drop comes to rest within 0.2 mm of the same place.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+__all__ = [
+    "ElasticInputs",
+    "ElasticParams",
+    "ElasticState",
+    "attachment_points",
+    "cable_forces",
+    "derivative",
+    "hover_state",
+    "mechanical_energy",
+    "on_floor_state",
+    "rotation_zyx",
+    "stack_states",
+    "step",
+    "table1_params",
+]
+
+_E3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class ElasticParams:
+    """Physical parameters of the elastic-cable system (T Section II, Table I).
+
+    gravity: m/s².  load_mass: m_L, kg.  load_inertia: diagonal of J_L, kg m², load frame.
+    load_damping: diagonal of B_L, N m s (not in Table I: errata).  attachments: ^L b_i,
+    ((3,), (3,)) m, load frame.  stiffness: k_i, N/m.  rest_lengths: l0_i, m.
+    cable_damping: c_i, N s/m, only while taut (0 = the paper's model).
+    robot_model: ``"double_integrator"`` or ``"attitude_loop"`` (see the module docstring).
+    robot_masses: m_Ri, kg.  robot_drag: d_R, N s/m, linear drag on attitude-loop robots.
+    attitude_gain: k_θ of P&D (36), 1/s.  ground: contact with the floor z = 0 on or off.
+    ground_stiffness: k_g, N/m per contact point.  ground_damping: c_g, N s/m per point.
+    friction: μ.  friction_speed: ε, m/s, the regularisation of Coulomb friction.
+    vehicle_rest_height: m, height of p_Ri when a vehicle stands on the floor.
+    load_rest_height: m, height of B_i when the load lies on the floor.
+    """
+
+    gravity: float = 9.81
+    load_mass: float = 0.9
+    load_inertia: tuple[float, float, float] = (0.112, 5.681, 5.681)
+    load_damping: tuple[float, float, float] = (0.1, 2.0, 2.0)
+    attachments: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (0.433, 0.0, 0.0),
+        (-0.433, 0.0, 0.0),
+    )
+    stiffness: tuple[float, float] = (20.0, 20.0)
+    rest_lengths: tuple[float, float] = (1.0, 1.0)
+    cable_damping: tuple[float, float] = (0.0, 0.0)
+    robot_model: str = "double_integrator"
+    robot_masses: tuple[float, float] = (1.02, 0.993)
+    robot_drag: float = 0.0
+    attitude_gain: float = 10.0
+    ground: bool = False
+    ground_stiffness: float = 1.0e4
+    ground_damping: float = 200.0
+    friction: float = 0.5
+    friction_speed: float = 0.01
+    vehicle_rest_height: float = 0.1
+    load_rest_height: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.robot_model not in ("double_integrator", "attitude_loop"):
+            raise ValueError(f"robot_model: {self.robot_model!r} is not a known robot model")
+
+
+def table1_params(**changes: object) -> ElasticParams:
+    """Table I of T (the defaults of `ElasticParams`), with `changes` applied."""
+    return replace(ElasticParams(), **changes)
+
+
+@dataclass(frozen=True)
+class ElasticState:
+    """State of the elastic-cable system; every field may carry leading batch axes.
+
+    p_load, v_load: (..., 3) load CoM position p_L (m) and velocity (m/s), world.
+    rot_load: (..., 3, 3) R_L, load to world.  w_load: (..., 3) ω_L, load frame, rad/s.
+    p_robots, v_robots: (..., 2, 3) robot (cable attachment A_i) positions p_Ri and
+    velocities, world.  thrust_dirs: (..., 2, 3) unit thrust directions r_i (attitude-loop
+    robots; carried unchanged otherwise).
+    """
+
+    p_load: np.ndarray
+    v_load: np.ndarray
+    rot_load: np.ndarray
+    w_load: np.ndarray
+    p_robots: np.ndarray
+    v_robots: np.ndarray
+    thrust_dirs: np.ndarray
+
+
+def stack_states(states: list[ElasticState]) -> ElasticState:
+    """One batched state (leading axis = index in `states`) for simulating many at once."""
+    return ElasticState(
+        *(np.stack([getattr(s, f.name) for s in states]) for f in fields(ElasticState))
+    )
+
+
+def _zeros23() -> np.ndarray:
+    return np.zeros((2, 3))
+
+
+def _up23() -> np.ndarray:
+    return np.tile(_E3, (2, 1))
+
+
+@dataclass(frozen=True)
+class ElasticInputs:
+    """Inputs of one step (held constant over it); fields broadcast against the state.
+
+    acceleration: (..., 2, 3) u_R of (2), m/s², double-integrator robots.
+    thrust: (..., 2) T_i, N, and direction: (..., 2, 3) the attitude loop's target r_di
+    (normalised here; a zero vector holds the current r_i), attitude-loop robots.
+    load_force: (..., 3) N, world, and load_torque: (..., 3) N m, load frame: disturbances.
+    """
+
+    acceleration: np.ndarray = field(default_factory=_zeros23)
+    thrust: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    direction: np.ndarray = field(default_factory=_up23)
+    load_force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    load_torque: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+InputsLike = ElasticInputs | Callable[[float, ElasticState], ElasticInputs]
+
+
+def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the Euler angles of T Table I (errata: ZYX)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def _mv(R: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """R x for batched R (..., 3, 3) and x (..., 3)."""
+    return np.einsum("...ij,...j->...i", R, x)
+
+
+def _mtv(R: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Rᵀ x for batched R (..., 3, 3) and x (..., 3)."""
+    return np.einsum("...ji,...j->...i", R, x)
+
+
+def attachment_points(state: ElasticState, params: ElasticParams) -> np.ndarray:
+    """b_i = p_L + R_L ^L b_i, (..., 2, 3), world (T Section II)."""
+    lb = np.asarray(params.attachments, dtype=float)
+    return state.p_load[..., None, :] + np.einsum("...ij,kj->...ki", state.rot_load, lb)
+
+
+def _tensions(state: ElasticState, params: ElasticParams) -> tuple[np.ndarray, ...]:
+    """(f (..., 2, 3), unit n_i, b_i, b_i') with the unilateral tension of (1)."""
+    lb = np.asarray(params.attachments, dtype=float)
+    Rb = np.einsum("...ij,kj->...ki", state.rot_load, lb)
+    b = state.p_load[..., None, :] + Rb
+    # b_i' = v_L + R_L (ω_L × ^L b_i)
+    wxb = _cross(state.w_load[..., None, :], lb)
+    bdot = state.v_load[..., None, :] + np.einsum("...ij,...kj->...ki", state.rot_load, wxb)
+    ell = state.p_robots - b
+    length = np.linalg.norm(ell, axis=-1)
+    n = ell / np.maximum(length, 1e-12)[..., None]
+    stretch = length - np.asarray(params.rest_lengths)
+    rate = np.einsum("...i,...i->...", n, state.v_robots - bdot)
+    t = np.asarray(params.stiffness) * stretch + np.asarray(params.cable_damping) * rate
+    t = np.where(stretch > 0.0, np.maximum(t, 0.0), 0.0)
+    return t[..., None] * n, n, b, bdot
+
+
+def cable_forces(state: ElasticState, params: ElasticParams) -> np.ndarray:
+    """f_i of (1), (..., 2, 3), N, world: the force of cable i on the load at B_i."""
+    return _tensions(state, params)[0]
+
+
+def _contact(height: np.ndarray, vel: np.ndarray, rest: float, params: ElasticParams) -> np.ndarray:
+    """Penalty normal force and regularised Coulomb friction at points of height `height`
+    (...,) and velocity `vel` (..., 3); zero where the point is above `rest`."""
+    depth = rest - height
+    fn = np.maximum(params.ground_stiffness * depth - params.ground_damping * vel[..., 2], 0.0)
+    fn = np.where(depth > 0.0, fn, 0.0)
+    vt = vel[..., :2]
+    speed = np.sqrt(np.sum(vt * vt, axis=-1) + params.friction_speed**2)
+    ft = -(params.friction * fn / speed)[..., None] * vt
+    return np.concatenate((ft, fn[..., None]), axis=-1)
+
+
+def derivative(
+    t: float, state: ElasticState, inputs: ElasticInputs, params: ElasticParams
+) -> ElasticState:
+    """Time derivative of the state (T (1)-(2), P&D (36), ground contact); the returned
+    record's fields hold p_L', v_L', R_L' (= R_L S(ω_L)), ω_L', p_R', v_R', r_i'."""
+    g = params.gravity
+    f, _, _, bdot = _tensions(state, params)
+    lb = np.asarray(params.attachments, dtype=float)
+    # load: forces at B_i in the world frame
+    force_at_b = f
+    if params.ground:
+        bz = attachment_points(state, params)[..., 2]
+        force_at_b = f + _contact(bz, bdot, params.load_rest_height, params)
+    m_L = params.load_mass
+    a_L = -g * _E3 + (np.sum(force_at_b, axis=-2) + inputs.load_force) / m_L
+    J = np.asarray(params.load_inertia)
+    w = state.w_load
+    local = np.einsum("...ji,...kj->...ki", state.rot_load, force_at_b)  # R_Lᵀ F_i
+    torque = np.sum(_cross(lb, local), axis=-2) + inputs.load_torque
+    torque = torque - _cross(w, J * w) - np.asarray(params.load_damping) * w
+    dw = torque / J
+    dR = state.rot_load @ _skew(w)
+    if params.robot_model == "double_integrator":
+        a_R = np.broadcast_to(inputs.acceleration, state.v_robots.shape)
+        dr = np.zeros_like(state.thrust_dirs)
+    else:
+        m_R = np.asarray(params.robot_masses)[:, None]
+        thrust = np.asarray(inputs.thrust)[..., None] * state.thrust_dirs
+        force = thrust - f - params.robot_drag * state.v_robots
+        if params.ground:
+            force = force + _contact(
+                state.p_robots[..., 2], state.v_robots, params.vehicle_rest_height, params
+            )
+        a_R = force / m_R - g * _E3
+        rd = np.asarray(inputs.direction, dtype=float)
+        nrd = np.linalg.norm(rd, axis=-1, keepdims=True)
+        rd = np.where(nrd > 1e-9, rd / np.maximum(nrd, 1e-12), state.thrust_dirs)
+        dr = params.attitude_gain * _cross(_cross(state.thrust_dirs, rd), state.thrust_dirs)
+    return ElasticState(state.v_load, a_L, dR, dw, state.v_robots, a_R, dr)
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """Batched S(w), (..., 3, 3)."""
+    out = np.zeros((*w.shape, 3))
+    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched a × b over the last axis (np.cross is slow for small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
+def _add(x: ElasticState, dx: ElasticState, h: float) -> ElasticState:
+    return ElasticState(
+        x.p_load + h * dx.p_load,
+        x.v_load + h * dx.v_load,
+        x.rot_load + h * dx.rot_load,
+        x.w_load + h * dx.w_load,
+        x.p_robots + h * dx.p_robots,
+        x.v_robots + h * dx.v_robots,
+        x.thrust_dirs + h * dx.thrust_dirs,
+    )
+
+
+def _orthonormalise(R: np.ndarray) -> np.ndarray:
+    """The rotation nearest to R (polar factor via SVD)."""
+    u, _, vt = np.linalg.svd(R)
+    return u @ vt
+
+
+def step(
+    state: ElasticState, inputs: InputsLike, dt: float, params: ElasticParams, t: float = 0.0
+) -> ElasticState:
+    """One classical RK4 step of length dt (s), then R_L projected back onto SO(3) and r_i
+    renormalised. `inputs` is either held over the step or a function (t, state) -> inputs
+    evaluated at every stage (for a continuous closed loop such as T (4))."""
+
+    def f(tt: float, x: ElasticState) -> ElasticState:
+        u = inputs(tt, x) if callable(inputs) else inputs
+        return derivative(tt, x, u, params)
+
+    k1 = f(t, state)
+    k2 = f(t + 0.5 * dt, _add(state, k1, 0.5 * dt))
+    k3 = f(t + 0.5 * dt, _add(state, k2, 0.5 * dt))
+    k4 = f(t + dt, _add(state, k3, dt))
+    out = _add(state, k1, dt / 6.0)
+    out = _add(out, k2, dt / 3.0)
+    out = _add(out, k3, dt / 3.0)
+    out = _add(out, k4, dt / 6.0)
+    r = out.thrust_dirs / np.linalg.norm(out.thrust_dirs, axis=-1, keepdims=True)
+    return replace(out, rot_load=_orthonormalise(out.rot_load), thrust_dirs=r)
+
+
+def mechanical_energy(state: ElasticState, params: ElasticParams) -> np.ndarray:
+    """Kinetic + gravitational energy of the load and the attitude-loop robots plus the
+    cables' elastic energy ½ k_i max(|l_i| - l0_i, 0)², J (..., ); with double-integrator
+    robots their terms are left out (their motion is imposed). Ground contact not included."""
+    g = params.gravity
+    e = (
+        0.5 * params.load_mass * np.sum(state.v_load**2, axis=-1)
+        + params.load_mass * g * (state.p_load[..., 2])
+    )
+    e = e + 0.5 * np.sum(np.asarray(params.load_inertia) * state.w_load**2, axis=-1)
+    b = attachment_points(state, params)
+    stretch = np.maximum(
+        np.linalg.norm(state.p_robots - b, axis=-1) - np.asarray(params.rest_lengths), 0.0
+    )
+    e = e + 0.5 * np.sum(np.asarray(params.stiffness) * stretch**2, axis=-1)
+    if params.robot_model == "attitude_loop":
+        m_R = np.asarray(params.robot_masses)
+        e = e + np.sum(0.5 * m_R * np.sum(state.v_robots**2, axis=-1), axis=-1)
+        e = e + np.sum(m_R * g * state.p_robots[..., 2], axis=-1)
+    return e
+
+
+def hover_state(
+    params: ElasticParams,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    forces: np.ndarray | None = None,
+) -> ElasticState:
+    """The load at rest at (`position`, `rotation`) with the robots where cables carrying
+    `forces` (2, 3) (default: half the load weight each, vertical) put them (T (7)); thrust
+    directions along the forces the robots must apply to hold still."""
+    p = np.asarray(position, dtype=float)
+    R = np.asarray(rotation, dtype=float)
+    if forces is None:
+        forces = np.tile(0.5 * params.load_mass * params.gravity * _E3, (2, 1))
+    f = np.asarray(forces, dtype=float)
+    tension = np.linalg.norm(f, axis=-1)
+    n = f / tension[:, None]
+    b = p + (R @ np.asarray(params.attachments, dtype=float).T).T
+    length = tension / np.asarray(params.stiffness) + np.asarray(params.rest_lengths)
+    p_R = b + length[:, None] * n
+    need = f + np.asarray(params.robot_masses)[:, None] * params.gravity * _E3
+    r = need / np.linalg.norm(need, axis=-1, keepdims=True)
+    return ElasticState(p, np.zeros(3), R, np.zeros(3), p_R, np.zeros((2, 3)), r)
+
+
+def on_floor_state(
+    params: ElasticParams,
+    bar_position_xy: tuple[float, float] = (0.0, 0.0),
+    bar_yaw: float = 0.0,
+    robot_offset: float = 0.5,
+) -> ElasticState:
+    """Everything at rest on the floor with slack cables: the load level with its yaw
+    `bar_yaw` (rad), its attachment points at `load_rest_height`; each robot standing at
+    `vehicle_rest_height`, `robot_offset` (m) beyond its attachment point along the load
+    axis (choose it so that the cable is slack: |l_i| < l0_i)."""
+    R = rotation_zyx(0.0, 0.0, bar_yaw)
+    lb = np.asarray(params.attachments, dtype=float)
+    p = np.array([bar_position_xy[0], bar_position_xy[1], params.load_rest_height])
+    p = p - np.array([0.0, 0.0, float(np.mean((R @ lb.T)[2]))])
+    b = p + (R @ lb.T).T
+    out = b - p
+    out = out / np.maximum(np.linalg.norm(out, axis=-1, keepdims=True), 1e-12)
+    p_R = b + robot_offset * out
+    p_R[:, 2] = params.vehicle_rest_height
+    length = np.linalg.norm(p_R - b, axis=-1)
+    if np.any(length >= np.asarray(params.rest_lengths)):
+        raise ValueError("on_floor_state: robot_offset leaves a cable taut; choose it smaller")
+    return ElasticState(p, np.zeros(3), R, np.zeros(3), p_R, np.zeros((2, 3)), np.tile(_E3, (2, 1)))

@@ -1,0 +1,29 @@
+"""Where the shipped configs live: inside the installed package, or in the source tree."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["configs_dir", "default_config_path", "resolve_config_path"]
+
+
+def configs_dir() -> Path:
+    """The `configs` folder: packaged as sitl/configs by the wheel, else the repo's own."""
+    packaged = Path(__file__).resolve().parent / "configs"
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parent.parent / "configs"
+
+
+def default_config_path() -> Path:
+    """The paper's experiment (Pereira & Dimarogonas, Section X)."""
+    return configs_dir() / "paper_experiment.yaml"
+
+
+def resolve_config_path(name: str | Path) -> Path:
+    """A path as given if it exists, else a file of that name among the shipped configs."""
+    path = Path(name)
+    if path.exists():
+        return path
+    shipped = configs_dir() / path
+    return shipped if shipped.exists() else path
