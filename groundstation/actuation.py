@@ -17,7 +17,8 @@ Saturation (documented in docs/actuation.md):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import partial
 
 import numpy as np
 
@@ -70,7 +71,25 @@ def stick_to_pwm(v: float, ch: RcChannelMap) -> int:
 
 
 def _inverse_expo(p: float, e: float) -> float:
-    """x in [0, 1] with (1 - e) x + e x^3 = p (monotone for e in [-0.5, 1]); bisection."""
+    """x in [0, 1] with (1 - e) x + e x^3 = p (monotone for e in [-0.5, 1]).
+
+    Newton's method from x = p (exact for e = 0): the cubic is convex (e > 0) or concave
+    (e < 0) on [0, 1], so after the first step the iterates approach the root from one side;
+    they stop when the step is below round-off. Bisection if the slope vanishes (e = 1 at 0).
+    """
+    x = p
+    for _ in range(40):
+        slope = (1.0 - e) + 3.0 * e * x * x
+        if slope <= 0.0:
+            return _bisect_expo(p, e)
+        dx = ((1.0 - e) * x + e * x * x * x - p) / slope
+        x = min(max(x - dx, 0.0), 1.0)
+        if abs(dx) <= 1e-15:
+            return x
+    return _bisect_expo(p, e)
+
+
+def _bisect_expo(p: float, e: float) -> float:
     lo, hi = 0.0, 1.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
@@ -79,6 +98,35 @@ def _inverse_expo(p: float, e: float) -> float:
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+def _wire(r: int, ch: RcChannelMap) -> int:
+    return ch.min + ch.max - r if ch.reversed else r
+
+
+def _throttle_pwm(
+    throttle: float,
+    params: ArduCopterParams,
+    expo: float,
+    mid: int,
+    forward: Callable[[int], float],
+) -> int:
+    """throttle_to_pwm with the hover expo, mid-stick control_in and the forward map
+    (wire-side PWM r -> pilot throttle) given."""
+    ch = params.throttle
+    p = min(max(float(throttle), 0.0), 1.0)
+    if p <= 0.0:
+        return _wire(ch.min, ch)
+    x = _inverse_expo(p, expo)
+    tc = 2.0 * x * mid if x < 0.5 else mid + (x - 0.5) * 2.0 * (_THROTTLE_RANGE - mid)
+    low = ch.min + ch.dead_zone
+    r0 = low + tc * (ch.max - low) / _THROTTLE_RANGE
+    best, err = ch.min, math.inf
+    for r in range(max(math.floor(r0) - 1, ch.min), min(math.ceil(r0) + 1, ch.max) + 1):
+        e = abs(forward(r) - p)
+        if e < err:  # the first of equals, as min()
+            best, err = r, e
+    return _wire(best, ch)
 
 
 def throttle_to_pwm(throttle: float, params: ArduCopterParams) -> int:
@@ -90,24 +138,32 @@ def throttle_to_pwm(throttle: float, params: ArduCopterParams) -> int:
     control_in truncation makes a plain rounding off by up to one step).
     """
     ch = params.throttle
-    p = min(max(float(throttle), 0.0), 1.0)
 
-    def wire(r: int) -> int:
-        return ch.min + ch.max - r if ch.reversed else r
+    def forward(r: int) -> float:
+        return pilot_desired_throttle(throttle_control_in(_wire(r, ch), ch), params)
 
-    if p <= 0.0:
-        return wire(ch.min)
-    x = _inverse_expo(p, hover_expo(params.hover_throttle))
-    mid = throttle_control_mid(ch)
-    tc = 2.0 * x * mid if x < 0.5 else mid + (x - 0.5) * 2.0 * (_THROTTLE_RANGE - mid)
-    low = ch.min + ch.dead_zone
-    r0 = low + tc * (ch.max - low) / _THROTTLE_RANGE
-    candidates = range(max(math.floor(r0) - 1, ch.min), min(math.ceil(r0) + 1, ch.max) + 1)
-    best = min(
-        candidates,
-        key=lambda r: abs(pilot_desired_throttle(throttle_control_in(wire(r), ch), params) - p),
+    return _throttle_pwm(
+        throttle, params, hover_expo(params.hover_throttle), throttle_control_mid(ch), forward
     )
-    return wire(best)
+
+
+class _ThrottleMap:
+    """`throttle_to_pwm` of one vehicle with its forward map tabulated (the same numbers)."""
+
+    def __init__(self, params: ArduCopterParams) -> None:
+        ch = params.throttle
+        self.params = params
+        self.expo = hover_expo(params.hover_throttle)
+        self.mid = throttle_control_mid(ch)
+        table = [
+            pilot_desired_throttle(throttle_control_in(_wire(r, ch), ch), params)
+            for r in range(ch.min, ch.max + 1)
+        ]
+        lo = ch.min
+        self.forward: Callable[[int], float] = lambda r: table[r - lo]
+
+    def __call__(self, throttle: float) -> int:
+        return _throttle_pwm(throttle, self.params, self.expo, self.mid, self.forward)
 
 
 def force_to_channels(
@@ -132,15 +188,28 @@ def force_to_channels(
     The motor throttle is |thrust| / (thrust_max * thrust_factor_estimate), clamped to
     [0, 1], times cos(tilt) when ANGLE_BOOST is on, then through throttle_to_pwm.
     """
-    u = np.asarray(force, dtype=float).reshape(3)
-    if not np.all(np.isfinite(u)):
-        raise ValueError(f"force must be finite, got {u}")
+    u = np.asarray(force, dtype=float).reshape(3).tolist()
+    return _channels(
+        u, heading, params, thrust_factor_estimate, partial(throttle_to_pwm, params=params)
+    )
+
+
+def _channels(
+    u: Sequence[float],
+    heading: float,
+    params: ArduCopterParams,
+    thrust_factor_estimate: float,
+    throttle_pwm: Callable[[float], int],
+) -> tuple[int, ...]:
+    """force_to_channels of a plain-float force, with the throttle map given."""
+    u0, u1, up = u
+    if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(up)):
+        raise ValueError(f"force must be finite, got {list(u)}")
     if thrust_factor_estimate <= 0.0:
         raise ValueError(f"thrust_factor_estimate must be positive, got {thrust_factor_estimate}")
     c, s = math.cos(heading), math.sin(heading)
-    fwd = c * u[0] + s * u[1]
-    right = s * u[0] - c * u[1]
-    up = float(u[2])
+    fwd = c * u0 + s * u1
+    right = s * u0 - c * u1
 
     if up > 0.0:
         tx, ty = fwd / up, right / up
@@ -162,7 +231,7 @@ def force_to_channels(
     )
     motor = min(thrust / (params.thrust_max * thrust_factor_estimate), 1.0)
     pilot = motor * math.cos(roll) * math.cos(pitch) if params.angle_boost else motor
-    pwm_thr = throttle_to_pwm(pilot, params)
+    pwm_thr = throttle_pwm(pilot)
 
     out = [PWM_IGNORE] * 8 + [PWM_RELEASE] * (RC_CHANNEL_COUNT - 8)
     out[params.roll.channel - 1] = pwm_roll
@@ -192,6 +261,7 @@ class Actuation:
             raise ValueError(f"{len(vehicles)} vehicle params for {len(names)} names")
         self._vehicles = tuple(vehicles)
         self._names = tuple(names)
+        self._throttle = tuple(_ThrottleMap(v) for v in self._vehicles)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -211,14 +281,18 @@ class Actuation:
         thrust_factor_estimate: (n,) optional battery estimates (default 1.0 each).
         """
         n = len(self._vehicles)
-        f = np.asarray(force, dtype=float).reshape(n, 3)
-        h = np.asarray(headings, dtype=float).reshape(n)
-        k = np.ones(n) if thrust_factor_estimate is None else np.asarray(thrust_factor_estimate)
+        f = np.asarray(force, dtype=float).reshape(n, 3).tolist()
+        h = np.asarray(headings, dtype=float).reshape(n).tolist()
+        k = (
+            [1.0] * n
+            if thrust_factor_estimate is None
+            else list(map(float, thrust_factor_estimate))
+        )
         return tuple(
             RcCommand(
                 t=t,
                 vehicle=self._names[i],
-                channels=force_to_channels(f[i], float(h[i]), self._vehicles[i], float(k[i])),
+                channels=_channels(f[i], h[i], self._vehicles[i], k[i], self._throttle[i]),
             )
             for i in range(n)
         )

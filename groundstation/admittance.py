@@ -37,17 +37,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from groundstation.signals import ControlOutput, Setpoint, SystemState
 
+if TYPE_CHECKING:  # pragma: no cover
+    from groundstation.config import Config
+
 __all__ = [
+    "AdmittanceController",
     "AdmittanceLaw",
     "AdmittanceParams",
     "AdmittanceState",
     "admittance_acceleration",
+    "admittance_params",
     "axis_zyx",
+    "build_admittance_controller",
     "equilibrium_forces",
     "equilibrium_robot_positions",
     "forcing_input",
@@ -262,3 +269,70 @@ class AdmittanceLaw:
             t=x.t, force=force, integral=np.zeros(2), position_error=e_p, velocity_error=e_v
         )
         return replace(state, t=x.t, p_ref=p_ref, v_ref=v_ref), out
+
+
+def admittance_params(config: Config) -> AdmittanceParams:
+    """The law of a config: gains from `controller.admittance` (scalar M_A, B_A, K_A per
+    robot times I), the model from `controller.bar_mass` (m_L), `system.attachments`
+    (|^L b_1|, d_1 = -d_2 > 0), `system.cable_lengths` (l0_i), `system.vehicle_masses`
+    (m_Ri) and `controller.admittance.cable_stiffness` (k_i)."""
+    a, s = config.controller.admittance, config.system
+    d1, d2 = s.attachments
+    if d1 <= 0.0 or abs(d1 + d2) > 1e-9:
+        raise ValueError(
+            f"system.attachments: the admittance law needs d_1 = -d_2 > 0 (Assumption 1), "
+            f"got {d1}, {d2}"
+        )
+    if config.controller.bar_mass <= 0.0:
+        raise ValueError("controller.bar_mass: the admittance law needs the load mass m_L > 0")
+
+    def diag(v: tuple[float, float]) -> tuple[tuple[float, float, float], ...]:
+        return tuple((float(x),) * 3 for x in v)
+
+    return AdmittanceParams(
+        virtual_mass=diag(a.inertia),
+        virtual_damping=diag(a.damping),
+        virtual_stiffness=diag(a.stiffness),
+        internal_force=a.internal_force,
+        gravity=s.gravity,
+        load_mass=config.controller.bar_mass,
+        half_length=float(d1),
+        stiffness=tuple(a.cable_stiffness),
+        rest_lengths=tuple(s.cable_lengths),
+        robot_masses=tuple(s.vehicle_masses),
+        transport_time=a.transport_time,
+        tracking_kp=a.tracking_kp,
+        tracking_kd=a.tracking_kd,
+    )
+
+
+class AdmittanceController:
+    """`AdmittanceLaw` in the loop's controller protocol (groundstation/loop.py): the law's
+    state starts at the first valid estimate (filter at the vehicles' measured state, π_A at
+    that tick's set-point). `integrate` is ignored (the law has no integral); a supervisor's
+    hold set-point starts a transport (19) like any new set-point."""
+
+    def __init__(self, law: AdmittanceLaw, setpoints: Any = None) -> None:
+        self.law = law
+        self.setpoints = setpoints
+
+    def initial_state(self) -> AdmittanceState | None:
+        return None
+
+    def step(
+        self,
+        state: AdmittanceState | None,
+        x: SystemState,
+        sp: Setpoint,
+        dt: float,
+        integrate: bool = True,
+    ) -> tuple[AdmittanceState, ControlOutput]:
+        if state is None:
+            state = self.law.initial_state(x, sp)
+        return self.law.step(state, x, sp, dt)
+
+
+def build_admittance_controller(config: Config, setpoints: Any = None) -> AdmittanceController:
+    """The loop's controller for ``controller.type: admittance`` (groundstation/pipeline.py).
+    `setpoints` should hold each mission target (no blending): the law moves π_A by (19)."""
+    return AdmittanceController(AdmittanceLaw(admittance_params(config)), setpoints)

@@ -12,7 +12,9 @@ The roll φ about the load axis is never controlled.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +41,7 @@ __all__ = [
     "ClosedLoopRun",
     "Equilibrium",
     "LoadPose",
+    "admittance_check_report",
     "closed_loop_inputs",
     "equilibria",
     "equilibrium_state",
@@ -47,6 +50,9 @@ __all__ = [
     "simulate_closed_loop",
     "storage_function",
 ]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from groundstation.config import Config, Mission
 
 _E3 = np.array([0.0, 0.0, 1.0])
 _RZ_PI = np.diag([-1.0, -1.0, 1.0])
@@ -302,3 +308,79 @@ def linearised_eigenvalues(
         e[j] = h
         A[12:24, j] = (rates(e) - rates(-e)) / (2.0 * h)
     return np.linalg.eigvals(A)
+
+
+def admittance_check_report(
+    config: Config, mission: Mission | None = None, zero_tol: float = 1e-6
+) -> tuple[str, bool]:
+    """`groundstation check` for ``controller.type: admittance``: the equilibria of Theorem 2
+    for the configured t_L at the mission's first target, their stability per Theorem 3, and
+    the eigenvalues of the paper's closed loop (4) linearised there (double-integrator
+    robots; plant = `sim.elastic` truth when `sim.plant` is elastic, else the law's model).
+
+    Returns (text, ok): ok when the desired equilibrium is stable (t_L > 0) and every
+    eigenvalue but the roll's zero ones (|λ| < zero_tol) has Re λ < 0.
+    """
+    from groundstation.admittance import admittance_params
+    from groundstation.admittance_pipeline import (
+        elastic_plant_params,
+        pose_of_axis,
+    )
+    from groundstation.config import load_mission
+
+    law = admittance_params(config)
+    mission = load_mission(config.mission_path()) if mission is None else mission
+    first = mission.targets[0]
+    if first.euler_zyx is not None:
+        desired = LoadPose.from_euler(np.array(first.position), *first.euler_zyx)
+    else:
+        desired = pose_of_axis(first.position, first.direction)
+    t_L = law.internal_force
+    if config.sim.plant == "elastic":
+        plant = elastic_plant_params(config)
+    else:
+        plant = ElasticParams(
+            gravity=law.gravity,
+            load_mass=law.load_mass,
+            attachments=((law.half_length, 0.0, 0.0), (-law.half_length, 0.0, 0.0)),
+            stiffness=law.stiffness,
+            rest_lengths=law.rest_lengths,
+        )
+    plant = replace(plant, robot_model="double_integrator", ground=False)
+    pitch, yaw = (math.degrees(float(a)) for a in pitch_yaw(desired.rotation))
+    lines = [
+        "Admittance law (Tognon et al., Theorems 2-3, with errata): "
+        f"t_L = {t_L:g} N, m_L = {law.load_mass:g} kg, |^L b_1| = {law.half_length:g} m, "
+        f"k = {law.stiffness[0]:g}/{law.stiffness[1]:g} N/m",
+        f"desired load pose: p_L = {_vec(desired.position)} m, pitch {pitch:.2f} deg, "
+        f"yaw {yaw:.2f} deg (roll is not controllable)",
+        "",
+        f"{'equilibrium':<11} {'p_L (m)':<24} {'axis R_L e1':<24} {'|f_1|, |f_2| (N)':<16} "
+        f"{'max Re(lambda)':>14}  stable",
+    ]
+    ok = False
+    for eq in equilibria(law, desired, t_L):
+        lam = linearised_eigenvalues(plant, law, eq, desired, t_L)
+        rest = lam[np.abs(lam) >= zero_tol]
+        zeros = int(np.sum(np.abs(lam) < zero_tol))
+        top = float(np.max(rest.real)) if rest.size else 0.0
+        tens = np.linalg.norm(eq.forces, axis=-1)
+        lines.append(
+            f"{eq.kind:<11} {_vec(eq.pose.position):<24} {_vec(eq.pose.axis):<24} "
+            f"{tens[0]:6.3f}, {tens[1]:6.3f}   {top:14.4g}  {'yes' if eq.stable else 'no'}"
+            f"  ({zeros} zero eigenvalue{'s' if zeros != 1 else ''})"
+        )
+        lines.append(f"    {eq.reason}")
+        if eq.kind == "desired":
+            ok = eq.stable and top < 0.0
+    lines.append("")
+    lines.append(
+        "PASS: the desired pose is asymptotically stable (Theorem 3)"
+        if ok
+        else "FAIL: the desired pose is not asymptotically stable (needs t_L > 0, Theorem 3)"
+    )
+    return "\n".join(lines), ok
+
+
+def _vec(v: np.ndarray) -> str:
+    return "(" + ", ".join(f"{float(a):.3f}" for a in v) + ")"

@@ -13,6 +13,7 @@ from datetime import datetime
 from pathlib import Path
 
 from groundstation.config import Config, ConfigError, Mission, load_config, load_mission
+from groundstation.logread import LogError
 
 __all__ = ["main", "build_parser"]
 
@@ -45,6 +46,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-unstable", action="store_true", help="fly gains that fail check")
     p.add_argument("--wire", action="store_true", help="over loopback against python -m sitl")
     p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
+
+    p = sub.add_parser("fly", help="fly: pre-flight checks, arm, lift off, mission, land")
+    _common(p)
+    p.add_argument("--mission", type=Path, default=None)
+    p.add_argument("--log", type=Path, default=None, help="MCAP log path")
+    p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
+    p.add_argument("--duration", type=float, default=None, help="land after this many s")
+    p.add_argument("--no-console", action="store_true", help="plain text, no key console")
 
     p = sub.add_parser("check", help="certify the gains (Pereira & Dimarogonas)")
     _common(p)
@@ -92,11 +101,71 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if refusal is not None and not args.allow_unstable:
         print(f"refused: {refusal} (use --allow-unstable to simulate anyway)", file=sys.stderr)
         return 1
+    if args.wire:
+        from groundstation.fly import run_wire_dry_run  # noqa: PLC0415
+
+        args.no_console = getattr(args, "no_console", False)
+        return run_wire_dry_run(config, mission, args)
     log = args.log or Path(config.recorder.directory) / _default_log("sim").name
     print(f"simulating {args.duration or mission.duration:.0f} s of the mission; log: {log}")
     result = run_simulation(config, mission, log_path=log, duration=args.duration)
     print(format_summary(result))
     return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from groundstation.check import run_check  # noqa: PLC0415
+
+    config, mission = _load(args)
+    if config.controller.type == "admittance":
+        from groundstation.admittance_analysis import admittance_check_report  # noqa: PLC0415
+
+        text, ok = admittance_check_report(config)
+        print(text)
+        return 0 if ok else 1
+    text, code = run_check(config, json=args.json, mission=mission)
+    print(text)
+    if args.monte_carlo > 0:
+        from groundstation.montecarlo import format_monte_carlo, run_monte_carlo  # noqa: PLC0415
+
+        mc = run_monte_carlo(config, args.monte_carlo, mission=mission)
+        print(format_monte_carlo(mc))
+    return code
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from groundstation.plot import plot_log  # noqa: PLC0415
+
+    print(plot_log(args.log, args.out))
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from groundstation.info import log_info  # noqa: PLC0415
+
+    print(log_info(args.log))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from groundstation.replay import cmd_replay as run  # noqa: PLC0415
+
+    return run(args)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from groundstation.bench import run_bench  # noqa: PLC0415
+
+    config, mission = _load(args)
+    print(run_bench(config, mission, quick=args.quick))
+    return 0
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from groundstation.fly import run_fly_command  # noqa: PLC0415
+
+    config, mission = _load(args)
+    return run_fly_command(config, mission, args)
 
 
 def _refusal(config: Config) -> str | None:
@@ -111,11 +180,22 @@ def _refusal(config: Config) -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handlers = {"sim": cmd_sim}
+    handlers = {
+        "sim": cmd_sim,
+        "fly": cmd_fly,
+        "check": cmd_check,
+        "replay": cmd_replay,
+        "plot": cmd_plot,
+        "info": cmd_info,
+        "bench": cmd_bench,
+    }
     try:
         return handlers[args.command](args)
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
+        return 2
+    except LogError as exc:
+        print(f"log error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -7,6 +7,7 @@ everything; errors are one-line `ConfigError`s naming the key path.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,14 +77,23 @@ class TransitionConfig:
 
 @dataclass(frozen=True)
 class AdmittanceConfig:
-    """Tognon et al.'s master-slave admittance law (3) with internal force."""
+    """Tognon et al.'s master-slave admittance law (3) with internal force (Table I
+    defaults; uav1 is the master). The law's model of the system: m_L = controller.bar_mass,
+    |^L b_1| = system.attachments (d_1 = -d_2), l0_i = system.cable_lengths, m_Ri =
+    system.vehicle_masses, k_i = cable_stiffness (docs/tognon.md)."""
 
-    internal_force: float = spec(1.5, doc="t_L, N")
-    inertia: tuple[float, float] = spec((1.0, 1.0), doc="M_A per robot, kg", gt=0.0)
-    damping: tuple[float, float] = spec((2.0, 2.0), doc="B_A per robot, N s/m", gt=0.0)
-    stiffness: tuple[float, float] = spec((1.0, 0.0), doc="K_A per robot (slave 0), N/m", ge=0.0)
-    tracking_kp: float = spec(8.0, doc="1/s^2, attitude-loop vehicles track the filter", gt=0.0)
-    tracking_kd: float = spec(5.0, doc="1/s", gt=0.0)
+    internal_force: float = spec(1.5, doc="t_L, N: > 0 the desired pose is stable (Theorem 3)")
+    inertia: tuple[float, float] = spec((3.0, 0.5), doc="M_A per robot (times I), kg", gt=0.0)
+    damping: tuple[float, float] = spec((18.0, 1.3), doc="B_A per robot, N s/m", gt=0.0)
+    stiffness: tuple[float, float] = spec((15.0, 0.0), doc="K_A per robot (slave 0), N/m", ge=0.0)
+    cable_stiffness: tuple[float, float] = spec((20.0, 20.0), doc="k_i (law), N/m", gt=0.0)
+    transport_time: float = spec(10.0, doc="t_f of (19), s", gt=0.0)
+    tracking_kp: float = spec(16.0, doc="1/s^2, attitude-loop vehicles track the filter", gt=0.0)
+    tracking_kd: float = spec(8.0, doc="1/s", gt=0.0)
+
+    def validate(self, path: str) -> None:
+        if self.stiffness[1] != 0.0 or self.stiffness[0] <= 0.0:
+            raise ConfigError(f"{path}.stiffness: need K_A1 > 0 (master) and K_A2 = 0 (slave)")
 
 
 @dataclass(frozen=True)
@@ -203,17 +213,40 @@ def config_from_plain(data: dict) -> Config:
 
 @dataclass(frozen=True)
 class MissionTarget:
-    """From time t (s): bar position p* (m) and/or horizontal direction n*; None keeps it."""
+    """From time t (s): bar position p* (m) and/or direction n*; None keeps it.
+
+    The PID law needs n* horizontal (P&D Remark 1; checked by build_pipeline); the admittance
+    law takes any n* = R̄_L e1. `euler_zyx` (roll, pitch, yaw, rad; R = Rz Ry Rx, T Table I)
+    may give the attitude instead: it sets `direction` to R e1 (roll is not controllable).
+    """
 
     t: float = spec(doc="s", ge=0.0)
     position: tuple[float, float, float] | None = None
     direction: tuple[float, float, float] | None = None
+    euler_zyx: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.euler_zyx is not None and self.direction is None:
+            _, pitch, yaw = self.euler_zyx
+            axis = (
+                math.cos(yaw) * math.cos(pitch),
+                math.sin(yaw) * math.cos(pitch),
+                -math.sin(pitch),
+            )
+            object.__setattr__(self, "direction", axis)
 
     def validate(self, path: str) -> None:
         if self.direction is not None:
             x, y, z = self.direction
-            if abs(z) > 1e-9 or (x * x + y * y) < 1e-12:
-                raise ConfigError(f"{path}.direction: must be horizontal and non-zero (Remark 1)")
+            if (x * x + y * y + z * z) < 1e-12:
+                raise ConfigError(f"{path}.direction: must be non-zero")
+        if self.euler_zyx is not None:
+            _, pitch, yaw = self.euler_zyx
+            axis = (math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch))
+            axis = (*axis, -math.sin(pitch))
+            norm = math.sqrt(sum(a * a for a in self.direction))
+            if any(abs(a - b / norm) > 1e-6 for a, b in zip(axis, self.direction, strict=True)):
+                raise ConfigError(f"{path}: direction and euler_zyx disagree; give one of them")
 
 
 @dataclass(frozen=True)

@@ -269,10 +269,11 @@ def render_panel(
     if colour:
         state = f"\x1b[{_STATE_COLOURS.get(s.state, '0')}m{state}\x1b[0m"
     ages = "  ".join(f"{name} {_num(a, '.0f', 1e3)}" for name, a in s.body_ages.items())
+    ages = f"   {ages} ms" if ages else ""
     lines = [
         f"groundstation console   t {_num(s.t, '8.2f')} s   state {state}   {s.mission_phase}",
         f"mocap    {_num(s.mocap_rate, '6.1f')} Hz  newest {_num(s.mocap_age, '3.0f', 1e3)} ms"
-        f"   {ages} ms",
+        + ages,
     ]
     for name, link in s.links.items():
         armed = link.get("armed")
@@ -298,9 +299,10 @@ def render_panel(
     events = list(s.events[-_EVENT_LINES:])
     events += [""] * (_EVENT_LINES - len(events))
     lines += [f"{'events' if i == 0 else '':<8} {e}".rstrip() for i, e in enumerate(events)]
-    lines += [f"{'keys' if i == 0 else '':<8} {h}" for i, h in enumerate(help_lines(keymap))]
+    keys = help_lines(keymap, width=70)
+    lines += [f"{'keys' if i == 0 else '':<8} {h}" for i, h in enumerate(keys)]
     lines.append(f">        {note}".rstrip())
-    return "\n".join(lines)
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def _yaw_of(n: np.ndarray) -> float:

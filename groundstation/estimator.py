@@ -34,7 +34,7 @@ import numpy as np
 
 from groundstation.signals import SystemState
 from mocap.frames import PoseFrame
-from mocap.geometry import quat_to_matrix, yaw_of_quat
+from mocap.geometry import quat_axis, yaw_of_quat
 
 __all__ = ["Estimator", "EstimatorParams", "EstimatorState", "Track", "alpha_beta_gains"]
 
@@ -57,12 +57,12 @@ class EstimatorParams:
 
 @dataclass(frozen=True)
 class Track:
-    """One body's filter. value: (3,) position (m) or, for the bar's attitude, n.  rate: (3,)
-    its derivative.  time: s, capture time of the last accepted sample.  yaw: rad, heading
-    from the last quaternion."""
+    """One body's filter. value: position (m) or, for the bar's attitude, n, as 3 plain
+    floats.  rate: its derivative (3 floats).  time: s, capture time of the last accepted
+    sample.  yaw: rad, heading from the last quaternion."""
 
-    value: np.ndarray
-    rate: np.ndarray
+    value: tuple[float, float, float]
+    rate: tuple[float, float, float]
     time: float
     yaw: float
 
@@ -82,16 +82,33 @@ def alpha_beta_gains(dt: float, cutoff_hz: float) -> tuple[float, float]:
     return 1.0 - rho * rho, (1.0 - rho) ** 2
 
 
-def _update(track: Track | None, z: np.ndarray, t: float, yaw: float, cutoff: float) -> Track:
+def _update(track: Track | None, z: Sequence[float], t: float, yaw: float, cutoff: float) -> Track:
+    """The filter step of the module docstring, in plain floats."""
     if track is None:
-        return Track(value=z.copy(), rate=np.zeros(3), time=t, yaw=yaw)
+        return Track(value=tuple(z), rate=(0.0, 0.0, 0.0), time=t, yaw=yaw)
     dt = t - track.time
     if dt <= 0.0:  # a repeated or out-of-order frame: keep the estimate
         return track
     alpha, beta = alpha_beta_gains(dt, cutoff)
-    pred = track.value + dt * track.rate
-    r = z - pred
-    return Track(value=pred + alpha * r, rate=track.rate + (beta / dt) * r, time=t, yaw=yaw)
+    k = beta / dt
+    (x0, x1, x2), (v0, v1, v2) = track.value, track.rate
+    q0, q1, q2 = x0 + dt * v0, x1 + dt * v1, x2 + dt * v2  # prediction
+    r0, r1, r2 = z[0] - q0, z[1] - q1, z[2] - q2
+    return Track(
+        value=(q0 + alpha * r0, q1 + alpha * r1, q2 + alpha * r2),
+        rate=(v0 + k * r0, v1 + k * r1, v2 + k * r2),
+        time=t,
+        yaw=yaw,
+    )
+
+
+def _predicted(track: Track, tc: float, age: float) -> tuple[float, float, float]:
+    """The track's value moved on by `age` s, if it is as of this frame (tc), else held."""
+    x0, x1, x2 = track.value
+    if track.time != tc:
+        return (x0, x1, x2)
+    v0, v1, v2 = track.rate
+    return (x0 + age * v0, x1 + age * v1, x2 + age * v2)
 
 
 class Estimator:
@@ -111,9 +128,9 @@ class Estimator:
             raise ValueError("velocity_cutoff_hz and max_gap must be positive")
         self.params = params
         self.body_names = tuple(body_names)
-        self._axis = np.zeros(3)
-        self._axis[_AXES[key]] = sign
-        self._d = np.asarray(params.attachments, dtype=float)
+        self._axis_index = _AXES[key]
+        self._axis_sign = sign
+        self._d = tuple(float(d) for d in params.attachments)
 
     def initial_state(self) -> EstimatorState:
         """Nothing seen yet."""
@@ -127,22 +144,31 @@ class Estimator:
         tc = frame.capture_time
         tracks = list(state.positions)
         attitude = state.attitude
+        bodies = frame.bodies
         for k, name in enumerate(self.body_names):
-            try:
-                pose = frame.body(name)
-            except KeyError:
+            if k < len(bodies) and bodies[k].name == name:
+                pose = bodies[k]  # the usual case: the frame carries the bodies in our order
+            else:
+                try:
+                    pose = frame.body(name)
+                except KeyError:
+                    continue
+            if not pose.valid:
                 continue
-            pos = np.asarray(pose.position, dtype=float)
-            quat = np.asarray(pose.orientation, dtype=float)
-            if not (pose.valid and np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+            pos = np.asarray(pose.position, dtype=float).tolist()
+            quat = np.asarray(pose.orientation, dtype=float).tolist()
+            if not all(map(math.isfinite, pos)) or not all(map(math.isfinite, quat)):
                 continue
-            if float(np.dot(quat, quat)) == 0.0:
+            qx, qy, qz, qw = quat
+            qq = qx * qx + qy * qy + qz * qz + qw * qw
+            if qq == 0.0:
                 continue
-            quat = quat / np.linalg.norm(quat)
+            nq = math.sqrt(qq)
+            quat = (qx / nq, qy / nq, qz / nq, qw / nq)
             yaw = yaw_of_quat(quat)
             tracks[k] = _update(tracks[k], pos, tc, yaw, cutoff)
             if k == 0:
-                n_meas = quat_to_matrix(quat) @ self._axis
+                n_meas = quat_axis(quat, self._axis_index, self._axis_sign)
                 attitude = _update(attitude, n_meas, tc, yaw, cutoff)
         new_state = EstimatorState(positions=tuple(tracks), attitude=attitude)
         return new_state, self._output(new_state, frame, t)
@@ -167,27 +193,32 @@ class Estimator:
         age = max(t - frame.capture_time, 0.0) if self.params.latency_compensation else 0.0
         tc = frame.capture_time
         # only estimates as of this frame are predicted; a held (lost) body is not extrapolated
-        pos = [tr.value + (age * tr.rate if tr.time == tc else 0.0) for tr in tracks]
+        p, p1, p2 = (_predicted(tr, tc, age) for tr in tracks)
         att = state.attitude
-        n_raw = att.value + (age * att.rate if att.time == tc else 0.0)
-        n = n_raw / np.linalg.norm(n_raw)
-        n_dot = att.rate - n * float(n @ att.rate)  # tangent part of dn/dt
-        omega = np.cross(n, n_dot)
-        p = pos[0]
-        p_uav = np.array(pos[1:])
-        rel = p_uav - (p[None, :] + self._d[:, None] * n[None, :])
-        cable_dirs = rel / np.linalg.norm(rel, axis=1, keepdims=True)
-        valid = all(frame.capture_time - tr.time <= self.params.max_gap for tr in tracks)
+        a0, a1, a2 = _predicted(att, tc, age)
+        na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        n0, n1, n2 = a0 / na, a1 / na, a2 / na
+        r0, r1, r2 = att.rate
+        c = n0 * r0 + n1 * r1 + n2 * r2
+        d0, d1, d2 = r0 - n0 * c, r1 - n1 * c, r2 - n2 * c  # tangent part of dn/dt
+        omega = (n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0)  # n x dn/dt
+        cables = []
+        for pv, d in ((p1, self._d[0]), (p2, self._d[1])):
+            e0, e1, e2 = pv[0] - (p[0] + d * n0), pv[1] - (p[1] + d * n1), pv[2] - (p[2] + d * n2)
+            ne = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            cables.append((e0 / ne, e1 / ne, e2 / ne))
+        max_gap = self.params.max_gap
+        valid = all(tc - tr.time <= max_gap for tr in tracks)
         return SystemState(
             t=t,
-            capture_time=frame.capture_time,
-            p=p,
-            v=tracks[0].rate.copy(),
-            n=n,
-            omega=omega,
-            p_uav=p_uav,
-            v_uav=np.array([tracks[1].rate, tracks[2].rate]),
-            yaw_uav=np.array([tracks[1].yaw, tracks[2].yaw]),
-            cable_dirs=cable_dirs,
+            capture_time=tc,
+            p=np.array(p),
+            v=np.array(tracks[0].rate),
+            n=np.array((n0, n1, n2)),
+            omega=np.array(omega),
+            p_uav=np.array((p1, p2)),
+            v_uav=np.array((tracks[1].rate, tracks[2].rate)),
+            yaw_uav=np.array((tracks[1].yaw, tracks[2].yaw)),
+            cable_dirs=np.array(cables),
             valid=valid,
         )

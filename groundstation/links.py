@@ -285,6 +285,20 @@ class MavlinkVehicleLink:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         self._mav.command_long_send(self.target_sysid, 1, command, 0, *p)
 
+    def request_mode(self, mode: str) -> None:
+        """MAV_CMD_DO_SET_MODE without waiting for the ack (for the loop: never blocks)."""
+        if mode not in ARDUCOPTER_MODES:
+            raise ValueError(f"{self.name}: unknown ArduCopter mode {mode!r}")
+        self._command(
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            ARDUCOPTER_MODES[mode],
+        )
+
+    def request_disarm(self, force: bool = False) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM(0) without waiting (the kill key: never blocks)."""
+        self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, _DISARM_FORCE if force else 0)
+
     def _command_acked(
         self, what: str, command: int, params: Sequence[float], timeout: float, retries: int
     ) -> None:

@@ -148,6 +148,7 @@ class Loop:
     deadline: float = 0.005
     scene_period: float = 0.05
     latency_clock: Callable[[], float] = time.perf_counter
+    latency_from_receipt: bool = False  # flight: measure from the frame's receive_time
     controller_state: Any = None
 
     def run(self, until: float | None = None) -> LoopResult:
@@ -162,22 +163,37 @@ class Loop:
         prev_capture: float | None = None
         next_scene = 0.0
         rec = self.recorder
+        # bound methods and settings as locals: this runs at the mocap rate, as fast as the
+        # CPU allows in simulation
+        clock = self.latency_clock
+        estimate = self.estimator.step
+        setpoints = self.setpoints
+        decide = self.supervisor.decide if self.supervisor is not None else None
+        control = self.controller.step
+        command = self.actuation.command
+        send = self.sink.send
+        truth = self.truth
+        observers = tuple(self.observers)
+        deadline, rc_prefix, scene_period = self.deadline, self.rc_prefix, self.scene_period
+        latencies = result.latencies
         frames: Iterator[PoseFrame] = self.source.frames()
+        from_receipt = self.latency_from_receipt
         for frame in frames:
-            started = self.latency_clock()
             t = frame.receive_time  # the tick's time: replays reproduce it exactly
-            est_state, x = self.estimator.step(est_state, frame, t)
-            sp = self.setpoints(t)
+            started = t if from_receipt else clock()
+            est_state, x = estimate(est_state, frame, t)
+            sp = setpoints(t)
             decision = _CONTINUE
-            if self.supervisor is not None:
-                decision = self.supervisor.decide(t, frame, x, sp)
+            if decide is not None:
+                decision = decide(t, frame, x, sp)
                 if decision.setpoint is not None:
                     sp = decision.setpoint
-            dt = 0.0 if prev_capture is None else frame.capture_time - prev_capture
-            prev_capture = frame.capture_time
+            capture = frame.capture_time
+            dt = 0.0 if prev_capture is None else capture - prev_capture
+            prev_capture = capture
             if x.valid:
-                ctl_state, out = self.controller.step(ctl_state, x, sp, dt, decision.integrate)
-                commands = self.actuation.command(t, out.force, x.yaw_uav)
+                ctl_state, out = control(ctl_state, x, sp, dt, decision.integrate)
+                commands = command(t, out.force, x.yaw_uav)
             else:
                 result.invalid_ticks += 1
                 out = _zero_output(t)
@@ -185,19 +201,19 @@ class Loop:
             if decision.commands is not None:
                 commands = decision.commands
             if commands is not None:
-                self.sink.send(commands)
-            latency = self.latency_clock() - started
+                send(commands)
+            latency = clock() - started
             result.ticks += 1
-            result.latencies.append(latency)
-            missed = latency > self.deadline
+            latencies.append(latency)
+            missed = latency > deadline
             result.deadline_misses += missed
             sent = commands if commands is not None else ()
             if rec is not None:
-                rec.write_frame(frame.receive_time, frame)
-                if self.truth is not None:
-                    rec.write_truth(t, self.truth())
+                rec.write_frame(t, frame)
+                if truth is not None:
+                    rec.write_truth(t, truth())
                 for cmd in sent:
-                    rec.write_rc(cmd, self.rc_prefix)
+                    rec.write_rc(cmd, rc_prefix)
                 rec.write_control(t, x, sp, out)
                 rec.write_json(
                     "/loop/tick",
@@ -207,10 +223,10 @@ class Loop:
                 )
                 if t >= next_scene and x.valid:
                     rec.write_scene(t, x, sp)
-                    next_scene = t + self.scene_period
-            if self.observers:
+                    next_scene = t + scene_period
+            if observers:
                 tick = Tick(t, frame, x, sp, out, tuple(sent), decision, latency)
-                for obs in self.observers:
+                for obs in observers:
                     obs(tick)
             if decision.stop or (until is not None and t >= until):
                 break

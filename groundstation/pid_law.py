@@ -21,6 +21,7 @@ set-point).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,16 @@ E3 = np.array([0.0, 0.0, 1.0])
 def sat(x: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
     """sigma(x, b) = b x / sqrt(b^2 + x^2), in (-b, b) (Notation)."""
     return bound * x / np.sqrt(bound * bound + x * x)
+
+
+def _sat(x: float, bound: float) -> float:
+    """`sat` of plain floats."""
+    return bound * x / math.sqrt(bound * bound + x * x)
+
+
+def _floats(a: np.ndarray) -> list:
+    """An array (or sequence) as nested lists of plain floats (cheap for float arrays)."""
+    return np.asarray(a, dtype=float).tolist()
 
 
 def sat_inv(y: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
@@ -168,6 +179,11 @@ class PidLaw:
         self._kd = np.asarray(gains.kd, dtype=float)
         self._sp = np.asarray(saturation.p, dtype=float)
         self._sd = np.asarray(saturation.d, dtype=float)
+        # the same as plain floats for `step`
+        self._m_f, self._mz_f = self._m.tolist(), self._mz.tolist()
+        self._d_f, self._l_f = self._d.tolist(), self._l.tolist()
+        self._kp_f, self._kd_f = self._kp.tolist(), self._kd.tolist()
+        self._sp_f, self._sd_f = self._sp.tolist(), self._sd.tolist()
         # |xi| <= xi_max  <=>  |sigma(k_iz xi)| <= windup_fraction sigma_iz
         if gains.ki_z > 0.0:
             self.xi_max = float(sat_inv(windup_fraction * saturation.i_z, saturation.i_z)) / (
@@ -244,27 +260,57 @@ class PidLaw:
         """
         if dt < 0.0:
             raise ValueError("dt must be >= 0")
-        R = setpoint_frame(sp.n)
-        p_star = self.vehicle_setpoints(sp)
-        v_star = self.vehicle_velocity_setpoints(rate)
-        e_pos = np.asarray(x.p_uav, dtype=float) - p_star  # p_i - p_i*, world
-        e_vel = np.asarray(x.v_uav, dtype=float) - v_star
-        e_loc = e_pos @ R  # rows: R^T (p_i - p_i*)
-        f_loc = e_vel @ R
-        scale = np.column_stack((self._m, self._m, self._mz))  # (10)'s row masses
-        pd_loc = -scale * (self._kp * sat(e_loc, self._sp) + self._kd * sat(f_loc, self._sd))
-        pd = pd_loc @ R.T  # rows: R u_i^pd
-        xi = state.xi
-        integral = (self._mz * sat(self.gains.ki_z * xi, self.saturation.i_z))[:, None] * E3
-        force = self.feedforward() + pd + integral
-
-        xi_next = xi
-        rate_xi = -e_pos[:, 2]  # e3^T (p_i* - p_i)
-        if self.integrand_bound is not None:
-            rate_xi = sat(rate_xi, self.integrand_bound)
-        if integrate and x.valid and np.all(np.isfinite(rate_xi)):
-            xi_next = np.clip(xi + dt * rate_xi, -self.xi_max, self.xi_max)
+        # Plain float arithmetic on 3-vectors (the same operations as vehicle_setpoints,
+        # setpoint_frame and the matrix products R^T e, R u; numpy costs ~us per 3-vector).
+        n0, n1, _ = _floats(sp.n)
+        nn = math.sqrt(n0 * n0 + n1 * n1)
+        nx, ny = n0 / nn, n1 / nn  # R = [n, e3 x n, e3], e3 x n = (-ny, nx, 0)
+        px, py, pz = _floats(sp.p)
+        if rate is None:
+            vx = vy = vz = ndx = ndy = ndz = 0.0
+            moving = False
+        else:
+            vx, vy, vz = _floats(rate.v)
+            ndx, ndy, ndz = _floats(rate.n_dot)
+            moving = True
+        p_uav = _floats(x.p_uav)
+        v_uav = _floats(x.v_uav)
+        xi = _floats(state.xi)
+        kpx, kpy, kpz = self._kp_f
+        kdx, kdy, kdz = self._kd_f
+        spx, spy, spz = self._sp_f
+        sdx, sdy, sdz = self._sd_f
+        g = self.model.gravity
+        ki, iz = self.gains.ki_z, self.saturation.i_z
+        force, e_pos, e_vel, rate_xi = [], [], [], []
+        for i in (0, 1):
+            d, l_i, m, mz = self._d_f[i], self._l_f[i], self._m_f[i], self._mz_f[i]
+            pi, vi = p_uav[i], v_uav[i]
+            ex, ey, ez = pi[0] - (px + d * nx), pi[1] - (py + d * ny), pi[2] - (pz + l_i)
+            if moving:
+                fx, fy, fz = vi[0] - (vx + d * ndx), vi[1] - (vy + d * ndy), vi[2] - (vz + d * ndz)
+            else:
+                fx, fy, fz = vi
+            # R^T (p_i - p_i*) and R^T (v_i - v_i*), then u_i^pd of (10) in the set-point frame
+            ea, eb = ex * nx + ey * ny, ey * nx - ex * ny
+            fa, fb = fx * nx + fy * ny, fy * nx - fx * ny
+            a = -m * (kpx * _sat(ea, spx) + kdx * _sat(fa, sdx))
+            b = -m * (kpy * _sat(eb, spy) + kdy * _sat(fb, sdy))
+            c = -mz * (kpz * _sat(ez, spz) + kdz * _sat(fz, sdz))
+            lift = mz * _sat(ki * xi[i], iz)
+            force.append((a * nx - b * ny, a * ny + b * nx, (mz * g + c) + lift))  # R u^pd + ...
+            e_pos.append((ex, ey, ez))
+            e_vel.append((fx, fy, fz))
+            rate_xi.append(-ez if self.integrand_bound is None else _sat(-ez, self.integrand_bound))
+        xi_next = state.xi
+        if integrate and x.valid and all(math.isfinite(r) for r in rate_xi):
+            lim = self.xi_max
+            xi_next = np.array([min(max(xi[i] + dt * rate_xi[i], -lim), lim) for i in (0, 1)])
         out = ControlOutput(
-            t=x.t, force=force, integral=xi.copy(), position_error=e_pos, velocity_error=e_vel
+            t=x.t,
+            force=np.array(force),
+            integral=np.array(xi),
+            position_error=np.array(e_pos),
+            velocity_error=np.array(e_vel),
         )
         return PidState(xi=xi_next), out

@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 
 from groundstation.actuation import Actuation
-from groundstation.config import Config, Mission
+from groundstation.config import Config, ConfigError, Mission
 from groundstation.estimator import Estimator, EstimatorParams
 from groundstation.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
-from groundstation.setpoints import Target, TransitionLimits, plan, setpoint_at, setpoint_rate_at
+from groundstation.setpoints import PlannedSetpoints, Target, TransitionLimits, plan
 from groundstation.signals import ControlOutput, Setpoint, SystemState
 from sitl.config import VehicleConfig
 from sitl.vehicle import ArduCopterParams, RcChannelMap
@@ -67,13 +67,14 @@ class MissionSetpoints:
         tr = config.controller.transition
         self.targets = tuple(Target(t.t, t.position, t.direction) for t in mission.targets)
         self.limits = TransitionLimits(tr.max_speed, tr.max_yaw_rate, tr.min_duration)
-        plan(self.targets, self.limits)  # fail early on a bad mission
+        # planned once (fails early on a bad mission); as setpoint_at / setpoint_rate_at
+        self._planned = PlannedSetpoints(plan(self.targets, self.limits))
 
     def __call__(self, t: float) -> Setpoint:
-        return setpoint_at(t, self.targets, self.limits)
+        return self._planned.at(t)
 
     def rate(self, t: float) -> Any:
-        return setpoint_rate_at(t, self.targets, self.limits)
+        return self._planned.rate_at(t)
 
 
 class PidController:
@@ -113,8 +114,13 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
             max_gap=config.estimator.max_gap,
         )
     )
-    setpoints = MissionSetpoints(mission, config)
     if c.type == "pid":
+        for k, tg in enumerate(mission.targets):
+            if tg.direction is not None and abs(tg.direction[2]) > 1e-9:
+                raise ConfigError(
+                    f"targets.{k}.direction: the PID law needs a horizontal n* (Remark 1)"
+                )
+        setpoints: Any = MissionSetpoints(mission, config)
         law = PidLaw(
             PidGains(c.gains.kp, c.gains.kd, c.gains.ki_z),
             PidSaturation(c.saturation.p, c.saturation.d, c.saturation.i_z),
@@ -128,7 +134,9 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
         controller: Any = PidController(law, xi0, setpoints)
     else:
         from groundstation.admittance import build_admittance_controller  # noqa: PLC0415
+        from groundstation.admittance_pipeline import TargetSetpoints  # noqa: PLC0415
 
+        setpoints = TargetSetpoints(mission)  # held targets: the law's (19) moves pi_A
         controller = build_admittance_controller(config, setpoints)
     actuation = Actuation([arducopter_params(v) for v in config.vehicles])
     return Pipeline(estimator, controller, actuation, setpoints)

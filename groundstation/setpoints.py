@@ -23,6 +23,7 @@ continuous. Everything here is a pure function of t and the mission.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -32,6 +33,7 @@ from groundstation.signals import Setpoint
 
 __all__ = [
     "PEAK_RATE_FACTOR",
+    "PlannedSetpoints",
     "SetpointRate",
     "Target",
     "Transition",
@@ -117,9 +119,9 @@ def _unit_horizontal(direction: tuple[float, float, float]) -> np.ndarray:
     return np.array([d[0], d[1], 0.0]) / math.hypot(d[0], d[1])
 
 
-def _rotate_z(n: np.ndarray, angle: float) -> np.ndarray:
+def _rotate_z(n: Sequence[float], angle: float) -> tuple[float, float, float]:
     c, s = math.cos(angle), math.sin(angle)
-    return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1], 0.0])
+    return (c * n[0] - s * n[1], s * n[0] + c * n[1], 0.0)
 
 
 def _shortest(dyaw: float) -> float:
@@ -162,37 +164,68 @@ def plan(targets: Sequence[Target], limits: TransitionLimits) -> tuple[Transitio
     return tuple(out)
 
 
-def _active(t: float, transitions: tuple[Transition, ...]) -> Transition:
-    active = transitions[0]
-    for tr in transitions[1:]:
-        if tr.t0 > t:
-            break
-        active = tr
-    return active
+class PlannedSetpoints:
+    """The set-point of planned transitions as a function of time: plan once, evaluate every
+    tick (what `setpoint_at` and `setpoint_rate_at` do after planning)."""
+
+    def __init__(self, transitions: Sequence[Transition]) -> None:
+        if not transitions:
+            raise ValueError("no transitions")
+        self.transitions = tuple(transitions)
+        self._t0 = [tr.t0 for tr in self.transitions]  # non-decreasing (queued transitions)
+        self._floats = [
+            (
+                tr.t0,
+                tr.duration,
+                tuple(float(a) for a in tr.p0),
+                tuple(float(a) for a in tr.p1),
+                tuple(float(a) for a in tr.n0),
+                tuple(float(a) for a in tr.n1),
+                float(tr.dyaw),
+            )
+            for tr in self.transitions
+        ]
+
+    def _active(self, t: float) -> tuple:
+        """The last transition that has started by t (the first one before that)."""
+        return self._floats[max(bisect_right(self._t0, t, 1) - 1, 0)]
+
+    def at(self, t: float) -> Setpoint:
+        """As `setpoint_at`."""
+        t0, duration, p0, p1, n0, n1, dyaw = self._active(t)
+        s, _ = _blend(t, t0, duration)
+        if s >= 1.0:
+            return Setpoint(t=t, p=np.array(p1), n=np.array(n1))
+        p = (p0[0] + s * (p1[0] - p0[0]), p0[1] + s * (p1[1] - p0[1]), p0[2] + s * (p1[2] - p0[2]))
+        return Setpoint(t=t, p=np.array(p), n=np.array(_rotate_z(n0, s * dyaw)))
+
+    def rate_at(self, t: float) -> SetpointRate:
+        """As `setpoint_rate_at`."""
+        t0, duration, p0, p1, n0, _, dyaw = self._active(t)
+        s, s_dot = _blend(t, t0, duration)
+        n = _rotate_z(n0, s * dyaw)
+        k = s_dot * dyaw
+        return SetpointRate(
+            t=t,
+            v=np.array((s_dot * (p1[0] - p0[0]), s_dot * (p1[1] - p0[1]), s_dot * (p1[2] - p0[2]))),
+            n_dot=np.array((k * -n[1], k * n[0], k * 0.0)),
+        )
 
 
-def _blend(t: float, tr: Transition) -> tuple[float, float]:
-    """(s, ds/dt) of the transition at t."""
-    if tr.duration <= 0.0 or t >= tr.t0 + tr.duration:
+def _blend(t: float, t0: float, duration: float) -> tuple[float, float]:
+    """(s, ds/dt) at t of a transition starting at t0."""
+    if duration <= 0.0 or t >= t0 + duration:
         return 1.0, 0.0
-    s, ds = minimum_jerk((t - tr.t0) / tr.duration)
-    return s, ds / tr.duration
+    s, ds = minimum_jerk((t - t0) / duration)
+    return s, ds / duration
 
 
 def setpoint_at(t: float, targets: Sequence[Target], limits: TransitionLimits) -> Setpoint:
     """The set-point (p*, n*) at time t (s); n* is a horizontal unit vector. A finished
     transition returns its target's values exactly."""
-    tr = _active(t, plan(targets, limits))
-    s, _ = _blend(t, tr)
-    if s >= 1.0:
-        return Setpoint(t=t, p=tr.p1.copy(), n=tr.n1.copy())
-    return Setpoint(t=t, p=tr.p0 + s * (tr.p1 - tr.p0), n=_rotate_z(tr.n0, s * tr.dyaw))
+    return PlannedSetpoints(plan(targets, limits)).at(t)
 
 
 def setpoint_rate_at(t: float, targets: Sequence[Target], limits: TransitionLimits) -> SetpointRate:
     """dp*/dt and dn*/dt at time t: dn*/dt = (dyaw/dt) e3 x n*."""
-    tr = _active(t, plan(targets, limits))
-    s, s_dot = _blend(t, tr)
-    n = _rotate_z(tr.n0, s * tr.dyaw)
-    n_dot = (s_dot * tr.dyaw) * np.array([-n[1], n[0], 0.0])
-    return SetpointRate(t=t, v=s_dot * (tr.p1 - tr.p0), n_dot=n_dot)
+    return PlannedSetpoints(plan(targets, limits)).rate_at(t)

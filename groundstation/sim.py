@@ -52,7 +52,12 @@ def world_params(config: Config, mission: Mission) -> WorldParams:
 
 
 def build_world(config: Config, mission: Mission) -> World:
-    """A world airborne at the mission's first set-point (the rigid model starts airborne)."""
+    """A world airborne at the mission's first set-point (the rigid model starts airborne);
+    with ``sim.plant: elastic`` the elastic world of T (1)-(2) (docs/tognon.md)."""
+    if config.sim.plant == "elastic":
+        from groundstation.admittance_pipeline import build_elastic_world  # noqa: PLC0415
+
+        return build_elastic_world(config, mission)  # type: ignore[return-value]
     first = mission.targets[0]
     return World.airborne(
         world_params(config, mission), np.array(first.position), np.array(first.direction)
@@ -91,13 +96,14 @@ class SimResult:
 
 
 class _History:
-    """Per-tick truth and commands, kept in lists for the summary and tests."""
+    """Per-tick truth and commands, kept in lists (of plain floats) for the summary and tests."""
 
     def __init__(self, world: World) -> None:
         self.world = world
+        self._d = tuple(float(d) for d in world.params.rigid.attachments)
         self.t: list[float] = []
-        self.p: list[np.ndarray] = []
-        self.n: list[np.ndarray] = []
+        self.p: list[tuple[float, ...]] = []
+        self.n: list[tuple[float, ...]] = []
         self.sp_p: list[np.ndarray] = []
         self.sp_n: list[np.ndarray] = []
         self.cable: list[float] = []
@@ -106,16 +112,20 @@ class _History:
         self.xi: list[np.ndarray] = []
 
     def __call__(self, tick: Tick) -> None:
-        st = self.world.state
+        x = self.world.state_floats()
+        p, n = x[0:3], x[6:9]
         self.t.append(tick.t)
-        self.p.append(st.p)
-        self.n.append(st.n)
+        self.p.append(p)
+        self.n.append(n)
         self.sp_p.append(tick.setpoint.p)
         self.sp_n.append(tick.setpoint.n)
-        d = np.asarray(self.world.params.rigid.attachments)
-        rel = st.p_uav - (st.p[None, :] + d[:, None] * st.n[None, :])
-        cz = rel[:, 2] / np.linalg.norm(rel, axis=1)
-        self.cable.append(float(np.max(np.arccos(np.clip(cz, -1.0, 1.0)))))
+        angle = -math.inf
+        for i, d in enumerate(self._d):  # cable angle from vertical, from the true positions
+            q = x[12 + 3 * i : 15 + 3 * i]
+            r0, r1, r2 = q[0] - (p[0] + d * n[0]), q[1] - (p[1] + d * n[1]), q[2] - (p[2] + d * n[2])
+            cz = r2 / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            angle = max(angle, math.acos(min(max(cz, -1.0), 1.0)))
+        self.cable.append(angle)
         vals = [c for cmd in tick.commands for c in cmd.channels[:4]]
         self.pwm_lo.append(min(vals) if vals else 0)
         self.pwm_hi.append(max(vals) if vals else 0)
@@ -171,14 +181,31 @@ def summarise(h: dict[str, np.ndarray], mission: Mission, duration: float) -> li
     return out
 
 
-def run_simulation(
-    config: Config,
-    mission: Mission,
-    log_path: Path | None = None,
-    duration: float | None = None,
-    keep_history: bool = False,
-) -> SimResult:
-    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given."""
+def _plant_observers(config: Config, world: World, recorder: Recorder | None) -> tuple:
+    """The elastic plant's ``/tognon`` channel (T Fig. 6's quantities) when logging."""
+    if recorder is None or config.sim.plant != "elastic" or not config.recorder.truth:
+        return ()
+    from groundstation.admittance_pipeline import TognonRecorder  # noqa: PLC0415
+
+    return (TognonRecorder(config, world, recorder),)  # type: ignore[arg-type]
+
+
+@dataclass
+class _Assembly:
+    """One fast simulation's parts, wired but not run (`run_simulation`, bench_sim)."""
+
+    world: World
+    source: SimMocapSource
+    recorder: Recorder | None
+    history: _History
+    loop: Loop
+    duration: float
+    log_path: Path | None
+
+
+def _assemble(
+    config: Config, mission: Mission, log_path: Path | None, duration: float | None
+) -> _Assembly:
     duration = mission.duration if duration is None else duration
     world = build_world(config, mission)
     pipe = build_pipeline(config, mission)
@@ -213,29 +240,44 @@ def run_simulation(
         setpoints=pipe.setpoints,
         recorder=recorder,
         truth=world.truth if (recorder is not None and config.recorder.truth) else None,
-        observers=(history,),
+        observers=(history, *_plant_observers(config, world, recorder)),
         scene_period=1.0 / config.recorder.scene_rate,
     )
+    return _Assembly(world, source, recorder, history, loop, duration, log_path)
+
+
+def _run(a: _Assembly, mission: Mission, keep_history: bool) -> SimResult:
     started = time.perf_counter()
     try:
-        result = loop.run()
+        result = a.loop.run()
     finally:
-        source.close()
-        if recorder is not None:
-            recorder.close()
+        a.source.close()
+        if a.recorder is not None:
+            a.recorder.close()
     wall = time.perf_counter() - started
-    h = history.arrays()
-    phases = summarise(h, mission, duration)
+    h = a.history.arrays()
+    phases = summarise(h, mission, a.duration)
     xi = h["xi"][-1] if len(h["xi"]) else np.zeros(2)
     return SimResult(
         phases=tuple(phases),
-        duration=duration,
+        duration=a.duration,
         wall_time=wall,
         ticks=result.ticks,
-        log_path=log_path,
+        log_path=a.log_path,
         final_integral=(float(xi[0]), float(xi[1])),
         history=h if keep_history else {},
     )
+
+
+def run_simulation(
+    config: Config,
+    mission: Mission,
+    log_path: Path | None = None,
+    duration: float | None = None,
+    keep_history: bool = False,
+) -> SimResult:
+    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given."""
+    return _run(_assemble(config, mission, log_path, duration), mission, keep_history)
 
 
 def format_summary(result: SimResult) -> str:

@@ -77,11 +77,13 @@ class Supervisor:
         body_names: Sequence[str] = ("bar", "uav1", "uav2"),
         descent_rate: float = 0.15,
         floor_height: float = 0.0,
+        airborne_height: float = 0.15,
     ) -> None:
         self.limits = limits
         self.body_names = tuple(body_names)
         self.descent_rate = descent_rate
         self.floor_height = floor_height
+        self.airborne_height = airborne_height  # m: bar higher than this hangs on its cables
         self.state = "fly"
         self._last_seen: dict[str, float] = {}
         self._held: Setpoint | None = None
@@ -176,16 +178,17 @@ class Supervisor:
             if st.battery_voltage is not None and st.battery_voltage < lim.min_battery_voltage:
                 reasons.append(f"{name} battery low ({st.battery_voltage:.2f} V)")
         if x.valid:
+            airborne = float(x.p[2]) > self.airborne_height  # cables are slack on the floor
             lo, hi = np.asarray(lim.geofence_min), np.asarray(lim.geofence_max)
             for name, p in (("bar", x.p), ("uav1", x.p_uav[0]), ("uav2", x.p_uav[1])):
                 if np.any(p < lo) or np.any(p > hi):
                     reasons.append(f"geofence: {name} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})")
-            for i, c in enumerate(x.cable_dirs):
+            for i, c in enumerate(x.cable_dirs if airborne else ()):
                 angle = math.acos(max(-1.0, min(1.0, float(c[2]))))
                 if angle > lim.max_cable_angle:
                     reasons.append(f"cable {i + 1} angle {math.degrees(angle):.0f} deg")
             pitch = math.asin(max(-1.0, min(1.0, float(x.n[2]))))
-            if abs(pitch) > lim.max_bar_pitch:
+            if airborne and abs(pitch) > lim.max_bar_pitch:
                 reasons.append(f"bar pitch {math.degrees(pitch):.0f} deg")
         if reasons:
             self._to(t, "land", "error", "; ".join(reasons), events)

@@ -7,10 +7,18 @@ coordinates to world coordinates (world frame z up, the papers' e3).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["skew", "quat_to_matrix", "matrix_to_quat", "quat_from_axis_yaw", "yaw_of_quat"]
+__all__ = [
+    "skew",
+    "quat_to_matrix",
+    "quat_axis",
+    "matrix_to_quat",
+    "quat_from_axis_yaw",
+    "yaw_of_quat",
+]
 
 
 def skew(a: np.ndarray) -> np.ndarray:
@@ -20,7 +28,7 @@ def skew(a: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix (body to world) of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = (float(c) for c in q)
+    x, y, z, w = map(float, q)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -28,6 +36,23 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def quat_axis(q: Sequence[float], axis: int, sign: float = 1.0) -> tuple[float, float, float]:
+    """Column `axis` (0 = x, 1 = y, 2 = z) of `quat_to_matrix(q)` times `sign`, in plain
+    floats: the world direction of a body axis (unit quaternion (x, y, z, w))."""
+    x, y, z, w = q
+    if axis == 0:
+        col = (1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w))
+    elif axis == 1:
+        col = (2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w))
+    elif axis == 2:
+        col = (2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y))
+    else:
+        raise ValueError(f"axis must be 0, 1 or 2, got {axis}")
+    if sign == 1.0:
+        return col
+    return (sign * col[0], sign * col[1], sign * col[2])
 
 
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:
@@ -65,5 +90,5 @@ def quat_from_axis_yaw(axis: np.ndarray) -> np.ndarray:
 
 def yaw_of_quat(q: np.ndarray) -> float:
     """Heading (rad, about world z, from world x toward world y) of a body's x-axis."""
-    x, y, z, w = (float(c) for c in q)
+    x, y, z, w = map(float, q)
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))

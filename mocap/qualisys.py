@@ -212,13 +212,19 @@ class QualisysSource:
                 self._counts["skipped"] += skipped
         return frame
 
+    def next_frame(self, timeout: float) -> PoseFrame | None:
+        """The oldest queued frame (none skipped), waiting up to `timeout` s; else None."""
+        try:
+            return self._queue.get(timeout=timeout) if timeout > 0 else self._queue.get_nowait()
+        except queue.Empty:
+            return None
+
     def frames(self, idle_timeout: float = 0.1) -> Iterator[PoseFrame]:
         """Yield every frame in order as it arrives, across reconnections, until close()."""
         while not self._closed.is_set():
-            try:
-                yield self._queue.get(timeout=idle_timeout)
-            except queue.Empty:
-                continue
+            frame = self.next_frame(idle_timeout)
+            if frame is not None:
+                yield frame
 
     def close(self) -> None:
         """Stop streaming, disconnect and end the thread; `frames()` then ends."""

@@ -34,6 +34,7 @@ import struct
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
@@ -78,7 +79,9 @@ DROP_REASONS = (
     "duplicate",
     "out_of_order",
 )
-DEFAULT_BODY_NAMES: Mapping[str, str] = {"bar": "bar", "uav1": "uav1", "uav2": "uav2"}
+DEFAULT_BODY_NAMES: Mapping[str, str] = MappingProxyType(
+    {"bar": "bar", "uav1": "uav1", "uav2": "uav2"}
+)
 
 
 class DatagramError(ValueError):

@@ -32,7 +32,61 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--qtm-port", type=int, default=None, help="default: mocap.qualisys.port")
     p.add_argument("--no-qtm", action="store_true", help="do not serve the emulated QTM")
     p.add_argument("--duration", type=float, default=None, help="stop after this many s")
+    p.add_argument(
+        "--control-stdin",
+        action="store_true",
+        help="read fault-injection commands from stdin (see `FaultControl`)",
+    )
     return p
+
+
+class FaultControl:
+    """Fault injection for dry runs and tests, one command per line on stdin:
+
+    ``mocap stop`` / ``mocap start`` (the QTM stream stops sending frames / resumes);
+    ``body NAME lost SECONDS`` (the mocap loses one body for a while);
+    ``link NAME down`` / ``link NAME up`` (a vehicle's radio dies: it hears and sends
+    nothing, and flies on its own failsafes).
+    """
+
+    def __init__(self, vehicles: Sequence[SimArduCopter], clock=None) -> None:
+        import time
+
+        self.vehicles = {v.name: v for v in vehicles}
+        self.clock = clock or time.monotonic
+        self.lost_until: dict[str, float] = {}
+        self.qtm = None
+        self._saved_faults = None
+
+    def body_lost(self, name: str) -> bool:
+        return self.clock() < self.lost_until.get(name, -1.0)
+
+    def handle(self, line: str) -> str:
+        words = line.split()
+        if words[:2] == ["mocap", "stop"] and self.qtm is not None:
+            from sitl.qtm_server import MocapFaults
+
+            self._saved_faults = self.qtm.faults
+            self.qtm.faults = MocapFaults(frame_drop=1.0)
+            return "mocap stopped"
+        if words[:2] == ["mocap", "start"] and self.qtm is not None:
+            if self._saved_faults is not None:
+                self.qtm.faults = self._saved_faults
+            return "mocap started"
+        if len(words) == 4 and words[0] == "body" and words[2] == "lost":
+            self.lost_until[words[1]] = self.clock() + float(words[3])
+            return f"body {words[1]} lost for {float(words[3]):g} s"
+        if len(words) == 3 and words[0] == "link" and words[1] in self.vehicles:
+            self.vehicles[words[1]].link_up = words[2] != "down"
+            return f"link {words[1]} {'up' if self.vehicles[words[1]].link_up else 'down'}"
+        return f"unknown command: {line.strip()!r}"
+
+    def serve(self, stream, stop: threading.Event) -> None:
+        for line in stream:
+            if stop.is_set():
+                return
+            if line.strip():
+                print(f"control: {self.handle(line)}", flush=True)
 
 
 def _gcs_section(path: Path, overrides: Sequence[str]) -> tuple[int, str | None]:
@@ -74,6 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             v.close()
         return 1
     world = RealtimeWorld(cfg, vehicles)
+    control = FaultControl(vehicles)
     qtm = None
     if not args.no_qtm:
         from sitl.qtm_server import QtmServer
@@ -82,7 +137,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         port = cfg.mocap.qualisys.port if args.qtm_port is None else args.qtm_port
 
         def truth(t: float) -> dict:
-            return {names[k]: pose for k, pose in world.truth(t).items() if k in names}
+            return {
+                names[k]: pose
+                for k, pose in world.truth(t).items()
+                if k in names and not control.body_lost(k)
+            }
 
         qtm = QtmServer(
             [names[k] for k in ("bar", "uav1", "uav2")],
@@ -109,6 +168,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")
     print(f"world: elastic cables, on the floor, step {world.step_size * 1e3:g} ms", flush=True)
     stop = threading.Event()
+    control.qtm = qtm
+    if args.control_stdin:
+        threading.Thread(target=control.serve, args=(sys.stdin, stop), daemon=True).start()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:

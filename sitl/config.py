@@ -37,6 +37,8 @@ __all__ = [
     "BatteryConfig",
     "SimMocapConfig",
     "UncertaintyConfig",
+    "ElasticInitialConfig",
+    "ElasticSimConfig",
     "SimConfig",
     "QualisysConfig",
     "UdpMocapConfig",
@@ -338,6 +340,54 @@ class UncertaintyConfig:
 
 
 @dataclass(frozen=True)
+class ElasticInitialConfig:
+    """Where the elastic fast simulation starts (T Section VI's initial conditions): the load
+    at rest at `position` (m) with ZYX Euler angles `euler_zyx` (rad), the robots where the
+    cables carrying f̄ of T (8) for this pose and `internal_force` (N; null = the
+    controller's t_L) put them (T (7)), then moved by `robot_offsets` (m, world)."""
+
+    position: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    euler_zyx: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    internal_force: float | None = None
+    robot_offsets: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+    )
+
+
+@dataclass(frozen=True)
+class ElasticSimConfig:
+    """The elastic-cable plant of T (1)-(2) (sitl/elastic.py) when `sim.plant` is elastic;
+    null values fall back to `sim` / `system` as `sitl.realtime.elastic_params` does."""
+
+    robot_model: Literal["double_integrator", "attitude_loop"] = spec(
+        "attitude_loop",
+        doc="attitude_loop: P&D (36) from the RC targets; double_integrator: the RC force "
+        "acts at once (no attitude lag), the paper's position-controlled robot",
+    )
+    load_mass: float | None = spec(None, doc="m_L, kg (null: sim.bar_mass)", gt=0.0)
+    load_inertia: tuple[float, float, float] | None = spec(None, doc="J_L diagonal, kg m^2", gt=0.0)
+    load_damping: tuple[float, float, float] | None = spec(None, doc="B_L, N m s", ge=0.0)
+    attachments: tuple[tuple[float, float, float], tuple[float, float, float]] | None = spec(
+        None, doc="^L b_i, m, load frame (null: system.attachments along x)"
+    )
+    stiffness: tuple[float, float] | None = spec(None, doc="k_i, N/m", gt=0.0)
+    rest_lengths: tuple[float, float] | None = spec(None, doc="l0_i, m", gt=0.0)
+    cable_damping: tuple[float, float] = spec((0.0, 0.0), doc="N s/m, only while taut", ge=0.0)
+    robot_drag: float = spec(0.0, doc="N s/m", ge=0.0)
+    ground: bool = False
+    ground_stiffness: float = spec(1.0e4, doc="N/m per contact point", gt=0.0)
+    ground_damping: float = spec(200.0, doc="N s/m per contact point", ge=0.0)
+    friction: float = spec(0.5, ge=0.0)
+    friction_speed: float = spec(0.01, doc="m/s", gt=0.0)
+    vehicle_rest_height: float = spec(0.1, doc="m", ge=0.0)
+    load_rest_height: float = spec(0.0, doc="m", ge=0.0)
+    initial: ElasticInitialConfig | None = spec(
+        None, doc="null: at rest at the equilibrium (7)-(8) of the mission's first target"
+    )
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """What the simulator treats as truth; unset values fall back to `system`."""
 
@@ -355,6 +405,7 @@ class SimConfig:
     uncertainty: UncertaintyConfig = spec(UncertaintyConfig())
     cable_stiffness: float = spec(2000.0, doc="N/m, elastic plant", gt=0.0)
     bar_damping: tuple[float, float, float] = spec((0.01, 0.01, 0.01), doc="N m s, elastic")
+    elastic: ElasticSimConfig = spec(ElasticSimConfig())
 
 
 @dataclass(frozen=True)

@@ -242,6 +242,7 @@ class SimArduCopter:
         self._n_rc = 0
         self._n_wrong_sysid = 0
         self._n_bad_data = 0
+        self.link_up = True  # False: the radio is dead (fault injection), the vehicle flies on
 
     # --- runner side ------------------------------------------------------------------------
     @property
@@ -307,13 +308,16 @@ class SimArduCopter:
                 break
             except OSError:
                 break
+            if not self.link_up:
+                continue  # a dead radio: nothing heard
             for msg in self._mav.parse_buffer(data) or ():
                 if msg.get_type() != "BAD_DATA":
                     self._out.peer = peer  # reply to the last peer that spoke valid MAVLink
                 self._handle(msg)
         now = self._clock()
         self._check_failsafe(now)
-        self._send_streams(now)
+        if self.link_up:
+            self._send_streams(now)
 
     def close(self) -> None:
         """Close the socket."""

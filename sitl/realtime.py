@@ -181,8 +181,8 @@ class RealtimeWorld:
         m, g = self.params.robot_masses[i], self.params.gravity
         v = self.state.v_robots[i]
         err = -self.land_speed - v[2]
-        self._land_i[i] += 1.0 * m * err * self.step_size
-        vertical = max(m * (g + 2.0 * err) + self._land_i[i], 0.0)
+        self._land_i[i] += 2.0 * m * err * self.step_size
+        vertical = max(m * (g + 3.0 * err) + self._land_i[i], 0.0)
         lateral = -1.0 * m * v[:2]
         limit = vertical * math.tan(math.radians(10.0))
         norm = float(np.hypot(*lateral))

@@ -317,6 +317,11 @@ class World:
         u = [float(a) for a in self.forces().ravel()]
         return np.array(tensions_flat(self._x, u, self._c))
 
+    def state_floats(self) -> tuple[float, ...]:
+        """The plant state z as 24 plain floats in `sitl.rigid.to_flat` order (p, v, n, omega,
+        p_uav, v_uav): `state` without building arrays."""
+        return tuple(self._x[:24])
+
     def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
         """As `truth`, in plain floats (the mocap source's fast path)."""
         x = self._x

@@ -88,9 +88,8 @@ class PtySession:
                 m = rx.search(strip_ansi(self.raw[self.mark :]))
                 if m is not None:
                     return m
-                raise AssertionError(
-                    f"{pattern!r} not on screen; last output:\n{self.panel(0.0) or self.raw[-2000:]}"
-                )
+                shown = self.panel(0.0) or self.raw[-2000:]
+                raise AssertionError(f"{pattern!r} not on screen; last output:\n{shown}")
             self.read(0.05)
 
     def panel(self, timeout: float = 15.0) -> str:

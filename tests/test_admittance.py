@@ -173,6 +173,7 @@ def test_zero_internal_force_stops_where_it_started() -> None:
     np.testing.assert_allclose(x.p_robots[:, 0], np.broadcast_to(p_R1, (4, 3)), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_negative_internal_force_turns_the_load_over() -> None:
     """t_L = -1 N: from the four initial conditions and from one 1 mm / 0.06° off the desired
     pose, the load never settles at the desired pose: it ends in the mirrored equilibrium,

@@ -31,7 +31,7 @@ from groundstation.console import (
 from groundstation.signals import Setpoint, SystemState
 from groundstation.supervisor import Event, Supervisor
 from mocap.frames import BodyPose, PoseFrame
-from tests.console_pty import PtySession
+from tests.console_pty import PtySession, strip_ansi
 
 HEADER = "groundstation console"
 
@@ -171,10 +171,8 @@ def test_render_panel_before_anything_is_known() -> None:
     text = render_panel(ConsoleStatus(t=0.0, state="fly"))
     assert "set-pt   x     --  y     --  z     -- m   yaw     -- deg" in text
     assert "p50   -- ms  p99   -- ms" in text
-    # the panel keeps its height whatever the number of events and links
-    assert len(text.split("\n")) == len(
-        render_panel(make_status(links={}, events=())).split("\n")
-    )
+    # the panel keeps its height whatever the number of events
+    assert len(text.split("\n")) == len(render_panel(make_status(links={}, events=())).split("\n"))
 
 
 # --- commands through the real supervisor ----------------------------------------------------
@@ -333,7 +331,7 @@ def test_demo_in_a_pty_keys_move_the_setpoint_and_kill_disarms() -> None:
         assert m is not None
         session.send("x")
         assert session.wait_exit() == 0
-        tail = session.raw[session.mark :].replace("\r", "")
+        tail = strip_ansi(session.raw[session.mark :])
         log = [ln for ln in tail.split("\n") if ln.startswith("demo: ")]
         kinds = [ln.split(" ", 2)[2] for ln in log[:-1]]
         assert kinds == [

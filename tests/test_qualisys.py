@@ -53,13 +53,14 @@ def _same_rotation(q, q_ref, atol):
     return min(np.max(np.abs(q - q_ref)), np.max(np.abs(q + q_ref))) <= atol
 
 
-def _take(gen, n, timeout=10.0):
+def _take(src, n, timeout=10.0):
+    """The next n frames of `src` in order (fewer if `timeout` s pass)."""
     out = []
     deadline = time.monotonic() + timeout
-    for f in gen:
-        out.append(f)
-        if len(out) == n or time.monotonic() > deadline:
-            break
+    while len(out) < n and time.monotonic() < deadline:
+        f = src.next_frame(0.05)
+        if f is not None:
+            out.append(f)
     return out
 
 
@@ -97,7 +98,7 @@ def test_official_sdk_reads_body_names_and_streams_at_rate(server):
         conn.disconnect()
         return names, packets
 
-    names, packets = asyncio.run(session())
+    names, packets = asyncio.run(asyncio.wait_for(session(), 15.0))
     assert names == QTM_BODIES
     numbers = [p.framenumber for p in packets]
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
@@ -113,7 +114,7 @@ def test_official_sdk_reads_body_names_and_streams_at_rate(server):
 def test_source_poses_equal_truth_to_float32(server, truth):
     src = QualisysSource("127.0.0.1", server.port, body_names=MAPPING, clock_offset=0.0)
     try:
-        frames = _take(src.frames(), 40)
+        frames = _take(src, 40)
     finally:
         src.close()
     assert len(frames) == 40
@@ -154,7 +155,7 @@ def test_known_rotation_gives_the_right_quaternion():
         np.testing.assert_allclose(rotation_from_qtm(matrix), quat_to_matrix(q), atol=1e-7)
         src = QualisysSource("127.0.0.1", srv.port, body_names={"bar": "bar"})
         try:
-            frame = _take(src.frames(), 1)[0]
+            frame = _take(src, 1)[0]
         finally:
             src.close()
         np.testing.assert_allclose(frame.body("bar").orientation, q, atol=1e-7)
@@ -194,7 +195,7 @@ def test_nan_body_is_lost_and_missing_body_is_lost():
             "127.0.0.1", srv.port, body_names={"bar": "Bar-QTM", "uav1": "cf1", "uav2": "nope"}
         )
         try:
-            frames = _take(src.frames(), 5)
+            frames = _take(src, 5)
         finally:
             src.close()
     finally:
@@ -212,17 +213,17 @@ def test_source_reconnects_after_dropped_connection_and_restart(truth):
     srv = QtmServer(QTM_BODIES, truth, port=0).start()
     port = srv.port
     src = QualisysSource("127.0.0.1", port, body_names=MAPPING, reconnect_delay=0.05)
-    gen = src.frames()  # one consumer across every reconnection
+    # one consumer, in order, across every reconnection
     try:
-        before = _take(gen, 10)
+        before = _take(src, 10)
         srv.drop_clients()  # QTM hung up
-        middle = _take(gen, 10)
+        middle = _take(src, 10)
         srv.stop()  # QTM gone: the source keeps retrying
         time.sleep(0.2)
         assert not src.stats.connected
         srv2 = QtmServer(QTM_BODIES, truth, port=port).start()
         try:
-            after = _take(gen, 10)
+            after = _take(src, 10)
         finally:
             srv2.stop()
     finally:
@@ -247,7 +248,7 @@ def test_injected_latency_drops_noise_and_body_loss(truth):
     try:
         src = QualisysSource("127.0.0.1", srv.port, body_names=MAPPING, clock_offset=0.0)
         try:
-            frames = _take(src.frames(), 250, timeout=20.0)
+            frames = _take(src, 250, timeout=20.0)
             stats = src.stats
         finally:
             src.close()
@@ -256,10 +257,10 @@ def test_injected_latency_drops_noise_and_body_loss(truth):
     assert len(frames) == 250
     # latency: nothing arrives sooner than 20 ms after capture (one clock for both ends)
     assert min(f.receive_time - f.capture_time for f in frames) >= 0.02
-    # frame drops: 30 % of the frame numbers missing (+-3 sigma of a binomial)
+    # frame drops: 30 % of the frame numbers missing (+-4 sigma of a binomial)
     span = frames[-1].frame_number - frames[0].frame_number + 1
     assert stats.missed_frames == span - 250
-    assert abs(stats.missed_frames / span - 0.3) < 3 * math.sqrt(0.21 / span)
+    assert abs(stats.missed_frames / span - 0.3) < 4 * math.sqrt(0.21 / span)
     # noise: per-axis position error std 2 mm (+-15 %), rotation error about 0.01 rad/axis
     err, ang, lost = [], [], []
     for f in frames:

@@ -113,7 +113,7 @@ def test_heartbeat_identifies_an_arducopter_quadrotor(rig):
 
 
 def test_override_semantics_of_zero_and_uint16_max(rig):
-    clock, make = rig
+    _clock, make = rig
     sim, gcs = make()
     gcs.rc(1600, 1400, 1300, 1550, 65535, 1200, 65535, 65535, 1700, *([0] * 9))
     sim.service()
@@ -131,7 +131,7 @@ def test_override_semantics_of_zero_and_uint16_max(rig):
 
 
 def test_override_from_another_sysid_is_ignored_and_counted(rig):
-    clock, make = rig
+    _clock, make = rig
     sim, _ = make()
     intruder = Gcs(sim.address[1], sysid=254)
     try:
@@ -181,7 +181,7 @@ def test_prearm_refuses_throttle_not_low_with_a_reason(rig):
 
 
 def test_no_gcs_disarm_in_flight_unless_forced(rig):
-    clock, make = rig
+    _clock, make = rig
     sim, gcs = make()
     gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
@@ -255,7 +255,7 @@ def test_arducopter_fs_override_timeout_option_fires_after_one_second(rig):
 
 
 def test_modes_by_command_and_by_set_mode(rig):
-    clock, make = rig
+    _clock, make = rig
     sim, gcs = make()
     gcs.command(m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
     assert ack_of(gcs, sim, m2.MAV_CMD_DO_SET_MODE) == m2.MAV_RESULT_ACCEPTED
@@ -384,3 +384,57 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_realtime_world_climbs_then_lands_and_disarms_when_the_stream_stops():
+    """The runner of `python -m sitl`, stepped without pacing on the vehicles' clock: from the
+    floor, throttle up lifts both vehicles and the bar; 0.5 s after the last override the
+    radio failsafe lands them at LAND_SPEED 0.5 m/s, and they disarm on the floor."""
+    from sitl.config import load_world_config
+    from sitl.realtime import RealtimeWorld
+
+    cfg = load_world_config(None)
+    holder: list[RealtimeWorld] = []
+    clock = lambda: holder[0].t if holder else 0.0  # noqa: E731
+    sims = [SimArduCopter(k, ("127.0.0.1", 0), clock=clock, rc_override_time=0.5) for k in (1, 2)]
+    world = RealtimeWorld(cfg, sims)
+    holder.append(world)
+    gcs = [Gcs(s.address[1]) for s in sims]
+    try:
+        assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=1e-3)
+        for k, g in enumerate(gcs, start=1):
+            g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        for s in sims:
+            s.service()
+        assert all(s.armed for s in sims)
+        peak, t_peak, bar_peak, touchdown, n = 0.0, 0.0, 0.0, None, 0
+        while world.t < 25.0 and any(s.armed for s in sims):
+            if world.t < 1.0 and n % 10 == 0:  # 50 Hz overrides for 1 s
+                for k, g in enumerate(gcs, start=1):
+                    g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1560, 1500, 0, 0, 0, 0)
+            for s in sims:
+                s.service()
+            world.advance()
+            n += 1
+            z = float(world.state.p_robots[:, 2].min())
+            bar_peak = max(bar_peak, float(world.state.p_load[2]))
+            if z > peak:
+                peak, t_peak = z, world.t
+            if touchdown is None and world.t > t_peak + 1.0 and z < 0.12:
+                touchdown = world.t
+            if world.t < 1.45:  # last frame at 0.98 s, timeout 0.5 s
+                assert all(s.mode == "STABILIZE" for s in sims)
+        assert all(s.mode == "LAND" and s.failsafe for s in sims)
+        assert peak > 1.0 and bar_peak > 0.5
+        # mean descent from the top to touchdown: LAND_SPEED 0.5 m/s (the bar's touchdown
+        # and the slack cables perturb it on the way)
+        assert (peak - 0.1) / (touchdown - t_peak) == pytest.approx(0.5, abs=0.08)
+        assert not any(s.armed for s in sims)
+        assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=0.02)
+    finally:
+        for g in gcs:
+            g.close()
+        for s in sims:
+            s.close()

@@ -96,10 +96,20 @@ def test_routh_columns_match_19() -> None:
     [
         ("(28)-(33) fully actuated PD, law knows m", replace(PAPER, law_bar_mass=m), False, False),
         ("(39)-(40) attitude loop PD, law knows m", replace(PAPER, law_bar_mass=m), True, False),
-        ("(44)-(45) attitude loop + integral, law knows m", replace(PAPER, law_bar_mass=m), True, True),
+        (
+            "(44)-(45) attitude loop + integral, law knows m",
+            replace(PAPER, law_bar_mass=m),
+            True,
+            True,
+        ),
         ("Theorem 5: the paper's law, m^ = 0", PAPER, True, True),
         ("Theorem 5 generalised, m^ = 0.2 kg", replace(PAPER, law_bar_mass=0.2), True, True),
-        ("PD with a wrong mass (offset equilibrium)", replace(PAPER, law_bar_mass=0.3, ki_z=0.0), True, False),
+        (
+            "PD with a wrong mass (offset equilibrium)",
+            replace(PAPER, law_bar_mass=0.3, ki_z=0.0),
+            True,
+            False,
+        ),
     ],
 )
 def test_paper_config_blocks_match_linearisation(case, inp, attitude_loop, integral) -> None:
@@ -292,7 +302,10 @@ def _slowest_motion_mode(loop: ClosedLoop, q: np.ndarray, motion: str):
     A = jacobian(loop.rate, q)
     lam, V = np.linalg.eig(A)
     T, groups = loop.motion_transform()
-    share = [np.linalg.norm((T @ V[:, k])[groups[motion]]) / np.linalg.norm(T @ V[:, k]) for k in range(len(lam))]
+    share = [
+        np.linalg.norm((T @ V[:, k])[groups[motion]]) / np.linalg.norm(T @ V[:, k])
+        for k in range(len(lam))
+    ]
     k = max((k for k in range(len(lam)) if share[k] > 0.9), key=lambda k: lam[k].real)
     return lam[k], V[:, k], np.linalg.inv(V)[k]
 
@@ -353,6 +366,29 @@ def test_steady_integral_matches_simulation(law_mass: float) -> None:
     q = loop.equilibrium()
     q0 = q.copy()
     q0[-2:] = 0.8 * gamma / 0.5
-    ts, qs = simulate(loop, q0, 60.0, 0.02)
+    _ts, qs = simulate(loop, q0, 60.0, 0.02)
     np.testing.assert_allclose(qs[-1, -2:], gamma / 0.5, rtol=1e-4)
     assert abs(qs[-1, 2] - q[2]) < 1e-5  # the bar is back at p*_z
+
+
+@pytest.mark.slow
+def test_steady_integral_in_the_full_simulation() -> None:
+    """Through the whole stack (estimator, law, actuation to PWM, STABILIZE, thrust curve) the
+    integral started at a 0.25 kg bar's value settles at Theorem 5's gamma/k_iz for the true
+    0.33 kg bar (no drain, no noise); PWM steps of 1 us leave ~0.1 %."""
+    from groundstation.config import load_config, load_mission
+    from groundstation.sim import run_simulation
+
+    config = load_config(
+        None,
+        [
+            "sim.battery.thrust_loss_per_minute=0.0",
+            "sim.mocap.position_noise=0.0",
+            "sim.mocap.angle_noise=0.0",
+            "controller.integral_init_bar_mass=0.25",
+        ],
+    )
+    result = run_simulation(config, load_mission(config.mission_path()), duration=60.0)
+    gamma = sat_inv(G * m / (2 * M), 5.0)
+    np.testing.assert_allclose(result.final_integral, gamma / 0.5, rtol=3e-3)
+    assert certify(PAPER).xi_star == pytest.approx((gamma / 0.5,) * 2)

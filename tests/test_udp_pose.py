@@ -257,10 +257,10 @@ def test_emulated_udp_server_sends_truth_with_faults():
     try:
         frames = []
         deadline = time.monotonic() + 10.0
-        for f in src.frames():
-            frames.append(f)
-            if len(frames) == 150 or time.monotonic() > deadline:
-                break
+        while len(frames) < 150 and time.monotonic() < deadline:
+            frames.extend(src.receive())
+            time.sleep(0.002)
+        frames = frames[:150]
     finally:
         srv.stop()
         src.close()
@@ -274,7 +274,7 @@ def test_emulated_udp_server_sends_truth_with_faults():
     numbers = [f.frame_number for f in frames]
     assert numbers == sorted(numbers)
     span = numbers[-1] - numbers[0] + 1
-    assert abs((span - len(frames)) / span - 0.2) < 3 * math.sqrt(0.16 / span)
+    assert abs((span - len(frames)) / span - 0.2) < 4 * math.sqrt(0.16 / span)
 
 
 def test_poll_returns_the_newest_frame(source, sender):

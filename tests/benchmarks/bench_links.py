@@ -37,8 +37,9 @@ def _serve(ports, ready, stop, key) -> None:
         s.close()
 
 
-def tick_cost(signed: bool, ticks: int = 3000, rate_hz: float = 100.0) -> dict[str, float]:
-    """us per tick (send_rc x 2 + poll x 2), over `ticks` ticks at `rate_hz`."""
+def tick_cost(signed: bool, ticks: int = 1000, rate_hz: float | None = 100.0) -> dict[str, float]:
+    """us per tick (send_rc x 2 + poll x 2), over `ticks` ticks at `rate_hz` (None: back to
+    back, hot caches)."""
     manager = mp.Manager()
     ports, ready, stop = manager.list(), mp.Event(), mp.Event()
     key = KEY if signed else None
@@ -69,8 +70,9 @@ def tick_cost(signed: bool, ticks: int = 3000, rate_hz: float = 100.0) -> dict[s
             costs.append((time.perf_counter() - t0) * 1e6)
             for link in links:
                 link.send_heartbeat_if_due()
-            next_t += 1.0 / rate_hz
-            time.sleep(max(next_t - time.perf_counter(), 0.0))
+            if rate_hz is not None:
+                next_t += 1.0 / rate_hz
+                time.sleep(max(next_t - time.perf_counter(), 0.0))
         received = sum(link.health().packets_received for link in links)
     finally:
         for link in links:
@@ -89,11 +91,12 @@ def tick_cost(signed: bool, ticks: int = 3000, rate_hz: float = 100.0) -> dict[s
 
 
 def report() -> str:
-    lines = ["link work per tick, both vehicles (2 x send_rc + 2 x poll), 100 Hz for 30 s:"]
-    for signed in (False, True):
-        r = tick_cost(signed)
+    lines = ["link work per tick, both vehicles (2 x send_rc + 2 x poll), 1000 ticks:"]
+    for signed, rate in ((False, 100.0), (True, 100.0), (False, None)):
+        r = tick_cost(signed, rate_hz=rate)
+        how = "100 Hz" if rate else "back to back"
         lines.append(
-            f"  {'signed  ' if signed else 'unsigned'}: median {r['median_us']:.1f} us, "
+            f"  {'signed' if signed else 'unsigned'}, {how}: median {r['median_us']:.1f} us, "
             f"p90 {r['p90_us']:.1f} us, max {r['max_us']:.1f} us "
             f"({r['messages_received']:.0f} messages received)"
         )
