@@ -39,6 +39,16 @@ STAGES = (
 )
 
 
+_RECORDER_METHODS = (
+    "write_frame",
+    "write_truth",
+    "write_rc",
+    "write_control",
+    "write_json",
+    "write_scene",
+)
+
+
 class _Timers:
     """Accumulated wall time (s) and call counts per stage."""
 
@@ -125,12 +135,7 @@ def _instrumented(config: Config, mission: Mission, log: Path | None, duration: 
     rec = None
     if loop.recorder is not None:
         rec = loop.recorder
-        methods = tuple(
-            m
-            for m in ("write_frame", "write_truth", "write_rc", "write_control", "write_json")
-            + ("write_scene",)
-            if hasattr(rec, m)
-        )
+        methods = tuple(m for m in _RECORDER_METHODS if hasattr(rec, m))
         loop.recorder = _Proxy(rec, "recorder", timers, methods)
         if loop.truth is not None:
             loop.truth = timers.wrap("recorder", loop.truth)
@@ -159,14 +164,19 @@ def measure_sim(config: Config, mission: Mission, duration: float | None = None)
     per-stage split of a tick (µs) from an instrumented run with the log.
 
     Returns {"duration": s, "ticks": n, "rtf_nolog": x, "rtf_log": x, "wall_nolog": s,
-    "wall_log": s, "us_per_tick": {stage: µs}, "instrumented_wall": s}; stages in `STAGES`.
+    "wall_log": s, "cpu_nolog": s, "cpu_log": s (process CPU time, which a busy machine
+    inflates less than wall time), "us_per_tick": {stage: µs}, "instrumented_wall": s};
+    stages in `STAGES`.
     duration: simulated s (default: the mission's).
     """
     duration = mission.duration if duration is None else float(duration)
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        cpu0 = time.process_time()
         nolog = _run(_assemble(config, mission, None, duration), mission, False)
+        cpu1 = time.process_time()
         log = Path(tmp) / "bench.mcap"
         withlog = _run(_assemble(config, mission, log, duration), mission, False)
+        cpu2 = time.process_time()
         log.unlink()
         split = _instrumented(config, mission, Path(tmp) / "split.mcap", duration)
     return {
@@ -176,6 +186,8 @@ def measure_sim(config: Config, mission: Mission, duration: float | None = None)
         "rtf_log": withlog.real_time_factor,
         "wall_nolog": nolog.wall_time,
         "wall_log": withlog.wall_time,
+        "cpu_nolog": cpu1 - cpu0,
+        "cpu_log": cpu2 - cpu1,
         "us_per_tick": split["us_per_tick"],
         "instrumented_wall": split["wall"],
     }
@@ -187,9 +199,9 @@ def format_measurement(m: dict) -> str:
     lines = [
         f"fast simulation, {m['duration']:.0f} s simulated, {m['ticks']} ticks",
         f"  without log: {m['wall_nolog']:7.2f} s wall  RTF {m['rtf_nolog']:7.1f}x  "
-        f"{1e6 * m['wall_nolog'] / ticks:7.1f} us/tick",
+        f"{1e6 * m['wall_nolog'] / ticks:7.1f} us/tick  (CPU {m['cpu_nolog']:.2f} s)",
         f"  with log:    {m['wall_log']:7.2f} s wall  RTF {m['rtf_log']:7.1f}x  "
-        f"{1e6 * m['wall_log'] / ticks:7.1f} us/tick",
+        f"{1e6 * m['wall_log'] / ticks:7.1f} us/tick  (CPU {m['cpu_log']:.2f} s)",
         "  per stage (instrumented run with log), us per tick:",
     ]
     us = m["us_per_tick"]

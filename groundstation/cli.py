@@ -170,10 +170,13 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 def _refusal(config: Config) -> str | None:
     """Why the gains must not fly, or None (groundstation check)."""
-    try:
-        from groundstation.check import refusal_for_config  # noqa: PLC0415
-    except ImportError:  # pragma: no cover - during bring-up only
-        return None
+    if config.controller.type == "admittance":
+        from groundstation.admittance_analysis import admittance_check_report  # noqa: PLC0415
+
+        text, ok = admittance_check_report(config)
+        return None if ok else "desired load pose not stable (Tognon et al., Theorem 3)"
+    from groundstation.check import refusal_for_config  # noqa: PLC0415
+
     return refusal_for_config(config)
 
 

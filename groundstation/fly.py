@@ -269,6 +269,9 @@ class FlightSupervisor:
             RcCommand(0.0, v.name, _release_channels()) for v in config.vehicles
         )
 
+    def _released(self, t: float) -> tuple[RcCommand, ...]:
+        return tuple(replace(c, t=t) for c in self._release)
+
     def _log(self, events: Sequence[Event]) -> None:
         for e in events:
             self.events.append(e)
@@ -296,9 +299,9 @@ class FlightSupervisor:
             elif name == "quit":
                 self._log(self.sup.command(t, "land", sp))
 
-    def link_status(self, t: float) -> dict[str, LinkStatus]:
+    def link_status(self, t: float, force: bool = False) -> dict[str, LinkStatus]:
         out = {}
-        record = self.recorder is not None and t >= self._next_link_record
+        record = self.recorder is not None and (force or t >= self._next_link_record)
         for link in self.links:
             h = link.health()
             out[link.name] = LinkStatus(h.heartbeat_age, h.battery_voltage)
@@ -331,7 +334,7 @@ class FlightSupervisor:
                 for link in self.links:
                     link.request_disarm(force=True)
                 self._ordered_disarm = True
-            return Decision(integrate=False, commands=self._release, stop=True)
+            return Decision(integrate=False, commands=self._released(t), stop=True)
         if self.sup.state == "descend" and self.sup.descent_done(t) and _bar_down(x):
             self._log([Event(t, "info", "land", "bar on the floor: vehicles land")])
             self.sup.state = "land"
@@ -348,7 +351,9 @@ class FlightSupervisor:
                 for h in (link.health() for link in self.links)
             )
             done = disarmed and self._landing_since is not None and t - self._landing_since > 1.0
-            return Decision(integrate=False, commands=self._release, stop=done)
+            if done:
+                self.link_status(t, force=True)  # the log ends with the disarmed vehicles
+            return Decision(integrate=False, commands=self._released(t), stop=done)
         return Decision(integrate=verdict.integrate, setpoint=verdict.setpoint)
 
 
@@ -544,6 +549,7 @@ def _run_flight(config, mission, log_path, links, raw_source, clock, last, conso
     recorder = Recorder(log_path, chunk_size=config.recorder.chunk_size,
                         flush_period=config.recorder.flush_period, threaded=True)
     recorder.write_config(t0, to_plain(config))
+    recorder.write_json("/mission", t0, to_plain(flight_mission), "groundstation.Mission")
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     end = t0 + flight_mission.duration
     if max_duration is not None:

@@ -19,15 +19,15 @@ from mocap.frames import MocapSource, PoseFrame
 
 __all__ = [
     "Clock",
-    "WallClock",
     "CommandSink",
     "Controller",
     "Decision",
+    "Loop",
+    "LoopResult",
     "Supervisor",
     "Tick",
     "TickObserver",
-    "Loop",
-    "LoopResult",
+    "WallClock",
 ]
 
 

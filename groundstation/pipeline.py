@@ -21,10 +21,10 @@ from sitl.config import VehicleConfig
 from sitl.vehicle import ArduCopterParams, RcChannelMap
 
 __all__ = [
-    "arducopter_params",
     "MissionSetpoints",
     "PidController",
     "Pipeline",
+    "arducopter_params",
     "build_pipeline",
     "law_model",
 ]
@@ -133,8 +133,8 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
             xi0 = law.steady_integral(c.integral_init_bar_mass)
         controller: Any = PidController(law, xi0, setpoints)
     else:
-        from groundstation.admittance import build_admittance_controller  # noqa: PLC0415
-        from groundstation.admittance_pipeline import TargetSetpoints  # noqa: PLC0415
+        from groundstation.admittance import build_admittance_controller
+        from groundstation.admittance_pipeline import TargetSetpoints
 
         setpoints = TargetSetpoints(mission)  # held targets: the law's (19) moves pi_A
         controller = build_admittance_controller(config, setpoints)

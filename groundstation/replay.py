@@ -260,9 +260,10 @@ class _ReplayTap:
     ``/replay/control/state``; the loop's other records are dropped (the mocap and scene
     would be the original's again, the tick latency is the replay's, not the flight's)."""
 
-    def __init__(self, rec: _CopyingRecorder, copier: _Copier) -> None:
+    def __init__(self, rec: _CopyingRecorder, copier: _Copier, control: bool = True) -> None:
         self._rec = rec
         self._copier = copier
+        self._control = control
         self.replayed: dict[str, dict[int, tuple[int, ...]]] = {}
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
@@ -283,7 +284,8 @@ class _ReplayTap:
         out: ControlOutput,
         extra: Mapping[str, float] | None = None,
     ) -> None:
-        self._rec.write_control_on(REPLAY_CONTROL_TOPIC, t, state, setpoint, out, extra)
+        if self._control:
+            self._rec.write_control_on(REPLAY_CONTROL_TOPIC, t, state, setpoint, out, extra)
 
     def write_json(self, topic: str, t: float, message: Mapping, schema_name: str) -> None:
         pass
@@ -420,7 +422,7 @@ def replay_log(
     config_path: Path | None = None,
     out: Path | None = None,
     progress: bool = True,
-    copy_original: bool = True,
+    commands_only: bool = False,
     clock: Callable[[], float] = time.perf_counter,
     stream: TextIO | None = None,
 ) -> ReplayResult:
@@ -433,8 +435,8 @@ def replay_log(
     config_path: a setup file to use instead of the log's ``/config``.
     out: the new log (default: `log` with suffix ``.replay.mcap``).
     progress: draw a progress bar on `stream` (default stderr).
-    copy_original: copy every message of the original into the new log; False copies only
-        ``/config``, ``/mission`` and the recorded ``/rc/<vehicle>`` (faster, for sweeps).
+    commands_only: the new log holds only ``/config``, ``/mission``, the recorded and the
+        recomputed commands and ``/replay/config`` (no copy, no control state: for sweeps).
     clock: wall clock (s) for the speed figure and the progress bar.
     """
     log = Path(log)
@@ -468,14 +470,14 @@ def replay_log(
     started = clock()
     try:
         topics = None
-        if not copy_original:
+        if commands_only:
             rc = (f"{_RC_PREFIX}{v.name}" for v in config.vehicles)
             topics = frozenset(("/config", "/mission", *rc))
         copier = _Copier(log, rec, schemas, topics)
         copier.until(0)  # /config (and /mission) first
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
-        tap = _ReplayTap(rec, copier)
+        tap = _ReplayTap(rec, copier, control=not commands_only)
         loop = Loop(
             source=source,
             estimator=pipe.estimator,

@@ -43,7 +43,8 @@ class SystemState:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """The desired bar pose: position p* (m) and horizontal unit attitude n* (Remark 1)."""
+    """The desired bar pose: position p* (m) and unit attitude n*: horizontal for the PID law
+    (P&D Remark 1), any R̄_L e1 for the admittance law (T Table I tilts it by π/8)."""
 
     t: float
     p: np.ndarray

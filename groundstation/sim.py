@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from sitl.rigid import RigidParams
 from sitl.vehicle import BatteryParams
 from sitl.world import Impulse, World, WorldParams
 
-__all__ = ["PhaseSummary", "SimResult", "build_world", "run_simulation", "format_summary"]
+__all__ = ["PhaseSummary", "SimResult", "build_world", "format_summary", "run_simulation"]
 
 
 def world_params(config: Config, mission: Mission) -> WorldParams:
@@ -55,7 +56,7 @@ def build_world(config: Config, mission: Mission) -> World:
     """A world airborne at the mission's first set-point (the rigid model starts airborne);
     with ``sim.plant: elastic`` the elastic world of T (1)-(2) (docs/tognon.md)."""
     if config.sim.plant == "elastic":
-        from groundstation.admittance_pipeline import build_elastic_world  # noqa: PLC0415
+        from groundstation.admittance_pipeline import build_elastic_world
 
         return build_elastic_world(config, mission)  # type: ignore[return-value]
     first = mission.targets[0]
@@ -122,7 +123,9 @@ class _History:
         angle = -math.inf
         for i, d in enumerate(self._d):  # cable angle from vertical, from the true positions
             q = x[12 + 3 * i : 15 + 3 * i]
-            r0, r1, r2 = q[0] - (p[0] + d * n[0]), q[1] - (p[1] + d * n[1]), q[2] - (p[2] + d * n[2])
+            r0 = q[0] - (p[0] + d * n[0])
+            r1 = q[1] - (p[1] + d * n[1])
+            r2 = q[2] - (p[2] + d * n[2])
             cz = r2 / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
             angle = max(angle, math.acos(min(max(cz, -1.0), 1.0)))
         self.cable.append(angle)
@@ -148,8 +151,8 @@ class _History:
 def phase_bounds(mission: Mission, duration: float) -> list[tuple[float, float]]:
     """Phases between consecutive mission events (target changes, disturbances)."""
     events = {t.t for t in mission.targets} | {d.t for d in mission.disturbances} | {0.0}
-    cuts = sorted(e for e in events if e < duration) + [duration]
-    return [(a, b) for a, b in zip(cuts, cuts[1:]) if b > a]
+    cuts = [*sorted(e for e in events if e < duration), duration]
+    return [(a, b) for a, b in pairwise(cuts) if b > a]
 
 
 def summarise(h: dict[str, np.ndarray], mission: Mission, duration: float) -> list[PhaseSummary]:
@@ -185,7 +188,7 @@ def _plant_observers(config: Config, world: World, recorder: Recorder | None) ->
     """The elastic plant's ``/tognon`` channel (T Fig. 6's quantities) when logging."""
     if recorder is None or config.sim.plant != "elastic" or not config.recorder.truth:
         return ()
-    from groundstation.admittance_pipeline import TognonRecorder  # noqa: PLC0415
+    from groundstation.admittance_pipeline import TognonRecorder
 
     return (TognonRecorder(config, world, recorder),)  # type: ignore[arg-type]
 

@@ -12,11 +12,11 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
-    "skew",
-    "quat_to_matrix",
-    "quat_axis",
     "matrix_to_quat",
+    "quat_axis",
     "quat_from_axis_yaw",
+    "quat_to_matrix",
+    "skew",
     "yaw_of_quat",
 ]
 

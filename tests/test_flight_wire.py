@@ -15,7 +15,7 @@ from groundstation.links import MavlinkVehicleLink
 from groundstation.logread import read_messages
 from tests.wire import At, ScriptedConsole, WireSim
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wire")]
 
 
 def _events(log: Path) -> list[dict]:

@@ -214,16 +214,15 @@ def test_admittance_log_replays_exactly(tmp_path: Path) -> None:
     assert not changed.identical
 
 
-def test_without_the_copy_the_log_holds_config_recorded_and_replayed_commands(
+def test_commands_only_log_holds_config_recorded_and_replayed_commands(
     sim_log: Path, tmp_path: Path
 ) -> None:
-    r = replay_log(sim_log, out=tmp_path / "lean.mcap", progress=False, copy_original=False)
+    r = replay_log(sim_log, out=tmp_path / "lean.mcap", progress=False, commands_only=True)
     assert r.identical and r.ticks == TICKS
     topics = _by_topic(r.out)
     assert set(topics) == {
         "/config",
         "/replay/config",
-        "/replay/control/state",
         "/rc/uav1",
         "/rc/uav2",
         "/replay/rc/uav1",

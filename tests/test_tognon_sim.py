@@ -75,7 +75,7 @@ def test_positive_internal_force_converges_through_the_product(name: str) -> Non
         assert _angle_deg(h["n"][k], DESIRED_N) < 0.2, (name, t, h["n"][k])
     ph = res.phases[0]
     assert ph.position_error < 3e-3 and math.degrees(ph.attitude_error) < 0.2
-    assert 1100 < ph.pwm_min and ph.pwm_max < 1900  # never saturated
+    assert ph.pwm_min > 1100 and ph.pwm_max < 1900  # never saturated
 
 
 @pytest.mark.slow

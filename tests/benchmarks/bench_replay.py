@@ -5,7 +5,7 @@ Run: ``python tests/benchmarks/bench_replay.py [seconds]`` or
 default) to a log, then reports the best of 3 of: reading the frames alone
 (`McapPoseSource`), the loop without a log (estimator, law, actuation), and the whole replay
 (`replay_log`: the loop, the copy of the original and the new log), and the replay without
-the copy (`copy_original=False`), with us per tick.
+the copy and the control state (`commands_only=True`), with us per tick.
 """
 
 from __future__ import annotations
@@ -67,12 +67,12 @@ def report(duration: float = 120.0, repeat: int = 3) -> None:
         ]
         results = [replay_log(log, out=Path(tmp) / "r.mcap", progress=False) for _ in range(repeat)]
         best = min(results, key=lambda r: r.wall_time)
-        rows.append(("replay_log (loop + copy + new log)", best.wall_time))
+        rows.append(("replay_log (loop, copy, new log)", best.wall_time))
         lean = [
-            replay_log(log, out=Path(tmp) / "r.mcap", progress=False, copy_original=False)
+            replay_log(log, out=Path(tmp) / "r.mcap", progress=False, commands_only=True)
             for _ in range(repeat)
         ]
-        rows.append(("replay_log, copy_original=False", min(r.wall_time for r in lean)))
+        rows.append(("replay_log, commands_only=True", min(r.wall_time for r in lean)))
         for name, wall in rows:
             print(
                 f"{name:36s} {duration / wall:7.1f} x real time  {1e6 * wall / ticks:7.0f} us/tick"
