@@ -60,14 +60,16 @@ def stick_to_pwm(v: float, ch: RcChannelMap) -> int:
     the dead zone to trim; reversed channels mirror. Rounded to the nearest us, so
     |norm_input_dz(pwm) - v| <= 0.5 / (max - trim - dz) (and likewise below trim).
     """
-    v = min(max(float(v), -1.0), 1.0)
+    v = float(v)
+    v = -1.0 if v < -1.0 else 1.0 if v > 1.0 else v  # = min(max(v, -1), 1)
     if ch.reversed:
         v = -v
     lo, hi = ch.trim - ch.dead_zone, ch.trim + ch.dead_zone
     k = v * ((ch.max - hi) if v > 0.0 else (lo - ch.min))  # us beyond the dead zone's edge
     if abs(k) < 0.5:
         return ch.trim  # rounds to the edge, which reads as 0 too: send trim
-    return min(max((hi if v > 0.0 else lo) + _round(k), ch.min), ch.max)
+    r = (hi if v > 0.0 else lo) + _round(k)
+    return ch.min if r < ch.min else ch.max if r > ch.max else r
 
 
 def _inverse_expo(p: float, e: float) -> float:
@@ -83,7 +85,8 @@ def _inverse_expo(p: float, e: float) -> float:
         if slope <= 0.0:
             return _bisect_expo(p, e)
         dx = ((1.0 - e) * x + e * x * x * x - p) / slope
-        x = min(max(x - dx, 0.0), 1.0)
+        x -= dx
+        x = 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
         if abs(dx) <= 1e-15:
             return x
     return _bisect_expo(p, e)
@@ -114,7 +117,8 @@ def _throttle_pwm(
     """throttle_to_pwm with the hover expo, mid-stick control_in and the forward map
     (wire-side PWM r -> pilot throttle) given."""
     ch = params.throttle
-    p = min(max(float(throttle), 0.0), 1.0)
+    p = float(throttle)
+    p = 0.0 if p < 0.0 else 1.0 if p > 1.0 else p
     if p <= 0.0:
         return _wire(ch.min, ch)
     x = _inverse_expo(p, expo)

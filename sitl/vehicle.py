@@ -71,6 +71,10 @@ PWM_RELEASE_HIGH = 65534
 
 THROTTLE_RANGE = 1000  # ArduCopter/radio.cpp: channel_throttle->set_range(1000)
 ANGLE_MAX_CAP = math.radians(85.0)  # AP_Math/control.cpp rc_input_to_roll_pitch_rad
+_TEN_DEG = math.radians(10.0)
+# Clamps below are written `lo if x < lo else hi if x > hi else x`: the same value as
+# min(max(x, lo), hi) (NaN and -0.0 included) without two builtin calls (the fast simulation
+# decodes every RC override).
 
 
 @dataclass(frozen=True)
@@ -206,7 +210,7 @@ def _pwm(channels: Sequence[int], ch: RcChannelMap) -> int | None:
     value = int(channels[ch.channel - 1])
     if not is_overridden(value, ch.channel):
         return None
-    return min(max(value, ch.min), ch.max)
+    return ch.min if value < ch.min else ch.max if value > ch.max else value
 
 
 def norm_input_dz(pwm: int, ch: RcChannelMap) -> float:
@@ -215,7 +219,8 @@ def norm_input_dz(pwm: int, ch: RcChannelMap) -> float:
     Zero within trim +- dead_zone; linear from the dead zone's edge to min / max; negated
     when reversed. The PWM is clamped to [min, max] first.
     """
-    r = min(max(int(pwm), ch.min), ch.max)
+    r = int(pwm)
+    r = ch.min if r < ch.min else ch.max if r > ch.max else r
     lo, hi = ch.trim - ch.dead_zone, ch.trim + ch.dead_zone
     if r < lo:
         v = (r - lo) / (lo - ch.min)
@@ -224,7 +229,7 @@ def norm_input_dz(pwm: int, ch: RcChannelMap) -> float:
     else:
         v = 0.0
     v = -v if ch.reversed else v
-    return min(max(v, -1.0), 1.0)
+    return -1.0 if v < -1.0 else 1.0 if v > 1.0 else v
 
 
 def throttle_control_in(pwm: int, ch: RcChannelMap) -> int:
@@ -233,7 +238,8 @@ def throttle_control_in(pwm: int, ch: RcChannelMap) -> int:
     The clamped PWM is mirrored when reversed; zero up to min + dead_zone, then
     1000 (r - min - dz) / (max - min - dz) truncated (C integer division).
     """
-    r = min(max(int(pwm), ch.min), ch.max)
+    r = int(pwm)
+    r = ch.min if r < ch.min else ch.max if r > ch.max else r
     if ch.reversed:
         r = ch.max - (r - ch.min)
     low = ch.min + ch.dead_zone
@@ -252,7 +258,8 @@ def throttle_control_mid(ch: RcChannelMap) -> int:
 
 def hover_expo(hover_throttle: float) -> float:
     """The cubic's weight in get_pilot_desired_throttle: clamp(-(hover - 0.5)/0.375, -0.5, 1)."""
-    return min(max(-(hover_throttle - 0.5) / 0.375, -0.5), 1.0)
+    e = -(hover_throttle - 0.5) / 0.375
+    return -0.5 if e < -0.5 else 1.0 if e > 1.0 else e
 
 
 def pilot_desired_throttle(control_in: int, params: ArduCopterParams) -> float:
@@ -263,7 +270,8 @@ def pilot_desired_throttle(control_in: int, params: ArduCopterParams) -> float:
     is not clamped).
     """
     mid = throttle_control_mid(params.throttle)
-    tc = min(max(int(control_in), 0), THROTTLE_RANGE)
+    tc = int(control_in)
+    tc = 0 if tc < 0 else THROTTLE_RANGE if tc > THROTTLE_RANGE else tc
     x = tc * 0.5 / mid if tc < mid else 0.5 + (tc - mid) * 0.5 / (THROTTLE_RANGE - mid)
     e = hover_expo(params.hover_throttle)
     return x * (1.0 - e) + e * x**3
@@ -276,10 +284,11 @@ def lean_angles(roll_in: float, pitch_in: float, angle_max: float) -> tuple[floa
     horizontal thrust per unit vertical thrust), limited in length to tan(angle_max)
     (STABILIZE's angle_limit = angle_max); pitch = -atan(tx), roll = atan(cos(pitch) ty).
     """
-    a = min(angle_max, ANGLE_MAX_CAP)
+    a = ANGLE_MAX_CAP if ANGLE_MAX_CAP < angle_max else angle_max
     tx = -math.tan(a * pitch_in)
     ty = math.tan(a * roll_in)
-    limit = math.tan(min(max(angle_max, math.radians(10.0)), a))
+    b = _TEN_DEG if angle_max < _TEN_DEG else angle_max
+    limit = math.tan(a if b > a else b)
     norm = math.hypot(tx, ty)
     if norm > limit:
         tx, ty = tx * limit / norm, ty * limit / norm
@@ -293,8 +302,9 @@ def angle_boost(throttle: float, roll: float, pitch: float) -> float:
     get_throttle_boosted): throttle * clamp(10 cos, 0, 1) / clamp(cos, 0.1, 1), with
     cos = cos(roll) cos(pitch) the cosine of the tilt; the motors then clamp to [0, 1]."""
     c = math.cos(roll) * math.cos(pitch)
-    inverted = min(max(10.0 * c, 0.0), 1.0)
-    return throttle * inverted / min(max(c, 0.1), 1.0)
+    inverted = 10.0 * c
+    inverted = 0.0 if inverted < 0.0 else 1.0 if inverted > 1.0 else inverted
+    return throttle * inverted / (0.1 if c < 0.1 else 1.0 if c > 1.0 else c)
 
 
 def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> StabilizeTargets:
@@ -319,7 +329,7 @@ def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> Stab
     throttle = pilot_desired_throttle(control, params)
     if params.angle_boost:
         throttle = angle_boost(throttle, roll, pitch)
-    throttle = min(max(throttle, 0.0), 1.0)
+    throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
     return StabilizeTargets(
         roll=roll, pitch=pitch, throttle=throttle, yaw_rate=params.pilot_yaw_rate * yaw_in
     )
@@ -344,7 +354,8 @@ def thrust_direction(roll: float, pitch: float, heading: float) -> np.ndarray:
 def thrust_factor(t: float, battery: BatteryParams) -> float:
     """Thrust at fixed throttle relative to a full battery after t s of flight:
     1 - thrust_loss_per_minute * t / 60, never below 0."""
-    return max(1.0 - battery.thrust_loss_per_minute * max(t, 0.0) / 60.0, 0.0)
+    f = 1.0 - battery.thrust_loss_per_minute * (0.0 if t < 0.0 else t) / 60.0
+    return 0.0 if f < 0.0 else f
 
 
 def battery_voltage(t: float, battery: BatteryParams) -> float:
@@ -358,7 +369,8 @@ def delivered_thrust(
     throttle: float, t: float, params: ArduCopterParams, battery: BatteryParams
 ) -> float:
     """Total thrust (N) of a motor throttle at time t: throttle * thrust_max * thrust_factor(t)."""
-    return min(max(throttle, 0.0), 1.0) * params.thrust_max * thrust_factor(t, battery)
+    throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
+    return throttle * params.thrust_max * thrust_factor(t, battery)
 
 
 def steady_state_force(
