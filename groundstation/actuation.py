@@ -233,7 +233,8 @@ def _channels(
     roll, pitch = lean_angles(
         norm_input_dz(pwm_roll, params.roll), norm_input_dz(pwm_pitch, params.pitch), a
     )
-    motor = min(thrust / (params.thrust_max * thrust_factor_estimate), 1.0)
+    motor = thrust / (params.thrust_max * thrust_factor_estimate)
+    motor = 1.0 if motor > 1.0 else motor  # = min(motor, 1)
     pilot = motor * math.cos(roll) * math.cos(pitch) if params.angle_boost else motor
     pwm_thr = throttle_pwm(pilot)
 

@@ -284,7 +284,7 @@ def lean_angles(roll_in: float, pitch_in: float, angle_max: float) -> tuple[floa
     horizontal thrust per unit vertical thrust), limited in length to tan(angle_max)
     (STABILIZE's angle_limit = angle_max); pitch = -atan(tx), roll = atan(cos(pitch) ty).
     """
-    a = ANGLE_MAX_CAP if ANGLE_MAX_CAP < angle_max else angle_max
+    a = ANGLE_MAX_CAP if angle_max > ANGLE_MAX_CAP else angle_max
     tx = -math.tan(a * pitch_in)
     ty = math.tan(a * roll_in)
     b = _TEN_DEG if angle_max < _TEN_DEG else angle_max
