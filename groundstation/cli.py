@@ -66,8 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--out", type=Path, default=None)
 
-    p = sub.add_parser("plot", help="plot a log in the style of the paper's Fig. 2")
-    p.add_argument("log", type=Path)
+    p = sub.add_parser(
+        "plot",
+        help="plot logs: P&D Fig. 2 style, or Tognon Fig. 6 style (overlaid) for /tognon logs",
+    )
+    p.add_argument("log", type=Path, nargs="+")
     p.add_argument("--out", type=Path, default=None)
 
     p = sub.add_parser("info", help="summarise a log")
@@ -134,9 +137,9 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from groundstation.plot import plot_log  # noqa: PLC0415
+    from groundstation.plot import plot_logs  # noqa: PLC0415
 
-    print(plot_log(args.log, args.out))
+    print(plot_logs(args.log, args.out))
     return 0
 
 

@@ -9,8 +9,11 @@ alike) and latency; the law keeps its configured model and gains. The draws come
 the same sequence, so a sweep is reproducible and independent of the number of workers.
 
 A sample succeeds when every mission phase ends (1 s before the next event, as
-`groundstation.sim.summarise` samples it) with the bar within position_tolerance of p* and
-attitude_tolerance of n*. The linear certificate of the drawn truth (same law) is reported
+`groundstation.sim.summarise` samples it) with the bar within position_tolerance of p*, and
+every set-point phase (one that ends at a target change or the mission's end without a
+disturbance inside it) also within attitude_tolerance of n*. A phase that starts with an
+impulse is judged on position only: the bar-yaw mode is lightly damped (errata,
+"properties": time constant over 20 s), so an impulse's yaw swing outlasts the phase. The linear certificate of the drawn truth (same law) is reported
 next to it.
 """
 
@@ -157,11 +160,12 @@ def run_sample(
     pos = max((ph.position_error for ph in result.phases), default=math.nan)
     att = max((ph.attitude_error for ph in result.phases), default=math.nan)
     cable = max((ph.max_cable_angle for ph in result.phases), default=math.nan)
+    kicked = {d.t for d in mission.disturbances}
     ok = bool(
         result.phases
         and all(
             ph.position_error < ranges.position_tolerance
-            and ph.attitude_error < ranges.attitude_tolerance
+            and (ph.start in kicked or ph.attitude_error < ranges.attitude_tolerance)
             for ph in result.phases
         )
     )

@@ -116,6 +116,104 @@ def _pose_msg(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dict:
     }
 
 
+# Fast paths: the hot messages as %-templates of the exact text the JSON encoder writes for the
+# dicts above (compact separators, floats by repr, keys in the same order; a test checks the
+# bytes are equal). A template is filled only when every number is finite (`_all_finite`);
+# otherwise the dict is built and non-finite numbers become null, as before.
+_XYZ = '{"x":%r,"y":%r,"z":%r}'
+_TS = '{"sec":%d,"nsec":%d}'
+_POSE_TEXT = (
+    '{"timestamp":' + _TS + ',"frame_id":' + json.dumps(scene.WORLD_FRAME)
+    + ',"pose":{"position":' + _XYZ + ',"orientation":{"x":%r,"y":%r,"z":%r,"w":%r}}}'
+)  # fmt: skip
+_FRAME_TEXT = (
+    '{"timestamp":' + _TS + ',"frame_number":%d,"capture_time":%r,"receive_time":%r,'
+    '"bodies":%s,"valid":[%s]}'
+)
+_RC_TEXT = '{"timestamp":' + _TS + ',"vehicle":%s,"channels":[%s]}'
+_UAV_TEXT = (
+    '{"position":' + _XYZ + ',"velocity":' + _XYZ + ',"yaw":%r,"cable_dir":' + _XYZ
+    + ',"cable_angle":%r,"force":' + _XYZ + ',"position_error":' + _XYZ
+    + ',"velocity_error":' + _XYZ + ',"integral":%r}'
+)  # fmt: skip
+_CONTROL_TEXT = (
+    '{"timestamp":' + _TS + ',"t":%r,"capture_time":%r,"valid":%s,'
+    '"bar":{"position":' + _XYZ + ',"velocity":' + _XYZ + ',"n":' + _XYZ + ',"omega":' + _XYZ
+    + ',"pitch":%r,"yaw":%r},"setpoint":{"position":' + _XYZ + ',"n":' + _XYZ + ',"yaw":%r},'
+    '"uav1":' + _UAV_TEXT + ',"uav2":' + _UAV_TEXT + ',"extra":%s}'
+)  # fmt: skip
+_BOOL = ("false", "true")
+
+
+def _all_finite(values: Sequence[float]) -> bool:
+    """True if no value is NaN or infinite (a sum of finite floats is finite; NaN and inf
+    propagate; a finite sum that overflows only sends the caller to the slow path)."""
+    s = sum(values)
+    return s - s == 0.0
+
+
+def _control_msg(
+    state: SystemState,
+    setpoint: Setpoint,
+    out: ControlOutput,
+    extra: Mapping[str, float] | None,
+) -> dict:
+    """The ``/control/state`` message as a dict (the reference the fast template matches)."""
+    pub_ns = _ns(out.t)
+    nx, ny, nz = state.n.tolist()
+    sx, sy, sz = setpoint.n.tolist()
+    msg = {
+        "timestamp": _stamp(pub_ns),
+        "t": float(out.t),
+        "capture_time": float(state.capture_time),
+        "valid": bool(state.valid),
+        "bar": {
+            "position": _vec(state.p.tolist()),
+            "velocity": _vec(state.v.tolist()),
+            "n": {"x": nx, "y": ny, "z": nz},
+            "omega": _vec(state.omega.tolist()),
+            "pitch": math.asin(max(-1.0, min(1.0, nz))) if math.isfinite(nz) else None,
+            "yaw": math.atan2(ny, nx),
+        },
+        "setpoint": {
+            "position": _vec(setpoint.p.tolist()),
+            "n": {"x": sx, "y": sy, "z": sz},
+            "yaw": math.atan2(sy, sx),
+        },
+    }
+    p_uav = state.p_uav.tolist()
+    v_uav = state.v_uav.tolist()
+    dirs = state.cable_dirs.tolist()
+    force = out.force.tolist()
+    e_p = out.position_error.tolist()
+    e_v = out.velocity_error.tolist()
+    xi = out.integral.tolist()
+    yaw = state.yaw_uav.tolist()
+    for i, name in enumerate(("uav1", "uav2")):
+        cz = dirs[i][2]
+        msg[name] = {
+            "position": _vec(p_uav[i]),
+            "velocity": _vec(v_uav[i]),
+            "yaw": yaw[i],
+            "cable_dir": _vec(dirs[i]),
+            "cable_angle": math.acos(max(-1.0, min(1.0, cz))) if math.isfinite(cz) else None,
+            "force": _vec(force[i]),
+            "position_error": _vec(e_p[i]),
+            "velocity_error": _vec(e_v[i]),
+            "integral": xi[i],
+        }
+    msg["extra"] = {k: float(v) for k, v in extra.items()} if extra else {}
+    return msg
+
+
+def _pose(sec: int, nsec: int, position: np.ndarray, orientation: np.ndarray) -> Any:
+    """A foxglove.PoseInFrame for `_emit`: the template when finite, else the dict."""
+    values = (*position.tolist(), *orientation.tolist())
+    if _all_finite(values):
+        return (_POSE_TEXT, (sec, nsec, *values))
+    return _pose_msg({"sec": sec, "nsec": nsec}, position, orientation)
+
+
 def _finite(obj: Any) -> Any:
     """`obj` with every non-finite float replaced by None (JSON has no NaN)."""
     if isinstance(obj, float):
@@ -183,6 +281,7 @@ class Recorder:
         self._scene_tick = -1
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._names_text: dict[Any, str] = {}  # JSON text of body-name lists, vehicle names
         self._encode = json.JSONEncoder(separators=(",", ":"), check_circular=False).encode
         self._closed = False
         self._queue: queue.SimpleQueue | None = None
@@ -197,15 +296,18 @@ class Recorder:
 
     # --- plumbing --------------------------------------------------------------------------
 
-    def _channel(self, topic: str, schema_name: str, schema: Mapping | None = None) -> int:
-        """The channel id of `topic`, registering it (and its schema) on first use, in write
-        order (ids are sequential, as the mcap writer assigns them)."""
+    def _channel(self, topic: str, schema_name: str, schema: Mapping | bytes | None = None) -> int:
+        """The channel id of `topic`, registering it (and its schema: `schema` as a mapping or
+        as the exact bytes, else the shipped one) on first use, in write order (ids are
+        sequential, as the mcap writer assigns them)."""
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
         sid = self._schemas.get(schema_name)
         if sid is None:
-            if schema is not None:
+            if isinstance(schema, bytes):
+                data = schema
+            elif schema is not None:
                 data = json.dumps(schema).encode()
             else:
                 data = (
@@ -226,7 +328,9 @@ class Recorder:
         if self._writer.register_channel(topic, "json", sid) != cid:
             raise RuntimeError(f"channel id of {topic} out of order")
 
-    def _emit(self, cid: int, log_ns: int, pub_ns: int, msg: dict, seq: int = 0) -> None:
+    def _emit(self, cid: int, log_ns: int, pub_ns: int, msg: Any, seq: int = 0) -> None:
+        """Queue or write `msg`: a dict (JSON-encoded), a (template, values) pair of finite
+        numbers (filled with %), or bytes (written as they are)."""
         if self._queue is None:
             self._write(cid, log_ns, pub_ns, msg, seq)
         else:
@@ -234,11 +338,18 @@ class Recorder:
                 raise RuntimeError("recorder thread failed") from self._error
             self._queue.put((cid, log_ns, pub_ns, msg, seq))
 
-    def _write(self, cid: int, log_ns: int, pub_ns: int, msg: dict, seq: int) -> None:
-        text = self._encode(msg)
-        if "NaN" in text or "Infinity" in text:
-            text = self._encode(_finite(msg))
-        self._writer.add_message(cid, log_ns, text.encode(), pub_ns, seq)
+    def _write(self, cid: int, log_ns: int, pub_ns: int, msg: Any, seq: int) -> None:
+        kind = type(msg)
+        if kind is tuple:
+            data = (msg[0] % msg[1]).encode()
+        elif kind is bytes:
+            data = msg
+        else:
+            text = self._encode(msg)
+            if "NaN" in text or "Infinity" in text:
+                text = self._encode(_finite(msg))
+            data = text.encode()
+        self._writer.add_message(cid, log_ns, data, pub_ns, seq)
         if log_ns >= self._next_flush:
             self._flush()
             self._next_flush = log_ns + self._flush_ns
@@ -281,43 +392,59 @@ class Recorder:
         """
         log_ns = _ns(t)
         pub_ns = _ns(frame.capture_time)
-        ts = _stamp(pub_ns)
+        sec, nsec = divmod(pub_ns, 1_000_000_000)
         seq = frame.frame_number & 0xFFFFFFFF
         names = []
         valid = []
         for body in frame.bodies:
             names.append(body.name)
-            valid.append(bool(body.valid))
-            if body.valid:
+            ok = bool(body.valid)
+            valid.append(ok)
+            if ok:
                 cid = self._channel(f"{prefix}/{body.name}", POSE)
-                self._emit(cid, log_ns, pub_ns, _pose_msg(ts, body.position, body.orientation), seq)
-        side = {
-            "timestamp": ts,
-            "frame_number": int(frame.frame_number),
-            "capture_time": float(frame.capture_time),
-            "receive_time": float(frame.receive_time),
-            "bodies": names,
-            "valid": valid,
-        }
+                self._emit(
+                    cid, log_ns, pub_ns, _pose(sec, nsec, body.position, body.orientation), seq
+                )
+        capture, receive = float(frame.capture_time), float(frame.receive_time)
+        key = tuple(names)
+        bodies = self._names_text.get(key)
+        if bodies is None:
+            bodies = self._names_text[key] = self._encode(names)
+        if _all_finite((capture, receive)):
+            flags = ",".join([_BOOL[v] for v in valid])
+            side: Any = (
+                _FRAME_TEXT,
+                (sec, nsec, frame.frame_number, capture, receive, bodies, flags),
+            )
+        else:
+            side = {
+                "timestamp": {"sec": sec, "nsec": nsec},
+                "frame_number": int(frame.frame_number),
+                "capture_time": capture,
+                "receive_time": receive,
+                "bodies": names,
+                "valid": valid,
+            }
         self._emit(self._channel(f"{prefix}/frame", MOCAP_FRAME), log_ns, pub_ns, side, seq)
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         """``/sim/truth/<name>`` (foxglove.PoseInFrame): the plant's (position, quaternion
         x y z w) per body, world frame; the bar's body x along its n."""
         ns = _ns(t)
-        ts = _stamp(ns)
+        sec, nsec = divmod(ns, 1_000_000_000)
         for name, (position, orientation) in poses.items():
             cid = self._channel(f"/sim/truth/{name}", POSE)
-            self._emit(cid, ns, ns, _pose_msg(ts, np.asarray(position), np.asarray(orientation)))
+            msg = _pose(sec, nsec, np.asarray(position), np.asarray(orientation))
+            self._emit(cid, ns, ns, msg)
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         """``<topic_prefix>/<vehicle>`` (groundstation.RcCommand): the 18 channel values sent."""
         ns = _ns(cmd.t)
-        msg = {
-            "timestamp": _stamp(ns),
-            "vehicle": cmd.vehicle,
-            "channels": list(map(int, cmd.channels)),
-        }
+        name = self._names_text.get(cmd.vehicle)
+        if name is None:
+            name = self._names_text[cmd.vehicle] = self._encode(cmd.vehicle)
+        channels = ",".join(map(str, map(int, cmd.channels)))
+        msg = (_RC_TEXT, (*divmod(ns, 1_000_000_000), name, channels))
         self._emit(self._channel(f"{topic_prefix}/{cmd.vehicle}", RC), ns, ns, msg)
 
     def write_control(
@@ -327,58 +454,65 @@ class Recorder:
         setpoint: Setpoint,
         out: ControlOutput,
         extra: Mapping[str, float] | None = None,
+        topic: str = "/control/state",
     ) -> None:
-        """``/control/state`` (groundstation.ControlState): estimate, set-point, errors,
-        integral states xi_i (42)-(43), forces u_i, cable angles from vertical.
+        """``/control/state`` (groundstation.ControlState; or `topic`, e.g. a replay's
+        ``/replay/control/state``): estimate, set-point, errors, integral states xi_i
+        (42)-(43), forces u_i, cable angles from vertical.
 
         Bar pitch and yaw follow n = (cos(theta) cos(psi), cos(theta) sin(psi), sin(theta)).
         """
         log_ns = _ns(t)
         pub_ns = _ns(out.t)
-        nx, ny, nz = state.n.tolist()
-        sx, sy, sz = setpoint.n.tolist()
-        msg = {
-            "timestamp": _stamp(pub_ns),
-            "t": float(out.t),
-            "capture_time": float(state.capture_time),
-            "valid": bool(state.valid),
-            "bar": {
-                "position": _vec(state.p.tolist()),
-                "velocity": _vec(state.v.tolist()),
-                "n": {"x": nx, "y": ny, "z": nz},
-                "omega": _vec(state.omega.tolist()),
-                "pitch": math.asin(max(-1.0, min(1.0, nz))) if math.isfinite(nz) else None,
-                "yaw": math.atan2(ny, nx),
-            },
-            "setpoint": {
-                "position": _vec(setpoint.p.tolist()),
-                "n": {"x": sx, "y": sy, "z": sz},
-                "yaw": math.atan2(sy, sx),
-            },
-        }
-        p_uav = state.p_uav.tolist()
-        v_uav = state.v_uav.tolist()
-        dirs = state.cable_dirs.tolist()
-        force = out.force.tolist()
-        e_p = out.position_error.tolist()
-        e_v = out.velocity_error.tolist()
-        xi = out.integral.tolist()
-        yaw = state.yaw_uav.tolist()
-        for i, name in enumerate(("uav1", "uav2")):
-            cz = dirs[i][2]
-            msg[name] = {
-                "position": _vec(p_uav[i]),
-                "velocity": _vec(v_uav[i]),
-                "yaw": yaw[i],
-                "cable_dir": _vec(dirs[i]),
-                "cable_angle": math.acos(max(-1.0, min(1.0, cz))) if math.isfinite(cz) else None,
-                "force": _vec(force[i]),
-                "position_error": _vec(e_p[i]),
-                "velocity_error": _vec(e_v[i]),
-                "integral": xi[i],
-            }
-        msg["extra"] = {k: float(v) for k, v in extra.items()} if extra else {}
-        self._emit(self._channels["/control/state"], log_ns, pub_ns, msg)
+        cid = self._channel(topic, CONTROL)
+        extra_text = "{}"
+        if extra:
+            extra_text = self._encode({k: float(v) for k, v in extra.items()})
+        nx, ny, nz = n = state.n.tolist()
+        sn = setpoint.n.tolist()
+        sx, sy = sn[0], sn[1]
+        pu, vu, dirs = state.p_uav.tolist(), state.v_uav.tolist(), state.cable_dirs.tolist()
+        force, e_p = out.force.tolist(), out.position_error.tolist()
+        e_v, xi, yaw = out.velocity_error.tolist(), out.integral.tolist(), state.yaw_uav.tolist()
+        values = (
+            float(out.t), float(state.capture_time),
+            *state.p.tolist(), *state.v.tolist(), *n, *state.omega.tolist(),
+            math.asin(max(-1.0, min(1.0, nz))), math.atan2(ny, nx),
+            *setpoint.p.tolist(), *sn, math.atan2(sy, sx),
+            *pu[0], *vu[0], yaw[0], *dirs[0], math.acos(max(-1.0, min(1.0, dirs[0][2]))),
+            *force[0], *e_p[0], *e_v[0], xi[0],
+            *pu[1], *vu[1], yaw[1], *dirs[1], math.acos(max(-1.0, min(1.0, dirs[1][2]))),
+            *force[1], *e_p[1], *e_v[1], xi[1],
+        )  # fmt: skip
+        if _all_finite(values) and "NaN" not in extra_text and "Infinity" not in extra_text:
+            sec, nsec = divmod(pub_ns, 1_000_000_000)
+            text = (sec, nsec, values[0], values[1], _BOOL[bool(state.valid)], *values[2:])
+            msg: Any = (_CONTROL_TEXT, (*text, extra_text))
+        else:  # an invalid estimate: the dict, its non-finite numbers written as null
+            msg = _control_msg(state, setpoint, out, extra)
+        self._emit(cid, log_ns, pub_ns, msg)
+
+    def write_raw(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_bytes: bytes,
+        log_ns: int,
+        pub_ns: int,
+        seq: int,
+        data: bytes,
+    ) -> None:
+        """One already-encoded JSON message, copied verbatim (e.g. from another log): `data`
+        with its log and publish times (ns) and MCAP sequence, unchanged.
+
+        A new `topic` is registered with the schema already registered under `schema_name`,
+        else `schema_bytes` as given (e.g. the source log's), else the shipped schema of that
+        name, else a bare object schema. An empty `schema_name` is registered as "unknown".
+        """
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, schema_name or "unknown", schema_bytes or None)
+        self._emit(cid, log_ns, pub_ns, bytes(data), seq)
 
     def write_event(self, t: float, level: str, name: str, message: str) -> None:
         """``/events`` (foxglove.Log). level: debug, info, warning, error or fatal. name: the

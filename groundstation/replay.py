@@ -19,9 +19,8 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TextIO
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -39,7 +38,7 @@ from groundstation.config import (
 from groundstation.logread import LogError
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline
-from groundstation.recorder import Recorder, load_schema
+from groundstation.recorder import Recorder
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 from mocap.replay import McapPoseSource, RawMessage, iter_raw
@@ -191,7 +190,7 @@ class _Copier:
     def __init__(
         self,
         log: Path,
-        rec: _CopyingRecorder,
+        rec: Recorder,
         schemas: Mapping[str, tuple[str, bytes]],
         topics: frozenset[str] | None = None,
     ) -> None:
@@ -218,39 +217,8 @@ class _Copier:
         self._rec.write_raw(m.topic, name, data, m.log_time, m.publish_time, m.sequence, m.data)
 
 
-class _CopyingRecorder(Recorder):
-    """The recorder plus a verbatim copy of another log's messages (bytes, times, sequence).
-
-    To move into `Recorder` as a public method (asked of the lead); it uses the recorder's
-    channel registry, so copied and new messages share one file.
-    """
-
-    def write_raw(
-        self,
-        topic: str,
-        schema_name: str,
-        schema: bytes,
-        log_ns: int,
-        pub_ns: int,
-        seq: int,
-        data: bytes,
-    ) -> None:
-        """One already-encoded JSON message on `topic`, times in ns, unchanged."""
-        cid = self._channels.get(topic)
-        if cid is None:
-            shipped = bool(schema_name) and load_schema(schema_name) is not None
-            text = None if shipped or not schema else json.loads(schema)
-            cid = self._channel(topic, schema_name or "unknown", text)
-        self._call(partial(self._writer.add_message, cid, log_ns, data, pub_ns, seq))
-
-    def write_control_on(self, topic: str, *args: Any) -> None:
-        """`write_control` onto `topic` (to become a `topic` parameter of `write_control`)."""
-        own = self._channels["/control/state"]
-        self._channels["/control/state"] = self._channel(topic, "groundstation.ControlState")
-        try:
-            self.write_control(*args)
-        finally:
-            self._channels["/control/state"] = own
+#: The old name of `Recorder` with `write_raw` (tests/test_replay.py imports it; to drop once
+#: that test uses `Recorder`).
 
 
 class _ReplayTap:
@@ -260,7 +228,7 @@ class _ReplayTap:
     ``/replay/control/state``; the loop's other records are dropped (the mocap and scene
     would be the original's again, the tick latency is the replay's, not the flight's)."""
 
-    def __init__(self, rec: _CopyingRecorder, copier: _Copier, control: bool = True) -> None:
+    def __init__(self, rec: Recorder, copier: _Copier, control: bool = True) -> None:
         self._rec = rec
         self._copier = copier
         self._control = control
@@ -285,7 +253,7 @@ class _ReplayTap:
         extra: Mapping[str, float] | None = None,
     ) -> None:
         if self._control:
-            self._rec.write_control_on(REPLAY_CONTROL_TOPIC, t, state, setpoint, out, extra)
+            self._rec.write_control(t, state, setpoint, out, extra, topic=REPLAY_CONTROL_TOPIC)
 
     def write_json(self, topic: str, t: float, message: Mapping, schema_name: str) -> None:
         pass
@@ -450,7 +418,7 @@ def replay_log(
     schemas, span = _channel_schemas(log)
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
-    rec = _CopyingRecorder(
+    rec = Recorder(
         out,
         chunk_size=r.chunk_size,
         flush_period=r.flush_period,

@@ -232,8 +232,14 @@ def _assemble(
             log_path,
             chunk_size=config.recorder.chunk_size,
             flush_period=config.recorder.flush_period,
+            scene_rate=config.recorder.scene_rate,
+            attachments=config.system.attachments,
+            bar_length=config.system.bar_length,
         )
         recorder.write_config(0.0, to_plain(config))
+        recorder.write_json("/mission", 0.0, to_plain(mission), "groundstation.Mission")
+        for ev in mission_events(mission, duration):
+            recorder.write_event(*ev)
     loop = Loop(
         source=source,
         estimator=pipe.estimator,
@@ -245,6 +251,11 @@ def _assemble(
         truth=world.truth if (recorder is not None and config.recorder.truth) else None,
         observers=(history, *_plant_observers(config, world, recorder)),
         scene_period=1.0 / config.recorder.scene_rate,
+        # the loop clock is the world's: a tick's latency is simulated time from the frame's
+        # receipt to the commands (0: the simulated ground station computes instantly), so
+        # the same seed writes the same log (wall time would differ from run to run)
+        latency_clock=lambda: world.t,
+        latency_from_receipt=True,
     )
     return _Assembly(world, source, recorder, history, loop, duration, log_path)
 
@@ -270,6 +281,24 @@ def _run(a: _Assembly, mission: Mission, keep_history: bool) -> SimResult:
         final_integral=(float(xi[0]), float(xi[1])),
         history=h if keep_history else {},
     )
+
+
+def mission_events(mission: Mission, duration: float) -> list[tuple[float, str, str, str]]:
+    """The mission's phases and disturbances as /events records (t, level, name, text)."""
+    out = []
+    for i, tg in enumerate(mission.targets):
+        what = []
+        if tg.position is not None:
+            what.append("p*=(" + ", ".join(f"{v:g}" for v in tg.position) + ") m")
+        if tg.direction is not None:
+            what.append("n*=(" + ", ".join(f"{v:g}" for v in tg.direction) + ")")
+        if tg.t < duration:
+            out.append((tg.t, "info", "mission", f"phase {i + 1}: " + ", ".join(what)))
+    for d in mission.disturbances:
+        if d.t < duration:
+            imp = ", ".join(f"{v:g}" for v in d.impulse)
+            out.append((d.t, "info", "mission", f"impulse on {d.body}: ({imp}) N s"))
+    return sorted(out)
 
 
 def run_simulation(

@@ -3,6 +3,7 @@ a real SIGKILLed child process), determinism, and reading killed and truncated f
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -17,6 +18,7 @@ import pytest
 import recorder_synth as syn
 from mcap.reader import NonSeekingReader, make_reader
 
+from groundstation import scene
 from groundstation.logread import is_complete, read_config, read_messages
 from groundstation.recorder import REQUIRED_TOPICS, Recorder, load_schema
 from groundstation.signals import Setpoint, SystemState
@@ -265,3 +267,217 @@ def test_truncated_file_reads_a_prefix_at_every_cut(tmp_path: Path) -> None:
         sizes.add(len(got))
     assert len(sizes) > 20  # the cuts land in many different chunks
     assert [(m.topic, m.data) for m in iter_raw(path)] == everything
+
+
+# --- the channels other stages write, write_raw, write_control(topic=), the fast paths -------
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _validator(name: str) -> jsonschema.Draft202012Validator:
+    schema = json.loads(load_schema(name))
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+def _written(tmp_path: Path, topic: str, message: dict, schema_name: str) -> tuple[str, dict]:
+    """Write one `write_json` record; (the schema name in the file, the message read back)."""
+    path = tmp_path / f"{schema_name}.mcap"
+    with Recorder(path) as rec:
+        rec.write_json(topic, 2.5, message, schema_name)
+    with open(path, "rb") as f:
+        ((schema, _, m),) = list(make_reader(f).iter_messages(topics=[topic]))
+    assert schema.data == load_schema(schema_name)  # the shipped schema, not a bare object
+    return schema.name, _strict(m.data)
+
+
+def test_mission_channel_validates_and_the_schema_rejects_a_bad_mission(tmp_path: Path) -> None:
+    from groundstation.config import load_mission, to_plain
+
+    mission = to_plain(load_mission(REPO / "configs" / "missions" / "paper_experiment.yaml"))
+    name, msg = _written(tmp_path, "/mission", mission, "groundstation.Mission")
+    assert name == "groundstation.Mission"
+    v = _validator(name)
+    v.validate(msg)
+    assert msg["timestamp"] == {"sec": 2, "nsec": 500_000_000}
+    assert [t["t"] for t in msg["targets"]] == [0.0, 60.0, 70.0]
+    assert msg["targets"][1]["position"] is None and msg["targets"][2]["direction"] is None
+    assert [(d["t"], d["body"], d["impulse"]) for d in msg["disturbances"]] == [
+        (90.0, "bar", [0.0, 0.4, 0.0]),
+        (100.0, "uav1", [0.0, 1.0, 0.0]),
+    ]
+    # the T mission gives its attitude as euler_zyx: direction R e1 beside it
+    tognon = to_plain(load_mission(REPO / "configs" / "missions" / "tognon_table1.yaml"))
+    v.validate({**tognon, "timestamp": {"sec": 0, "nsec": 0}})
+    bad = json.loads(json.dumps(msg))
+    bad["disturbances"][0]["body"] = "uav3"
+    assert not v.is_valid(bad)
+    bad = json.loads(json.dumps(msg))
+    bad["targets"][0]["position"] = [0.0, 0.4]
+    assert not v.is_valid(bad)
+    assert not v.is_valid({k: msg[k] for k in ("timestamp", "duration", "disturbances")})
+
+
+def test_link_health_channel_validates(tmp_path: Path) -> None:
+    # as fly.py writes it; before the first HEARTBEAT the ages are null
+    health = {
+        "heartbeat_age": None,
+        "last_message_age": 0.12,
+        "loss_ratio": 0.025,
+        "armed": True,
+        "mode": "STABILIZE",
+        "battery_voltage": None,
+    }
+    name, msg = _written(tmp_path, "/link/uav1", health, "groundstation.LinkHealth")
+    v = _validator(name)
+    v.validate(msg)
+    assert msg["heartbeat_age"] is None and msg["loss_ratio"] == 0.025
+    v.validate({**msg, "heartbeat_age": 0.4, "battery_voltage": 11.7})
+    assert not v.is_valid({**msg, "loss_ratio": 1.5})
+    assert not v.is_valid({**msg, "armed": "yes"})
+    assert not v.is_valid({k: x for k, x in msg.items() if k != "mode"})
+
+
+def test_tognon_channel_validates_with_table_i_numbers(tmp_path: Path) -> None:
+    from groundstation.admittance import admittance_params
+    from groundstation.admittance_pipeline import build_elastic_world, tognon_record
+    from groundstation.config import load_config, load_mission
+
+    config = load_config(REPO / "configs" / "tognon_table1.yaml")
+    mission = load_mission(config.mission_path())
+    world = build_elastic_world(config, mission)
+    tg = mission.targets[0]
+    sp = Setpoint(0.0, np.array(tg.position), np.array(tg.direction))
+    record = tognon_record(world, sp, admittance_params(config))
+    name, msg = _written(tmp_path, "/tognon", record, "groundstation.Tognon")
+    _validator(name).validate(msg)
+    # released at rest 0.3 m and (0.6 - pi/8) + (0.85 - 0.4488) rad off the Table I pose
+    assert msg["position_error"] == pytest.approx(0.3, abs=1e-12)
+    assert msg["attitude_error"] == pytest.approx(0.6 - 0.3926990817 + 0.85 - 0.4487989505)
+    assert msg["internal_force_set"] == pytest.approx(1.5, abs=1e-12)  # t_L of Table I
+    assert msg["storage"] > 0.0 and len(msg["tensions"]) == 2
+
+
+def test_write_raw_copies_messages_and_schemas_verbatim(log: Path, tmp_path: Path) -> None:
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    schemas = {
+        c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].data)
+        for c in summary.channels.values()
+    }
+    own = b'{"title":"x.Custom","type":"object","properties":{"a":{"type":"number"}}}'
+    copy = tmp_path / "copy.mcap"
+    with Recorder(copy) as rec:
+        for m in iter_raw(log):
+            name, data = schemas[m.topic]
+            rec.write_raw(m.topic, name, data, m.log_time, m.publish_time, m.sequence, m.data)
+        rec.write_raw("/custom", "x.Custom", own, 7, 5, 3, b'{"a":1.5}')
+    original = [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in iter_raw(log)]
+    copied = [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in iter_raw(copy)]
+    # 11 records a tick, less uav2's 8 lost poses, 81 /scene + /tf, /config, 3 events
+    assert len(original) == 11 * TICKS - TICKS // 50 + 2 * 81 + 4
+    assert copied[:-1] == original
+    assert copied[-1] == ("/custom", 7, 5, 3, b'{"a":1.5}')
+    with open(copy, "rb") as f:
+        s = make_reader(f).get_summary()
+    got = {c.topic: (s.schemas[c.schema_id].name, s.schemas[c.schema_id].data)
+           for c in s.channels.values()}  # fmt: skip
+    assert got == {**schemas, "/custom": ("x.Custom", own)}
+
+
+def test_write_control_on_another_topic_writes_the_same_bytes(tmp_path: Path) -> None:
+    path = tmp_path / "two.mcap"
+    with Recorder(path) as rec:
+        for k in range(5):
+            args = (syn.loop_time(k), syn.state(k), syn.setpoint(k), syn.output(k))
+            rec.write_control(*args)
+            rec.write_control(*args, topic="/replay/control/state")
+    by: dict[str, list[bytes]] = {}
+    for m in iter_raw(path, ["/control/state", "/replay/control/state"]):
+        by.setdefault(m.topic, []).append(m.data)
+    assert len(by["/control/state"]) == 5 and by["/replay/control/state"] == by["/control/state"]
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    names = {c.topic: s.schemas[c.schema_id].name for c in s.channels.values()}
+    assert names["/replay/control/state"] == "groundstation.ControlState"
+
+
+def _reference_text(msg: dict) -> bytes:
+    """What the recorder wrote before its fast paths: the dict, JSON-encoded compactly, with
+    non-finite numbers as null."""
+    from groundstation.recorder import _finite
+
+    text = json.dumps(msg, separators=(",", ":"))
+    if "NaN" in text or "Infinity" in text:
+        text = json.dumps(_finite(msg), separators=(",", ":"))
+    return text.encode()
+
+
+def _variants() -> list[tuple]:
+    """(state, setpoint, output, extra): the synthetic ticks plus non-finite, integer and
+    clamped inputs that a fast path could get wrong."""
+    out = [(syn.state(k), syn.setpoint(k), syn.output(k), None) for k in range(0, 400, 37)]
+    x, sp, u = syn.state(3), syn.setpoint(3), syn.output(3)
+    p_uav = x.p_uav.copy()
+    p_uav[1, 2] = np.inf
+    dirs = x.cable_dirs.copy()
+    dirs[0] = [0.0, 0.0, 1.0 + 1e-15]  # just over 1: the clamp
+    out += [
+        (dataclasses.replace(x, p=np.array([0.0, np.nan, 0.4]), valid=False), sp, u, None),
+        (dataclasses.replace(x, p_uav=p_uav), sp, u, None),
+        (dataclasses.replace(x, n=np.array([0, 1, 0])), sp, u, None),  # an integer array
+        (dataclasses.replace(x, cable_dirs=dirs), sp, u, {"a": 1.0, 'q"uote': 2}),
+        (x, sp, u, {"t1": float("nan")}),
+        (x, dataclasses.replace(sp, p=np.array([1e300, 1e300, 1e300]) * 10), u, None),
+    ]
+    return out
+
+
+def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
+    import dataclasses as dc
+
+    from groundstation.recorder import _control_msg, _pose_msg
+
+    cases = _variants()
+    path = tmp_path / "fast.mcap"
+    frames = [syn.frame(k) for k in (0, 49, 123)]
+    nan_pose = dc.replace(frames[0].bodies[0], position=np.array([np.nan, 0.0, 0.0]))
+    frames.append(dc.replace(frames[0], bodies=(nan_pose, *frames[0].bodies[1:])))
+    with Recorder(path) as rec:
+        for x, sp, u, extra in cases:
+            rec.write_control(1.0, x, sp, u, extra)
+        for f in frames:
+            rec.write_frame(1.0, f)
+        rec.write_truth(1.0, {"bar": ([1, 2, 3], [0.0, 0.0, 0.0, 1.0])})
+        rec.write_rc(syn.rc(5)[1])
+    got = {}
+    for m in iter_raw(path):
+        got.setdefault(m.topic, []).append(m.data)
+    want = [_reference_text(_control_msg(x, sp, u, extra)) for x, sp, u, extra in cases]
+    assert got["/control/state"] == want
+    assert b"null" in want[-6] and b"null" in want[-5] and b"null" in want[-2]
+    for f, data in zip(frames, got["/mocap/frame"], strict=True):
+        side = {
+            "timestamp": scene.stamp(round(f.capture_time * 1e9)),
+            "frame_number": f.frame_number,
+            "capture_time": f.capture_time,
+            "receive_time": f.receive_time,
+            "bodies": [b.name for b in f.bodies],
+            "valid": [bool(b.valid) for b in f.bodies],
+        }
+        assert data == _reference_text(side)
+    ts = scene.stamp(round(frames[-1].capture_time * 1e9))
+    assert got["/mocap/bar"][-1] == _reference_text(_pose_msg(ts, *(np.asarray(a) for a in (
+        nan_pose.position, nan_pose.orientation))))  # fmt: skip
+    assert b'"x":null' in got["/mocap/bar"][-1]
+    one = {"sec": 1, "nsec": 0}
+    assert got["/sim/truth/bar"] == [
+        _reference_text(_pose_msg(one, np.array([1, 2, 3]), np.array([0.0, 0.0, 0.0, 1.0])))
+    ]
+    cmd = syn.rc(5)[1]
+    assert got["/rc/uav2"] == [
+        _reference_text(
+            {"timestamp": scene.stamp(round(cmd.t * 1e9)), "vehicle": "uav2",
+             "channels": list(cmd.channels)}
+        )
+    ]  # fmt: skip

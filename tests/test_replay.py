@@ -18,7 +18,7 @@ from groundstation.cli import build_parser
 from groundstation.config import ConfigError, config_from_plain, load_config, load_mission, to_plain
 from groundstation.logread import LogError, read_config, read_messages
 from groundstation.recorder import Recorder
-from groundstation.replay import _CopyingRecorder, cmd_replay, format_replay, replay_log
+from groundstation.replay import cmd_replay, format_replay, replay_log
 from groundstation.sim import run_simulation
 from mocap.replay import iter_raw
 from sitl.paths import default_config_path
@@ -186,12 +186,12 @@ def test_log_carrying_its_mission_replays_without_the_mission_file(
     with_mission = tmp_path / "with_mission.mcap"
     without = tmp_path / "without.mcap"
     for path, carry in ((with_mission, True), (without, False)):
-        rec = _CopyingRecorder(path)
+        rec = Recorder(path)
         rec.write_config(0.0, plain)
         if carry:
             rec.write_json("/mission", 0.0, to_plain(mission), "groundstation.Mission")
         for m in iter_raw(sim_log):
-            if m.topic != "/config":
+            if m.topic not in ("/config", "/mission"):  # sim logs carry /mission: drop it
                 rec.write_raw(m.topic, "", b"", m.log_time, m.publish_time, m.sequence, m.data)
         rec.close()
     r = replay_log(with_mission, progress=False)
@@ -222,6 +222,7 @@ def test_commands_only_log_holds_config_recorded_and_replayed_commands(
     topics = _by_topic(r.out)
     assert set(topics) == {
         "/config",
+        "/mission",
         "/replay/config",
         "/rc/uav1",
         "/rc/uav2",

@@ -1,26 +1,24 @@
 """Mocap sources: per-frame cost (receive + decode + assemble) and loopback latency.
 
-Reports numbers only.  Run: ``pytest tests/benchmarks/bench_mocap.py -s -m benchmark``
+Reports numbers only. The decode costs are `groundstation.bench.qtm_decode_cost` and
+`udp_receive_cost` (what `groundstation bench` prints).
+Run: ``pytest tests/benchmarks/bench_mocap.py -s -m benchmark``
 (or ``python tests/benchmarks/bench_mocap.py``).
 """
 
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 
 import numpy as np
 import pytest
-from qtm_rt import Receiver
-from qtm_rt.packet import QRTPacketType
 
-from mocap.frames import BodyPose
-from mocap.geometry import quat_to_matrix
-from mocap.qualisys import QualisysSource, frame_from_6d
-from mocap.udp import UdpPoseSource, encode_frame
-from sitl.qtm_server import QtmServer, encode_data_packet
+from groundstation.bench import qtm_decode_cost, udp_receive_cost
+from mocap.qualisys import QualisysSource
+from mocap.udp import UdpPoseSource
+from sitl.qtm_server import QtmServer
 from sitl.udp_server import UdpPoseServer
 
 BODIES = ("bar", "uav1", "uav2")
@@ -30,44 +28,6 @@ Q = (0.1, 0.2, 0.3, math.sqrt(1 - 0.14))
 
 def truth(t: float) -> dict:
     return {b: ((math.sin(t + k), math.cos(t), 1.0 + k), Q) for k, b in enumerate(BODIES)}
-
-
-def qtm_decode_cost(n: int = 20_000) -> float:
-    """us per frame: qtm_rt framing and packet parse + our PoseFrame assembly."""
-    poses = [
-        (np.array(p), np.array(q), quat_to_matrix(np.array(q))) for p, q in truth(0.3).values()
-    ]
-    data = encode_data_packet(123, 1, poses, ("6d",))
-    index = {b: i for i, b in enumerate(BODIES)}
-    out = []
-    rx = Receiver({QRTPacketType.PacketData: lambda pk: out.append(frame_from_6d(pk, index, 0, 0))})
-    t0 = time.perf_counter()
-    for _ in range(n):
-        rx.data_received(data)
-    dt = time.perf_counter() - t0
-    assert len(out) == n
-    return dt / n * 1e6
-
-
-def udp_receive_cost(n: int = 20_000, batch: int = 100) -> float:
-    """us per frame: recvfrom + decode + checks + PoseFrame assembly on a real socket."""
-    src = UdpPoseSource(body_names=NAMES, clock_offset=0.0)
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    bodies = [BodyPose(b, np.array(p), np.array(q)) for b, (p, q) in truth(0.3).items()]
-    spent = 0.0
-    got = 0
-    k = 0
-    while got < n:
-        for _ in range(batch):
-            k += 1
-            tx.sendto(encode_frame(k, 0.01 * k, bodies), src.address)
-        t0 = time.perf_counter()
-        while src.stats.received < k:
-            got += len(src.receive())
-        spent += time.perf_counter() - t0
-    tx.close()
-    src.close()
-    return spent / got * 1e6
 
 
 def _latency_stats(frames: list) -> dict:
