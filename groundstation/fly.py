@@ -29,15 +29,15 @@ from mocap.frames import BodyPose, PoseFrame
 
 __all__ = [
     "CheckResult",
-    "FlightSource",
     "FlightSetpoints",
+    "FlightSource",
     "FlightSupervisor",
     "LinkSink",
-    "open_source",
-    "open_links",
-    "preflight",
-    "liftoff_mission",
     "fly",
+    "liftoff_mission",
+    "open_links",
+    "open_source",
+    "preflight",
 ]
 
 _NAN3 = np.full(3, np.nan)
@@ -102,11 +102,11 @@ def open_source(config: Config, clock: Callable[[], float]) -> Any:
     m = config.mocap
     names = dict(m.bodies)
     if m.source == "qualisys":
-        from mocap.qualisys import QualisysSource  # noqa: PLC0415
+        from mocap.qualisys import QualisysSource
 
         return QualisysSource(m.qualisys.host, m.qualisys.port, body_names=names, clock=clock)
     if m.source == "udp":
-        from mocap.udp import UdpPoseSource  # noqa: PLC0415
+        from mocap.udp import UdpPoseSource
 
         return UdpPoseSource(
             (m.udp.bind, m.udp.port),
@@ -141,7 +141,7 @@ class LinkSink:
 
     def send(self, commands: Sequence[RcCommand]) -> None:
         release = _release_channels()
-        for link, cmd in zip(self.links, commands):
+        for link, cmd in zip(self.links, commands, strict=True):
             if cmd.channels == release:
                 link.release_rc()  # on purpose: the supervisor landed or killed
             else:
@@ -157,8 +157,9 @@ class LinkSink:
 # --- set-points ------------------------------------------------------------------------------
 
 
-def liftoff_mission(mission: Mission, bar_position: np.ndarray, bar_direction: np.ndarray,
-                    settle: float = 3.0) -> tuple[Mission, float]:
+def liftoff_mission(
+    mission: Mission, bar_position: np.ndarray, bar_direction: np.ndarray, settle: float = 3.0
+) -> tuple[Mission, float]:
     """The mission preceded by a lift-off from where the bar rests.
 
     The set-point starts at the bar's resting pose (so p_i* = p + d_i n + l_i e3 puts each
@@ -205,8 +206,11 @@ class FlightSetpoints:
                 MissionTarget(0.0, tuple(map(float, now.p)), tuple(map(float, now.n)))
             ]
         self._manual_targets.append(
-            MissionTarget(max(t, self._manual_targets[-1].t), tuple(map(float, position)),
-                          tuple(map(float, direction)))
+            MissionTarget(
+                max(t, self._manual_targets[-1].t),
+                tuple(map(float, position)),
+                tuple(map(float, direction)),
+            )
         )
         mission = Mission(duration=math.inf, targets=tuple(self._manual_targets))
         self.manual = MissionSetpoints(mission, self.config)
@@ -265,9 +269,7 @@ class FlightSupervisor:
         self._ordered_land = False
         self._ordered_disarm = False
         self._next_link_record = -math.inf
-        self._release = tuple(
-            RcCommand(0.0, v.name, _release_channels()) for v in config.vehicles
-        )
+        self._release = tuple(RcCommand(0.0, v.name, _release_channels()) for v in config.vehicles)
 
     def _released(self, t: float) -> tuple[RcCommand, ...]:
         return tuple(replace(c, t=t) for c in self._release)
@@ -366,7 +368,7 @@ def _bar_down(x: SystemState, floor: float = 0.08) -> bool:
 
 
 def _release_channels() -> tuple[int, ...]:
-    from groundstation.actuation import release_channels  # noqa: PLC0415
+    from groundstation.actuation import release_channels
 
     return tuple(release_channels())
 
@@ -418,19 +420,27 @@ def preflight(
     for link in links:
         h = link.health()
         up = h.heartbeat_age < config.supervisor.heartbeat_timeout
-        results.append(CheckResult(f"link {link.name}", up, f"heartbeat {h.heartbeat_age:.1f} s ago"))
+        results.append(
+            CheckResult(f"link {link.name}", up, f"heartbeat {h.heartbeat_age:.1f} s ago")
+        )
         v = h.battery_voltage
         ok = v is not None and v > config.supervisor.min_battery_voltage
         vtxt = f"{v:.2f} V" if v is not None else "unknown"
-        results.append(CheckResult(
-            f"battery {link.name}", ok, f"{vtxt} (limit {config.supervisor.min_battery_voltage} V)"
-        ))
-    from groundstation.check import refusal_for_config  # noqa: PLC0415
+        results.append(
+            CheckResult(
+                f"battery {link.name}",
+                ok,
+                f"{vtxt} (limit {config.supervisor.min_battery_voltage} V)",
+            )
+        )
+    from groundstation.check import refusal_for_config
 
     refusal = refusal_for_config(config)
-    results.append(CheckResult("gains certified", refusal is None, refusal or "all conditions pass"))
+    results.append(
+        CheckResult("gains certified", refusal is None, refusal or "all conditions pass")
+    )
     if last is not None and all(last.body(n).valid for n in names):
-        from mocap.geometry import quat_to_matrix  # noqa: PLC0415
+        from mocap.geometry import quat_to_matrix
 
         bar = last.body("bar")
         n_bar = quat_to_matrix(bar.orientation) @ _axis(config.mocap.bar_axis)
@@ -438,17 +448,22 @@ def preflight(
             attach = bar.position + config.system.attachments[i] * n_bar
             dist = float(np.linalg.norm(last.body(name).position - attach))
             l_i = config.system.cable_lengths[i]
-            results.append(CheckResult(
-                f"cable {i + 1} geometry", dist <= l_i + 0.05,
-                f"{name} {dist:.2f} m from its attachment (cable {l_i:.2f} m)",
-            ))
+            results.append(
+                CheckResult(
+                    f"cable {i + 1} geometry",
+                    dist <= l_i + 0.05,
+                    f"{name} {dist:.2f} m from its attachment (cable {l_i:.2f} m)",
+                )
+            )
         lo = np.asarray(config.supervisor.geofence_min)
         hi = np.asarray(config.supervisor.geofence_max)
         inside = all(
             bool(np.all(last.body(n).position >= lo) and np.all(last.body(n).position <= hi))
             for n in names
         )
-        results.append(CheckResult("geofence", inside, "all bodies inside" if inside else "outside"))
+        results.append(
+            CheckResult("geofence", inside, "all bodies inside" if inside else "outside")
+        )
     return results, last
 
 
@@ -484,7 +499,6 @@ def fly(
     observers: Sequence[Callable[[Tick], None]] = (),
 ) -> FlightResult:
     """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted)."""
-    from groundstation.recorder import Recorder  # noqa: PLC0415
 
     clock = WallClock()
     links = open_links(config, clock.now)
@@ -518,8 +532,19 @@ def fly(
                 _quiet(link.disarm, force=True)
             return FlightResult(1, [])
         echo("armed: lifting off")
-        return _run_flight(config, mission, log_path, links, raw_source, clock, last, console,
-                           echo, max_duration, observers)
+        return _run_flight(
+            config,
+            mission,
+            log_path,
+            links,
+            raw_source,
+            clock,
+            last,
+            console,
+            echo,
+            max_duration,
+            observers,
+        )
     finally:
         for link in links:
             _quiet(link.release_rc)
@@ -527,10 +552,21 @@ def fly(
         _quiet(raw_source.close)
 
 
-def _run_flight(config, mission, log_path, links, raw_source, clock, last, console, echo,
-                max_duration, observers) -> FlightResult:
-    from groundstation.recorder import Recorder  # noqa: PLC0415
-    from mocap.geometry import quat_to_matrix  # noqa: PLC0415
+def _run_flight(
+    config,
+    mission,
+    log_path,
+    links,
+    raw_source,
+    clock,
+    last,
+    console,
+    echo,
+    max_duration,
+    observers,
+) -> FlightResult:
+    from groundstation.recorder import Recorder
+    from mocap.geometry import quat_to_matrix
 
     bar = last.body("bar")
     n_bar = quat_to_matrix(bar.orientation) @ _axis(config.mocap.bar_axis)
@@ -546,8 +582,12 @@ def _run_flight(config, mission, log_path, links, raw_source, clock, last, conso
     setpoints = FlightSetpoints(flight_mission, config)
     pipe.controller.setpoints = setpoints
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    recorder = Recorder(log_path, chunk_size=config.recorder.chunk_size,
-                        flush_period=config.recorder.flush_period, threaded=True)
+    recorder = Recorder(
+        log_path,
+        chunk_size=config.recorder.chunk_size,
+        flush_period=config.recorder.flush_period,
+        threaded=True,
+    )
     recorder.write_config(t0, to_plain(config))
     recorder.write_json("/mission", t0, to_plain(flight_mission), "groundstation.Mission")
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
@@ -588,7 +628,7 @@ def _run_flight(config, mission, log_path, links, raw_source, clock, last, conso
         source.stop.set()
         recorder.close()
     lat = np.array(result.latencies) if result.latencies else np.array([math.nan])
-    landed = sup.sup.state in ("land", "killed") or not any(l.health().armed for l in links)
+    landed = sup.sup.state in ("land", "killed") or not any(k.health().armed for k in links)
     return FlightResult(
         0 if landed and sup.sup.state != "killed" else 1,
         sup.events,
@@ -613,7 +653,7 @@ class _StatusPublisher:
         self._frames: list[float] = []
 
     def __call__(self, tick: Tick) -> None:
-        from groundstation.console import ConsoleStatus  # noqa: PLC0415
+        from groundstation.console import ConsoleStatus
 
         self._lat.append(tick.latency)
         self._lat = self._lat[-500:]
@@ -661,8 +701,8 @@ class _StatusPublisher:
 
 
 def _with(config: Config, key: str, value: Any) -> Config:
-    from groundstation.config import config_from_plain  # noqa: PLC0415
-    from sitl.config import apply_overrides  # noqa: PLC0415
+    from groundstation.config import config_from_plain
+    from sitl.config import apply_overrides
 
     data = to_plain(config)
     apply_overrides(data, [f"{key}={'null' if value is None else value}"])
@@ -672,7 +712,7 @@ def _with(config: Config, key: str, value: Any) -> Config:
 def _quiet(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
     try:
         fn(*args, **kwargs)
-    except Exception as exc:  # noqa: BLE001 - shutting down: report, keep going
+    except Exception as exc:
         print(f"warning: {getattr(fn, '__name__', fn)}: {exc}", file=sys.stderr)
 
 
@@ -680,8 +720,10 @@ class _FlightHistory:
     """The estimated bar pose, set-points, commands and integrals per tick (the summary)."""
 
     def __init__(self) -> None:
-        self.rows: dict[str, list] = {k: [] for k in (
-            "t", "p", "n", "sp_p", "sp_n", "cable_angle", "pwm_min", "pwm_max", "xi")}
+        self.rows: dict[str, list] = {
+            k: []
+            for k in ("t", "p", "n", "sp_p", "sp_n", "cable_angle", "pwm_min", "pwm_max", "xi")
+        }
 
     def __call__(self, tick: Tick) -> None:
         x = tick.state
@@ -705,16 +747,16 @@ class _FlightHistory:
 
 def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str = "") -> int:
     """`groundstation fly` (and the second half of `sim --wire`)."""
-    from datetime import datetime  # noqa: PLC0415
+    from datetime import datetime
 
-    from groundstation.sim import summarise  # noqa: PLC0415
-    from groundstation.summary import format_phases  # noqa: PLC0415
+    from groundstation.sim import summarise
+    from groundstation.summary import format_phases
 
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     log = args.log or Path(config.recorder.directory) / f"fly-{stamp}.mcap"
     console = None
     if not getattr(args, "no_console", False) and sys.stdin.isatty() and sys.stdout.isatty():
-        from groundstation.console import Console  # noqa: PLC0415
+        from groundstation.console import Console
 
         console = Console()
     history = _FlightHistory()
@@ -724,8 +766,16 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
         if console is not None:
             console.start()
             echo = _console_echo(console)
-        result = fly(config, mission, Path(log), yes=args.yes, console=console, echo=echo,
-                     max_duration=args.duration, observers=(history,))
+        result = fly(
+            config,
+            mission,
+            Path(log),
+            yes=args.yes,
+            console=console,
+            echo=echo,
+            max_duration=args.duration,
+            observers=(history,),
+        )
     finally:
         if console is not None:
             console.stop()
@@ -759,15 +809,19 @@ def _console_echo(console: Any) -> Callable[[str], None]:
 
 def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
     """`groundstation sim --wire`: `python -m sitl` as a child on loopback, then `fly` at it."""
-    import subprocess  # noqa: PLC0415
+    import subprocess
 
     cmd = [sys.executable, "-m", "sitl", "--control-stdin", "--qtm-port", "0"]
     if config.source_path:
         cmd += ["--config", config.source_path]
     for o in args.overrides:
         cmd += ["--set", o]
-    cmd += ["--set", "vehicles.0.link=udpout:127.0.0.1:0", "--set",
-            "vehicles.1.link=udpout:127.0.0.1:0"]
+    cmd += [
+        "--set",
+        "vehicles.0.link=udpout:127.0.0.1:0",
+        "--set",
+        "vehicles.1.link=udpout:127.0.0.1:0",
+    ]
     child = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         endpoints = _read_endpoints(child)
@@ -777,8 +831,11 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
             f"vehicles.0.link=udpout:127.0.0.1:{endpoints['uav1']}",
             f"vehicles.1.link=udpout:127.0.0.1:{endpoints['uav2']}",
         ]
-        print(f"sitl: uav1 udp {endpoints['uav1']}, uav2 udp {endpoints['uav2']}, "
-              f"qtm tcp {endpoints['qtm']}", flush=True)
+        print(
+            f"sitl: uav1 udp {endpoints['uav1']}, uav2 udp {endpoints['uav2']}, "
+            f"qtm tcp {endpoints['qtm']}",
+            flush=True,
+        )
         wired = _with_many(config, overrides)
         return run_fly_command(wired, mission, args, wire_note=", over the wire")
     finally:
@@ -791,7 +848,7 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
 
 
 def _read_endpoints(child: Any, timeout: float = 30.0) -> dict[str, int]:
-    import re  # noqa: PLC0415
+    import re
 
     found: dict[str, int] = {}
     deadline = time.monotonic() + timeout
@@ -811,7 +868,7 @@ def _read_endpoints(child: Any, timeout: float = 30.0) -> dict[str, int]:
 
 
 def _with_many(config: Config, overrides: Sequence[str]) -> Config:
-    from groundstation.config import config_from_plain  # noqa: PLC0415
-    from sitl.config import apply_overrides  # noqa: PLC0415
+    from groundstation.config import config_from_plain
+    from sitl.config import apply_overrides
 
     return config_from_plain(apply_overrides(to_plain(config), list(overrides)))

@@ -13,7 +13,8 @@ A sample succeeds when every mission phase ends (1 s before the next event, as
 every set-point phase (one that ends at a target change or the mission's end without a
 disturbance inside it) also within attitude_tolerance of n*. A phase that starts with an
 impulse is judged on position only: the bar-yaw mode is lightly damped (errata,
-"properties": time constant over 20 s), so an impulse's yaw swing outlasts the phase. The linear certificate of the drawn truth (same law) is reported
+"properties": time constant over 20 s), so an impulse's yaw swing outlasts the phase.
+The linear certificate of the drawn truth (same law) is reported
 next to it.
 """
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SystemState", "Setpoint", "ControlOutput", "RcCommand", "RC_CHANNEL_COUNT"]
+__all__ = ["RC_CHANNEL_COUNT", "ControlOutput", "RcCommand", "Setpoint", "SystemState"]
 
 RC_CHANNEL_COUNT = 18
 

@@ -11,7 +11,9 @@ __all__ = ["format_phases"]
 
 def format_phases(phases: Sequence[Any], note: str = "") -> str:
     """One line per mission phase: errors 1 s before its end, cable peak, PWM range, xi."""
-    head = "phase             at      |p-p*| cm  |n,n*| deg  cable max deg  PWM range     xi1      xi2"
+    head = (
+        "phase             at      |p-p*| cm  |n,n*| deg  cable max deg  PWM range     xi1      xi2"
+    )
     lines = [head + (f"   ({note})" if note else "")]
     for ph in phases:
         lines.append(

@@ -28,7 +28,7 @@ from groundstation.config import SupervisorConfig
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import PoseFrame
 
-__all__ = ["Event", "Verdict", "LinkStatus", "Supervisor", "STATES"]
+__all__ = ["STATES", "Event", "LinkStatus", "Supervisor", "Verdict"]
 
 STATES = ("fly", "hold", "descend", "land", "killed")
 

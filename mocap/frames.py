@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["BodyPose", "PoseFrame", "MocapSource"]
+__all__ = ["BodyPose", "MocapSource", "PoseFrame"]
 
 
 @dataclass(frozen=True)

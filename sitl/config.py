@@ -24,27 +24,27 @@ import yaml
 from sitl.paths import default_config_path
 
 __all__ = [
-    "ConfigError",
-    "from_mapping",
-    "apply_overrides",
-    "load_yaml",
-    "to_plain",
-    "spec",
-    "RcChannelConfig",
-    "RcMapConfig",
-    "VehicleConfig",
-    "SystemConfig",
     "BatteryConfig",
-    "SimMocapConfig",
-    "UncertaintyConfig",
+    "ConfigError",
     "ElasticInitialConfig",
     "ElasticSimConfig",
-    "SimConfig",
-    "QualisysConfig",
-    "UdpMocapConfig",
     "MocapConfig",
+    "QualisysConfig",
+    "RcChannelConfig",
+    "RcMapConfig",
+    "SimConfig",
+    "SimMocapConfig",
+    "SystemConfig",
+    "UdpMocapConfig",
+    "UncertaintyConfig",
+    "VehicleConfig",
     "WorldConfig",
+    "apply_overrides",
+    "from_mapping",
     "load_world_config",
+    "load_yaml",
+    "spec",
+    "to_plain",
 ]
 
 
@@ -101,7 +101,9 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
         if len(value) != len(args):
             noun = "numbers" if all(a is float for a in args) else "items"
             raise ConfigError(f"{path}: expected {len(args)} {noun}, got {len(value)}")
-        return tuple(_convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if origin is dict or tp is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{path}: expected a mapping, got {value!r}")
@@ -254,7 +256,9 @@ class RcChannelConfig:
 
     def validate(self, path: str) -> None:
         if not self.min < self.trim < self.max:
-            raise ConfigError(f"{path}: need min < trim < max, got {self.min}/{self.trim}/{self.max}")
+            raise ConfigError(
+                f"{path}: need min < trim < max, got {self.min}/{self.trim}/{self.max}"
+            )
 
 
 @dataclass(frozen=True)
@@ -309,7 +313,9 @@ class SystemConfig:
 class BatteryConfig:
     """Battery drain as the simulator models it (the disturbance the integral (43) absorbs)."""
 
-    thrust_loss_per_minute: float = spec(0.02, doc="fraction of thrust lost per minute", ge=0.0, lt=1.0)
+    thrust_loss_per_minute: float = spec(
+        0.02, doc="fraction of thrust lost per minute", ge=0.0, lt=1.0
+    )
     voltage_full: float = spec(12.6, gt=0.0)
     voltage_empty: float = spec(10.5, gt=0.0)
     capacity_minutes: float = spec(12.0, gt=0.0)

@@ -32,15 +32,25 @@ def _wait_setpoint(session: PtySession, expected, timeout: float = 30.0):
         panel = session.panel(timeout=2.0)
         if panel and "set-pt" in panel:
             shown = _setpoint(panel)
-            if all(abs(a - b) < 1.5e-3 for a, b in zip(shown, expected)):
+            if all(abs(a - b) < 1.5e-3 for a, b in zip(shown, expected, strict=True)):
                 return shown
         session.read(0.2)
     raise AssertionError(f"set-point {shown} never reached {expected}")
 
 
 def test_keys_move_the_setpoint_on_the_wire(tmp_path) -> None:
-    argv = [sys.executable, "-m", "groundstation.cli", "sim", "--wire", "--yes",
-            "--duration", "40", "--log", str(tmp_path / "console.mcap")]
+    argv = [
+        sys.executable,
+        "-m",
+        "groundstation.cli",
+        "sim",
+        "--wire",
+        "--yes",
+        "--duration",
+        "40",
+        "--log",
+        str(tmp_path / "console.mcap"),
+    ]
     session = PtySession(argv, header=HEADER)
     try:
         # flying: the mission's first set-point (0, 0, 0.4) has been reached by the shaper

@@ -66,9 +66,11 @@ def test_estimator_velocity_error_at_100_hz_default_noise() -> None:
         source.close()
         server.stop()
     rms = float(np.sqrt(np.mean(np.square(errors))))
-    print(f"estimator velocity RMS error at 100 Hz, {1e3 * noise.position_noise:.1f} mm noise: "
-          f"{100 * rms:.2f} cm/s over {len(errors)} frames; yaw rate RMS "
-          f"{float(np.sqrt(np.mean(np.square(omega_err)))):.3f} rad/s")
+    print(
+        f"estimator velocity RMS error at 100 Hz, {1e3 * noise.position_noise:.1f} mm noise: "
+        f"{100 * rms:.2f} cm/s over {len(errors)} frames; yaw rate RMS "
+        f"{float(np.sqrt(np.mean(np.square(omega_err)))):.3f} rad/s"
+    )
     assert len(errors) > 300
     # docs/control.md: lag + noise prediction about 4.7 cm/s at 100 Hz with 0.5 mm noise
     assert rms < 0.08

@@ -35,8 +35,16 @@ def _fly(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.
     config = wire.config(extra)
     mission = load_mission(config.mission_path())
     log = tmp_path / "flight.mcap"
-    result = fly(config, mission, log, yes=True, console=console, echo=lambda s: None,
-                 max_duration=duration, observers=tuple(observers))
+    result = fly(
+        config,
+        mission,
+        log,
+        yes=True,
+        console=console,
+        echo=lambda s: None,
+        max_duration=duration,
+        observers=tuple(observers),
+    )
     return config, result, log
 
 
@@ -80,7 +88,7 @@ def test_lift_off_hold_and_mocap_faults(tmp_path: Path) -> None:
 def test_one_link_dies_both_land(tmp_path: Path) -> None:
     with WireSim() as wire:
         down = At(20.0, lambda tick: wire.inject("link uav2 down"))
-        config, result, log = _fly(wire, tmp_path, observers=(down,))
+        config, _, log = _fly(wire, tmp_path, observers=(down,))
     lands = [e for e in _events(log) if e["name"] == "land"]
     assert lands, "no landing after the link died"
     assert "uav2 link lost" in lands[0]["message"]
@@ -97,8 +105,9 @@ def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
     ticks: list[float] = []
     with WireSim() as wire:
         kill = At(18.0, lambda tick: console.pending.append(OperatorCommand("kill")))
-        config, result, log = _fly(wire, tmp_path, observers=(kill, lambda t: ticks.append(t.t)),
-                                   console=console)
+        _, result, log = _fly(
+            wire, tmp_path, observers=(kill, lambda t: ticks.append(t.t)), console=console
+        )
         # the vehicles themselves: disarmed (ask them over a fresh link)
         for name, sysid in (("uav1", 1), ("uav2", 2)):
             link = MavlinkVehicleLink(f"udpout:127.0.0.1:{wire.endpoints[name]}", sysid, name=name)

@@ -19,7 +19,9 @@ from groundstation.sim import run_simulation
 def _run(overrides=(), duration=None, log=None):
     config = load_config(None, list(overrides))
     mission = load_mission(config.mission_path())
-    return config, run_simulation(config, mission, log_path=log, duration=duration, keep_history=True)
+    return config, run_simulation(
+        config, mission, log_path=log, duration=duration, keep_history=True
+    )
 
 
 @pytest.mark.slow
@@ -42,9 +44,7 @@ def test_pd_alone_cannot_hold_the_bar_with_law_mass_zero() -> None:
     config, res = _run(["controller.gains.ki_z=0"], duration=30.0)
     s, c = config.system, config.controller
     m_vehicle = s.vehicle_masses[0]
-    authority = m_vehicle * (
-        c.gains.kp[2] * c.saturation.p[2] + c.gains.kd[2] * c.saturation.d[2]
-    )
+    authority = m_vehicle * (c.gains.kp[2] * c.saturation.p[2] + c.gains.kd[2] * c.saturation.d[2])
     half_weight = config.sim.bar_mass * s.gravity / 2
     assert authority == pytest.approx(1.586, abs=1e-3)
     assert half_weight == pytest.approx(1.619, abs=1e-3)
@@ -59,7 +59,11 @@ def test_pd_alone_cannot_hold_the_bar_with_law_mass_zero() -> None:
 
 def test_known_bar_mass_without_integral_has_the_drain_offset() -> None:
     config, res = _run(
-        ["controller.gains.ki_z=0", "controller.bar_mass=0.33", "controller.integral_init_bar_mass=null"],
+        [
+            "controller.gains.ki_z=0",
+            "controller.bar_mass=0.33",
+            "controller.integral_init_bar_mass=null",
+        ],
         duration=60.0,
     )
     h = res.history
@@ -83,9 +87,7 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
     _run(["sim.seed=8"], duration=5.0, log=c)
 
     def content(p):
-        return [
-            (topic, lt, msg) for topic, lt, _, msg in read_messages(p) if topic != "/config"
-        ]
+        return [(topic, lt, msg) for topic, lt, _, msg in read_messages(p) if topic != "/config"]
 
     assert content(a) == content(b)
     assert content(a) != content(c)

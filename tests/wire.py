@@ -16,7 +16,7 @@ from groundstation.config import Config, load_config
 from groundstation.fly import _read_endpoints, _with_many
 from groundstation.loop import Tick
 
-__all__ = ["WireSim", "At", "ScriptedConsole"]
+__all__ = ["At", "ScriptedConsole", "WireSim"]
 
 
 class WireSim:
@@ -27,8 +27,11 @@ class WireSim:
 
     def __enter__(self) -> WireSim:
         cmd = [sys.executable, "-m", "sitl", "--control-stdin", "--qtm-port", "0"]
-        for o in [*self.overrides, "vehicles.0.link=udpout:127.0.0.1:0",
-                  "vehicles.1.link=udpout:127.0.0.1:0"]:
+        for o in [
+            *self.overrides,
+            "vehicles.0.link=udpout:127.0.0.1:0",
+            "vehicles.1.link=udpout:127.0.0.1:0",
+        ]:
             cmd += ["--set", o]
         self.child = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         self.endpoints = _read_endpoints(self.child)
@@ -37,13 +40,16 @@ class WireSim:
     def config(self, extra: Sequence[str] = ()) -> Config:
         base = load_config(None, self.overrides)
         e = self.endpoints
-        return _with_many(base, [
-            "mocap.source=qualisys",
-            f"mocap.qualisys.port={e['qtm']}",
-            f"vehicles.0.link=udpout:127.0.0.1:{e['uav1']}",
-            f"vehicles.1.link=udpout:127.0.0.1:{e['uav2']}",
-            *extra,
-        ])
+        return _with_many(
+            base,
+            [
+                "mocap.source=qualisys",
+                f"mocap.qualisys.port={e['qtm']}",
+                f"vehicles.0.link=udpout:127.0.0.1:{e['uav1']}",
+                f"vehicles.1.link=udpout:127.0.0.1:{e['uav2']}",
+                *extra,
+            ],
+        )
 
     def inject(self, line: str) -> None:
         assert self.child is not None and self.child.stdin is not None
