@@ -17,8 +17,7 @@ from groundstation.estimator import Estimator, EstimatorParams
 from groundstation.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
 from groundstation.setpoints import PlannedSetpoints, Target, TransitionLimits, plan
 from groundstation.signals import ControlOutput, Setpoint, SystemState
-from sitl.config import VehicleConfig
-from sitl.vehicle import ArduCopterParams, RcChannelMap
+from sitl.realtime import arducopter_params
 
 __all__ = [
     "MissionSetpoints",
@@ -28,24 +27,6 @@ __all__ = [
     "build_pipeline",
     "law_model",
 ]
-
-
-def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> ArduCopterParams:
-    """The ArduCopter parameters of a vehicle config (thrust_max overridable: sim truth)."""
-
-    def ch(c: Any) -> RcChannelMap:
-        return RcChannelMap(c.channel, c.min, c.trim, c.max, c.reversed, c.dead_zone)
-
-    return ArduCopterParams(
-        roll=ch(v.rc.roll),
-        pitch=ch(v.rc.pitch),
-        throttle=ch(v.rc.throttle),
-        yaw=ch(v.rc.yaw),
-        angle_max=v.angle_max,
-        hover_throttle=v.hover_throttle,
-        thrust_max=v.thrust_max if thrust_max is None else thrust_max,
-        pilot_yaw_rate=v.pilot_yaw_rate,
-    )
 
 
 def law_model(config: Config) -> LawModel:
