@@ -499,6 +499,12 @@ def fly(
     observers: Sequence[Callable[[Tick], None]] = (),
 ) -> FlightResult:
     """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted)."""
+    if config.controller.type != "pid":
+        echo(
+            "refused: fly has a lift-off and landing sequence for the PID law (43) only; "
+            "the admittance law is simulation-only for now (docs/tognon.md)"
+        )
+        return FlightResult(1, [])
 
     clock = WallClock()
     links = open_links(config, clock.now)

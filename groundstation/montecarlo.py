@@ -259,7 +259,7 @@ def format_monte_carlo(result: McResult) -> str:
     lines = [
         f"monte carlo: {ok}/{n} succeeded ({100 * result.success_rate:.1f} %), "
         f"tolerances {100 * result.position_tolerance:.1f} cm, "
-        f"{math.degrees(result.attitude_tolerance):.1f} deg at every phase end; "
+        f"{math.degrees(result.attitude_tolerance):.1f} deg (set-point phases) at phase ends; "
         f"linear certificate of the drawn truth passes for {100 * result.certified_rate:.1f} %",
     ]
     for key, label, scale, unit in (
