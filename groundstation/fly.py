@@ -190,14 +190,19 @@ class FlightSetpoints:
         self.mission = MissionSetpoints(mission, config)
         self.manual: MissionSetpoints | None = None
         self._manual_targets: list[MissionTarget] = []
+        self._return_at = math.inf
+
+    def _source(self, t: float) -> MissionSetpoints:
+        if self.manual is not None and t >= self._return_at:
+            # back on the mission (a target that moved during the blend is joined here)
+            self.manual, self._manual_targets, self._return_at = None, [], math.inf
+        return self.manual if self.manual is not None else self.mission
 
     def __call__(self, t: float) -> Setpoint:
-        src = self.manual if self.manual is not None else self.mission
-        return src(t)
+        return self._source(t)(t)
 
     def rate(self, t: float) -> Any:
-        src = self.manual if self.manual is not None else self.mission
-        return src.rate(t)
+        return self._source(t).rate(t)
 
     def _append(self, t: float, position: np.ndarray, direction: np.ndarray) -> None:
         now = self(t)
@@ -214,6 +219,7 @@ class FlightSetpoints:
         )
         mission = Mission(duration=math.inf, targets=tuple(self._manual_targets))
         self.manual = MissionSetpoints(mission, self.config)
+        self._return_at = math.inf
 
     def step(self, t: float, delta: Sequence[float]) -> None:
         now = self(t)
@@ -231,11 +237,12 @@ class FlightSetpoints:
         self._append(t, base, np.array([c * n[0] - s * n[1], s * n[0] + c * n[1], 0.0]))
 
     def resume(self, t: float) -> None:
+        """Blend from the operator's set-point to the mission's, then follow the mission."""
         if self.manual is None:
             return
-        target = self.mission(t + 30.0)  # where the mission is heading
+        target = self.mission(t)
         self._append(t, target.p, target.n)
-        self._resume_at = t
+        self._return_at = self.manual.settled_at
 
 
 # --- supervision -----------------------------------------------------------------------------
@@ -771,7 +778,6 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
     try:
         if console is not None:
             console.start()
-            echo = _console_echo(console)
         result = fly(
             config,
             mission,
@@ -804,13 +810,6 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
     )
     print(f"log: {result.log_path}")
     return result.exit_code
-
-
-def _console_echo(console: Any) -> Callable[[str], None]:
-    def echo(text: str) -> None:
-        print(text, flush=True)
-
-    return echo
 
 
 def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:

@@ -57,6 +57,12 @@ class MissionSetpoints:
     def rate(self, t: float) -> Any:
         return self._planned.rate_at(t)
 
+    @property
+    def settled_at(self) -> float:
+        """When the last transition ends (s): the set-point is still from then on."""
+        last = self._planned.transitions[-1]
+        return last.t0 + last.duration
+
 
 class PidController:
     """The law (43) with its integral's starting value and the set-point's rate for v_i*."""
