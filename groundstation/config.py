@@ -267,14 +267,15 @@ class Mission:
     disturbances: tuple[Disturbance, ...] = ()
 
     def validate(self, path: str) -> None:
+        where = f"{path}.targets" if path else "targets"
         if not self.targets:
-            raise ConfigError(f"{path}targets: at least one target is needed")
+            raise ConfigError(f"{where}: at least one target is needed")
         first = self.targets[0]
-        if first.t != 0.0 or first.position is None or first.direction is None:
-            raise ConfigError(f"{path}targets.0: must be at t=0 with position and direction")
+        if first.position is None or first.direction is None:
+            raise ConfigError(f"{where}.0: the first target needs a position and a direction")
         times = [tg.t for tg in self.targets]
         if times != sorted(times):
-            raise ConfigError(f"{path}targets: times must not decrease")
+            raise ConfigError(f"{where}: times must not decrease")
 
 
 def load_mission(path: str | Path, overrides: Sequence[str] = ()) -> Mission:

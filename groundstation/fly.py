@@ -593,7 +593,6 @@ def _run_flight(
     config = _with(config, "controller.integral_init_bar_mass", None)
     pipe = build_pipeline(config, flight_mission)
     setpoints = FlightSetpoints(flight_mission, config)
-    pipe.controller.setpoints = setpoints
     log_path.parent.mkdir(parents=True, exist_ok=True)
     recorder = Recorder(
         log_path,

@@ -189,8 +189,11 @@ class Loop:
                 if decision.setpoint is not None:
                     sp = decision.setpoint
             capture = frame.capture_time
-            dt = 0.0 if prev_capture is None else capture - prev_capture
-            prev_capture = capture
+            if capture > -_INF:  # a frame with every body lost may carry no capture time
+                dt = 0.0 if prev_capture is None else capture - prev_capture
+                prev_capture = capture
+            else:
+                dt = 0.0
             if x.valid:
                 ctl_state, out = control(ctl_state, x, sp, dt, decision.integrate)
                 commands = command(t, out.force, x.yaw_uav)
@@ -218,7 +221,16 @@ class Loop:
                 rec.write_json(
                     "/loop/tick",
                     t,
-                    {"latency": latency, "deadline_miss": missed, "valid": x.valid},
+                    {
+                        "latency": latency,
+                        "deadline_miss": missed,
+                        "valid": x.valid,
+                        # the supervisor's word and the set-point the law used: a replay
+                        # re-applies them (groundstation/replay.py)
+                        "integrate": decision.integrate,
+                        "released": decision.commands is not None,
+                        "setpoint": _setpoint_record(sp),
+                    },
                     "groundstation.Tick",
                 )
                 if t >= next_scene and x.valid:
@@ -231,6 +243,26 @@ class Loop:
             if decision.stop or (until is not None and t >= until):
                 break
         return result
+
+
+_INF = float("inf")
+
+
+def _floats(a: np.ndarray | None) -> list[float] | None:
+    return None if a is None else [float(v) for v in a]
+
+
+def _setpoint_record(sp: Setpoint) -> dict:
+    return {"p": _floats(sp.p), "n": _floats(sp.n), "v": _floats(sp.v), "n_dot": _floats(sp.n_dot)}
+
+
+def setpoint_from_record(t: float, rec: Mapping) -> Setpoint:
+    """The Setpoint a /loop/tick record carries (inverse of what the loop writes)."""
+
+    def arr(v: list[float] | None) -> np.ndarray | None:
+        return None if v is None else np.array(v, dtype=float)
+
+    return Setpoint(t, arr(rec["p"]), arr(rec["n"]), arr(rec.get("v")), arr(rec.get("n_dot")))
 
 
 def _zero_output(t: float) -> ControlOutput:

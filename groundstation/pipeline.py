@@ -15,7 +15,13 @@ from groundstation.actuation import Actuation
 from groundstation.config import Config, ConfigError, Mission
 from groundstation.estimator import Estimator, EstimatorParams
 from groundstation.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
-from groundstation.setpoints import PlannedSetpoints, Target, TransitionLimits, plan
+from groundstation.setpoints import (
+    PlannedSetpoints,
+    SetpointRate,
+    Target,
+    TransitionLimits,
+    plan,
+)
 from groundstation.signals import ControlOutput, Setpoint, SystemState
 from sitl.realtime import arducopter_params
 
@@ -52,7 +58,9 @@ class MissionSetpoints:
         self._planned = PlannedSetpoints(plan(self.targets, self.limits))
 
     def __call__(self, t: float) -> Setpoint:
-        return self._planned.at(t)
+        sp = self._planned.at(t)
+        rate = self._planned.rate_at(t)
+        return Setpoint(sp.t, sp.p, sp.n, rate.v, rate.n_dot)
 
     def rate(self, t: float) -> Any:
         return self._planned.rate_at(t)
@@ -65,12 +73,11 @@ class MissionSetpoints:
 
 
 class PidController:
-    """The law (43) with its integral's starting value and the set-point's rate for v_i*."""
+    """The law (43) with its integral's starting value; v_i* from the set-point's own rate."""
 
-    def __init__(self, law: PidLaw, xi0: np.ndarray | None, setpoints: MissionSetpoints) -> None:
+    def __init__(self, law: PidLaw, xi0: np.ndarray | None) -> None:
         self.law = law
         self.xi0 = xi0
-        self.setpoints = setpoints
 
     def initial_state(self) -> PidState:
         return self.law.initial_state(self.xi0)
@@ -78,7 +85,8 @@ class PidController:
     def step(
         self, state: PidState, x: SystemState, sp: Setpoint, dt: float, integrate: bool = True
     ) -> tuple[PidState, ControlOutput]:
-        return self.law.step(state, x, sp, dt, integrate, rate=self.setpoints.rate(sp.t))
+        rate = None if sp.v is None else SetpointRate(sp.t, sp.v, sp.n_dot)
+        return self.law.step(state, x, sp, dt, integrate, rate=rate)
 
 
 @dataclass(frozen=True)
@@ -118,7 +126,7 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
         xi0 = None
         if c.integral_init_bar_mass is not None and c.gains.ki_z > 0.0:
             xi0 = law.steady_integral(c.integral_init_bar_mass)
-        controller: Any = PidController(law, xi0, setpoints)
+        controller: Any = PidController(law, xi0)
     else:
         from groundstation.admittance import build_admittance_controller
         from groundstation.admittance_pipeline import TargetSetpoints

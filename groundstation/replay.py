@@ -36,7 +36,7 @@ from groundstation.config import (
     to_plain,
 )
 from groundstation.logread import LogError
-from groundstation.loop import Loop, Tick
+from groundstation.loop import Decision, Loop, Tick, setpoint_from_record
 from groundstation.pipeline import build_pipeline
 from groundstation.recorder import Recorder
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
@@ -384,6 +384,50 @@ def _compare(
     )
 
 
+class RecordedDecisions:
+    """What the flight's supervisor and operator did, tick by tick, from the log's
+    ``/loop/tick``: the set-point the law used (mission, operator steps, hold, descent), whether
+    the integral ran, and whether the commands were released. A replay re-applies them, so it
+    recomputes only what the gains change. Ticks the log lacks (an old or cut log) fall back
+    to the mission's set-point and no supervisor."""
+
+    def __init__(self, ticks: Mapping[int, Mapping], mission_setpoints: Callable, config) -> None:
+        self.ticks = ticks
+        self.mission_setpoints = mission_setpoints
+        from groundstation.actuation import release_channels
+
+        self._release = tuple(release_channels())
+        self._names = tuple(v.name for v in config.vehicles)
+
+    @classmethod
+    def from_log(cls, log: Path, mission_setpoints: Callable, config) -> RecordedDecisions:
+        ticks = {}
+        for m in iter_raw(log, ("/loop/tick",)):
+            rec = json.loads(m.data)
+            if "setpoint" in rec:
+                ticks[m.log_time] = rec
+        return cls(ticks, mission_setpoints, config)
+
+    def setpoint(self, t: float) -> Setpoint:
+        rec = self.ticks.get(_ns(t))
+        if rec is None:
+            return self.mission_setpoints(t)
+        return setpoint_from_record(t, rec["setpoint"])
+
+    def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
+        rec = self.ticks.get(_ns(t))
+        if rec is None:
+            return Decision()
+        commands = None
+        if rec.get("released"):
+            commands = tuple(RcCommand(t, n, self._release) for n in self._names)
+        return Decision(integrate=bool(rec.get("integrate", True)), commands=commands)
+
+
+def _ns(t: float) -> int:
+    return round(t * 1e9) if t > 0.0 else 0
+
+
 def replay_log(
     log: Path,
     config_overrides: Sequence[str] = (),
@@ -446,13 +490,15 @@ def replay_log(
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
         tap = _ReplayTap(rec, copier, control=not commands_only)
+        decisions = RecordedDecisions.from_log(log, pipe.setpoints, config)
         loop = Loop(
             source=source,
             estimator=pipe.estimator,
             controller=pipe.controller,
             actuation=pipe.actuation,
             sink=_NoSink(),
-            setpoints=pipe.setpoints,
+            setpoints=decisions.setpoint,
+            supervisor=decisions,
             recorder=tap,
             observers=(lambda tick: times.append(tick.t),) + ((bar,) if bar else ()),
             rc_prefix=REPLAY_RC_PREFIX,

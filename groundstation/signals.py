@@ -44,11 +44,14 @@ class SystemState:
 @dataclass(frozen=True)
 class Setpoint:
     """The desired bar pose: position p* (m) and unit attitude n*: horizontal for the PID law
-    (P&D Remark 1), any R̄_L e1 for the admittance law (T Table I tilts it by π/8)."""
+    (P&D Remark 1), any R̄_L e1 for the admittance law (T Table I tilts it by π/8); and its
+    rate, which gives the law's v_i* = v* + d_i dn*/dt while the set-point moves."""
 
     t: float
     p: np.ndarray
     n: np.ndarray
+    v: np.ndarray | None = None  # dp*/dt, m/s (None: a still set-point)
+    n_dot: np.ndarray | None = None  # dn*/dt, 1/s
 
 
 @dataclass(frozen=True)

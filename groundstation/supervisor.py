@@ -138,7 +138,7 @@ class Supervisor:
             stale = self._stale_bodies(t, self.limits.stale_hold)
             if stale or self._operator_hold:
                 if self.state == "fly":
-                    self._held = sp
+                    self._held = replace(sp, v=None, n_dot=None)  # held still
                     why = f"mocap stale: {', '.join(stale)}" if stale else "operator: hold"
                     self._to(t, "hold", "warning" if stale else "info", why, events)
             elif self.state == "hold":
@@ -206,7 +206,8 @@ class Supervisor:
         t0, sp0 = self._descend_from
         z = max(self.floor_height, float(sp0.p[2]) - self.descent_rate * (t - t0))
         p = np.array([sp0.p[0], sp0.p[1], z])
-        return replace(sp0, t=t, p=p)
+        v = np.array([0.0, 0.0, -self.descent_rate]) if z > self.floor_height else None
+        return replace(sp0, t=t, p=p, v=v, n_dot=None if v is None else np.zeros(3))
 
     def descent_done(self, t: float) -> bool:
         """The descent's set-point has reached the floor."""

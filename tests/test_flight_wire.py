@@ -13,6 +13,7 @@ from groundstation.console import OperatorCommand
 from groundstation.fly import fly
 from groundstation.links import MavlinkVehicleLink
 from groundstation.logread import read_messages
+from groundstation.replay import replay_log
 from tests.wire import At, ScriptedConsole, WireSim
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wire")]
@@ -83,6 +84,18 @@ def test_lift_off_hold_and_mocap_faults(tmp_path: Path) -> None:
         assert any(mode == "LAND" for t, mode, _ in modes if t > _t(lands[0]))
         assert modes[-1][2] is False
     assert result.exit_code == 0
+    # the flight log replays exactly, holds and landing included (the supervisor's word and
+    # the set-points are re-applied from /loop/tick); other gains change the commands
+    same = replay_log(log, out=tmp_path / "same.mcap", progress=False, commands_only=True)
+    assert same.identical and same.ticks > 3000
+    other = replay_log(
+        log,
+        ["controller.gains.kd=[3.0,3.0,1.2]"],
+        out=tmp_path / "o.mcap",
+        progress=False,
+        commands_only=True,
+    )
+    assert not other.identical
 
 
 def test_one_link_dies_both_land(tmp_path: Path) -> None:
