@@ -12,6 +12,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -617,7 +618,10 @@ def _run_flight(
         echo=echo if console is None else None,
     )
     source = FlightSource(raw_source, clock.now, timeout=2.5 / config.mocap.rate)
-    status = _StatusPublisher(console, sup, links, clock) if console is not None else None
+    status = None
+    if console is not None:
+        console.commands()  # keys typed during the checks are not flight commands
+        status = _StatusPublisher(console, sup, links, clock, config.supervisor.deadline)
     loop = Loop(
         source=source,
         estimator=pipe.estimator,
@@ -636,6 +640,12 @@ def _run_flight(
     hard_stop = end + 60.0
     try:
         result = loop.run(until=hard_stop)
+    except KeyboardInterrupt:
+        # Ctrl-C in flight: both land now (they are tied by the bar), then we exit
+        recorder.write_event(clock.now(), "error", "land", "operator: interrupt (both land)")
+        for link in links:
+            _quiet(link.request_mode, "LAND")
+        raise
     finally:
         source.stop.set()
         recorder.close()
@@ -654,24 +664,40 @@ def _run_flight(
 
 
 class _StatusPublisher:
-    """Feeds the console one status per tick (a reference swap) from the loop's tick."""
+    """Feeds the console a status at most every `period` s of tick time (the panel redraws
+    at 5 Hz); latencies and deadline misses are counted on every tick."""
 
-    def __init__(self, console: Any, sup: FlightSupervisor, links: Sequence[Any], clock: Any):
+    def __init__(
+        self,
+        console: Any,
+        sup: FlightSupervisor,
+        links: Sequence[Any],
+        clock: Any,
+        deadline: float,
+        period: float = 0.1,
+    ) -> None:
         self.console = console
         self.sup = sup
         self.links = links
         self.clock = clock
-        self._lat: list[float] = []
-        self._frames: list[float] = []
+        self.deadline = deadline
+        self.period = period
+        self._lat: deque[float] = deque(maxlen=500)
+        self._frames: deque[float] = deque(maxlen=100)
+        self._misses = 0
+        self._next = -math.inf
 
     def __call__(self, tick: Tick) -> None:
+        self._lat.append(tick.latency)
+        self._misses += tick.latency > self.deadline
+        if math.isfinite(tick.frame.capture_time):
+            self._frames.append(tick.frame.capture_time)
+        if tick.t < self._next:
+            return
+        self._next = tick.t + self.period
         from groundstation.console import ConsoleStatus
 
-        self._lat.append(tick.latency)
-        self._lat = self._lat[-500:]
-        self._frames.append(tick.frame.capture_time)
-        self._frames = self._frames[-100:]
-        span = self._frames[-1] - self._frames[0]
+        span = self._frames[-1] - self._frames[0] if len(self._frames) > 1 else 0.0
         rate = (len(self._frames) - 1) / span if span > 0 else 0.0
         x, sp = tick.state, tick.setpoint
         now = self.clock.now()
@@ -694,7 +720,7 @@ class _StatusPublisher:
                 mission_phase="manual" if self.sup.setpoints.manual else "mission",
                 mocap_rate=rate,
                 mocap_age=now - tick.frame.capture_time,
-                body_ages={b.name: now - tick.frame.capture_time for b in tick.frame.bodies},
+                body_ages=self.sup.sup.body_ages(now),
                 links=links,
                 bar_position=tuple(map(float, x.p)),
                 bar_yaw=math.atan2(x.n[1], x.n[0]),
@@ -706,19 +732,14 @@ class _StatusPublisher:
                 integral=tuple(map(float, tick.output.integral)),
                 latency_p50=float(np.percentile(lat, 50)),
                 latency_p99=float(np.percentile(lat, 99)),
-                deadline_misses=0,
+                deadline_misses=self._misses,
                 events=tuple(f"{e.t:.1f} {e.state}: {e.reason}" for e in self.sup.events[-4:]),
             )
         )
 
 
 def _with(config: Config, key: str, value: Any) -> Config:
-    from groundstation.config import config_from_plain
-    from sitl.config import apply_overrides
-
-    data = to_plain(config)
-    apply_overrides(data, [f"{key}={'null' if value is None else value}"])
-    return config_from_plain(data)
+    return _with_many(config, [f"{key}={'null' if value is None else value}"])
 
 
 def _quiet(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:

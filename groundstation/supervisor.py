@@ -161,6 +161,10 @@ class Supervisor:
             events=tuple(events),
         )
 
+    def body_ages(self, t: float) -> dict[str, float]:
+        """s since each body was last seen valid (inf if never)."""
+        return {n: t - self._last_seen.get(n, -math.inf) for n in self.body_names}
+
     def _stale_bodies(self, t: float, limit: float) -> list[str]:
         return [n for n in self.body_names if t - self._last_seen.get(n, -math.inf) > limit]
 
