@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -67,6 +68,9 @@ class LinkHealth:
     received).  armed, mode: from the last HEARTBEAT.  battery_voltage: V, from SYS_STATUS.
     attitude: (roll, pitch, yaw) rad from ATTITUDE, ArduPilot's NED/FRD convention.
     signature_rejects: messages dropped for a missing or wrong signature (signing on).
+    bad_data: bytes that did not parse as MAVLink (counted and dropped).
+    io_errors: transport errors (a radio unplugged, a refused datagram) caught on send or
+    receive: the loop goes on, and the heartbeat age tells the supervisor the link is gone.
     """
 
     heartbeat_age: float
@@ -79,6 +83,8 @@ class LinkHealth:
     battery_voltage: float | None
     attitude: tuple[float, float, float] | None
     signature_rejects: int = 0
+    bad_data: int = 0
+    io_errors: int = 0
 
 
 def read_signing_key(path: Path) -> bytes:
@@ -151,6 +157,8 @@ class MavlinkVehicleLink:
         self._received = 0
         self._lost = 0
         self._sig_rejects = 0
+        self._bad_data = 0
+        self._io_errors = 0
         self._last_heartbeat = -math.inf
         self._last_message = -math.inf
         self._next_gcs_heartbeat = -math.inf
@@ -165,7 +173,11 @@ class MavlinkVehicleLink:
     def poll(self, max_reads: int = 32) -> None:
         """Drain what has arrived (non-blocking, at most `max_reads` reads) and update health."""
         for _ in range(max_reads):
-            data = self._conn.recv(4096)
+            try:
+                data = self._conn.recv(4096)
+            except OSError:
+                self._io_errors += 1
+                break
             if not data:
                 break
             msgs = self._mav.parse_buffer(data)
@@ -178,6 +190,8 @@ class MavlinkVehicleLink:
         if m.get_type() == "BAD_DATA":
             if "signature" in str(getattr(m, "reason", "")):
                 self._sig_rejects += 1
+            else:
+                self._bad_data += 1
             return
         if m.get_srcSystem() != self.target_sysid:
             return
@@ -241,9 +255,21 @@ class MavlinkVehicleLink:
         if now < self._next_gcs_heartbeat:
             return
         self._next_gcs_heartbeat = max(self._next_gcs_heartbeat + 1.0, now - 0.5)
-        self._mav.heartbeat_send(
-            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE
+        self._send(
+            self._mav.heartbeat_send,
+            mavlink2.MAV_TYPE_GCS,
+            mavlink2.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink2.MAV_STATE_ACTIVE,
         )
+
+    def _send(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Send from the loop: a transport error is counted, never raised into the loop."""
+        try:
+            fn(*args)
+        except OSError:
+            self._io_errors += 1
 
     def request_streams(self, rates_hz: dict[str, float] | None = None) -> None:
         """Ask for only the streams we use, at low rates (default `STREAM_RATES_HZ`).
@@ -274,16 +300,16 @@ class MavlinkVehicleLink:
                 raise ValueError(f"{self.name}: RC channel {i + 1} value {v} (use release_rc)")
         if n < 8:
             ch += [_UINT16_MAX] * (8 - n)
-        self._mav.rc_channels_override_send(self.target_sysid, 1, *ch)
+        self._send(self._mav.rc_channels_override_send, self.target_sysid, 1, *ch)
 
     def release_rc(self) -> None:
         """Hand every channel back to the vehicle's receiver: 1-8 = 0, 9-18 = 65534."""
         ch = [0] * 8 + [_RELEASE_AUX] * 10
-        self._mav.rc_channels_override_send(self.target_sysid, 1, *ch)
+        self._send(self._mav.rc_channels_override_send, self.target_sysid, 1, *ch)
 
     def _command(self, command: int, *params: float) -> None:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self._mav.command_long_send(self.target_sysid, 1, command, 0, *p)
+        self._send(self._mav.command_long_send, self.target_sysid, 1, command, 0, *p)
 
     def request_mode(self, mode: str) -> None:
         """MAV_CMD_DO_SET_MODE without waiting for the ack (for the loop: never blocks)."""
@@ -368,6 +394,8 @@ class MavlinkVehicleLink:
             battery_voltage=self._voltage,
             attitude=self._attitude,
             signature_rejects=self._sig_rejects,
+            bad_data=self._bad_data,
+            io_errors=self._io_errors,
         )
 
     def close(self) -> None:

@@ -288,3 +288,40 @@ def test_stream_plan_fits_the_radio_budget():
     downlink = sum(size[k] * rates[k] for k in rates)
     assert downlink == pytest.approx(21 + 43 + 200 + 108)
     assert downlink < 0.1 * 5760
+
+
+def test_garbage_and_a_dead_transport_are_counted_not_raised() -> None:
+    """Malformed bytes are counted as bad data; a transport error on send or receive is
+    counted and the loop goes on (the heartbeat age then tells the supervisor)."""
+    import socket
+    import time
+
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    port = peer.getsockname()[1]
+    link = MavlinkVehicleLink(f"udpout:127.0.0.1:{port}", 1, name="uav1")
+    try:
+        link.send_heartbeat_if_due()  # so the peer learns our address
+        _, addr = peer.recvfrom(512)
+        junk = (b"\xfd\x09garbage-not-mavlink", b"\xfe\x05\x00\x01\x01\x00abcdefgh", b"\x00" * 40)
+        for j in junk:
+            peer.sendto(j, addr)
+        time.sleep(0.1)
+        link.poll()
+        h = link.health()
+        assert h.bad_data >= 1 and h.packets_received == 0
+
+        class Unplugged:
+            def recv(self, n: int) -> bytes:
+                raise OSError("device unplugged")
+
+            def write(self, buf: bytes) -> None:
+                raise OSError("device unplugged")
+
+        link._conn = Unplugged()
+        link._mav.file = link._conn
+        link.poll()
+        link.send_rc([1500] * 8)
+        assert link.health().io_errors == 2
+    finally:
+        peer.close()
