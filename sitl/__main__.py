@@ -31,6 +31,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key-file", type=Path, default=None, help="require signing")
     p.add_argument("--qtm-port", type=int, default=None, help="default: mocap.qualisys.port")
     p.add_argument("--no-qtm", action="store_true", help="do not serve the emulated QTM")
+    p.add_argument(
+        "--udp-target",
+        default=None,
+        metavar="HOST:PORT",
+        help="also send the UDP pose stream (docs/mocap.md) to this address",
+    )
     p.add_argument("--duration", type=float, default=None, help="stop after this many s")
     p.add_argument(
         "--control-stdin",
@@ -55,23 +61,24 @@ class FaultControl:
         self.vehicles = {v.name: v for v in vehicles}
         self.clock = clock or time.monotonic
         self.lost_until: dict[str, float] = {}
-        self.qtm = None
-        self._saved_faults = None
+        self.servers: list = []  # the mocap servers (QTM, UDP) whose faults we switch
+        self._saved_faults: list = []
 
     def body_lost(self, name: str) -> bool:
         return self.clock() < self.lost_until.get(name, -1.0)
 
     def handle(self, line: str) -> str:
         words = line.split()
-        if words[:2] == ["mocap", "stop"] and self.qtm is not None:
+        if words[:2] == ["mocap", "stop"] and self.servers:
             from sitl.qtm_server import MocapFaults
 
-            self._saved_faults = self.qtm.faults
-            self.qtm.faults = MocapFaults(frame_drop=1.0)
+            self._saved_faults = [s.faults for s in self.servers]
+            for s in self.servers:
+                s.faults = MocapFaults(frame_drop=1.0)
             return "mocap stopped"
-        if words[:2] == ["mocap", "start"] and self.qtm is not None:
-            if self._saved_faults is not None:
-                self.qtm.faults = self._saved_faults
+        if words[:2] == ["mocap", "start"] and self.servers:
+            for s, f in zip(self.servers, self._saved_faults, strict=False):
+                s.faults = f
             return "mocap started"
         if len(words) == 4 and words[0] == "body" and words[2] == "lost":
             self.lost_until[words[1]] = self.clock() + float(words[3])
@@ -129,20 +136,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     world = RealtimeWorld(cfg, vehicles)
     control = FaultControl(vehicles)
+    names = dict(cfg.mocap.bodies)
+
+    def truth(t: float) -> dict:
+        return {
+            names[k]: pose
+            for k, pose in world.truth(t).items()
+            if k in names and not control.body_lost(k)
+        }
+
+    udp = None
+    if args.udp_target:
+        from sitl.udp_server import UdpPoseServer
+
+        host, _, port_text = args.udp_target.rpartition(":")
+        udp = UdpPoseServer(
+            (host, int(port_text)),
+            [names[k] for k in ("bar", "uav1", "uav2")],
+            truth,
+            rate_hz=cfg.mocap.rate,
+        ).start()
+        control.servers.append(udp)
     qtm = None
     if not args.no_qtm:
         from sitl.qtm_server import QtmServer
 
-        names = dict(cfg.mocap.bodies)
         port = cfg.mocap.qualisys.port if args.qtm_port is None else args.qtm_port
-
-        def truth(t: float) -> dict:
-            return {
-                names[k]: pose
-                for k, pose in world.truth(t).items()
-                if k in names and not control.body_lost(k)
-            }
-
         qtm = QtmServer(
             [names[k] for k in ("bar", "uav1", "uav2")],
             truth,
@@ -166,9 +185,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     if qtm is not None:
         print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")
+    if udp is not None:
+        print(f"udp pose stream: to {args.udp_target} at {cfg.mocap.rate:g} Hz")
     print(f"world: elastic cables, on the floor, step {world.step_size * 1e3:g} ms", flush=True)
     stop = threading.Event()
-    control.qtm = qtm
+    if qtm is not None:
+        control.servers.append(qtm)
     if args.control_stdin:
         threading.Thread(target=control.serve, args=(sys.stdin, stop), daemon=True).start()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -178,6 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if qtm is not None:
             qtm.stop()
+        if udp is not None:
+            udp.stop()
         for v in vehicles:
             v.close()
     lag_ms = stats.worst_lag * 1e3

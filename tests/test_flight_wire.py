@@ -138,3 +138,27 @@ def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
     assert _t(killed[0]) == pytest.approx(ticks[k + 1], abs=1e-6)
     assert ticks[-1] == pytest.approx(_t(killed[0]), abs=1e-6)
     assert result.exit_code == 1
+
+
+def test_flight_on_the_udp_pose_stream(tmp_path: Path) -> None:
+    """The same flight fed by the documented UDP pose stream instead of Qualisys."""
+    import socket
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    errors: list[tuple[float, float]] = []
+
+    def watch(tick) -> None:
+        if tick.state.valid:
+            errors.append((tick.t, float(np.linalg.norm(tick.state.p - tick.setpoint.p))))
+
+    with WireSim(sitl_args=["--udp-target", f"127.0.0.1:{port}"]) as wire:
+        extra = ["mocap.source=udp", "mocap.udp.bind=127.0.0.1", f"mocap.udp.port={port}"]
+        _, result, log = _fly(wire, tmp_path, observers=(watch,), duration=32.0, extra=extra)
+    t0 = errors[0][0]
+    late = [e for t, e in errors if 28.0 <= t - t0 <= 32.0]
+    assert late and max(late) < 0.05  # lifted and holding the first set-point
+    assert result.exit_code == 0
+    assert [e["name"] for e in _events(log)][-1] == "land"

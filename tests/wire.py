@@ -20,13 +20,14 @@ __all__ = ["At", "ScriptedConsole", "WireSim"]
 
 
 class WireSim:
-    def __init__(self, overrides: Sequence[str] = ()) -> None:
+    def __init__(self, overrides: Sequence[str] = (), sitl_args: Sequence[str] = ()) -> None:
         self.overrides = list(overrides)
+        self.sitl_args = list(sitl_args)
         self.child: subprocess.Popen | None = None
         self.endpoints: dict[str, int] = {}
 
     def __enter__(self) -> WireSim:
-        cmd = [sys.executable, "-m", "sitl", "--control-stdin", "--qtm-port", "0"]
+        cmd = [sys.executable, "-m", "sitl", "--control-stdin", "--qtm-port", "0", *self.sitl_args]
         for o in [
             *self.overrides,
             "vehicles.0.link=udpout:127.0.0.1:0",
