@@ -374,9 +374,7 @@ def measure_loop_wire(
     `warmup` s not counted). See the module docstring; `log_dir`: where the threaded
     recorder writes (default: a temporary folder, removed)."""
     from groundstation.fly import FlightSource, FlightSupervisor, LinkSink
-    from groundstation.loop import Loop
-    from groundstation.pipeline import build_pipeline
-    from groundstation.recorder import Recorder
+    from groundstation.pipeline import build_pipeline, recorder_for
     from groundstation.supervisor import Supervisor
     from mocap.qualisys import QualisysSource
 
@@ -408,15 +406,7 @@ def measure_loop_wire(
             pipe = build_pipeline(config, mission)
             path = Path(log_dir or tmp) / f"bench-wire-{rate_hz:.0f}hz.mcap"
             r = config.recorder
-            recorder = Recorder(
-                path,
-                chunk_size=r.chunk_size,
-                flush_period=r.flush_period,
-                scene_rate=r.scene_rate,
-                threaded=True,
-                attachments=config.system.attachments,
-                bar_length=config.system.bar_length,
-            )
+            recorder = recorder_for(config, path, threaded=True)
             recorder.write_config(clock(), to_plain(config))
             sup = FlightSupervisor(
                 Supervisor(config.supervisor), links, pipe.setpoints, config, recorder=recorder
@@ -432,13 +422,9 @@ def measure_loop_wire(
 
             collect = _Collector(stamped, sink, t0 + warmup, counters)
             deadline = min(config.supervisor.deadline, 1.0 / rate_hz)
-            loop = Loop(
-                source=stamped,
-                estimator=pipe.estimator,
-                controller=pipe.controller,
-                actuation=pipe.actuation,
-                sink=sink,
-                setpoints=pipe.setpoints,
+            loop = pipe.loop(
+                stamped,
+                sink,
                 recorder=recorder,
                 supervisor=sup,
                 observers=(collect,),
@@ -697,21 +683,12 @@ def recorder_cost(
     /loop/tick, /scene + /tf at the scene rate), on the ticks of a `duration` s fast
     simulation (prebuilt), and of `close()` spread over the ticks. Returns hot_us, close_us,
     bytes_per_tick and ticks."""
-    from groundstation.recorder import Recorder
+    from groundstation.pipeline import recorder_for
 
     ticks = _sim_ticks(config, mission, duration)
-    r = config.recorder
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         path = Path(tmp) / "rec.mcap"
-        rec = Recorder(
-            path,
-            chunk_size=r.chunk_size,
-            flush_period=r.flush_period,
-            scene_rate=r.scene_rate,
-            threaded=threaded,
-            attachments=config.system.attachments,
-            bar_length=config.system.bar_length,
-        )
+        rec = recorder_for(config, path, threaded=threaded)
         rec.write_config(0.0, to_plain(config))
         clock = time.perf_counter
         t0 = clock()

@@ -22,8 +22,8 @@ import numpy as np
 
 from groundstation.config import Config, Mission, MissionTarget, to_plain
 from groundstation.links import LinkError, MavlinkVehicleLink
-from groundstation.loop import Decision, Loop, Tick, WallClock
-from groundstation.pipeline import MissionSetpoints, build_pipeline
+from groundstation.loop import Decision, Tick, WallClock
+from groundstation.pipeline import MissionSetpoints, build_pipeline, record_setup, recorder_for
 from groundstation.signals import RcCommand, Setpoint, SystemState
 from groundstation.supervisor import Event, LinkStatus, Supervisor
 from mocap.frames import BodyPose, PoseFrame
@@ -546,19 +546,8 @@ def fly(
                 _quiet(link.disarm, force=True)
             return FlightResult(1, [])
         echo("armed: lifting off")
-        return _run_flight(
-            config,
-            mission,
-            log_path,
-            links,
-            raw_source,
-            clock,
-            last,
-            console,
-            echo,
-            max_duration,
-            observers,
-        )
+        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers))
+        return _run_flight(config, mission, log_path, last, ends, max_duration)
     finally:
         for link in links:
             _quiet(link.release_rc)
@@ -566,20 +555,29 @@ def fly(
         _quiet(raw_source.close)
 
 
+@dataclass(frozen=True)
+class _FlightEnds:
+    """What an armed flight runs with: the links, the mocap, the clock and the operator."""
+
+    links: Sequence[MavlinkVehicleLink]
+    raw_source: Any
+    clock: WallClock
+    console: Any
+    echo: Callable[[str], None]
+    observers: tuple[Callable[[Tick], None], ...]
+
+
 def _run_flight(
-    config,
-    mission,
-    log_path,
-    links,
-    raw_source,
-    clock,
-    last,
-    console,
-    echo,
-    max_duration,
-    observers,
+    config: Config,
+    mission: Mission,
+    log_path: Path,
+    last: PoseFrame,
+    ends: _FlightEnds,
+    max_duration: float | None,
 ) -> FlightResult:
-    from groundstation.recorder import Recorder
+    """Lift-off, the mission and the landing, on the one loop, from the last pre-flight frame."""
+    links, raw_source, clock = ends.links, ends.raw_source, ends.clock
+    console, echo, observers = ends.console, ends.echo, ends.observers
     from mocap.geometry import quat_to_matrix
 
     bar = last.body("bar")
@@ -595,14 +593,8 @@ def _run_flight(
     pipe = build_pipeline(config, flight_mission)
     setpoints = FlightSetpoints(flight_mission, config)
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    recorder = Recorder(
-        log_path,
-        chunk_size=config.recorder.chunk_size,
-        flush_period=config.recorder.flush_period,
-        threaded=True,
-    )
-    recorder.write_config(t0, to_plain(config))
-    recorder.write_json("/mission", t0, to_plain(flight_mission), "groundstation.Mission")
+    recorder = recorder_for(config, log_path, threaded=True)
+    record_setup(recorder, t0, config, flight_mission)
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     end = t0 + flight_mission.duration
     if max_duration is not None:
@@ -622,12 +614,9 @@ def _run_flight(
     if console is not None:
         console.commands()  # keys typed during the checks are not flight commands
         status = _StatusPublisher(console, sup, links, clock, config.supervisor.deadline)
-    loop = Loop(
-        source=source,
-        estimator=pipe.estimator,
-        controller=pipe.controller,
-        actuation=pipe.actuation,
-        sink=LinkSink(links),
+    loop = pipe.loop(
+        source,
+        LinkSink(links),
         setpoints=setpoints,
         recorder=recorder,
         supervisor=sup,

@@ -7,14 +7,17 @@ flight's config recomputes the flight's commands exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from groundstation.actuation import Actuation
-from groundstation.config import Config, ConfigError, Mission
+from groundstation.config import Config, ConfigError, Mission, to_plain
 from groundstation.estimator import Estimator, EstimatorParams
+from groundstation.loop import Loop
 from groundstation.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
+from groundstation.recorder import Recorder
 from groundstation.setpoints import (
     PlannedSetpoints,
     SetpointRate,
@@ -32,6 +35,8 @@ __all__ = [
     "arducopter_params",
     "build_pipeline",
     "law_model",
+    "record_setup",
+    "recorder_for",
 ]
 
 
@@ -91,10 +96,45 @@ class PidController:
 
 @dataclass(frozen=True)
 class Pipeline:
+    """The loop's middle; `loop` joins it to a run's ends (sim, fly, replay, bench)."""
+
     estimator: Estimator
     controller: Any
     actuation: Actuation
     setpoints: MissionSetpoints
+
+    def loop(self, source: Any, sink: Any, **ends: Any) -> Loop:
+        """A `Loop` with this pipeline in the middle; `ends` are Loop's other fields
+        (recorder, supervisor, observers, setpoints to replace the mission's, ...)."""
+        ends.setdefault("setpoints", self.setpoints)
+        return Loop(
+            source=source,
+            estimator=self.estimator,
+            controller=self.controller,
+            actuation=self.actuation,
+            sink=sink,
+            **ends,
+        )
+
+
+def recorder_for(config: Config, path: Path, threaded: bool = False) -> Recorder:
+    """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say."""
+    r = config.recorder
+    return Recorder(
+        path,
+        chunk_size=r.chunk_size,
+        flush_period=r.flush_period,
+        scene_rate=r.scene_rate,
+        threaded=threaded,
+        attachments=config.system.attachments,
+        bar_length=config.system.bar_length,
+    )
+
+
+def record_setup(recorder: Recorder, t: float, config: Config, mission: Mission) -> None:
+    """What a log needs to be replayed: the resolved config and the mission."""
+    recorder.write_config(t, to_plain(config))
+    recorder.write_json("/mission", t, to_plain(mission), "groundstation.Mission")
 
 
 def build_pipeline(config: Config, mission: Mission) -> Pipeline:

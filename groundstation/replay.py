@@ -36,8 +36,8 @@ from groundstation.config import (
     to_plain,
 )
 from groundstation.logread import LogError
-from groundstation.loop import Decision, Loop, Tick, setpoint_from_record
-from groundstation.pipeline import build_pipeline
+from groundstation.loop import Decision, Tick, setpoint_from_record
+from groundstation.pipeline import build_pipeline, recorder_for
 from groundstation.recorder import Recorder
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
@@ -462,14 +462,7 @@ def replay_log(
     schemas, span = _channel_schemas(log)
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
-    rec = Recorder(
-        out,
-        chunk_size=r.chunk_size,
-        flush_period=r.flush_period,
-        scene_rate=r.scene_rate,
-        attachments=config.system.attachments,
-        bar_length=config.system.bar_length,
-    )
+    rec = recorder_for(config, out)
     source = McapPoseSource(log, body_names, pace="fast")
     bar = None
     if progress:
@@ -491,12 +484,9 @@ def replay_log(
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
         tap = _ReplayTap(rec, copier, control=not commands_only)
         decisions = RecordedDecisions.from_log(log, pipe.setpoints, config)
-        loop = Loop(
-            source=source,
-            estimator=pipe.estimator,
-            controller=pipe.controller,
-            actuation=pipe.actuation,
-            sink=_NoSink(),
+        loop = pipe.loop(
+            source,
+            _NoSink(),
             setpoints=decisions.setpoint,
             supervisor=decisions,
             recorder=tap,

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.config import Config, Mission, to_plain
+from groundstation.config import Config, Mission
 from groundstation.loop import Loop, Tick
-from groundstation.pipeline import arducopter_params, build_pipeline
+from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
 from groundstation.recorder import Recorder
 from sitl.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.rigid import RigidParams
@@ -228,25 +228,13 @@ def _assemble(
     if log_path is not None:
         log_path = Path(log_path)
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        recorder = Recorder(
-            log_path,
-            chunk_size=config.recorder.chunk_size,
-            flush_period=config.recorder.flush_period,
-            scene_rate=config.recorder.scene_rate,
-            attachments=config.system.attachments,
-            bar_length=config.system.bar_length,
-        )
-        recorder.write_config(0.0, to_plain(config))
-        recorder.write_json("/mission", 0.0, to_plain(mission), "groundstation.Mission")
+        recorder = recorder_for(config, log_path)
+        record_setup(recorder, 0.0, config, mission)
         for ev in mission_events(mission, duration):
             recorder.write_event(*ev)
-    loop = Loop(
-        source=source,
-        estimator=pipe.estimator,
-        controller=pipe.controller,
-        actuation=pipe.actuation,
-        sink=SimVehicleLinks(world),
-        setpoints=pipe.setpoints,
+    loop = pipe.loop(
+        source,
+        SimVehicleLinks(world),
         recorder=recorder,
         truth=world.truth if (recorder is not None and config.recorder.truth) else None,
         observers=(history, *_plant_observers(config, world, recorder)),
