@@ -13,7 +13,7 @@ from datetime import datetime
 from pathlib import Path
 
 from groundstation.config import Config, ConfigError, Mission, load_config, load_mission
-from groundstation.logread import LogError
+from groundstation.logs.read import LogError
 
 __all__ = ["build_parser", "main"]
 
@@ -98,14 +98,14 @@ def _default_log(prefix: str) -> Path:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     config, mission = _load(args)
-    from groundstation.sim import format_summary, run_simulation
+    from groundstation.sim.rigid import format_summary, run_simulation
 
     refusal = _refusal(config)
     if refusal is not None and not args.allow_unstable:
         print(f"refused: {refusal} (use --allow-unstable to simulate anyway)", file=sys.stderr)
         return 1
     if args.wire:
-        from groundstation.fly import run_wire_dry_run
+        from groundstation.flight.command import run_wire_dry_run
 
         args.no_console = getattr(args, "no_console", False)
         return run_wire_dry_run(config, mission, args)
@@ -117,11 +117,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from groundstation.check import run_check
+    from groundstation.analysis.check import run_check
 
     config, mission = _load(args)
     if config.controller.type == "admittance":
-        from groundstation.admittance_analysis import admittance_check_report
+        from groundstation.analysis.tognon import admittance_check_report
 
         text, ok = admittance_check_report(config)
         print(text)
@@ -129,7 +129,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     text, code = run_check(config, json=args.json, mission=mission)
     print(text)
     if args.monte_carlo > 0:
-        from groundstation.montecarlo import format_monte_carlo, run_monte_carlo
+        from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
 
         mc = run_monte_carlo(config, args.monte_carlo, mission=mission)
         print(format_monte_carlo(mc))
@@ -137,27 +137,27 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from groundstation.plot import plot_logs
+    from groundstation.logs.plot import plot_logs
 
     print(plot_logs(args.log, args.out))
     return 0
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from groundstation.info import log_info
+    from groundstation.logs.info import log_info
 
     print(log_info(args.log))
     return 0
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from groundstation.replay import cmd_replay as run
+    from groundstation.logs.replay import cmd_replay as run
 
     return run(args)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from groundstation.bench import run_bench
+    from groundstation.bench.measure import run_bench
 
     config, mission = _load(args)
     print(run_bench(config, mission, quick=args.quick))
@@ -165,7 +165,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    from groundstation.fly import run_fly_command
+    from groundstation.flight.command import run_fly_command
 
     config, mission = _load(args)
     return run_fly_command(config, mission, args)
@@ -174,11 +174,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
 def _refusal(config: Config) -> str | None:
     """Why the gains must not fly, or None (groundstation check)."""
     if config.controller.type == "admittance":
-        from groundstation.admittance_analysis import admittance_check_report
+        from groundstation.analysis.tognon import admittance_check_report
 
         _, ok = admittance_check_report(config)
         return None if ok else "desired load pose not stable (Tognon et al., Theorem 3)"
-    from groundstation.check import refusal_for_config
+    from groundstation.analysis.check import refusal_for_config
 
     return refusal_for_config(config)
 

@@ -45,6 +45,7 @@ __all__ = [
     "load_config",
     "load_mission",
     "to_plain",
+    "with_overrides",
 ]
 
 
@@ -206,6 +207,11 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
 def config_from_plain(data: dict) -> Config:
     """Rebuild a Config from `to_plain(config)` (what a log's /config channel carries)."""
     return from_mapping(Config, data)
+
+
+def with_overrides(config: Config, overrides: Sequence[str]) -> Config:
+    """`config` with `--set`-style ``key=value`` overrides applied (and validated again)."""
+    return config_from_plain(apply_overrides(to_plain(config), list(overrides)))
 
 
 # --- missions -------------------------------------------------------------------------------

@@ -226,7 +226,7 @@ class Loop:
                         "deadline_miss": missed,
                         "valid": x.valid,
                         # the supervisor's word and the set-point the law used: a replay
-                        # re-applies them (groundstation/replay.py)
+                        # re-applies them (groundstation/logs/replay.py)
                         "integrate": decision.integrate,
                         "released": decision.commands is not None,
                         "setpoint": _setpoint_record(sp),

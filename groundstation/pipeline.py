@@ -12,21 +12,21 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.actuation import Actuation
 from groundstation.config import Config, ConfigError, Mission, to_plain
-from groundstation.estimator import Estimator, EstimatorParams
-from groundstation.loop import Loop
-from groundstation.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
-from groundstation.recorder import Recorder
-from groundstation.setpoints import (
+from groundstation.control.actuation import Actuation
+from groundstation.control.estimator import Estimator, EstimatorParams
+from groundstation.control.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
+from groundstation.control.setpoints import (
     PlannedSetpoints,
     SetpointRate,
     Target,
     TransitionLimits,
     plan,
 )
+from groundstation.logs.recorder import Recorder
+from groundstation.loop import Loop
 from groundstation.signals import ControlOutput, Setpoint, SystemState
-from sitl.realtime import arducopter_params
+from sitl.world.realtime import arducopter_params
 
 __all__ = [
     "MissionSetpoints",
@@ -53,7 +53,7 @@ def law_model(config: Config) -> LawModel:
 
 
 class MissionSetpoints:
-    """The mission's targets as a smooth set-point of time (groundstation/setpoints.py)."""
+    """The mission's targets as a smooth set-point of time (groundstation/control/setpoints.py)."""
 
     def __init__(self, mission: Mission, config: Config) -> None:
         tr = config.controller.transition
@@ -168,8 +168,8 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
             xi0 = law.steady_integral(c.integral_init_bar_mass)
         controller: Any = PidController(law, xi0)
     else:
-        from groundstation.admittance import build_admittance_controller
-        from groundstation.admittance_pipeline import TargetSetpoints
+        from groundstation.control.admittance import build_admittance_controller
+        from groundstation.sim.elastic import TargetSetpoints
 
         setpoints = TargetSetpoints(mission)  # held targets: the law's (19) moves pi_A
         controller = build_admittance_controller(config, setpoints)

@@ -16,9 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sitl.config import ConfigError, apply_overrides, load_world_config, load_yaml
-from sitl.mavlink_vehicle import SimArduCopter
 from sitl.paths import default_config_path, resolve_config_path
-from sitl.realtime import RealtimeWorld, vehicle_bind
+from sitl.wire.mavlink_vehicle import SimArduCopter
+from sitl.world.realtime import RealtimeWorld, vehicle_bind
 
 __all__ = ["main"]
 
@@ -70,7 +70,7 @@ class FaultControl:
     def handle(self, line: str) -> str:
         words = line.split()
         if words[:2] == ["mocap", "stop"] and self.servers:
-            from sitl.qtm_server import MocapFaults
+            from sitl.wire.qtm_server import MocapFaults
 
             self._saved_faults = [s.faults for s in self.servers]
             for s in self.servers:
@@ -147,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     udp = None
     if args.udp_target:
-        from sitl.udp_server import UdpPoseServer
+        from sitl.wire.udp_server import UdpPoseServer
 
         host, _, port_text = args.udp_target.rpartition(":")
         udp = UdpPoseServer(
@@ -159,7 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         control.servers.append(udp)
     qtm = None
     if not args.no_qtm:
-        from sitl.qtm_server import QtmServer
+        from sitl.wire.qtm_server import QtmServer
 
         port = cfg.mocap.qualisys.port if args.qtm_port is None else args.qtm_port
         qtm = QtmServer(
@@ -210,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _read_key(path: Path) -> bytes:
-    """The 32-byte signing key (same formats as groundstation.links.read_signing_key)."""
+    """The 32-byte signing key (same formats as groundstation.flight.links.read_signing_key)."""
     import base64
     import binascii
 

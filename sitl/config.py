@@ -363,8 +363,8 @@ class ElasticInitialConfig:
 
 @dataclass(frozen=True)
 class ElasticSimConfig:
-    """The elastic-cable plant of T (1)-(2) (sitl/elastic.py) when `sim.plant` is elastic;
-    null values fall back to `sim` / `system` as `sitl.realtime.elastic_params` does."""
+    """The elastic-cable plant of T (1)-(2) (sitl/model/elastic.py) when `sim.plant` is elastic;
+    null values fall back to `sim` / `system` as `sitl.world.realtime.elastic_params` does."""
 
     robot_model: Literal["double_integrator", "attitude_loop"] = spec(
         "attitude_loop",

@@ -2,7 +2,7 @@
 
 Two simulated ArduCopters run in a child process (streaming HEARTBEAT 1 Hz, SYS_STATUS 1 Hz,
 ATTITUDE 5 Hz, RC_CHANNELS 2 Hz as the links request), so the measured thread does only the
-ground station's work; the measurement is `groundstation.bench.link_tick_cost` (the one
+ground station's work; the measurement is `groundstation.bench.measure.link_tick_cost` (the one
 `groundstation bench` prints). Reported: median, 90th and 99th percentile and max of the tick
 cost, plain and with MAVLink 2 signing.
 Run: ``pytest tests/benchmarks/bench_links.py -s -m benchmark`` or
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import pytest
 
-from groundstation.bench import link_tick_cost
+from groundstation.bench.measure import link_tick_cost
 from groundstation.config import load_config
 
 

@@ -1,6 +1,6 @@
 """Mocap sources: per-frame cost (receive + decode + assemble) and loopback latency.
 
-Reports numbers only. The decode costs are `groundstation.bench.qtm_decode_cost` and
+Reports numbers only. The decode costs are `groundstation.bench.measure.qtm_decode_cost` and
 `udp_receive_cost` (what `groundstation bench` prints).
 Run: ``pytest tests/benchmarks/bench_mocap.py -s -m benchmark``
 (or ``python tests/benchmarks/bench_mocap.py``).
@@ -15,11 +15,11 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.bench import qtm_decode_cost, udp_receive_cost
+from groundstation.bench.measure import qtm_decode_cost, udp_receive_cost
 from mocap.qualisys import QualisysSource
 from mocap.udp import UdpPoseSource
-from sitl.qtm_server import QtmServer
-from sitl.udp_server import UdpPoseServer
+from sitl.wire.qtm_server import QtmServer
+from sitl.wire.udp_server import UdpPoseServer
 
 BODIES = ("bar", "uav1", "uav2")
 NAMES = {b: b for b in BODIES}

@@ -14,10 +14,10 @@ import time
 import numpy as np
 import pytest
 
-from sitl.lockstep import SimMocapSource
-from sitl.rigid import RigidParams
-from sitl.vehicle import BatteryParams, default_arducopter_params
-from sitl.world import World, WorldParams
+from sitl.model.arducopter import BatteryParams, default_arducopter_params
+from sitl.model.rigid import RigidParams
+from sitl.world.lockstep import SimMocapSource
+from sitl.world.rigid_world import World, WorldParams
 
 HOVER = (1500, 1500, 1500, 1500) + (65535,) * 14
 P_STAR = np.array([0.0, 0.0, 0.4])

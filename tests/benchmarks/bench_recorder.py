@@ -13,13 +13,12 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-import recorder_synth as syn
-
-from groundstation.logread import read_messages
-from groundstation.recorder import Recorder
-from mocap.replay import McapPoseSource
+from groundstation.logs.read import read_messages
+from groundstation.logs.recorder import Recorder
+from mocap.mcap_source import McapPoseSource
+from tests.support import recorder_synth as syn
 
 TICKS = 3000
 

@@ -18,11 +18,11 @@ from pathlib import Path
 import pytest
 
 from groundstation.config import load_config, load_mission
+from groundstation.logs.replay import replay_log
 from groundstation.loop import Loop
 from groundstation.pipeline import build_pipeline
-from groundstation.replay import replay_log
-from groundstation.sim import run_simulation
-from mocap.replay import McapPoseSource
+from groundstation.sim.rigid import run_simulation
+from mocap.mcap_source import McapPoseSource
 
 
 class _NoSink:

@@ -1,5 +1,5 @@
 """Speed of the fast simulation (`groundstation sim`): RTF with and without the MCAP log and
-µs per tick per stage (reported, never asserted; groundstation/bench_sim.py).
+µs per tick per stage (reported, never asserted; groundstation/bench/sim_speed.py).
 
 Run: ``python tests/benchmarks/bench_sim.py`` or ``pytest tests/benchmarks/bench_sim.py -s``.
 """
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from groundstation.bench_sim import format_measurement, measure_sim
+from groundstation.bench.sim_speed import format_measurement, measure_sim
 from groundstation.config import load_config, load_mission
 
 

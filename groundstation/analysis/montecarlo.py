@@ -1,0 +1,280 @@
+"""`groundstation check --monte-carlo N`: N closed-loop simulations of the mission with the
+truth drawn around the config, spread over every CPU core (docs/stability.md).
+
+Each sample i draws, uniformly within `sim.uncertainty` (UncertaintyConfig), the true bar
+mass, each cable length and vehicle mass (relative half-widths), the attitude gain k_theta
+of (36), the battery's thrust loss per minute, the mocap position noise (angle noise scaled
+alike) and latency; the law keeps its configured model and gains. The draws come from
+`numpy.random.SeedSequence(sim.seed).spawn(N)[i]`, and the sample's simulation seed from
+the same sequence, so a sweep is reproducible and independent of the number of workers.
+
+A sample succeeds when every mission phase ends (1 s before the next event, as
+`groundstation.sim.rigid.summarise` samples it) with the bar within position_tolerance of p*, and
+every set-point phase (one that ends at a target change or the mission's end without a
+disturbance inside it) also within attitude_tolerance of n*. A phase that starts with an
+impulse is judged on position only: the bar-yaw mode is lightly damped (errata,
+"properties": time constant over 20 s), so an impulse's yaw swing outlasts the phase.
+The linear certificate of the drawn truth (same law) is reported
+next to it.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.analysis.stability import certify, inputs_from_config
+from groundstation.config import Config, Mission, load_mission
+from sitl.config import UncertaintyConfig
+
+__all__ = [
+    "McResult",
+    "McSample",
+    "draw_truth",
+    "format_monte_carlo",
+    "run_monte_carlo",
+    "run_sample",
+]
+
+
+@dataclass(frozen=True)
+class McSample:
+    """One simulation. truth: the drawn values (bar_mass kg, cable_lengths m,
+    vehicle_masses kg, attitude_gain 1/s, thrust_loss_per_minute, mocap_noise m,
+    mocap_latency s).  position_error m / attitude_error rad: the worst over the phase ends;
+    max_cable_angle rad over the flight.  certified: the linear certificate of this truth
+    passes.  error: why the simulation did not finish ("" if it did)."""
+
+    index: int
+    truth: dict
+    success: bool
+    position_error: float
+    attitude_error: float
+    max_cable_angle: float
+    certified: bool
+    error: str = ""
+
+
+@dataclass(frozen=True)
+class McResult:
+    """samples in index order; success_rate in [0, 1]; wall_time s; workers used."""
+
+    samples: tuple[McSample, ...]
+    success_rate: float
+    certified_rate: float
+    wall_time: float
+    workers: int
+    position_tolerance: float
+    attitude_tolerance: float
+
+    def worst(self, key: str) -> McSample:
+        """The sample with the largest `key` ("position_error", "attitude_error",
+        "max_cable_angle"); NaN (failed run) counts as the worst."""
+        return max(
+            self.samples,
+            key=lambda s: math.inf if math.isnan(getattr(s, key)) else getattr(s, key),
+        )
+
+
+def draw_truth(config: Config, ranges: UncertaintyConfig, rng: np.random.Generator) -> dict:
+    """One truth drawn uniformly within `ranges` around the config."""
+    s, sim = config.system, config.sim
+
+    def rel(values: tuple[float, float], half: float) -> tuple[float, float]:
+        return tuple(float(v * (1.0 + rng.uniform(-half, half))) for v in values)  # type: ignore[return-value]
+
+    return {
+        "bar_mass": float(rng.uniform(*ranges.bar_mass)),
+        "cable_lengths": rel(sim.cable_lengths or s.cable_lengths, ranges.cable_length_rel),
+        "vehicle_masses": rel(sim.vehicle_masses or s.vehicle_masses, ranges.vehicle_mass_rel),
+        "attitude_gain": float(rng.uniform(*ranges.attitude_gain)),
+        "thrust_loss_per_minute": float(rng.uniform(*ranges.thrust_loss_per_minute)),
+        "mocap_noise": float(rng.uniform(*ranges.mocap_noise)),
+        "mocap_latency": float(rng.uniform(*ranges.mocap_latency)),
+    }
+
+
+def truth_config(config: Config, truth: dict, seed: int) -> Config:
+    """The config with its `sim` section set to the drawn truth."""
+    sim = config.sim
+    nominal = sim.mocap.position_noise
+    angle = sim.mocap.angle_noise * (truth["mocap_noise"] / nominal) if nominal > 0 else 0.0
+    new_sim = replace(
+        sim,
+        seed=seed,
+        bar_mass=truth["bar_mass"],
+        cable_lengths=truth["cable_lengths"],
+        vehicle_masses=truth["vehicle_masses"],
+        attitude_gain=truth["attitude_gain"],
+        battery=replace(sim.battery, thrust_loss_per_minute=truth["thrust_loss_per_minute"]),
+        mocap=replace(
+            sim.mocap,
+            position_noise=truth["mocap_noise"],
+            angle_noise=angle,
+            latency=truth["mocap_latency"],
+        ),
+    )
+    return replace(config, sim=new_sim)
+
+
+def _truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
+    """The linear certificate of the drawn plant (the law as configured)."""
+    inp = inputs_from_config(config, mission)
+    bar_length = config.system.bar_length
+    inp = replace(
+        inp,
+        true_bar_mass=truth["bar_mass"],
+        bar_inertia=max(truth["bar_mass"], 1e-6) * bar_length**2 / 12.0,
+        attitude_gain=truth["attitude_gain"],
+        vehicle_masses=truth["vehicle_masses"],
+        cable_lengths=truth["cable_lengths"],
+    )
+    try:
+        return certify(inp).passed
+    except ValueError:
+        return False
+
+
+def run_sample(
+    args: tuple[Config, Mission, UncertaintyConfig, int, np.random.SeedSequence, float | None],
+) -> McSample:
+    """Draw sample `index`'s truth from its seed sequence and fly the mission."""
+    from groundstation.sim.rigid import run_simulation
+
+    config, mission, ranges, index, seq, duration = args
+    rng = np.random.default_rng(seq)
+    truth = draw_truth(config, ranges, rng)
+    seed = int(seq.generate_state(1)[0])
+    cfg = truth_config(config, truth, seed)
+    certified = _truth_certified(config, mission, truth)
+    try:
+        result = run_simulation(cfg, mission, log_path=None, duration=duration)
+    except Exception as exc:
+        return McSample(index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc))
+    pos = max((ph.position_error for ph in result.phases), default=math.nan)
+    att = max((ph.attitude_error for ph in result.phases), default=math.nan)
+    cable = max((ph.max_cable_angle for ph in result.phases), default=math.nan)
+    kicked = {d.t for d in mission.disturbances}
+    ok = bool(
+        result.phases
+        and all(
+            ph.position_error < ranges.position_tolerance
+            and (ph.start in kicked or ph.attitude_error < ranges.attitude_tolerance)
+            for ph in result.phases
+        )
+    )
+    return McSample(index, truth, ok, pos, att, cable, certified)
+
+
+def _progress(done: int, n: int, started: float, stream) -> None:
+    width = 30
+    fill = int(width * done / n) if n else width
+    el = time.perf_counter() - started
+    eta = el / done * (n - done) if done else math.nan
+    stream.write(
+        f"\rmonte carlo [{'#' * fill}{'.' * (width - fill)}] {done}/{n}  {el:6.0f} s"
+        + (f"  eta {eta:5.0f} s" if done and done < n else "          ")
+    )
+    stream.flush()
+
+
+def run_monte_carlo(
+    config: Config,
+    n: int,
+    ranges: UncertaintyConfig | None = None,
+    workers: int | None = os.cpu_count(),
+    progress: bool = True,
+    mission: Mission | None = None,
+    duration: float | None = None,
+    on_sample: Callable[[McSample], None] | None = None,
+) -> McResult:
+    """N simulations of the mission (default: the config's) with drawn truths, over
+    `workers` processes (1: in this process). ranges default to `config.sim.uncertainty`;
+    duration (s) shortens every flight (default: the mission's). Progress on stderr."""
+    if n < 1:
+        raise ValueError("n must be >= 1")
+    ranges = ranges or config.sim.uncertainty
+    mission = mission or load_mission(config.mission_path())
+    seqs = np.random.SeedSequence(config.sim.seed).spawn(n)
+    jobs = [(config, mission, ranges, i, seqs[i], duration) for i in range(n)]
+    workers = max(1, min(int(workers or 1), n))
+    started = time.perf_counter()
+    samples: list[McSample] = []
+    stream = sys.stderr
+
+    def collect(s: McSample) -> None:
+        samples.append(s)
+        if on_sample is not None:
+            on_sample(s)
+        if progress:
+            _progress(len(samples), n, started, stream)
+
+    if progress:
+        _progress(0, n, started, stream)
+    if workers == 1:
+        for job in jobs:
+            collect(run_sample(job))
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(workers) as pool:
+            for s in pool.imap_unordered(run_sample, jobs, chunksize=1):
+                collect(s)
+    if progress:
+        stream.write("\n")
+        stream.flush()
+    wall = time.perf_counter() - started
+    samples.sort(key=lambda s: s.index)
+    return McResult(
+        samples=tuple(samples),
+        success_rate=sum(s.success for s in samples) / n,
+        certified_rate=sum(s.certified for s in samples) / n,
+        wall_time=wall,
+        workers=workers,
+        position_tolerance=ranges.position_tolerance,
+        attitude_tolerance=ranges.attitude_tolerance,
+    )
+
+
+def _truth_line(t: dict) -> str:
+    lengths = t["cable_lengths"]
+    return (
+        f"m={t['bar_mass']:.3f} kg, l=({lengths[0]:.3f}, {lengths[1]:.3f}) m, "
+        f"M=({t['vehicle_masses'][0]:.3f}, {t['vehicle_masses'][1]:.3f}) kg, "
+        f"k_theta={t['attitude_gain']:.2f}/s, drain={100 * t['thrust_loss_per_minute']:.1f} %/min, "
+        f"noise={1000 * t['mocap_noise']:.2f} mm, latency={1000 * t['mocap_latency']:.1f} ms"
+    )
+
+
+def format_monte_carlo(result: McResult) -> str:
+    """The sweep's report: success rate, certified rate, the worst samples and their truth."""
+    n = len(result.samples)
+    ok = sum(s.success for s in result.samples)
+    lines = [
+        f"monte carlo: {ok}/{n} succeeded ({100 * result.success_rate:.1f} %), "
+        f"tolerances {100 * result.position_tolerance:.1f} cm, "
+        f"{math.degrees(result.attitude_tolerance):.1f} deg (set-point phases) at phase ends; "
+        f"linear certificate of the drawn truth passes for {100 * result.certified_rate:.1f} %",
+    ]
+    for key, label, scale, unit in (
+        ("position_error", "worst position error", 100.0, "cm"),
+        ("attitude_error", "worst attitude error", math.degrees(1.0), "deg"),
+        ("max_cable_angle", "largest cable angle", math.degrees(1.0), "deg"),
+    ):
+        s = result.worst(key)
+        val = getattr(s, key)
+        shown = "run failed" if math.isnan(val) else f"{scale * val:.2f} {unit}"
+        lines.append(f"{label}: {shown} (sample {s.index}: {_truth_line(s.truth)})")
+    failed = [s for s in result.samples if s.error]
+    if failed:
+        lines.append(
+            f"{len(failed)} runs did not finish, e.g. sample {failed[0].index}: {failed[0].error}"
+        )
+    lines.append(f"wall time {result.wall_time:.1f} s on {result.workers} workers")
+    return "\n".join(lines)

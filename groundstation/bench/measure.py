@@ -1,0 +1,926 @@
+"""`groundstation bench`: how fast the ground station runs on this machine, in one table.
+
+What is measured (wall time on this machine; reported, never asserted):
+
+1. the flight loop over loopback: an emulated QTM (`sitl.wire.qtm_server.QtmServer`) and two
+   simulated ArduCopters (`sitl.wire.mavlink_vehicle.SimArduCopter`) in a child process, as QTM
+   and the vehicles are other machines in flight; in this process the flight's own parts:
+   `mocap.qualisys.QualisysSource` -> `fly.FlightSource` -> `Loop` (the config's estimator,
+   law and actuation, `fly.FlightSupervisor`) -> `fly.LinkSink` on two
+   `MavlinkVehicleLink`s, with the threaded `Recorder` writing to a temporary file. A tick's
+   latency runs from the frame's receipt (`receive_time`, stamped by the source's thread on
+   `time.monotonic`) to both overrides sent and both links polled. The pose is the paper's
+   equilibrium (8) at the mission's first target (P&D Remark 1: p* = (0, 0, 0.4), n* = e2),
+   swaying 1 cm in x at 0.2 Hz;
+2. the fast simulation's real-time factor with and without the log
+   (`groundstation.bench.sim_speed.measure_sim`);
+3. the link work per tick for both vehicles (2 x send_rc + 2 x poll);
+4. the mocap decode cost per frame (QTM: qtm_rt parse + `frame_from_6d`; UDP:
+   `UdpPoseSource.receive` on a real socket);
+5. the replay speed (`groundstation.logs.replay.replay_log` of a sim log);
+6. the recorder's cost per tick (the loop's writes of real ticks, plain and threaded).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from groundstation.config import Config, Mission, MissionTarget, to_plain
+
+__all__ = [
+    "FULL_SIZES",
+    "QUICK_SIZES",
+    "HoverTruth",
+    "LoopWireResult",
+    "format_loop_wire",
+    "hold_mission",
+    "hover_truth",
+    "link_tick_cost",
+    "measure_loop_wire",
+    "qtm_decode_cost",
+    "recorder_cost",
+    "replay_speed",
+    "run_bench",
+    "udp_receive_cost",
+]
+
+_LOOPBACK = "127.0.0.1"
+_SIGNING_KEY = bytes(range(7, 39))
+
+
+# --- the emulated arena (QTM + two vehicles) in a child process -------------------------------
+
+
+@dataclass(frozen=True)
+class HoverTruth:
+    """The mocap truth of a hovering system (plain data: sent to the emulator's process as JSON).
+
+    poses: QTM body name -> (position m, quaternion x, y, z, w) at rest; every body is
+    shifted by `sway` m along x times sin(2 pi `sway_hz` t).
+    """
+
+    poses: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...]
+    sway: float = 0.01
+    sway_hz: float = 0.2
+
+    def __call__(self, t: float) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+        dx = self.sway * math.sin(2.0 * math.pi * self.sway_hz * t)
+        return {n: ((p[0] + dx, p[1], p[2]), q) for n, p, q in self.poses}
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b (Rodrigues)."""
+    from mocap.geometry import skew
+
+    v, c = np.cross(a, b), float(a @ b)
+    if c < -1.0 + 1e-12:  # opposite: half a turn about any axis normal to a
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    k = skew(v)
+    return np.eye(3) + k + k @ k / (1.0 + c)
+
+
+def hover_truth(config: Config, mission: Mission) -> HoverTruth:
+    """The equilibrium (8) at the mission's first target, as QTM would see it.
+
+    The bar's body axis `mocap.bar_axis` points along n*; the vehicles, straight above their
+    attachments at the cables' lengths (`sitl.model.rigid.equilibrium`), hold their `sim.headings`.
+    """
+    from groundstation.sim.rigid import world_params
+    from mocap.geometry import matrix_to_quat
+    from sitl.model.rigid import equilibrium
+
+    first = mission.targets[0]
+    n = np.array(first.direction, dtype=float)
+    n = np.array([n[0], n[1], 0.0]) / np.linalg.norm(n[:2])
+    state, _ = equilibrium(world_params(config, mission).rigid, np.array(first.position), n)
+    axis_name = config.mocap.bar_axis
+    axis = np.eye(3)["xyz".index(axis_name[-1])] * (-1.0 if axis_name[0] == "-" else 1.0)
+    q_bar = matrix_to_quat(_rotation_between(axis, n))
+    names = dict(config.mocap.bodies)
+    poses = [(names["bar"], tuple(map(float, state.p)), tuple(map(float, q_bar)))]
+    for i, key in enumerate(("uav1", "uav2")):
+        yaw = config.sim.headings[i]
+        q = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+        poses.append((names[key], tuple(map(float, state.p_uav[i])), q))
+    return HoverTruth(tuple(poses))
+
+
+def _serve_arena() -> None:
+    """Child process (``python -c``): reads its job as one JSON line on stdin, serves the QTM
+    emulator (if the job has a truth) and the vehicles, prints their ports as one JSON line,
+    and runs until stdin says anything more (or closes)."""
+    import json
+    import select
+    import sys
+
+    from sitl.wire.mavlink_vehicle import SimArduCopter
+    from sitl.wire.qtm_server import QtmServer
+
+    job = json.loads(sys.stdin.readline())
+    server = None
+    if job["truth"] is not None:
+        poses = tuple((n, tuple(p), tuple(q)) for n, p, q in job["truth"]["poses"])
+        truth = HoverTruth(poses, job["truth"]["sway"], job["truth"]["sway_hz"])
+        server = QtmServer([n for n, _, _ in poses], truth, _LOOPBACK, 0, job["rate_hz"]).start()
+    key = bytes.fromhex(job["key"]) if job["key"] else None
+    sims = [
+        SimArduCopter(k, (_LOOPBACK, 0), gcs_sysid=job["gcs_sysid"], signing_key=key)
+        for k in job["sysids"]
+    ]
+    ports = {"qtm": server.port if server else None, "vehicles": [s.address[1] for s in sims]}
+    print(json.dumps(ports), flush=True)
+    try:
+        while not select.select([sys.stdin], [], [], 0.001)[0]:  # vehicles at about 1 kHz
+            for s in sims:
+                s.service()
+    finally:
+        for s in sims:
+            s.close()
+        if server is not None:
+            server.stop()
+
+
+class _Arena:
+    """The child process serving the arena (a plain ``python -c``, so nothing of this
+    process is forked or re-imported); `ports` once started."""
+
+    def __init__(
+        self,
+        truth: HoverTruth | None,
+        rate_hz: float,
+        sysids: Sequence[int],
+        gcs_sysid: int = 255,
+        signing_key: bytes | None = None,
+    ) -> None:
+        import json
+        import subprocess
+        import sys
+
+        job = {
+            "truth": None
+            if truth is None
+            else {"poses": truth.poses, "sway": truth.sway, "sway_hz": truth.sway_hz},
+            "rate_hz": rate_hz,
+            "sysids": list(sysids),
+            "gcs_sysid": gcs_sysid,
+            "key": signing_key.hex() if signing_key else None,
+        }
+        code = "from groundstation.bench.measure import _serve_arena; _serve_arena()"
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", code],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": _import_path()},
+        )
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._proc.stdin.write(json.dumps(job) + "\n")
+        self._proc.stdin.flush()
+        line = self._proc.stdout.readline()
+        if not line:
+            self.close()
+            raise RuntimeError("the emulated arena (QTM emulator, vehicles) did not start")
+        self.ports: dict[str, Any] = json.loads(line)
+
+    def close(self) -> None:
+        import subprocess
+
+        if self._proc.poll() is None:
+            try:
+                assert self._proc.stdin is not None
+                self._proc.stdin.write("stop\n")
+                self._proc.stdin.close()
+            except (OSError, ValueError):
+                pass
+            try:
+                self._proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait(5.0)
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
+
+    def __enter__(self) -> _Arena:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _import_path() -> str:
+    """PYTHONPATH for the child: where this package was imported from, then the caller's."""
+    here = str(Path(__file__).resolve().parent.parent)
+    rest = os.environ.get("PYTHONPATH", "")
+    return here + (os.pathsep + rest if rest else "")
+
+
+def _links(config: Config, ports: Sequence[int], key_file: Path | None = None) -> list[Any]:
+    from groundstation.flight.links import MavlinkVehicleLink
+
+    links = [
+        MavlinkVehicleLink(
+            f"udpout:{_LOOPBACK}:{port}",
+            v.sysid,
+            gcs_sysid=config.gcs.sysid,
+            signing_key_file=key_file,
+            clock=time.monotonic,
+            name=v.name,
+        )
+        for v, port in zip(config.vehicles, ports, strict=True)
+    ]
+    for link in links:
+        if not link.wait_heartbeat(10.0):
+            raise RuntimeError(f"{link.name}: no heartbeat from the simulated vehicle in 10 s")
+        link.request_streams()
+    return links
+
+
+# --- 1. the flight loop over loopback ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoopWireResult:
+    """One rate of the loop over loopback. Times in s.
+
+    ticks: measured ticks (after the warm-up) that sent both overrides.  latency_*: frame
+    receipt -> both overrides sent (and both links polled).  deadline: min(the config's
+    `supervisor.deadline`, the frame period); misses: ticks longer than it.  handoff: receipt
+    -> the loop holds the frame (the source thread's queue); compute: estimator, set-point,
+    supervisor, law, actuation; send: `LinkSink.send` (2 x send_rc, 2 x poll, heartbeats).
+    skipped: frames `poll` dropped for a newer one; missed: frame numbers never received;
+    empty: ticks with no frame within 2.5 periods.  wire_p50: capture -> receipt (the
+    emulator's send and TCP on loopback).  state: the supervisor's state at the end.
+    """
+
+    rate_hz: float
+    duration: float
+    ticks: int
+    latency_p50: float
+    latency_p99: float
+    latency_max: float
+    deadline: float
+    misses: int
+    handoff_p50: float
+    compute_p50: float
+    send_p50: float
+    handoff_p99: float
+    compute_p99: float
+    send_p99: float
+    wire_p50: float
+    skipped: int
+    missed: int
+    empty: int
+    state: str
+
+
+class _StampedSource:
+    """`FlightSource` with the time each frame reaches the loop."""
+
+    def __init__(self, inner: Any, clock: Callable[[], float]) -> None:
+        self.inner = inner
+        self.clock = clock
+        self.got = math.nan
+
+    def frames(self) -> Iterator[Any]:
+        clock = self.clock
+        for frame in self.inner.frames():
+            self.got = clock()
+            yield frame
+
+
+class _TimedSink:
+    """`LinkSink` with the start and end of each `send`."""
+
+    def __init__(self, inner: Any, clock: Callable[[], float]) -> None:
+        self.inner = inner
+        self.clock = clock
+        self.started = math.nan
+        self.ended = math.nan
+
+    def send(self, commands: Sequence[Any]) -> None:
+        self.started = self.clock()
+        self.inner.send(commands)
+        self.ended = self.clock()
+
+
+class _Collector:
+    """Per-tick latency and its split, for ticks after `start` that sent both overrides."""
+
+    def __init__(
+        self,
+        source: _StampedSource,
+        sink: _TimedSink,
+        start: float,
+        counters: Callable[[], tuple[int, int, int]],
+    ) -> None:
+        self.source, self.sink, self.start = source, sink, start
+        self.counters = counters
+        self.at_start: tuple[int, int, int] | None = None  # the counters when counting began
+        self.rows: list[tuple[float, float, float, float, float]] = []
+
+    def __call__(self, tick: Any) -> None:
+        frame = tick.frame
+        if tick.t < self.start:
+            return
+        if self.at_start is None:
+            self.at_start = self.counters()
+        if len(tick.commands) < 2 or self.sink.started < frame.receive_time:
+            return
+        got, s0, s1 = self.source.got, self.sink.started, self.sink.ended
+        self.rows.append(
+            (
+                tick.latency,
+                got - frame.receive_time,
+                s0 - got,
+                s1 - s0,
+                frame.receive_time - frame.capture_time,
+            )
+        )
+
+
+def hold_mission(mission: Mission, duration: float = 1e6) -> Mission:
+    """The mission's first target, held: the loop hovers at it whatever the clock reads."""
+    first = mission.targets[0]
+    return replace(
+        mission,
+        duration=duration,
+        targets=(MissionTarget(0.0, first.position, first.direction),),
+        disturbances=(),
+    )
+
+
+def measure_loop_wire(
+    config: Config,
+    mission: Mission,
+    rate_hz: float,
+    duration: float = 5.0,
+    warmup: float = 0.5,
+    log_dir: Path | None = None,
+) -> LoopWireResult:
+    """The flight's loop against the emulated arena at `rate_hz` for `duration` s (after
+    `warmup` s not counted). See the module docstring; `log_dir`: where the threaded
+    recorder writes (default: a temporary folder, removed)."""
+    from groundstation.flight.ends import FlightSource, LinkSink
+    from groundstation.flight.failsafe import Supervisor
+    from groundstation.flight.supervisor import FlightSupervisor
+    from groundstation.pipeline import build_pipeline, recorder_for
+    from mocap.qualisys import QualisysSource
+
+    clock = time.monotonic
+    mission = hold_mission(mission)
+    with (
+        tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp,
+        _Arena(
+            hover_truth(config, mission),
+            rate_hz,
+            [v.sysid for v in config.vehicles],
+            config.gcs.sysid,
+        ) as arena,
+    ):
+        links = _links(config, arena.ports["vehicles"])
+        source = QualisysSource(
+            _LOOPBACK,
+            arena.ports["qtm"],
+            body_names=dict(config.mocap.bodies),
+            clock=clock,
+            clock_offset=0.0,  # the emulator stamps with the same monotonic clock
+        )
+        recorder = None
+        try:
+            end = clock() + 10.0
+            while source.poll(0.5) is None:
+                if clock() > end:
+                    raise RuntimeError("no frame from the QTM emulator in 10 s")
+            pipe = build_pipeline(config, mission)
+            path = Path(log_dir or tmp) / f"bench-wire-{rate_hz:.0f}hz.mcap"
+            r = config.recorder
+            recorder = recorder_for(config, path, threaded=True)
+            recorder.write_config(clock(), to_plain(config))
+            sup = FlightSupervisor(
+                Supervisor(config.supervisor), links, pipe.setpoints, config, recorder=recorder
+            )
+            flight_source = FlightSource(source, clock, timeout=2.5 / rate_hz)
+            stamped = _StampedSource(flight_source, clock)
+            sink = _TimedSink(LinkSink(links), clock)
+            t0 = clock()
+
+            def counters() -> tuple[int, int, int]:
+                st = source.stats
+                return st.skipped, st.missed_frames, flight_source.empty_ticks
+
+            collect = _Collector(stamped, sink, t0 + warmup, counters)
+            deadline = min(config.supervisor.deadline, 1.0 / rate_hz)
+            loop = pipe.loop(
+                stamped,
+                sink,
+                recorder=recorder,
+                supervisor=sup,
+                observers=(collect,),
+                deadline=deadline,
+                scene_period=1.0 / r.scene_rate,
+                latency_clock=clock,
+                latency_from_receipt=True,
+            )
+            loop.run(until=t0 + warmup + duration)
+            at_end = counters()
+        finally:
+            source.close()
+            if recorder is not None:
+                recorder.close()
+            for link in links:
+                link.release_rc()
+                link.close()
+    at_start = collect.at_start or at_end
+    rows = np.array(collect.rows) if collect.rows else np.full((1, 5), np.nan)
+    lat = rows[:, 0]
+    p50 = np.percentile(rows, 50, axis=0)
+    p99 = np.percentile(rows, 99, axis=0)
+    return LoopWireResult(
+        rate_hz=rate_hz,
+        duration=duration,
+        ticks=len(collect.rows),
+        latency_p50=float(p50[0]),
+        latency_p99=float(p99[0]),
+        latency_max=float(np.max(lat)),
+        deadline=deadline,
+        misses=int(np.sum(lat > deadline)),
+        handoff_p50=float(p50[1]),
+        compute_p50=float(p50[2]),
+        send_p50=float(p50[3]),
+        handoff_p99=float(p99[1]),
+        compute_p99=float(p99[2]),
+        send_p99=float(p99[3]),
+        wire_p50=float(p50[4]),
+        skipped=at_end[0] - at_start[0],
+        missed=at_end[1] - at_start[1],
+        empty=at_end[2] - at_start[2],
+        state=sup.sup.state,
+    )
+
+
+def format_loop_wire(results: Sequence[LoopWireResult]) -> str:
+    """Item 1 alone, as tests/benchmarks/bench_loop_wire.py prints it."""
+    return _table(_loop_rows(results))
+
+
+def _loop_rows(results: Sequence[LoopWireResult]) -> list[tuple[str, str, str, str]]:
+    rows = []
+    for r in results:
+        hz = f"{r.rate_hz:.0f} Hz"
+        rows.append(
+            (
+                f"loop tick latency, {hz}: p50 / p99 / max",
+                f"{r.latency_p50 * 1e3:.3f} / {r.latency_p99 * 1e3:.3f} / "
+                f"{r.latency_max * 1e3:.3f}",
+                "ms",
+                f"frame receipt -> both overrides sent, {r.ticks} ticks in {r.duration:g} s "
+                "(aim: p99 < 1 ms)",
+            )
+        )
+        rows.append(
+            (
+                f"  deadline misses, {hz}",
+                f"{r.misses} of {r.ticks}",
+                "ticks",
+                f"ticks over {r.deadline * 1e3:g} ms (min of supervisor.deadline and the frame "
+                "period): the next frame waited (aim: 0)",
+            )
+        )
+        rows.append(
+            (
+                f"  split p50 (p99), {hz}",
+                f"{r.handoff_p50 * 1e6:.0f} ({r.handoff_p99 * 1e6:.0f}) + "
+                f"{r.compute_p50 * 1e6:.0f} ({r.compute_p99 * 1e6:.0f}) + "
+                f"{r.send_p50 * 1e6:.0f} ({r.send_p99 * 1e6:.0f})",
+                "us",
+                "handoff from the mocap thread + estimator/supervisor/law/actuation + "
+                "2 x send_rc and 2 x poll",
+            )
+        )
+        rows.append(
+            (
+                f"  frames, {hz}",
+                f"{r.skipped} skipped, {r.missed} missed, {r.empty} empty",
+                "frames",
+                f"skipped: a newer frame was waiting; missed: never received; supervisor "
+                f"ended in '{r.state}'; capture -> receipt p50 {r.wire_p50 * 1e6:.0f} us",
+            )
+        )
+    return rows
+
+
+# --- 3. link work per tick --------------------------------------------------------------------
+
+
+def link_tick_cost(
+    config: Config, ticks: int = 1000, rate_hz: float | None = 100.0, signed: bool = False
+) -> dict[str, float]:
+    """us per tick of the link work for both vehicles (2 x send_rc + 2 x poll) against two
+    simulated ArduCopters in a child process streaming what the links request, over `ticks`
+    ticks at `rate_hz` (None: back to back). Returns p50_us, p90_us, p99_us, max_us and
+    messages_received."""
+    key = _SIGNING_KEY if signed else None
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        key_file = None
+        if signed:
+            key_file = Path(tmp) / "signing.key"
+            key_file.write_bytes(_SIGNING_KEY)
+        with _Arena(None, 0.0, [v.sysid for v in config.vehicles], config.gcs.sysid, key) as a:
+            links = _links(config, a.ports["vehicles"], key_file)
+            try:
+                channels = (1500, 1500, 1400, 1500, 65535, 65535, 65535, 65535)
+                costs = np.empty(ticks)
+                clock = time.perf_counter
+                next_t = clock()
+                for k in range(ticks):
+                    t0 = clock()
+                    for link in links:
+                        link.send_rc(channels)
+                    for link in links:
+                        link.poll()
+                    costs[k] = clock() - t0
+                    for link in links:
+                        link.send_heartbeat_if_due()
+                    if rate_hz is not None:
+                        next_t += 1.0 / rate_hz
+                        time.sleep(max(next_t - clock(), 0.0))
+                received = sum(link.health().packets_received for link in links)
+            finally:
+                for link in links:
+                    link.release_rc()
+                    link.close()
+    us = costs * 1e6
+    return {
+        "p50_us": float(np.percentile(us, 50)),
+        "p90_us": float(np.percentile(us, 90)),
+        "p99_us": float(np.percentile(us, 99)),
+        "max_us": float(us.max()),
+        "messages_received": float(received),
+    }
+
+
+# --- 4. mocap decode --------------------------------------------------------------------------
+
+_BODIES = ("bar", "uav1", "uav2")
+_Q = (0.1, 0.2, 0.3, math.sqrt(1 - 0.14))
+
+
+def _mocap_truth(t: float) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+    return {b: ((math.sin(t + k), math.cos(t), 1.0 + k), _Q) for k, b in enumerate(_BODIES)}
+
+
+def qtm_decode_cost(n: int = 20_000) -> float:
+    """us per frame: qtm_rt's framing and 6D packet parse + our `frame_from_6d` assembly
+    (three bodies), on one prebuilt data packet of the emulator's encoder."""
+    from qtm_rt import Receiver
+    from qtm_rt.packet import QRTPacketType
+
+    from mocap.geometry import quat_to_matrix
+    from mocap.qualisys import frame_from_6d
+    from sitl.wire.qtm_server import encode_data_packet
+
+    poses = [
+        (np.array(p), np.array(q), quat_to_matrix(np.array(q)))
+        for p, q in _mocap_truth(0.3).values()
+    ]
+    data = encode_data_packet(123, 1, poses, ("6d",))
+    index = {b: i for i, b in enumerate(_BODIES)}
+    out: list[Any] = []
+    rx = Receiver({QRTPacketType.PacketData: lambda pk: out.append(frame_from_6d(pk, index, 0, 0))})
+    t0 = time.perf_counter()
+    for _ in range(n):
+        rx.data_received(data)
+    dt = time.perf_counter() - t0
+    if len(out) != n:
+        raise RuntimeError(f"qtm_rt decoded {len(out)} of {n} frames")
+    return dt / n * 1e6
+
+
+def udp_receive_cost(n: int = 20_000, batch: int = 100) -> float:
+    """us per frame: recvfrom + decode + checks + PoseFrame assembly of `UdpPoseSource` on a
+    real loopback socket (frames sent in batches of `batch`, the send not counted)."""
+    from mocap.frames import BodyPose
+    from mocap.udp import UdpPoseSource, encode_frame
+
+    src = UdpPoseSource(body_names={b: b for b in _BODIES}, clock_offset=0.0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    bodies = [BodyPose(b, np.array(p), np.array(q)) for b, (p, q) in _mocap_truth(0.3).items()]
+    spent, got, k = 0.0, 0, 0
+    try:
+        while got < n:
+            for _ in range(batch):
+                k += 1
+                tx.sendto(encode_frame(k, 0.01 * k, bodies), src.address)
+            t0 = time.perf_counter()
+            end = t0 + 5.0
+            while src.stats.received < k and time.perf_counter() < end:
+                got += len(src.receive())
+            spent += time.perf_counter() - t0
+            if src.stats.received < k:
+                raise RuntimeError("UDP frames lost on loopback")
+    finally:
+        tx.close()
+        src.close()
+    return spent / got * 1e6
+
+
+# --- 5. replay --------------------------------------------------------------------------------
+
+
+def replay_speed(config: Config, mission: Mission, duration: float = 20.0) -> dict[str, float]:
+    """Replay of a `duration` s sim log (`replay_log`: the loop, the copy, the new log), as a
+    multiple of real time. Returns speed, us_per_tick, ticks and identical (1.0 if every
+    recorded command was recomputed exactly)."""
+    from groundstation.logs.replay import replay_log
+    from groundstation.sim.rigid import run_simulation
+
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        log = Path(tmp) / "sim.mcap"
+        run_simulation(config, mission, log, duration=duration)
+        r = replay_log(log, out=Path(tmp) / "replay.mcap", progress=False)
+    return {
+        "speed": r.speed,
+        "us_per_tick": 1e6 * r.wall_time / max(r.ticks, 1),
+        "ticks": float(r.ticks),
+        "identical": float(r.identical),
+    }
+
+
+# --- 6. recorder ------------------------------------------------------------------------------
+
+
+def _sim_ticks(config: Config, mission: Mission, duration: float) -> list[tuple[Any, Any]]:
+    """(Tick, truth) of every tick of a short fast simulation: real records to write."""
+    from groundstation.sim.rigid import _assemble
+
+    a = _assemble(config, mission, None, duration)
+    out: list[tuple[Any, Any]] = []
+    world = a.world
+    a.loop.observers = (*a.loop.observers, lambda tick: out.append((tick, world.truth())))
+    try:
+        a.loop.run()
+    finally:
+        a.source.close()
+    return out
+
+
+def recorder_cost(
+    config: Config, mission: Mission, duration: float = 10.0, threaded: bool = False
+) -> dict[str, float]:
+    """us per tick in the `Recorder` calls the loop makes (frame, truth, 2 RC, control state,
+    /loop/tick, /scene + /tf at the scene rate), on the ticks of a `duration` s fast
+    simulation (prebuilt), and of `close()` spread over the ticks. Returns hot_us, close_us,
+    bytes_per_tick and ticks."""
+    from groundstation.pipeline import recorder_for
+
+    ticks = _sim_ticks(config, mission, duration)
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        path = Path(tmp) / "rec.mcap"
+        rec = recorder_for(config, path, threaded=threaded)
+        rec.write_config(0.0, to_plain(config))
+        clock = time.perf_counter
+        t0 = clock()
+        for tick, truth in ticks:
+            t = tick.t
+            rec.write_frame(t, tick.frame)
+            rec.write_truth(t, truth)
+            for cmd in tick.commands:
+                rec.write_rc(cmd)
+            rec.write_control(t, tick.state, tick.setpoint, tick.output)
+            rec.write_json(
+                "/loop/tick",
+                t,
+                {"latency": tick.latency, "deadline_miss": False, "valid": tick.state.valid},
+                "groundstation.Tick",
+            )
+            rec.write_scene(t, tick.state, tick.setpoint)
+        t1 = clock()
+        rec.close()
+        t2 = clock()
+        size = path.stat().st_size
+    n = max(len(ticks), 1)
+    return {
+        "hot_us": 1e6 * (t1 - t0) / n,
+        "close_us": 1e6 * (t2 - t1) / n,
+        "bytes_per_tick": size / n,
+        "ticks": float(len(ticks)),
+    }
+
+
+# --- the table --------------------------------------------------------------------------------
+
+
+def _table(rows: Sequence[tuple[str, str, str, str]]) -> str:
+    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    head = ("measurement", "value", "unit", "what this means")
+    widths = [max(w, len(h)) for w, h in zip(widths, head, strict=False)]
+    lines = []
+    for r in (head, *rows):
+        lines.append(
+            "  ".join(c.ljust(w) for c, w in zip(r[:3], widths, strict=True)) + "  " + r[3]
+        )
+    lines.insert(1, "-" * (sum(widths) + 6 + len(head[3])))
+    return "\n".join(lines)
+
+
+def _machine() -> str:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    return (
+        f"{time.strftime('%Y-%m-%d %H:%M:%S')}, {os.cpu_count()} CPUs, load average "
+        f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (numbers are wall time on this machine; "
+        "a busy machine inflates them)"
+    )
+
+
+QUICK_SIZES: Mapping[str, float] = MappingProxyType(
+    {"loop": 1.5, "sim": 20.0, "replay": 5.0, "link_ticks": 300, "decode": 5000, "rec": 3.0}
+)
+"""`run_bench(quick=True)`: s of each loop rate, simulated s, replayed s, link ticks, decoded
+frames, simulated s of recorder input."""
+FULL_SIZES: Mapping[str, float] = MappingProxyType(
+    {"loop": 5.0, "sim": 120.0, "replay": 20.0, "link_ticks": 1000, "decode": 20000, "rec": 10.0}
+)
+"""`run_bench()`: the same, full length."""
+
+
+def _progress(line: str) -> None:
+    import sys
+
+    print(line, file=sys.stderr, flush=True)
+
+
+def run_bench(
+    config: Config,
+    mission: Mission,
+    quick: bool = False,
+    echo: Callable[[str], None] | None = _progress,
+    sizes: Mapping[str, float] | None = None,
+) -> str:
+    """Every measurement of the module docstring, as the one table `groundstation bench`
+    prints (a header line with the date, CPUs and load, then the table).
+
+    quick: `QUICK_SIZES` instead of `FULL_SIZES`; sizes: replaces some of them (tests).
+    echo: called with a line as each measurement starts (default: stderr), or None.
+    """
+    say = echo or (lambda _s: None)
+    sizes = {**(QUICK_SIZES if quick else FULL_SIZES), **(sizes or {})}
+    sizes["link_ticks"] = int(sizes["link_ticks"])
+    sizes["decode"] = int(sizes["decode"])
+    rows: list[tuple[str, str, str, str]] = []
+    header = _machine()
+
+    loops = []
+    for rate in (100.0, 200.0, 500.0):
+        say(f"loop over loopback at {rate:.0f} Hz ...")
+        loops.append(measure_loop_wire(config, mission, rate, sizes["loop"]))
+    rows += _loop_rows(loops)
+
+    say("fast simulation ...")
+    rows += _sim_rows(config, mission, sizes["sim"])
+
+    say("link work per tick ...")
+    for signed in (False, True):
+        c = link_tick_cost(config, ticks=sizes["link_ticks"], rate_hz=100.0, signed=signed)
+        rows.append(
+            (
+                f"link work per tick{', signed' if signed else ''}: p50 / p99",
+                f"{c['p50_us']:.0f} / {c['p99_us']:.0f}",
+                "us",
+                "both vehicles: 2 x send_rc + 2 x poll at 100 Hz"
+                + (" with MAVLink 2 signing" if signed else "")
+                + " (aim: < 100 us)",
+            )
+        )
+
+    say("mocap decode ...")
+    rows.append(
+        (
+            "mocap decode per frame, QTM",
+            f"{qtm_decode_cost(sizes['decode']):.1f}",
+            "us",
+            "qtm_rt packet parse + PoseFrame of 3 bodies (no socket)",
+        )
+    )
+    rows.append(
+        (
+            "mocap receive+decode per frame, UDP",
+            f"{udp_receive_cost(sizes['decode']):.1f}",
+            "us",
+            "recvfrom + decode + checks + PoseFrame on a loopback socket",
+        )
+    )
+
+    say("estimator ...")
+    ev = estimator_velocity_error(config, mission, sizes["sim"])
+    rows.append(
+        (
+            "estimator velocity error, 100 Hz",
+            f"{100 * ev['bar']:.2f} / {100 * ev['uav']:.2f}",
+            "cm/s RMS",
+            f"bar / vehicles vs the plant's truth over {ev['duration']:g} s of the mission, "
+            f"default noise ({1e3 * config.sim.mocap.position_noise:g} mm, "
+            f"{1e3 * config.sim.mocap.latency:g} ms latency)",
+        )
+    )
+
+    say("replay ...")
+    rp = replay_speed(config, mission, sizes["replay"])
+    rows.append(
+        (
+            "replay speed",
+            f"{rp['speed']:.0f}",
+            "x real time",
+            f"replay_log of a {sizes['replay']:g} s sim log ({rp['us_per_tick']:.0f} us/tick; "
+            f"commands identical: {'yes' if rp['identical'] else 'NO'}; aim: >= 100x)",
+        )
+    )
+
+    say("recorder ...")
+    for threaded in (False, True):
+        rc = recorder_cost(config, mission, sizes["rec"], threaded)
+        rows.append(
+            (
+                f"recorder per tick, {'threaded' if threaded else 'plain'}",
+                f"{rc['hot_us']:.0f} (+{rc['close_us']:.0f})",
+                "us",
+                "the loop's writes per tick (+ close() per tick)"
+                + (": the caller's share, encoding on a thread" if threaded else "")
+                + f"; {rc['bytes_per_tick']:.0f} B/tick",
+            )
+        )
+    return header + "\n" + _table(rows)
+
+
+def estimator_velocity_error(config: Config, mission: Mission, duration: float) -> dict:
+    """RMS error (m/s) of the estimator's bar and vehicle velocities against the fast
+    simulation's truth, at the configured mocap rate, noise and latency."""
+    from groundstation.sim.rigid import _assemble
+
+    a = _assemble(config, mission, None, duration)
+    bar, uav = [], []
+
+    def observe(tick: Any) -> None:
+        if tick.t < 1.0 or not tick.state.valid:
+            return
+        truth = a.world.state
+        bar.append(float(np.linalg.norm(tick.state.v - truth.v)))
+        uav.extend(np.linalg.norm(tick.state.v_uav - truth.v_uav, axis=1).tolist())
+
+    a.loop.observers = (*a.loop.observers, observe)
+    try:
+        a.loop.run()
+    finally:
+        a.source.close()
+    rms = lambda e: float(np.sqrt(np.mean(np.square(e)))) if e else math.nan  # noqa: E731
+    return {"bar": rms(bar), "uav": rms(uav), "duration": duration}
+
+
+def _sim_rows(config: Config, mission: Mission, duration: float) -> list[tuple[str, str, str, str]]:
+    try:
+        from groundstation.bench.sim_speed import measure_sim
+    except ImportError:  # helper P's module missing: time run_simulation itself
+        measure_sim = None
+    if measure_sim is not None:
+        m = measure_sim(config, mission, duration)
+        rtf_nolog, rtf_log, ticks = m["rtf_nolog"], m["rtf_log"], m["ticks"]
+        cpu = (duration / m["cpu_nolog"], duration / m["cpu_log"])
+        us = m["us_per_tick"]
+        total = sum(us.values())
+        top = sorted(us.items(), key=lambda kv: -kv[1])[:3]
+        split = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in top) if total > 0 else ""
+    else:
+        from groundstation.sim.rigid import run_simulation
+
+        a = run_simulation(config, mission, None, duration)
+        with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+            b = run_simulation(config, mission, Path(tmp) / "s.mcap", duration)
+        rtf_nolog, rtf_log, ticks, split = a.real_time_factor, b.real_time_factor, a.ticks, ""
+        cpu = None
+
+    def by_cpu(k: int) -> str:
+        return f" ({cpu[k]:.0f}x by this process's CPU time)" if cpu else ""
+
+    what = f"{duration:g} s experiment, {ticks} ticks{by_cpu(0)} (aim: >= 100x)"
+    return [
+        ("fast simulation RTF, no log", f"{rtf_nolog:.0f}", "x real time", what),
+        (
+            "fast simulation RTF, with log",
+            f"{rtf_log:.0f}",
+            "x real time",
+            f"the same, writing the MCAP log{by_cpu(1)}"
+            + (f"; time goes to {split}" if split else ""),
+        ),
+    ]

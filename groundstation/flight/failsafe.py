@@ -1,0 +1,220 @@
+"""The supervisor: watches the mocap, the links and the limits, and may replace the command.
+
+States and what triggers them (limits in the config's `supervisor` section):
+
+- ``fly``: the mission or the operator's set-points.
+- ``hold``: a mocap body older than T1 (`stale_hold`), or the operator's hold: the set-point
+  is frozen where it was and the integral stops (the paper's (43) would otherwise wind up on a
+  stale error). Fresh poses (for mocap) or resume (for the operator) return to ``fly``.
+- ``land``: both vehicles are switched to ArduCopter's LAND mode (they are tied together: one
+  down means both down): a body older than T2 (`stale_land`), either link's heartbeat lost,
+  geofence, vehicle tilt, cable angle or bar pitch beyond limits, battery low, operator abort.
+- ``descend``: the operator's land: the ground station lowers the bar to the floor on the
+  controller, then the vehicles land and disarm.
+- ``killed``: the operator's kill key: disarm both at once, in the same tick.
+
+Every transition is returned as an `Event` with its reason, for the log and the console.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from groundstation.config import SupervisorConfig
+from groundstation.signals import Setpoint, SystemState
+from mocap.frames import PoseFrame
+
+__all__ = ["STATES", "Event", "LinkStatus", "Supervisor", "Verdict"]
+
+STATES = ("fly", "hold", "descend", "land", "killed")
+
+
+@dataclass(frozen=True)
+class Event:
+    """A supervisor transition: time (s), level ("info" | "warning" | "error"), new state, why."""
+
+    t: float
+    level: str
+    state: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class LinkStatus:
+    """What the supervisor needs of a vehicle link (`LinkHealth` of the links has it)."""
+
+    heartbeat_age: float
+    battery_voltage: float | None = None
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The supervisor's word for one tick.
+
+    state: one of STATES.  integrate: False freezes the integral.  setpoint: replaces the
+    mission's, or None.  land: switch both vehicles to LAND now.  disarm: disarm both now.
+    events: transitions that happened this tick.
+    """
+
+    state: str
+    integrate: bool
+    setpoint: Setpoint | None
+    land: bool
+    disarm: bool
+    events: tuple[Event, ...]
+
+
+class Supervisor:
+    """A small state machine; `step` is called once per tick and returns a `Verdict`."""
+
+    def __init__(
+        self,
+        limits: SupervisorConfig,
+        body_names: Sequence[str] = ("bar", "uav1", "uav2"),
+        descent_rate: float = 0.15,
+        floor_height: float = 0.0,
+        airborne_height: float = 0.15,
+    ) -> None:
+        self.limits = limits
+        self.body_names = tuple(body_names)
+        self.descent_rate = descent_rate
+        self.floor_height = floor_height
+        self.airborne_height = airborne_height  # m: bar higher than this hangs on its cables
+        self.state = "fly"
+        self._last_seen: dict[str, float] = {}
+        self._held: Setpoint | None = None
+        self._operator_hold = False
+        self._descend_from: tuple[float, Setpoint] | None = None
+
+    # --- operator commands (from the console; applied on the next step) -----------------
+    def hold(self, t: float) -> Event:
+        self._operator_hold = True
+        return Event(t, "info", "hold", "operator: hold")
+
+    def resume(self, t: float) -> Event | None:
+        if self.state in ("land", "killed", "descend"):
+            return None
+        self._operator_hold = False
+        return Event(t, "info", "fly", "operator: resume")
+
+    def _to(self, t: float, state: str, level: str, reason: str, out: list[Event]) -> None:
+        if self.state == state:
+            return
+        self.state = state
+        out.append(Event(t, level, state, reason))
+
+    def command(self, t: float, name: str, sp: Setpoint) -> list[Event]:
+        """Operator commands: "land" (controlled descent), "abort" (LAND now), "kill"."""
+        out: list[Event] = []
+        if name == "kill" and self.state != "killed":
+            self._to(t, "killed", "error", "operator: kill (disarm both)", out)
+        elif name == "abort" and self.state not in ("land", "killed"):
+            self._to(t, "land", "warning", "operator: abort (both land now)", out)
+        elif name == "land" and self.state in ("fly", "hold"):
+            self._descend_from = (t, sp)
+            self._to(t, "descend", "info", "operator: land (bar to the floor)", out)
+        return out
+
+    # --- the per-tick decision -------------------------------------------------------------
+    def step(
+        self,
+        t: float,
+        frame: PoseFrame,
+        x: SystemState,
+        sp: Setpoint,
+        links: Mapping[str, LinkStatus] | None = None,
+    ) -> Verdict:
+        events: list[Event] = []
+        for b in frame.bodies:
+            if b.valid:
+                self._last_seen[b.name] = frame.capture_time
+        if self.state not in ("land", "killed"):
+            self._check_land(t, x, links or {}, events)
+        if self.state in ("fly", "hold"):
+            stale = self._stale_bodies(t, self.limits.stale_hold)
+            if stale or self._operator_hold:
+                if self.state == "fly":
+                    self._held = replace(sp, v=None, n_dot=None)  # held still
+                    why = f"mocap stale: {', '.join(stale)}" if stale else "operator: hold"
+                    self._to(t, "hold", "warning" if stale else "info", why, events)
+            elif self.state == "hold":
+                self._held = None
+                self._to(t, "fly", "info", "mocap fresh again" if not stale else "resume", events)
+        setpoint = None
+        integrate = True
+        if self.state == "hold":
+            setpoint = self._held
+            integrate = False
+        elif self.state == "descend":
+            setpoint = self._descent_setpoint(t)
+            integrate = False
+        return Verdict(
+            state=self.state,
+            integrate=integrate,
+            setpoint=setpoint,
+            land=self.state == "land",
+            disarm=self.state == "killed",
+            events=tuple(events),
+        )
+
+    def body_ages(self, t: float) -> dict[str, float]:
+        """s since each body was last seen valid (inf if never)."""
+        return {n: t - self._last_seen.get(n, -math.inf) for n in self.body_names}
+
+    def _stale_bodies(self, t: float, limit: float) -> list[str]:
+        return [n for n in self.body_names if t - self._last_seen.get(n, -math.inf) > limit]
+
+    def _check_land(
+        self, t: float, x: SystemState, links: Mapping[str, LinkStatus], events: list[Event]
+    ) -> None:
+        lim = self.limits
+        reasons: list[str] = []
+        stale = self._stale_bodies(t, lim.stale_land)
+        if stale and self._last_seen:
+            reasons.append(f"mocap lost > {lim.stale_land:g} s: {', '.join(stale)}")
+        for name, st in links.items():
+            if st.heartbeat_age > lim.heartbeat_timeout:
+                reasons.append(f"{name} link lost ({st.heartbeat_age:.1f} s without heartbeat)")
+            if st.battery_voltage is not None and st.battery_voltage < lim.min_battery_voltage:
+                reasons.append(f"{name} battery low ({st.battery_voltage:.2f} V)")
+        if x.valid:
+            airborne = float(x.p[2]) > self.airborne_height  # cables are slack on the floor
+            lo, hi = np.asarray(lim.geofence_min), np.asarray(lim.geofence_max)
+            for name, p in (("bar", x.p), ("uav1", x.p_uav[0]), ("uav2", x.p_uav[1])):
+                if np.any(p < lo) or np.any(p > hi):
+                    reasons.append(f"geofence: {name} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})")
+            for i, c in enumerate(x.cable_dirs if airborne else ()):
+                angle = math.acos(max(-1.0, min(1.0, float(c[2]))))
+                if angle > lim.max_cable_angle:
+                    reasons.append(f"cable {i + 1} angle {math.degrees(angle):.0f} deg")
+            pitch = math.asin(max(-1.0, min(1.0, float(x.n[2]))))
+            if airborne and abs(pitch) > lim.max_bar_pitch:
+                reasons.append(f"bar pitch {math.degrees(pitch):.0f} deg")
+        if reasons:
+            self._to(t, "land", "error", "; ".join(reasons), events)
+
+    def check_tilt(self, t: float, tilts: Sequence[float]) -> list[Event]:
+        """Vehicle tilt (rad, from ATTITUDE telemetry) beyond the limit -> land."""
+        out: list[Event] = []
+        for i, a in enumerate(tilts):
+            if a > self.limits.max_tilt and self.state not in ("land", "killed"):
+                self._to(t, "land", "error", f"uav{i + 1} tilt {math.degrees(a):.0f} deg", out)
+        return out
+
+    def _descent_setpoint(self, t: float) -> Setpoint:
+        assert self._descend_from is not None
+        t0, sp0 = self._descend_from
+        z = max(self.floor_height, float(sp0.p[2]) - self.descent_rate * (t - t0))
+        p = np.array([sp0.p[0], sp0.p[1], z])
+        v = np.array([0.0, 0.0, -self.descent_rate]) if z > self.floor_height else None
+        return replace(sp0, t=t, p=p, v=v, n_dot=None if v is None else np.zeros(3))
+
+    def descent_done(self, t: float) -> bool:
+        """The descent's set-point has reached the floor."""
+        return self._descend_from is not None and float(self._descent_setpoint(t).p[2]) <= (
+            self.floor_height + 1e-9
+        )

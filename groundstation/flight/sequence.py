@@ -1,0 +1,409 @@
+"""`groundstation fly`: pre-flight checks, arming, lift-off, the mission, landing.
+
+The same `Loop` as the simulation, with the flight's ends: a mocap source on the wire
+(Qualisys through qtm-rt, or the UDP pose stream), two pymavlink links, the supervisor, the
+operator console and a threaded recorder. The loop is driven by mocap frames; when frames
+stop, `FlightSource` still ticks (with every body lost) so the supervisor can hold and land."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundstation.config import Config, Mission, with_overrides
+from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
+from groundstation.flight.failsafe import Event, Supervisor
+from groundstation.flight.links import LinkError, MavlinkVehicleLink
+from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
+from groundstation.flight.supervisor import FlightSupervisor
+from groundstation.loop import Tick, WallClock
+from groundstation.pipeline import build_pipeline, record_setup, recorder_for
+from mocap.frames import PoseFrame
+
+
+class CheckResult:
+    name: str
+    passed: bool
+    detail: str
+
+
+def preflight(
+    config: Config,
+    source: Any,
+    links: Sequence[MavlinkVehicleLink],
+    clock: Callable[[], float],
+    window: float = 1.0,
+) -> tuple[list[CheckResult], PoseFrame | None]:
+    """Every check printed before arming: mocap, links, batteries, geometry, geofence."""
+    results: list[CheckResult] = []
+    names = ("bar", "uav1", "uav2")
+    frames: list[PoseFrame] = []
+    t_end = clock() + window
+    while clock() < t_end:
+        f = source.poll(0.05)
+        if f is not None:
+            frames.append(f)
+        for link in links:
+            link.poll()
+            link.send_heartbeat_if_due()
+    # the stream's rate from its frame counter; poll() hands over the newest frame only, so a
+    # busy machine may see fewer frames than were sent: at least half must arrive
+    rate, got = 0.0, 0.0
+    if len(frames) > 2:
+        span = frames[-1].capture_time - frames[0].capture_time
+        counted = frames[-1].frame_number - frames[0].frame_number
+        rate = counted / span if span > 0 else 0.0
+        got = (len(frames) - 1) / counted if counted > 0 else 0.0
+    expected = config.mocap.rate
+    results.append(
+        CheckResult(
+            "mocap rate",
+            rate > 0.9 * expected and got > 0.5,
+            f"{rate:.0f} Hz (expected {expected:.0f} Hz; {100 * got:.0f}% of frames seen)",
+        )
+    )
+    last = frames[-1] if frames else None
+    for n in names:
+        ok = last is not None and last.body(n).valid
+        age = (clock() - last.capture_time) if last else math.inf
+        ok = ok and age < config.supervisor.stale_hold
+        results.append(CheckResult(f"body {n}", ok, "seen, fresh" if ok else "lost or stale"))
+    for link in links:
+        h = link.health()
+        up = h.heartbeat_age < config.supervisor.heartbeat_timeout
+        results.append(
+            CheckResult(f"link {link.name}", up, f"heartbeat {h.heartbeat_age:.1f} s ago")
+        )
+        v = h.battery_voltage
+        ok = v is not None and v > config.supervisor.min_battery_voltage
+        vtxt = f"{v:.2f} V" if v is not None else "unknown"
+        results.append(
+            CheckResult(
+                f"battery {link.name}",
+                ok,
+                f"{vtxt} (limit {config.supervisor.min_battery_voltage} V)",
+            )
+        )
+    from groundstation.analysis.check import refusal_for_config
+
+    refusal = refusal_for_config(config)
+    results.append(
+        CheckResult("gains certified", refusal is None, refusal or "all conditions pass")
+    )
+    if last is not None and all(last.body(n).valid for n in names):
+        from mocap.geometry import quat_to_matrix
+
+        bar = last.body("bar")
+        n_bar = quat_to_matrix(bar.orientation) @ _axis(config.mocap.bar_axis)
+        for i, name in enumerate(("uav1", "uav2")):
+            attach = bar.position + config.system.attachments[i] * n_bar
+            dist = float(np.linalg.norm(last.body(name).position - attach))
+            l_i = config.system.cable_lengths[i]
+            results.append(
+                CheckResult(
+                    f"cable {i + 1} geometry",
+                    dist <= l_i + 0.05,
+                    f"{name} {dist:.2f} m from its attachment (cable {l_i:.2f} m)",
+                )
+            )
+        lo = np.asarray(config.supervisor.geofence_min)
+        hi = np.asarray(config.supervisor.geofence_max)
+        inside = all(
+            bool(np.all(last.body(n).position >= lo) and np.all(last.body(n).position <= hi))
+            for n in names
+        )
+        results.append(
+            CheckResult("geofence", inside, "all bodies inside" if inside else "outside")
+        )
+    return results, last
+
+
+def _axis(name: str) -> np.ndarray:
+    sign = -1.0 if name.startswith("-") else 1.0
+    return sign * np.eye(3)["xyz".index(name[-1])]
+
+
+# --- the flight ------------------------------------------------------------------------------
+
+
+@dataclass
+class FlightResult:
+    exit_code: int
+    events: list[Event]
+    ticks: int = 0
+    deadline_misses: int = 0
+    latency_p50: float = math.nan
+    latency_p99: float = math.nan
+    log_path: Path | None = None
+    mission: Mission | None = None
+
+
+def fly(
+    config: Config,
+    mission: Mission,
+    log_path: Path,
+    yes: bool = False,
+    console: Any = None,
+    echo: Callable[[str], None] = print,
+    confirm: Callable[[str], bool] | None = None,
+    max_duration: float | None = None,
+    observers: Sequence[Callable[[Tick], None]] = (),
+) -> FlightResult:
+    """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted)."""
+    if config.controller.type != "pid":
+        echo(
+            "refused: fly has a lift-off and landing sequence for the PID law (43) only; "
+            "the admittance law is simulation-only for now (docs/tognon.md)"
+        )
+        return FlightResult(1, [])
+
+    clock = WallClock()
+    links = open_links(config, clock.now)
+    raw_source = open_source(config, clock.now)
+    try:
+        echo("waiting for both vehicles' heartbeats ...")
+        for link in links:
+            if not link.wait_heartbeat(timeout=10.0):
+                echo(f"FAIL link {link.name}: no heartbeat in 10 s")
+                return FlightResult(1, [])
+            link.request_streams()
+        checks, last = preflight(config, raw_source, links, clock.now)
+        for c in checks:
+            echo(f"{'PASS' if c.passed else 'FAIL'}  {c.name:20s} {c.detail}")
+        if not all(c.passed for c in checks) or last is None:
+            echo("pre-flight checks failed: not arming")
+            return FlightResult(1, [])
+        if not yes:
+            ask = confirm or (lambda q: input(q).strip().lower() in ("y", "yes"))
+            if not ask("all checks pass. Arm both vehicles and take off? [y/N] "):
+                echo("not armed")
+                return FlightResult(1, [])
+        for link in links:
+            link.set_mode("STABILIZE")
+        try:
+            for link in links:
+                link.arm()
+        except LinkError as exc:
+            echo(f"arming failed: {exc}")
+            for link in links:
+                call_quietly(link.disarm, force=True)
+            return FlightResult(1, [])
+        echo("armed: lifting off")
+        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers))
+        return _run_flight(config, mission, log_path, last, ends, max_duration)
+    finally:
+        for link in links:
+            call_quietly(link.release_rc)
+            call_quietly(link.close)
+        call_quietly(raw_source.close)
+
+
+@dataclass(frozen=True)
+class _FlightEnds:
+    """What an armed flight runs with: the links, the mocap, the clock and the operator."""
+
+    links: Sequence[MavlinkVehicleLink]
+    raw_source: Any
+    clock: WallClock
+    console: Any
+    echo: Callable[[str], None]
+    observers: tuple[Callable[[Tick], None], ...]
+
+
+def _run_flight(
+    config: Config,
+    mission: Mission,
+    log_path: Path,
+    last: PoseFrame,
+    ends: _FlightEnds,
+    max_duration: float | None,
+) -> FlightResult:
+    """Lift-off, the mission and the landing, on the one loop, from the last pre-flight frame."""
+    links, raw_source, clock = ends.links, ends.raw_source, ends.clock
+    console, echo, observers = ends.console, ends.echo, ends.observers
+    from mocap.geometry import quat_to_matrix
+
+    bar = last.body("bar")
+    n_bar = quat_to_matrix(bar.orientation) @ _axis(config.mocap.bar_axis)
+    t0 = clock.now()
+    flight_mission, offset = liftoff_mission(mission, bar.position, n_bar)
+    flight_mission = replace(
+        flight_mission,
+        targets=tuple(replace(tg, t=tg.t + t0) for tg in flight_mission.targets),
+    )
+    # the integral starts at zero and builds while the bar rests on the floor
+    config = _with(config, "controller.integral_init_bar_mass", None)
+    pipe = build_pipeline(config, flight_mission)
+    setpoints = FlightSetpoints(flight_mission, config)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    recorder = recorder_for(config, log_path, threaded=True)
+    record_setup(recorder, t0, config, flight_mission)
+    recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
+    end = t0 + flight_mission.duration
+    if max_duration is not None:
+        end = min(end, t0 + max_duration)
+    sup = FlightSupervisor(
+        Supervisor(config.supervisor),
+        links,
+        setpoints,
+        config,
+        recorder=recorder,
+        commands=console.commands if console is not None else None,
+        end_time=end,
+        echo=echo if console is None else None,
+    )
+    source = FlightSource(raw_source, clock.now, timeout=2.5 / config.mocap.rate)
+    status = None
+    if console is not None:
+        console.commands()  # keys typed during the checks are not flight commands
+        status = _StatusPublisher(console, sup, links, clock, config.supervisor.deadline)
+    loop = pipe.loop(
+        source,
+        LinkSink(links),
+        setpoints=setpoints,
+        recorder=recorder,
+        supervisor=sup,
+        observers=tuple(o for o in (status, *observers) if o is not None),
+        deadline=config.supervisor.deadline,
+        scene_period=1.0 / config.recorder.scene_rate,
+        latency_clock=clock.now,
+        latency_from_receipt=True,
+    )
+    hard_stop = end + 60.0
+    try:
+        result = loop.run(until=hard_stop)
+    except KeyboardInterrupt:
+        # Ctrl-C in flight: both land now (they are tied by the bar), then we exit
+        recorder.write_event(clock.now(), "error", "land", "operator: interrupt (both land)")
+        for link in links:
+            call_quietly(link.request_mode, "LAND")
+        raise
+    finally:
+        source.stop.set()
+        recorder.close()
+    lat = np.array(result.latencies) if result.latencies else np.array([math.nan])
+    landed = sup.sup.state in ("land", "killed") or not any(k.health().armed for k in links)
+    return FlightResult(
+        0 if landed and sup.sup.state != "killed" else 1,
+        sup.events,
+        ticks=result.ticks,
+        deadline_misses=result.deadline_misses,
+        latency_p50=float(np.percentile(lat, 50)),
+        latency_p99=float(np.percentile(lat, 99)),
+        log_path=log_path,
+        mission=flight_mission,
+    )
+
+
+class _StatusPublisher:
+    """Feeds the console a status at most every `period` s of tick time (the panel redraws
+    at 5 Hz); latencies and deadline misses are counted on every tick."""
+
+    def __init__(
+        self,
+        console: Any,
+        sup: FlightSupervisor,
+        links: Sequence[Any],
+        clock: Any,
+        deadline: float,
+        period: float = 0.1,
+    ) -> None:
+        self.console = console
+        self.sup = sup
+        self.links = links
+        self.clock = clock
+        self.deadline = deadline
+        self.period = period
+        self._lat: deque[float] = deque(maxlen=500)
+        self._frames: deque[float] = deque(maxlen=100)
+        self._misses = 0
+        self._next = -math.inf
+
+    def __call__(self, tick: Tick) -> None:
+        self._lat.append(tick.latency)
+        self._misses += tick.latency > self.deadline
+        if math.isfinite(tick.frame.capture_time):
+            self._frames.append(tick.frame.capture_time)
+        if tick.t < self._next:
+            return
+        self._next = tick.t + self.period
+        from groundstation.console.panel import ConsoleStatus
+
+        span = self._frames[-1] - self._frames[0] if len(self._frames) > 1 else 0.0
+        rate = (len(self._frames) - 1) / span if span > 0 else 0.0
+        x, sp = tick.state, tick.setpoint
+        now = self.clock.now()
+        links = {}
+        for link in self.links:
+            h = link.health()
+            links[link.name] = {
+                "heartbeat_age": h.heartbeat_age,
+                "loss_ratio": h.loss_ratio,
+                "armed": h.armed,
+                "mode": h.mode,
+                "battery_voltage": h.battery_voltage,
+            }
+        lat = np.array(self._lat)
+        cable = tuple(float(math.acos(max(-1.0, min(1.0, c[2])))) for c in x.cable_dirs)
+        self.console.publish(
+            ConsoleStatus(
+                t=tick.t,
+                state=self.sup.sup.state,
+                mission_phase="manual" if self.sup.setpoints.manual else "mission",
+                mocap_rate=rate,
+                mocap_age=now - tick.frame.capture_time,
+                body_ages=self.sup.sup.body_ages(now),
+                links=links,
+                bar_position=tuple(map(float, x.p)),
+                bar_yaw=math.atan2(x.n[1], x.n[0]),
+                bar_pitch=math.asin(max(-1.0, min(1.0, float(x.n[2])))),
+                setpoint_position=tuple(map(float, sp.p)),
+                setpoint_yaw=math.atan2(sp.n[1], sp.n[0]),
+                position_error=float(np.linalg.norm(x.p - sp.p)),
+                cable_angles=cable,
+                integral=tuple(map(float, tick.output.integral)),
+                latency_p50=float(np.percentile(lat, 50)),
+                latency_p99=float(np.percentile(lat, 99)),
+                deadline_misses=self._misses,
+                events=tuple(f"{e.t:.1f} {e.state}: {e.reason}" for e in self.sup.events[-4:]),
+            )
+        )
+
+
+def _with(config: Config, key: str, value: Any) -> Config:
+    return with_overrides(config, [f"{key}={'null' if value is None else value}"])
+
+
+class _FlightHistory:
+    """The estimated bar pose, set-points, commands and integrals per tick (the summary)."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {
+            k: []
+            for k in ("t", "p", "n", "sp_p", "sp_n", "cable_angle", "pwm_min", "pwm_max", "xi")
+        }
+
+    def __call__(self, tick: Tick) -> None:
+        x = tick.state
+        if not x.valid:
+            return
+        r = self.rows
+        r["t"].append(tick.t)
+        r["p"].append(x.p)
+        r["n"].append(x.n)
+        r["sp_p"].append(tick.setpoint.p)
+        r["sp_n"].append(tick.setpoint.n)
+        r["cable_angle"].append(float(np.max(np.arccos(np.clip(x.cable_dirs[:, 2], -1, 1)))))
+        vals = [c for cmd in tick.commands for c in cmd.channels[:4] if 800 <= c <= 2200]
+        r["pwm_min"].append(min(vals) if vals else 0)
+        r["pwm_max"].append(max(vals) if vals else 0)
+        r["xi"].append(tick.output.integral)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) for k, v in self.rows.items()}

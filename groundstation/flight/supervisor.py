@@ -1,0 +1,144 @@
+"""`FlightSupervisor`: the failsafe state machine plus the link actions it orders."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from typing import Any
+
+from groundstation.config import Config
+from groundstation.control.actuation import release_channels
+from groundstation.flight.failsafe import Event, LinkStatus, Supervisor
+from groundstation.flight.links import MavlinkVehicleLink
+from groundstation.flight.setpoints import FlightSetpoints
+from groundstation.loop import Decision
+from groundstation.signals import RcCommand, Setpoint, SystemState
+from mocap.frames import PoseFrame
+
+
+class FlightSupervisor:
+    """The loop's supervisor in flight: the `Supervisor` state machine plus the link actions
+    it orders (LAND mode, disarm), the operator's commands and the log of its events."""
+
+    def __init__(
+        self,
+        supervisor: Supervisor,
+        links: Sequence[MavlinkVehicleLink],
+        setpoints: FlightSetpoints,
+        config: Config,
+        recorder: Any = None,
+        commands: Callable[[], list[Any]] | None = None,
+        end_time: float = math.inf,
+        echo: Callable[[str], None] | None = None,
+    ) -> None:
+        self.sup = supervisor
+        self.links = list(links)
+        self.setpoints = setpoints
+        self.config = config
+        self.recorder = recorder
+        self.commands = commands or (lambda: [])
+        self.end_time = end_time
+        self.echo = echo
+        self.events: list[Event] = []
+        self._landing_since: float | None = None
+        self._ordered_land = False
+        self._ordered_disarm = False
+        self._next_link_record = -math.inf
+        release = tuple(release_channels())
+        self._release = tuple(RcCommand(0.0, v.name, release) for v in config.vehicles)
+
+    def _released(self, t: float) -> tuple[RcCommand, ...]:
+        return tuple(replace(c, t=t) for c in self._release)
+
+    def _log(self, events: Sequence[Event]) -> None:
+        for e in events:
+            self.events.append(e)
+            if self.recorder is not None:
+                self.recorder.write_event(e.t, e.level, e.state, e.reason)
+            if self.echo is not None:
+                self.echo(f"[{e.t:7.2f} s] {e.state}: {e.reason}")
+
+    def _operator(self, t: float, sp: Setpoint) -> None:
+        for cmd in self.commands():
+            name = cmd.name
+            if name == "step":
+                self.setpoints.step(t, cmd.value)
+            elif name == "yaw":
+                self.setpoints.yaw(t, cmd.value[0])
+            elif name == "hold":
+                self._log([self.sup.hold(t)])
+            elif name == "resume":
+                ev = self.sup.resume(t)
+                if ev is not None:
+                    self.setpoints.resume(t)
+                    self._log([ev])
+            elif name in ("land", "abort", "kill"):
+                self._log(self.sup.command(t, name, sp))
+            elif name == "quit":
+                self._log(self.sup.command(t, "land", sp))
+
+    def link_status(self, t: float, force: bool = False) -> dict[str, LinkStatus]:
+        out = {}
+        record = self.recorder is not None and (force or t >= self._next_link_record)
+        for link in self.links:
+            h = link.health()
+            out[link.name] = LinkStatus(h.heartbeat_age, h.battery_voltage)
+            if record:
+                self.recorder.write_json(
+                    f"/link/{link.name}",
+                    t,
+                    {
+                        "heartbeat_age": _finite(h.heartbeat_age),
+                        "last_message_age": _finite(h.last_message_age),
+                        "loss_ratio": h.loss_ratio,
+                        "armed": h.armed,
+                        "mode": h.mode,
+                        "battery_voltage": h.battery_voltage,
+                    },
+                    "groundstation.LinkHealth",
+                )
+        if record:
+            self._next_link_record = t + 0.5
+        return out
+
+    def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
+        self._operator(t, sp)
+        if t >= self.end_time and self.sup.state in ("fly", "hold"):
+            self._log(self.sup.command(t, "land", sp))
+        verdict = self.sup.step(t, frame, x, sp, self.link_status(t))
+        self._log(verdict.events)
+        if verdict.disarm:
+            if not self._ordered_disarm:
+                for link in self.links:
+                    link.request_disarm(force=True)
+                self._ordered_disarm = True
+            return Decision(integrate=False, commands=self._released(t), stop=True)
+        if self.sup.state == "descend" and self.sup.descent_done(t) and _bar_down(x):
+            self._log([Event(t, "info", "land", "bar on the floor: vehicles land")])
+            self.sup.state = "land"
+            verdict = replace(verdict, land=True, state="land")
+        if verdict.land:
+            if not self._ordered_land:
+                for link in self.links:
+                    link.request_mode("LAND")
+                self._ordered_land = True
+                self._landing_since = t
+            timeout = self.config.supervisor.heartbeat_timeout
+            disarmed = all(
+                not h.armed or h.heartbeat_age > timeout  # a dead link lands on its own
+                for h in (link.health() for link in self.links)
+            )
+            done = disarmed and self._landing_since is not None and t - self._landing_since > 1.0
+            if done:
+                self.link_status(t, force=True)  # the log ends with the disarmed vehicles
+            return Decision(integrate=False, commands=self._released(t), stop=done)
+        return Decision(integrate=verdict.integrate, setpoint=verdict.setpoint)
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _bar_down(x: SystemState, floor: float = 0.08) -> bool:
+    return bool(x.valid and x.p[2] < floor)

@@ -1,0 +1,118 @@
+"""`groundstation info LOG`: what a log holds, in a few lines of text.
+
+Duration, every channel with its message count and rate, a config summary, the supervisor
+events and mission phases (``/events``), and tick latency statistics (``/loop/tick``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundstation.logs.read import LogError, is_complete
+from groundstation.logs.recorder import LOG_LEVELS
+from mocap.mcap_source import iter_raw
+
+__all__ = ["log_info"]
+
+_LEVEL_NAMES = {v: k.upper() for k, v in LOG_LEVELS.items()}
+_DECODED = ("/config", "/events", "/loop/tick")
+
+
+def _get(tree: Mapping, dotted: str) -> Any:
+    node: Any = tree
+    for key in dotted.split("."):
+        if isinstance(node, list) and key.isdigit() and int(key) < len(node):
+            node = node[int(key)]
+        elif isinstance(node, Mapping) and key in node:
+            node = node[key]
+        else:
+            return None
+    return node
+
+
+_SUMMARY = (
+    ("controller", "controller.type"),
+    ("kp", "controller.gains.kp"),
+    ("kd", "controller.gains.kd"),
+    ("ki_z", "controller.gains.ki_z"),
+    ("law bar mass (kg)", "controller.bar_mass"),
+    ("true bar mass (kg)", "sim.bar_mass"),
+    ("sim seed", "sim.seed"),
+    ("mocap", "mocap.source"),
+    ("mocap rate (Hz)", "mocap.rate"),
+    ("mission", "mission"),
+)
+
+
+def log_info(path: Path | str) -> str:
+    """A text report of the log at `path` (finished, or recovered from a killed writer)."""
+    if not Path(path).is_file():
+        raise LogError(f"log not found: {path}")
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    config: dict | None = None
+    events: list[tuple[int, dict]] = []
+    latency: list[float] = []
+    misses = 0
+    for m in iter_raw(path):
+        topic = m.topic
+        counts[topic] = counts.get(topic, 0) + 1
+        first.setdefault(topic, m.log_time)
+        last[topic] = m.log_time
+        if topic in _DECODED:
+            msg = json.loads(m.data)
+            if topic == "/config" and config is None:
+                config = msg
+            elif topic == "/events":
+                events.append((m.log_time, msg))
+            elif topic == "/loop/tick":
+                latency.append(float(msg.get("latency", float("nan"))))
+                misses += bool(msg.get("deadline_miss", False))
+    lines = [
+        f"log: {path} ({'complete' if is_complete(path) else 'recovered: writer did not finish'})"
+    ]
+    if not counts:
+        return "\n".join([*lines, "no messages"])
+    t0, t1 = min(first.values()), max(last.values())
+    duration = (t1 - t0) * 1e-9
+    lines.append(f"duration: {duration:.2f} s (log time {t0 * 1e-9:.3f} .. {t1 * 1e-9:.3f} s)")
+    lines.append(f"channels: {len(counts)}, messages: {sum(counts.values())}")
+    width = max(len(t) for t in counts)
+    for topic in sorted(counts):
+        n = counts[topic]
+        span = (last[topic] - first[topic]) * 1e-9
+        rate = (
+            f"{(n - 1) / span:8.1f} Hz" if n > 1 and span > 0 else "       once" if n == 1 else ""
+        )
+        lines.append(f"  {topic:<{width}} {n:>8d} {rate}")
+    if config is not None:
+        lines.append("config:")
+        for label, key in _SUMMARY:
+            value = _get(config, key)
+            if value is not None:
+                lines.append(f"  {label}: {value}")
+    else:
+        lines.append("config: none recorded")
+    lines.append(f"events: {len(events)}")
+    for log_ns, ev in events:
+        level = _LEVEL_NAMES.get(ev.get("level"), "?")
+        lines.append(
+            f"  {log_ns * 1e-9:9.3f} s {level:<7} {ev.get('name', '')}: {ev.get('message', '')}"
+        )
+    if latency:
+        lat = np.asarray(latency) * 1e3
+        p50, p99 = np.percentile(lat, [50, 99])
+        lines.append(
+            f"tick latency: {len(lat)} ticks, mean {lat.mean():.3f} ms, median {p50:.3f} ms, "
+            f"p99 {p99:.3f} ms, max {lat.max():.3f} ms; deadline misses {misses} "
+            f"({100.0 * misses / len(lat):.2f} %)"
+        )
+    else:
+        lines.append("tick latency: no /loop/tick channel")
+    return "\n".join(lines)

@@ -1,0 +1,320 @@
+"""The fast simulation: the loop with in-process simulated mocap and vehicles sharing one
+plant on a simulated clock, as fast as the CPU allows (docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.config import Config, Mission
+from groundstation.logs.recorder import Recorder
+from groundstation.loop import Loop, Tick
+from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
+from sitl.model.arducopter import BatteryParams
+from sitl.model.rigid import RigidParams
+from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
+from sitl.world.rigid_world import Impulse, World, WorldParams
+
+__all__ = ["PhaseSummary", "SimResult", "build_world", "format_summary", "run_simulation"]
+
+
+def world_params(config: Config, mission: Mission) -> WorldParams:
+    """The simulator's truth: `system` overridden by `sim` (bar mass, drain, ...)."""
+    s, sim = config.system, config.sim
+    bar_mass = sim.bar_mass
+    rigid = RigidParams(
+        gravity=s.gravity,
+        bar_mass=bar_mass,
+        bar_inertia=max(bar_mass, 1e-6) * s.bar_length**2 / 12.0,
+        vehicle_masses=sim.vehicle_masses or s.vehicle_masses,
+        cable_lengths=sim.cable_lengths or s.cable_lengths,
+        attachments=s.attachments,
+    )
+    thrust = sim.thrust_max or (None, None)
+    vehicles = tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles))
+    b = sim.battery
+    return WorldParams(
+        rigid=rigid,
+        vehicles=vehicles,  # type: ignore[arg-type]
+        battery=BatteryParams(
+            b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
+        ),
+        attitude_gain=sim.attitude_gain or s.attitude_gain,
+        headings=sim.headings,
+        step=sim.step,
+        impulses=tuple(Impulse(d.t, d.body, d.impulse) for d in mission.disturbances),
+    )
+
+
+def build_world(config: Config, mission: Mission) -> World:
+    """A world airborne at the mission's first set-point (the rigid model starts airborne);
+    with ``sim.plant: elastic`` the elastic world of T (1)-(2) (docs/tognon.md)."""
+    if config.sim.plant == "elastic":
+        from groundstation.sim.elastic import build_elastic_world
+
+        return build_elastic_world(config, mission)  # type: ignore[return-value]
+    first = mission.targets[0]
+    return World.airborne(
+        world_params(config, mission), np.array(first.position), np.array(first.direction)
+    )
+
+
+@dataclass(frozen=True)
+class PhaseSummary:
+    """One mission phase, measured on the plant's truth."""
+
+    start: float
+    end: float
+    sampled_at: float
+    position_error: float  # m, |p - p*| of the bar at sampled_at
+    attitude_error: float  # rad, angle between n and n* at sampled_at
+    max_cable_angle: float  # rad from vertical, over the phase
+    pwm_min: int
+    pwm_max: int
+    integral: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class SimResult:
+    phases: tuple[PhaseSummary, ...]
+    duration: float
+    wall_time: float
+    ticks: int
+    log_path: Path | None
+    final_integral: tuple[float, float]
+    max_position_error_after: float = math.nan
+    history: dict = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.duration / self.wall_time if self.wall_time > 0 else math.inf
+
+
+class _History:
+    """Per-tick truth and commands, kept in lists (of plain floats) for the summary and tests."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self._d = tuple(float(d) for d in world.params.rigid.attachments)
+        self.t: list[float] = []
+        self.p: list[tuple[float, ...]] = []
+        self.n: list[tuple[float, ...]] = []
+        self.sp_p: list[np.ndarray] = []
+        self.sp_n: list[np.ndarray] = []
+        self.cable: list[float] = []
+        self.pwm_lo: list[int] = []
+        self.pwm_hi: list[int] = []
+        self.xi: list[np.ndarray] = []
+
+    def __call__(self, tick: Tick) -> None:
+        x = self.world.state_floats()
+        p, n = x[0:3], x[6:9]
+        self.t.append(tick.t)
+        self.p.append(p)
+        self.n.append(n)
+        self.sp_p.append(tick.setpoint.p)
+        self.sp_n.append(tick.setpoint.n)
+        angle = -math.inf
+        for i, d in enumerate(self._d):  # cable angle from vertical, from the true positions
+            q = x[12 + 3 * i : 15 + 3 * i]
+            r0 = q[0] - (p[0] + d * n[0])
+            r1 = q[1] - (p[1] + d * n[1])
+            r2 = q[2] - (p[2] + d * n[2])
+            cz = r2 / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            angle = max(angle, math.acos(min(max(cz, -1.0), 1.0)))
+        self.cable.append(angle)
+        vals = [c for cmd in tick.commands for c in cmd.channels[:4]]
+        self.pwm_lo.append(min(vals) if vals else 0)
+        self.pwm_hi.append(max(vals) if vals else 0)
+        self.xi.append(tick.output.integral)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "t": np.array(self.t),
+            "p": np.array(self.p),
+            "n": np.array(self.n),
+            "sp_p": np.array(self.sp_p),
+            "sp_n": np.array(self.sp_n),
+            "cable_angle": np.array(self.cable),
+            "pwm_min": np.array(self.pwm_lo),
+            "pwm_max": np.array(self.pwm_hi),
+            "xi": np.array(self.xi),
+        }
+
+
+def phase_bounds(mission: Mission, duration: float) -> list[tuple[float, float]]:
+    """Phases between consecutive mission events (target changes, disturbances)."""
+    events = {t.t for t in mission.targets} | {d.t for d in mission.disturbances} | {0.0}
+    cuts = [*sorted(e for e in events if e < duration), duration]
+    return [(a, b) for a, b in pairwise(cuts) if b > a]
+
+
+def summarise(h: dict[str, np.ndarray], mission: Mission, duration: float) -> list[PhaseSummary]:
+    """Errors 1 s before each phase ends (the paper's 59, 69, 89 s ...), peaks over phases."""
+    t = h["t"]
+    out = []
+    for a, b in phase_bounds(mission, duration):
+        sel = (t >= a) & (t < b)
+        if not sel.any():
+            continue
+        at = max(a, b - 1.0)
+        k = int(np.searchsorted(t, at))
+        k = min(k, len(t) - 1)
+        pe = float(np.linalg.norm(h["p"][k] - h["sp_p"][k]))
+        ae = float(np.arccos(np.clip(np.dot(h["n"][k], h["sp_n"][k]), -1.0, 1.0)))
+        out.append(
+            PhaseSummary(
+                start=a,
+                end=b,
+                sampled_at=float(t[k]),
+                position_error=pe,
+                attitude_error=ae,
+                max_cable_angle=float(np.max(h["cable_angle"][sel])),
+                pwm_min=int(np.min(h["pwm_min"][sel])),
+                pwm_max=int(np.max(h["pwm_max"][sel])),
+                integral=(float(h["xi"][k][0]), float(h["xi"][k][1])),
+            )
+        )
+    return out
+
+
+def _plant_observers(config: Config, world: World, recorder: Recorder | None) -> tuple:
+    """The elastic plant's ``/tognon`` channel (T Fig. 6's quantities) when logging."""
+    if recorder is None or config.sim.plant != "elastic" or not config.recorder.truth:
+        return ()
+    from groundstation.sim.elastic import TognonRecorder
+
+    return (TognonRecorder(config, world, recorder),)  # type: ignore[arg-type]
+
+
+@dataclass
+class _Assembly:
+    """One fast simulation's parts, wired but not run (`run_simulation`, bench_sim)."""
+
+    world: World
+    source: SimMocapSource
+    recorder: Recorder | None
+    history: _History
+    loop: Loop
+    duration: float
+    log_path: Path | None
+
+
+def _assemble(
+    config: Config, mission: Mission, log_path: Path | None, duration: float | None
+) -> _Assembly:
+    duration = mission.duration if duration is None else duration
+    world = build_world(config, mission)
+    pipe = build_pipeline(config, mission)
+    rng = np.random.default_rng(config.sim.seed)
+    m = config.sim.mocap
+    source = SimMocapSource(
+        world,
+        rate_hz=config.mocap.rate,
+        duration=duration,
+        latency=m.latency,
+        position_noise=m.position_noise,
+        angle_noise=m.angle_noise,
+        rng=rng,
+    )
+    history = _History(world)
+    recorder = None
+    if log_path is not None:
+        log_path = Path(log_path)
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        recorder = recorder_for(config, log_path)
+        record_setup(recorder, 0.0, config, mission)
+        for ev in mission_events(mission, duration):
+            recorder.write_event(*ev)
+    loop = pipe.loop(
+        source,
+        SimVehicleLinks(world),
+        recorder=recorder,
+        truth=world.truth if (recorder is not None and config.recorder.truth) else None,
+        observers=(history, *_plant_observers(config, world, recorder)),
+        scene_period=1.0 / config.recorder.scene_rate,
+        # the loop clock is the world's: a tick's latency is simulated time from the frame's
+        # receipt to the commands (0: the simulated ground station computes instantly), so
+        # the same seed writes the same log (wall time would differ from run to run)
+        latency_clock=lambda: world.t,
+        latency_from_receipt=True,
+    )
+    return _Assembly(world, source, recorder, history, loop, duration, log_path)
+
+
+def _run(a: _Assembly, mission: Mission, keep_history: bool) -> SimResult:
+    started = time.perf_counter()
+    try:
+        result = a.loop.run()
+    finally:
+        a.source.close()
+        if a.recorder is not None:
+            a.recorder.close()
+    wall = time.perf_counter() - started
+    h = a.history.arrays()
+    phases = summarise(h, mission, a.duration)
+    xi = h["xi"][-1] if len(h["xi"]) else np.zeros(2)
+    return SimResult(
+        phases=tuple(phases),
+        duration=a.duration,
+        wall_time=wall,
+        ticks=result.ticks,
+        log_path=a.log_path,
+        final_integral=(float(xi[0]), float(xi[1])),
+        history=h if keep_history else {},
+    )
+
+
+def mission_events(mission: Mission, duration: float) -> list[tuple[float, str, str, str]]:
+    """The mission's phases and disturbances as /events records (t, level, name, text)."""
+    out = []
+    for i, tg in enumerate(mission.targets):
+        what = []
+        if tg.position is not None:
+            what.append("p*=(" + ", ".join(f"{v:g}" for v in tg.position) + ") m")
+        if tg.direction is not None:
+            what.append("n*=(" + ", ".join(f"{v:g}" for v in tg.direction) + ")")
+        if tg.t < duration:
+            out.append((tg.t, "info", "mission", f"phase {i + 1}: " + ", ".join(what)))
+    for d in mission.disturbances:
+        if d.t < duration:
+            imp = ", ".join(f"{v:g}" for v in d.impulse)
+            out.append((d.t, "info", "mission", f"impulse on {d.body}: ({imp}) N s"))
+    return sorted(out)
+
+
+def run_simulation(
+    config: Config,
+    mission: Mission,
+    log_path: Path | None = None,
+    duration: float | None = None,
+    keep_history: bool = False,
+) -> SimResult:
+    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given."""
+    return _run(_assemble(config, mission, log_path, duration), mission, keep_history)
+
+
+def format_summary(result: SimResult) -> str:
+    """The per-phase table `groundstation sim` prints."""
+    lines = [
+        "phase            at      |p-p*| cm  |n,n*| deg  cable max deg  PWM range     xi1      xi2",
+    ]
+    for ph in result.phases:
+        lines.append(
+            f"{ph.start:6.1f}-{ph.end:6.1f} s {ph.sampled_at:7.2f}  {100 * ph.position_error:9.2f}"
+            f"  {math.degrees(ph.attitude_error):10.2f}  {math.degrees(ph.max_cable_angle):13.2f}"
+            f"  {ph.pwm_min:4d}-{ph.pwm_max:4d}  {ph.integral[0]:7.3f}  {ph.integral[1]:7.3f}"
+        )
+    lines.append(
+        f"simulated {result.duration:.1f} s in {result.wall_time:.2f} s wall "
+        f"(real-time factor {result.real_time_factor:.0f}x, {result.ticks} ticks)"
+    )
+    if result.log_path is not None:
+        lines.append(f"log: {result.log_path}")
+    return "\n".join(lines)

@@ -1,0 +1,388 @@
+"""ArduCopter-like STABILIZE handling of RC input, thrust curve and battery.
+
+Turns the four RC channels a ground station overrides (roll, pitch, throttle, yaw PWM, us)
+into the attitude and thrust targets ArduCopter's STABILIZE mode hands its attitude
+controller, and those into a thrust vector in the world frame (z up). The inverse is
+`groundstation.control.actuation.force_to_channels`. See docs/actuation.md.
+
+Behaviour reimplemented from ArduPilot's sources (read, not copied):
+
+- ``libraries/RC_Channel/RC_Channel.cpp``: ``norm_input_dz`` (roll, pitch, yaw: dead zone
+  around trim, -1..1, sign flipped when reversed), ``pwm_to_range_dz`` (throttle: integer
+  0..1000 above ``min + dz``, reversed channels mirrored first), ``get_control_mid``.
+- ``ArduCopter/radio.cpp``: ``default_dead_zones`` (20 us roll/pitch/yaw, 30 us throttle),
+  throttle range 1000.
+- ``ArduCopter/mode.cpp``: ``get_pilot_desired_lean_angles_rad`` (uses ``norm_input_dz``),
+  ``get_pilot_desired_throttle`` (the hover expo), ``get_pilot_desired_yaw_rate_rads``.
+- ``libraries/AP_Math/control.cpp``: ``rc_input_to_roll_pitch_rad`` (the thrust-vector
+  lean-angle mapping; ANGLE_MAX capped at 85 deg, circular limit at tan(angle_limit)).
+- ``ArduCopter/mode_stabilize.cpp``: STABILIZE passes ``angle_max`` as both the scale and the
+  limit and calls ``set_throttle_out(throttle, apply_angle_boost=true, ...)``.
+- ``libraries/AC_AttitudeControl/AC_AttitudeControl_Multi.cpp``: ``get_throttle_boosted``
+  (ATC_ANGLE_BOOST, default 1: throttle / cos(tilt), faded out beyond ~84 deg).
+- ``libraries/AP_Motors/AP_MotorsMulticopter.cpp`` / ``AP_Motors_Thrust_Linearization.cpp``:
+  ``apply_thrust_curve_and_volt_scaling``: MOT_THST_EXPO linearisation, so thrust is
+  proportional to the motor throttle; battery compensation only with MOT_BAT_VOLT_MAX > 0
+  (off by default, not modelled).
+
+ArduPilot's body frame is NED (x forward, y right, z down); attitude targets here use it.
+The world frame is z up with headings about +z from +x (ENU-like), as everywhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "PWM_IGNORE",
+    "PWM_RELEASE",
+    "PWM_RELEASE_HIGH",
+    "ArduCopterParams",
+    "BatteryParams",
+    "RcChannelMap",
+    "StabilizeTargets",
+    "angle_boost",
+    "battery_voltage",
+    "default_arducopter_params",
+    "delivered_thrust",
+    "hover_expo",
+    "is_overridden",
+    "lean_angles",
+    "norm_input_dz",
+    "pilot_desired_throttle",
+    "stabilize_targets",
+    "steady_state_force",
+    "throttle_control_in",
+    "throttle_control_mid",
+    "thrust_direction",
+    "thrust_factor",
+]
+
+PWM_IGNORE = 65535
+"""RC_CHANNELS_OVERRIDE: UINT16_MAX, "leave this channel alone" (channels 1-18)."""
+PWM_RELEASE = 0
+"""RC_CHANNELS_OVERRIDE: 0, "release to the receiver" on 1-8, "ignore" on 9-18."""
+PWM_RELEASE_HIGH = 65534
+"""RC_CHANNELS_OVERRIDE: UINT16_MAX - 1, "release to the receiver" on channels 9-18."""
+
+THROTTLE_RANGE = 1000  # ArduCopter/radio.cpp: channel_throttle->set_range(1000)
+ANGLE_MAX_CAP = math.radians(85.0)  # AP_Math/control.cpp rc_input_to_roll_pitch_rad
+_TEN_DEG = math.radians(10.0)
+# Clamps below are written `lo if x < lo else hi if x > hi else x`: the same value as
+# min(max(x, lo), hi) (NaN and -0.0 included) without two builtin calls (the fast simulation
+# decodes every RC override).
+
+
+@dataclass(frozen=True)
+class RcChannelMap:
+    """One RC input channel as ArduPilot's RCx_* parameters describe it.
+
+    channel: 1-based RC channel number (RCMAP_*).  min, trim, max: RCx_MIN/TRIM/MAX (us).
+    reversed: RCx_REVERSED.  dead_zone: RCx_DZ (us; ArduCopter defaults 20 roll/pitch/yaw,
+    30 throttle).
+    """
+
+    channel: int
+    min: int = 1100
+    trim: int = 1500
+    max: int = 1900
+    reversed: bool = False
+    dead_zone: int = 20
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.channel <= 18:
+            raise ValueError(f"RC channel must be 1..18, got {self.channel}")
+        if not self.min < self.trim < self.max:
+            raise ValueError(f"need min < trim < max, got {self.min}, {self.trim}, {self.max}")
+        if self.dead_zone < 0 or self.trim + self.dead_zone >= self.max:
+            raise ValueError(f"dead zone {self.dead_zone} us does not fit the channel range")
+        if self.trim - self.dead_zone <= self.min or self.min + self.dead_zone >= self.max:
+            raise ValueError(f"dead zone {self.dead_zone} us does not fit the channel range")
+
+
+@dataclass(frozen=True)
+class ArduCopterParams:
+    """The ArduCopter parameters the STABILIZE RC path depends on.
+
+    roll, pitch, throttle, yaw: the channel maps (RCMAP_* and RCx_*).
+    angle_max: ANGLE_MAX in rad (default 30 deg; must be 10..80 deg).
+    hover_throttle: MOT_THST_HOVER (0.125..0.6875 keeps ArduCopter's expo unclamped).
+    thrust_max: N, total thrust at motor throttle 1 with a full battery (MOT_THST_EXPO
+    linearisation makes thrust proportional to throttle).
+    pilot_yaw_rate: rad/s at full yaw stick (PILOT_Y_RATE; PILOT_Y_EXPO taken as 0).
+    angle_boost: ATC_ANGLE_BOOST (ArduPilot default on): STABILIZE divides the pilot
+    throttle by cos(tilt), so the stick sets the vertical thrust component.
+    """
+
+    roll: RcChannelMap
+    pitch: RcChannelMap
+    throttle: RcChannelMap
+    yaw: RcChannelMap
+    angle_max: float
+    hover_throttle: float
+    thrust_max: float
+    pilot_yaw_rate: float
+    angle_boost: bool = True
+
+    def __post_init__(self) -> None:
+        if not math.radians(10.0) <= self.angle_max <= math.radians(80.0):
+            raise ValueError(f"ANGLE_MAX must be 10..80 deg, got {math.degrees(self.angle_max)}")
+        if not 0.0 < self.hover_throttle < 1.0:
+            raise ValueError(f"MOT_THST_HOVER must be in (0, 1), got {self.hover_throttle}")
+        if self.thrust_max <= 0.0:
+            raise ValueError(f"thrust_max must be positive, got {self.thrust_max}")
+        chans = [c.channel for c in (self.roll, self.pitch, self.throttle, self.yaw)]
+        if len(set(chans)) != 4:
+            raise ValueError(f"roll, pitch, throttle, yaw need distinct channels, got {chans}")
+
+
+@dataclass(frozen=True)
+class StabilizeTargets:
+    """What STABILIZE asks of the attitude controller and motors for one set of sticks.
+
+    roll, pitch: rad, ArduPilot NED body Euler angles (roll right positive, pitch nose-up
+    positive).  throttle: motor throttle 0..1 after ArduCopter's hover expo
+    (get_pilot_desired_throttle) and, if params.angle_boost, the angle boost at the target
+    tilt (the steady state, once the attitude has reached its target).
+    yaw_rate: rad/s, NED (positive clockwise seen from above).
+    """
+
+    roll: float
+    pitch: float
+    throttle: float
+    yaw_rate: float
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    """A linear battery model (thrust at fixed throttle falls as the pack drains).
+
+    thrust_loss_per_minute: fraction of the full-battery thrust lost per minute of flight.
+    voltage_full, voltage_empty: V.  capacity_minutes: flight time from full to empty.
+    """
+
+    thrust_loss_per_minute: float
+    voltage_full: float
+    voltage_empty: float
+    capacity_minutes: float
+
+
+def default_arducopter_params(
+    thrust_max: float,
+    hover_throttle: float,
+    *,
+    angle_max: float = math.radians(30.0),
+    pilot_yaw_rate: float = math.radians(202.5),
+    angle_boost: bool = True,
+) -> ArduCopterParams:
+    """ArduCopter defaults: RCMAP ch1 roll, ch2 pitch, ch3 throttle, ch4 yaw, RCx 1100/1500/1900,
+    RCx_DZ 20 (throttle 30), ANGLE_MAX 30 deg, PILOT_Y_RATE 202.5 deg/s, ATC_ANGLE_BOOST on."""
+    return ArduCopterParams(
+        roll=RcChannelMap(1),
+        pitch=RcChannelMap(2),
+        throttle=RcChannelMap(3, dead_zone=30),
+        yaw=RcChannelMap(4),
+        angle_max=angle_max,
+        hover_throttle=hover_throttle,
+        thrust_max=thrust_max,
+        pilot_yaw_rate=pilot_yaw_rate,
+        angle_boost=angle_boost,
+    )
+
+
+def is_overridden(value: int, channel: int) -> bool:
+    """Whether an RC_CHANNELS_OVERRIDE field carries a PWM (MAVLink semantics, as in
+    ArduPilot's GCS_Common handle_rc_channels_override): channels 1-8 treat 0 (release) and
+    65535 (ignore) as no value; channels 9-18 also 65534 (release)."""
+    if value in (PWM_RELEASE, PWM_IGNORE):
+        return False
+    return not (channel > 8 and value == PWM_RELEASE_HIGH)
+
+
+def _pwm(channels: Sequence[int], ch: RcChannelMap) -> int | None:
+    """The clamped PWM of `ch` in an override, or None when the field carries none."""
+    if ch.channel > len(channels):
+        return None
+    value = int(channels[ch.channel - 1])
+    if not is_overridden(value, ch.channel):
+        return None
+    return ch.min if value < ch.min else ch.max if value > ch.max else value
+
+
+def norm_input_dz(pwm: int, ch: RcChannelMap) -> float:
+    """Stick position -1..1 of an angle channel (RC_Channel::norm_input_dz).
+
+    Zero within trim +- dead_zone; linear from the dead zone's edge to min / max; negated
+    when reversed. The PWM is clamped to [min, max] first.
+    """
+    r = int(pwm)
+    r = ch.min if r < ch.min else ch.max if r > ch.max else r
+    lo, hi = ch.trim - ch.dead_zone, ch.trim + ch.dead_zone
+    if r < lo:
+        v = (r - lo) / (lo - ch.min)
+    elif r > hi:
+        v = (r - hi) / (ch.max - hi)
+    else:
+        v = 0.0
+    v = -v if ch.reversed else v
+    return -1.0 if v < -1.0 else 1.0 if v > 1.0 else v
+
+
+def throttle_control_in(pwm: int, ch: RcChannelMap) -> int:
+    """Throttle control_in 0..1000 (RC_Channel::pwm_to_range_dz, integer arithmetic).
+
+    The clamped PWM is mirrored when reversed; zero up to min + dead_zone, then
+    1000 (r - min - dz) / (max - min - dz) truncated (C integer division).
+    """
+    r = int(pwm)
+    r = ch.min if r < ch.min else ch.max if r > ch.max else r
+    if ch.reversed:
+        r = ch.max - (r - ch.min)
+    low = ch.min + ch.dead_zone
+    if r <= low:
+        return 0
+    return THROTTLE_RANGE * (r - low) // (ch.max - low)
+
+
+def throttle_control_mid(ch: RcChannelMap) -> int:
+    """control_in of mid-stick (RC_Channel::get_control_mid): 480 for 1100/1900, dz 30."""
+    r_mid = (ch.min + ch.max) // 2
+    low = ch.min + ch.dead_zone
+    mid = THROTTLE_RANGE * (r_mid - low) // (ch.max - low)
+    return mid if mid > 0 else THROTTLE_RANGE // 2
+
+
+def hover_expo(hover_throttle: float) -> float:
+    """The cubic's weight in get_pilot_desired_throttle: clamp(-(hover - 0.5)/0.375, -0.5, 1)."""
+    e = -(hover_throttle - 0.5) / 0.375
+    return -0.5 if e < -0.5 else 1.0 if e > 1.0 else e
+
+
+def pilot_desired_throttle(control_in: int, params: ArduCopterParams) -> float:
+    """Throttle 0..1 of a throttle control_in (Mode::get_pilot_desired_throttle).
+
+    throttle_in is piecewise linear with 0.5 at mid-stick; out = (1 - e) in + e in^3 with
+    e = hover_expo(MOT_THST_HOVER), so mid-stick gives exactly MOT_THST_HOVER (when the expo
+    is not clamped).
+    """
+    mid = throttle_control_mid(params.throttle)
+    tc = int(control_in)
+    tc = 0 if tc < 0 else THROTTLE_RANGE if tc > THROTTLE_RANGE else tc
+    x = tc * 0.5 / mid if tc < mid else 0.5 + (tc - mid) * 0.5 / (THROTTLE_RANGE - mid)
+    e = hover_expo(params.hover_throttle)
+    return x * (1.0 - e) + e * x**3
+
+
+def lean_angles(roll_in: float, pitch_in: float, angle_max: float) -> tuple[float, float]:
+    """(roll, pitch) rad, NED body, of normalised sticks (rc_input_to_roll_pitch_rad).
+
+    tx = -tan(angle_max pitch_in), ty = tan(angle_max roll_in) (forward and right
+    horizontal thrust per unit vertical thrust), limited in length to tan(angle_max)
+    (STABILIZE's angle_limit = angle_max); pitch = -atan(tx), roll = atan(cos(pitch) ty).
+    """
+    a = ANGLE_MAX_CAP if angle_max > ANGLE_MAX_CAP else angle_max
+    tx = -math.tan(a * pitch_in)
+    ty = math.tan(a * roll_in)
+    b = _TEN_DEG if angle_max < _TEN_DEG else angle_max
+    limit = math.tan(a if b > a else b)
+    norm = math.hypot(tx, ty)
+    if norm > limit:
+        tx, ty = tx * limit / norm, ty * limit / norm
+    pitch = -math.atan(tx)
+    roll = math.atan(math.cos(pitch) * ty)
+    return roll, pitch
+
+
+def angle_boost(throttle: float, roll: float, pitch: float) -> float:
+    """Motor throttle of a pilot throttle at a tilt (AC_AttitudeControl_Multi::
+    get_throttle_boosted): throttle * clamp(10 cos, 0, 1) / clamp(cos, 0.1, 1), with
+    cos = cos(roll) cos(pitch) the cosine of the tilt; the motors then clamp to [0, 1]."""
+    c = math.cos(roll) * math.cos(pitch)
+    inverted = 10.0 * c
+    inverted = 0.0 if inverted < 0.0 else 1.0 if inverted > 1.0 else inverted
+    return throttle * inverted / (0.1 if c < 0.1 else 1.0 if c > 1.0 else c)
+
+
+def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> StabilizeTargets:
+    """STABILIZE's attitude and throttle targets for one RC_CHANNELS_OVERRIDE.
+
+    channels: the override's values (us), index 0 = channel 1 (usually 18 of them).
+    A field that carries no PWM (0 / 65535, or 65534 on 9-18; or a channel beyond the
+    sequence) means no input on that channel -- this simulator has no receiver to fall back
+    to -- so roll, pitch and yaw sit at trim and throttle at its minimum (zero throttle).
+    Other values are clamped to [min, max].
+    """
+    pwm_roll = _pwm(channels, params.roll)
+    pwm_pitch = _pwm(channels, params.pitch)
+    pwm_thr = _pwm(channels, params.throttle)
+    pwm_yaw = _pwm(channels, params.yaw)
+    roll_in = 0.0 if pwm_roll is None else norm_input_dz(pwm_roll, params.roll)
+    pitch_in = 0.0 if pwm_pitch is None else norm_input_dz(pwm_pitch, params.pitch)
+    yaw_in = 0.0 if pwm_yaw is None else norm_input_dz(pwm_yaw, params.yaw)
+    control = 0 if pwm_thr is None else throttle_control_in(pwm_thr, params.throttle)
+
+    roll, pitch = lean_angles(roll_in, pitch_in, params.angle_max)
+    throttle = pilot_desired_throttle(control, params)
+    if params.angle_boost:
+        throttle = angle_boost(throttle, roll, pitch)
+    throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
+    return StabilizeTargets(
+        roll=roll, pitch=pitch, throttle=throttle, yaw_rate=params.pilot_yaw_rate * yaw_in
+    )
+
+
+def thrust_direction(roll: float, pitch: float, heading: float) -> np.ndarray:
+    """Unit thrust vector in the world frame (z up) of NED body Euler roll and pitch.
+
+    heading: the vehicle's yaw in the world (rad, about +z from +x).  In the heading frame
+    (forward f = (cos h, sin h, 0), right r = (sin h, -cos h, 0), up e3) the body's -z
+    axis of R = Rz Ry(pitch) Rx(roll) is (-sin(pitch) cos(roll), sin(roll),
+    cos(pitch) cos(roll)): nose down (pitch < 0) tilts it forward, roll right toward r.
+    """
+    f = np.array([math.cos(heading), math.sin(heading), 0.0])
+    r = np.array([math.sin(heading), -math.cos(heading), 0.0])
+    cr = math.cos(roll)
+    return (
+        -math.sin(pitch) * cr * f + math.sin(roll) * r + np.array([0.0, 0.0, math.cos(pitch) * cr])
+    )
+
+
+def thrust_factor(t: float, battery: BatteryParams) -> float:
+    """Thrust at fixed throttle relative to a full battery after t s of flight:
+    1 - thrust_loss_per_minute * t / 60, never below 0."""
+    f = 1.0 - battery.thrust_loss_per_minute * (0.0 if t < 0.0 else t) / 60.0
+    return 0.0 if f < 0.0 else f
+
+
+def battery_voltage(t: float, battery: BatteryParams) -> float:
+    """Pack voltage after t s: linear from voltage_full to voltage_empty over
+    capacity_minutes, then held at voltage_empty."""
+    frac = min(max(t, 0.0) / (60.0 * battery.capacity_minutes), 1.0)
+    return battery.voltage_full + (battery.voltage_empty - battery.voltage_full) * frac
+
+
+def delivered_thrust(
+    throttle: float, t: float, params: ArduCopterParams, battery: BatteryParams
+) -> float:
+    """Total thrust (N) of a motor throttle at time t: throttle * thrust_max * thrust_factor(t)."""
+    throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
+    return throttle * params.thrust_max * thrust_factor(t, battery)
+
+
+def steady_state_force(
+    channels: Sequence[int],
+    heading: float,
+    t: float,
+    params: ArduCopterParams,
+    battery: BatteryParams,
+) -> np.ndarray:
+    """(3,) N, world frame: the thrust an override produces once the attitude has reached
+    its targets (stabilize_targets, thrust_direction, delivered_thrust composed)."""
+    tg = stabilize_targets(channels, params)
+    return delivered_thrust(tg.throttle, t, params, battery) * thrust_direction(
+        tg.roll, tg.pitch, heading
+    )

@@ -1,0 +1,541 @@
+"""One simulated ArduCopter as a MAVLink 2 endpoint on UDP (real pymavlink encoding).
+
+`SimArduCopter` behaves like ArduCopter as far as this project uses it: HEARTBEAT at 1 Hz
+(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, the armed flag in base_mode, custom_mode
+STABILIZE 0 / LAND 9), SYS_STATUS, ATTITUDE and RC_CHANNELS streamed at the rates a GCS asks
+for (SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM); arming with COMMAND_ACK and the pre-arm
+throttle check; SET_MODE / MAV_CMD_DO_SET_MODE; RC_CHANNELS_OVERRIDE with ArduPilot's
+semantics (GCS_Common.cpp handle_rc_channels_override, RC_Channel::has_override): accepted only
+from SYSID_MYGCS, per-channel timeout RC_OVERRIDE_TIME; a radio failsafe that lands when the
+flight channels' overrides have timed out; optional MAVLink 2 signing (unsigned and wrongly
+signed messages rejected and counted).
+
+It owns no physics: a runner (sitl/world/realtime.py) reads `status()` (effective RC channels,
+mode, armed) and feeds back `set_state(...)` (attitude, on-ground flag, battery voltage).
+Like pymavlink's ``udpin:`` it binds a UDP port and replies to the last peer it heard from.
+
+ArduPilot's attitude is reported in its NED convention: the world frame (z up) is mapped to
+NED by a half turn about world x (world x = north, world y = west), the body frame FLU to
+FRD likewise, so roll is unchanged and pitch and yaw change sign (see `ned_euler`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import socket
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+__all__ = [
+    "ARM_MAGIC_FORCE",
+    "DISARM_MAGIC_FORCE",
+    "MODE_NUMBERS",
+    "RC_CHANNEL_COUNT",
+    "SimArduCopter",
+    "VehicleCounters",
+    "VehicleStatus",
+    "ned_euler",
+    "signing_timestamp_now",
+]
+
+RC_CHANNEL_COUNT = 18
+MODE_NUMBERS = {"STABILIZE": 0, "LAND": 9}
+_MODE_NAMES = {v: k for k, v in MODE_NUMBERS.items()}
+ARM_MAGIC_FORCE = 2989  # param2 of MAV_CMD_COMPONENT_ARM_DISARM: arm without pre-arm checks
+DISARM_MAGIC_FORCE = 21196  # param2: disarm even when flying
+_UINT16_MAX = 65535
+_RELEASE_AUX = 65534
+_SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing epoch
+# REQUEST_DATA_STREAM stream ids -> the streamed messages this vehicle has (ArduPilot groups).
+_DATA_STREAMS = {
+    mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink2.MAVLINK_MSG_ID_SYS_STATUS,),
+    mavlink2.MAV_DATA_STREAM_RC_CHANNELS: (mavlink2.MAVLINK_MSG_ID_RC_CHANNELS,),
+    mavlink2.MAV_DATA_STREAM_EXTRA1: (mavlink2.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink2.MAV_DATA_STREAM_POSITION: (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,),
+}
+_STREAMED = (
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE,
+    mavlink2.MAVLINK_MSG_ID_RC_CHANNELS,
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+)
+# ArduCopter SITL-like defaults before any GCS asks (s); 0 = off.
+_DEFAULT_INTERVALS = {
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE: 0.25,
+    mavlink2.MAVLINK_MSG_ID_RC_CHANNELS: 0.5,
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0,
+}
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink signing timestamp: 10 us units since 2015-01-01 UTC.
+
+    The signing spec defines it on wall time (replay protection across reboots), so this is
+    the one place that reads `time.time()` rather than the injected clock.
+    """
+    return int(max(time.time() - _SIGNING_EPOCH, 0.0) * 100_000)
+
+
+def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:
+    """ArduPilot roll, pitch, yaw (rad, NED world / FRD body) of a body (FLU) to world (ENU:
+    x east, y north, z up) quaternion (x, y, z, w).
+
+    R_ned = A R B with A the ENU -> NED swap (x, y, z) -> (y, x, -z) and B = diag(1, -1, -1)
+    (FRD -> FLU); then the ZYX Euler angles of R_ned. Heading h (about +z from +x) gives
+    yaw = pi/2 - h (wrapped to (-pi, pi]); roll is unchanged and pitch changes sign.
+    """
+    x, y, z, w = (float(v) for v in q)
+    # the entries of R (body FLU -> world ENU) that R_ned = A R B needs: rows (r1, r0, -r2),
+    # columns 1 and 2 negated
+    n00 = 2 * (x * y + z * w)  # r10
+    n10 = 1 - 2 * (y * y + z * z)  # r00
+    n20 = -2 * (x * z - y * w)  # -r20
+    n21 = 2 * (y * z + x * w)  # r21
+    n22 = 1 - 2 * (x * x + y * y)  # r22
+    roll = math.atan2(n21, n22)
+    pitch = -math.asin(max(-1.0, min(1.0, n20)))
+    yaw = math.atan2(n10, n00)
+    return roll, pitch, yaw
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the physics runner reads from a simulated vehicle.
+
+    t: s, the vehicle's clock.  armed, mode ("STABILIZE" | "LAND").  channels: the 18
+    effective RC inputs in us PWM (override where active, else the no-receiver defaults).
+    override_active: any of channels 1-4 currently overridden.  failsafe: the radio failsafe
+    has fired (the vehicle stays in LAND until a GCS changes the mode).
+    """
+
+    t: float
+    armed: bool
+    mode: str
+    channels: tuple[int, ...]
+    override_active: bool
+    failsafe: bool
+
+
+@dataclass(frozen=True)
+class VehicleCounters:
+    """Message counts on one endpoint (since construction).
+
+    received: messages decoded and accepted.  rc_overrides: overrides applied.
+    rc_wrong_sysid: overrides ignored because the sender was not SYSID_MYGCS.
+    unsigned_rejected / bad_signature_rejected: with signing on, messages dropped.
+    bad_data: undecodable bytes (bad CRC, bad prefix).
+    """
+
+    received: int
+    rc_overrides: int
+    rc_wrong_sysid: int
+    unsigned_rejected: int
+    bad_signature_rejected: int
+    bad_data: int
+
+
+class _LastPeer:
+    """File-like writer for pymavlink: datagrams go to the last address heard from."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.peer: tuple[str, int] | None = None
+
+    def write(self, buf: bytes) -> None:
+        if self.peer is not None:
+            with contextlib.suppress(OSError):
+                self.sock.sendto(buf, self.peer)
+
+
+class SimArduCopter:
+    """A simulated ArduCopter serving MAVLink 2 on one UDP port.
+
+    Parameters
+    ----------
+    sysid: the vehicle's MAVLink system id (component 1, the autopilot).
+    bind: (host, port) to listen on; port 0 picks a free one (see `address`).
+    gcs_sysid: SYSID_MYGCS, the only sender whose RC overrides are accepted.
+    rc_override_time: RC_OVERRIDE_TIME, s (per-channel override timeout; 0 disables
+        overrides, negative never times out).
+    signing_key: 32-byte MAVLink 2 secret key; when set every outgoing message is signed and
+        unsigned or wrongly signed incoming messages are rejected (RADIO_STATUS excepted).
+    clock: monotonic time source, s.
+    fs_override_timeout: if set, the radio failsafe also fires this long after the last
+        accepted override frame (ArduCopter's FS_RADIO_RC_OVERRIDE_TIMEOUT_MS, 1 s in
+        current builds, with no receiver fitted); None: fire only when the flight channels'
+        overrides time out after RC_OVERRIDE_TIME.
+    rc_defaults: the 18 channel values with no override (no receiver fitted): sticks
+        centred, throttle low.
+    throttle_channel, throttle_min, throttle_dead_zone: the pre-arm "throttle too high"
+        check fails when the throttle input exceeds RC3_MIN + RC3_DZ.
+    land_detect_time: s on the ground in LAND before the vehicle disarms itself.
+    """
+
+    def __init__(
+        self,
+        sysid: int,
+        bind: tuple[str, int] = ("127.0.0.1", 14561),
+        *,
+        gcs_sysid: int = 255,
+        rc_override_time: float = 3.0,
+        signing_key: bytes | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        fs_override_timeout: float | None = None,
+        rc_defaults: Sequence[int] = (1500, 1500, 1000, 1500) + (0,) * 14,
+        throttle_channel: int = 3,
+        throttle_min: int = 1100,
+        throttle_dead_zone: int = 30,
+        land_detect_time: float = 1.0,
+        name: str = "",
+    ) -> None:
+        if len(rc_defaults) != RC_CHANNEL_COUNT:
+            raise ValueError(f"rc_defaults: expected {RC_CHANNEL_COUNT} values")
+        self.sysid = sysid
+        self.name = name or f"uav{sysid}"
+        self.gcs_sysid = gcs_sysid
+        self.rc_override_time = rc_override_time
+        self.fs_override_timeout = fs_override_timeout
+        self.land_detect_time = land_detect_time
+        self._clock = clock
+        self._boot = clock()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(bind)
+        self._sock.setblocking(False)
+        self._out = _LastPeer(self._sock)
+        self._mav = mavlink2.MAVLink(self._out, srcSystem=sysid, srcComponent=1)
+        self._mav.robust_parsing = True
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("signing_key: expected 32 bytes")
+            s = self._mav.signing
+            s.secret_key = bytes(signing_key)
+            s.sign_outgoing = True
+            s.link_id = 0
+            s.timestamp = signing_timestamp_now()
+            s.allow_unsigned_callback = _accept_unsigned
+        self._signing = signing_key is not None
+        self._rc_defaults = tuple(int(v) for v in rc_defaults)
+        self._ovr_value = [0] * RC_CHANNEL_COUNT
+        self._ovr_time = [-math.inf] * RC_CHANNEL_COUNT
+        self._last_frame = -math.inf
+        self._thr = throttle_channel - 1
+        self._thr_low = throttle_min + throttle_dead_zone
+        self.armed = False
+        self.mode = "STABILIZE"
+        self.failsafe = False
+        self._attitude = (0.0, 0.0, 0.0)
+        self._pos = (0.0, 0.0, 0.0)
+        self._vel = (0.0, 0.0, 0.0)
+        self._on_ground = True
+        self._ground_since = self._boot
+        self._voltage = 12.6
+        self._intervals = dict(_DEFAULT_INTERVALS)
+        self._next_due = dict.fromkeys(_STREAMED, self._boot)
+        self._next_heartbeat = self._boot
+        self._n_received = 0
+        self._n_rc = 0
+        self._n_wrong_sysid = 0
+        self._n_bad_data = 0
+        self.link_up = True  # False: the radio is dead (fault injection), the vehicle flies on
+
+    # --- runner side ------------------------------------------------------------------------
+    @property
+    def address(self) -> tuple[str, int]:
+        """The bound (host, port)."""
+        return self._sock.getsockname()
+
+    @property
+    def stream_intervals(self) -> dict[str, float]:
+        """Current stream intervals by message name, s (0 = off)."""
+        return {mavlink2.mavlink_map[k].msgname: v for k, v in self._intervals.items()}
+
+    def status(self) -> VehicleStatus:
+        """Effective RC channels (after override/timeout), mode and armed flag, now."""
+        now = self._clock()
+        return VehicleStatus(
+            t=now,
+            armed=self.armed,
+            mode=self.mode,
+            channels=self._channels(now),
+            override_active=any(self._has_override(i, now) for i in range(4)),
+            failsafe=self.failsafe,
+        )
+
+    def counters(self) -> VehicleCounters:
+        """Message counts since construction."""
+        s = self._mav.signing
+        return VehicleCounters(
+            received=self._n_received,
+            rc_overrides=self._n_rc,
+            rc_wrong_sysid=self._n_wrong_sysid,
+            unsigned_rejected=s.reject_count - s.badsig_count,
+            bad_signature_rejected=s.badsig_count,
+            bad_data=self._n_bad_data,
+        )
+
+    def set_state(
+        self,
+        attitude_ned: tuple[float, float, float],
+        on_ground: bool,
+        battery_voltage: float,
+        position_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        velocity_ned: Sequence[float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Feed back the physics: roll, pitch, yaw (rad, NED, see `ned_euler`), whether the
+        vehicle rests on the ground, the battery voltage (V), and position (m) and velocity
+        (m/s) in NED (north, east, down) for LOCAL_POSITION_NED."""
+        now = self._clock()
+        self._pos = tuple(float(a) for a in position_ned)
+        self._vel = tuple(float(a) for a in velocity_ned)
+        self._attitude = tuple(float(a) for a in attitude_ned)
+        if on_ground and not self._on_ground:
+            self._ground_since = now
+        self._on_ground = bool(on_ground)
+        self._voltage = float(battery_voltage)
+
+    def service(self, max_datagrams: int = 64) -> None:
+        """Receive (non-blocking, bounded), apply timeouts and failsafes, send due streams."""
+        for _ in range(max_datagrams):
+            try:
+                data, peer = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if not self.link_up:
+                continue  # a dead radio: nothing heard
+            for msg in self._mav.parse_buffer(data) or ():
+                if msg.get_type() != "BAD_DATA":
+                    self._out.peer = peer  # reply to the last peer that spoke valid MAVLink
+                self._handle(msg)
+        now = self._clock()
+        self._check_failsafe(now)
+        if self.link_up:
+            self._send_streams(now)
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sock.close()
+
+    # --- RC overrides -----------------------------------------------------------------------
+    def _has_override(self, i: int, now: float) -> bool:
+        if self._ovr_value[i] == 0:
+            return False
+        if self.rc_override_time < 0:
+            return True
+        if self.rc_override_time == 0:
+            return False
+        return now - self._ovr_time[i] < self.rc_override_time
+
+    def _channels(self, now: float) -> tuple[int, ...]:
+        return tuple(
+            self._ovr_value[i] if self._has_override(i, now) else self._rc_defaults[i]
+            for i in range(RC_CHANNEL_COUNT)
+        )
+
+    def _handle_rc_override(self, msg: mavlink2.MAVLink_rc_channels_override_message) -> None:
+        if msg.get_srcSystem() != self.gcs_sysid:
+            self._n_wrong_sysid += 1
+            return
+        now = self._clock()
+        values = [getattr(msg, f"chan{i + 1}_raw") for i in range(RC_CHANNEL_COUNT)]
+        for i, v in enumerate(values):
+            if i < 8:
+                if v == _UINT16_MAX:
+                    continue  # leave this channel alone (not refreshed)
+                self._set_override(i, v, now)  # 0 releases to the receiver
+            else:
+                if v in (0, _UINT16_MAX):
+                    continue
+                self._set_override(i, 0 if v == _RELEASE_AUX else v, now)
+        self._last_frame = now
+        self._n_rc += 1
+
+    def _set_override(self, i: int, value: int, now: float) -> None:
+        if self.rc_override_time == 0:
+            return  # overrides disabled
+        self._ovr_value[i] = value
+        self._ovr_time[i] = now
+
+    def _check_failsafe(self, now: float) -> None:
+        landed = self.mode == "LAND" and self._on_ground
+        if self.armed and landed and now - self._ground_since >= self.land_detect_time:
+            self._disarm("Land complete: disarming")
+        if self.failsafe or not self.armed or self._last_frame == -math.inf:
+            return
+        timed_out = not any(self._has_override(i, now) for i in range(4))
+        late = self.fs_override_timeout is not None and (
+            now - self._last_frame >= self.fs_override_timeout
+        )
+        if timed_out or late:
+            self.failsafe = True
+            if self._on_ground:
+                self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Radio Failsafe - Disarming")
+                self._disarm(None)
+            else:
+                self.mode = "LAND"
+                self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Radio Failsafe - Landing")
+
+    # --- commands ---------------------------------------------------------------------------
+    def _handle(self, msg: mavlink2.MAVLink_message) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            if "signature" not in str(getattr(msg, "reason", "")):
+                self._n_bad_data += 1
+            return
+        self._n_received += 1
+        target = getattr(msg, "target_system", None)
+        if target not in (None, 0, self.sysid):
+            return  # addressed to another system
+        if mtype == "RC_CHANNELS_OVERRIDE":
+            self._handle_rc_override(msg)
+        elif mtype == "COMMAND_LONG":
+            self._handle_command(msg)
+        elif mtype == "SET_MODE":
+            self._set_mode(msg.custom_mode)
+        elif mtype == "REQUEST_DATA_STREAM":
+            rate = msg.req_message_rate if msg.start_stop else 0
+            ids = (
+                _STREAMED
+                if msg.req_stream_id == mavlink2.MAV_DATA_STREAM_ALL
+                else _DATA_STREAMS.get(msg.req_stream_id, ())
+            )
+            for mid in ids:
+                self._set_interval(mid, 1.0 / rate if rate > 0 else 0.0)
+
+    def _handle_command(self, msg: mavlink2.MAVLink_command_long_message) -> None:
+        cmd = msg.command
+        if cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            result = self._arm_disarm(msg.param1, msg.param2)
+        elif cmd == mavlink2.MAV_CMD_DO_SET_MODE:
+            custom = int(msg.param2)
+            ok = int(msg.param1) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            result = self._set_mode(custom) if ok else mavlink2.MAV_RESULT_UNSUPPORTED
+        elif cmd == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._message_interval(int(msg.param1), msg.param2)
+        elif cmd == mavlink2.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) in _STREAMED:
+            self._send_stream(int(msg.param1), self._clock())
+            result = mavlink2.MAV_RESULT_ACCEPTED
+        else:
+            result = mavlink2.MAV_RESULT_UNSUPPORTED
+        self._mav.command_ack_send(
+            cmd, result, target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent()
+        )
+
+    def _arm_disarm(self, param1: float, param2: float) -> int:
+        if param1 == 1.0:
+            if self.armed:
+                return mavlink2.MAV_RESULT_ACCEPTED
+            if int(param2) != ARM_MAGIC_FORCE:
+                reason = self._prearm_failure()
+                if reason is not None:
+                    self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
+                    return mavlink2.MAV_RESULT_FAILED
+            self.armed = True
+            self.failsafe = False
+            self._statustext(mavlink2.MAV_SEVERITY_INFO, "Arming motors")
+            return mavlink2.MAV_RESULT_ACCEPTED
+        if param1 == 0.0:
+            if self.armed and not self._on_ground and int(param2) != DISARM_MAGIC_FORCE:
+                return mavlink2.MAV_RESULT_FAILED  # ArduCopter: no GCS disarm while flying
+            self._disarm("Disarming motors")
+            return mavlink2.MAV_RESULT_ACCEPTED
+        return mavlink2.MAV_RESULT_DENIED
+
+    def _prearm_failure(self) -> str | None:
+        if self.mode not in ("STABILIZE",):
+            return "Mode not armable"
+        if self._channels(self._clock())[self._thr] > self._thr_low:
+            return "Throttle too high"
+        return None
+
+    def _disarm(self, text: str | None) -> None:
+        if self.armed and text:
+            self._statustext(mavlink2.MAV_SEVERITY_INFO, text)
+        self.armed = False
+
+    def _set_mode(self, custom_mode: int) -> int:
+        name = _MODE_NAMES.get(int(custom_mode))
+        if name is None:
+            return mavlink2.MAV_RESULT_FAILED
+        self.mode = name
+        if name != "LAND":
+            self.failsafe = False
+        return mavlink2.MAV_RESULT_ACCEPTED
+
+    def _message_interval(self, msg_id: int, interval_us: float) -> int:
+        if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            return mavlink2.MAV_RESULT_ACCEPTED  # always 1 Hz
+        if msg_id not in _STREAMED:
+            return mavlink2.MAV_RESULT_DENIED
+        if interval_us == -1:
+            self._set_interval(msg_id, 0.0)
+        elif interval_us == 0:
+            self._set_interval(msg_id, _DEFAULT_INTERVALS[msg_id])
+        else:
+            self._set_interval(msg_id, interval_us / 1e6)
+        return mavlink2.MAV_RESULT_ACCEPTED
+
+    def _set_interval(self, msg_id: int, interval: float) -> None:
+        self._intervals[msg_id] = max(interval, 0.0)
+        self._next_due[msg_id] = self._clock()
+
+    # --- streams ----------------------------------------------------------------------------
+    def _statustext(self, severity: int, text: str) -> None:
+        self._mav.statustext_send(severity, text.encode()[:50])
+
+    def _send_streams(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = max(self._next_heartbeat + 1.0, now - 0.5)
+            self._send_heartbeat()
+        for mid, interval in self._intervals.items():
+            if interval > 0.0 and now >= self._next_due[mid]:
+                self._next_due[mid] = max(self._next_due[mid] + interval, now - interval / 2)
+                self._send_stream(mid, now)
+
+    def _send_heartbeat(self) -> None:
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+        base |= mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.armed:
+            base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        state = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
+        if self.failsafe:
+            state = mavlink2.MAV_STATE_CRITICAL
+        self._mav.heartbeat_send(
+            mavlink2.MAV_TYPE_QUADROTOR,
+            mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            MODE_NUMBERS[self.mode],
+            state,
+        )
+
+    def _send_stream(self, mid: int, now: float) -> None:
+        boot_ms = int((now - self._boot) * 1000) & 0xFFFFFFFF
+        if mid == mavlink2.MAVLINK_MSG_ID_SYS_STATUS:
+            sensors = (
+                mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+            )
+            remaining = int(np.clip((self._voltage - 10.5) / (12.6 - 10.5) * 100, 0, 100))
+            self._mav.sys_status_send(
+                sensors, sensors, sensors, 0, round(self._voltage * 1000), -1, remaining,
+                0, 0, 0, 0, 0, 0,
+            )  # fmt: skip
+        elif mid == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
+            r, p, y = self._attitude
+            self._mav.attitude_send(boot_ms, r, p, y, 0.0, 0.0, 0.0)
+        elif mid == mavlink2.MAVLINK_MSG_ID_RC_CHANNELS:
+            ch = self._channels(now)
+            self._mav.rc_channels_send(boot_ms, RC_CHANNEL_COUNT, *ch, 255)
+        elif mid == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            self._mav.local_position_ned_send(boot_ms, *self._pos, *self._vel)
+
+
+def _accept_unsigned(mav: mavlink2.MAVLink, msg_id: int) -> bool:
+    """ArduPilot's rule on a signed link: only RADIO_STATUS (from the radio) may be unsigned."""
+    return msg_id == mavlink2.MAVLINK_MSG_ID_RADIO_STATUS

@@ -1,0 +1,99 @@
+"""`groundstation bench` at tiny sizes: the table's structure and its numbers (never timing
+limits: those are reported, docs/benchmarks.md), and the emulated hover pose against P&D (8)."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from groundstation.bench.measure import hold_mission, hover_truth, measure_loop_wire, run_bench
+from groundstation.config import load_config, load_mission
+from mocap.geometry import quat_to_matrix
+
+TINY = {"loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5}
+NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf", re.IGNORECASE)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    config = load_config(None, [])
+    return config, load_mission(config.mission_path())
+
+
+def test_hover_pose_is_the_equilibrium(paper) -> None:
+    """P&D (8) at p* = (0, 0, 0.4), n* = e2: each vehicle l_i = 1.4 m straight above its
+    attachment p + d_i n*, d = (1, -1); the bar's body x axis (mocap.bar_axis) along n*."""
+    config, mission = paper
+    poses = {name: (np.array(p), np.array(q)) for name, p, q in hover_truth(config, mission).poses}
+    np.testing.assert_allclose(poses["bar"][0], [0.0, 0.0, 0.4], atol=1e-12)
+    np.testing.assert_allclose(poses["uav1"][0], [0.0, 1.0, 1.8], atol=1e-12)
+    np.testing.assert_allclose(poses["uav2"][0], [0.0, -1.0, 1.8], atol=1e-12)
+    np.testing.assert_allclose(quat_to_matrix(poses["bar"][1]) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(quat_to_matrix(poses["uav1"][1]), np.eye(3), atol=1e-12)
+    held = hold_mission(mission)
+    assert len(held.targets) == 1 and held.targets[0].position == (0.0, 0.0, 0.4)
+
+
+def test_loop_over_loopback_flies_and_measures(paper) -> None:
+    """The flight loop on the wire at 200 Hz: nearly every frame makes a tick that sends
+    both overrides, the supervisor sees a healthy system (stays in fly), percentiles order."""
+    config, mission = paper
+    r = measure_loop_wire(config, mission, 200.0, duration=0.6, warmup=0.3)
+    assert r.state == "fly"
+    assert 0.5 * 200 * 0.6 <= r.ticks <= 1.2 * 200 * 0.6
+    assert 0 < r.latency_p50 <= r.latency_p99 <= r.latency_max
+    for part in (r.handoff_p50, r.compute_p50, r.send_p50, r.wire_p50):
+        assert math.isfinite(part) and part > 0
+    # the split accounts for the latency: handoff + compute + send <= the whole tick
+    assert r.handoff_p50 + r.compute_p50 + r.send_p50 <= 1.5 * r.latency_p50
+    assert r.deadline == pytest.approx(min(config.supervisor.deadline, 1 / 200.0))
+    assert r.missed == 0  # loopback TCP loses nothing
+
+
+@pytest.mark.slow
+def test_bench_table(paper) -> None:
+    config, mission = paper
+    text = run_bench(config, mission, quick=True, echo=None, sizes=TINY)
+    lines = text.splitlines()
+    assert "CPUs" in lines[0] and "load average" in lines[0]
+    assert lines[1].split()[:2] == ["measurement", "value"] and "what this means" in lines[1]
+    assert set(lines[2]) == {"-"}
+    head = lines[1]
+    cols = [head.index(h) for h in ("value", "unit", "what this means")]
+    rows = lines[3:]
+    names = [r[: cols[0]].strip() for r in rows]
+    for rate in (100, 200, 500):
+        assert f"loop tick latency, {rate} Hz: p50 / p99 / max" in names
+        assert f"deadline misses, {rate} Hz" in names
+    for expected in (
+        "fast simulation RTF, no log",
+        "fast simulation RTF, with log",
+        "link work per tick: p50 / p99",
+        "link work per tick, signed: p50 / p99",
+        "mocap decode per frame, QTM",
+        "mocap receive+decode per frame, UDP",
+        "replay speed",
+        "recorder per tick, plain",
+        "recorder per tick, threaded",
+    ):
+        assert expected in names
+    for row, name in zip(rows, names, strict=True):
+        value = row[cols[0] : cols[1]].strip()
+        unit = row[cols[1] : cols[2]].strip()
+        meaning = row[cols[2] :].strip()
+        assert value and unit and meaning, row
+        numbers = [float(x) for x in NUMBER.findall(value)]
+        assert numbers and all(math.isfinite(x) and x >= 0 for x in numbers), row
+        if "latency" in name:
+            p50, p99, mx = numbers
+            assert 0 < p50 <= p99 <= mx
+        elif "misses" in name:
+            misses, ticks = numbers
+            assert misses <= ticks and ticks > 0
+        elif not name.startswith("frames"):
+            assert all(x > 0 for x in numbers), row
+    replay = rows[names.index("replay speed")]
+    assert "commands identical: yes" in replay

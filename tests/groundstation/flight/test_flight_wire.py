@@ -1,0 +1,164 @@
+"""Flights over the wire against `python -m sitl` (issue: the flight): lift-off from the
+floor, and the supervisor's failsafes, each checked in the log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.config import load_mission
+from groundstation.console.keys import OperatorCommand
+from groundstation.flight.links import MavlinkVehicleLink
+from groundstation.flight.sequence import fly
+from groundstation.logs.read import read_messages
+from groundstation.logs.replay import replay_log
+from tests.support.wire import At, ScriptedConsole, WireSim
+
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wire")]
+
+
+def _events(log: Path) -> list[dict]:
+    return [m for topic, _, _, m in read_messages(log, ["/events"])]
+
+
+def _t(msg: dict) -> float:
+    ts = msg["timestamp"]
+    return ts["sec"] + ts["nsec"] * 1e-9
+
+
+def _link_modes(log: Path, name: str) -> list[tuple[float, str, bool]]:
+    return [(_t(m), m["mode"], m["armed"]) for _, _, _, m in read_messages(log, [f"/link/{name}"])]
+
+
+def _fly(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.0, extra=()):
+    config = wire.config(extra)
+    mission = load_mission(config.mission_path())
+    log = tmp_path / "flight.mcap"
+    result = fly(
+        config,
+        mission,
+        log,
+        yes=True,
+        console=console,
+        echo=lambda s: None,
+        max_duration=duration,
+        observers=tuple(observers),
+    )
+    return config, result, log
+
+
+def test_lift_off_hold_and_mocap_faults(tmp_path: Path) -> None:
+    """Takes off from the floor and holds the bar; a 0.2 s body loss is ridden through; the
+    mocap stream stopping gives hold, then both land within T2."""
+    with WireSim() as wire:
+        bar_z: list[tuple[float, float]] = []
+
+        def watch(tick) -> None:
+            if tick.state.valid:
+                bar_z.append((tick.t, float(np.linalg.norm(tick.state.p - tick.setpoint.p))))
+
+        lost = At(34.0, lambda tick: wire.inject("body uav1 lost 0.2"))
+        stop = At(40.0, lambda tick: wire.inject("mocap stop"))
+        config, result, log = _fly(wire, tmp_path, observers=(watch, lost, stop), duration=60.0)
+    ev = _events(log)
+    t_lost, t_stop = lost.fired_at, stop.fired_at
+    assert t_lost is not None and t_stop is not None
+    # holding the first set-point before the faults (mission at +15.5 s after arming)
+    errs = [e for t, e in bar_z if t_lost - 4.0 <= t <= t_lost]
+    assert errs and max(errs) < 0.05
+    # the 0.2 s loss: at most a hold, no landing before the mocap stops
+    assert not [e for e in ev if e["name"] in ("land", "descend") and _t(e) < t_stop]
+    # the stream stops: hold first, then land within T2 (+ the pipe and one tick)
+    holds = [e for e in ev if e["name"] == "hold" and _t(e) > t_stop]
+    lands = [e for e in ev if e["name"] == "land" and _t(e) > t_stop]
+    assert holds and lands
+    assert _t(holds[0]) - t_stop < config.supervisor.stale_land
+    assert _t(lands[0]) - t_stop <= config.supervisor.stale_land + 0.3
+    assert "mocap lost" in lands[0]["message"]
+    assert _t(holds[0]) < _t(lands[0])
+    # both vehicles were switched to LAND, and ended disarmed
+    for name in ("uav1", "uav2"):
+        modes = _link_modes(log, name)
+        assert any(mode == "LAND" for t, mode, _ in modes if t > _t(lands[0]))
+        assert modes[-1][2] is False
+    assert result.exit_code == 0
+    # the flight log replays exactly, holds and landing included (the supervisor's word and
+    # the set-points are re-applied from /loop/tick); other gains change the commands
+    same = replay_log(log, out=tmp_path / "same.mcap", progress=False, commands_only=True)
+    assert same.identical and same.ticks > 3000
+    other = replay_log(
+        log,
+        ["controller.gains.kd=[3.0,3.0,1.2]"],
+        out=tmp_path / "o.mcap",
+        progress=False,
+        commands_only=True,
+    )
+    assert not other.identical
+
+
+def test_one_link_dies_both_land(tmp_path: Path) -> None:
+    with WireSim() as wire:
+        down = At(20.0, lambda tick: wire.inject("link uav2 down"))
+        config, _, log = _fly(wire, tmp_path, observers=(down,))
+    lands = [e for e in _events(log) if e["name"] == "land"]
+    assert lands, "no landing after the link died"
+    assert "uav2 link lost" in lands[0]["message"]
+    delay = _t(lands[0]) - down.fired_at
+    # the last heartbeat came up to 1 s (its period) before the link died
+    timeout = config.supervisor.heartbeat_timeout
+    assert timeout - 1.1 < delay < timeout + 0.5
+    modes = _link_modes(log, "uav1")
+    assert any(mode == "LAND" for t, mode, _ in modes if t > _t(lands[0]))
+
+
+def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
+    console = ScriptedConsole()
+    ticks: list[float] = []
+    with WireSim() as wire:
+        kill = At(18.0, lambda tick: console.pending.append(OperatorCommand("kill")))
+        _, result, log = _fly(
+            wire, tmp_path, observers=(kill, lambda t: ticks.append(t.t)), console=console
+        )
+        # the vehicles themselves: disarmed (ask them over a fresh link)
+        for name, sysid in (("uav1", 1), ("uav2", 2)):
+            link = MavlinkVehicleLink(f"udpout:127.0.0.1:{wire.endpoints[name]}", sysid, name=name)
+            try:
+                assert link.wait_heartbeat(timeout=5.0)
+                link.wait_heartbeat(timeout=3.0)
+                assert link.health().armed is False
+            finally:
+                link.close()
+    killed = [e for e in _events(log) if e["name"] == "killed"]
+    assert len(killed) == 1
+    # the kill is acted on in the tick after the key (the one that drains it) and the loop
+    # stops there: the key's tick and the kill's tick are consecutive
+    k = ticks.index(kill.fired_at)
+    assert _t(killed[0]) == pytest.approx(ticks[k + 1], abs=1e-6)
+    assert ticks[-1] == pytest.approx(_t(killed[0]), abs=1e-6)
+    assert result.exit_code == 1
+
+
+def test_flight_on_the_udp_pose_stream(tmp_path: Path) -> None:
+    """The same flight fed by the documented UDP pose stream instead of Qualisys."""
+    import socket
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    errors: list[tuple[float, float]] = []
+
+    def watch(tick) -> None:
+        if tick.state.valid:
+            errors.append((tick.t, float(np.linalg.norm(tick.state.p - tick.setpoint.p))))
+
+    with WireSim(sitl_args=["--udp-target", f"127.0.0.1:{port}"]) as wire:
+        extra = ["mocap.source=udp", "mocap.udp.bind=127.0.0.1", f"mocap.udp.port={port}"]
+        _, result, log = _fly(wire, tmp_path, observers=(watch,), duration=32.0, extra=extra)
+    t0 = errors[0][0]
+    late = [e for t, e in errors if 28.0 <= t - t0 <= 32.0]
+    assert late and max(late) < 0.05  # lifted and holding the first set-point
+    assert result.exit_code == 0
+    assert [e["name"] for e in _events(log)][-1] == "land"

@@ -1,0 +1,141 @@
+"""The supervisor's state machine and the flight's set-points, tick by tick (unit tests; the
+same behaviour over the wire is in test_flight_wire.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.config import load_config, load_mission
+from groundstation.flight.failsafe import LinkStatus, Supervisor
+from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
+from groundstation.signals import Setpoint, SystemState
+from mocap.frames import BodyPose, PoseFrame
+
+LIMITS = load_config().supervisor
+NAMES = ("bar", "uav1", "uav2")
+
+
+def _frame(t: float, lost: tuple[str, ...] = ()) -> PoseFrame:
+    bodies = tuple(
+        BodyPose(
+            n,
+            np.full(3, np.nan) if n in lost else np.zeros(3),
+            np.array([0, 0, 0, 1.0]),
+            n not in lost,
+        )
+        for n in NAMES
+    )
+    return PoseFrame(int(t * 100), t, t, bodies)
+
+
+def _state(t: float, p=(0.0, 0.0, 0.4), cable_z=1.0, n=(0.0, 1.0, 0.0)) -> SystemState:
+    c = np.array([math.sqrt(max(0.0, 1 - cable_z**2)), 0.0, cable_z])
+    return SystemState(
+        t=t,
+        capture_time=t,
+        p=np.array(p, dtype=float),
+        v=np.zeros(3),
+        n=np.array(n, float),
+        omega=np.zeros(3),
+        p_uav=np.array([[0, 1, 1.8], [0, -1, 1.8]], float),
+        v_uav=np.zeros((2, 3)),
+        yaw_uav=np.zeros(2),
+        cable_dirs=np.array([c, c]),
+    )
+
+
+SP = Setpoint(0.0, np.array([0.0, 0.0, 0.4]), np.array([0.0, 1.0, 0.0]))
+UP = {"uav1": LinkStatus(0.2, 12.4), "uav2": LinkStatus(0.2, 12.4)}
+
+
+def _run(sup: Supervisor, t0: float, t1: float, lost=(), links=UP, **state):
+    out = []
+    for k in range(round((t1 - t0) * 100)):
+        t = t0 + k / 100
+        out.append((t, sup.step(t, _frame(t, lost), _state(t, **state), SP, links)))
+    return out
+
+
+def test_stale_body_holds_after_t1_and_lands_after_t2() -> None:
+    sup = Supervisor(LIMITS)
+    _run(sup, 0.0, 1.0)
+    assert sup.state == "fly"
+    trace = _run(sup, 1.0, 3.0, lost=("uav1",))
+    hold = next(t for t, v in trace if v.state == "hold")
+    land = next(t for t, v in trace if v.state == "land")
+    last_seen = 0.99
+    assert hold - last_seen == pytest.approx(LIMITS.stale_hold, abs=0.011)
+    assert land - last_seen == pytest.approx(LIMITS.stale_land, abs=0.011)
+    v_hold = next(v for t, v in trace if v.state == "hold")
+    assert v_hold.integrate is False and v_hold.setpoint is not None
+    assert next(v for t, v in trace if v.state == "land").land is True
+
+
+def test_short_loss_holds_then_flies_on() -> None:
+    sup = Supervisor(LIMITS)
+    _run(sup, 0.0, 1.0)
+    trace = _run(sup, 1.0, 1.2, lost=("bar",)) + _run(sup, 1.2, 2.0)
+    states = [v.state for _, v in trace]
+    assert "hold" in states and "land" not in states
+    assert states[-1] == "fly"
+
+
+@pytest.mark.parametrize(
+    ("links", "state", "reason"),
+    [
+        ({"uav1": LinkStatus(0.2, 12.4), "uav2": LinkStatus(2.5, 12.4)}, {}, "uav2 link lost"),
+        ({"uav1": LinkStatus(0.2, 10.2), "uav2": LinkStatus(0.2, 12.4)}, {}, "uav1 battery low"),
+        (UP, {"p": (0.0, 3.5, 0.4)}, "geofence: bar"),
+        (UP, {"cable_z": math.cos(1.2)}, "cable 1 angle 69 deg"),
+        (UP, {"n": (0.0, math.cos(0.7), math.sin(0.7))}, "bar pitch 40 deg"),
+    ],
+)
+def test_limits_land_both(links, state, reason) -> None:
+    sup = Supervisor(LIMITS)
+    trace = _run(sup, 0.0, 0.05, links=links, **state)
+    assert trace[0][1].state == "land" and trace[0][1].land
+    assert reason in trace[0][1].events[0].reason
+
+
+def test_cable_and_pitch_limits_ignored_while_the_bar_rests_on_the_floor() -> None:
+    sup = Supervisor(LIMITS)
+    _run(sup, 0.0, 0.5, p=(0.0, 0.0, 0.03), cable_z=math.cos(1.4))
+    assert sup.state == "fly"
+
+
+def test_kill_disarms_at_once_and_land_descends() -> None:
+    sup = Supervisor(LIMITS)
+    _run(sup, 0.0, 0.1)
+    sup.command(0.1, "kill", SP)
+    v = sup.step(0.11, _frame(0.11), _state(0.11), SP, UP)
+    assert v.disarm and v.state == "killed"
+    sup = Supervisor(LIMITS, descent_rate=0.2)
+    _run(sup, 0.0, 0.1)
+    sup.command(0.1, "land", SP)
+    v = sup.step(1.1, _frame(1.1), _state(1.1), SP, UP)
+    assert v.state == "descend" and v.setpoint.p[2] == pytest.approx(0.4 - 0.2 * 1.0)
+    assert not sup.descent_done(1.1) and sup.descent_done(3.2)
+
+
+def test_flight_setpoints_step_and_resume_return_to_the_mission() -> None:
+    config = load_config()
+    mission, offset = liftoff_mission(
+        load_mission(config.mission_path()), np.array([0.0, 0.0, 0.03]), np.array([0, 1.0, 0])
+    )
+    sp = FlightSetpoints(mission, config)
+    t = offset + 5.0
+    assert sp(t).p == pytest.approx([0.0, 0.0, 0.4])
+    sp.step(t, (0.1, 0.0, 0.0))
+    sp.step(t, (0.1, 0.0, 0.05))
+    later = t + 20.0
+    assert sp(later).p == pytest.approx([0.2, 0.0, 0.45])
+    sp.resume(later)
+    assert sp(later).p == pytest.approx([0.2, 0.0, 0.45])  # a blend, not a jump
+    back = later + 20.0
+    assert sp.manual is not None
+    assert sp(back).p == pytest.approx([0.0, 0.0, 0.4])
+    assert sp.manual is None  # following the mission again: its 60 s turn comes on time
+    assert sp(offset + 75.0).n == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)

@@ -1,0 +1,461 @@
+"""The MCAP recorder: Foxglove schema conformance, recorded values, crash safety (real files,
+a real SIGKILLed child process), determinism, and reading killed and truncated files."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from tests.support import recorder_synth as syn
+from mcap.reader import NonSeekingReader, make_reader
+
+from groundstation.logs import scene
+from groundstation.logs.read import is_complete, read_config, read_messages
+from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, load_schema
+from groundstation.signals import Setpoint, SystemState
+from mocap.mcap_source import iter_raw
+
+SHARED_SCHEMAS = Path(__file__).resolve().parents[4] / "shared" / "foxglove-schemas"
+if not SHARED_SCHEMAS.is_dir():
+    SHARED_SCHEMAS = Path("/work/shared/foxglove-schemas")
+TICKS = 400  # 4 s at 100 Hz: every event, lost bodies, both set-points
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return syn.write_log(tmp_path_factory.mktemp("rec") / "synth.mcap", TICKS)
+
+
+def _schema_for(name: str) -> dict:
+    """Foxglove's published schema (the shared copy) for foxglove.*, ours for the rest."""
+    if name.startswith("foxglove."):
+        return json.loads((SHARED_SCHEMAS / f"{name.split('.', 1)[1]}.json").read_text())
+    return json.loads(load_schema(name))
+
+
+def _strict(data: bytes) -> dict:
+    """Parse as strict JSON (NaN / Infinity are not JSON)."""
+    return json.loads(data, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+
+
+def test_every_message_validates_against_its_published_schema(log: Path) -> None:
+    validators: dict[str, jsonschema.Draft202012Validator] = {}
+    counts: dict[str, int] = {}
+    with open(log, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert schema is not None and schema.encoding == "jsonschema"
+            assert channel.message_encoding == "json"
+            if schema.name not in validators:
+                # the schema registered in the file is the published text, byte for byte
+                if schema.name.startswith("foxglove."):
+                    leaf = schema.name.split(".", 1)[1]
+                    assert schema.data == (SHARED_SCHEMAS / f"{leaf}.json").read_bytes()
+                validators[schema.name] = jsonschema.Draft202012Validator(_schema_for(schema.name))
+            validators[schema.name].validate(_strict(message.data))
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert set(REQUIRED_TOPICS) <= set(counts)
+    assert counts["/mocap/bar"] == TICKS
+    assert counts["/mocap/uav2"] == TICKS - TICKS // 50  # lost every 50th frame: no message
+    assert counts["/mocap/frame"] == counts["/control/state"] == counts["/rc/uav1"] == TICKS
+    assert counts["/config"] == 1 and counts["/events"] == 3
+    # /scene and /tf at 20 Hz: one per 50 ms slot of loop time that holds a tick (81 in
+    # 0.01 s .. 4.0005 s)
+    slots = {math.floor(syn.loop_time(k) * 20.0 + 1e-6) for k in range(TICKS)}
+    assert counts["/scene"] == counts["/tf"] == len(slots) == 81
+    assert {"foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.FrameTransforms"} <= set(
+        validators
+    )
+    assert "foxglove.Log" in validators and "groundstation.ControlState" in validators
+
+
+def test_shipped_foxglove_schemas_are_the_published_files() -> None:
+    for name in ("PoseInFrame", "FrameTransforms", "SceneUpdate", "Log"):
+        assert load_schema(f"foxglove.{name}") == (SHARED_SCHEMAS / f"{name}.json").read_bytes()
+
+
+def test_recorded_values(log: Path) -> None:
+    msgs: dict[str, list] = {}
+    for topic, log_ns, pub_ns, msg in read_messages(log):
+        msgs.setdefault(topic, []).append((log_ns, pub_ns, msg))
+    k = 123
+    f = syn.frame(k)
+    log_ns, pub_ns, pose = msgs["/mocap/uav1"][k]
+    assert log_ns == round(syn.loop_time(k) * 1e9) and pub_ns == round(f.capture_time * 1e9)
+    assert pose["frame_id"] == "world"
+    pos = pose["pose"]["position"]
+    assert [pos["x"], pos["y"], pos["z"]] == f.body("uav1").position.tolist()  # exact
+    assert pose["timestamp"] == {"sec": pub_ns // 10**9, "nsec": pub_ns % 10**9}
+    side = msgs["/mocap/frame"][49][2]
+    assert (
+        side["valid"] == [True, True, False] and side["frame_number"] == syn.frame(49).frame_number
+    )
+    rc = msgs["/rc/uav2"][k][2]
+    assert rc["vehicle"] == "uav2" and rc["channels"] == list(syn.rc(k)[1].channels)
+    assert len(rc["channels"]) == 18
+    # /control/state: pitch and yaw of n = (c_th c_psi, c_th s_psi, s_th); cable angles from
+    # vertical; integral states and forces as given
+    ctl = msgs["/control/state"][k][2]
+    th, psi = syn.bar_angles(k)
+    assert ctl["bar"]["pitch"] == pytest.approx(th, abs=1e-12)
+    assert ctl["bar"]["yaw"] == pytest.approx(psi, abs=1e-12)
+    t = syn.loop_time(k)
+    assert ctl["uav1"]["cable_angle"] == pytest.approx(0.1 + 0.02 * math.sin(t), abs=1e-12)
+    assert ctl["uav2"]["cable_angle"] == pytest.approx(0.15, abs=1e-12)
+    assert ctl["uav1"]["integral"] == pytest.approx(0.05 * t) and ctl["uav2"]["force"]["z"] == 16.5
+    assert ctl["setpoint"]["yaw"] == pytest.approx(math.pi / 2)
+    assert ctl["extra"] == {"tension1": pytest.approx(8.0 + 0.001 * k)}
+    ev = [m for _, _, m in msgs["/events"]]
+    assert [(e["level"], e["name"]) for e in ev] == [
+        (2, "mission"),
+        (2, "mission"),
+        (3, "supervisor"),
+    ]
+    assert read_config(log) == syn.CONFIG
+
+
+def test_scene_geometry(log: Path) -> None:
+    scenes = [(ln, m) for _, ln, _, m in read_messages(log, ["/scene"])]
+    log_ns, scene = scenes[10]
+    k = next(i for i in range(TICKS) if round(syn.loop_time(i) * 1e9) == log_ns)
+    s = syn.state(k)
+    ents = {e["id"]: e for e in scene["entities"]}
+    assert set(ents) == {"bar", "cables", "uav1", "uav2", "setpoint"}
+    pts = [[p["x"], p["y"], p["z"]] for p in ents["cables"]["lines"][0]["points"]]
+    # cable i runs from the attachment point p + d_i n to vehicle i
+    for i, d in enumerate(syn.ATTACHMENTS):
+        np.testing.assert_allclose(pts[2 * i], s.p + d * s.n, atol=1e-12)
+        np.testing.assert_allclose(pts[2 * i + 1], s.p_uav[i], atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(s.p_uav[i] - pts[2 * i]), syn.CABLE, atol=1e-12)
+    assert ents["bar"]["cubes"][0]["size"]["x"] == 2.0
+    assert ents["setpoint"]["cubes"][0]["color"]["a"] < 1.0  # the ghost
+    tfs = next(m for _, ln, _, m in read_messages(log, ["/tf"]) if ln == log_ns)["transforms"]
+    bar = next(x for x in tfs if x["child_frame_id"] == "bar")
+    q = [bar["rotation"][c] for c in "xyzw"]
+    # the bar frame's body x-axis is n
+    from mocap.geometry import quat_to_matrix
+
+    np.testing.assert_allclose(quat_to_matrix(np.array(q))[:, 0], s.n, atol=1e-12)
+
+
+def test_non_finite_values_are_written_as_null(tmp_path: Path) -> None:
+    nan3 = np.full(3, np.nan)
+    x = SystemState(
+        0.1,
+        0.1,
+        nan3,
+        nan3,
+        nan3,
+        nan3,
+        np.full((2, 3), np.nan),
+        np.full((2, 3), np.nan),
+        np.full(2, np.nan),
+        np.full((2, 3), np.nan),
+        False,
+    )
+    sp = Setpoint(0.1, np.zeros(3), np.array([0.0, 1.0, 0.0]))
+    with Recorder(tmp_path / "nan.mcap") as rec:
+        rec.write_control(0.1, x, sp, syn.output(0))
+        rec.write_scene(0.1, x, sp)  # invalid state: no scene
+    (m,) = list(iter_raw(tmp_path / "nan.mcap", ["/control/state"]))
+    ctl = _strict(m.data)
+    assert ctl["valid"] is False and ctl["bar"]["position"]["x"] is None
+    assert ctl["uav1"]["cable_angle"] is None and ctl["bar"]["pitch"] is None
+    jsonschema.validate(ctl, _schema_for("groundstation.ControlState"))
+    assert list(iter_raw(tmp_path / "nan.mcap", ["/scene"])) == []
+
+
+def test_same_inputs_give_identical_files_threaded_or_not(tmp_path: Path) -> None:
+    a = syn.write_log(tmp_path / "a.mcap", 150)
+    b = syn.write_log(tmp_path / "b.mcap", 150)
+    c = syn.write_log(tmp_path / "c.mcap", 150, threaded=True)
+    assert a.read_bytes() == b.read_bytes() == c.read_bytes()
+
+
+def _reference(tmp_path: Path, ticks: int) -> list[tuple]:
+    ref = syn.write_log(tmp_path / "ref.mcap", ticks)
+    return [(m.topic, m.log_time, m.publish_time, m.data) for m in iter_raw(ref)]
+
+
+def _library_messages(path: Path) -> list[tuple]:
+    """What mcap's own footer-less reader recovers (up to its first torn record)."""
+    out = []
+    with open(path, "rb") as f:
+        try:
+            for _, ch, m in NonSeekingReader(f).iter_messages(log_time_order=False):
+                out.append((ch.topic, m.log_time, m.publish_time, m.data))
+        except Exception:  # the torn end of a killed file
+            pass
+    return out
+
+
+@pytest.mark.parametrize("mode", ["ready", "paced"])
+def test_sigkilled_writer_loses_at_most_the_last_second(tmp_path: Path, mode: str) -> None:
+    path = tmp_path / f"killed_{mode}.mcap"
+    # at 4 s a 1 MiB chunk holds about 2.3 s of data: without the flush the loss would be >1 s
+    reported = syn.kill_child(path, mode, until=4.0)
+    assert reported >= 4.0
+    assert not is_complete(path)
+    got = [(m.topic, m.log_time, m.publish_time, m.data) for m in iter_raw(path)]
+    last_ns = max(m[1] for m in got)
+    # everything up to one flush period (1 s of log time) before the last reported tick
+    assert last_ns >= round((reported - 1.0) * 1e9)
+    # ... and exactly what an unkilled writer writes, in order: a clean prefix
+    ref = _reference(tmp_path, int(reported * syn.RATE) + 200)
+    assert got == ref[: len(got)]
+    assert read_config(path) == syn.CONFIG
+    # mcap's own recovery path reads the same file to the same messages
+    assert _library_messages(path) == got
+
+
+def test_flushed_bytes_on_disk_while_writing(tmp_path: Path) -> None:
+    """Without a kill: while the recorder is open, the bytes already on disk hold every tick
+    up to within flush_period of the newest (what a kill would leave)."""
+    path = tmp_path / "open.mcap"
+    rec = Recorder(path, flush_period=0.5)
+    worst = 0.0
+    for k in range(300):
+        syn.write_tick(rec, k)
+        if k % 17 == 0:
+            on_disk = [m.log_time for m in iter_raw(path)]
+            worst = max(worst, syn.loop_time(k) - max(on_disk) * 1e-9)
+    rec.close()
+    assert worst <= 0.5
+
+
+def test_truncated_file_reads_a_prefix_at_every_cut(tmp_path: Path) -> None:
+    path = syn.write_log(tmp_path / "small.mcap", 60, chunk_size=2048)
+    full = path.read_bytes()
+    everything = [(m.topic, m.data) for m in iter_raw(path)]
+    cut_path = tmp_path / "cut.mcap"
+    sizes = set()
+    for cut in range(0, len(full), 331):
+        cut_path.write_bytes(full[:cut])
+        got = [(m.topic, m.data) for m in iter_raw(cut_path)]
+        assert got == everything[: len(got)]
+        sizes.add(len(got))
+    assert len(sizes) > 20  # the cuts land in many different chunks
+    assert [(m.topic, m.data) for m in iter_raw(path)] == everything
+
+
+# --- the channels other stages write, write_raw, write_control(topic=), the fast paths -------
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def _validator(name: str) -> jsonschema.Draft202012Validator:
+    schema = json.loads(load_schema(name))
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+def _written(tmp_path: Path, topic: str, message: dict, schema_name: str) -> tuple[str, dict]:
+    """Write one `write_json` record; (the schema name in the file, the message read back)."""
+    path = tmp_path / f"{schema_name}.mcap"
+    with Recorder(path) as rec:
+        rec.write_json(topic, 2.5, message, schema_name)
+    with open(path, "rb") as f:
+        ((schema, _, m),) = list(make_reader(f).iter_messages(topics=[topic]))
+    assert schema.data == load_schema(schema_name)  # the shipped schema, not a bare object
+    return schema.name, _strict(m.data)
+
+
+def test_mission_channel_validates_and_the_schema_rejects_a_bad_mission(tmp_path: Path) -> None:
+    from groundstation.config import load_mission, to_plain
+
+    mission = to_plain(load_mission(REPO / "configs" / "missions" / "paper_experiment.yaml"))
+    name, msg = _written(tmp_path, "/mission", mission, "groundstation.Mission")
+    assert name == "groundstation.Mission"
+    v = _validator(name)
+    v.validate(msg)
+    assert msg["timestamp"] == {"sec": 2, "nsec": 500_000_000}
+    assert [t["t"] for t in msg["targets"]] == [0.0, 60.0, 70.0]
+    assert msg["targets"][1]["position"] is None and msg["targets"][2]["direction"] is None
+    assert [(d["t"], d["body"], d["impulse"]) for d in msg["disturbances"]] == [
+        (90.0, "bar", [0.0, 0.4, 0.0]),
+        (100.0, "uav1", [0.0, 1.0, 0.0]),
+    ]
+    # the T mission gives its attitude as euler_zyx: direction R e1 beside it
+    tognon = to_plain(load_mission(REPO / "configs" / "missions" / "tognon_table1.yaml"))
+    v.validate({**tognon, "timestamp": {"sec": 0, "nsec": 0}})
+    bad = json.loads(json.dumps(msg))
+    bad["disturbances"][0]["body"] = "uav3"
+    assert not v.is_valid(bad)
+    bad = json.loads(json.dumps(msg))
+    bad["targets"][0]["position"] = [0.0, 0.4]
+    assert not v.is_valid(bad)
+    assert not v.is_valid({k: msg[k] for k in ("timestamp", "duration", "disturbances")})
+
+
+def test_link_health_channel_validates(tmp_path: Path) -> None:
+    # as fly.py writes it; before the first HEARTBEAT the ages are null
+    health = {
+        "heartbeat_age": None,
+        "last_message_age": 0.12,
+        "loss_ratio": 0.025,
+        "armed": True,
+        "mode": "STABILIZE",
+        "battery_voltage": None,
+    }
+    name, msg = _written(tmp_path, "/link/uav1", health, "groundstation.LinkHealth")
+    v = _validator(name)
+    v.validate(msg)
+    assert msg["heartbeat_age"] is None and msg["loss_ratio"] == 0.025
+    v.validate({**msg, "heartbeat_age": 0.4, "battery_voltage": 11.7})
+    assert not v.is_valid({**msg, "loss_ratio": 1.5})
+    assert not v.is_valid({**msg, "armed": "yes"})
+    assert not v.is_valid({k: x for k, x in msg.items() if k != "mode"})
+
+
+def test_tognon_channel_validates_with_table_i_numbers(tmp_path: Path) -> None:
+    from groundstation.config import load_config, load_mission
+    from groundstation.control.admittance import admittance_params
+    from groundstation.sim.elastic import build_elastic_world, tognon_record
+
+    config = load_config(REPO / "configs" / "tognon_table1.yaml")
+    mission = load_mission(config.mission_path())
+    world = build_elastic_world(config, mission)
+    tg = mission.targets[0]
+    sp = Setpoint(0.0, np.array(tg.position), np.array(tg.direction))
+    record = tognon_record(world, sp, admittance_params(config))
+    name, msg = _written(tmp_path, "/tognon", record, "groundstation.Tognon")
+    _validator(name).validate(msg)
+    # released at rest 0.3 m and (0.6 - pi/8) + (0.85 - 0.4488) rad off the Table I pose
+    assert msg["position_error"] == pytest.approx(0.3, abs=1e-12)
+    assert msg["attitude_error"] == pytest.approx(0.6 - 0.3926990817 + 0.85 - 0.4487989505)
+    assert msg["internal_force_set"] == pytest.approx(1.5, abs=1e-12)  # t_L of Table I
+    assert msg["storage"] > 0.0 and len(msg["tensions"]) == 2
+
+
+def test_write_raw_copies_messages_and_schemas_verbatim(log: Path, tmp_path: Path) -> None:
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    schemas = {
+        c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].data)
+        for c in summary.channels.values()
+    }
+    own = b'{"title":"x.Custom","type":"object","properties":{"a":{"type":"number"}}}'
+    copy = tmp_path / "copy.mcap"
+    with Recorder(copy) as rec:
+        for m in iter_raw(log):
+            name, data = schemas[m.topic]
+            rec.write_raw(m.topic, name, data, m.log_time, m.publish_time, m.sequence, m.data)
+        rec.write_raw("/custom", "x.Custom", own, 7, 5, 3, b'{"a":1.5}')
+    original = [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in iter_raw(log)]
+    copied = [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in iter_raw(copy)]
+    # 11 records a tick, less uav2's 8 lost poses, 81 /scene + /tf, /config, 3 events
+    assert len(original) == 11 * TICKS - TICKS // 50 + 2 * 81 + 4
+    assert copied[:-1] == original
+    assert copied[-1] == ("/custom", 7, 5, 3, b'{"a":1.5}')
+    with open(copy, "rb") as f:
+        s = make_reader(f).get_summary()
+    got = {c.topic: (s.schemas[c.schema_id].name, s.schemas[c.schema_id].data)
+           for c in s.channels.values()}  # fmt: skip
+    assert got == {**schemas, "/custom": ("x.Custom", own)}
+
+
+def test_write_control_on_another_topic_writes_the_same_bytes(tmp_path: Path) -> None:
+    path = tmp_path / "two.mcap"
+    with Recorder(path) as rec:
+        for k in range(5):
+            args = (syn.loop_time(k), syn.state(k), syn.setpoint(k), syn.output(k))
+            rec.write_control(*args)
+            rec.write_control(*args, topic="/replay/control/state")
+    by: dict[str, list[bytes]] = {}
+    for m in iter_raw(path, ["/control/state", "/replay/control/state"]):
+        by.setdefault(m.topic, []).append(m.data)
+    assert len(by["/control/state"]) == 5 and by["/replay/control/state"] == by["/control/state"]
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    names = {c.topic: s.schemas[c.schema_id].name for c in s.channels.values()}
+    assert names["/replay/control/state"] == "groundstation.ControlState"
+
+
+def _reference_text(msg: dict) -> bytes:
+    """What the recorder wrote before its fast paths: the dict, JSON-encoded compactly, with
+    non-finite numbers as null."""
+    from groundstation.logs.recorder import _finite
+
+    text = json.dumps(msg, separators=(",", ":"))
+    if "NaN" in text or "Infinity" in text:
+        text = json.dumps(_finite(msg), separators=(",", ":"))
+    return text.encode()
+
+
+def _variants() -> list[tuple]:
+    """(state, setpoint, output, extra): the synthetic ticks plus non-finite, integer and
+    clamped inputs that a fast path could get wrong."""
+    out = [(syn.state(k), syn.setpoint(k), syn.output(k), None) for k in range(0, 400, 37)]
+    x, sp, u = syn.state(3), syn.setpoint(3), syn.output(3)
+    p_uav = x.p_uav.copy()
+    p_uav[1, 2] = np.inf
+    dirs = x.cable_dirs.copy()
+    dirs[0] = [0.0, 0.0, 1.0 + 1e-15]  # just over 1: the clamp
+    out += [
+        (dataclasses.replace(x, p=np.array([0.0, np.nan, 0.4]), valid=False), sp, u, None),
+        (dataclasses.replace(x, p_uav=p_uav), sp, u, None),
+        (dataclasses.replace(x, n=np.array([0, 1, 0])), sp, u, None),  # an integer array
+        (dataclasses.replace(x, cable_dirs=dirs), sp, u, {"a": 1.0, 'q"uote': 2}),
+        (x, sp, u, {"t1": float("nan")}),
+        (x, dataclasses.replace(sp, p=np.array([1e300, 1e300, 1e300]) * 10), u, None),
+    ]
+    return out
+
+
+def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
+    import dataclasses as dc
+
+    from groundstation.logs.recorder import _control_msg, _pose_msg
+
+    cases = _variants()
+    path = tmp_path / "fast.mcap"
+    frames = [syn.frame(k) for k in (0, 49, 123)]
+    nan_pose = dc.replace(frames[0].bodies[0], position=np.array([np.nan, 0.0, 0.0]))
+    frames.append(dc.replace(frames[0], bodies=(nan_pose, *frames[0].bodies[1:])))
+    with Recorder(path) as rec:
+        for x, sp, u, extra in cases:
+            rec.write_control(1.0, x, sp, u, extra)
+        for f in frames:
+            rec.write_frame(1.0, f)
+        rec.write_truth(1.0, {"bar": ([1, 2, 3], [0.0, 0.0, 0.0, 1.0])})
+        rec.write_rc(syn.rc(5)[1])
+    got = {}
+    for m in iter_raw(path):
+        got.setdefault(m.topic, []).append(m.data)
+    want = [_reference_text(_control_msg(x, sp, u, extra)) for x, sp, u, extra in cases]
+    assert got["/control/state"] == want
+    assert b"null" in want[-6] and b"null" in want[-5] and b"null" in want[-2]
+    for f, data in zip(frames, got["/mocap/frame"], strict=True):
+        side = {
+            "timestamp": scene.stamp(round(f.capture_time * 1e9)),
+            "frame_number": f.frame_number,
+            "capture_time": f.capture_time,
+            "receive_time": f.receive_time,
+            "bodies": [b.name for b in f.bodies],
+            "valid": [bool(b.valid) for b in f.bodies],
+        }
+        assert data == _reference_text(side)
+    ts = scene.stamp(round(frames[-1].capture_time * 1e9))
+    assert got["/mocap/bar"][-1] == _reference_text(_pose_msg(ts, *(np.asarray(a) for a in (
+        nan_pose.position, nan_pose.orientation))))  # fmt: skip
+    assert b'"x":null' in got["/mocap/bar"][-1]
+    one = {"sec": 1, "nsec": 0}
+    assert got["/sim/truth/bar"] == [
+        _reference_text(_pose_msg(one, np.array([1, 2, 3]), np.array([0.0, 0.0, 0.0, 1.0])))
+    ]
+    cmd = syn.rc(5)[1]
+    assert got["/rc/uav2"] == [
+        _reference_text(
+            {"timestamp": scene.stamp(round(cmd.t * 1e9)), "vehicle": "uav2",
+             "channels": list(cmd.channels)}
+        )
+    ]  # fmt: skip

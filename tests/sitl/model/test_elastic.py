@@ -1,0 +1,183 @@
+"""The elastic-cable plant of Tognon et al. (1)-(2) with ground contact (sitl/model/elastic.py)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sitl.model import elastic as el
+
+G = 9.81
+
+
+def test_table1_defaults() -> None:
+    p = el.table1_params()
+    assert p.load_mass == 0.9 and p.load_inertia == (0.112, 5.681, 5.681)
+    assert p.stiffness == (20.0, 20.0) and p.rest_lengths == (1.0, 1.0)
+    assert p.robot_masses == (1.02, 0.993)
+    assert p.attachments == ((0.433, 0.0, 0.0), (-0.433, 0.0, 0.0))
+    with pytest.raises(ValueError, match="robot_model"):
+        el.table1_params(robot_model="rotor")
+
+
+def test_rotation_zyx_axis() -> None:
+    R = el.rotation_zyx(0.0, math.pi / 8, math.pi / 7)
+    expected = [
+        math.cos(math.pi / 7) * math.cos(math.pi / 8),
+        math.sin(math.pi / 7) * math.cos(math.pi / 8),
+        -math.sin(math.pi / 8),
+    ]
+    np.testing.assert_allclose(R[:, 0], expected, atol=1e-15)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-15)
+
+
+def test_cable_force_is_unilateral_and_on_the_load() -> None:
+    p = el.table1_params()
+    x = el.hover_state(p, np.zeros(3), np.eye(3))
+    f = el.cable_forces(x, p)
+    # each cable carries half the weight, pulling the load up towards its robot (1)
+    np.testing.assert_allclose(f, [[0, 0, 0.9 * G / 2]] * 2, atol=1e-12)
+    np.testing.assert_allclose(x.p_robots[:, 2], 1.0 + 0.9 * G / 2 / 20.0, atol=1e-12)
+    slack = replace(x, p_robots=x.p_robots - [0.0, 0.0, 0.5])
+    np.testing.assert_array_equal(el.cable_forces(slack, p), 0.0)
+    # cable damping acts only while taut and never pushes
+    damped = el.table1_params(cable_damping=(5.0, 5.0))
+    moving = replace(x, v_robots=np.array([[0, 0, -10.0], [0, 0, 1.0]]))
+    fd = el.cable_forces(moving, damped)
+    assert fd[0, 2] == 0.0
+    assert fd[1, 2] == pytest.approx(0.9 * G / 2 + 5.0)
+
+
+def test_hover_is_an_equilibrium_of_both_robot_models() -> None:
+    """A tilted load held by cables carrying f̄ of (8) with t_L = 1.5 N is at rest."""
+    R = el.rotation_zyx(0.3, math.pi / 8, math.pi / 7)
+    n = R[:, 0]
+    f = 0.9 * G / 2 * np.array([0, 0, 1.0]) + 1.5 * np.array([n, -n])
+    for model in ("double_integrator", "attitude_loop"):
+        p = el.table1_params(robot_model=model)
+        x = el.hover_state(p, np.array([0.3, 0.3, 0.2]), R, f)
+        m = np.array(p.robot_masses)[:, None]
+        thrust = np.linalg.norm(f + m * G * np.array([0, 0, 1.0]), axis=-1)
+        u = el.ElasticInputs(thrust=thrust, direction=x.thrust_dirs)
+        d = el.derivative(0.0, x, u, p)
+        for a in (d.v_load, d.w_load, d.v_robots, d.thrust_dirs):
+            np.testing.assert_allclose(a, 0.0, atol=1e-13)
+
+
+def _swinging(batch: int = 3) -> tuple[el.ElasticParams, el.ElasticState]:
+    p = el.table1_params(load_damping=(0.0, 0.0, 0.0))
+    x = el.hover_state(p, np.zeros(3), np.eye(3))
+    xs = []
+    for k in range(batch):
+        xs.append(
+            replace(
+                x,
+                p_load=x.p_load + np.array([0.2 * k, -0.1, 0.05]),
+                w_load=np.array([0.5, 0.3 * k, -0.2]),
+                rot_load=el.rotation_zyx(0.1 * k, 0.2, -0.3),
+            )
+        )
+    return p, el.stack_states(xs)
+
+
+def test_energy_conserved_without_damping_and_rotation_kept() -> None:
+    """Robots held still, no damping: the load's energy (kinetic + gravity + cable) is
+    conserved by RK4 at dt = 0.01 s (cable modes ≈ 6.7 rad/s): to 1e-7 J over 10 s while the
+    cables stay taut (the first two states), to 1e-4 J when one goes slack and snaps taut
+    again (the third: the tension's derivative jumps there). R_L stays orthonormal."""
+    p, x = _swinging()
+    e0 = el.mechanical_energy(x, p)
+    u = el.ElasticInputs()
+    for _ in range(1000):
+        x = el.step(x, u, 0.01, p)
+    e1 = el.mechanical_energy(x, p)
+    np.testing.assert_allclose(e1[:2], e0[:2], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(e1[2], e0[2], rtol=0, atol=1e-4)
+    rtr = np.einsum("kji,kjl->kil", x.rot_load, x.rot_load)
+    np.testing.assert_allclose(rtr, np.broadcast_to(np.eye(3), rtr.shape), atol=1e-13)
+    # with damping B_L the energy only decreases
+    pd = replace(p, load_damping=(0.1, 2.0, 2.0))
+    _, x = _swinging()
+    prev = el.mechanical_energy(x, pd)
+    for _ in range(300):
+        x = el.step(x, u, 0.01, pd)
+        e = el.mechanical_energy(x, pd)
+        assert np.all(e <= prev + 1e-10)
+        prev = e
+
+
+def _floor_params() -> el.ElasticParams:
+    return el.table1_params(robot_model="attitude_loop", ground=True)
+
+
+def test_settles_on_the_floor_at_rest() -> None:
+    """Dropped from 2 cm with a sideways push, load and vehicles come to rest on the floor:
+    penetrations m g / k_g per contact point, cables slack."""
+    p = _floor_params()
+    x = el.on_floor_state(p, (0.5, -0.2), 0.7)
+    x = replace(
+        x,
+        p_load=x.p_load + np.array([0, 0, 0.02]),
+        p_robots=x.p_robots + np.array([0, 0, 0.02]),
+        v_load=np.array([0.3, 0.1, 0.0]),
+        w_load=np.array([0.0, 0.0, 0.5]),
+        v_robots=np.array([[0.2, 0.0, 0.0], [0.0, -0.2, 0.0]]),
+    )
+    u = el.ElasticInputs(thrust=np.zeros(2))
+    for _ in range(3000):
+        x = el.step(x, u, 1e-3, p)
+    assert np.abs(x.v_load).max() < 1e-6 and np.abs(x.v_robots).max() < 1e-6
+    assert np.abs(x.w_load).max() < 1e-6
+    np.testing.assert_allclose(x.p_load[2], -0.9 * G / 2 / 1e4, atol=1e-7)
+    np.testing.assert_allclose(
+        x.p_robots[:, 2], 0.1 - np.array(p.robot_masses) * G / 1e4, atol=1e-7
+    )
+    np.testing.assert_array_equal(el.cable_forces(x, p), 0.0)
+    # friction stopped the slide within a few centimetres
+    assert np.linalg.norm(x.p_load[:2] - [0.5, -0.2]) < 0.1
+
+
+def _lift(thrust: np.ndarray, seconds: float, **changes: object) -> el.ElasticState:
+    p = replace(_floor_params(), **changes)
+    x = el.on_floor_state(p, robot_offset=0.3)
+    u = el.ElasticInputs(thrust=thrust)
+    for _ in range(round(seconds / 1e-3)):
+        x = el.step(x, u, 1e-3, p)
+    return x
+
+
+def test_stays_on_the_floor_below_weight() -> None:
+    m = np.array(el.table1_params().robot_masses)
+    x = _lift(0.95 * m * G, 1.0)
+    np.testing.assert_allclose(x.p_robots[:, 2], 0.1 - 0.05 * m * G / 1e4, atol=1e-6)
+    assert abs(x.p_load[2]) < 1e-3
+
+
+def test_vehicles_lift_alone_then_the_load() -> None:
+    """Thrust between a vehicle's weight and its weight plus half the load's: the vehicles
+    rise on taut cables and (with some drag and cable damping to settle) hang there, each
+    cable carrying the excess thrust, the floor the rest of the load. Above the total weight
+    the load lifts off too."""
+    m = np.array(el.table1_params().robot_masses)
+    half = 0.9 * G / 2
+    x = _lift(m * G + 0.5 * half, 5.0, robot_drag=1.0, cable_damping=(3.0, 3.0))
+    assert np.all(x.p_robots[:, 2] > 1.0)
+    np.testing.assert_allclose(x.p_load[2], -0.5 * half / 1e4, atol=2e-6)
+    p = _floor_params()
+    np.testing.assert_allclose(el.cable_forces(x, p)[:, 2], 0.5 * half, atol=0.02)
+    x = _lift(1.3 * (m * G + half), 2.5)
+    assert x.p_load[2] > 0.5
+    assert np.all(x.p_robots[:, 2] > x.p_load[2] + 0.8)
+
+
+def test_attitude_loop_turns_thrust_direction() -> None:
+    """P&D (36): r' = k_θ (r × r_d) × r turns r towards r_d at rate k_θ sin(angle)."""
+    p = el.table1_params(robot_model="attitude_loop", attitude_gain=10.0)
+    x = el.hover_state(p, np.zeros(3), np.eye(3))
+    target = np.array([[math.sin(0.2), 0.0, math.cos(0.2)], [0.0, 0.0, 1.0]])
+    d = el.derivative(0.0, x, el.ElasticInputs(thrust=np.zeros(2), direction=target), p)
+    np.testing.assert_allclose(d.thrust_dirs[0], [10 * math.sin(0.2), 0, 0], atol=1e-12)
+    np.testing.assert_allclose(d.thrust_dirs[1], 0.0, atol=1e-15)

@@ -1,0 +1,440 @@
+"""The simulated ArduCopter endpoint (sitl/wire/mavlink_vehicle.py) over loopback UDP, driven by
+a plain pymavlink GCS; the vehicle runs on a manual clock so every timeout is exact."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as m2
+
+from sitl.model.arducopter import thrust_direction
+from sitl.model.elastic import rotation_zyx
+from sitl.wire.mavlink_vehicle import SimArduCopter, ned_euler
+from sitl.world.rigid_world import quat_from_axes_xz
+
+REPO = Path(__file__).resolve().parents[3]
+KEY = bytes(range(32))
+
+
+class ManualClock:
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Gcs:
+    """A bare pymavlink GCS (MAVLink 2, ardupilotmega) on udpout, read without blocking."""
+
+    def __init__(
+        self, port: int, sysid: int = 255, key: bytes | None = None, link_id: int = 1
+    ) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid)
+        self.mav = m2.MAVLink(self.conn, srcSystem=sysid, srcComponent=190)
+        self.mav.robust_parsing = True
+        self.conn.mav = self.mav
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True, link_id=link_id)
+        self.got: list = []
+
+    def read(self) -> list:
+        out = []
+        while True:
+            data = self.conn.recv()
+            if not data:
+                break
+            out += [m for m in self.mav.parse_buffer(data) or () if m.get_type() != "BAD_DATA"]
+        self.got += out
+        return out
+
+    def of(self, mtype: str) -> list:
+        return [m for m in self.got if m.get_type() == mtype]
+
+    def rc(self, *ch: int) -> None:
+        self.mav.rc_channels_override_send(1, 1, *ch)
+
+    def command(self, cmd: int, *p: float) -> None:
+        params = [float(v) for v in p] + [0.0] * (7 - len(p))
+        self.mav.command_long_send(1, 1, cmd, 0, *params)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+@pytest.fixture
+def rig():
+    clock = ManualClock()
+    made = []
+
+    def make(**kw):
+        sim = SimArduCopter(1, ("127.0.0.1", 0), clock=clock, **kw)
+        gcs = Gcs(sim.address[1], key=kw.get("signing_key"))
+        gcs.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        sim.service()  # learns its peer
+        made.append((sim, gcs))
+        return sim, gcs
+
+    yield clock, make
+    for sim, gcs in made:
+        sim.close()
+        gcs.close()
+
+
+def ack_of(gcs: Gcs, sim: SimArduCopter, cmd: int) -> int:
+    sim.service()
+    gcs.read()
+    acks = [a for a in gcs.of("COMMAND_ACK") if a.command == cmd]
+    assert acks, f"no COMMAND_ACK for {cmd}"
+    return acks[-1].result
+
+
+def test_heartbeat_identifies_an_arducopter_quadrotor(rig):
+    clock, make = rig
+    sim, gcs = make()
+    clock.t += 1.0
+    sim.service()
+    gcs.read()
+    hb = gcs.of("HEARTBEAT")[-1]
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    assert hb.type == m2.MAV_TYPE_QUADROTOR
+    assert hb.autopilot == m2.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.custom_mode == 0  # STABILIZE
+    assert not hb.base_mode & m2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.get_header().mlen == 9 and len(hb.get_msgbuf()) == 21  # MAVLink 2, 21 B
+
+
+def test_override_semantics_of_zero_and_uint16_max(rig):
+    _clock, make = rig
+    sim, gcs = make()
+    gcs.rc(1600, 1400, 1300, 1550, 65535, 1200, 65535, 65535, 1700, *([0] * 9))
+    sim.service()
+    ch = sim.status().channels
+    assert ch[:6] == (1600, 1400, 1300, 1550, 0, 1200)
+    assert ch[8] == 1700 and ch[9] == 0
+    # ch1 released (0), ch2 left alone (65535), ch9 released (65534), ch10 ignored (0)
+    gcs.rc(0, 65535, 1300, 1550, 65535, 65535, 65535, 65535, 65534, 0, *([0] * 8))
+    sim.service()
+    ch = sim.status().channels
+    assert ch[0] == 1500  # back to the no-receiver default (sticks centred)
+    assert ch[1] == 1400 and ch[5] == 1200
+    assert ch[8] == 0
+    assert sim.counters().rc_overrides == 2
+
+
+def test_override_from_another_sysid_is_ignored_and_counted(rig):
+    _clock, make = rig
+    sim, _ = make()
+    intruder = Gcs(sim.address[1], sysid=254)
+    try:
+        intruder.rc(1900, 1900, 1900, 1900, 0, 0, 0, 0)
+        sim.service()
+        assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+        c = sim.counters()
+        assert (c.rc_wrong_sysid, c.rc_overrides) == (1, 0)
+    finally:
+        intruder.close()
+
+
+def test_each_channel_times_out_after_rc_override_time(rig):
+    clock, make = rig
+    sim, gcs = make(rc_override_time=3.0)
+    gcs.rc(1600, 1400, 1300, 1550, 65535, 65535, 65535, 65535)
+    sim.service()
+    clock.t += 2.0
+    gcs.rc(1610, 65535, 65535, 65535, 65535, 65535, 65535, 65535)  # refresh ch1 only
+    sim.service()
+    clock.t += 0.999  # 2.999 s after the first frame
+    assert sim.status().channels[:4] == (1610, 1400, 1300, 1550)
+    clock.t += 0.002  # 3.001 s: ch2-4 expired, ch1 (1.001 s old) still held
+    assert sim.status().channels[:4] == (1610, 1500, 1000, 1500)
+    clock.t += 2.0  # 3.001 s after the refresh
+    assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+    assert not sim.status().override_active
+
+
+def test_prearm_refuses_throttle_not_low_with_a_reason(rig):
+    clock, make = rig
+    sim, gcs = make()
+    gcs.rc(1500, 1500, 1131, 1500, 0, 0, 0, 0)  # RC3_MIN + RC3_DZ = 1130 is the limit
+    sim.service()
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
+    assert [t.text for t in gcs.of("STATUSTEXT")] == ["Arm: Throttle too high"]
+    assert not sim.armed
+    gcs.rc(1500, 1500, 1130, 1500, 0, 0, 0, 0)
+    sim.service()
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    clock.t += 1.0
+    sim.service()
+    gcs.read()
+    assert gcs.of("HEARTBEAT")[-1].base_mode & m2.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_no_gcs_disarm_in_flight_unless_forced(rig):
+    _clock, make = rig
+    sim, gcs = make()
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
+    assert sim.armed
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    assert not sim.armed
+
+
+def test_lost_override_stream_lands_then_disarms_on_the_ground(rig):
+    clock, make = rig
+    sim, gcs = make(rc_override_time=3.0)
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+    for _ in range(50):  # 1 s at 50 Hz, then silence
+        gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+        sim.service()
+        clock.t += 0.02
+    last = clock.t - 0.02
+    clock.t = last + 2.999
+    sim.service()
+    assert sim.status().mode == "STABILIZE"
+    clock.t = last + 3.0
+    sim.service()
+    st = sim.status()
+    assert (st.mode, st.failsafe, st.armed) == ("LAND", True, True)
+    gcs.read()
+    assert "Radio Failsafe - Landing" in [t.text for t in gcs.of("STATUSTEXT")]
+    # new overrides do not end the failsafe: the vehicle stays in LAND
+    gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+    sim.service()
+    assert sim.status().mode == "LAND"
+    clock.t += 5.0
+    sim.set_state((0.0, 0.0, 0.0), on_ground=True, battery_voltage=12.0)
+    clock.t += 0.999
+    sim.service()
+    assert sim.armed  # land detector needs 1 s on the ground
+    clock.t += 0.002
+    sim.service()
+    assert not sim.armed
+
+
+def test_failsafe_when_disarmed_on_the_ground_keeps_it_disarmed(rig):
+    clock, make = rig
+    sim, gcs = make(rc_override_time=0.5)
+    gcs.rc(1500, 1500, 1000, 1500, 0, 0, 0, 0)
+    sim.service()
+    clock.t += 1.0
+    sim.service()
+    assert (sim.status().mode, sim.failsafe) == ("STABILIZE", False)
+
+
+def test_arducopter_fs_override_timeout_option_fires_after_one_second(rig):
+    clock, make = rig
+    sim, gcs = make(rc_override_time=3.0, fs_override_timeout=1.0)
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM)
+    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+    gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+    sim.service()
+    clock.t += 0.999
+    sim.service()
+    assert sim.mode == "STABILIZE"
+    clock.t += 0.001
+    sim.service()
+    assert sim.mode == "LAND"
+
+
+def test_modes_by_command_and_by_set_mode(rig):
+    _clock, make = rig
+    sim, gcs = make()
+    gcs.command(m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
+    assert ack_of(gcs, sim, m2.MAV_CMD_DO_SET_MODE) == m2.MAV_RESULT_ACCEPTED
+    assert sim.mode == "LAND"
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
+    assert gcs.of("STATUSTEXT")[-1].text == "Arm: Mode not armable"
+    gcs.mav.set_mode_send(1, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
+    sim.service()
+    assert sim.mode == "STABILIZE"
+    gcs.command(m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5)  # LOITER
+    assert ack_of(gcs, sim, m2.MAV_CMD_DO_SET_MODE) == m2.MAV_RESULT_FAILED
+
+
+def test_streams_follow_set_message_interval_and_request_data_stream(rig):
+    clock, make = rig
+    sim, gcs = make()
+    gcs.mav.request_data_stream_send(1, 1, m2.MAV_DATA_STREAM_ALL, 0, 0)
+    gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, m2.MAVLINK_MSG_ID_ATTITUDE, 100_000)
+    assert ack_of(gcs, sim, m2.MAV_CMD_SET_MESSAGE_INTERVAL) == m2.MAV_RESULT_ACCEPTED
+    gcs.mav.request_data_stream_send(1, 1, m2.MAV_DATA_STREAM_EXTENDED_STATUS, 2, 1)
+    sim.set_state((0.1, -0.2, 0.3), on_ground=True, battery_voltage=11.734)
+    sim.service()
+    assert sim.stream_intervals == {
+        "SYS_STATUS": 0.5,
+        "ATTITUDE": pytest.approx(0.1),
+        "RC_CHANNELS": 0.0,
+        "LOCAL_POSITION_NED": 0.0,
+    }
+    gcs.read()
+    gcs.got.clear()
+    for _ in range(500):  # 5 s in 10 ms service ticks
+        clock.t += 0.01
+        sim.service()
+    gcs.read()
+    counts = {k: len(gcs.of(k)) for k in ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "RC_CHANNELS")}
+    assert counts == {"HEARTBEAT": 5, "SYS_STATUS": 10, "ATTITUDE": 50, "RC_CHANNELS": 0}
+    assert gcs.of("SYS_STATUS")[-1].voltage_battery == 11734
+    att = gcs.of("ATTITUDE")[-1]
+    assert (att.roll, att.pitch, att.yaw) == pytest.approx((0.1, -0.2, 0.3), abs=1e-6)
+
+
+def test_signing_rejects_unsigned_and_wrong_keys_and_accepts_the_right_one(rig):
+    clock, make = rig
+    sim, signed = make(signing_key=KEY)
+    unsigned = Gcs(sim.address[1])
+    # another link id: pymavlink's check_signature records a stream's timestamp before it
+    # verifies the signature, so a forged frame on the same stream would lock it out
+    wrong = Gcs(sim.address[1], key=bytes(32), link_id=2)
+    try:
+        unsigned.rc(1600, 1600, 1000, 1600, 0, 0, 0, 0)
+        wrong.rc(1700, 1700, 1000, 1700, 0, 0, 0, 0)
+        sim.service()
+        assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+        c = sim.counters()
+        assert (c.unsigned_rejected, c.bad_signature_rejected, c.rc_overrides) == (1, 1, 0)
+        signed.rc(1450, 1550, 1000, 1500, 0, 0, 0, 0)
+        sim.service()
+        assert sim.status().channels[:4] == (1450, 1550, 1000, 1500)
+        assert sim.counters().rc_overrides == 1
+        clock.t += 1.0
+        sim.service()
+        signed.read()
+        hb = signed.of("HEARTBEAT")[-1]
+        assert hb.get_signed() and len(hb.get_msgbuf()) == 34  # 21 B + 13 B signature
+    finally:
+        unsigned.close()
+        wrong.close()
+
+
+@pytest.mark.parametrize(("roll", "pitch", "heading"), [(0.2, 0.0, 0.0), (0.1, 0.25, 1.0)])
+def test_attitude_is_reported_in_arducopter_ned(roll, pitch, heading):
+    # thrust_direction's NED roll/pitch targets at an ENU heading must come back out
+    R = rotation_zyx(roll, -pitch, heading)  # FLU body to ENU world
+    assert R[:, 2] == pytest.approx(thrust_direction(roll, pitch, heading))
+    r, p, y = ned_euler(quat_from_axes_xz(tuple(R[:, 0]), tuple(R[:, 2])))
+    assert (r, p, y) == pytest.approx((roll, pitch, math.pi / 2 - heading))
+
+
+@pytest.mark.slow
+def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
+    """`python -m sitl` (paper config, elastic world on the floor): a plain pymavlink script
+    arms both vehicles and climbs with the throttle up; LOCAL_POSITION_NED shows them leave
+    the floor (rest height 0.1 m) by more than 0.3 m within 4 s."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    args = [sys.executable, "-m", "sitl", "--qtm-port", "0"]
+    args += ["--set", "vehicles.0.link=udpout:127.0.0.1:0"]
+    args += ["--set", "vehicles.1.link=udpout:127.0.0.1:0"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    try:
+        ports = []
+        for _ in range(4):
+            line = proc.stdout.readline()
+            found = re.search(r"udp 127\.0\.0\.1:(\d+)", line)
+            if found:
+                ports.append(int(found.group(1)))
+        assert len(ports) == 2
+        gcs = [Gcs(p) for p in ports]
+        for k, g in enumerate(gcs, start=1):
+            g.mav.srcSystem = 255
+            g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            g.mav.command_long_send(
+                k, 1, m2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                m2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000, 0, 0, 0, 0, 0,
+            )  # fmt: skip
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and not all(
+            any(a.command == 400 for a in g.of("COMMAND_ACK")) for g in gcs
+        ):
+            for g in gcs:
+                g.read()
+            time.sleep(0.01)
+        for g in gcs:
+            assert [a.result for a in g.of("COMMAND_ACK") if a.command == 400] == [0]
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            for k, g in enumerate(gcs, start=1):
+                g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1750, 1500, 0, 0, 0, 0)
+                g.read()
+            time.sleep(0.02)
+        heights = [-min(p.z for p in g.of("LOCAL_POSITION_NED")) for g in gcs]
+        assert all(h > 0.4 for h in heights), heights
+        for g in gcs:
+            g.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_realtime_world_climbs_then_lands_and_disarms_when_the_stream_stops():
+    """The runner of `python -m sitl`, stepped without pacing on the vehicles' clock: from the
+    floor, throttle up lifts both vehicles and the bar; 0.5 s after the last override the
+    radio failsafe lands them at LAND_SPEED 0.5 m/s, and they disarm on the floor."""
+    from sitl.config import load_world_config
+    from sitl.world.realtime import RealtimeWorld
+
+    cfg = load_world_config(None)
+    holder: list[RealtimeWorld] = []
+    clock = lambda: holder[0].t if holder else 0.0  # noqa: E731
+    sims = [SimArduCopter(k, ("127.0.0.1", 0), clock=clock, rc_override_time=0.5) for k in (1, 2)]
+    world = RealtimeWorld(cfg, sims)
+    holder.append(world)
+    gcs = [Gcs(s.address[1]) for s in sims]
+    try:
+        assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=1e-3)
+        for k, g in enumerate(gcs, start=1):
+            g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        for s in sims:
+            s.service()
+        assert all(s.armed for s in sims)
+        peak, t_peak, bar_peak, touchdown, n = 0.0, 0.0, 0.0, None, 0
+        while world.t < 25.0 and any(s.armed for s in sims):
+            if world.t < 1.0 and n % 10 == 0:  # 50 Hz overrides for 1 s
+                for k, g in enumerate(gcs, start=1):
+                    g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1560, 1500, 0, 0, 0, 0)
+            for s in sims:
+                s.service()
+            world.advance()
+            n += 1
+            z = float(world.state.p_robots[:, 2].min())
+            bar_peak = max(bar_peak, float(world.state.p_load[2]))
+            if z > peak:
+                peak, t_peak = z, world.t
+            if touchdown is None and world.t > t_peak + 1.0 and z < 0.12:
+                touchdown = world.t
+            if world.t < 1.45:  # last frame at 0.98 s, timeout 0.5 s
+                assert all(s.mode == "STABILIZE" for s in sims)
+        assert all(s.mode == "LAND" and s.failsafe for s in sims)
+        assert peak > 1.0 and bar_peak > 0.5
+        # mean descent from the top to touchdown: LAND_SPEED 0.5 m/s (the bar's touchdown
+        # and the slack cables perturb it on the way)
+        assert (peak - 0.1) / (touchdown - t_peak) == pytest.approx(0.5, abs=0.08)
+        assert not any(s.armed for s in sims)
+        assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=0.02)
+    finally:
+        for g in gcs:
+            g.close()
+        for s in sims:
+            s.close()
