@@ -80,6 +80,9 @@ class Decision:
 
 
 class Supervisor(Protocol):
+    """The loop's supervisor: per tick, may replace the set-point and the commands, or stop
+    the loop (in flight `FlightSupervisor`, around the `FailsafeMachine` state machine)."""
+
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision: ...
 
 

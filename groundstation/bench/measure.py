@@ -374,7 +374,7 @@ def measure_loop_wire(
     `warmup` s not counted). See the module docstring; `log_dir`: where the threaded
     recorder writes (default: a temporary folder, removed)."""
     from groundstation.flight.ends import FlightSource, LinkSink
-    from groundstation.flight.failsafe import Supervisor
+    from groundstation.flight.failsafe import FailsafeMachine
     from groundstation.flight.supervisor import FlightSupervisor
     from groundstation.pipeline import build_pipeline, recorder_for
     from mocap.qualisys import QualisysSource
@@ -410,7 +410,7 @@ def measure_loop_wire(
             recorder = recorder_for(config, path, threaded=True)
             recorder.write_config(clock(), to_plain(config))
             sup = FlightSupervisor(
-                Supervisor(config.supervisor), links, pipe.setpoints, config, recorder=recorder
+                FailsafeMachine(config.supervisor), links, pipe.setpoints, config, recorder=recorder
             )
             flight_source = FlightSource(source, clock, timeout=2.5 / rate_hz)
             stamped = _StampedSource(flight_source, clock)

@@ -9,7 +9,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from groundstation.flight.failsafe import Event, Supervisor
+from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.signals import Setpoint
 
 COMMAND_NAMES = ("step", "yaw", "hold", "resume", "land", "abort", "kill", "quit")
@@ -155,14 +155,14 @@ def _yaw_of(n: np.ndarray) -> float:
 
 
 def apply_command(
-    cmd: OperatorCommand, t: float, sp: Setpoint, supervisor: Supervisor
+    cmd: OperatorCommand, t: float, sp: Setpoint, supervisor: FailsafeMachine
 ) -> tuple[Setpoint, tuple[Event, ...]]:
     """Apply one operator command: the new operator set-point and the events it caused.
 
     ``step`` / ``yaw`` move p* / rotate n* about world z, only in the supervisor's ``fly``
     state (in hold the set-point is frozen; otherwise the vehicles are landing): elsewhere
     they are refused with an info event.  ``hold`` / ``resume`` / ``land`` / ``abort`` /
-    ``kill`` go to the supervisor (`Supervisor.hold`, `.resume`, `.command`), which acts on
+    ``kill`` go to the supervisor (`FailsafeMachine.hold`, `.resume`, `.command`), which acts on
     its next `step` (kill: disarm in that same tick).  ``quit`` is the runner's (land, then
     exit) and is returned unchanged here.
     """

@@ -44,7 +44,7 @@ from groundstation.console.keys import (
     parse_keys,
 )
 from groundstation.console.panel import _EVENT_LINES, ConsoleStatus, format_event, render_panel
-from groundstation.flight.failsafe import Supervisor
+from groundstation.flight.failsafe import FailsafeMachine
 from groundstation.signals import Setpoint
 
 
@@ -234,7 +234,7 @@ def run_demo(
     keymap: Mapping[str, OperatorCommand] = KEYMAP,
     out: IO | None = None,
 ) -> list[str]:
-    """Run a fake loop at `rate` Hz with the real `Supervisor` and `apply_command`.
+    """Run a fake loop at `rate` Hz with the real `FailsafeMachine` and `apply_command`.
 
     The bar follows the set-point with a 0.3 s lag; hold, land (descent at 0.15 m/s), abort
     and kill act through the supervisor, and kill "disarms" both fake vehicles at once.  Ends
@@ -251,7 +251,7 @@ def run_demo(
 
     out = sys.stdout if out is None else out
     clock = WallClock()
-    sup = Supervisor(SupervisorConfig())
+    sup = FailsafeMachine(SupervisorConfig())
     sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
     p, yaw = sp.p.copy(), 0.0
     armed = True

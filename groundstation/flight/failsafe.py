@@ -28,7 +28,7 @@ from groundstation.config import SupervisorConfig
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import PoseFrame
 
-__all__ = ["STATES", "Event", "LinkStatus", "Supervisor", "Verdict"]
+__all__ = ["STATES", "Event", "FailsafeMachine", "LinkStatus", "Verdict"]
 
 STATES = ("fly", "hold", "descend", "land", "killed")
 
@@ -68,8 +68,9 @@ class Verdict:
     events: tuple[Event, ...]
 
 
-class Supervisor:
-    """A small state machine; `step` is called once per tick and returns a `Verdict`."""
+class FailsafeMachine:
+    """The failsafe state machine (fly, hold, descend, land, killed); `step` is called once
+    per tick and returns a `Verdict`."""
 
     def __init__(
         self,

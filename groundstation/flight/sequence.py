@@ -18,7 +18,7 @@ import numpy as np
 
 from groundstation.config import Config, Mission, with_overrides
 from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
-from groundstation.flight.failsafe import Event, Supervisor
+from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.flight.supervisor import FlightSupervisor
@@ -27,6 +27,7 @@ from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from mocap.frames import PoseFrame
 
 
+@dataclass(frozen=True)
 class CheckResult:
     name: str
     passed: bool
@@ -249,7 +250,7 @@ def _run_flight(
     if max_duration is not None:
         end = min(end, t0 + max_duration)
     sup = FlightSupervisor(
-        Supervisor(config.supervisor),
+        FailsafeMachine(config.supervisor),
         links,
         setpoints,
         config,

@@ -9,7 +9,7 @@ from typing import Any
 
 from groundstation.config import Config
 from groundstation.control.actuation import release_channels
-from groundstation.flight.failsafe import Event, LinkStatus, Supervisor
+from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
 from groundstation.loop import Decision
@@ -18,12 +18,12 @@ from mocap.frames import PoseFrame
 
 
 class FlightSupervisor:
-    """The loop's supervisor in flight: the `Supervisor` state machine plus the link actions
+    """The loop's supervisor in flight: the `FailsafeMachine` state machine plus the link actions
     it orders (LAND mode, disarm), the operator's commands and the log of its events."""
 
     def __init__(
         self,
-        supervisor: Supervisor,
+        supervisor: FailsafeMachine,
         links: Sequence[MavlinkVehicleLink],
         setpoints: FlightSetpoints,
         config: Config,

@@ -26,7 +26,7 @@ from groundstation.console.keys import (
 )
 from groundstation.console.panel import ConsoleStatus, format_event, render_panel
 from groundstation.console.terminal import Console
-from groundstation.flight.failsafe import Event, Supervisor
+from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
 from tests.support.console_pty import PtySession, strip_ansi
@@ -188,7 +188,7 @@ def _state(p: np.ndarray, t: float) -> tuple[PoseFrame, SystemState]:
 
 
 def test_apply_command_moves_setpoint_and_drives_the_supervisor() -> None:
-    sup = Supervisor(SupervisorConfig())
+    sup = FailsafeMachine(SupervisorConfig())
     sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
     for key in ("w", "w", "up", "r", "a", "q"):
         sp, events = apply_command(KEYMAP[key], 0.5, sp, sup)
@@ -223,7 +223,7 @@ def test_apply_command_moves_setpoint_and_drives_the_supervisor() -> None:
 
 def test_apply_command_land_and_abort() -> None:
     sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
-    sup = Supervisor(SupervisorConfig(), descent_rate=0.15)
+    sup = FailsafeMachine(SupervisorConfig(), descent_rate=0.15)
     sup.step(0.5, *_state(sp.p, 0.5), sp)
     _, events = apply_command(KEYMAP["l"], 1.0, sp, sup)
     assert events[0].state == "descend"

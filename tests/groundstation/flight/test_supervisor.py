@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import load_config, load_mission
-from groundstation.flight.failsafe import LinkStatus, Supervisor
+from groundstation.flight.failsafe import FailsafeMachine, LinkStatus
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
@@ -51,7 +51,7 @@ SP = Setpoint(0.0, np.array([0.0, 0.0, 0.4]), np.array([0.0, 1.0, 0.0]))
 UP = {"uav1": LinkStatus(0.2, 12.4), "uav2": LinkStatus(0.2, 12.4)}
 
 
-def _run(sup: Supervisor, t0: float, t1: float, lost=(), links=UP, **state):
+def _run(sup: FailsafeMachine, t0: float, t1: float, lost=(), links=UP, **state):
     out = []
     for k in range(round((t1 - t0) * 100)):
         t = t0 + k / 100
@@ -60,7 +60,7 @@ def _run(sup: Supervisor, t0: float, t1: float, lost=(), links=UP, **state):
 
 
 def test_stale_body_holds_after_t1_and_lands_after_t2() -> None:
-    sup = Supervisor(LIMITS)
+    sup = FailsafeMachine(LIMITS)
     _run(sup, 0.0, 1.0)
     assert sup.state == "fly"
     trace = _run(sup, 1.0, 3.0, lost=("uav1",))
@@ -75,7 +75,7 @@ def test_stale_body_holds_after_t1_and_lands_after_t2() -> None:
 
 
 def test_short_loss_holds_then_flies_on() -> None:
-    sup = Supervisor(LIMITS)
+    sup = FailsafeMachine(LIMITS)
     _run(sup, 0.0, 1.0)
     trace = _run(sup, 1.0, 1.2, lost=("bar",)) + _run(sup, 1.2, 2.0)
     states = [v.state for _, v in trace]
@@ -94,25 +94,25 @@ def test_short_loss_holds_then_flies_on() -> None:
     ],
 )
 def test_limits_land_both(links, state, reason) -> None:
-    sup = Supervisor(LIMITS)
+    sup = FailsafeMachine(LIMITS)
     trace = _run(sup, 0.0, 0.05, links=links, **state)
     assert trace[0][1].state == "land" and trace[0][1].land
     assert reason in trace[0][1].events[0].reason
 
 
 def test_cable_and_pitch_limits_ignored_while_the_bar_rests_on_the_floor() -> None:
-    sup = Supervisor(LIMITS)
+    sup = FailsafeMachine(LIMITS)
     _run(sup, 0.0, 0.5, p=(0.0, 0.0, 0.03), cable_z=math.cos(1.4))
     assert sup.state == "fly"
 
 
 def test_kill_disarms_at_once_and_land_descends() -> None:
-    sup = Supervisor(LIMITS)
+    sup = FailsafeMachine(LIMITS)
     _run(sup, 0.0, 0.1)
     sup.command(0.1, "kill", SP)
     v = sup.step(0.11, _frame(0.11), _state(0.11), SP, UP)
     assert v.disarm and v.state == "killed"
-    sup = Supervisor(LIMITS, descent_rate=0.2)
+    sup = FailsafeMachine(LIMITS, descent_rate=0.2)
     _run(sup, 0.0, 0.1)
     sup.command(0.1, "land", SP)
     v = sup.step(1.1, _frame(1.1), _state(1.1), SP, UP)
