@@ -14,6 +14,7 @@ import numpy as np
 
 from groundstation.config import Config, ConfigError, Mission, to_plain
 from groundstation.control.actuation import Actuation
+from groundstation.control.admittance import build_admittance_controller
 from groundstation.control.estimator import Estimator, EstimatorParams
 from groundstation.control.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
 from groundstation.control.setpoints import (
@@ -26,13 +27,13 @@ from groundstation.control.setpoints import (
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop
 from groundstation.signals import ControlOutput, Setpoint, SystemState
-from sitl.world.realtime import arducopter_params
+from sitl.model.params import arducopter_params
 
 __all__ = [
     "MissionSetpoints",
     "PidController",
     "Pipeline",
-    "arducopter_params",
+    "TargetSetpoints",
     "build_pipeline",
     "law_model",
     "record_setup",
@@ -75,6 +76,33 @@ class MissionSetpoints:
         """When the last transition ends (s): the set-point is still from then on."""
         last = self._planned.transitions[-1]
         return last.t0 + last.duration
+
+
+class TargetSetpoints:
+    """The mission's targets held, not blended: from each target's time its position and
+    direction (None keeps the previous). The admittance law moves its forcing input from the
+    old π̄_A to the new one by (19) itself, so the set-point may jump."""
+
+    def __init__(self, mission: Mission) -> None:
+        self.times: list[float] = []
+        self.values: list[tuple[np.ndarray, np.ndarray]] = []
+        p = n = None
+        for tg in mission.targets:
+            p = np.asarray(tg.position, dtype=float) if tg.position is not None else p
+            if tg.direction is not None:
+                d = np.asarray(tg.direction, dtype=float)
+                n = d / np.linalg.norm(d)
+            self.times.append(tg.t)
+            self.values.append((p, n))
+
+    def __call__(self, t: float) -> Setpoint:
+        k = max(0, int(np.searchsorted(self.times, t, side="right")) - 1)
+        p, n = self.values[k]
+        return Setpoint(t, p, n)
+
+    def rate(self, t: float) -> None:
+        """Held targets have no rate (the law does not use one)."""
+        return None
 
 
 class PidController:
@@ -168,9 +196,6 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
             xi0 = law.steady_integral(c.integral_init_bar_mass)
         controller: Any = PidController(law, xi0)
     else:
-        from groundstation.control.admittance import build_admittance_controller
-        from groundstation.sim.elastic import TargetSetpoints
-
         setpoints = TargetSetpoints(mission)  # held targets: the law's (19) moves pi_A
         controller = build_admittance_controller(config, setpoints)
     actuation = Actuation([arducopter_params(v) for v in config.vehicles])

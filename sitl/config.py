@@ -364,7 +364,7 @@ class ElasticInitialConfig:
 @dataclass(frozen=True)
 class ElasticSimConfig:
     """The elastic-cable plant of T (1)-(2) (sitl/model/elastic.py) when `sim.plant` is elastic;
-    null values fall back to `sim` / `system` as `sitl.world.realtime.elastic_params` does."""
+    null values fall back to `sim` / `system` as `sitl.model.params.elastic_params` does."""
 
     robot_model: Literal["double_integrator", "attitude_loop"] = spec(
         "attitude_loop",

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from groundstation.config import load_mission
 from groundstation.control.admittance import (
     AdmittanceParams,
     admittance_acceleration,
+    admittance_params,
     equilibrium_forces,
     equilibrium_robot_positions,
     forcing_input,
@@ -36,6 +38,7 @@ from sitl.model.elastic import (
     rotation_zyx,
     step,
 )
+from sitl.model.params import elastic_params
 
 __all__ = [
     "ClosedLoopRun",
@@ -47,6 +50,7 @@ __all__ = [
     "equilibrium_state",
     "linearised_eigenvalues",
     "pitch_yaw",
+    "pose_of_axis",
     "simulate_closed_loop",
     "storage_function",
 ]
@@ -201,6 +205,15 @@ def pitch_yaw(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return -np.arcsin(np.clip(a[..., 2], -1.0, 1.0)), np.arctan2(a[..., 1], a[..., 0])
 
 
+def pose_of_axis(position: Any, axis: Any) -> LoadPose:
+    """The load pose with axis R e1 = `axis` and roll 0 (ZYX: R = Rz(yaw) Ry(pitch))."""
+    n = np.asarray(axis, dtype=float)
+    n = n / np.linalg.norm(n)
+    pitch = -math.asin(max(-1.0, min(1.0, float(n[2]))))
+    yaw = math.atan2(float(n[1]), float(n[0]))
+    return LoadPose(np.asarray(position, dtype=float), rotation_zyx(0.0, pitch, yaw))
+
+
 @dataclass(frozen=True)
 class ClosedLoopRun:
     """A simulated run of the closed loop (4), sampled every `record_every` steps.
@@ -321,13 +334,6 @@ def admittance_check_report(
     Returns (text, ok): ok when the desired equilibrium is stable (t_L > 0) and every
     eigenvalue but the roll's zero ones (|λ| < zero_tol) has Re λ < 0.
     """
-    from groundstation.config import load_mission
-    from groundstation.control.admittance import admittance_params
-    from groundstation.sim.elastic import (
-        elastic_plant_params,
-        pose_of_axis,
-    )
-
     law = admittance_params(config)
     mission = load_mission(config.mission_path()) if mission is None else mission
     first = mission.targets[0]
@@ -337,7 +343,7 @@ def admittance_check_report(
         desired = pose_of_axis(first.position, first.direction)
     t_L = law.internal_force
     if config.sim.plant == "elastic":
-        plant = elastic_plant_params(config)
+        plant = elastic_params(config)
     else:
         plant = ElasticParams(
             gravity=law.gravity,

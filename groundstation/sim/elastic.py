@@ -9,96 +9,23 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.analysis.tognon import LoadPose, pitch_yaw, storage_function
+from groundstation.analysis.tognon import LoadPose, pitch_yaw, pose_of_axis, storage_function
 from groundstation.config import Config, Mission
 from groundstation.control.admittance import AdmittanceParams, admittance_params, equilibrium_forces
 from groundstation.loop import Tick
-from groundstation.pipeline import arducopter_params
 from groundstation.signals import Setpoint
 from sitl.model import elastic
-from sitl.model.arducopter import BatteryParams
+from sitl.model.params import battery_params, elastic_params, elastic_step, vehicle_params
 from sitl.world.elastic_world import ElasticWorld, ElasticWorldParams
 from sitl.world.rigid_world import Impulse
 
 __all__ = [
-    "MAX_CONTACT_STEP",
-    "TargetSetpoints",
     "TognonRecorder",
     "build_elastic_world",
-    "elastic_plant_params",
-    "pose_of_axis",
     "tognon_record",
 ]
 
-MAX_CONTACT_STEP = 0.002  # s: RK4 with floor contact (sitl/model/elastic.py)
 _E3 = np.array([0.0, 0.0, 1.0])
-
-
-class TargetSetpoints:
-    """The mission's targets held, not blended: from each target's time its position and
-    direction (None keeps the previous). The admittance law moves its forcing input from the
-    old π̄_A to the new one by (19) itself, so the set-point may jump."""
-
-    def __init__(self, mission: Mission) -> None:
-        self.times: list[float] = []
-        self.values: list[tuple[np.ndarray, np.ndarray]] = []
-        p = n = None
-        for tg in mission.targets:
-            p = np.asarray(tg.position, dtype=float) if tg.position is not None else p
-            if tg.direction is not None:
-                d = np.asarray(tg.direction, dtype=float)
-                n = d / np.linalg.norm(d)
-            self.times.append(tg.t)
-            self.values.append((p, n))
-
-    def __call__(self, t: float) -> Setpoint:
-        k = max(0, int(np.searchsorted(self.times, t, side="right")) - 1)
-        p, n = self.values[k]
-        return Setpoint(t, p, n)
-
-    def rate(self, t: float) -> None:
-        """Held targets have no rate (the law does not use one)."""
-        return None
-
-
-def pose_of_axis(position: Any, axis: Any) -> LoadPose:
-    """The load pose with axis R e1 = `axis` and roll 0 (ZYX: R = Rz(yaw) Ry(pitch))."""
-    n = np.asarray(axis, dtype=float)
-    n = n / np.linalg.norm(n)
-    pitch = -math.asin(max(-1.0, min(1.0, float(n[2]))))
-    yaw = math.atan2(float(n[1]), float(n[0]))
-    return LoadPose(np.asarray(position, dtype=float), elastic.rotation_zyx(0.0, pitch, yaw))
-
-
-def elastic_plant_params(config: Config) -> elastic.ElasticParams:
-    """The elastic plant's truth: `sim.elastic`, its nulls filled from `sim` and `system`
-    (bar mass, inertia (J/1000, J, J) from system.bar_inertia, damping sim.bar_damping,
-    attachments system.attachments along the load's x, stiffness sim.cable_stiffness,
-    rest lengths and vehicle masses from sim or system). Vehicles are attitude-loop robots."""
-    s, sim, e = config.system, config.sim, config.sim.elastic
-    d1, d2 = s.attachments
-    J = s.bar_inertia
-    return elastic.ElasticParams(
-        gravity=s.gravity,
-        load_mass=e.load_mass or max(sim.bar_mass, 1e-3),
-        load_inertia=e.load_inertia or (max(J * 1e-3, 1e-5), J, J),
-        load_damping=e.load_damping or sim.bar_damping,
-        attachments=e.attachments or ((d1, 0.0, 0.0), (d2, 0.0, 0.0)),
-        stiffness=e.stiffness or (sim.cable_stiffness, sim.cable_stiffness),
-        rest_lengths=e.rest_lengths or tuple(sim.cable_lengths or s.cable_lengths),
-        cable_damping=e.cable_damping,
-        robot_model="attitude_loop",
-        robot_masses=tuple(sim.vehicle_masses or s.vehicle_masses),
-        robot_drag=e.robot_drag,
-        attitude_gain=sim.attitude_gain or s.attitude_gain,
-        ground=e.ground,
-        ground_stiffness=e.ground_stiffness,
-        ground_damping=e.ground_damping,
-        friction=e.friction,
-        friction_speed=e.friction_speed,
-        vehicle_rest_height=e.vehicle_rest_height,
-        load_rest_height=e.load_rest_height,
-    )
 
 
 def _internal_force(config: Config) -> float:
@@ -112,17 +39,13 @@ def build_elastic_world(config: Config, mission: Mission) -> ElasticWorld:
     T (8) for the initial internal force put them (T (7)), each vehicle holding the thrust
     that balances its cable until the loop's first command."""
     sim, e = config.sim, config.sim.elastic
-    plant = elastic_plant_params(config)
-    thrust = sim.thrust_max or (None, None)
-    b = sim.battery
+    plant = elastic_params(config)
     params = ElasticWorldParams(
         elastic=plant,
-        vehicles=tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles)),
-        battery=BatteryParams(
-            b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
-        ),
+        vehicles=vehicle_params(config),
+        battery=battery_params(sim),
         headings=sim.headings,
-        step=min(sim.step, MAX_CONTACT_STEP) if plant.ground else sim.step,
+        step=elastic_step(sim, plant),
         robot_model=e.robot_model,
         impulses=tuple(Impulse(d.t, d.body, d.impulse) for d in mission.disturbances),
     )

@@ -15,9 +15,8 @@ import numpy as np
 from groundstation.config import Config, Mission
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
-from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
-from sitl.model.arducopter import BatteryParams
-from sitl.model.rigid import RigidParams
+from groundstation.pipeline import build_pipeline, record_setup, recorder_for
+from sitl.model.params import battery_params, rigid_params, vehicle_params
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams
 
@@ -25,27 +24,13 @@ __all__ = ["PhaseSummary", "SimResult", "build_world", "format_summary", "run_si
 
 
 def world_params(config: Config, mission: Mission) -> WorldParams:
-    """The simulator's truth: `system` overridden by `sim` (bar mass, drain, ...)."""
-    s, sim = config.system, config.sim
-    bar_mass = sim.bar_mass
-    rigid = RigidParams(
-        gravity=s.gravity,
-        bar_mass=bar_mass,
-        bar_inertia=max(bar_mass, 1e-6) * s.bar_length**2 / 12.0,
-        vehicle_masses=sim.vehicle_masses or s.vehicle_masses,
-        cable_lengths=sim.cable_lengths or s.cable_lengths,
-        attachments=s.attachments,
-    )
-    thrust = sim.thrust_max or (None, None)
-    vehicles = tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles))
-    b = sim.battery
+    """The simulator's truth (sitl/model/params.py) and the mission's impulses."""
+    sim = config.sim
     return WorldParams(
-        rigid=rigid,
-        vehicles=vehicles,  # type: ignore[arg-type]
-        battery=BatteryParams(
-            b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
-        ),
-        attitude_gain=sim.attitude_gain or s.attitude_gain,
+        rigid=rigid_params(config),
+        vehicles=vehicle_params(config),
+        battery=battery_params(sim),
+        attitude_gain=sim.attitude_gain or config.system.attitude_gain,
         headings=sim.headings,
         step=sim.step,
         impulses=tuple(Impulse(d.t, d.body, d.impulse) for d in mission.disturbances),

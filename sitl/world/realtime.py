@@ -24,69 +24,22 @@ import numpy as np
 from sitl.config import VehicleConfig, WorldConfig
 from sitl.model import elastic
 from sitl.model.arducopter import (
-    ArduCopterParams,
-    BatteryParams,
-    RcChannelMap,
     battery_voltage,
     delivered_thrust,
     stabilize_targets,
     thrust_direction,
 )
+from sitl.model.params import battery_params, elastic_params, elastic_step, vehicle_params
 from sitl.wire.mavlink_vehicle import SimArduCopter, ned_euler
 from sitl.world.rigid_world import quat_from_axes_xz
 
 __all__ = [
     "RealtimeWorld",
     "RunStats",
-    "arducopter_params",
-    "elastic_params",
     "vehicle_bind",
 ]
 
 _E3 = np.array([0.0, 0.0, 1.0])
-MAX_CONTACT_STEP = 0.002  # s: RK4 with the floor's penalty contact (elastic.py: <= ~4e-3)
-
-
-def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> ArduCopterParams:
-    """sitl.model.arducopter parameters of one configured vehicle."""
-
-    def ch(c: object) -> RcChannelMap:
-        return RcChannelMap(c.channel, c.min, c.trim, c.max, c.reversed, c.dead_zone)
-
-    return ArduCopterParams(
-        roll=ch(v.rc.roll),
-        pitch=ch(v.rc.pitch),
-        throttle=ch(v.rc.throttle),
-        yaw=ch(v.rc.yaw),
-        angle_max=v.angle_max,
-        hover_throttle=v.hover_throttle,
-        thrust_max=v.thrust_max if thrust_max is None else thrust_max,
-        pilot_yaw_rate=v.pilot_yaw_rate,
-    )
-
-
-def elastic_params(cfg: WorldConfig) -> elastic.ElasticParams:
-    """The elastic plant of a world config: the true bar (sim.bar_mass, inertia scaled from
-    system.bar_inertia), cables of stiffness sim.cable_stiffness and rest length l_i,
-    attitude-loop robots, the floor on."""
-    s, sim = cfg.system, cfg.sim
-    lengths = sim.cable_lengths or s.cable_lengths
-    masses = sim.vehicle_masses or s.vehicle_masses
-    d1, d2 = s.attachments
-    J = s.bar_inertia * (sim.bar_mass / 0.33 if sim.bar_mass > 0 else 1.0)
-    return elastic.ElasticParams(
-        gravity=s.gravity,
-        load_mass=max(sim.bar_mass, 1e-3),
-        load_inertia=(max(J * 1e-3, 1e-5), J, J),
-        load_damping=sim.bar_damping,
-        attachments=((d1, 0.0, 0.0), (d2, 0.0, 0.0)),
-        stiffness=(sim.cable_stiffness, sim.cable_stiffness),
-        rest_lengths=tuple(lengths),
-        robot_model="attitude_loop",
-        robot_masses=tuple(masses),
-        attitude_gain=sim.attitude_gain or s.attitude_gain,
-        ground=True,
-    )
 
 
 def vehicle_bind(v: VehicleConfig, k: int) -> tuple[str, int]:
@@ -133,15 +86,11 @@ class RealtimeWorld:
     ) -> None:
         self.cfg = cfg
         self.vehicles = tuple(vehicles)
-        self.params = elastic_params(cfg)
-        self.step_size = min(cfg.sim.step, MAX_CONTACT_STEP) if step is None else step
+        self.params = elastic_params(cfg, ground=True)  # the world starts on the floor
+        self.step_size = elastic_step(cfg.sim, self.params) if step is None else step
         self._clock = clock
-        thrust_max = cfg.sim.thrust_max or (None, None)
-        self._vp = tuple(arducopter_params(v, thrust_max[i]) for i, v in enumerate(cfg.vehicles))
-        b = cfg.sim.battery
-        self._battery = BatteryParams(
-            b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
-        )
+        self.vehicle_params = vehicle_params(cfg)
+        self.battery = battery_params(cfg.sim)
         self.land_speed = land_speed
         self.max_lag = max_lag
         self.state = elastic.on_floor_state(self.params)
@@ -168,8 +117,9 @@ class RealtimeWorld:
             if st.mode == "LAND":
                 thrust[i], direction[i] = self._land(i)
             else:
-                tg = stabilize_targets(st.channels, self._vp[i])
-                thrust[i] = delivered_thrust(tg.throttle, self.t, self._vp[i], self._battery)
+                vp = self.vehicle_params[i]
+                tg = stabilize_targets(st.channels, vp)
+                thrust[i] = delivered_thrust(tg.throttle, self.t, vp, self.battery)
                 direction[i] = thrust_direction(tg.roll, tg.pitch, self._heading[i])
                 self._heading[i] -= tg.yaw_rate * self.step_size  # NED yaw rate -> ENU
                 self._land_i[i] = thrust[i] - self.params.robot_masses[i] * self.params.gravity
@@ -190,7 +140,7 @@ class RealtimeWorld:
             lateral *= limit / max(norm, 1e-12)
         force = np.array([lateral[0], lateral[1], vertical])
         total = float(np.linalg.norm(force))
-        thrust_max = self._vp[i].thrust_max
+        thrust_max = self.vehicle_params[i].thrust_max
         return min(total, thrust_max), force / max(total, 1e-12) if total > 0 else _E3
 
     def advance(self) -> None:
@@ -205,7 +155,7 @@ class RealtimeWorld:
         return bool(p[2] <= rest + 0.02 and abs(v[2]) < 0.2)
 
     def _feedback(self) -> None:
-        volts = battery_voltage(self.t, self._battery)
+        volts = battery_voltage(self.t, self.battery)
         for i, sim in enumerate(self.vehicles[:2]):
             q = self._vehicle_quat(i)
             p, v = self.state.p_robots[i], self.state.v_robots[i]
