@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
+from typing import Protocol
 
 import numpy as np
 
@@ -128,14 +129,14 @@ def parse_keys(buf: str, final: bool = False) -> tuple[tuple[str, ...], str]:
     return tuple(keys), buf[i:]
 
 
-_KEY_LABELS = {"up": "Up", "down": "Down", "left": "Left", "right": "Right", " ": "Space"}
+KEY_LABELS = {"up": "Up", "down": "Down", "left": "Left", "right": "Right", " ": "Space"}
 
 
 def help_lines(keymap: Mapping[str, OperatorCommand], width: int = 72) -> list[str]:
     """The on-screen key help generated from `keymap` (so configured steps show), wrapped."""
     groups: dict[OperatorCommand, list[str]] = {}
     for key, cmd in keymap.items():
-        groups.setdefault(cmd, []).append(_KEY_LABELS.get(key, key))
+        groups.setdefault(cmd, []).append(KEY_LABELS.get(key, key))
     tokens = [f"{'/'.join(keys)} {cmd.describe()}" for cmd, keys in groups.items()]
     lines: list[str] = []
     line = ""
@@ -150,35 +151,79 @@ def help_lines(keymap: Mapping[str, OperatorCommand], width: int = 72) -> list[s
     return lines
 
 
-def _yaw_of(n: np.ndarray) -> float:
+def yaw_of(n: np.ndarray) -> float:
+    """The heading (rad, about world z) of a direction n."""
     return math.atan2(float(n[1]), float(n[0]))
 
 
-def apply_command(
-    cmd: OperatorCommand, t: float, sp: Setpoint, supervisor: FailsafeMachine
-) -> tuple[Setpoint, tuple[Event, ...]]:
-    """Apply one operator command: the new operator set-point and the events it caused.
+class OperatorSetpoints(Protocol):
+    """What an operator's step, yaw and resume move: the flight's `FlightSetpoints`, or a
+    `HeldSetpoint` where there is no mission (the demo, unit tests)."""
 
-    ``step`` / ``yaw`` move p* / rotate n* about world z, only in the supervisor's ``fly``
-    state (in hold the set-point is frozen; otherwise the vehicles are landing): elsewhere
-    they are refused with an info event.  ``hold`` / ``resume`` / ``land`` / ``abort`` /
-    ``kill`` go to the supervisor (`FailsafeMachine.hold`, `.resume`, `.command`), which acts on
-    its next `step` (kill: disarm in that same tick).  ``quit`` is the runner's (land, then
-    exit) and is returned unchanged here.
+    def step(self, t: float, delta: Sequence[float]) -> None: ...
+
+    def yaw(self, t: float, dpsi: float) -> None: ...
+
+    def resume(self, t: float) -> None: ...
+
+
+class HeldSetpoint:
+    """A set-point without a mission that the operator's commands move at once: `value`."""
+
+    def __init__(self, value: Setpoint) -> None:
+        self.value = value
+
+    def __call__(self, t: float) -> Setpoint:
+        return self.value
+
+    def step(self, t: float, delta: Sequence[float]) -> None:
+        sp = self.value
+        self.value = replace(sp, t=t, p=np.asarray(sp.p, float) + np.asarray(delta))
+
+    def yaw(self, t: float, dpsi: float) -> None:
+        psi = yaw_of(self.value.n) + dpsi
+        self.value = replace(self.value, t=t, n=np.array([math.cos(psi), math.sin(psi), 0.0]))
+
+    def resume(self, t: float) -> None:
+        """Nothing to return to."""
+
+
+def apply_command(
+    cmd: OperatorCommand,
+    t: float,
+    sp: Setpoint,
+    machine: FailsafeMachine,
+    setpoints: OperatorSetpoints,
+) -> tuple[Event, ...]:
+    """Apply one operator command (flight, demo and tests alike); the events it caused.
+
+    ``step`` / ``yaw`` move p* / rotate n* about world z (`setpoints`), only in the failsafe
+    machine's ``fly`` state (in hold the set-point is frozen; otherwise the vehicles are
+    landing): elsewhere they are refused with an info event.  ``hold`` / ``resume`` /
+    ``land`` / ``abort`` / ``kill`` go to the machine (`FailsafeMachine.hold`, `.resume`,
+    `.command`), which acts on its next `step` (kill: disarm in that same tick); an accepted
+    resume also returns `setpoints` to the mission.  ``quit`` is a controlled landing (the
+    runner exits once landed).  `sp` is the tick's set-point (where a descent starts).
     """
     if cmd.name in ("step", "yaw"):
-        if supervisor.state != "fly":
-            why = f"operator: {cmd.describe()} refused ({supervisor.state})"
-            return sp, (Event(t, "info", supervisor.state, why),)
+        if machine.state != "fly":
+            why = f"operator: {cmd.describe()} refused ({machine.state})"
+            return (Event(t, "info", machine.state, why),)
         if cmd.name == "step":
-            return replace(sp, t=t, p=np.asarray(sp.p, float) + np.asarray(cmd.value)), ()
-        psi = _yaw_of(sp.n) + cmd.value[0]
-        return replace(sp, t=t, n=np.array([math.cos(psi), math.sin(psi), 0.0])), ()
+            setpoints.step(t, cmd.value)
+        else:
+            setpoints.yaw(t, cmd.value[0])
+        return ()
     if cmd.name == "hold":
-        return sp, (supervisor.hold(t),)
+        return (machine.hold(t),)
     if cmd.name == "resume":
-        ev = supervisor.resume(t)
-        return sp, (() if ev is None else (ev,))
+        ev = machine.resume(t)
+        if ev is None:
+            return ()
+        setpoints.resume(t)
+        return (ev,)
     if cmd.name in ("land", "abort", "kill"):
-        return sp, tuple(supervisor.command(t, cmd.name, sp))
-    return sp, ()
+        return tuple(machine.command(t, cmd.name, sp))
+    if cmd.name == "quit":
+        return tuple(machine.command(t, "land", sp))
+    return ()

@@ -67,7 +67,7 @@ def _xyz(p: Sequence[float]) -> str:
 
 
 _STATE_COLOURS = {"fly": "32", "hold": "33", "descend": "33", "land": "1;31", "killed": "1;41"}
-_EVENT_LINES = 5
+EVENT_LINES = 5
 
 
 def render_panel(
@@ -113,8 +113,8 @@ def render_panel(
         f"tick     p50 {_num(s.latency_p50, '.2f', 1e3)} ms  p99 {_num(s.latency_p99, '.2f', 1e3)}"
         f" ms  deadline misses {s.deadline_misses}",
     ]
-    events = list(s.events[-_EVENT_LINES:])
-    events += [""] * (_EVENT_LINES - len(events))
+    events = list(s.events[-EVENT_LINES:])
+    events += [""] * (EVENT_LINES - len(events))
     lines += [f"{'events' if i == 0 else '':<8} {e}".rstrip() for i, e in enumerate(events)]
     keys = help_lines(keymap, width=70)
     lines += [f"{'keys' if i == 0 else '':<8} {h}" for i, h in enumerate(keys)]

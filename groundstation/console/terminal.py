@@ -35,15 +35,16 @@ from typing import IO
 import numpy as np
 
 from groundstation.console.keys import (
-    _KEY_LABELS,
+    KEY_LABELS,
     KEYMAP,
+    HeldSetpoint,
     OperatorCommand,
-    _yaw_of,
     apply_command,
     make_keymap,
     parse_keys,
+    yaw_of,
 )
-from groundstation.console.panel import _EVENT_LINES, ConsoleStatus, format_event, render_panel
+from groundstation.console.panel import EVENT_LINES, ConsoleStatus, format_event, render_panel
 from groundstation.flight.failsafe import FailsafeMachine
 from groundstation.signals import Setpoint
 
@@ -196,7 +197,7 @@ class Console:
         cmd = self.keymap.get(key)
         if cmd is not None:
             self._queue.append(cmd)
-            self._note = f"{_KEY_LABELS.get(key, key)} -> {cmd.describe()}"
+            self._note = f"{KEY_LABELS.get(key, key)} -> {cmd.describe()}"
         elif key not in ("\n", "\r"):
             hint = " (kill is shift-K)" if key == "k" else ""
             self._note = f"key {key!r} is not bound{hint}"
@@ -252,10 +253,11 @@ def run_demo(
     out = sys.stdout if out is None else out
     clock = WallClock()
     sup = FailsafeMachine(SupervisorConfig())
-    sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    operator = HeldSetpoint(Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])))
+    sp = operator.value
     p, yaw = sp.p.copy(), 0.0
     armed = True
-    events: deque[str] = deque(maxlen=_EVENT_LINES)
+    events: deque[str] = deque(maxlen=EVENT_LINES)
     log: list[str] = []
     costs: deque[float] = deque(maxlen=500)
     p50 = p99 = math.nan
@@ -274,7 +276,8 @@ def run_demo(
                     if cmd.name == "quit":
                         quit_now = True
                         break
-                    sp, evs = apply_command(cmd, t, sp, sup)
+                    evs = apply_command(cmd, t, sp, sup, operator)
+                    sp = operator.value
                     events.extend(format_event(e) for e in evs)
                 if quit_now:
                     break
@@ -301,7 +304,7 @@ def run_demo(
                     log.append(f"t={t:.2f} landed, disarm both")
                 gain = min(1.0, dt / 0.3)
                 p = p + gain * (np.asarray(target.p) - p)
-                yaw += gain * math.remainder(_yaw_of(target.n) - yaw, 2 * math.pi)
+                yaw += gain * math.remainder(yaw_of(target.n) - yaw, 2 * math.pi)
                 mode = "LAND" if verdict.land else "STABILIZE"
                 link = {"heartbeat_age": 0.05, "loss_ratio": 0.0, "armed": armed}
                 link |= {"mode": mode, "battery_voltage": 15.8}
@@ -320,7 +323,7 @@ def run_demo(
                         bar_yaw=yaw,
                         bar_pitch=0.0,
                         setpoint_position=tuple(float(v) for v in sp.p),  # type: ignore[arg-type]
-                        setpoint_yaw=_yaw_of(sp.n),
+                        setpoint_yaw=yaw_of(sp.n),
                         position_error=float(np.linalg.norm(p - sp.p)),
                         cable_angles=(0.0, 0.0),
                         integral=(0.0, 0.0),
@@ -336,7 +339,7 @@ def run_demo(
             log.append("Ctrl-C")
     log.append(
         "final set-point x {:+.3f} y {:+.3f} z {:+.3f} m yaw {:+.1f} deg, state {}".format(
-            *sp.p, math.degrees(_yaw_of(sp.n)), sup.state
+            *sp.p, math.degrees(yaw_of(sp.n)), sup.state
         )
     )
     for line in log:

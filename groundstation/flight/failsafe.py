@@ -120,6 +120,14 @@ class FailsafeMachine:
             self._to(t, "descend", "info", "operator: land (bar to the floor)", out)
         return out
 
+    def touchdown(self, t: float) -> list[Event]:
+        """The operator's descent has put the bar on the floor: descend -> land (the vehicles
+        land and disarm)."""
+        out: list[Event] = []
+        if self.state == "descend":
+            self._to(t, "land", "info", "bar on the floor: vehicles land", out)
+        return out
+
     # --- the per-tick decision -------------------------------------------------------------
     def step(
         self,

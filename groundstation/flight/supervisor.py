@@ -8,6 +8,7 @@ from dataclasses import replace
 from typing import Any
 
 from groundstation.config import Config
+from groundstation.console.keys import OperatorCommand, apply_command
 from groundstation.control.actuation import release_channels
 from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import MavlinkVehicleLink
@@ -28,7 +29,7 @@ class FlightSupervisor:
         setpoints: FlightSetpoints,
         config: Config,
         recorder: Any = None,
-        commands: Callable[[], list[Any]] | None = None,
+        commands: Callable[[], list[OperatorCommand]] | None = None,
         end_time: float = math.inf,
         echo: Callable[[str], None] | None = None,
     ) -> None:
@@ -61,22 +62,7 @@ class FlightSupervisor:
 
     def _operator(self, t: float, sp: Setpoint) -> None:
         for cmd in self.commands():
-            name = cmd.name
-            if name == "step":
-                self.setpoints.step(t, cmd.value)
-            elif name == "yaw":
-                self.setpoints.yaw(t, cmd.value[0])
-            elif name == "hold":
-                self._log([self.sup.hold(t)])
-            elif name == "resume":
-                ev = self.sup.resume(t)
-                if ev is not None:
-                    self.setpoints.resume(t)
-                    self._log([ev])
-            elif name in ("land", "abort", "kill"):
-                self._log(self.sup.command(t, name, sp))
-            elif name == "quit":
-                self._log(self.sup.command(t, "land", sp))
+            self._log(apply_command(cmd, t, sp, self.sup, self.setpoints))
 
     def link_status(self, t: float, force: bool = False) -> dict[str, LinkStatus]:
         out = {}
@@ -115,8 +101,7 @@ class FlightSupervisor:
                 self._ordered_disarm = True
             return Decision(integrate=False, commands=self._released(t), stop=True)
         if self.sup.state == "descend" and self.sup.descent_done(t) and _bar_down(x):
-            self._log([Event(t, "info", "land", "bar on the floor: vehicles land")])
-            self.sup.state = "land"
+            self._log(self.sup.touchdown(t))
             verdict = replace(verdict, land=True, state="land")
         if verdict.land:
             if not self._ordered_land:

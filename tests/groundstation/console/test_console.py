@@ -18,6 +18,7 @@ import pytest
 from groundstation.config import SupervisorConfig
 from groundstation.console.keys import (
     KEYMAP,
+    HeldSetpoint,
     OperatorCommand,
     apply_command,
     help_lines,
@@ -189,10 +190,11 @@ def _state(p: np.ndarray, t: float) -> tuple[PoseFrame, SystemState]:
 
 def test_apply_command_moves_setpoint_and_drives_the_supervisor() -> None:
     sup = FailsafeMachine(SupervisorConfig())
-    sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    held = HeldSetpoint(Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])))
     for key in ("w", "w", "up", "r", "a", "q"):
-        sp, events = apply_command(KEYMAP[key], 0.5, sp, sup)
+        events = apply_command(KEYMAP[key], 0.5, held.value, sup, held)
         assert events == ()
+    sp = held.value
     np.testing.assert_allclose(sp.p, [0.3, 0.1, 1.05], atol=1e-12)
     c, s = math.cos(math.radians(15.0)), math.sin(math.radians(15.0))
     np.testing.assert_allclose(sp.n, [c, s, 0.0], atol=1e-12)
@@ -200,36 +202,37 @@ def test_apply_command_moves_setpoint_and_drives_the_supervisor() -> None:
     sup.step(0.5, *_state(sp.p, 0.5), sp)
 
     # hold: the supervisor freezes the set-point and the integral; steps are refused
-    _, events = apply_command(KEYMAP["h"], 1.0, sp, sup)
+    events = apply_command(KEYMAP["h"], 1.0, sp, sup, held)
     assert events == (Event(1.0, "info", "hold", "operator: hold"),)
     v = sup.step(1.0, *_state(sp.p, 1.0), sp)
     assert (v.state, v.integrate) == ("hold", False)
     np.testing.assert_array_equal(v.setpoint.p, sp.p)
-    sp2, events = apply_command(KEYMAP["w"], 1.1, sp, sup)
-    assert sp2 is sp and events[0].reason == "operator: x+0.10 refused (hold)"
-    _, events = apply_command(KEYMAP["m"], 1.2, sp, sup)
+    events = apply_command(KEYMAP["w"], 1.1, sp, sup, held)
+    assert held.value is sp and events[0].reason == "operator: x+0.10 refused (hold)"
+    events = apply_command(KEYMAP["m"], 1.2, sp, sup, held)
     assert events[0].state == "fly"
     assert sup.step(1.2, *_state(sp.p, 1.2), sp).state == "fly"
 
     # kill: disarm both on the very next supervisor step
-    _, events = apply_command(KEYMAP["K"], 2.0, sp, sup)
+    events = apply_command(KEYMAP["K"], 2.0, sp, sup, held)
     assert [(e.state, e.reason) for e in events] == [("killed", "operator: kill (disarm both)")]
     v = sup.step(2.0, *_state(sp.p, 2.0), sp)
     assert v.disarm and not v.land
     assert format_event(events[0]) == "    2.00 killed  operator: kill (disarm both)"
-    _, events = apply_command(KEYMAP["m"], 2.1, sp, sup)
+    events = apply_command(KEYMAP["m"], 2.1, sp, sup, held)
     assert events == ()  # no resume after a kill
 
 
 def test_apply_command_land_and_abort() -> None:
     sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    held = HeldSetpoint(sp)
     sup = FailsafeMachine(SupervisorConfig(), descent_rate=0.15)
     sup.step(0.5, *_state(sp.p, 0.5), sp)
-    _, events = apply_command(KEYMAP["l"], 1.0, sp, sup)
+    events = apply_command(KEYMAP["l"], 1.0, sp, sup, held)
     assert events[0].state == "descend"
     v = sup.step(3.0, *_state(sp.p, 3.0), sp)  # 2 s at 0.15 m/s: z* = 1.0 - 0.3
     assert not v.integrate and v.setpoint.p[2] == pytest.approx(0.7)
-    _, events = apply_command(KEYMAP["A"], 3.5, sp, sup)
+    events = apply_command(KEYMAP["A"], 3.5, sp, sup, held)
     assert events[0].reason == "operator: abort (both land now)"
     assert sup.step(3.5, *_state(sp.p, 3.5), sp).land
 

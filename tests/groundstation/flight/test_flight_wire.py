@@ -114,13 +114,23 @@ def test_one_link_dies_both_land(tmp_path: Path) -> None:
 
 
 def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
+    """Hold, then a step typed in hold (refused: the set-point stays frozen), then the kill."""
     console = ScriptedConsole()
     ticks: list[float] = []
+    held: list[np.ndarray] = []
+
+    def press(at: float, name: str, *value: float) -> At:
+        return At(at, lambda tick: console.pending.append(OperatorCommand(name, value)))
+
+    hold, step, kill = press(16.0, "hold"), press(17.0, "step", 0.1, 0.0, 0.0), press(18.0, "kill")
+
+    def watch(tick) -> None:
+        ticks.append(tick.t)
+        if hold.fired_at is not None and kill.fired_at is None:
+            held.append(tick.setpoint.p)
+
     with WireSim() as wire:
-        kill = At(18.0, lambda tick: console.pending.append(OperatorCommand("kill")))
-        _, result, log = _fly(
-            wire, tmp_path, observers=(kill, lambda t: ticks.append(t.t)), console=console
-        )
+        _, result, log = _fly(wire, tmp_path, observers=(hold, step, kill, watch), console=console)
         # the vehicles themselves: disarmed (ask them over a fresh link)
         for name, sysid in (("uav1", 1), ("uav2", 2)):
             link = MavlinkVehicleLink(f"udpout:127.0.0.1:{wire.endpoints[name]}", sysid, name=name)
@@ -130,7 +140,12 @@ def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
                 assert link.health().armed is False
             finally:
                 link.close()
-    killed = [e for e in _events(log) if e["name"] == "killed"]
+    events = _events(log)
+    refused = [e for e in events if e["message"] == "operator: x+0.10 refused (hold)"]
+    assert len(refused) == 1 and refused[0]["name"] == "hold"
+    assert _t(refused[0]) == pytest.approx(step.fired_at, abs=0.05)
+    assert np.ptp(np.array(held[5:]), axis=0) == pytest.approx(np.zeros(3), abs=1e-12)
+    killed = [e for e in events if e["name"] == "killed"]
     assert len(killed) == 1
     # the kill is acted on in the tick after the key (the one that drains it) and the loop
     # stops there: the key's tick and the kill's tick are consecutive

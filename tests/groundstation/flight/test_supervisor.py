@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 
 from groundstation.config import load_config, load_mission
+from groundstation.console.keys import OperatorCommand
 from groundstation.flight.failsafe import FailsafeMachine, LinkStatus
+from groundstation.flight.links import LinkHealth
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
+from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
 
@@ -139,3 +142,82 @@ def test_flight_setpoints_step_and_resume_return_to_the_mission() -> None:
     assert sp(back).p == pytest.approx([0.0, 0.0, 0.4])
     assert sp.manual is None  # following the mission again: its 60 s turn comes on time
     assert sp(offset + 75.0).n == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
+
+
+class _FakeLink:
+    """A vehicle link that is up, armed and in STABILIZE (a unit test's double)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.modes: list[str] = []
+
+    def health(self) -> LinkHealth:
+        return LinkHealth(0.2, 0.01, 100, 0, 0.0, True, "STABILIZE", 12.4, (0.0, 0.0, 0.0))
+
+    def request_mode(self, mode: str) -> None:
+        self.modes.append(mode)
+
+    def request_disarm(self, force: bool = False) -> None:
+        pass
+
+
+def test_flight_supervisor_refuses_an_operator_step_in_hold() -> None:
+    """The flight's operator path applies the console's rules: hold freezes the set-point,
+    and a step typed in hold is refused (docs/operator.md), not queued for after resume."""
+    config = load_config()
+    mission, offset = liftoff_mission(
+        load_mission(config.mission_path()), np.array([0.0, 0.0, 0.03]), np.array([0, 1.0, 0])
+    )
+    setpoints = FlightSetpoints(mission, config)
+    pending: list[OperatorCommand] = []
+    sup = FlightSupervisor(
+        FailsafeMachine(config.supervisor),
+        [_FakeLink("uav1"), _FakeLink("uav2")],  # type: ignore[list-item]
+        setpoints,
+        config,
+        commands=lambda: [pending.pop(0)] if pending else [],
+    )
+    t = offset + 5.0
+
+    def tick(t: float, command: OperatorCommand | None = None) -> None:
+        if command is not None:
+            pending.append(command)
+        sup.decide(t, _frame(t), _state(t), setpoints(t))
+
+    tick(t)
+    tick(t + 0.01, OperatorCommand("hold"))
+    tick(t + 0.02)
+    assert sup.sup.state == "hold"
+    tick(t + 0.03, OperatorCommand("step", (0.1, 0.0, 0.0)))
+    assert sup.events[-1].reason == "operator: x+0.10 refused (hold)"
+    assert setpoints.manual is None  # nothing moved
+    tick(t + 0.04, OperatorCommand("resume"))
+    tick(t + 0.05)
+    assert sup.sup.state == "fly"
+    assert setpoints(t + 20.0).p == pytest.approx([0.0, 0.0, 0.4])  # the mission's, not +x
+    tick(t + 0.06, OperatorCommand("step", (0.1, 0.0, 0.0)))  # in fly it moves
+    assert setpoints(t + 20.0).p == pytest.approx([0.1, 0.0, 0.4])
+
+
+def test_the_descent_ends_through_the_failsafe_machines_touchdown() -> None:
+    config = load_config()
+    mission, offset = liftoff_mission(
+        load_mission(config.mission_path()), np.array([0.0, 0.0, 0.03]), np.array([0, 1.0, 0])
+    )
+    setpoints = FlightSetpoints(mission, config)
+    links = [_FakeLink("uav1"), _FakeLink("uav2")]
+    pending = [OperatorCommand("land")]
+    sup = FlightSupervisor(
+        FailsafeMachine(config.supervisor, descent_rate=0.5),
+        links,  # type: ignore[arg-type]
+        setpoints,
+        config,
+        commands=lambda: [pending.pop(0)] if pending else [],
+    )
+    t = offset + 5.0
+    sup.decide(t, _frame(t), _state(t), setpoints(t))
+    assert sup.sup.state == "descend"
+    d = sup.decide(t + 2.0, _frame(t + 2.0), _state(t + 2.0, p=(0.0, 0.0, 0.03)), setpoints(t))
+    assert sup.sup.state == "land" and not d.integrate
+    assert sup.events[-1].reason == "bar on the floor: vehicles land"
+    assert [link.modes for link in links] == [["LAND"], ["LAND"]]
