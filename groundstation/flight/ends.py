@@ -85,19 +85,27 @@ def open_source(config: Config, clock: Callable[[], float]) -> Any:
 
 
 def open_links(config: Config, clock: Callable[[], float]) -> list[MavlinkVehicleLink]:
+    """Both vehicles' links; when one cannot open, the ones already open are closed."""
     key = Path(config.gcs.signing_key_file) if config.gcs.signing_key_file else None
-    return [
-        MavlinkVehicleLink(
-            v.link,
-            v.sysid,
-            gcs_sysid=config.gcs.sysid,
-            baud=v.baud,
-            signing_key_file=key,
-            clock=clock,
-            name=v.name,
-        )
-        for v in config.vehicles
-    ]
+    links: list[MavlinkVehicleLink] = []
+    try:
+        for v in config.vehicles:
+            links.append(
+                MavlinkVehicleLink(
+                    v.link,
+                    v.sysid,
+                    gcs_sysid=config.gcs.sysid,
+                    baud=v.baud,
+                    signing_key_file=key,
+                    clock=clock,
+                    name=v.name,
+                )
+            )
+    except BaseException:
+        for link in links:
+            call_quietly(link.close)
+        raise
+    return links
 
 
 class LinkSink:

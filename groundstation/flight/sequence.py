@@ -165,9 +165,15 @@ def fly(
         return FlightResult(1, [])
 
     clock = WallClock()
-    links = open_links(config, clock.now)
-    raw_source = open_source(config, clock.now)
+    links: list[MavlinkVehicleLink] = []
+    raw_source = None
     try:
+        try:
+            links = open_links(config, clock.now)
+            raw_source = open_source(config, clock.now)
+        except (OSError, ValueError, LinkError) as exc:
+            echo(f"cannot open the {'mocap source' if links else 'vehicle links'}: {exc}")
+            return FlightResult(1, [])
         echo("waiting for both vehicles' heartbeats ...")
         for link in links:
             if not link.wait_heartbeat(timeout=10.0):
@@ -202,7 +208,8 @@ def fly(
         for link in links:
             call_quietly(link.release_rc)
             call_quietly(link.close)
-        call_quietly(raw_source.close)
+        if raw_source is not None:
+            call_quietly(raw_source.close)
 
 
 @dataclass(frozen=True)
