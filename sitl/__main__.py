@@ -4,18 +4,31 @@ Starts the elastic-cable world on the floor (disarmed, cables slack), one simula
 ArduCopter per configured vehicle on UDP (vehicle k at the host:port of its ``udpout:``
 link, by default 127.0.0.1:14560+k) and the emulated QTM server, prints the endpoints and
 runs until interrupted (or for --duration seconds).
+
+The first line on stdout is the endpoints as one JSON object, for programs that start the
+simulator (port 0 asks for a free port, so they must read it)::
+
+    {"vehicles": {"uav1": {"sysid": 1, "host": "127.0.0.1", "port": 14561}, "uav2": {...}},
+     "qtm": {"host": "127.0.0.1", "port": 22223, "rate_hz": 100.0} | null,
+     "udp": {"target": "HOST:PORT", "rate_hz": 100.0} | null,
+     "gcs_sysid": 255, "signing": false, "step": 0.002}
+
+The same endpoints follow in words, one per line, then the fault-control replies and, at the
+end, the pacing statistics.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from sitl.config import ConfigError, apply_overrides, load_world_config, load_yaml
+from sitl.config import ConfigError, WorldConfig, apply_overrides, load_world_config, load_yaml
 from sitl.paths import default_config_path, resolve_config_path
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from sitl.world.realtime import RealtimeWorld, vehicle_bind
@@ -176,6 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for v in vehicles:
                 v.close()
             return 1
+    print(json.dumps(_endpoints(vehicles, qtm, args.udp_target, cfg, gcs_sysid, key, world)))
     signing = " (signing required)" if key is not None else ""
     for v in vehicles:
         host, port = v.address
@@ -207,6 +221,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     lag_ms = stats.worst_lag * 1e3
     print(f"stopped: {stats.steps} steps, {stats.skipped} skipped, worst lag {lag_ms:.1f} ms")
     return 0
+
+
+def _endpoints(
+    vehicles: Sequence[SimArduCopter],
+    qtm: Any,
+    udp_target: str | None,
+    cfg: WorldConfig,
+    gcs_sysid: int,
+    key: bytes | None,
+    world: RealtimeWorld,
+) -> dict[str, Any]:
+    """The JSON endpoints line (see the module docstring)."""
+    return {
+        "vehicles": {
+            v.name: {"sysid": v.sysid, "host": v.address[0], "port": v.address[1]} for v in vehicles
+        },
+        "qtm": None
+        if qtm is None
+        else {"host": qtm.host, "port": qtm.port, "rate_hz": qtm.rate_hz},
+        "udp": None if udp_target is None else {"target": udp_target, "rate_hz": cfg.mocap.rate},
+        "gcs_sysid": gcs_sysid,
+        "signing": key is not None,
+        "step": world.step_size,
+    }
 
 
 def _read_key(path: Path) -> bytes:

@@ -2,16 +2,17 @@
 
 What is measured (wall time on this machine; reported, never asserted):
 
-1. the flight loop over loopback: an emulated QTM (`sitl.wire.qtm_server.QtmServer`) and two
-   simulated ArduCopters (`sitl.wire.mavlink_vehicle.SimArduCopter`) in a child process, as QTM
-   and the vehicles are other machines in flight; in this process the flight's own parts:
-   `mocap.qualisys.QualisysSource` -> `fly.FlightSource` -> `Loop` (the config's estimator,
-   law and actuation, `fly.FlightSupervisor`) -> `fly.LinkSink` on two
+1. the flight loop over loopback: ``python -m sitl`` in a child process
+   (`groundstation.sim.sitl_process.SitlProcess`: its QTM emulator at the measured rate and
+   two simulated ArduCopters), as QTM and the vehicles are other machines in flight; in this
+   process the flight's own parts: `mocap.qualisys.QualisysSource` ->
+   `flight.ends.FlightSource` -> `Loop` (the config's estimator, law and actuation,
+   `flight.supervisor.FlightSupervisor`) -> `flight.ends.LinkSink` on two
    `MavlinkVehicleLink`s, with the threaded `Recorder` writing to a temporary file. A tick's
    latency runs from the frame's receipt (`receive_time`, stamped by the source's thread on
-   `time.monotonic`) to both overrides sent and both links polled. The pose is the paper's
-   equilibrium (8) at the mission's first target (P&D Remark 1: p* = (0, 0, 0.4), n* = e2),
-   swaying 1 cm in x at 0.2 Hz;
+   `time.monotonic`) to both overrides sent and both links polled. The poses are the
+   simulator's: the system at rest on the floor, the vehicles disarmed (the loop's work per
+   tick does not depend on where the bar is);
 2. the fast simulation's real-time factor with and without the log
    (`groundstation.bench.sim_speed.measure_sim`);
 3. the link work per tick for both vehicles (2 x send_rc + 2 x poll);
@@ -36,16 +37,16 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.config import Config, Mission, MissionTarget, to_plain
+from groundstation.config import Config, Mission, MissionTarget, to_plain, with_overrides
+from groundstation.flight.links import MavlinkVehicleLink
+from groundstation.sim.sitl_process import LOOPBACK, SitlPorts, SitlProcess
 
 __all__ = [
     "FULL_SIZES",
     "QUICK_SIZES",
-    "HoverTruth",
     "LoopWireResult",
     "format_loop_wire",
     "hold_mission",
-    "hover_truth",
     "link_tick_cost",
     "measure_loop_wire",
     "qtm_decode_cost",
@@ -55,191 +56,20 @@ __all__ = [
     "udp_receive_cost",
 ]
 
-_LOOPBACK = "127.0.0.1"
 _SIGNING_KEY = bytes(range(7, 39))
 
 
-# --- the emulated arena (QTM + two vehicles) in a child process -------------------------------
-
-
-@dataclass(frozen=True)
-class HoverTruth:
-    """The mocap truth of a hovering system (plain data: sent to the emulator's process as JSON).
-
-    poses: QTM body name -> (position m, quaternion x, y, z, w) at rest; every body is
-    shifted by `sway` m along x times sin(2 pi `sway_hz` t).
-    """
-
-    poses: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...]
-    sway: float = 0.01
-    sway_hz: float = 0.2
-
-    def __call__(self, t: float) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
-        dx = self.sway * math.sin(2.0 * math.pi * self.sway_hz * t)
-        return {n: ((p[0] + dx, p[1], p[2]), q) for n, p, q in self.poses}
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a to unit vector b (Rodrigues)."""
-    from mocap.geometry import skew
-
-    v, c = np.cross(a, b), float(a @ b)
-    if c < -1.0 + 1e-12:  # opposite: half a turn about any axis normal to a
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    k = skew(v)
-    return np.eye(3) + k + k @ k / (1.0 + c)
-
-
-def hover_truth(config: Config, mission: Mission) -> HoverTruth:
-    """The equilibrium (8) at the mission's first target, as QTM would see it.
-
-    The bar's body axis `mocap.bar_axis` points along n*; the vehicles, straight above their
-    attachments at the cables' lengths (`sitl.model.rigid.equilibrium`), hold their `sim.headings`.
-    """
-    from groundstation.sim.rigid import world_params
-    from mocap.geometry import matrix_to_quat
-    from sitl.model.rigid import equilibrium
-
-    first = mission.targets[0]
-    n = np.array(first.direction, dtype=float)
-    n = np.array([n[0], n[1], 0.0]) / np.linalg.norm(n[:2])
-    state, _ = equilibrium(world_params(config, mission).rigid, np.array(first.position), n)
-    axis_name = config.mocap.bar_axis
-    axis = np.eye(3)["xyz".index(axis_name[-1])] * (-1.0 if axis_name[0] == "-" else 1.0)
-    q_bar = matrix_to_quat(_rotation_between(axis, n))
-    names = dict(config.mocap.bodies)
-    poses = [(names["bar"], tuple(map(float, state.p)), tuple(map(float, q_bar)))]
-    for i, key in enumerate(("uav1", "uav2")):
-        yaw = config.sim.headings[i]
-        q = (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
-        poses.append((names[key], tuple(map(float, state.p_uav[i])), q))
-    return HoverTruth(tuple(poses))
-
-
-def _serve_arena() -> None:
-    """Child process (``python -c``): reads its job as one JSON line on stdin, serves the QTM
-    emulator (if the job has a truth) and the vehicles, prints their ports as one JSON line,
-    and runs until stdin says anything more (or closes)."""
-    import json
-    import select
-    import sys
-
-    from sitl.wire.mavlink_vehicle import SimArduCopter
-    from sitl.wire.qtm_server import QtmServer
-
-    job = json.loads(sys.stdin.readline())
-    server = None
-    if job["truth"] is not None:
-        poses = tuple((n, tuple(p), tuple(q)) for n, p, q in job["truth"]["poses"])
-        truth = HoverTruth(poses, job["truth"]["sway"], job["truth"]["sway_hz"])
-        server = QtmServer([n for n, _, _ in poses], truth, _LOOPBACK, 0, job["rate_hz"]).start()
-    key = bytes.fromhex(job["key"]) if job["key"] else None
-    sims = [
-        SimArduCopter(k, (_LOOPBACK, 0), gcs_sysid=job["gcs_sysid"], signing_key=key)
-        for k in job["sysids"]
-    ]
-    ports = {"qtm": server.port if server else None, "vehicles": [s.address[1] for s in sims]}
-    print(json.dumps(ports), flush=True)
-    try:
-        while not select.select([sys.stdin], [], [], 0.001)[0]:  # vehicles at about 1 kHz
-            for s in sims:
-                s.service()
-    finally:
-        for s in sims:
-            s.close()
-        if server is not None:
-            server.stop()
-
-
-class _Arena:
-    """The child process serving the arena (a plain ``python -c``, so nothing of this
-    process is forked or re-imported); `ports` once started."""
-
-    def __init__(
-        self,
-        truth: HoverTruth | None,
-        rate_hz: float,
-        sysids: Sequence[int],
-        gcs_sysid: int = 255,
-        signing_key: bytes | None = None,
-    ) -> None:
-        import json
-        import subprocess
-        import sys
-
-        job = {
-            "truth": None
-            if truth is None
-            else {"poses": truth.poses, "sway": truth.sway, "sway_hz": truth.sway_hz},
-            "rate_hz": rate_hz,
-            "sysids": list(sysids),
-            "gcs_sysid": gcs_sysid,
-            "key": signing_key.hex() if signing_key else None,
-        }
-        code = "from groundstation.bench.measure import _serve_arena; _serve_arena()"
-        self._proc = subprocess.Popen(
-            [sys.executable, "-c", code],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONPATH": _import_path()},
-        )
-        assert self._proc.stdin is not None and self._proc.stdout is not None
-        self._proc.stdin.write(json.dumps(job) + "\n")
-        self._proc.stdin.flush()
-        line = self._proc.stdout.readline()
-        if not line:
-            self.close()
-            raise RuntimeError("the emulated arena (QTM emulator, vehicles) did not start")
-        self.ports: dict[str, Any] = json.loads(line)
-
-    def close(self) -> None:
-        import subprocess
-
-        if self._proc.poll() is None:
-            try:
-                assert self._proc.stdin is not None
-                self._proc.stdin.write("stop\n")
-                self._proc.stdin.close()
-            except (OSError, ValueError):
-                pass
-            try:
-                self._proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait(5.0)
-        if self._proc.stdout is not None:
-            self._proc.stdout.close()
-
-    def __enter__(self) -> _Arena:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _import_path() -> str:
-    """PYTHONPATH for the child: where this package was imported from, then the caller's."""
-    here = str(Path(__file__).resolve().parent.parent)
-    rest = os.environ.get("PYTHONPATH", "")
-    return here + (os.pathsep + rest if rest else "")
-
-
-def _links(config: Config, ports: Sequence[int], key_file: Path | None = None) -> list[Any]:
-    from groundstation.flight.links import MavlinkVehicleLink
-
+def _links(config: Config, ports: SitlPorts, key_file: Path | None = None) -> list[Any]:
     links = [
         MavlinkVehicleLink(
-            f"udpout:{_LOOPBACK}:{port}",
+            f"udpout:{LOOPBACK}:{ports.vehicles[v.name]}",
             v.sysid,
             gcs_sysid=config.gcs.sysid,
             signing_key_file=key_file,
             clock=time.monotonic,
             name=v.name,
         )
-        for v, port in zip(config.vehicles, ports, strict=True)
+        for v in config.vehicles
     ]
     for link in links:
         if not link.wait_heartbeat(10.0):
@@ -370,7 +200,7 @@ def measure_loop_wire(
     warmup: float = 0.5,
     log_dir: Path | None = None,
 ) -> LoopWireResult:
-    """The flight's loop against the emulated arena at `rate_hz` for `duration` s (after
+    """The flight's loop against ``python -m sitl`` at `rate_hz` for `duration` s (after
     `warmup` s not counted). See the module docstring; `log_dir`: where the threaded
     recorder writes (default: a temporary folder, removed)."""
     from groundstation.flight.ends import FlightSource, LinkSink
@@ -383,17 +213,13 @@ def measure_loop_wire(
     mission = hold_mission(mission)
     with (
         tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp,
-        _Arena(
-            hover_truth(config, mission),
-            rate_hz,
-            [v.sysid for v in config.vehicles],
-            config.gcs.sysid,
-        ) as arena,
+        SitlProcess(with_overrides(config, [f"mocap.rate={rate_hz:g}"])) as sitl,
     ):
-        links = _links(config, arena.ports["vehicles"])
+        links = _links(config, sitl.ports)
+        assert sitl.ports.qtm is not None
         source = QualisysSource(
-            _LOOPBACK,
-            arena.ports["qtm"],
+            LOOPBACK,
+            sitl.ports.qtm,
             body_names=dict(config.mocap.bodies),
             clock=clock,
             clock_offset=0.0,  # the emulator stamps with the same monotonic clock
@@ -532,14 +358,14 @@ def link_tick_cost(
     simulated ArduCopters in a child process streaming what the links request, over `ticks`
     ticks at `rate_hz` (None: back to back). Returns p50_us, p90_us, p99_us, max_us and
     messages_received."""
-    key = _SIGNING_KEY if signed else None
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         key_file = None
         if signed:
             key_file = Path(tmp) / "signing.key"
             key_file.write_bytes(_SIGNING_KEY)
-        with _Arena(None, 0.0, [v.sysid for v in config.vehicles], config.gcs.sysid, key) as a:
-            links = _links(config, a.ports["vehicles"], key_file)
+        args = ["--no-qtm"] + (["--signing-key-file", str(key_file)] if key_file else [])
+        with SitlProcess(config, args) as sitl:
+            links = _links(config, sitl.ports, key_file)
             try:
                 channels = (1500, 1500, 1400, 1500, 65535, 65535, 65535, 65535)
                 costs = np.empty(ticks)

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
-from groundstation.config import Config, Mission, with_overrides
+from groundstation.config import Config, Mission
 from groundstation.flight.sequence import _FlightHistory, fly
+from groundstation.sim.sitl_process import SitlProcess
 
 
 def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str = "") -> int:
@@ -67,59 +67,12 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
 
 def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
     """`groundstation sim --wire`: `python -m sitl` as a child on loopback, then `fly` at it."""
-    import subprocess
-
-    cmd = [sys.executable, "-m", "sitl", "--control-stdin", "--qtm-port", "0"]
-    if config.source_path:
-        cmd += ["--config", config.source_path]
-    for o in args.overrides:
-        cmd += ["--set", o]
-    cmd += [
-        "--set",
-        "vehicles.0.link=udpout:127.0.0.1:0",
-        "--set",
-        "vehicles.1.link=udpout:127.0.0.1:0",
-    ]
-    child = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    try:
-        endpoints = _read_endpoints(child)
-        overrides = [
-            "mocap.source=qualisys",
-            f"mocap.qualisys.port={endpoints['qtm']}",
-            f"vehicles.0.link=udpout:127.0.0.1:{endpoints['uav1']}",
-            f"vehicles.1.link=udpout:127.0.0.1:{endpoints['uav2']}",
-        ]
+    with SitlProcess(config) as sitl:
+        ports = sitl.ports
         print(
-            f"sitl: uav1 udp {endpoints['uav1']}, uav2 udp {endpoints['uav2']}, "
-            f"qtm tcp {endpoints['qtm']}",
+            f"sitl: uav1 udp {ports.vehicles['uav1']}, uav2 udp {ports.vehicles['uav2']}, "
+            f"qtm tcp {ports.qtm}",
             flush=True,
         )
-        wired = with_overrides(config, overrides)
+        wired = sitl.flight_config(config)
         return run_fly_command(wired, mission, args, wire_note=", over the wire")
-    finally:
-        if child.poll() is None:
-            child.terminate()
-            try:
-                child.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                child.kill()
-
-
-def _read_endpoints(child: Any, timeout: float = 30.0) -> dict[str, int]:
-    import re
-
-    found: dict[str, int] = {}
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and len(found) < 3:
-        line = child.stdout.readline()
-        if not line:
-            raise RuntimeError("python -m sitl exited before printing its endpoints")
-        m = re.match(r"(uav\d): sysid \d+ MAVLink2 udp [\d.]+:(\d+)", line)
-        if m:
-            found[m.group(1)] = int(m.group(2))
-        m = re.match(r"qtm: tcp [\d.]+:(\d+)", line)
-        if m:
-            found["qtm"] = int(m.group(1))
-    if len(found) < 3:
-        raise RuntimeError(f"python -m sitl printed no endpoints in {timeout:g} s")
-    return found

@@ -1,69 +1,44 @@
 """A dry run over the wire for tests: `python -m sitl` as a child on loopback ports.
 
-`WireSim` starts the simulator (vehicles on the floor, QTM emulator), gives the ground
-station's config pointed at it, and `inject` writes fault commands to the child's stdin
-(sitl.__main__.FaultControl).
+`WireSim` starts the simulator (vehicles on the floor, QTM emulator) through
+`groundstation.sim.sitl_process.SitlProcess`, gives the ground station's config pointed at it,
+and `inject` writes fault commands to the child's stdin (sitl.__main__.FaultControl).
 """
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from groundstation.config import Config, load_config, with_overrides
-from groundstation.flight.command import _read_endpoints
+from groundstation.config import Config, load_config
 from groundstation.loop import Tick
+from groundstation.sim.sitl_process import SitlProcess
 
 __all__ = ["At", "ScriptedConsole", "WireSim"]
 
 
 class WireSim:
+    """`SitlProcess` for tests: the default config with `overrides`, and `endpoints` by name
+    ("uav1", "uav2", "qtm")."""
+
     def __init__(self, overrides: Sequence[str] = (), sitl_args: Sequence[str] = ()) -> None:
         self.overrides = list(overrides)
-        self.sitl_args = list(sitl_args)
-        self.child: subprocess.Popen | None = None
+        self.sitl = SitlProcess(load_config(None, self.overrides), sitl_args)
         self.endpoints: dict[str, int] = {}
 
     def __enter__(self) -> WireSim:
-        cmd = [sys.executable, "-m", "sitl", "--control-stdin", "--qtm-port", "0", *self.sitl_args]
-        for o in [
-            *self.overrides,
-            "vehicles.0.link=udpout:127.0.0.1:0",
-            "vehicles.1.link=udpout:127.0.0.1:0",
-        ]:
-            cmd += ["--set", o]
-        self.child = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        self.endpoints = _read_endpoints(self.child)
+        ports = self.sitl.start().ports
+        self.endpoints = {**ports.vehicles, "qtm": ports.qtm or 0}
         return self
 
     def config(self, extra: Sequence[str] = ()) -> Config:
-        base = load_config(None, self.overrides)
-        e = self.endpoints
-        return with_overrides(
-            base,
-            [
-                "mocap.source=qualisys",
-                f"mocap.qualisys.port={e['qtm']}",
-                f"vehicles.0.link=udpout:127.0.0.1:{e['uav1']}",
-                f"vehicles.1.link=udpout:127.0.0.1:{e['uav2']}",
-                *extra,
-            ],
-        )
+        return self.sitl.flight_config(load_config(None, self.overrides), extra)
 
     def inject(self, line: str) -> None:
-        assert self.child is not None and self.child.stdin is not None
-        self.child.stdin.write(line + "\n")
-        self.child.stdin.flush()
+        self.sitl.inject(line)
 
     def __exit__(self, *exc: object) -> None:
-        if self.child is not None:
-            self.child.terminate()
-            try:
-                self.child.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.child.kill()
+        self.sitl.close()
 
 
 @dataclass

@@ -1,17 +1,15 @@
 """`groundstation bench` at tiny sizes: the table's structure and its numbers (never timing
-limits: those are reported, docs/benchmarks.md), and the emulated hover pose against P&D (8)."""
+limits: those are reported, docs/benchmarks.md), against ``python -m sitl``."""
 
 from __future__ import annotations
 
 import math
 import re
 
-import numpy as np
 import pytest
 
-from groundstation.bench.measure import hold_mission, hover_truth, measure_loop_wire, run_bench
+from groundstation.bench.measure import hold_mission, measure_loop_wire, run_bench
 from groundstation.config import load_config, load_mission
-from mocap.geometry import quat_to_matrix
 
 TINY = {"loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5}
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf", re.IGNORECASE)
@@ -23,18 +21,11 @@ def paper():
     return config, load_mission(config.mission_path())
 
 
-def test_hover_pose_is_the_equilibrium(paper) -> None:
-    """P&D (8) at p* = (0, 0, 0.4), n* = e2: each vehicle l_i = 1.4 m straight above its
-    attachment p + d_i n*, d = (1, -1); the bar's body x axis (mocap.bar_axis) along n*."""
-    config, mission = paper
-    poses = {name: (np.array(p), np.array(q)) for name, p, q in hover_truth(config, mission).poses}
-    np.testing.assert_allclose(poses["bar"][0], [0.0, 0.0, 0.4], atol=1e-12)
-    np.testing.assert_allclose(poses["uav1"][0], [0.0, 1.0, 1.8], atol=1e-12)
-    np.testing.assert_allclose(poses["uav2"][0], [0.0, -1.0, 1.8], atol=1e-12)
-    np.testing.assert_allclose(quat_to_matrix(poses["bar"][1]) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
-    np.testing.assert_allclose(quat_to_matrix(poses["uav1"][1]), np.eye(3), atol=1e-12)
+def test_the_loop_holds_the_missions_first_target(paper) -> None:
+    _, mission = paper
     held = hold_mission(mission)
     assert len(held.targets) == 1 and held.targets[0].position == (0.0, 0.0, 0.4)
+    assert held.disturbances == () and held.duration >= 1e6
 
 
 def test_loop_over_loopback_flies_and_measures(paper) -> None:

@@ -3,9 +3,9 @@ a plain pymavlink GCS; the vehicle runs on a manual clock so every timeout is ex
 
 from __future__ import annotations
 
+import json
 import math
 import os
-import re
 import subprocess
 import sys
 import time
@@ -346,13 +346,10 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
     args += ["--set", "vehicles.1.link=udpout:127.0.0.1:0"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
     try:
-        ports = []
-        for _ in range(4):
-            line = proc.stdout.readline()
-            found = re.search(r"udp 127\.0\.0\.1:(\d+)", line)
-            if found:
-                ports.append(int(found.group(1)))
-        assert len(ports) == 2
+        endpoints = json.loads(proc.stdout.readline())  # the first line: the endpoints
+        ports = [endpoints["vehicles"][name]["port"] for name in ("uav1", "uav2")]
+        assert endpoints["qtm"]["port"] > 0 and endpoints["signing"] is False
+        assert proc.stdout.readline().startswith("uav1: sysid 1 MAVLink2 udp 127.0.0.1:")
         gcs = [Gcs(p) for p in ports]
         for k, g in enumerate(gcs, start=1):
             g.mav.srcSystem = 255
