@@ -86,7 +86,7 @@ def test_sitl_never_imports_groundstation_and_mocap_neither():
         for target in GRAPH[name]:
             if _within(target, forbidden.get(top, ())):
                 bad.append(f"{name} imports {target}")
-    assert bad == []
+    assert bad == [], "\n".join(bad)
 
 
 def test_the_flight_path_loads_from_sitl_only_the_model_config_paths_and_protocol():
@@ -103,7 +103,7 @@ def test_the_flight_path_loads_from_sitl_only_the_model_config_paths_and_protoco
                 todo.append(target)
                 if _within(target, ("sitl",)) and not _within(target, FLIGHT_MAY_LOAD):
                     bad.append(f"{start} loads {target} (through {here})")
-    assert bad == []
+    assert bad == [], "\n".join(bad)
 
 
 def test_no_module_imports_another_modules_private_names():
@@ -112,7 +112,7 @@ def test_no_module_imports_another_modules_private_names():
         for mod, imported, line in _imports(name, path):
             if imported is not None and imported.startswith("_") and mod != name:
                 bad.append(f"{path.relative_to(REPO)}:{line}: {imported} from {mod}")
-    assert bad == []
+    assert bad == [], "\n".join(bad)
 
 
 def test_no_import_cycles():
@@ -144,7 +144,7 @@ def test_no_import_cycles():
     for v in sorted(GRAPH):
         if v not in index:
             visit(v)
-    assert cycles == []
+    assert cycles == [], cycles
 
 
 def test_the_rules_see_imports():

@@ -9,7 +9,7 @@ alike) and latency; the law keeps its configured model and gains. The draws come
 the same sequence, so a sweep is reproducible and independent of the number of workers.
 
 A sample succeeds when every mission phase ends (1 s before the next event, as
-`groundstation.sim.rigid.summarise` samples it) with the bar within position_tolerance of p*, and
+`groundstation.sim.summary.summarise` samples it) with the bar within position_tolerance of p*, and
 every set-point phase (one that ends at a target change or the mission's end without a
 disturbance inside it) also within attitude_tolerance of n*. A phase that starts with an
 impulse is judged on position only: the bar-yaw mode is lightly damped (errata,

@@ -490,9 +490,9 @@ def replay_speed(config: Config, mission: Mission, duration: float = 20.0) -> di
 
 def _sim_ticks(config: Config, mission: Mission, duration: float) -> list[tuple[Any, Any]]:
     """(Tick, truth) of every tick of a short fast simulation: real records to write."""
-    from groundstation.sim.rigid import _assemble
+    from groundstation.sim.rigid import assemble_simulation
 
-    a = _assemble(config, mission, None, duration)
+    a = assemble_simulation(config, mission, None, duration)
     out: list[tuple[Any, Any]] = []
     world = a.world
     a.loop.observers = (*a.loop.observers, lambda tick: out.append((tick, world.truth())))
@@ -693,9 +693,9 @@ def run_bench(
 def estimator_velocity_error(config: Config, mission: Mission, duration: float) -> dict:
     """RMS error (m/s) of the estimator's bar and vehicle velocities against the fast
     simulation's truth, at the configured mocap rate, noise and latency."""
-    from groundstation.sim.rigid import _assemble
+    from groundstation.sim.rigid import assemble_simulation
 
-    a = _assemble(config, mission, None, duration)
+    a = assemble_simulation(config, mission, None, duration)
     bar, uav = [], []
 
     def observe(tick: Any) -> None:

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.config import Config, Mission
-from groundstation.sim.rigid import _assemble, _run
+from groundstation.sim.rigid import assemble_simulation, run_assembled
 
 __all__ = ["STAGES", "format_measurement", "measure_sim"]
 
@@ -123,7 +123,7 @@ def _timer_cost(repeat: int = 20000) -> float:
 
 
 def _instrumented(config: Config, mission: Mission, log: Path | None, duration: float) -> dict:
-    a = _assemble(config, mission, log, duration)
+    a = assemble_simulation(config, mission, log, duration)
     timers = _Timers()
     loop = a.loop
     loop.source = _TimedSource(loop.source, timers)
@@ -172,10 +172,10 @@ def measure_sim(config: Config, mission: Mission, duration: float | None = None)
     duration = mission.duration if duration is None else float(duration)
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         cpu0 = time.process_time()
-        nolog = _run(_assemble(config, mission, None, duration), mission, False)
+        nolog = run_assembled(assemble_simulation(config, mission, None, duration), mission, False)
         cpu1 = time.process_time()
         log = Path(tmp) / "bench.mcap"
-        withlog = _run(_assemble(config, mission, log, duration), mission, False)
+        withlog = run_assembled(assemble_simulation(config, mission, log, duration), mission, False)
         cpu2 = time.process_time()
         log.unlink()
         split = _instrumented(config, mission, Path(tmp) / "split.mcap", duration)

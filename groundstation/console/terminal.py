@@ -27,6 +27,7 @@ import select
 import sys
 import termios
 import threading
+import time
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
@@ -34,6 +35,7 @@ from typing import IO
 
 import numpy as np
 
+from groundstation.config import SupervisorConfig
 from groundstation.console.keys import (
     KEY_LABELS,
     KEYMAP,
@@ -45,8 +47,10 @@ from groundstation.console.keys import (
     yaw_of,
 )
 from groundstation.console.panel import EVENT_LINES, ConsoleStatus, format_event, render_panel
-from groundstation.flight.failsafe import FailsafeMachine
-from groundstation.signals import Setpoint
+from groundstation.flight.failsafe import FailsafeMachine, LinkStatus
+from groundstation.loop import WallClock
+from groundstation.signals import Setpoint, SystemState
+from mocap.frames import BodyPose, PoseFrame
 
 
 def _fileno(stream: object) -> int | None:
@@ -242,14 +246,6 @@ def run_demo(
     on ``quit`` (x), Ctrl-C, or after `duration` s; returns (and prints to `out` after the
     panel closes) the log of commands and the final set-point.
     """
-    import time
-
-    from groundstation.config import SupervisorConfig
-    from groundstation.flight.failsafe import LinkStatus
-    from groundstation.loop import WallClock
-    from groundstation.signals import SystemState
-    from mocap.frames import BodyPose, PoseFrame
-
     out = sys.stdout if out is None else out
     clock = WallClock()
     sup = FailsafeMachine(SupervisorConfig())

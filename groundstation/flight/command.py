@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.config import Config, Mission
-from groundstation.flight.sequence import _FlightHistory, fly
+from groundstation.flight.sequence import FlightHistory, fly
 from groundstation.sim.sitl_process import SitlProcess
 
 
@@ -15,8 +15,7 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
     """`groundstation fly` (and the second half of `sim --wire`)."""
     from datetime import datetime
 
-    from groundstation.sim.rigid import summarise
-    from groundstation.sim.summary import format_phases
+    from groundstation.sim.summary import format_phases, summarise
 
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     log = args.log or Path(config.recorder.directory) / f"fly-{stamp}.mcap"
@@ -25,7 +24,7 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
         from groundstation.console.terminal import Console
 
         console = Console()
-    history = _FlightHistory()
+    history = FlightHistory()
     echo = print
     result = None
     try:

@@ -388,7 +388,7 @@ def _with(config: Config, key: str, value: Any) -> Config:
     return with_overrides(config, [f"{key}={'null' if value is None else value}"])
 
 
-class _FlightHistory:
+class FlightHistory:
     """The estimated bar pose, set-points, commands and integrals per tick (the summary)."""
 
     def __init__(self) -> None:

@@ -42,7 +42,10 @@ __all__ = [
     "PHASE_EVENT_NAME",
     "REQUIRED_TOPICS",
     "Recorder",
+    "control_message",
+    "finite_or_none",
     "load_schema",
+    "pose_message",
 ]
 
 POSE = "foxglove.PoseInFrame"
@@ -103,7 +106,8 @@ def _vec(a: Sequence[float]) -> dict:
     return {"x": a[0], "y": a[1], "z": a[2]}
 
 
-def _pose_msg(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dict:
+def pose_message(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dict:
+    """A ``foxglove.PoseInFrame`` message as a dict (the reference the fast template matches)."""
     x, y, z = position.tolist()
     qx, qy, qz, qw = orientation.tolist()
     return {
@@ -152,7 +156,7 @@ def _all_finite(values: Sequence[float]) -> bool:
     return s - s == 0.0
 
 
-def _control_msg(
+def control_message(
     state: SystemState,
     setpoint: Setpoint,
     out: ControlOutput,
@@ -211,17 +215,17 @@ def _pose(sec: int, nsec: int, position: np.ndarray, orientation: np.ndarray) ->
     values = (*position.tolist(), *orientation.tolist())
     if _all_finite(values):
         return (_POSE_TEXT, (sec, nsec, *values))
-    return _pose_msg({"sec": sec, "nsec": nsec}, position, orientation)
+    return pose_message({"sec": sec, "nsec": nsec}, position, orientation)
 
 
-def _finite(obj: Any) -> Any:
+def finite_or_none(obj: Any) -> Any:
     """`obj` with every non-finite float replaced by None (JSON has no NaN)."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: finite_or_none(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
+        return [finite_or_none(v) for v in obj]
     return obj
 
 
@@ -347,7 +351,7 @@ class Recorder:
         else:
             text = self._encode(msg)
             if "NaN" in text or "Infinity" in text:
-                text = self._encode(_finite(msg))
+                text = self._encode(finite_or_none(msg))
             data = text.encode()
         self._writer.add_message(cid, log_ns, data, pub_ns, seq)
         if log_ns >= self._next_flush:
@@ -489,7 +493,7 @@ class Recorder:
             text = (sec, nsec, values[0], values[1], _BOOL[bool(state.valid)], *values[2:])
             msg: Any = (_CONTROL_TEXT, (*text, extra_text))
         else:  # an invalid estimate: the dict, its non-finite numbers written as null
-            msg = _control_msg(state, setpoint, out, extra)
+            msg = control_message(state, setpoint, out, extra)
         self._emit(cid, log_ns, pub_ns, msg)
 
     def write_raw(

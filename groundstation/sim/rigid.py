@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +15,21 @@ from groundstation.config import Config, Mission
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline, record_setup, recorder_for
+from groundstation.sim.elastic import TognonRecorder, build_elastic_world
+from groundstation.sim.summary import PhaseSummary, phase_line, summarise
 from sitl.model.params import battery_params, rigid_params, vehicle_params
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams
 
-__all__ = ["PhaseSummary", "SimResult", "build_world", "format_summary", "run_simulation"]
+__all__ = [
+    "SimAssembly",
+    "SimResult",
+    "assemble_simulation",
+    "build_world",
+    "format_summary",
+    "run_assembled",
+    "run_simulation",
+]
 
 
 def world_params(config: Config, mission: Mission) -> WorldParams:
@@ -41,28 +50,11 @@ def build_world(config: Config, mission: Mission) -> World:
     """A world airborne at the mission's first set-point (the rigid model starts airborne);
     with ``sim.plant: elastic`` the elastic world of T (1)-(2) (docs/tognon.md)."""
     if config.sim.plant == "elastic":
-        from groundstation.sim.elastic import build_elastic_world
-
         return build_elastic_world(config, mission)  # type: ignore[return-value]
     first = mission.targets[0]
     return World.airborne(
         world_params(config, mission), np.array(first.position), np.array(first.direction)
     )
-
-
-@dataclass(frozen=True)
-class PhaseSummary:
-    """One mission phase, measured on the plant's truth."""
-
-    start: float
-    end: float
-    sampled_at: float
-    position_error: float  # m, |p - p*| of the bar at sampled_at
-    attitude_error: float  # rad, angle between n and n* at sampled_at
-    max_cable_angle: float  # rad from vertical, over the phase
-    pwm_min: int
-    pwm_max: int
-    integral: tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -133,54 +125,16 @@ class _History:
         }
 
 
-def phase_bounds(mission: Mission, duration: float) -> list[tuple[float, float]]:
-    """Phases between consecutive mission events (target changes, disturbances)."""
-    events = {t.t for t in mission.targets} | {d.t for d in mission.disturbances} | {0.0}
-    cuts = [*sorted(e for e in events if e < duration), duration]
-    return [(a, b) for a, b in pairwise(cuts) if b > a]
-
-
-def summarise(h: dict[str, np.ndarray], mission: Mission, duration: float) -> list[PhaseSummary]:
-    """Errors 1 s before each phase ends (the paper's 59, 69, 89 s ...), peaks over phases."""
-    t = h["t"]
-    out = []
-    for a, b in phase_bounds(mission, duration):
-        sel = (t >= a) & (t < b)
-        if not sel.any():
-            continue
-        at = max(a, b - 1.0)
-        k = int(np.searchsorted(t, at))
-        k = min(k, len(t) - 1)
-        pe = float(np.linalg.norm(h["p"][k] - h["sp_p"][k]))
-        ae = float(np.arccos(np.clip(np.dot(h["n"][k], h["sp_n"][k]), -1.0, 1.0)))
-        out.append(
-            PhaseSummary(
-                start=a,
-                end=b,
-                sampled_at=float(t[k]),
-                position_error=pe,
-                attitude_error=ae,
-                max_cable_angle=float(np.max(h["cable_angle"][sel])),
-                pwm_min=int(np.min(h["pwm_min"][sel])),
-                pwm_max=int(np.max(h["pwm_max"][sel])),
-                integral=(float(h["xi"][k][0]), float(h["xi"][k][1])),
-            )
-        )
-    return out
-
-
 def _plant_observers(config: Config, world: World, recorder: Recorder | None) -> tuple:
     """The elastic plant's ``/tognon`` channel (T Fig. 6's quantities) when logging."""
     if recorder is None or config.sim.plant != "elastic" or not config.recorder.truth:
         return ()
-    from groundstation.sim.elastic import TognonRecorder
-
     return (TognonRecorder(config, world, recorder),)  # type: ignore[arg-type]
 
 
 @dataclass
-class _Assembly:
-    """One fast simulation's parts, wired but not run (`run_simulation`, bench_sim)."""
+class SimAssembly:
+    """One fast simulation's parts, wired but not run (`run_simulation`, the bench)."""
 
     world: World
     source: SimMocapSource
@@ -191,9 +145,11 @@ class _Assembly:
     log_path: Path | None
 
 
-def _assemble(
+def assemble_simulation(
     config: Config, mission: Mission, log_path: Path | None, duration: float | None
-) -> _Assembly:
+) -> SimAssembly:
+    """The world, its simulated mocap and vehicles, the recorder (if `log_path`) and the loop
+    of one fast simulation of `duration` s (default: the mission's)."""
     duration = mission.duration if duration is None else duration
     world = build_world(config, mission)
     pipe = build_pipeline(config, mission)
@@ -230,10 +186,11 @@ def _assemble(
         latency_clock=lambda: world.t,
         latency_from_receipt=True,
     )
-    return _Assembly(world, source, recorder, history, loop, duration, log_path)
+    return SimAssembly(world, source, recorder, history, loop, duration, log_path)
 
 
-def _run(a: _Assembly, mission: Mission, keep_history: bool) -> SimResult:
+def run_assembled(a: SimAssembly, mission: Mission, keep_history: bool) -> SimResult:
+    """Run an assembled simulation to its end; its per-phase summary."""
     started = time.perf_counter()
     try:
         result = a.loop.run()
@@ -282,7 +239,9 @@ def run_simulation(
     keep_history: bool = False,
 ) -> SimResult:
     """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given."""
-    return _run(_assemble(config, mission, log_path, duration), mission, keep_history)
+    return run_assembled(
+        assemble_simulation(config, mission, log_path, duration), mission, keep_history
+    )
 
 
 def format_summary(result: SimResult) -> str:
@@ -290,12 +249,7 @@ def format_summary(result: SimResult) -> str:
     lines = [
         "phase            at      |p-p*| cm  |n,n*| deg  cable max deg  PWM range     xi1      xi2",
     ]
-    for ph in result.phases:
-        lines.append(
-            f"{ph.start:6.1f}-{ph.end:6.1f} s {ph.sampled_at:7.2f}  {100 * ph.position_error:9.2f}"
-            f"  {math.degrees(ph.attitude_error):10.2f}  {math.degrees(ph.max_cable_angle):13.2f}"
-            f"  {ph.pwm_min:4d}-{ph.pwm_max:4d}  {ph.integral[0]:7.3f}  {ph.integral[1]:7.3f}"
-        )
+    lines += [phase_line(ph) for ph in result.phases]
     lines.append(
         f"simulated {result.duration:.1f} s in {result.wall_time:.2f} s wall "
         f"(real-time factor {result.real_time_factor:.0f}x, {result.ticks} ticks)"

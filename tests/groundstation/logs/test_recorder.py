@@ -383,11 +383,11 @@ def test_write_control_on_another_topic_writes_the_same_bytes(tmp_path: Path) ->
 def _reference_text(msg: dict) -> bytes:
     """What the recorder wrote before its fast paths: the dict, JSON-encoded compactly, with
     non-finite numbers as null."""
-    from groundstation.logs.recorder import _finite
+    from groundstation.logs.recorder import finite_or_none
 
     text = json.dumps(msg, separators=(",", ":"))
     if "NaN" in text or "Infinity" in text:
-        text = json.dumps(_finite(msg), separators=(",", ":"))
+        text = json.dumps(finite_or_none(msg), separators=(",", ":"))
     return text.encode()
 
 
@@ -414,7 +414,7 @@ def _variants() -> list[tuple]:
 def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
     import dataclasses as dc
 
-    from groundstation.logs.recorder import _control_msg, _pose_msg
+    from groundstation.logs.recorder import control_message, pose_message
 
     cases = _variants()
     path = tmp_path / "fast.mcap"
@@ -431,7 +431,7 @@ def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
     got = {}
     for m in iter_raw(path):
         got.setdefault(m.topic, []).append(m.data)
-    want = [_reference_text(_control_msg(x, sp, u, extra)) for x, sp, u, extra in cases]
+    want = [_reference_text(control_message(x, sp, u, extra)) for x, sp, u, extra in cases]
     assert got["/control/state"] == want
     assert b"null" in want[-6] and b"null" in want[-5] and b"null" in want[-2]
     for f, data in zip(frames, got["/mocap/frame"], strict=True):
@@ -445,12 +445,12 @@ def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
         }
         assert data == _reference_text(side)
     ts = scene.stamp(round(frames[-1].capture_time * 1e9))
-    assert got["/mocap/bar"][-1] == _reference_text(_pose_msg(ts, *(np.asarray(a) for a in (
+    assert got["/mocap/bar"][-1] == _reference_text(pose_message(ts, *(np.asarray(a) for a in (
         nan_pose.position, nan_pose.orientation))))  # fmt: skip
     assert b'"x":null' in got["/mocap/bar"][-1]
     one = {"sec": 1, "nsec": 0}
     assert got["/sim/truth/bar"] == [
-        _reference_text(_pose_msg(one, np.array([1, 2, 3]), np.array([0.0, 0.0, 0.0, 1.0])))
+        _reference_text(pose_message(one, np.array([1, 2, 3]), np.array([0.0, 0.0, 0.0, 1.0])))
     ]
     cmd = syn.rc(5)[1]
     assert got["/rc/uav2"] == [
