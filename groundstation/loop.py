@@ -18,12 +18,14 @@ from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemStat
 from mocap.frames import MocapSource, PoseFrame
 
 __all__ = [
+    "Actuator",
     "Clock",
     "CommandSink",
     "Controller",
     "Decision",
     "Loop",
     "LoopResult",
+    "StateEstimator",
     "Supervisor",
     "Tick",
     "TickObserver",
@@ -52,6 +54,24 @@ class CommandSink(Protocol):
     """Where RC commands go: MAVLink links, the simulated vehicles, or nowhere (replay)."""
 
     def send(self, commands: Sequence[RcCommand]) -> None: ...
+
+
+class StateEstimator(Protocol):
+    """Mocap frames to the system's state, with explicit state (`control.estimator.Estimator`):
+    `step` folds one frame in and returns the estimate at loop time t (s)."""
+
+    def initial_state(self) -> Any: ...
+
+    def step(self, state: Any, frame: PoseFrame, t: float) -> tuple[Any, SystemState]: ...
+
+
+class Actuator(Protocol):
+    """The law's forces to RC commands (`control.actuation.Actuation`): one `RcCommand` per
+    vehicle at loop time t (s) from (n, 3) forces (N, world) and (n,) headings (rad)."""
+
+    def command(
+        self, t: float, force: np.ndarray, headings: np.ndarray
+    ) -> tuple[RcCommand, ...]: ...
 
 
 class Controller(Protocol):
@@ -138,9 +158,9 @@ class Loop:
     """
 
     source: MocapSource
-    estimator: Any
+    estimator: StateEstimator
     controller: Controller
-    actuation: Any
+    actuation: Actuator
     sink: CommandSink
     setpoints: Callable[[float], Setpoint]
     recorder: _Recorder | None = None
