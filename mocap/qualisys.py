@@ -10,7 +10,7 @@ entries.  `qtm_rt` does not reorder them: `packet.get_6d()` returns the 9 wire f
 unpacks ``<9f`` as-is).  QTM sends them column-major, R = [[m0, m3, m6], [m1, m4, m7],
 [m2, m5, m8]], which is how Qualisys' own Python drone SDK reads them (qfly/pose.py,
 `Pose.from_qtm_6d`).  The emulator `sitl.wire.qtm_server` writes R column-major, and
-tests/test_qualisys.py checks a known non-symmetric rotation (90 deg about z, where the two
+tests/mocap/test_qualisys.py checks a known non-symmetric rotation (90 deg about z, where the two
 orders give opposite quaternions) end to end through the real SDK.
 """
 

@@ -6,7 +6,7 @@ Two independent answers for the configured system and gains (docs/stability.md):
   Jacobian is similar to a block-diagonal matrix of companion blocks C_n (13) -- (28)-(33)
   fully actuated, (39)-(40) with the attitude inner loop (36), (45) with the integral (43)
   -- and Routh's criterion (14)-(20) gives the conditions (41), (46) and Theorem 5. The
-  garbled blocks are used as corrected in errata.md ((31), (32), (39), (44), the integral's
+  garbled blocks are used as corrected in docs/errata.md ((31), (32), (39), (44), the integral's
   sign), and Theorem 5 is extended to a law that assumes any bar mass m^ (not only 0).
 * **Numerical**: the full nonlinear closed loop (rigid plant (6)-(7), attitude loop
   (35)-(36), the law as implemented with its own bar mass) is linearised by Richardson-

@@ -1,7 +1,7 @@
 """Equilibria, stability and storage function of the admittance law on the elastic plant
 (T Theorems 2-4, (8), (10)-(18)), and a simulator of the paper's closed loop (4).
 
-Read with errata.md: the equilibrium condition of Theorem 2 is t_L (R_L e1 × R̄_L e1) = 0,
+Read with docs/errata.md: the equilibrium condition of Theorem 2 is t_L (R_L e1 × R̄_L e1) = 0,
 so for t_L ≠ 0 the load axis is ±R̄_L e1: the desired pose (R_L = R̄_L Rx(φ), p_L = p̄_L),
 or the mirrored one (R_L = R̄_L Rz(π) Rx(φ), p_L = p̄_L + 2 R̄_L ^L b_1: reflected through
 B_1, the axis reversed). Theorem 3: for t_L > 0 the desired set is asymptotically stable and

@@ -15,7 +15,7 @@ are printed, one per line, without escapes.
 
 Keys and the safety meaning of each command: docs/operator.md. ``python -m
 groundstation.console --demo`` runs a fake 100 Hz loop for trying the console and for
-tests/test_console.py."""
+tests/groundstation/console/test_console.py."""
 
 from __future__ import annotations
 
@@ -112,10 +112,6 @@ class Console:
         while q:
             out.append(q.popleft())
         return out
-
-    def render(self, status: ConsoleStatus, note: str = "") -> str:
-        """The panel text for `status` with this console's key help (pure)."""
-        return render_panel(status, self.keymap, note)
 
     # --- life cycle ------------------------------------------------------------------------
     def start(self) -> None:

@@ -13,6 +13,7 @@ from groundstation.control.actuation import release_channels
 from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
+from groundstation.logs.recorder import finite_or_none
 from groundstation.loop import Decision
 from groundstation.signals import RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
@@ -75,8 +76,8 @@ class FlightSupervisor:
                     f"/link/{link.name}",
                     t,
                     {
-                        "heartbeat_age": _finite(h.heartbeat_age),
-                        "last_message_age": _finite(h.last_message_age),
+                        "heartbeat_age": finite_or_none(h.heartbeat_age),
+                        "last_message_age": finite_or_none(h.last_message_age),
                         "loss_ratio": h.loss_ratio,
                         "armed": h.armed,
                         "mode": h.mode,
@@ -119,10 +120,6 @@ class FlightSupervisor:
                 self.link_status(t, force=True)  # the log ends with the disarmed vehicles
             return Decision(integrate=False, commands=self._released(t), stop=done)
         return Decision(integrate=verdict.integrate, setpoint=verdict.setpoint)
-
-
-def _finite(v: float) -> float | None:
-    return v if math.isfinite(v) else None
 
 
 def _bar_down(x: SystemState, floor: float = 0.08) -> bool:

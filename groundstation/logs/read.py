@@ -1,9 +1,10 @@
 """Reading logs back: messages by topic, the config, and recovery of files whose writer died.
 
 A finished log ends in MCAP's footer; a log whose process was killed has none and may end
-in a torn record. Both are read with a linear scan (`mcap.reader.NonSeekingReader`) that
-stops at the last whole record, so a killed log gives everything but its last, unflushed
-second (docs/log-schema.md).
+in a torn record. Both are read by the same linear scan of the data section
+(`mocap.mcap_source.iter_raw`: Channel and Message records, in and out of chunks), which
+stops quietly at the last whole record, so a killed log gives everything up to its last
+flushed chunk (docs/log-schema.md).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from mcap.writer import MCAP0_MAGIC
 
 from mocap.mcap_source import read_json_messages
 
-__all__ = ["LogError", "is_complete", "read_config", "read_messages", "read_topics"]
+__all__ = ["LogError", "is_complete", "read_config", "read_messages"]
 
 
 class LogError(ValueError):
@@ -32,16 +33,6 @@ def read_messages(
     if not Path(path).is_file():
         raise LogError(f"log not found: {path}")
     return read_json_messages(path, topics)
-
-
-def read_topics(
-    path: Path | str, topics: Iterable[str] | None = None
-) -> dict[str, list[tuple[int, int, dict]]]:
-    """topic -> [(log_time ns, publish_time ns, message), ...] in file order."""
-    out: dict[str, list[tuple[int, int, dict]]] = {}
-    for topic, log_ns, pub_ns, msg in read_messages(path, topics):
-        out.setdefault(topic, []).append((log_ns, pub_ns, msg))
-    return out
 
 
 def read_config(path: Path | str) -> dict:

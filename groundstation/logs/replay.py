@@ -217,10 +217,6 @@ class _Copier:
         self._rec.write_raw(m.topic, name, data, m.log_time, m.publish_time, m.sequence, m.data)
 
 
-#: The old name of `Recorder` with `write_raw` (tests/test_replay.py imports it; to drop once
-#: that test uses `Recorder`).
-
-
 class _ReplayTap:
     """The loop's recorder in replay: at each frame, the original's messages up to its time
     are copied (mocap, truth, recorded commands, control state, scene, tick latency); the

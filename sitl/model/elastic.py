@@ -1,6 +1,6 @@
 """Elastic-cable model of two aerial robots carrying a rigid load (T (1)-(2)), ground contact.
 
-World frame z up (e3), SI units. Read with the corrections of errata.md:
+World frame z up (e3), SI units. Read with the corrections of docs/errata.md:
 
 - cable i is a unilateral spring, f_i = k_i max(|l_i| - l0_i, 0) l_i/|l_i| with
   l_i = p_Ri - b_i, b_i = p_L + R_L ^L b_i: the force on the load at B_i; robot i feels -f_i (1).
@@ -173,16 +173,6 @@ def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     return rz @ ry @ rx
-
-
-def _mv(R: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """R x for batched R (..., 3, 3) and x (..., 3)."""
-    return np.einsum("...ij,...j->...i", R, x)
-
-
-def _mtv(R: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Rᵀ x for batched R (..., 3, 3) and x (..., 3)."""
-    return np.einsum("...ji,...j->...i", R, x)
 
 
 def attachment_points(state: ElasticState, params: ElasticParams) -> np.ndarray:

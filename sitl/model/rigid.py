@@ -2,7 +2,7 @@
 
 Unequal vehicle masses m_i, cable lengths l_i and signed attachment offsets d_i along the bar
 axis n from its centre of mass. World frame z up (e3), SI units. The paper's formulas are used
-with the corrections of errata.md: the bar's angular row of (6) is
+with the corrections of docs/errata.md: the bar's angular row of (6) is
 J ω' = d1 T1 S(n) n1 + d2 T2 S(n) n2, and (7) reads M_T T = b with
 
     M_T = diag(m/m1, m/m2) + [[1, c], [c, 1]] + (m/J) [[d1² |a|², d1 d2 aᵀb], [d1 d2 aᵀb, d2² |b|²]]

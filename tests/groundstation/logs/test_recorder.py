@@ -297,7 +297,7 @@ def test_mission_channel_validates_and_the_schema_rejects_a_bad_mission(tmp_path
 
 
 def test_link_health_channel_validates(tmp_path: Path) -> None:
-    # as fly.py writes it; before the first HEARTBEAT the ages are null
+    # as the FlightSupervisor writes it; before the first HEARTBEAT the ages are null
     health = {
         "heartbeat_age": None,
         "last_message_age": 0.12,

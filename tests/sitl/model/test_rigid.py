@@ -1,4 +1,4 @@
-"""The rigid-cable plant of P&D (1)-(9) against the paper (with errata.md's corrections)."""
+"""The rigid-cable plant of P&D (1)-(9) against the paper (with docs/errata.md's corrections)."""
 
 from __future__ import annotations
 
@@ -122,7 +122,7 @@ def _direct_tensions(state: RigidState, forces: np.ndarray, params: RigidParams)
 
 
 def _errata_tensions(state: RigidState, forces: np.ndarray, params: RigidParams) -> np.ndarray:
-    """(7) exactly as errata.md writes it (with its d1/d2 factors), in numpy."""
+    """(7) exactly as docs/errata.md writes it (with its d1/d2 factors), in numpy."""
     m, J = params.bar_mass, params.bar_inertia
     (m1, m2), (l1, l2), (d1, d2) = (
         params.vehicle_masses,
