@@ -12,10 +12,19 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
+    "heading",
     "matrix_to_quat",
+    "ned_euler",
     "quat_axis",
+    "quat_from_axes_xz",
     "quat_from_axis_yaw",
+    "quat_from_rotvec",
+    "quat_from_yaw",
+    "quat_from_z_heading",
+    "quat_multiply",
+    "quat_of_axis",
     "quat_to_matrix",
+    "rotate_z",
     "skew",
     "yaw_of_quat",
 ]
@@ -77,18 +86,124 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
 
 
 def quat_from_axis_yaw(axis: np.ndarray) -> np.ndarray:
-    """Quaternion whose body x-axis is the unit vector `axis` and whose body y-axis is
-    horizontal (no roll about the axis): the pose of a bar whose attitude is only n."""
+    """`quat_of_axis` of the direction of `axis` (any length), as an array."""
     x = np.asarray(axis, dtype=float)
-    x = x / np.linalg.norm(x)
-    y = np.cross(np.array([0.0, 0.0, 1.0]), x)
-    ny = np.linalg.norm(y)
-    y = np.array([0.0, 1.0, 0.0]) if ny < 1e-9 else y / ny
-    z = np.cross(x, y)
-    return matrix_to_quat(np.column_stack((x, y, z)))
+    return np.array(quat_of_axis(tuple(float(v) for v in x / np.linalg.norm(x))))
 
 
 def yaw_of_quat(q: np.ndarray) -> float:
     """Heading (rad, about world z, from world x toward world y) of a body's x-axis."""
     x, y, z, w = map(float, q)
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def heading(v: Sequence[float] | np.ndarray) -> float:
+    """Heading (rad, about world z, from world x toward world y) of a direction v."""
+    return math.atan2(float(v[1]), float(v[0]))
+
+
+def rotate_z(v: Sequence[float] | np.ndarray, angle: float) -> tuple[float, float, float]:
+    """The horizontal part of v rotated by `angle` rad about world z (z set to 0)."""
+    c, s = math.cos(angle), math.sin(angle)
+    x, y = float(v[0]), float(v[1])
+    return (c * x - s * y, s * x + c * y, 0.0)
+
+
+def quat_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of a rotation by `yaw` rad about world z."""
+    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def quat_from_axes_xz(x: Sequence[float], z: Sequence[float]) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w), w >= 0, of the frame with unit axes x ⊥ z (y = z × x);
+    plain floats (Shepperd's method, as `matrix_to_quat`)."""
+    x0, x1, x2 = x
+    z0, z1, z2 = z
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    # columns x, y, z: m[r][c]
+    tr = x0 + y1 + z2
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = ((y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s)
+    elif x0 > y1 and x0 > z2:
+        s = 2.0 * math.sqrt(1.0 + x0 - y1 - z2)
+        q = (0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s)
+    elif y1 > z2:
+        s = 2.0 * math.sqrt(1.0 + y1 - x0 - z2)
+        q = ((y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + z2 - x0 - y1)
+        q = ((z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s)
+    k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[3] < 0.0:
+        k = -k
+    return (q[0] * k, q[1] * k, q[2] * k, q[3] * k)
+
+
+def quat_of_axis(n: Sequence[float]) -> tuple[float, float, float, float]:
+    """Quaternion whose body x-axis is the unit vector n and whose body y-axis is horizontal
+    (no roll about n), in plain floats: the pose of a bar whose attitude is only n."""
+    nx, ny, nz = n
+    yx, yy = -ny, nx  # e3 × n
+    r = math.hypot(yx, yy)
+    if r < 1e-9:
+        yx, yy = 0.0, 1.0
+    else:
+        yx, yy = yx / r, yy / r
+    # z = x × y with y = (yx, yy, 0)
+    z = (-nz * yy, nz * yx, nx * yy - ny * yx)
+    return quat_from_axes_xz((nx, ny, nz), z)
+
+
+def quat_from_z_heading(r: Sequence[float], psi: float) -> tuple[float, float, float, float]:
+    """Attitude (body FLU to world) with body z along the thrust direction r and body x in
+    the vertical plane of the heading (ZYX Euler yaw = psi, rad)."""
+    rx, ry, rz = r
+    hx, hy = math.cos(psi), math.sin(psi)
+    k = hx * rx + hy * ry
+    xx, xy, xz = hx - k * rx, hy - k * ry, -k * rz
+    s = 1.0 / math.sqrt(xx * xx + xy * xy + xz * xz)
+    return quat_from_axes_xz((xx * s, xy * s, xz * s), (rx, ry, rz))
+
+
+def quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """Hamilton product a b of quaternions (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def quat_from_rotvec(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of the rotation vector (x, y, z) rad."""
+    a = math.sqrt(x * x + y * y + z * z)
+    if a < 1e-12:
+        return (0.5 * x, 0.5 * y, 0.5 * z, 1.0)
+    s = math.sin(0.5 * a) / a
+    return (x * s, y * s, z * s, math.cos(0.5 * a))
+
+
+def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:
+    """ArduPilot roll, pitch, yaw (rad, NED world / FRD body) of a body (FLU) to world (ENU:
+    x east, y north, z up) quaternion (x, y, z, w).
+
+    R_ned = A R B with A the ENU -> NED swap (x, y, z) -> (y, x, -z) and B = diag(1, -1, -1)
+    (FRD -> FLU); then the ZYX Euler angles of R_ned. Heading h (about +z from +x) gives
+    yaw = pi/2 - h (wrapped to (-pi, pi]); roll is unchanged and pitch changes sign.
+    """
+    x, y, z, w = (float(v) for v in q)
+    # the entries of R (body FLU -> world ENU) that R_ned = A R B needs: rows (r1, r0, -r2),
+    # columns 1 and 2 negated
+    n00 = 2 * (x * y + z * w)  # r10
+    n10 = 1 - 2 * (y * y + z * z)  # r00
+    n20 = -2 * (x * z - y * w)  # -r20
+    n21 = 2 * (y * z + x * w)  # r21
+    n22 = 1 - 2 * (x * x + y * y)  # r22
+    roll = math.atan2(n21, n22)
+    pitch = -math.asin(max(-1.0, min(1.0, n20)))
+    yaw = math.atan2(n10, n00)
+    return roll, pitch, yaw

@@ -12,6 +12,7 @@ import numpy as np
 
 from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.signals import Setpoint
+from mocap.geometry import rotate_z
 
 COMMAND_NAMES = ("step", "yaw", "hold", "resume", "land", "abort", "kill", "quit")
 
@@ -151,11 +152,6 @@ def help_lines(keymap: Mapping[str, OperatorCommand], width: int = 72) -> list[s
     return lines
 
 
-def yaw_of(n: np.ndarray) -> float:
-    """The heading (rad, about world z) of a direction n."""
-    return math.atan2(float(n[1]), float(n[0]))
-
-
 class OperatorSetpoints(Protocol):
     """What an operator's step, yaw and resume move: the flight's `FlightSetpoints`, or a
     `HeldSetpoint` where there is no mission (the demo, unit tests)."""
@@ -181,8 +177,7 @@ class HeldSetpoint:
         self.value = replace(sp, t=t, p=np.asarray(sp.p, float) + np.asarray(delta))
 
     def yaw(self, t: float, dpsi: float) -> None:
-        psi = yaw_of(self.value.n) + dpsi
-        self.value = replace(self.value, t=t, n=np.array([math.cos(psi), math.sin(psi), 0.0]))
+        self.value = replace(self.value, t=t, n=np.array(rotate_z(self.value.n, dpsi), dtype=float))
 
     def resume(self, t: float) -> None:
         """Nothing to return to."""

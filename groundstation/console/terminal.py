@@ -44,13 +44,13 @@ from groundstation.console.keys import (
     apply_command,
     make_keymap,
     parse_keys,
-    yaw_of,
 )
 from groundstation.console.panel import EVENT_LINES, ConsoleStatus, format_event, render_panel
 from groundstation.flight.failsafe import FailsafeMachine, LinkStatus
 from groundstation.loop import WallClock
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
+from mocap.geometry import heading
 
 
 def _fileno(stream: object) -> int | None:
@@ -296,7 +296,7 @@ def run_demo(
                     log.append(f"t={t:.2f} landed, disarm both")
                 gain = min(1.0, dt / 0.3)
                 p = p + gain * (np.asarray(target.p) - p)
-                yaw += gain * math.remainder(yaw_of(target.n) - yaw, 2 * math.pi)
+                yaw += gain * math.remainder(heading(target.n) - yaw, 2 * math.pi)
                 mode = "LAND" if verdict.land else "STABILIZE"
                 link = {"heartbeat_age": 0.05, "loss_ratio": 0.0, "armed": armed}
                 link |= {"mode": mode, "battery_voltage": 15.8}
@@ -315,7 +315,7 @@ def run_demo(
                         bar_yaw=yaw,
                         bar_pitch=0.0,
                         setpoint_position=tuple(float(v) for v in sp.p),  # type: ignore[arg-type]
-                        setpoint_yaw=yaw_of(sp.n),
+                        setpoint_yaw=heading(sp.n),
                         position_error=float(np.linalg.norm(p - sp.p)),
                         cable_angles=(0.0, 0.0),
                         integral=(0.0, 0.0),
@@ -331,7 +331,7 @@ def run_demo(
             log.append("Ctrl-C")
     log.append(
         "final set-point x {:+.3f} y {:+.3f} z {:+.3f} m yaw {:+.1f} deg, state {}".format(
-            *sp.p, math.degrees(yaw_of(sp.n)), sup.state
+            *sp.p, math.degrees(heading(sp.n)), sup.state
         )
     )
     for line in log:

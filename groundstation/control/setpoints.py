@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.signals import Setpoint
+from mocap.geometry import rotate_z
 
 __all__ = [
     "PEAK_RATE_FACTOR",
@@ -119,11 +120,6 @@ def _unit_horizontal(direction: tuple[float, float, float]) -> np.ndarray:
     return np.array([d[0], d[1], 0.0]) / math.hypot(d[0], d[1])
 
 
-def _rotate_z(n: Sequence[float], angle: float) -> tuple[float, float, float]:
-    c, s = math.cos(angle), math.sin(angle)
-    return (c * n[0] - s * n[1], s * n[0] + c * n[1], 0.0)
-
-
 def _shortest(dyaw: float) -> float:
     """Wrap an angle difference to (-pi, pi] (a half turn goes counter-clockwise)."""
     w = math.remainder(dyaw, 2.0 * math.pi)
@@ -197,13 +193,13 @@ class PlannedSetpoints:
         if s >= 1.0:
             return Setpoint(t=t, p=np.array(p1), n=np.array(n1))
         p = (p0[0] + s * (p1[0] - p0[0]), p0[1] + s * (p1[1] - p0[1]), p0[2] + s * (p1[2] - p0[2]))
-        return Setpoint(t=t, p=np.array(p), n=np.array(_rotate_z(n0, s * dyaw)))
+        return Setpoint(t=t, p=np.array(p), n=np.array(rotate_z(n0, s * dyaw)))
 
     def rate_at(self, t: float) -> SetpointRate:
         """As `setpoint_rate_at`."""
         t0, duration, p0, p1, n0, _, dyaw = self._active(t)
         s, s_dot = _blend(t, t0, duration)
-        n = _rotate_z(n0, s * dyaw)
+        n = rotate_z(n0, s * dyaw)
         k = s_dot * dyaw
         return SetpointRate(
             t=t,

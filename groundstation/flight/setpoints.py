@@ -12,6 +12,7 @@ import numpy as np
 from groundstation.config import Config, Mission, MissionTarget
 from groundstation.pipeline import MissionSetpoints
 from groundstation.signals import Setpoint
+from mocap.geometry import rotate_z
 
 
 def liftoff_mission(
@@ -90,8 +91,7 @@ class FlightSetpoints:
         target = self._manual_targets[-1] if self._manual_targets else None
         base = np.asarray(target.position) if target else now.p
         n = np.asarray(target.direction) if target else now.n
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        self._append(t, base, np.array([c * n[0] - s * n[1], s * n[0] + c * n[1], 0.0]))
+        self._append(t, base, np.array(rotate_z(n, dpsi), dtype=float))
 
     def resume(self, t: float) -> None:
         """Blend from the operator's set-point to the mission's, then follow the mission."""

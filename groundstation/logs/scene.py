@@ -3,7 +3,7 @@
 Pure builders of JSON-ready dicts (the recorder writes them to ``/scene`` and ``/tf``). All in
 frame ``world``, z up, metres. Drawn from the estimate (`SystemState`) and the set-point:
 
-- ``bar``: a cube of the bar's length along n (body x along n, no roll: `axis_quat`);
+- ``bar``: a cube of the bar's length along n (body x along n, no roll: `mocap.geometry.quat_of_axis`);
 - ``cables``: one line per cable, attachment point p + d_i n to the vehicle position;
 - ``uav1``, ``uav2``: flat cylinders at the vehicle positions, yawed to their headings;
 - ``setpoint``: a translucent ghost bar at p*, along n*.
@@ -17,8 +17,9 @@ import math
 from collections.abc import Sequence
 
 from groundstation.signals import Setpoint, SystemState
+from mocap.geometry import quat_from_yaw, quat_of_axis
 
-__all__ = ["WORLD_FRAME", "axis_quat", "frame_transforms", "scene_update", "stamp"]
+__all__ = ["WORLD_FRAME", "frame_transforms", "scene_update", "stamp"]
 
 WORLD_FRAME = "world"
 _BAR_COLOR = {"r": 0.95, "g": 0.55, "b": 0.1, "a": 1.0}
@@ -45,21 +46,6 @@ def _pose(position: Sequence[float], q: Sequence[float]) -> dict:
     return {"position": _vec(position), "orientation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]}}
 
 
-def _yaw_quat(yaw: float) -> list[float]:
-    return [0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)]
-
-
-def axis_quat(n: Sequence[float]) -> list[float]:
-    """`mocap.geometry.quat_from_axis_yaw` in closed form (fast, for the scene): the
-    quaternion Rz(psi) Ry(-theta) whose body x is n = (c_th c_psi, c_th s_psi, s_th)."""
-    nx, ny, nz = n
-    half_yaw = 0.5 * math.atan2(ny, nx)
-    half_pitch = 0.5 * math.asin(max(-1.0, min(1.0, nz / math.sqrt(nx * nx + ny * ny + nz * nz))))
-    cy, sy = math.cos(half_yaw), math.sin(half_yaw)
-    cp, sp = math.cos(half_pitch), math.sin(half_pitch)
-    return [sy * sp, -cy * sp, cp * sy, cp * cy]
-
-
 def _entity(ts: dict, entity_id: str, **primitives: list) -> dict:
     out = {
         "timestamp": ts,
@@ -83,16 +69,18 @@ def _entity(ts: dict, entity_id: str, **primitives: list) -> dict:
     return out
 
 
-def _bar_cube(p: list[float], q: list[float], length: float, color: dict) -> dict:
+def _bar_cube(p: list[float], q: Sequence[float], length: float, color: dict) -> dict:
     return {"pose": _pose(p, q), "size": {"x": length, "y": 0.03, "z": 0.03}, "color": color}
 
 
-def _poses(state: SystemState, setpoint: Setpoint) -> dict[str, tuple[list[float], list[float]]]:
+def _poses(state: SystemState, setpoint: Setpoint) -> dict[str, tuple[list[float], Sequence[float]]]:
     """Name -> (position, quaternion x y z w) of the bar, the vehicles and the set-point."""
-    out = {"bar": (state.p.tolist(), axis_quat(state.n.tolist()))}
+    out: dict[str, tuple[list[float], Sequence[float]]] = {
+        "bar": (state.p.tolist(), quat_of_axis(state.n.tolist()))
+    }
     for i, name in enumerate(("uav1", "uav2")):
-        out[name] = (state.p_uav[i].tolist(), _yaw_quat(float(state.yaw_uav[i])))
-    out["setpoint"] = (setpoint.p.tolist(), axis_quat(setpoint.n.tolist()))
+        out[name] = (state.p_uav[i].tolist(), quat_from_yaw(float(state.yaw_uav[i])))
+    out["setpoint"] = (setpoint.p.tolist(), quat_of_axis(setpoint.n.tolist()))
     return out
 
 

@@ -19,6 +19,7 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import yaml
 
@@ -138,7 +139,7 @@ class SitlProcess:
         self.close()
 
 
-def _wait_readable(stream: object, timeout: float) -> bool:
+def _wait_readable(stream: IO[str], timeout: float) -> bool:
     ready, _, _ = select.select([stream], [], [], timeout)
     return bool(ready)
 

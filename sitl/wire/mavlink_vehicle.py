@@ -39,7 +39,6 @@ __all__ = [
     "SimArduCopter",
     "VehicleCounters",
     "VehicleStatus",
-    "ned_euler",
     "signing_timestamp_now",
 ]
 
@@ -80,28 +79,6 @@ def signing_timestamp_now() -> int:
     the one place that reads `time.time()` rather than the injected clock.
     """
     return int(max(time.time() - _SIGNING_EPOCH, 0.0) * 100_000)
-
-
-def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:
-    """ArduPilot roll, pitch, yaw (rad, NED world / FRD body) of a body (FLU) to world (ENU:
-    x east, y north, z up) quaternion (x, y, z, w).
-
-    R_ned = A R B with A the ENU -> NED swap (x, y, z) -> (y, x, -z) and B = diag(1, -1, -1)
-    (FRD -> FLU); then the ZYX Euler angles of R_ned. Heading h (about +z from +x) gives
-    yaw = pi/2 - h (wrapped to (-pi, pi]); roll is unchanged and pitch changes sign.
-    """
-    x, y, z, w = (float(v) for v in q)
-    # the entries of R (body FLU -> world ENU) that R_ned = A R B needs: rows (r1, r0, -r2),
-    # columns 1 and 2 negated
-    n00 = 2 * (x * y + z * w)  # r10
-    n10 = 1 - 2 * (y * y + z * z)  # r00
-    n20 = -2 * (x * z - y * w)  # -r20
-    n21 = 2 * (y * z + x * w)  # r21
-    n22 = 1 - 2 * (x * x + y * y)  # r22
-    roll = math.atan2(n21, n22)
-    pitch = -math.asin(max(-1.0, min(1.0, n20)))
-    yaw = math.atan2(n10, n00)
-    return roll, pitch, yaw
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mocap.geometry import quat_from_axes_xz, quat_from_z_heading
 from sitl.model import elastic
 from sitl.model.arducopter import (
     ArduCopterParams,
@@ -40,7 +41,7 @@ from sitl.model.arducopter import (
     thrust_direction,
 )
 from sitl.model.rigid import RigidParams
-from sitl.world.rigid_world import Impulse, quat_from_axes_xz
+from sitl.world.rigid_world import Impulse
 
 __all__ = ["ElasticWorld", "ElasticWorldParams", "ElasticWorldState"]
 
@@ -291,12 +292,7 @@ class ElasticWorld:
 
     def _vehicle_quat(self, i: int) -> tuple[float, float, float, float]:
         """Body z along r_i, body x in the vertical plane of the heading."""
-        r = self._x.thrust_dirs[i]
-        h = self._heading[i]
-        fwd = np.array([math.cos(h), math.sin(h), 0.0])
-        x = fwd - float(fwd @ r) * r
-        x /= np.linalg.norm(x)
-        return quat_from_axes_xz(tuple(float(a) for a in x), tuple(float(a) for a in r))
+        return quat_from_z_heading(self._x.thrust_dirs[i].tolist(), self._heading[i])
 
     def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
         """As `truth`, in plain floats (the mocap source's path)."""

@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from mocap.frames import BodyPose, PoseFrame
+from mocap.geometry import quat_from_rotvec, quat_multiply
 from sitl.world.rigid_world import World
 
 __all__ = ["SimMocapSource", "SimVehicleLinks"]
@@ -25,27 +26,6 @@ _EPS = 1e-9  # s: event times this close count as simultaneous
 
 class _HasChannels(Protocol):
     channels: Sequence[int]
-
-
-def _quat_mul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    """Hamilton product a b of quaternions (x, y, z, w)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
-
-
-def _rotvec_quat(x: float, y: float, z: float) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w) of the rotation vector (x, y, z) rad."""
-    a = math.sqrt(x * x + y * y + z * z)
-    if a < 1e-12:
-        return (0.5 * x, 0.5 * y, 0.5 * z, 1.0)
-    s = math.sin(0.5 * a) / a
-    return (x * s, y * s, z * s, math.cos(0.5 * a))
 
 
 class SimMocapSource:
@@ -100,7 +80,7 @@ class SimMocapSource:
             if sp > 0.0:
                 pos = (pos[0] + sp * e[0], pos[1] + sp * e[1], pos[2] + sp * e[2])
             if sa > 0.0:
-                quat = _quat_mul(_rotvec_quat(sa * e[3], sa * e[4], sa * e[5]), quat)
+                quat = quat_multiply(quat_from_rotvec(sa * e[3], sa * e[4], sa * e[5]), quat)
                 if quat[3] < 0.0:
                     quat = (-quat[0], -quat[1], -quat[2], -quat[3])
             bodies.append(

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap.geometry import ned_euler, quat_from_axes_xz, quat_from_z_heading
 from sitl.config import VehicleConfig, WorldConfig
 from sitl.model import elastic
 from sitl.model.arducopter import (
@@ -30,8 +31,7 @@ from sitl.model.arducopter import (
     thrust_direction,
 )
 from sitl.model.params import battery_params, elastic_params, elastic_step, vehicle_params
-from sitl.wire.mavlink_vehicle import SimArduCopter, ned_euler
-from sitl.world.rigid_world import quat_from_axes_xz
+from sitl.wire.mavlink_vehicle import SimArduCopter
 
 __all__ = [
     "RealtimeWorld",
@@ -169,12 +169,7 @@ class RealtimeWorld:
         self._publish()
 
     def _vehicle_quat(self, i: int) -> tuple[float, float, float, float]:
-        r = self.state.thrust_dirs[i]
-        h = self._heading[i]
-        fwd = np.array([math.cos(h), math.sin(h), 0.0])
-        x = fwd - float(fwd @ r) * r
-        x /= np.linalg.norm(x)
-        return quat_from_axes_xz(tuple(x), tuple(r))
+        return quat_from_z_heading(self.state.thrust_dirs[i].tolist(), self._heading[i])
 
     def _publish(self) -> None:
         s = self.state

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap.geometry import quat_from_z_heading, quat_of_axis
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
@@ -36,7 +37,7 @@ from sitl.model.rigid import (
     to_flat,
 )
 
-__all__ = ["Impulse", "World", "WorldParams", "quat_from_axes_xz"]
+__all__ = ["Impulse", "World", "WorldParams"]
 
 BODIES = ("bar", "uav1", "uav2")
 
@@ -68,57 +69,6 @@ class WorldParams:
     headings: tuple[float, float]
     step: float
     impulses: tuple[Impulse, ...] = ()
-
-
-def quat_from_axes_xz(x: Sequence[float], z: Sequence[float]) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w), w >= 0, of the frame with unit axes x ⊥ z (y = z × x);
-    plain floats (Shepperd's method, as mocap.geometry.matrix_to_quat)."""
-    x0, x1, x2 = x
-    z0, z1, z2 = z
-    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
-    # columns x, y, z: m[r][c]
-    tr = x0 + y1 + z2
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = ((y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s)
-    elif x0 > y1 and x0 > z2:
-        s = 2.0 * math.sqrt(1.0 + x0 - y1 - z2)
-        q = (0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s)
-    elif y1 > z2:
-        s = 2.0 * math.sqrt(1.0 + y1 - x0 - z2)
-        q = ((y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + z2 - x0 - y1)
-        q = ((z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s)
-    k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    if q[3] < 0.0:
-        k = -k
-    return (q[0] * k, q[1] * k, q[2] * k, q[3] * k)
-
-
-def _bar_quat(n: Sequence[float]) -> tuple[float, float, float, float]:
-    """mocap.geometry.quat_from_axis_yaw in floats: body x along n, body y horizontal."""
-    nx, ny, nz = n
-    yx, yy = -ny, nx  # e3 × n
-    r = math.hypot(yx, yy)
-    if r < 1e-9:
-        yx, yy = 0.0, 1.0
-    else:
-        yx, yy = yx / r, yy / r
-    # z = x × y with y = (yx, yy, 0)
-    z = (-nz * yy, nz * yx, nx * yy - ny * yx)
-    return quat_from_axes_xz((nx, ny, nz), z)
-
-
-def _vehicle_quat(r: Sequence[float], heading: float) -> tuple[float, float, float, float]:
-    """Attitude (body FLU to world) with body z along the thrust direction r and body x in
-    the vertical plane of the heading (ZYX Euler yaw = heading)."""
-    rx, ry, rz = r
-    hx, hy = math.cos(heading), math.sin(heading)
-    k = hx * rx + hy * ry
-    xx, xy, xz = hx - k * rx, hy - k * ry, -k * rz
-    s = 1.0 / math.sqrt(xx * xx + xy * xy + xz * xz)
-    return quat_from_axes_xz((xx * s, xy * s, xz * s), (rx, ry, rz))
 
 
 class World:
@@ -326,9 +276,9 @@ class World:
         """As `truth`, in plain floats (the mocap source's fast path)."""
         x = self._x
         return {
-            "bar": (tuple(x[0:3]), _bar_quat(x[6:9])),
-            "uav1": (tuple(x[12:15]), _vehicle_quat(x[24:27], self._heading[0])),
-            "uav2": (tuple(x[15:18]), _vehicle_quat(x[27:30], self._heading[1])),
+            "bar": (tuple(x[0:3]), quat_of_axis(x[6:9])),
+            "uav1": (tuple(x[12:15]), quat_from_z_heading(x[24:27], self._heading[0])),
+            "uav2": (tuple(x[15:18]), quat_from_z_heading(x[27:30], self._heading[1])),
         }
 
     def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -15,10 +15,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
+from mocap.geometry import ned_euler, quat_from_axes_xz
 from sitl.model.arducopter import thrust_direction
 from sitl.model.elastic import rotation_zyx
-from sitl.wire.mavlink_vehicle import SimArduCopter, ned_euler
-from sitl.world.rigid_world import quat_from_axes_xz
+from sitl.wire.mavlink_vehicle import SimArduCopter
 
 REPO = Path(__file__).resolve().parents[3]
 KEY = bytes(range(32))
