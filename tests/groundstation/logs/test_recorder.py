@@ -4,6 +4,7 @@ a real SIGKILLed child process), determinism, and reading killed and truncated f
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -24,9 +25,14 @@ from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, load_schema
 from groundstation.signals import Setpoint, SystemState
 from mocap.mcap_source import iter_raw
 
-SHARED_SCHEMAS = Path(__file__).resolve().parents[4] / "shared" / "foxglove-schemas"
-if not SHARED_SCHEMAS.is_dir():
-    SHARED_SCHEMAS = Path("/work/shared/foxglove-schemas")
+# SHA-256 of Foxglove's published JSON schemas (foxglove/foxglove-sdk, schemas/jsonschema,
+# commit ca8a1ce): the recorder ships and registers these files byte for byte
+PUBLISHED_SHA256 = {
+    "PoseInFrame": "608bb6dfe9fc59cd285b71756304b9ed27a412f9612031d88e81b9821d213d42",
+    "SceneUpdate": "d06db9b671fee79f44bade5853a76e4ac3dce1902b6f619a241c802b7d06d138",
+    "Log": "9602ec5df10d88c9da8b73b1979f9eeaa32802de744ba1f7887dfc3a09b4d932",
+    "FrameTransforms": "95a598789fd7e5a588448cd527fce6a90830a64613ed0daa514a954f7c597099",
+}
 TICKS = 400  # 4 s at 100 Hz: every event, lost bodies, both set-points
 
 
@@ -36,9 +42,7 @@ def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _schema_for(name: str) -> dict:
-    """Foxglove's published schema (the shared copy) for foxglove.*, ours for the rest."""
-    if name.startswith("foxglove."):
-        return json.loads((SHARED_SCHEMAS / f"{name.split('.', 1)[1]}.json").read_text())
+    """The schema the recorder ships (Foxglove's published file for foxglove.*)."""
     return json.loads(load_schema(name))
 
 
@@ -59,7 +63,7 @@ def test_every_message_validates_against_its_published_schema(log: Path) -> None
                 # the schema registered in the file is the published text, byte for byte
                 if schema.name.startswith("foxglove."):
                     leaf = schema.name.split(".", 1)[1]
-                    assert schema.data == (SHARED_SCHEMAS / f"{leaf}.json").read_bytes()
+                    assert hashlib.sha256(schema.data).hexdigest() == PUBLISHED_SHA256[leaf]
                 validators[schema.name] = jsonschema.Draft202012Validator(_schema_for(schema.name))
             validators[schema.name].validate(_strict(message.data))
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
@@ -79,8 +83,8 @@ def test_every_message_validates_against_its_published_schema(log: Path) -> None
 
 
 def test_shipped_foxglove_schemas_are_the_published_files() -> None:
-    for name in ("PoseInFrame", "FrameTransforms", "SceneUpdate", "Log"):
-        assert load_schema(f"foxglove.{name}") == (SHARED_SCHEMAS / f"{name}.json").read_bytes()
+    for name, digest in PUBLISHED_SHA256.items():
+        assert hashlib.sha256(load_schema(f"foxglove.{name}")).hexdigest() == digest
 
 
 def test_recorded_values(log: Path) -> None:
