@@ -14,7 +14,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from tests.support import REPO
+
 PACKAGES = ("groundstation", "mocap", "sitl")
 SIMULATION = ("groundstation.sim", "groundstation.bench", "groundstation.analysis.montecarlo")
 FLIGHT_MAY_LOAD = ("sitl.model", "sitl.config", "sitl.paths", "sitl.protocol")

@@ -15,11 +15,11 @@ import subprocess
 import termios
 import time
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 
-__all__ = ["REPO", "PtySession", "strip_ansi"]
+from tests.support import REPO
 
-REPO = Path(__file__).resolve().parents[2]
+__all__ = ["PtySession", "strip_ansi"]
+
 _ANSI = re.compile(r"\x1b\[[0-9;?]*[ -/]*[@-~]|\x1b[()][0-9A-Za-z]|\x1b[=>78]")
 
 

@@ -9,16 +9,9 @@ import re
 import pytest
 
 from groundstation.bench.measure import hold_mission, measure_loop_wire, run_bench
-from groundstation.config import load_config, load_mission
 
 TINY = {"loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5}
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf", re.IGNORECASE)
-
-
-@pytest.fixture(scope="module")
-def paper():
-    config = load_config(None, [])
-    return config, load_mission(config.mission_path())
 
 
 def test_the_loop_holds_the_missions_first_target(paper) -> None:

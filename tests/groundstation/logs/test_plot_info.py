@@ -11,6 +11,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 import pytest
+from tests.support import REPO
 from tests.support import recorder_synth as syn
 
 matplotlib.use("Agg")
@@ -129,7 +130,6 @@ def test_foxglove_layout_plots_resolve_in_a_log(log: Path) -> None:
 
 # --- the T Fig. 6 style figure, overlays, and phase / supervisor marks ------------------------
 
-REPO = Path(__file__).resolve().parents[3]
 T_TICKS = 500  # 5 s at 100 Hz
 PITCH_SET, YAW_SET = 0.3926990817, 0.4487989505  # T Table I
 

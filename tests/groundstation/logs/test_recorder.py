@@ -16,6 +16,7 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+from tests.support import REPO
 from tests.support import recorder_synth as syn
 from mcap.reader import NonSeekingReader, make_reader
 
@@ -253,7 +254,6 @@ def test_truncated_file_reads_a_prefix_at_every_cut(tmp_path: Path) -> None:
 
 # --- the channels other stages write, write_raw, write_control(topic=), the fast paths -------
 
-REPO = Path(__file__).resolve().parents[3]
 
 
 def _validator(name: str) -> jsonschema.Draft202012Validator:

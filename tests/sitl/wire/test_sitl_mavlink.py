@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -19,8 +18,8 @@ from mocap.geometry import ned_euler, quat_from_axes_xz
 from sitl.model.arducopter import thrust_direction
 from sitl.model.elastic import rotation_zyx
 from sitl.wire.mavlink_vehicle import SimArduCopter
+from tests.support import REPO
 
-REPO = Path(__file__).resolve().parents[3]
 KEY = bytes(range(32))
 
 
