@@ -52,6 +52,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--duration", type=float, default=None, help="stop after this many s")
     p.add_argument(
+        "--freeze",
+        action="store_true",
+        help="do not step the world (it stays at rest on the floor): serve the vehicles and "
+        "the mocap only, to measure a ground station's own cost (groundstation bench)",
+    )
+    p.add_argument(
         "--control-stdin",
         action="store_true",
         help="read fault-injection commands from stdin (see `FaultControl`)",
@@ -201,7 +207,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")
     if udp is not None:
         print(f"udp pose stream: to {args.udp_target} at {cfg.mocap.rate:g} Hz")
-    print(f"world: elastic cables, on the floor, step {world.step_size * 1e3:g} ms", flush=True)
+    frozen = ", frozen" if args.freeze else ""
+    print(
+        f"world: elastic cables, on the floor{frozen}, step {world.step_size * 1e3:g} ms",
+        flush=True,
+    )
     stop = threading.Event()
     if qtm is not None:
         control.servers.append(qtm)
@@ -210,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        stats = world.run(stop, args.duration)
+        stats = world.run(stop, args.duration, frozen=args.freeze)
     finally:
         if qtm is not None:
             qtm.stop()

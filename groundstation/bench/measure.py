@@ -10,9 +10,10 @@ What is measured (wall time on this machine; reported, never asserted):
    `flight.supervisor.FlightSupervisor`) -> `flight.ends.LinkSink` on two
    `MavlinkVehicleLink`s, with the threaded `Recorder` writing to a temporary file. A tick's
    latency runs from the frame's receipt (`receive_time`, stamped by the source's thread on
-   `time.monotonic`) to both overrides sent and both links polled. The poses are the
-   simulator's: the system at rest on the floor, the vehicles disarmed (the loop's work per
-   tick does not depend on where the bar is);
+   `time.monotonic`) to both overrides sent and both links polled. The simulator runs with
+   ``--freeze`` (its world not stepped, so its physics does not load the machine being
+   measured): the poses are the system at rest on the floor, the vehicles disarmed (the
+   loop's work per tick does not depend on where the bar is);
 2. the fast simulation's real-time factor with and without the log
    (`groundstation.bench.sim_speed.measure_sim`);
 3. the link work per tick for both vehicles (2 x send_rc + 2 x poll);
@@ -213,7 +214,7 @@ def measure_loop_wire(
     mission = hold_mission(mission)
     with (
         tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp,
-        SitlProcess(with_overrides(config, [f"mocap.rate={rate_hz:g}"])) as sitl,
+        SitlProcess(with_overrides(config, [f"mocap.rate={rate_hz:g}"]), ["--freeze"]) as sitl,
     ):
         links = _links(config, sitl.ports)
         assert sitl.ports.qtm is not None
@@ -363,7 +364,9 @@ def link_tick_cost(
         if signed:
             key_file = Path(tmp) / "signing.key"
             key_file.write_bytes(_SIGNING_KEY)
-        args = ["--no-qtm"] + (["--signing-key-file", str(key_file)] if key_file else [])
+        args = ["--no-qtm", "--freeze"] + (
+            ["--signing-key-file", str(key_file)] if key_file else []
+        )
         with SitlProcess(config, args) as sitl:
             links = _links(config, sitl.ports, key_file)
             try:

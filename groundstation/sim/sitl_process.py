@@ -94,7 +94,10 @@ class SitlProcess:
         ready = _wait_readable(self.child.stdout, self.timeout)
         line = self.child.stdout.readline() if ready else ""
         if not line.startswith("{"):
-            code = self.child.poll()
+            try:  # a child that exited closed its stdout: wait for its status
+                code = self.child.wait(timeout=5.0) if not line else self.child.poll()
+            except subprocess.TimeoutExpired:
+                code = None
             why = f"exited with status {code}" if code is not None else "printed no ports"
             raise RuntimeError(f"python -m sitl {why} (within {self.timeout:g} s)")
         return line

@@ -189,17 +189,27 @@ class RealtimeWorld:
         """Pacing counters so far."""
         return RunStats(self._steps, self._skipped, self._worst)
 
-    def run(self, stop: threading.Event, duration: float | None = None) -> RunStats:
+    def run(
+        self, stop: threading.Event, duration: float | None = None, frozen: bool = False
+    ) -> RunStats:
         """Step in real time until `stop` is set (or `duration` s): serve every vehicle, step
-        the plant as many times as the wall clock asks (skipping ahead past `max_lag`)."""
+        the plant as many times as the wall clock asks (skipping ahead past `max_lag`).
+        `frozen`: the plant is not stepped (it stays as it starts, the vehicles get its state
+        once) and the vehicles are served at about 1 kHz (for measuring a ground station's own
+        cost without the physics' load)."""
         start = self._clock()
         sim_start = self.t
+        if frozen:
+            self._feedback()
         while not stop.is_set():
             now = self._clock()
             if duration is not None and now - start >= duration:
                 break
             for v in self.vehicles:
                 v.service()
+            if frozen:
+                stop.wait(0.001)
+                continue
             due = sim_start + (now - start)
             lag = due - self.t
             self._worst = max(self._worst, lag)
