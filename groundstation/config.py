@@ -199,6 +199,8 @@ class Config:
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
     """Read, override and validate a setup file (default: the paper's experiment)."""
     file = resolve_config_path(path) if path is not None else default_config_path()
+    if not Path(file).exists():  # a path is a path: no fallback to a packaged file
+        raise ConfigError(f"{file}: no such file (`groundstation configs` lists the packaged ones)")
     data = apply_overrides(load_yaml(file), overrides)
     data["source_path"] = str(Path(file).resolve())
     return from_mapping(Config, data)

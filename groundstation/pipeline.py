@@ -23,6 +23,7 @@ from groundstation.control.setpoints import (
     TransitionLimits,
     plan,
 )
+from groundstation.logs.live import LiveServer
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop
 from groundstation.signals import ControlOutput, Setpoint, SystemState
@@ -117,8 +118,11 @@ class Pipeline:
         )
 
 
-def recorder_for(config: Config, path: Path, threaded: bool = False) -> Recorder:
-    """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say."""
+def recorder_for(
+    config: Config, path: Path, threaded: bool = False, live: LiveServer | None = None
+) -> Recorder:
+    """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say;
+    `live` (a `LiveServer`) also gets every message."""
     r = config.recorder
     return Recorder(
         path,
@@ -128,6 +132,7 @@ def recorder_for(config: Config, path: Path, threaded: bool = False) -> Recorder
         threaded=threaded,
         attachments=config.system.attachments,
         bar_length=config.system.bar_length,
+        live=live,
     )
 
 

@@ -21,9 +21,6 @@ def default_config_path() -> Path:
 
 
 def resolve_config_path(name: str | Path) -> Path:
-    """A path as given if it exists, else a file of that name among the shipped configs."""
-    path = Path(name)
-    if path.exists():
-        return path
-    shipped = configs_dir() / path
-    return shipped if shipped.exists() else path
+    """A path is a path: `name` as given, never silently a shipped file of the same name (copy
+    one out with ``groundstation configs copy NAME DEST``)."""
+    return Path(name)

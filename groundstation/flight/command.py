@@ -8,27 +8,30 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.config import Config, Mission, with_overrides
+from groundstation.console.panel import format_event
+from groundstation.console.style import styled_printer
 from groundstation.flight.sequence import _FlightHistory, fly
+from groundstation.logs.live import start_live
+from groundstation.logs.names import new_log_path
 
 
 def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str = "") -> int:
     """`groundstation fly` (and the second half of `sim --wire`)."""
-    from datetime import datetime
-
     from groundstation.sim.rigid import summarise
     from groundstation.sim.summary import format_phases
 
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    log = args.log or Path(config.recorder.directory) / f"fly-{stamp}.mcap"
+    log = new_log_path(args.log, config.recorder.directory, "fly")
     console = None
     if not getattr(args, "no_console", False) and sys.stdin.isatty() and sys.stdout.isatty():
         from groundstation.console.terminal import Console
 
         console = Console()
     history = _FlightHistory()
-    echo = print
+    echo = styled_printer(sys.stdout)
     result = None
+    live = None
     try:
+        live = start_live(getattr(args, "live", None))
         if console is not None:
             console.start()
         result = fly(
@@ -40,14 +43,18 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
             echo=echo,
             max_duration=args.duration,
             observers=(history,),
+            live=live,
         )
     finally:
         if console is not None:
             console.stop()
+        if live is not None:
+            live.close()
     if result is None:
         return 1
-    for e in result.events:
-        print(f"[{e.t:8.2f} s] {e.state:8s} {e.reason}")
+    if console is not None:  # the panel showed them; without it they were echoed as they came
+        for e in result.events:
+            echo(format_event(e))
     if result.mission is not None and result.ticks:
         h = history.arrays()
         landing = [e.t for e in result.events if e.state in ("descend", "land", "killed")]

@@ -155,8 +155,10 @@ def fly(
     confirm: Callable[[str], bool] | None = None,
     max_duration: float | None = None,
     observers: Sequence[Callable[[Tick], None]] = (),
+    live: Any = None,
 ) -> FlightResult:
-    """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted)."""
+    """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted).
+    `live`: a `LiveServer` the log is teed into (the live Foxglove view)."""
     if config.controller.type != "pid":
         echo(
             "refused: fly has a lift-off and landing sequence for the PID law (43) only; "
@@ -196,7 +198,7 @@ def fly(
                 call_quietly(link.disarm, force=True)
             return FlightResult(1, [])
         echo("armed: lifting off")
-        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers))
+        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers), live)
         return _run_flight(config, mission, log_path, last, ends, max_duration)
     finally:
         for link in links:
@@ -215,6 +217,7 @@ class _FlightEnds:
     console: Any
     echo: Callable[[str], None]
     observers: tuple[Callable[[Tick], None], ...]
+    live: Any = None
 
 
 def _run_flight(
@@ -243,7 +246,7 @@ def _run_flight(
     pipe = build_pipeline(config, flight_mission)
     setpoints = FlightSetpoints(flight_mission, config)
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    recorder = recorder_for(config, log_path, threaded=True)
+    recorder = recorder_for(config, log_path, threaded=True, live=ends.live)
     record_setup(recorder, t0, config, flight_mission)
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     end = t0 + flight_mission.duration

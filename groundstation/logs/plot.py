@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.extras import import_extra
 from groundstation.logs.read import LogError, read_config
 from groundstation.logs.recorder import LOG_LEVELS, PHASE_EVENT_NAME
 from mocap.mcap_source import iter_raw
@@ -372,15 +373,10 @@ def _unwrap(a: np.ndarray) -> np.ndarray:
 
 
 def _pyplot() -> Any:
-    try:
-        import matplotlib
+    matplotlib = import_extra("matplotlib", "plot", "groundstation plot")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise LogError(
-            "groundstation plot needs matplotlib: pip install 'bar-groundstation[plot]'"
-        ) from None
     return plt
 
 

@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -36,6 +36,9 @@ from mcap.writer import CompressionType, Writer
 from groundstation.logs import scene
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
+
+if TYPE_CHECKING:
+    from groundstation.logs.live import LiveServer
 
 __all__ = [
     "LOG_LEVELS",
@@ -253,6 +256,8 @@ class Recorder:
     compression: ``"lz4"`` (default), ``"zstd"`` or ``"none"``, per chunk.
     attachments, bar_length: the scene's geometry (`system.attachments`, d_i in m along n;
         `system.bar_length`, m), used when `write_scene` is not given them.
+    live: a `groundstation.logs.live.LiveServer` to tee every written message into (the live
+        Foxglove view), or None.
     """
 
     def __init__(
@@ -265,13 +270,13 @@ class Recorder:
         compression: str = "lz4",
         attachments: Sequence[float] = (1.0, -1.0),
         bar_length: float = 2.0,
+        live: LiveServer | None = None,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("wb")
-        self._writer = Writer(
-            self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
-        )
+        writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._writer = writer if live is None else live.tee(writer)  # the live view's hook
         self._writer.start(profile="", library="groundstation.logs.recorder")
         self._flush_ns = _ns(flush_period)
         self._next_flush = 0

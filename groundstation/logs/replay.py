@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -437,6 +437,7 @@ def replay_log(
     commands_only: bool = False,
     clock: Callable[[], float] = time.perf_counter,
     stream: TextIO | None = None,
+    live: Any = None,
 ) -> ReplayResult:
     """Recompute a log's commands with the same `Loop` and compare them with the recorded.
 
@@ -450,6 +451,7 @@ def replay_log(
     commands_only: the new log holds only ``/config``, ``/mission``, the recorded and the
         recomputed commands and ``/replay/config`` (no copy, no control state: for sweeps).
     clock: wall clock (s) for the speed figure and the progress bar.
+    live: a `LiveServer` the new log is teed into (``replay --live``).
     """
     log = Path(log)
     if not log.is_file():
@@ -462,7 +464,7 @@ def replay_log(
     schemas, span = _channel_schemas(log)
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
-    rec = recorder_for(config, out)
+    rec = recorder_for(config, out, live=live)
     source = McapPoseSource(log, body_names, pace="fast")
     bar = None
     if progress:
@@ -559,7 +561,14 @@ def format_replay(result: ReplayResult) -> str:
 def cmd_replay(args: argparse.Namespace) -> int:
     """`groundstation replay LOG [--config F] [--set k=v ...] [--out F]`."""
     try:
-        result = replay_log(args.log, args.overrides, args.config, args.out)
+        result = replay_log(
+            args.log,
+            args.overrides,
+            args.config,
+            args.out,
+            progress=sys.stderr.isatty(),  # a bar on a terminal; no carriage returns in a log
+            live=getattr(args, "live_server", None),
+        )
     except (LogError, FileNotFoundError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.config import Config, Mission
+from groundstation.logs.live import LiveServer, RealTimePacer
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
@@ -207,7 +208,12 @@ class _Assembly:
 
 
 def _assemble(
-    config: Config, mission: Mission, log_path: Path | None, duration: float | None
+    config: Config,
+    mission: Mission,
+    log_path: Path | None,
+    duration: float | None,
+    live: LiveServer | None = None,
+    realtime: bool = False,
 ) -> _Assembly:
     duration = mission.duration if duration is None else duration
     world = build_world(config, mission)
@@ -228,7 +234,7 @@ def _assemble(
     if log_path is not None:
         log_path = Path(log_path)
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        recorder = recorder_for(config, log_path)
+        recorder = recorder_for(config, log_path, live=live)
         record_setup(recorder, 0.0, config, mission)
         for ev in mission_events(mission, duration):
             recorder.write_event(*ev)
@@ -237,7 +243,11 @@ def _assemble(
         SimVehicleLinks(world),
         recorder=recorder,
         truth=world.truth if (recorder is not None and config.recorder.truth) else None,
-        observers=(history, *_plant_observers(config, world, recorder)),
+        observers=(
+            history,
+            *_plant_observers(config, world, recorder),
+            *((RealTimePacer(),) if realtime else ()),
+        ),
         scene_period=1.0 / config.recorder.scene_rate,
         # the loop clock is the world's: a tick's latency is simulated time from the frame's
         # receipt to the commands (0: the simulated ground station computes instantly), so
@@ -295,9 +305,13 @@ def run_simulation(
     log_path: Path | None = None,
     duration: float | None = None,
     keep_history: bool = False,
+    live: LiveServer | None = None,
+    realtime: bool = False,
 ) -> SimResult:
-    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given."""
-    return _run(_assemble(config, mission, log_path, duration), mission, keep_history)
+    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given (and
+    tee it to `live`); `realtime` paces the loop to wall time."""
+    assembly = _assemble(config, mission, log_path, duration, live, realtime)
+    return _run(assembly, mission, keep_history)
 
 
 def format_summary(result: SimResult) -> str:
