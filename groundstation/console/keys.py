@@ -174,10 +174,8 @@ def apply_command(
             return replace(sp, t=t, p=np.asarray(sp.p, float) + np.asarray(cmd.value)), ()
         psi = _yaw_of(sp.n) + cmd.value[0]
         return replace(sp, t=t, n=np.array([math.cos(psi), math.sin(psi), 0.0])), ()
-    if cmd.name == "hold":
-        return sp, (supervisor.hold(t),)
-    if cmd.name == "resume":
-        ev = supervisor.resume(t)
+    if cmd.name in ("hold", "resume"):
+        ev = supervisor.hold(t) if cmd.name == "hold" else supervisor.resume(t)
         return sp, (() if ev is None else (ev,))
     if cmd.name in ("land", "abort", "kill"):
         return sp, tuple(supervisor.command(t, cmd.name, sp))

@@ -50,8 +50,35 @@ class ConsoleStatus:
 
 
 def format_event(event: Event) -> str:
-    """One supervisor `Event` as a panel / log line: time, state, reason."""
-    return f"{event.t:8.2f} {event.state:<7} {event.reason}"
+    """One supervisor `Event` as a panel / printed line: time, state (upper case), reason."""
+    return f"{event.t:8.2f} {event.state.upper():<7} {event.reason}"
+
+
+class VehicleEvents:
+    """The vehicles' own news as panel events: each flight-mode change (from the HEARTBEAT,
+    e.g. ``uav1 mode STABILIZE -> LAND``) and each STATUSTEXT (the vehicle's failsafe or
+    refusal reason, e.g. ``Radio Failsafe - Landing``), once each, in `events`."""
+
+    def __init__(self, keep: int = 16) -> None:
+        self._modes: dict[str, str] = {}
+        self._texts_seen: dict[str, int] = {}
+        self._keep = keep
+        self.events: list[Event] = []
+
+    def update(self, t: float, vehicle: str, mode: str, texts: tuple[int, Sequence[str]]) -> None:
+        """`mode`: the link's current mode name; `texts`: (STATUSTEXTs received so far, the
+        newest of them), as `MavlinkVehicleLink.status_texts` returns."""
+        old = self._modes.get(vehicle)
+        if mode != old and mode != "UNKNOWN":
+            if old is not None:
+                self.events.append(Event(t, "info", vehicle, f"mode {old} -> {mode}"))
+            self._modes[vehicle] = mode
+        count, recent = texts
+        new = min(count - self._texts_seen.get(vehicle, 0), len(recent))
+        if new > 0:
+            self.events += [Event(t, "warning", vehicle, text) for text in recent[-new:]]
+        self._texts_seen[vehicle] = count
+        del self.events[: -self._keep]
 
 
 def _num(x: float | None, fmt: str, scale: float = 1.0) -> str:
@@ -67,7 +94,7 @@ def _xyz(p: Sequence[float]) -> str:
 
 
 _STATE_COLOURS = {"fly": "32", "hold": "33", "descend": "33", "land": "1;31", "killed": "1;41"}
-_EVENT_LINES = 5
+EVENT_LINES = 5
 
 
 def render_panel(
@@ -113,8 +140,8 @@ def render_panel(
         f"tick     p50 {_num(s.latency_p50, '.2f', 1e3)} ms  p99 {_num(s.latency_p99, '.2f', 1e3)}"
         f" ms  deadline misses {s.deadline_misses}",
     ]
-    events = list(s.events[-_EVENT_LINES:])
-    events += [""] * (_EVENT_LINES - len(events))
+    events = list(s.events[-EVENT_LINES:])
+    events += [""] * (EVENT_LINES - len(events))
     lines += [f"{'events' if i == 0 else '':<8} {e}".rstrip() for i, e in enumerate(events)]
     keys = help_lines(keymap, width=70)
     lines += [f"{'keys' if i == 0 else '':<8} {h}" for i, h in enumerate(keys)]

@@ -43,7 +43,7 @@ from groundstation.console.keys import (
     make_keymap,
     parse_keys,
 )
-from groundstation.console.panel import _EVENT_LINES, ConsoleStatus, format_event, render_panel
+from groundstation.console.panel import EVENT_LINES, ConsoleStatus, format_event, render_panel
 from groundstation.flight.failsafe import FailsafeMachine
 from groundstation.signals import Setpoint
 
@@ -255,7 +255,7 @@ def run_demo(
     sp = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
     p, yaw = sp.p.copy(), 0.0
     armed = True
-    events: deque[str] = deque(maxlen=_EVENT_LINES)
+    events: deque[str] = deque(maxlen=EVENT_LINES)
     log: list[str] = []
     costs: deque[float] = deque(maxlen=500)
     p50 = p99 = math.nan

@@ -89,23 +89,34 @@ class FailsafeMachine:
         self._last_seen: dict[str, float] = {}
         self._held: Setpoint | None = None
         self._operator_hold = False
+        self._operator_said: str | None = None  # the transition hold()/resume() reported
         self._descend_from: tuple[float, Setpoint] | None = None
 
     # --- operator commands (from the console; applied on the next step) -----------------
-    def hold(self, t: float) -> Event:
+    def hold(self, t: float) -> Event | None:
+        """The operator's hold: its event now (once), the transition on the next `step`."""
+        if self.state not in ("fly", "hold") or self._operator_hold:
+            return None
         self._operator_hold = True
+        self._operator_said = "hold"
         return Event(t, "info", "hold", "operator: hold")
 
     def resume(self, t: float) -> Event | None:
-        if self.state in ("land", "killed", "descend"):
+        """The operator's resume (of their own hold): its event now, the transition on the
+        next `step` once the mocap is fresh."""
+        if self.state in ("land", "killed", "descend") or not self._operator_hold:
             return None
         self._operator_hold = False
+        self._operator_said = "fly"
         return Event(t, "info", "fly", "operator: resume")
 
     def _to(self, t: float, state: str, level: str, reason: str, out: list[Event]) -> None:
         if self.state == state:
             return
         self.state = state
+        if self._operator_said == state and reason.startswith("operator: "):
+            self._operator_said = None  # hold() / resume() reported it already: once
+            return
         out.append(Event(t, level, state, reason))
 
     def command(self, t: float, name: str, sp: Setpoint) -> list[Event]:
@@ -144,7 +155,8 @@ class FailsafeMachine:
                     self._to(t, "hold", "warning" if stale else "info", why, events)
             elif self.state == "hold":
                 self._held = None
-                self._to(t, "fly", "info", "mocap fresh again" if not stale else "resume", events)
+                why = "operator: resume" if self._operator_said == "fly" else "mocap fresh again"
+                self._to(t, "fly", "info", why, events)
         setpoint = None
         integrate = True
         if self.state == "hold":

@@ -168,6 +168,7 @@ class MavlinkVehicleLink:
         self._attitude: tuple[float, float, float] | None = None
         self._acks: list[tuple[int, int]] = []
         self._texts: list[str] = []
+        self._texts_received = 0
 
     # --- receive ----------------------------------------------------------------------------
     def poll(self, max_reads: int = 32) -> None:
@@ -219,6 +220,7 @@ class MavlinkVehicleLink:
         elif mtype == "STATUSTEXT":
             self._texts.append(m.text)
             del self._texts[:-8]
+            self._texts_received += 1
 
     def wait_heartbeat(self, timeout: float) -> bool:
         """Send our heartbeat (a udpout peer must speak first) and wait up to `timeout` s for
@@ -379,6 +381,11 @@ class MavlinkVehicleLink:
         )
 
     # --- state ------------------------------------------------------------------------------
+    def status_texts(self) -> tuple[int, tuple[str, ...]]:
+        """(STATUSTEXT messages received so far, the newest few: arming refusals, failsafe
+        reasons such as "Radio Failsafe - Landing") for the console's events."""
+        return self._texts_received, tuple(self._texts[-8:])
+
     def health(self) -> LinkHealth:
         """The link's health now (ages on our clock)."""
         now = self._clock()

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, Mission, with_overrides
+from groundstation.console.panel import EVENT_LINES, ConsoleStatus, VehicleEvents, format_event
 from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
 from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
@@ -328,6 +329,7 @@ class _StatusPublisher:
         self._frames: deque[float] = deque(maxlen=100)
         self._misses = 0
         self._next = -math.inf
+        self._vehicle_events = VehicleEvents()
 
     def __call__(self, tick: Tick) -> None:
         self._lat.append(tick.latency)
@@ -337,7 +339,6 @@ class _StatusPublisher:
         if tick.t < self._next:
             return
         self._next = tick.t + self.period
-        from groundstation.console.panel import ConsoleStatus
 
         span = self._frames[-1] - self._frames[0] if len(self._frames) > 1 else 0.0
         rate = (len(self._frames) - 1) / span if span > 0 else 0.0
@@ -346,6 +347,7 @@ class _StatusPublisher:
         links = {}
         for link in self.links:
             h = link.health()
+            self._vehicle_events.update(tick.t, link.name, h.mode, link.status_texts())
             links[link.name] = {
                 "heartbeat_age": h.heartbeat_age,
                 "loss_ratio": h.loss_ratio,
@@ -354,6 +356,7 @@ class _StatusPublisher:
                 "battery_voltage": h.battery_voltage,
             }
         lat = np.array(self._lat)
+        news = sorted(self.sup.events[-EVENT_LINES:] + self._vehicle_events.events, key=_at)
         cable = tuple(float(math.acos(max(-1.0, min(1.0, c[2])))) for c in x.cable_dirs)
         self.console.publish(
             ConsoleStatus(
@@ -375,9 +378,13 @@ class _StatusPublisher:
                 latency_p50=float(np.percentile(lat, 50)),
                 latency_p99=float(np.percentile(lat, 99)),
                 deadline_misses=self._misses,
-                events=tuple(f"{e.t:.1f} {e.state}: {e.reason}" for e in self.sup.events[-4:]),
+                events=tuple(map(format_event, news[-EVENT_LINES:])),
             )
         )
+
+
+def _at(event: Event) -> float:
+    return event.t
 
 
 def _with(config: Config, key: str, value: Any) -> Config:

@@ -8,6 +8,7 @@ from dataclasses import replace
 from typing import Any
 
 from groundstation.config import Config
+from groundstation.console.panel import format_event
 from groundstation.control.actuation import release_channels
 from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import MavlinkVehicleLink
@@ -57,7 +58,7 @@ class FlightSupervisor:
             if self.recorder is not None:
                 self.recorder.write_event(e.t, e.level, e.state, e.reason)
             if self.echo is not None:
-                self.echo(f"[{e.t:7.2f} s] {e.state}: {e.reason}")
+                self.echo(format_event(e))
 
     def _operator(self, t: float, sp: Setpoint) -> None:
         for cmd in self.commands():
@@ -67,7 +68,8 @@ class FlightSupervisor:
             elif name == "yaw":
                 self.setpoints.yaw(t, cmd.value[0])
             elif name == "hold":
-                self._log([self.sup.hold(t)])
+                held = self.sup.hold(t)
+                self._log([held] if held is not None else [])
             elif name == "resume":
                 ev = self.sup.resume(t)
                 if ev is not None:

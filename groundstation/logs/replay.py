@@ -36,9 +36,9 @@ from groundstation.config import (
     to_plain,
 )
 from groundstation.logs.read import LogError
+from groundstation.logs.recorder import Recorder
 from groundstation.loop import Decision, Tick, setpoint_from_record
 from groundstation.pipeline import build_pipeline, recorder_for
-from groundstation.logs.recorder import Recorder
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 from mocap.mcap_source import McapPoseSource, RawMessage, iter_raw

@@ -17,6 +17,7 @@ from groundstation.logs.live import LiveServer, RealTimePacer
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
+from groundstation.sim.summary import format_phases
 from sitl.model.arducopter import BatteryParams
 from sitl.model.rigid import RigidParams
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
@@ -316,15 +317,7 @@ def run_simulation(
 
 def format_summary(result: SimResult) -> str:
     """The per-phase table `groundstation sim` prints."""
-    lines = [
-        "phase            at      |p-p*| cm  |n,n*| deg  cable max deg  PWM range     xi1      xi2",
-    ]
-    for ph in result.phases:
-        lines.append(
-            f"{ph.start:6.1f}-{ph.end:6.1f} s {ph.sampled_at:7.2f}  {100 * ph.position_error:9.2f}"
-            f"  {math.degrees(ph.attitude_error):10.2f}  {math.degrees(ph.max_cable_angle):13.2f}"
-            f"  {ph.pwm_min:4d}-{ph.pwm_max:4d}  {ph.integral[0]:7.3f}  {ph.integral[1]:7.3f}"
-        )
+    lines = [format_phases(result.phases)]
     lines.append(
         f"simulated {result.duration:.1f} s in {result.wall_time:.2f} s wall "
         f"(real-time factor {result.real_time_factor:.0f}x, {result.ticks} ticks)"

@@ -216,7 +216,7 @@ def test_apply_command_moves_setpoint_and_drives_the_supervisor() -> None:
     assert [(e.state, e.reason) for e in events] == [("killed", "operator: kill (disarm both)")]
     v = sup.step(2.0, *_state(sp.p, 2.0), sp)
     assert v.disarm and not v.land
-    assert format_event(events[0]) == "    2.00 killed  operator: kill (disarm both)"
+    assert format_event(events[0]) == "    2.00 KILLED  operator: kill (disarm both)"
     _, events = apply_command(KEYMAP["m"], 2.1, sp, sup)
     assert events == ()  # no resume after a kill
 
@@ -324,7 +324,7 @@ def test_demo_in_a_pty_keys_move_the_setpoint_and_kill_disarms() -> None:
         session.wait_for(r"key 'k' is not bound \(kill is shift-K\)")
         assert "state FLY" in session.panel()
         session.send("K")
-        session.wait_for(r"killed +operator: kill \(disarm both\)")
+        session.wait_for(r"KILLED +operator: kill \(disarm both\)")
         m = session.wait_for(r"state KILLED.*\n(?:.*\n)*uav1 .* disarmed .*\nuav2 .* disarmed")
         assert m is not None
         session.send("x")
