@@ -18,7 +18,8 @@ What is measured (wall time on this machine; reported, never asserted):
 4. the mocap decode cost per frame (QTM: qtm_rt parse + `frame_from_6d`; UDP:
    `UdpPoseSource.receive` on a real socket);
 5. the replay speed (`groundstation.logs.replay.replay_log` of a sim log);
-6. the recorder's cost per tick (the loop's writes of real ticks, plain and threaded).
+6. the recorder's cost per tick (the loop's writes of real ticks, plain and threaded);
+7. the loop's tick latency with the log teed to a live Foxglove client (`live_client_rows`).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ __all__ = [
     "hold_mission",
     "hover_truth",
     "link_tick_cost",
+    "live_client_rows",
     "measure_loop_wire",
     "qtm_decode_cost",
     "recorder_cost",
@@ -369,10 +371,12 @@ def measure_loop_wire(
     duration: float = 5.0,
     warmup: float = 0.5,
     log_dir: Path | None = None,
+    live: Any = None,
 ) -> LoopWireResult:
     """The flight's loop against the emulated arena at `rate_hz` for `duration` s (after
     `warmup` s not counted). See the module docstring; `log_dir`: where the threaded
-    recorder writes (default: a temporary folder, removed)."""
+    recorder writes (default: a temporary folder, removed); `live`: a `LiveServer` the
+    recorder tees into (item 7)."""
     from groundstation.flight.ends import FlightSource, LinkSink
     from groundstation.flight.failsafe import FailsafeMachine
     from groundstation.flight.supervisor import FlightSupervisor
@@ -407,7 +411,7 @@ def measure_loop_wire(
             pipe = build_pipeline(config, mission)
             path = Path(log_dir or tmp) / f"bench-wire-{rate_hz:.0f}hz.mcap"
             r = config.recorder
-            recorder = recorder_for(config, path, threaded=True)
+            recorder = recorder_for(config, path, threaded=True, live=live)
             recorder.write_config(clock(), to_plain(config))
             sup = FlightSupervisor(
                 FailsafeMachine(config.supervisor), links, pipe.setpoints, config, recorder=recorder
@@ -788,6 +792,9 @@ def run_bench(
         loops.append(measure_loop_wire(config, mission, rate, sizes["loop"]))
     rows += _loop_rows(loops)
 
+    say("loop over loopback at 100 Hz with a live Foxglove client ...")
+    rows += live_client_rows(config, mission, sizes["loop"], loops[0])
+
     say("fast simulation ...")
     rows += _sim_rows(config, mission, sizes["sim"])
 
@@ -923,4 +930,75 @@ def _sim_rows(config: Config, mission: Mission, duration: float) -> list[tuple[s
             f"the same, writing the MCAP log{by_cpu(1)}"
             + (f"; time goes to {split}" if split else ""),
         ),
+    ]
+
+
+# --- 7. the loop with a live Foxglove client ----------------------------------------------
+
+
+class _LiveClient:
+    """A Foxglove WebSocket client (`websockets`, subprotocol foxglove.sdk.v1) on a thread:
+    subscribes to every channel the server advertises and counts the messages it gets."""
+
+    def __init__(self, url: str) -> None:
+        import threading
+
+        from websockets.sync.client import connect
+
+        self.received = 0
+        self._ws = connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None)
+        self._thread = threading.Thread(target=self._run, name="live-client", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import json
+
+        try:
+            for msg in self._ws:
+                if isinstance(msg, bytes):
+                    self.received += 1
+                    continue
+                m = json.loads(msg)
+                if m.get("op") == "advertise":
+                    subs = [{"id": c["id"], "channelId": c["id"]} for c in m["channels"]]
+                    self._ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        except Exception:  # the server went away: the count stands
+            return
+
+    def close(self) -> None:
+        self._ws.close()
+        self._thread.join(timeout=5.0)
+
+
+def live_client_rows(
+    config: Config, mission: Mission, duration: float, without: LoopWireResult
+) -> list[tuple[str, str, str, str]]:
+    """Item 7: the 100 Hz loop over loopback with its log teed to a `LiveServer` and a client
+    subscribed to every channel, beside `without` (the same loop, no live server)."""
+    from groundstation.extras import MissingExtraError, import_extra
+    from groundstation.logs.live import LiveServer
+
+    name = "loop tick latency, 100 Hz, live client: p50 / p99"
+    try:
+        import_extra("websockets", "dev", "the live-client benchmark")
+        live = LiveServer("127.0.0.1", 0)
+    except MissingExtraError as exc:
+        return [(name, "--", "ms", f"skipped: {exc}")]
+    try:
+        client = _LiveClient(live.url)
+        try:
+            r = measure_loop_wire(config, mission, 100.0, duration, live=live)
+        finally:
+            client.close()
+    finally:
+        live.close()
+    return [
+        (
+            name,
+            f"{r.latency_p50 * 1e3:.3f} / {r.latency_p99 * 1e3:.3f}",
+            "ms",
+            f"a Foxglove client subscribed to every channel ({client.received} messages "
+            f"received, {live.dropped} dropped at the queue); without: "
+            f"{without.latency_p50 * 1e3:.3f} / {without.latency_p99 * 1e3:.3f} ms",
+        )
     ]

@@ -78,6 +78,7 @@ def test_bench_table(paper) -> None:
         "replay speed",
         "recorder per tick, plain",
         "recorder per tick, threaded",
+        "loop tick latency, 100 Hz, live client: p50 / p99",
     ):
         assert expected in names
     for row, name in zip(rows, names, strict=True):
@@ -87,7 +88,12 @@ def test_bench_table(paper) -> None:
         assert value and unit and meaning, row
         numbers = [float(x) for x in NUMBER.findall(value)]
         assert numbers and all(math.isfinite(x) and x >= 0 for x in numbers), row
-        if "latency" in name:
+        if "live client" in name:  # the log teed to a subscribed Foxglove client
+            p50, p99 = numbers
+            assert 0 < p50 <= p99
+            received = re.search(r"\((\d+) messages received", meaning)
+            assert received and int(received.group(1)) > 0, row
+        elif "latency" in name:
             p50, p99, mx = numbers
             assert 0 < p50 <= p99 <= mx
         elif "misses" in name:
