@@ -943,30 +943,40 @@ class _LiveClient:
     def __init__(self, url: str) -> None:
         import threading
 
-        from websockets.sync.client import connect
-
         self.received = 0
-        self._ws = connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None)
+        self._url = url
+        self._ws: Any = None
+        self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="live-client", daemon=True)
         self._thread.start()
+        if not self._ready.wait(10.0) or self._ws is None:
+            raise RuntimeError(f"cannot connect to {url}")
 
     def _run(self) -> None:
         import json
 
+        from websockets.sync.client import connect
+
         try:
-            for msg in self._ws:
-                if isinstance(msg, bytes):
-                    self.received += 1
-                    continue
-                m = json.loads(msg)
-                if m.get("op") == "advertise":
-                    subs = [{"id": c["id"], "channelId": c["id"]} for c in m["channels"]]
-                    self._ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-        except Exception:  # the server went away: the count stands
+            with connect(self._url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+                self._ws = ws
+                self._ready.set()
+                for msg in ws:
+                    if isinstance(msg, bytes):
+                        self.received += 1
+                        continue
+                    m = json.loads(msg)
+                    if m.get("op") == "advertise":
+                        subs = [{"id": c["id"], "channelId": c["id"]} for c in m["channels"]]
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        except Exception:  # refused, or the server went away: the count stands
             return
+        finally:
+            self._ready.set()
 
     def close(self) -> None:
-        self._ws.close()
+        if self._ws is not None:
+            self._ws.close()
         self._thread.join(timeout=5.0)
 
 
