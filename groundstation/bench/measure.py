@@ -956,9 +956,11 @@ class _LiveClient:
         import json
 
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         try:
-            with connect(self._url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+            protocols = [Subprotocol("foxglove.sdk.v1")]
+            with connect(self._url, subprotocols=protocols, max_size=None) as ws:
                 self._ws = ws
                 self._ready.set()
                 for msg in ws:
