@@ -347,3 +347,45 @@ def test_demo_in_a_pty_keys_move_the_setpoint_and_kill_disarms() -> None:
         assert termios.tcgetattr(session.slave) == session.tty_before
     finally:
         session.close()
+
+
+def test_vehicle_mode_changes_and_statustext_become_events_once() -> None:
+    from groundstation.console.panel import VehicleEvents
+
+    news = VehicleEvents()
+    news.update(1.0, "uav1", "STABILIZE", (0, ()))
+    news.update(1.1, "uav1", "STABILIZE", (0, ()))
+    assert news.events == []  # the first mode seen is no change
+    news.update(2.0, "uav1", "LAND", (1, ("Radio Failsafe - Landing",)))
+    news.update(2.1, "uav1", "LAND", (1, ("Radio Failsafe - Landing",)))
+    news.update(2.2, "uav2", "UNKNOWN", (0, ()))
+    lines = [format_event(e) for e in news.events]
+    assert lines == [
+        "    2.00 UAV1    mode STABILIZE -> LAND",
+        "    2.00 UAV1    Radio Failsafe - Landing",
+    ]
+    # more texts than the link keeps: only the ones not shown yet, newest last
+    news.update(3.0, "uav2", "LAND", (12, tuple(f"t{k}" for k in range(4, 12))))
+    assert [e.reason for e in news.events[-8:]] == [f"t{k}" for k in range(4, 12)]
+
+
+def test_phase_table_header_fits_its_rows() -> None:
+    from types import SimpleNamespace
+
+    from groundstation.sim.summary import format_phases
+
+    ph = SimpleNamespace(
+        start=100.0, end=120.0, sampled_at=119.01, position_error=0.0085,
+        attitude_error=0.049, max_cable_angle=0.3134, pwm_min=1457, pwm_max=1629,
+        integral=(3.294, 3.296),
+    )  # fmt: skip
+    text = format_phases([ph, ph], note="estimated bar pose (mocap), over the wire")
+    note, head, *rows = text.splitlines()
+    assert note == "(estimated bar pose (mocap), over the wire)"
+    assert all(len(r) == len(head) <= 80 for r in rows)
+    # every title ends over the end of its column's numbers (right-aligned, none cut)
+    titles = ["at s", "|p-p*| cm", "|n,n*| deg", "cable deg", "PWM range", "xi1", "xi2"]
+    values = ["119.01", "0.85", "2.81", "17.96", "1457-1629", "3.294", "3.296"]
+    for title, value in zip(titles, values, strict=True):
+        end = head.index(title) + len(title)
+        assert rows[0][:end].endswith(value), (title, rows[0])

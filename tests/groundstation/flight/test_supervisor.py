@@ -139,3 +139,26 @@ def test_flight_setpoints_step_and_resume_return_to_the_mission() -> None:
     assert sp(back).p == pytest.approx([0.0, 0.0, 0.4])
     assert sp.manual is None  # following the mission again: its 60 s turn comes on time
     assert sp(offset + 75.0).n == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
+
+
+def test_operator_hold_and_resume_are_each_reported_once() -> None:
+    """The operator's hold is one event (the key's), not a second one when the state machine
+    makes the transition on its next step; likewise resume. (It showed twice in the panel
+    and twice in the printed events.)"""
+    sup = FailsafeMachine(LIMITS)
+    _run(sup, 0.0, 0.2)
+    held = sup.hold(0.2)
+    assert held is not None and held.reason == "operator: hold"
+    assert sup.hold(0.21) is None  # a second h: nothing new
+    steps = _run(sup, 0.21, 0.5)
+    assert sup.state == "hold"
+    assert [e for _, v in steps for e in v.events] == []
+    resumed = sup.resume(0.5)
+    assert resumed is not None and resumed.state == "fly"
+    steps = _run(sup, 0.51, 0.8)
+    assert sup.state == "fly" and [e for _, v in steps for e in v.events] == []
+    assert sup.resume(0.8) is None  # not held: nothing to resume
+    # a hold the mocap causes is still reported by the step, with its reason
+    steps = _run(sup, 0.8, 1.2, lost=("uav1",))
+    events = [e for _, v in steps for e in v.events]
+    assert [(e.state, e.reason) for e in events] == [("hold", "mocap stale: uav1")]
