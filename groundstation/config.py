@@ -250,10 +250,11 @@ class MissionTarget:
                 raise ConfigError(f"{path}.direction: must be non-zero")
         if self.euler_zyx is not None:
             _, pitch, yaw = self.euler_zyx
-            axis = (math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch))
-            axis = (*axis, -math.sin(pitch))
-            norm = math.sqrt(sum(a * a for a in self.direction))
-            if any(abs(a - b / norm) > 1e-6 for a, b in zip(axis, self.direction, strict=True)):
+            c = math.cos(pitch)
+            axis = (math.cos(yaw) * c, math.sin(yaw) * c, -math.sin(pitch))
+            direction = self.direction or axis  # __post_init__ set it from euler_zyx
+            norm = math.sqrt(sum(a * a for a in direction))
+            if any(abs(a - b / norm) > 1e-6 for a, b in zip(axis, direction, strict=True)):
                 raise ConfigError(f"{path}: direction and euler_zyx disagree; give one of them")
 
 

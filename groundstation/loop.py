@@ -265,7 +265,8 @@ def setpoint_from_record(t: float, rec: Mapping) -> Setpoint:
     def arr(v: list[float] | None) -> np.ndarray | None:
         return None if v is None else np.array(v, dtype=float)
 
-    return Setpoint(t, arr(rec["p"]), arr(rec["n"]), arr(rec.get("v")), arr(rec.get("n_dot")))
+    p, n = np.array(rec["p"], dtype=float), np.array(rec["n"], dtype=float)
+    return Setpoint(t, p, n, arr(rec.get("v")), arr(rec.get("n_dot")))
 
 
 def _zero_output(t: float) -> ControlOutput:

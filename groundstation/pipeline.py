@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -91,7 +91,7 @@ class PidController:
     def step(
         self, state: PidState, x: SystemState, sp: Setpoint, dt: float, integrate: bool = True
     ) -> tuple[PidState, ControlOutput]:
-        rate = None if sp.v is None else SetpointRate(sp.t, sp.v, sp.n_dot)
+        rate = None if sp.v is None else SetpointRate(sp.t, sp.v, cast(np.ndarray, sp.n_dot))
         return self.law.step(state, x, sp, dt, integrate, rate=rate)
 
 

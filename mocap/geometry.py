@@ -88,7 +88,7 @@ def quat_from_axis_yaw(axis: np.ndarray) -> np.ndarray:
     return matrix_to_quat(np.column_stack((x, y, z)))
 
 
-def yaw_of_quat(q: np.ndarray) -> float:
+def yaw_of_quat(q: np.ndarray | Sequence[float]) -> float:
     """Heading (rad, about world z, from world x toward world y) of a body's x-axis."""
     x, y, z, w = map(float, q)
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))

@@ -207,7 +207,7 @@ class McapPoseSource:
         for name in self.body_names:
             got = pending.get(name)
             ok = got is not None and got[0].publish_time == publish_ns
-            if ok and (flags is None or flags.get(name, False)):
+            if ok and got is not None and (flags is None or flags.get(name, False)):
                 out.append(BodyPose(name, got[1], got[2], True))
             else:
                 out.append(BodyPose(name, _NAN3.copy(), _NAN4.copy(), False))

@@ -26,6 +26,7 @@ import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import qtm_rt
@@ -266,7 +267,7 @@ class QualisysSource:
 
     async def _session(self) -> None:
         loop = asyncio.get_running_loop()
-        lost: asyncio.Future[object] = loop.create_future()
+        lost: asyncio.Future[Any] = loop.create_future()
 
         def on_disconnect(exc: object) -> None:
             if not lost.done():
@@ -299,6 +300,7 @@ class QualisysSource:
                 self._qtm_bodies = names
                 self._connected = True
                 self._counts["connects"] += 1
+            assert self._stop is not None  # set by _run before connecting
             stop_wait = asyncio.ensure_future(self._stop.wait())
             await asyncio.wait([lost, stop_wait], return_when=asyncio.FIRST_COMPLETED)
             stop_wait.cancel()

@@ -349,11 +349,11 @@ class UdpPoseSource:
         self._accepted += 1
         poses = []
         for config_name, stream_name in self._names.items():
-            b = by_name.get(stream_name)
-            if b is None or not b.valid:
+            got = by_name.get(stream_name)
+            if got is None or not got.valid:
                 poses.append(BodyPose(config_name, np.full(3, np.nan), np.full(4, np.nan), False))
             else:
-                poses.append(BodyPose(config_name, b.position, b.orientation, True))
+                poses.append(BodyPose(config_name, got.position, got.orientation, True))
         capture = self._map(frame.capture_time, now)
         return PoseFrame(frame.frame_number, capture, now, tuple(poses))
 

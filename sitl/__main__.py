@@ -114,19 +114,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     key_file = args.signing_key_file or (Path(key_name) if key_name else None)
     key = None
-    vehicles = []
+    vehicles: list[SimArduCopter] = []
     try:
         if key_file is not None:
             key = _read_key(key_file)
-        for k, v in enumerate(cfg.vehicles, start=1):
+        for k, vc in enumerate(cfg.vehicles, start=1):
             vehicles.append(
                 SimArduCopter(
-                    v.sysid,
-                    vehicle_bind(v, k),
+                    vc.sysid,
+                    vehicle_bind(vc, k),
                     gcs_sysid=gcs_sysid,
                     rc_override_time=args.rc_override_time,
                     signing_key=key,
-                    name=v.name,
+                    name=vc.name,
                 )
             )
     except (OSError, ValueError) as exc:

@@ -17,7 +17,7 @@ import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import yaml
 
@@ -56,9 +56,9 @@ def spec(default: Any = dataclasses.MISSING, doc: str = "", **limits: Any) -> An
     """A dataclass field with a docstring and limits (gt, ge, lt, le, choices, length)."""
     meta = {"doc": doc, **limits}
     if isinstance(default, list | dict):
-        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)  # type: ignore[misc]
     if dataclasses.is_dataclass(default) and not isinstance(default, type):
-        return field(default_factory=lambda d=default: d, metadata=meta)
+        return field(default_factory=lambda d=default: d, metadata=meta)  # type: ignore[misc]
     return field(default=default, metadata=meta)
 
 
@@ -92,7 +92,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             raise ConfigError(f"{path}: must be one of {list(args)}, got {value!r}")
         return value
     if dataclasses.is_dataclass(tp):
-        return from_mapping(tp, value, path)
+        return from_mapping(cast(type, tp), value, path)
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{path}: expected a list, got {value!r}")

@@ -149,25 +149,26 @@ def inputs_from_config(config: Config, mission: Mission | None = None) -> CertIn
     true bar mass from `sim.bar_mass` (the bar actually carried), the set-point from the
     mission's first target (the paper's (0, 0, 0.4), e2 if no mission is given)."""
     s, c = config.system, config.controller
-    p_star, n_star = (0.0, 0.0, 0.4), (0.0, 1.0, 0.0)
+    p_star: tuple[float, float, float] = (0.0, 0.0, 0.4)
+    n_star: tuple[float, float, float] = (0.0, 1.0, 0.0)
     if mission is not None and mission.targets:
         first = mission.targets[0]
-        p_star = tuple(first.position) if first.position is not None else p_star
-        n_star = tuple(first.direction) if first.direction is not None else n_star
+        p_star = first.position if first.position is not None else p_star
+        n_star = first.direction if first.direction is not None else n_star
     return CertInputs(
         gravity=s.gravity,
-        vehicle_masses=tuple(s.vehicle_masses),
-        cable_lengths=tuple(s.cable_lengths),
-        attachments=tuple(s.attachments),
+        vehicle_masses=s.vehicle_masses,
+        cable_lengths=s.cable_lengths,
+        attachments=s.attachments,
         bar_inertia=s.bar_inertia,
         attitude_gain=s.attitude_gain,
         true_bar_mass=config.sim.bar_mass,
         law_bar_mass=c.bar_mass,
-        kp=tuple(c.gains.kp),
-        kd=tuple(c.gains.kd),
+        kp=c.gains.kp,
+        kd=c.gains.kd,
         ki_z=c.gains.ki_z,
-        sat_p=tuple(c.saturation.p),
-        sat_d=tuple(c.saturation.d),
+        sat_p=c.saturation.p,
+        sat_d=c.saturation.d,
         sat_iz=c.saturation.i_z,
         windup_fraction=min(c.windup_fraction, 0.999999),
         p_star=p_star,
@@ -254,11 +255,11 @@ class Certificate:
 def companion(a: Sequence[float]) -> np.ndarray:
     """C_n(a) of (13): ones on the superdiagonal, -a in the last row; its characteristic
     polynomial is s^n + a_{n-1} s^{n-1} + ... + a_0."""
-    a = np.asarray(a, dtype=float)
-    n = a.size
+    coeffs = np.asarray(a, dtype=float)
+    n = coeffs.size
     c = np.zeros((n, n))
     c[np.arange(n - 1), np.arange(1, n)] = 1.0
-    c[-1, :] = -a
+    c[-1, :] = -coeffs
     return c
 
 
@@ -678,7 +679,8 @@ class ClosedLoop:
         if self.integral:
             cols["z"].append({k: 1.0, k + 1: 1.0})
             cols["theta"].append({k: 1.0, k + 1: -1.0})
-        rows, groups = [], {}
+        rows: list[np.ndarray] = []
+        groups: dict[str, list[int]] = {}
         for mname in MOTIONS:
             groups[mname] = list(range(len(rows), len(rows) + len(cols[mname])))
             for entry in cols[mname]:
@@ -725,7 +727,7 @@ def modes_from_jacobian(
     lams, vecs = np.linalg.eig(At)
     for lam, vec in zip(lams, vecs.T, strict=True):
         share = {mname: float(np.sum(np.abs(vec[idx]) ** 2)) for mname, idx in groups.items()}
-        modes.append(Mode.of(max(share, key=share.get), lam))
+        modes.append(Mode.of(max(share, key=share.__getitem__), lam))
     return modes, False
 
 

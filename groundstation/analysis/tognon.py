@@ -13,6 +13,7 @@ The roll φ about the load axis is never controlled.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -147,8 +148,8 @@ def equilibrium_state(eq: Equilibrium) -> ElasticState:
 
 
 def closed_loop_inputs(
-    law: AdmittanceParams, plant: ElasticParams, pi: np.ndarray
-) -> ElasticInputs | object:
+    law: AdmittanceParams, plant: ElasticParams, pi: np.ndarray | Callable[[float], np.ndarray]
+) -> Callable[[float, ElasticState], ElasticInputs]:
     """The paper's closed loop (4) as a plant input function (t, state) -> inputs: each
     double-integrator robot accelerates with u_R of (3), using the plant's true f_i and the
     forcing input `pi` ((2, 3), or a function of t returning it)."""
@@ -238,7 +239,7 @@ def simulate_closed_loop(
     tl = law.internal_force if t_L is None else t_L
     pi_end = forcing_input(law, desired.position, desired.axis, tl)
     if start is None:
-        pi: object = pi_end
+        pi: np.ndarray | Callable[[float], np.ndarray] = pi_end
     else:
         pi_start = forcing_input(law, start.position, start.axis, tl)
 

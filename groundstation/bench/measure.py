@@ -414,7 +414,11 @@ def measure_loop_wire(
             recorder = recorder_for(config, path, threaded=True, live=live)
             recorder.write_config(clock(), to_plain(config))
             sup = FlightSupervisor(
-                FailsafeMachine(config.supervisor), links, pipe.setpoints, config, recorder=recorder
+                FailsafeMachine(config.supervisor),
+                links,
+                pipe.setpoints,  # type: ignore[arg-type]  # no operator steps while benching
+                config,
+                recorder=recorder,
             )
             flight_source = FlightSource(source, clock, timeout=2.5 / rate_hz)
             stamped = _StampedSource(flight_source, clock)
@@ -781,8 +785,7 @@ def run_bench(
     """
     say = echo or (lambda _s: None)
     sizes = {**(QUICK_SIZES if quick else FULL_SIZES), **(sizes or {})}
-    sizes["link_ticks"] = int(sizes["link_ticks"])
-    sizes["decode"] = int(sizes["decode"])
+    counts = {k: int(sizes[k]) for k in ("link_ticks", "decode")}
     rows: list[tuple[str, str, str, str]] = []
     header = _machine()
 
@@ -800,7 +803,7 @@ def run_bench(
 
     say("link work per tick ...")
     for signed in (False, True):
-        c = link_tick_cost(config, ticks=sizes["link_ticks"], rate_hz=100.0, signed=signed)
+        c = link_tick_cost(config, ticks=counts["link_ticks"], rate_hz=100.0, signed=signed)
         rows.append(
             (
                 f"link work per tick{', signed' if signed else ''}: p50 / p99",
@@ -816,7 +819,7 @@ def run_bench(
     rows.append(
         (
             "mocap decode per frame, QTM",
-            f"{qtm_decode_cost(sizes['decode']):.1f}",
+            f"{qtm_decode_cost(counts['decode']):.1f}",
             "us",
             "qtm_rt packet parse + PoseFrame of 3 bodies (no socket)",
         )
@@ -824,7 +827,7 @@ def run_bench(
     rows.append(
         (
             "mocap receive+decode per frame, UDP",
-            f"{udp_receive_cost(sizes['decode']):.1f}",
+            f"{udp_receive_cost(counts['decode']):.1f}",
             "us",
             "recvfrom + decode + checks + PoseFrame on a loopback socket",
         )
@@ -896,6 +899,7 @@ def estimator_velocity_error(config: Config, mission: Mission, duration: float) 
 
 
 def _sim_rows(config: Config, mission: Mission, duration: float) -> list[tuple[str, str, str, str]]:
+    measure_sim: Callable[..., dict] | None
     try:
         from groundstation.bench.sim_speed import measure_sim
     except ImportError:  # helper P's module missing: time run_simulation itself

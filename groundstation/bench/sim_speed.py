@@ -132,7 +132,7 @@ def _instrumented(config: Config, mission: Mission, log: Path | None, duration: 
     loop.controller = _Proxy(loop.controller, "controller", timers, ("step",))
     loop.actuation = _Proxy(loop.actuation, "actuation", timers, ("command",))
     loop.setpoints = timers.wrap("setpoints", loop.setpoints)
-    rec = None
+    rec: Any = None
     if loop.recorder is not None:
         rec = loop.recorder
         methods = tuple(m for m in _RECORDER_METHODS if hasattr(rec, m))

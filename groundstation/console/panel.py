@@ -35,14 +35,14 @@ class ConsoleStatus:
     mocap_age: float = math.nan
     body_ages: Mapping[str, float] = field(default_factory=dict)
     links: Mapping[str, Mapping[str, float | str | bool | None]] = field(default_factory=dict)
-    bar_position: tuple[float, float, float] = _NAN3
+    bar_position: tuple[float, ...] = _NAN3
     bar_yaw: float = math.nan
     bar_pitch: float = math.nan
-    setpoint_position: tuple[float, float, float] = _NAN3
+    setpoint_position: tuple[float, ...] = _NAN3
     setpoint_yaw: float = math.nan
     position_error: float = math.nan
-    cable_angles: tuple[float, float] = (math.nan, math.nan)
-    integral: tuple[float, float] = (math.nan, math.nan)
+    cable_angles: tuple[float, ...] = (math.nan, math.nan)
+    integral: tuple[float, ...] = (math.nan, math.nan)
     latency_p50: float = math.nan
     latency_p99: float = math.nan
     deadline_misses: int = 0

@@ -303,7 +303,11 @@ def run_demo(
                 p = p + gain * (np.asarray(target.p) - p)
                 yaw += gain * math.remainder(_yaw_of(target.n) - yaw, 2 * math.pi)
                 mode = "LAND" if verdict.land else "STABILIZE"
-                link = {"heartbeat_age": 0.05, "loss_ratio": 0.0, "armed": armed}
+                link: dict[str, float | str | bool | None] = {
+                    "heartbeat_age": 0.05,
+                    "loss_ratio": 0.0,
+                    "armed": armed,
+                }
                 link |= {"mode": mode, "battery_voltage": 15.8}
                 if k % 50 == 0 and costs:
                     p50, p99 = (float(v) for v in np.percentile(costs, [50, 99]))
@@ -334,10 +338,10 @@ def run_demo(
                 time.sleep(max(0.0, k * dt - clock.now()))
         except KeyboardInterrupt:
             log.append("Ctrl-C")
+    px, py, pz = map(float, sp.p)
     log.append(
-        "final set-point x {:+.3f} y {:+.3f} z {:+.3f} m yaw {:+.1f} deg, state {}".format(
-            *sp.p, math.degrees(_yaw_of(sp.n)), sup.state
-        )
+        f"final set-point x {px:+.3f} y {py:+.3f} z {pz:+.3f} m "
+        f"yaw {math.degrees(_yaw_of(sp.n)):+.1f} deg, state {sup.state}"
     )
     for line in log:
         out.write(f"demo: {line}\n")

@@ -111,7 +111,7 @@ class AdmittanceParams:
             raise ValueError("transport_time: must be positive")
 
 
-def table1_law(**changes: object) -> AdmittanceParams:
+def table1_law(**changes: Any) -> AdmittanceParams:
     """The controller gains of T Table I (the defaults), with `changes` applied."""
     return replace(AdmittanceParams(), **changes)
 
@@ -286,8 +286,11 @@ def admittance_params(config: Config) -> AdmittanceParams:
     if config.controller.bar_mass <= 0.0:
         raise ValueError("controller.bar_mass: the admittance law needs the load mass m_L > 0")
 
-    def diag(v: tuple[float, float]) -> tuple[tuple[float, float, float], ...]:
-        return tuple((float(x),) * 3 for x in v)
+    def diag(
+        v: tuple[float, float],
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        a, b = (float(x) for x in v)
+        return ((a, a, a), (b, b, b))
 
     return AdmittanceParams(
         virtual_mass=diag(a.inertia),
@@ -297,9 +300,9 @@ def admittance_params(config: Config) -> AdmittanceParams:
         gravity=s.gravity,
         load_mass=config.controller.bar_mass,
         half_length=float(d1),
-        stiffness=tuple(a.cable_stiffness),
-        rest_lengths=tuple(s.cable_lengths),
-        robot_masses=tuple(s.vehicle_masses),
+        stiffness=a.cable_stiffness,
+        rest_lengths=s.cable_lengths,
+        robot_masses=s.vehicle_masses,
         transport_time=a.transport_time,
         tracking_kp=a.tracking_kp,
         tracking_kd=a.tracking_kd,

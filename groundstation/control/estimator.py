@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 
@@ -85,7 +86,12 @@ def alpha_beta_gains(dt: float, cutoff_hz: float) -> tuple[float, float]:
 def _update(track: Track | None, z: Sequence[float], t: float, yaw: float, cutoff: float) -> Track:
     """The filter step of the module docstring, in plain floats."""
     if track is None:
-        return Track(value=tuple(z), rate=(0.0, 0.0, 0.0), time=t, yaw=yaw)
+        return Track(
+            value=cast("tuple[float, float, float]", tuple(z)),
+            rate=(0.0, 0.0, 0.0),
+            time=t,
+            yaw=yaw,
+        )
     dt = t - track.time
     if dt <= 0.0:  # a repeated or out-of-order frame: keep the estimate
         return track
@@ -174,7 +180,7 @@ class Estimator:
         return new_state, self._output(new_state, frame, t)
 
     def _output(self, state: EstimatorState, frame: PoseFrame, t: float) -> SystemState:
-        tracks = state.positions
+        tracks: tuple[Any, ...] = state.positions  # Track, once none is None (below)
         if any(tr is None for tr in tracks) or state.attitude is None:
             nan3 = np.full(3, np.nan)
             return SystemState(
@@ -194,7 +200,7 @@ class Estimator:
         tc = frame.capture_time
         # only estimates as of this frame are predicted; a held (lost) body is not extrapolated
         p, p1, p2 = (_predicted(tr, tc, age) for tr in tracks)
-        att = state.attitude
+        att: Any = state.attitude
         a0, a1, a2 = _predicted(att, tc, age)
         na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         n0, n1, n2 = a0 / na, a1 / na, a2 / na

@@ -59,7 +59,7 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
         h = history.arrays()
         landing = [e.t for e in result.events if e.state in ("descend", "land", "killed")]
         end = min(landing) if landing else float(h["t"][-1]) if len(h["t"]) else 0.0
-        keep = h["t"] <= end if len(h["t"]) else []
+        keep: Any = h["t"] <= end if len(h["t"]) else []
         h = {k: v[keep] for k, v in h.items()}
         if len(h["t"]):
             phases = summarise(h, result.mission, end)

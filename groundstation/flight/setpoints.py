@@ -27,7 +27,7 @@ def liftoff_mission(
     n = np.array([bar_direction[0], bar_direction[1], 0.0])
     n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-6 else np.array([1.0, 0.0, 0.0])
     first = mission.targets[0]
-    rest = MissionTarget(0.0, tuple(float(v) for v in bar_position), tuple(float(v) for v in n))
+    rest = MissionTarget(0.0, _vec3(bar_position), _vec3(n))
     up = MissionTarget(settle, first.position, first.direction)
     # the rise takes at most height / max_speed * 15/8 (setpoints.py); leave 2x that
     rise = float(np.linalg.norm(np.asarray(first.position) - bar_position))
@@ -64,14 +64,12 @@ class FlightSetpoints:
     def _append(self, t: float, position: np.ndarray, direction: np.ndarray) -> None:
         now = self(t)
         if not self._manual_targets:
-            self._manual_targets = [
-                MissionTarget(0.0, tuple(map(float, now.p)), tuple(map(float, now.n)))
-            ]
+            self._manual_targets = [MissionTarget(0.0, _vec3(now.p), _vec3(now.n))]
         self._manual_targets.append(
             MissionTarget(
                 max(t, self._manual_targets[-1].t),
-                tuple(map(float, position)),
-                tuple(map(float, direction)),
+                _vec3(position),
+                _vec3(direction),
             )
         )
         mission = Mission(duration=math.inf, targets=tuple(self._manual_targets))
@@ -100,3 +98,8 @@ class FlightSetpoints:
         target = self.mission(t)
         self._append(t, target.p, target.n)
         self._return_at = self.manual.settled_at
+
+
+def _vec3(a: Any) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in a)
+    return (x, y, z)

@@ -101,7 +101,7 @@ def log_info(path: Path | str) -> str:
         lines.append("config: none recorded")
     lines.append(f"events: {len(events)}")
     for log_ns, ev in events:
-        level = _LEVEL_NAMES.get(ev.get("level"), "?")
+        level = _LEVEL_NAMES.get(int(ev.get("level", -1)), "?")
         lines.append(
             f"  {log_ns * 1e-9:9.3f} s {level:<7} {ev.get('name', '')}: {ev.get('message', '')}"
         )

@@ -172,6 +172,7 @@ def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int
     out = {}
     with open(log, "rb") as f:
         try:
+            record: Any
             for record in StreamReader(f, skip_magic=False).records:
                 kind = type(record).__name__
                 if kind == "Schema":
@@ -292,10 +293,11 @@ class _Progress:
         self.draw(tick.t, now)
 
     def draw(self, t: float, now: float) -> None:
-        done = t - (self.first or 0.0)
+        first = self.first or 0.0
+        done = t - first
         speed = done / (now - self.started) if now > self.started else 0.0
-        if self.span is not None and self.span[1] > self.first:
-            frac = min(1.0, max(0.0, done / (self.span[1] - self.first)))
+        if self.span is not None and self.span[1] > first:
+            frac = min(1.0, max(0.0, done / (self.span[1] - first)))
             bar = "#" * round(30 * frac) + "." * (30 - round(30 * frac))
             text = f"\rreplay [{bar}] {100 * frac:3.0f}%  {t:7.1f} s  {speed:6.0f}x"
         else:
@@ -422,10 +424,6 @@ class RecordedDecisions:
         if rec.get("released"):
             commands = tuple(RcCommand(t, n, self._release) for n in self._names)
         return Decision(integrate=bool(rec.get("integrate", True)), commands=commands)
-
-
-def _ns(t: float) -> int:
-    return round(t * 1e9) if t > 0.0 else 0
 
 
 def replay_log(

@@ -42,7 +42,8 @@ class TargetSetpoints:
     def __init__(self, mission: Mission) -> None:
         self.times: list[float] = []
         self.values: list[tuple[np.ndarray, np.ndarray]] = []
-        p = n = None
+        p: Any = None
+        n: Any = None
         for tg in mission.targets:
             p = np.asarray(tg.position, dtype=float) if tg.position is not None else p
             if tg.direction is not None:
@@ -85,10 +86,10 @@ def elastic_plant_params(config: Config) -> elastic.ElasticParams:
         load_damping=e.load_damping or sim.bar_damping,
         attachments=e.attachments or ((d1, 0.0, 0.0), (d2, 0.0, 0.0)),
         stiffness=e.stiffness or (sim.cable_stiffness, sim.cable_stiffness),
-        rest_lengths=e.rest_lengths or tuple(sim.cable_lengths or s.cable_lengths),
+        rest_lengths=e.rest_lengths or sim.cable_lengths or s.cable_lengths,
         cable_damping=e.cable_damping,
         robot_model="attitude_loop",
-        robot_masses=tuple(sim.vehicle_masses or s.vehicle_masses),
+        robot_masses=sim.vehicle_masses or s.vehicle_masses,
         robot_drag=e.robot_drag,
         attitude_gain=sim.attitude_gain or s.attitude_gain,
         ground=e.ground,
@@ -117,7 +118,10 @@ def build_elastic_world(config: Config, mission: Mission) -> ElasticWorld:
     b = sim.battery
     params = ElasticWorldParams(
         elastic=plant,
-        vehicles=tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles)),
+        vehicles=(
+            arducopter_params(config.vehicles[0], thrust[0]),
+            arducopter_params(config.vehicles[1], thrust[1]),
+        ),
         battery=BatteryParams(
             b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
         ),

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,7 @@ class ElasticParams:
             raise ValueError(f"robot_model: {self.robot_model!r} is not a known robot model")
 
 
-def table1_params(**changes: object) -> ElasticParams:
+def table1_params(**changes: Any) -> ElasticParams:
     """Table I of T (the defaults of `ElasticParams`), with `changes` applied."""
     return replace(ElasticParams(), **changes)
 

@@ -229,9 +229,9 @@ class SimArduCopter:
         self.armed = False
         self.mode = "STABILIZE"
         self.failsafe = False
-        self._attitude = (0.0, 0.0, 0.0)
-        self._pos = (0.0, 0.0, 0.0)
-        self._vel = (0.0, 0.0, 0.0)
+        self._attitude: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self._pos: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self._vel: tuple[float, ...] = (0.0, 0.0, 0.0)
         self._on_ground = True
         self._ground_since = self._boot
         self._voltage = 12.6

@@ -125,7 +125,7 @@ class MocapSampler:
         if f.frame_drop > 0 and rng.random() < f.frame_drop:
             return None
         poses = self.truth(t)
-        out = []
+        out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
         for name in self.bodies:
             if f.body_loss > 0 and rng.random() < f.body_loss:
                 self._lost_until[name] = t + f.body_loss_duration
@@ -179,7 +179,7 @@ def encode_data_packet(
             else:
                 pos_mm = tuple(pose[0] * 1000.0)
                 mat = tuple(pose[2].T.reshape(9))  # column-major
-                euler = _euler_deg(pose[2]) if ctype in (6, 12) else ()
+                euler = _euler_deg(pose[2]) if ctype in (6, 12) else (nan, nan, nan)
             if ctype == 5:
                 bodies.append(BODY_6D.pack(*pos_mm, *mat))
             elif ctype == 11:

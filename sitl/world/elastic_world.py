@@ -86,8 +86,8 @@ class ElasticWorldParams:
             gravity=e.gravity,
             bar_mass=e.load_mass,
             bar_inertia=e.load_inertia[1],
-            vehicle_masses=tuple(e.robot_masses),
-            cable_lengths=tuple(e.rest_lengths),
+            vehicle_masses=e.robot_masses,
+            cable_lengths=e.rest_lengths,
             attachments=self.bar_attachments,
         )
 
@@ -303,7 +303,9 @@ class ElasticWorld:
         x = self._x
         R = x.rot_load
         bar_q = quat_from_axes_xz(tuple(map(float, R[:, 0])), tuple(map(float, R[:, 2])))
-        out = {"bar": (tuple(float(a) for a in x.p_load), bar_q)}
+        out: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+            "bar": (tuple(float(a) for a in x.p_load), bar_q)
+        }
         for i in (0, 1):
             out[BODIES[i + 1]] = (tuple(float(a) for a in x.p_robots[i]), self._vehicle_quat(i))
         return out

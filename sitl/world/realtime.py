@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.config import VehicleConfig, WorldConfig
+from sitl.config import RcChannelConfig, VehicleConfig, WorldConfig
 from sitl.model import elastic
 from sitl.model.arducopter import (
     ArduCopterParams,
@@ -50,7 +50,7 @@ MAX_CONTACT_STEP = 0.002  # s: RK4 with the floor's penalty contact (elastic.py:
 def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> ArduCopterParams:
     """sitl.model.arducopter parameters of one configured vehicle."""
 
-    def ch(c: object) -> RcChannelMap:
+    def ch(c: RcChannelConfig) -> RcChannelMap:
         return RcChannelMap(c.channel, c.min, c.trim, c.max, c.reversed, c.dead_zone)
 
     return ArduCopterParams(
@@ -81,9 +81,9 @@ def elastic_params(cfg: WorldConfig) -> elastic.ElasticParams:
         load_damping=sim.bar_damping,
         attachments=((d1, 0.0, 0.0), (d2, 0.0, 0.0)),
         stiffness=(sim.cable_stiffness, sim.cable_stiffness),
-        rest_lengths=tuple(lengths),
+        rest_lengths=lengths,
         robot_model="attitude_loop",
-        robot_masses=tuple(masses),
+        robot_masses=masses,
         attitude_gain=sim.attitude_gain or s.attitude_gain,
         ground=True,
     )
@@ -229,7 +229,9 @@ class RealtimeWorld:
     def _publish(self) -> None:
         s = self.state
         bar_q = quat_from_axes_xz(tuple(s.rot_load[:, 0]), tuple(s.rot_load[:, 2]))
-        truth = {"bar": (tuple(float(a) for a in s.p_load), bar_q)}
+        truth: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+            "bar": (tuple(float(a) for a in s.p_load), bar_q)
+        }
         for i in range(2):
             truth[f"uav{i + 1}"] = (tuple(float(a) for a in s.p_robots[i]), self._vehicle_quat(i))
         self._truth = truth  # replaced whole: readers in other threads see one snapshot

@@ -149,7 +149,7 @@ class World:
         self._throttle = [0.0, 0.0]
         self._yaw_rate = [0.0, 0.0]
         self._tilt = [(0.0, 0.0), (0.0, 0.0)]  # roll, pitch targets (rad, ArduPilot NED)
-        self._rd = [(0.0, 0.0, 1.0), (0.0, 0.0, 1.0)]
+        self._rd: list[tuple[float, ...]] = [(0.0, 0.0, 1.0), (0.0, 0.0, 1.0)]
         self._rc_memo: dict[tuple, tuple] = {}
         self._thrust_cache: tuple[float, tuple[float, float], tuple[float, float]] | None = None
         self._impulses = sorted((i for i in params.impulses if i.t >= self.t), key=lambda i: i.t)

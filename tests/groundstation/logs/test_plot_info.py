@@ -11,6 +11,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 import pytest
+
 from tests.support import recorder_synth as syn
 
 matplotlib.use("Agg")

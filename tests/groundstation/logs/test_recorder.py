@@ -6,16 +6,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
-from tests.support import recorder_synth as syn
 from mcap.reader import NonSeekingReader, make_reader
 
 from groundstation.logs import scene
@@ -23,6 +18,7 @@ from groundstation.logs.read import is_complete, read_config, read_messages
 from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, load_schema
 from groundstation.signals import Setpoint, SystemState
 from mocap.mcap_source import iter_raw
+from tests.support import recorder_synth as syn
 
 SHARED_SCHEMAS = Path(__file__).resolve().parents[4] / "shared" / "foxglove-schemas"
 if not SHARED_SCHEMAS.is_dir():
