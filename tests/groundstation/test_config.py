@@ -64,7 +64,7 @@ def test_bad_values_name_the_key(override: str, message: str) -> None:
 
 
 def test_missing_file_and_bad_yaml(tmp_path) -> None:
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match="no such file"):
         load_config(tmp_path / "nope.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("system: [1, 2\n")

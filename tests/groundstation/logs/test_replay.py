@@ -151,7 +151,7 @@ def test_config_file_and_cli(sim_log: Path, tmp_path: Path, capsys) -> None:
     assert "commands identical to the recording: max difference 0 us on every channel" in (
         printed.out
     )
-    assert "replay [" in printed.err  # the progress bar
+    assert printed.err == ""  # the progress bar only on a terminal: none in a pipe
     assert out.is_file()
     argv = ["replay", str(tmp_path / "missing.mcap")]
     assert cmd_replay(build_parser().parse_args(argv)) == 2
