@@ -352,13 +352,18 @@ def run_demo(
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m groundstation.console --demo [--duration S] [--refresh-hz HZ] [--step-xy M]
     [--step-z M] [--step-yaw DEG]``."""
-    ap = argparse.ArgumentParser(prog="python -m groundstation.console", description=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="python -m groundstation.console",
+        description="The operator console on a fake 100 Hz loop, to try the keys and panel.",
+        epilog="example:\n  python -m groundstation.console --demo --step-xy 0.05",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--demo", action="store_true", help="run the console on a fake 100 Hz loop")
     ap.add_argument("--duration", type=float, default=None, help="s; default: until x")
-    ap.add_argument("--refresh-hz", type=float, default=10.0)
-    ap.add_argument("--step-xy", type=float, default=0.1, help="m")
-    ap.add_argument("--step-z", type=float, default=0.05, help="m")
-    ap.add_argument("--step-yaw", type=float, default=15.0, help="deg")
+    ap.add_argument("--refresh-hz", type=float, default=10.0, help="panel redraws per s")
+    ap.add_argument("--step-xy", type=float, default=0.1, help="set-point step in x, y (m)")
+    ap.add_argument("--step-z", type=float, default=0.05, help="set-point step in z (m)")
+    ap.add_argument("--step-yaw", type=float, default=15.0, help="bar yaw step (deg)")
     args = ap.parse_args(argv)
     if not args.demo:
         ap.print_help()

@@ -255,6 +255,12 @@ def test_no_progress_bar_or_carriage_return_in_a_pipe(sim_log: Path, tmp_path: P
     assert out.returncode == 0, out.stderr
     assert "\r" not in out.stdout + out.stderr and "\x1b[" not in out.stdout + out.stderr
     assert "commands identical" in out.stdout
+    # asked for (a terminal), the bar is drawn
+    from groundstation.logs.replay import replay_log
+
+    bar = io.StringIO()
+    replay_log(sim_log, out=tmp_path / "r2.mcap", progress=True, stream=bar)
+    assert "replay [" in bar.getvalue()
 
 
 def test_bad_live_address_is_a_usage_error() -> None:

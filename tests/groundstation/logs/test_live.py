@@ -213,3 +213,19 @@ def test_sim_wire_serves_the_flight_live(tmp_path: Path) -> None:
     assert bar_times == sorted(bar_times)
     scene = got["/scene"][-1][1]
     assert {e["id"] for e in scene["entities"]} >= {"bar"}
+
+
+def test_a_port_in_use_is_one_line_exit_2(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        argv = [sys.executable, "-m", "groundstation", "sim", "--duration", "0.1"]
+        argv += ["--log", str(tmp_path / "x.mcap"), "--live", str(port)]
+        out = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"--live 127.0.0.1:{port}: cannot listen" in lines[0]
+    assert not (tmp_path / "x.mcap").exists()
