@@ -30,6 +30,7 @@ from groundstation.config import (
     load_mission,
     to_plain,
 )
+from groundstation.console.style import colour_enabled, paint
 from groundstation.extras import MissingExtraError
 from groundstation.logs.live import LiveEndpoint, parse_live, start_live
 from groundstation.logs.names import new_log_path, unused_path
@@ -358,10 +359,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         from groundstation.analysis.tognon import admittance_check_report
 
         text, ok = admittance_check_report(config)
-        print(text)
+        print(paint(text, colour_enabled(sys.stdout)))
         return 0 if ok else 1
     text, code = run_check(config, json=args.json, mission=mission)
-    print(text)
+    print(text if args.json else paint(text, colour_enabled(sys.stdout)))
     if args.monte_carlo > 0:
         from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
 

@@ -275,3 +275,33 @@ def test_check_json_with_monte_carlo_prints_only_json_on_stdout() -> None:
     out = _run("check", "--json", "--monte-carlo", "1")
     assert out.returncode in (0, 1), out.stderr
     assert isinstance(json.loads(out.stdout), dict)
+
+
+def _in_a_pty(argv: list[str], env: dict[str, str]) -> bytes:
+    import pty
+
+    parent, child = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", *argv], stdout=child, stderr=child, env=env
+    )
+    os.close(child)
+    out = b""
+    while True:
+        try:
+            data = os.read(parent, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        out += data
+    proc.wait(timeout=60)
+    os.close(parent)
+    return out
+
+
+def test_check_is_coloured_on_a_terminal_only() -> None:
+    env = {k: v for k, v in ENV.items() if k != "NO_COLOR"} | {"TERM": "xterm"}
+    assert b"\x1b[32mPASS\x1b[0m" in _in_a_pty(["check"], env)
+    assert b"\x1b[" not in _in_a_pty(["check"], env | {"NO_COLOR": "1"})
+    piped = _run("check", env={"TERM": "xterm"})
+    assert "PASS" in piped.stdout and "\x1b[" not in piped.stdout
