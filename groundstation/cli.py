@@ -366,7 +366,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     if args.monte_carlo > 0:
         from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
 
-        mc = run_monte_carlo(config, args.monte_carlo, mission=mission)
+        bar = sys.stderr.isatty()  # a progress bar on a terminal; no carriage returns in a log
+        mc = run_monte_carlo(config, args.monte_carlo, mission=mission, progress=bar)
         # with --json stdout holds the JSON document only
         print(format_monte_carlo(mc), file=sys.stderr if args.json else sys.stdout)
     return code

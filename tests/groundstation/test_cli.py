@@ -275,6 +275,7 @@ def test_check_json_with_monte_carlo_prints_only_json_on_stdout() -> None:
     out = _run("check", "--json", "--monte-carlo", "1")
     assert out.returncode in (0, 1), out.stderr
     assert isinstance(json.loads(out.stdout), dict)
+    assert "\r" not in out.stderr  # no progress bar in a pipe
 
 
 def _in_a_pty(argv: list[str], env: dict[str, str]) -> bytes:
