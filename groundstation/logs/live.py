@@ -67,19 +67,19 @@ class _Subscriptions:
 
     def __init__(self) -> None:
         self.topics: frozenset[str] = frozenset()
-        self.clients: dict[tuple[int, str], int] = {}
+        self._pairs: set[tuple[int, str]] = set()  # (client id, topic)
         self._lock = threading.Lock()
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self._lock:
-            key = (client.id, channel.topic)
-            self.clients[key] = self.clients.get(key, 0) + 1
-            self.topics = frozenset(topic for _, topic in self.clients)
+            self._pairs.add((client.id, channel.topic))
+            self.topics = frozenset(topic for _, topic in self._pairs)
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        """Also called when a client disconnects."""
         with self._lock:
-            self.clients.pop((client.id, channel.topic), None)
-            self.topics = frozenset(topic for _, topic in self.clients)
+            self._pairs.discard((client.id, channel.topic))
+            self.topics = frozenset(topic for _, topic in self._pairs)
 
 
 class LiveServer:

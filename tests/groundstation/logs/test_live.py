@@ -229,3 +229,32 @@ def test_a_port_in_use_is_one_line_exit_2(tmp_path: Path) -> None:
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and f"--live 127.0.0.1:{port}: cannot listen" in lines[0]
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_vanished_client_costs_nothing(tmp_path: Path) -> None:
+    """A client that disappears without a goodbye (its TCP connection aborted) while
+    subscribed: writing goes on without waiting, and its subscription is dropped."""
+    live = LiveServer("127.0.0.1", 0)
+    rec = Recorder(tmp_path / "gone.mcap", live=live)
+    try:
+
+        async def run() -> None:
+            s = await _subscribe(live.url, {"/mocap/bar"}, ["foxglove.sdk.v1"])
+            deadline = time.monotonic() + 5
+            while "/mocap/bar" not in live.subscribed_topics and time.monotonic() < deadline:
+                await asyncio.sleep(0.05)
+            assert "/mocap/bar" in live.subscribed_topics
+            s["ws"].transport.abort()  # gone: no close frame
+
+        asyncio.run(run())
+        started = time.perf_counter()
+        for k in range(1, 2001):
+            rec.write_frame(0.01 * k, _frame(k))
+        assert time.perf_counter() - started < 10.0  # (loose: a blocked write would hang)
+        deadline = time.monotonic() + 10
+        while live.subscribed_topics and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert live.subscribed_topics == frozenset()
+    finally:
+        rec.close()
+        live.close()
