@@ -61,6 +61,8 @@ def test_keys_move_the_setpoint_on_the_wire(tmp_path) -> None:
         session.send("h")  # hold: the panel says so
         session.wait_for(r"hold", timeout=15)
         session.send("l")  # land: descends, lands, disarms, exits
+        # the vehicles' own news is shown as events: the switch to LAND from the heartbeat
+        session.wait_for(r"UAV[12] +mode STABILIZE -> LAND", timeout=90)
         assert session.wait_exit(timeout=90) == 0
     finally:
         session.close()
