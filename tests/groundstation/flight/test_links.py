@@ -152,6 +152,9 @@ def test_stopping_the_override_stream_makes_the_vehicle_land(fleet):
     assert until(lambda: sim.status().mode == "LAND", 2.0)
     assert sim.failsafe and sim.armed
     assert until(lambda: link.health().mode == "LAND", 2.5, pump=link.poll)
+    # the vehicle's reason, for the console's events (VehicleEvents)
+    assert until(lambda: "Radio Failsafe - Landing" in link.status_texts()[1], 2.5, link.poll)
+    assert link.status_texts()[0] >= 2  # "Arming motors", then the failsafe
 
 
 def test_signing_required_rejects_unsigned_and_accepts_signed(fleet, tmp_path):
