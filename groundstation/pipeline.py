@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from groundstation.control.setpoints import (
     TransitionLimits,
     plan,
 )
+from groundstation.logs.live import LiveServer
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop
 from groundstation.signals import ControlOutput, Setpoint, SystemState
@@ -118,7 +119,7 @@ class PidController:
     def step(
         self, state: PidState, x: SystemState, sp: Setpoint, dt: float, integrate: bool = True
     ) -> tuple[PidState, ControlOutput]:
-        rate = None if sp.v is None else SetpointRate(sp.t, sp.v, sp.n_dot)
+        rate = None if sp.v is None else SetpointRate(sp.t, sp.v, cast(np.ndarray, sp.n_dot))
         return self.law.step(state, x, sp, dt, integrate, rate=rate)
 
 
@@ -145,8 +146,11 @@ class Pipeline:
         )
 
 
-def recorder_for(config: Config, path: Path, threaded: bool = False) -> Recorder:
-    """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say."""
+def recorder_for(
+    config: Config, path: Path, threaded: bool = False, live: LiveServer | None = None
+) -> Recorder:
+    """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say;
+    `live` (a `LiveServer`) also gets every message."""
     r = config.recorder
     return Recorder(
         path,
@@ -156,6 +160,7 @@ def recorder_for(config: Config, path: Path, threaded: bool = False) -> Recorder
         threaded=threaded,
         attachments=config.system.attachments,
         bar_length=config.system.bar_length,
+        live=live,
     )
 
 

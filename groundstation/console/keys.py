@@ -209,13 +209,12 @@ def apply_command(
         else:
             setpoints.yaw(t, cmd.value[0])
         return ()
-    if cmd.name == "hold":
-        return (machine.hold(t),)
-    if cmd.name == "resume":
-        ev = machine.resume(t)
+    if cmd.name in ("hold", "resume"):
+        ev = machine.hold(t) if cmd.name == "hold" else machine.resume(t)
         if ev is None:
             return ()
-        setpoints.resume(t)
+        if cmd.name == "resume":
+            setpoints.resume(t)
         return (ev,)
     if cmd.name in ("land", "abort", "kill"):
         return tuple(machine.command(t, cmd.name, sp))

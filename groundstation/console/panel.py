@@ -35,14 +35,14 @@ class ConsoleStatus:
     mocap_age: float = math.nan
     body_ages: Mapping[str, float] = field(default_factory=dict)
     links: Mapping[str, Mapping[str, float | str | bool | None]] = field(default_factory=dict)
-    bar_position: tuple[float, float, float] = _NAN3
+    bar_position: tuple[float, ...] = _NAN3
     bar_yaw: float = math.nan
     bar_pitch: float = math.nan
-    setpoint_position: tuple[float, float, float] = _NAN3
+    setpoint_position: tuple[float, ...] = _NAN3
     setpoint_yaw: float = math.nan
     position_error: float = math.nan
-    cable_angles: tuple[float, float] = (math.nan, math.nan)
-    integral: tuple[float, float] = (math.nan, math.nan)
+    cable_angles: tuple[float, ...] = (math.nan, math.nan)
+    integral: tuple[float, ...] = (math.nan, math.nan)
     latency_p50: float = math.nan
     latency_p99: float = math.nan
     deadline_misses: int = 0
@@ -50,8 +50,35 @@ class ConsoleStatus:
 
 
 def format_event(event: Event) -> str:
-    """One supervisor `Event` as a panel / log line: time, state, reason."""
-    return f"{event.t:8.2f} {event.state:<7} {event.reason}"
+    """One supervisor `Event` as a panel / printed line: time, state (upper case), reason."""
+    return f"{event.t:8.2f} {event.state.upper():<7} {event.reason}"
+
+
+class VehicleEvents:
+    """The vehicles' own news as panel events: each flight-mode change (from the HEARTBEAT,
+    e.g. ``uav1 mode STABILIZE -> LAND``) and each STATUSTEXT (the vehicle's failsafe or
+    refusal reason, e.g. ``Radio Failsafe - Landing``), once each, in `events`."""
+
+    def __init__(self, keep: int = 16) -> None:
+        self._modes: dict[str, str] = {}
+        self._texts_seen: dict[str, int] = {}
+        self._keep = keep
+        self.events: list[Event] = []
+
+    def update(self, t: float, vehicle: str, mode: str, texts: tuple[int, Sequence[str]]) -> None:
+        """`mode`: the link's current mode name; `texts`: (STATUSTEXTs received so far, the
+        newest of them), as `MavlinkVehicleLink.status_texts` returns."""
+        old = self._modes.get(vehicle)
+        if mode != old and mode != "UNKNOWN":
+            if old is not None:
+                self.events.append(Event(t, "info", vehicle, f"mode {old} -> {mode}"))
+            self._modes[vehicle] = mode
+        count, recent = texts
+        new = min(count - self._texts_seen.get(vehicle, 0), len(recent))
+        if new > 0:
+            self.events += [Event(t, "warning", vehicle, text) for text in recent[-new:]]
+        self._texts_seen[vehicle] = count
+        del self.events[: -self._keep]
 
 
 def _num(x: float | None, fmt: str, scale: float = 1.0) -> str:

@@ -298,7 +298,11 @@ def run_demo(
                 p = p + gain * (np.asarray(target.p) - p)
                 yaw += gain * math.remainder(heading(target.n) - yaw, 2 * math.pi)
                 mode = "LAND" if verdict.land else "STABILIZE"
-                link = {"heartbeat_age": 0.05, "loss_ratio": 0.0, "armed": armed}
+                link: dict[str, float | str | bool | None] = {
+                    "heartbeat_age": 0.05,
+                    "loss_ratio": 0.0,
+                    "armed": armed,
+                }
                 link |= {"mode": mode, "battery_voltage": 15.8}
                 if k % 50 == 0 and costs:
                     p50, p99 = (float(v) for v in np.percentile(costs, [50, 99]))
@@ -329,10 +333,10 @@ def run_demo(
                 time.sleep(max(0.0, k * dt - clock.now()))
         except KeyboardInterrupt:
             log.append("Ctrl-C")
+    px, py, pz = map(float, sp.p)
     log.append(
-        "final set-point x {:+.3f} y {:+.3f} z {:+.3f} m yaw {:+.1f} deg, state {}".format(
-            *sp.p, math.degrees(heading(sp.n)), sup.state
-        )
+        f"final set-point x {px:+.3f} y {py:+.3f} z {pz:+.3f} m "
+        f"yaw {math.degrees(heading(sp.n)):+.1f} deg, state {sup.state}"
     )
     for line in log:
         out.write(f"demo: {line}\n")
@@ -343,13 +347,18 @@ def run_demo(
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m groundstation.console --demo [--duration S] [--refresh-hz HZ] [--step-xy M]
     [--step-z M] [--step-yaw DEG]``."""
-    ap = argparse.ArgumentParser(prog="python -m groundstation.console", description=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="python -m groundstation.console",
+        description="The operator console on a fake 100 Hz loop, to try the keys and panel.",
+        epilog="example:\n  python -m groundstation.console --demo --step-xy 0.05",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--demo", action="store_true", help="run the console on a fake 100 Hz loop")
     ap.add_argument("--duration", type=float, default=None, help="s; default: until x")
-    ap.add_argument("--refresh-hz", type=float, default=10.0)
-    ap.add_argument("--step-xy", type=float, default=0.1, help="m")
-    ap.add_argument("--step-z", type=float, default=0.05, help="m")
-    ap.add_argument("--step-yaw", type=float, default=15.0, help="deg")
+    ap.add_argument("--refresh-hz", type=float, default=10.0, help="panel redraws per s")
+    ap.add_argument("--step-xy", type=float, default=0.1, help="set-point step in x, y (m)")
+    ap.add_argument("--step-z", type=float, default=0.05, help="set-point step in z (m)")
+    ap.add_argument("--step-yaw", type=float, default=15.0, help="bar yaw step (deg)")
     args = ap.parse_args(argv)
     if not args.demo:
         ap.print_help()

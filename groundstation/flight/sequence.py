@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, Mission, with_overrides
+from groundstation.console.panel import EVENT_LINES, ConsoleStatus, VehicleEvents, format_event
 from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
 from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
@@ -155,8 +156,10 @@ def fly(
     confirm: Callable[[str], bool] | None = None,
     max_duration: float | None = None,
     observers: Sequence[Callable[[Tick], None]] = (),
+    live: Any = None,
 ) -> FlightResult:
-    """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted)."""
+    """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted).
+    `live`: a `LiveServer` the log is teed into (the live Foxglove view)."""
     if config.controller.type != "pid":
         echo(
             "refused: fly has a lift-off and landing sequence for the PID law (43) only; "
@@ -202,7 +205,7 @@ def fly(
                 call_quietly(link.disarm, force=True)
             return FlightResult(1, [])
         echo("armed: lifting off")
-        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers))
+        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers), live)
         return _run_flight(config, mission, log_path, last, ends, max_duration)
     finally:
         for link in links:
@@ -222,6 +225,7 @@ class _FlightEnds:
     console: Any
     echo: Callable[[str], None]
     observers: tuple[Callable[[Tick], None], ...]
+    live: Any = None
 
 
 def _run_flight(
@@ -250,7 +254,7 @@ def _run_flight(
     pipe = build_pipeline(config, flight_mission)
     setpoints = FlightSetpoints(flight_mission, config)
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    recorder = recorder_for(config, log_path, threaded=True)
+    recorder = recorder_for(config, log_path, threaded=True, live=ends.live)
     record_setup(recorder, t0, config, flight_mission)
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     end = t0 + flight_mission.duration
@@ -332,6 +336,7 @@ class _StatusPublisher:
         self._frames: deque[float] = deque(maxlen=100)
         self._misses = 0
         self._next = -math.inf
+        self._vehicle_events = VehicleEvents()
 
     def __call__(self, tick: Tick) -> None:
         self._lat.append(tick.latency)
@@ -341,7 +346,6 @@ class _StatusPublisher:
         if tick.t < self._next:
             return
         self._next = tick.t + self.period
-        from groundstation.console.panel import ConsoleStatus
 
         span = self._frames[-1] - self._frames[0] if len(self._frames) > 1 else 0.0
         rate = (len(self._frames) - 1) / span if span > 0 else 0.0
@@ -350,6 +354,7 @@ class _StatusPublisher:
         links = {}
         for link in self.links:
             h = link.health()
+            self._vehicle_events.update(tick.t, link.name, h.mode, link.status_texts())
             links[link.name] = {
                 "heartbeat_age": h.heartbeat_age,
                 "loss_ratio": h.loss_ratio,
@@ -358,6 +363,7 @@ class _StatusPublisher:
                 "battery_voltage": h.battery_voltage,
             }
         lat = np.array(self._lat)
+        news = sorted(self.sup.events[-EVENT_LINES:] + self._vehicle_events.events, key=_at)
         cable = tuple(float(math.acos(max(-1.0, min(1.0, c[2])))) for c in x.cable_dirs)
         self.console.publish(
             ConsoleStatus(
@@ -379,9 +385,13 @@ class _StatusPublisher:
                 latency_p50=float(np.percentile(lat, 50)),
                 latency_p99=float(np.percentile(lat, 99)),
                 deadline_misses=self._misses,
-                events=tuple(f"{e.t:.1f} {e.state}: {e.reason}" for e in self.sup.events[-4:]),
+                events=tuple(map(format_event, news[-EVENT_LINES:])),
             )
         )
+
+
+def _at(event: Event) -> float:
+    return event.t
 
 
 def _with(config: Config, key: str, value: Any) -> Config:

@@ -9,6 +9,7 @@ from typing import Any
 
 from groundstation.config import Config
 from groundstation.console.keys import OperatorCommand, apply_command
+from groundstation.console.panel import format_event
 from groundstation.control.actuation import release_channels
 from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import MavlinkVehicleLink
@@ -59,7 +60,7 @@ class FlightSupervisor:
             if self.recorder is not None:
                 self.recorder.write_event(e.t, e.level, e.state, e.reason)
             if self.echo is not None:
-                self.echo(f"[{e.t:7.2f} s] {e.state}: {e.reason}")
+                self.echo(format_event(e))
 
     def _operator(self, t: float, sp: Setpoint) -> None:
         for cmd in self.commands():

@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -36,9 +36,9 @@ from groundstation.config import (
     to_plain,
 )
 from groundstation.logs.read import LogError
+from groundstation.logs.recorder import Recorder
 from groundstation.loop import Decision, Tick, setpoint_from_record
 from groundstation.pipeline import build_pipeline, recorder_for
-from groundstation.logs.recorder import Recorder
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 from mocap.mcap_source import McapPoseSource, RawMessage, iter_raw
@@ -172,6 +172,7 @@ def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int
     out = {}
     with open(log, "rb") as f:
         try:
+            record: Any
             for record in StreamReader(f, skip_magic=False).records:
                 kind = type(record).__name__
                 if kind == "Schema":
@@ -288,10 +289,11 @@ class _Progress:
         self.draw(tick.t, now)
 
     def draw(self, t: float, now: float) -> None:
-        done = t - (self.first or 0.0)
+        first = self.first or 0.0
+        done = t - first
         speed = done / (now - self.started) if now > self.started else 0.0
-        if self.span is not None and self.span[1] > self.first:
-            frac = min(1.0, max(0.0, done / (self.span[1] - self.first)))
+        if self.span is not None and self.span[1] > first:
+            frac = min(1.0, max(0.0, done / (self.span[1] - first)))
             bar = "#" * round(30 * frac) + "." * (30 - round(30 * frac))
             text = f"\rreplay [{bar}] {100 * frac:3.0f}%  {t:7.1f} s  {speed:6.0f}x"
         else:
@@ -420,10 +422,6 @@ class RecordedDecisions:
         return Decision(integrate=bool(rec.get("integrate", True)), commands=commands)
 
 
-def _ns(t: float) -> int:
-    return round(t * 1e9) if t > 0.0 else 0
-
-
 def replay_log(
     log: Path,
     config_overrides: Sequence[str] = (),
@@ -433,6 +431,7 @@ def replay_log(
     commands_only: bool = False,
     clock: Callable[[], float] = time.perf_counter,
     stream: TextIO | None = None,
+    live: Any = None,
 ) -> ReplayResult:
     """Recompute a log's commands with the same `Loop` and compare them with the recorded.
 
@@ -446,6 +445,7 @@ def replay_log(
     commands_only: the new log holds only ``/config``, ``/mission``, the recorded and the
         recomputed commands and ``/replay/config`` (no copy, no control state: for sweeps).
     clock: wall clock (s) for the speed figure and the progress bar.
+    live: a `LiveServer` the new log is teed into (``replay --live``).
     """
     log = Path(log)
     if not log.is_file():
@@ -458,7 +458,7 @@ def replay_log(
     schemas, span = _channel_schemas(log)
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
-    rec = recorder_for(config, out)
+    rec = recorder_for(config, out, live=live)
     source = McapPoseSource(log, body_names, pace="fast")
     bar = None
     if progress:
@@ -555,7 +555,14 @@ def format_replay(result: ReplayResult) -> str:
 def cmd_replay(args: argparse.Namespace) -> int:
     """`groundstation replay LOG [--config F] [--set k=v ...] [--out F]`."""
     try:
-        result = replay_log(args.log, args.overrides, args.config, args.out)
+        result = replay_log(
+            args.log,
+            args.overrides,
+            args.config,
+            args.out,
+            progress=sys.stderr.isatty(),  # a bar on a terminal; no carriage returns in a log
+            live=getattr(args, "live_server", None),
+        )
     except (LogError, FileNotFoundError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2

@@ -3,7 +3,8 @@
 Pure builders of JSON-ready dicts (the recorder writes them to ``/scene`` and ``/tf``). All in
 frame ``world``, z up, metres. Drawn from the estimate (`SystemState`) and the set-point:
 
-- ``bar``: a cube of the bar's length along n (body x along n, no roll: `mocap.geometry.quat_of_axis`);
+- ``bar``: a cube of the bar's length along n (body x along n, no roll:
+  `mocap.geometry.quat_of_axis`);
 - ``cables``: one line per cable, attachment point p + d_i n to the vehicle position;
 - ``uav1``, ``uav2``: flat cylinders at the vehicle positions, yawed to their headings;
 - ``setpoint``: a translucent ghost bar at p*, along n*.
@@ -13,7 +14,6 @@ Transforms: world -> bar, uav1, uav2, setpoint (the same poses as the entities).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 from groundstation.signals import Setpoint, SystemState
@@ -73,7 +73,9 @@ def _bar_cube(p: list[float], q: Sequence[float], length: float, color: dict) ->
     return {"pose": _pose(p, q), "size": {"x": length, "y": 0.03, "z": 0.03}, "color": color}
 
 
-def _poses(state: SystemState, setpoint: Setpoint) -> dict[str, tuple[list[float], Sequence[float]]]:
+def _poses(
+    state: SystemState, setpoint: Setpoint
+) -> dict[str, tuple[list[float], Sequence[float]]]:
     """Name -> (position, quaternion x y z w) of the bar, the vehicles and the set-point."""
     out: dict[str, tuple[list[float], Sequence[float]]] = {
         "bar": (state.p.tolist(), quat_of_axis(state.n.tolist()))

@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.config import Config, Mission
+from groundstation.logs.live import LiveServer, RealTimePacer
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from groundstation.sim.elastic import TognonRecorder, build_elastic_world
-from groundstation.sim.summary import PhaseSummary, phase_line, summarise
+from groundstation.sim.summary import PhaseSummary, format_phases, summarise
 from sitl.model.params import battery_params, rigid_params, vehicle_params
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams
@@ -146,10 +147,16 @@ class SimAssembly:
 
 
 def assemble_simulation(
-    config: Config, mission: Mission, log_path: Path | None, duration: float | None
+    config: Config,
+    mission: Mission,
+    log_path: Path | None,
+    duration: float | None,
+    live: LiveServer | None = None,
+    realtime: bool = False,
 ) -> SimAssembly:
-    """The world, its simulated mocap and vehicles, the recorder (if `log_path`) and the loop
-    of one fast simulation of `duration` s (default: the mission's)."""
+    """The world, its simulated mocap and vehicles, the recorder (if `log_path`, teed to
+    `live`) and the loop of one fast simulation of `duration` s (default: the mission's);
+    `realtime` paces the loop to wall time."""
     duration = mission.duration if duration is None else duration
     world = build_world(config, mission)
     pipe = build_pipeline(config, mission)
@@ -169,7 +176,7 @@ def assemble_simulation(
     if log_path is not None:
         log_path = Path(log_path)
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        recorder = recorder_for(config, log_path)
+        recorder = recorder_for(config, log_path, live=live)
         record_setup(recorder, 0.0, config, mission)
         for ev in mission_events(mission, duration):
             recorder.write_event(*ev)
@@ -178,7 +185,11 @@ def assemble_simulation(
         SimVehicleLinks(world),
         recorder=recorder,
         truth=world.truth if (recorder is not None and config.recorder.truth) else None,
-        observers=(history, *_plant_observers(config, world, recorder)),
+        observers=(
+            history,
+            *_plant_observers(config, world, recorder),
+            *((RealTimePacer(),) if realtime else ()),
+        ),
         scene_period=1.0 / config.recorder.scene_rate,
         # the loop clock is the world's: a tick's latency is simulated time from the frame's
         # receipt to the commands (0: the simulated ground station computes instantly), so
@@ -237,19 +248,18 @@ def run_simulation(
     log_path: Path | None = None,
     duration: float | None = None,
     keep_history: bool = False,
+    live: LiveServer | None = None,
+    realtime: bool = False,
 ) -> SimResult:
-    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given."""
-    return run_assembled(
-        assemble_simulation(config, mission, log_path, duration), mission, keep_history
-    )
+    """Fly the mission in the fast simulation; write an MCAP log if `log_path` is given (and
+    tee it to `live`); `realtime` paces the loop to wall time."""
+    assembly = assemble_simulation(config, mission, log_path, duration, live, realtime)
+    return run_assembled(assembly, mission, keep_history)
 
 
 def format_summary(result: SimResult) -> str:
     """The per-phase table `groundstation sim` prints."""
-    lines = [
-        "phase            at      |p-p*| cm  |n,n*| deg  cable max deg  PWM range     xi1      xi2",
-    ]
-    lines += [phase_line(ph) for ph in result.phases]
+    lines = [format_phases(result.phases)]
     lines.append(
         f"simulated {result.duration:.1f} s in {result.wall_time:.2f} s wall "
         f"(real-time factor {result.real_time_factor:.0f}x, {result.ticks} ticks)"

@@ -174,7 +174,9 @@ class RealtimeWorld:
     def _publish(self) -> None:
         s = self.state
         bar_q = quat_from_axes_xz(tuple(s.rot_load[:, 0]), tuple(s.rot_load[:, 2]))
-        truth = {"bar": (tuple(float(a) for a in s.p_load), bar_q)}
+        truth: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+            "bar": (tuple(float(a) for a in s.p_load), bar_q)
+        }
         for i in range(2):
             truth[f"uav{i + 1}"] = (tuple(float(a) for a in s.p_robots[i]), self._vehicle_quat(i))
         self._truth = truth  # replaced whole: readers in other threads see one snapshot

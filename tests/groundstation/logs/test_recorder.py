@@ -7,17 +7,11 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
-from tests.support import REPO
-from tests.support import recorder_synth as syn
 from mcap.reader import NonSeekingReader, make_reader
 
 from groundstation.logs import scene
@@ -25,6 +19,8 @@ from groundstation.logs.read import is_complete, read_config, read_messages
 from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, load_schema
 from groundstation.signals import Setpoint, SystemState
 from mocap.mcap_source import iter_raw
+from tests.support import REPO
+from tests.support import recorder_synth as syn
 
 # SHA-256 of Foxglove's published JSON schemas (foxglove/foxglove-sdk, schemas/jsonschema,
 # commit ca8a1ce): the recorder ships and registers these files byte for byte
@@ -253,7 +249,6 @@ def test_truncated_file_reads_a_prefix_at_every_cut(tmp_path: Path) -> None:
 
 
 # --- the channels other stages write, write_raw, write_control(topic=), the fast paths -------
-
 
 
 def _validator(name: str) -> jsonschema.Draft202012Validator:

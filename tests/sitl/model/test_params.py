@@ -13,13 +13,13 @@ from groundstation.sim.elastic import build_elastic_world
 from groundstation.sim.rigid import world_params
 from sitl.config import load_world_config
 from sitl.model.params import rigid_params
-from sitl.paths import resolve_config_path
 from sitl.world.realtime import RealtimeWorld
+from tests.support import REPO
 
 
 @pytest.mark.parametrize("name", ["tognon_table1.yaml", "paper_experiment.yaml"])
 def test_python_m_sitl_and_groundstation_sim_build_the_same_elastic_plant(name: str) -> None:
-    path = resolve_config_path(name)
+    path = REPO / "configs" / name
     config = load_config(path, ["sim.plant=elastic"])
     mission = load_mission(config.mission_path())
     sim = build_elastic_world(config, mission).params
@@ -34,7 +34,7 @@ def test_python_m_sitl_and_groundstation_sim_build_the_same_elastic_plant(name: 
 
 
 def test_the_rigid_plant_is_the_configs_in_both_configs() -> None:
-    path = resolve_config_path("paper_experiment.yaml")
+    path = REPO / "configs" / "paper_experiment.yaml"
     config = load_config(path, ["sim.bar_mass=0.4"])
     world = world_params(config, load_mission(config.mission_path()))
     assert world.rigid == rigid_params(load_world_config(path, ["sim.bar_mass=0.4"]))
