@@ -12,7 +12,14 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from groundstation.config import Config, ConfigError, Mission, load_config, load_mission
+from groundstation.config import (
+    Config,
+    ConfigError,
+    Mission,
+    check_mission_fits,
+    load_config,
+    load_mission,
+)
 from groundstation.logs.read import LogError
 
 __all__ = ["build_parser", "main"]
@@ -88,7 +95,9 @@ def _load(args: argparse.Namespace) -> tuple[Config, Mission]:
         overrides.append(f"sim.seed={args.seed}")
     config = load_config(args.config, overrides)
     mission_file = getattr(args, "mission", None) or config.mission_path()
-    return config, load_mission(mission_file)
+    mission = load_mission(mission_file)
+    check_mission_fits(config, mission)
+    return config, mission
 
 
 def _default_log(prefix: str) -> Path:

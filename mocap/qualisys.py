@@ -55,6 +55,8 @@ class QualisysStats:
     component.  missed_frames: gaps in QTM's frame numbers (frames QTM did not send).
     connects: successful (re)connections; reconnects = connects - 1 when positive.
     connected: streaming now.  qtm_bodies: the 6D body names QTM last reported.
+    rejected: packets whose frame number or timestamp did not advance on the last frame's
+    (a replayed or reordered packet), dropped.
     """
 
     frames: int
@@ -66,6 +68,7 @@ class QualisysStats:
     reconnects: int
     connected: bool
     qtm_bodies: tuple[str, ...]
+    rejected: int = 0
 
 
 def parse_6d_body_names(xml: bytes | str) -> tuple[str, ...]:
@@ -161,12 +164,22 @@ class QualisysSource:
         self._queue: queue.Queue[PoseFrame] = queue.Queue(maxsize=queue_size)
         self._lock = threading.Lock()
         self._counts = dict.fromkeys(
-            ("frames", "dropped", "skipped", "decode_errors", "missed_frames", "connects"), 0
+            (
+                "frames",
+                "dropped",
+                "skipped",
+                "decode_errors",
+                "missed_frames",
+                "connects",
+                "rejected",
+            ),
+            0,
         )
         self._connected = False
         self._qtm_bodies: tuple[str, ...] = ()
         self._index: dict[str, int | None] = dict.fromkeys(self._names)
         self._last_frame_number: int | None = None
+        self._last_timestamp = -1
         self._closed = threading.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -191,6 +204,7 @@ class QualisysSource:
                 max(c["connects"] - 1, 0),
                 self._connected,
                 self._qtm_bodies,
+                c["rejected"],
             )
 
     def poll(self, timeout: float = 0.0) -> PoseFrame | None:
@@ -294,6 +308,7 @@ class QualisysSource:
             }
             self._map.reset()
             self._last_frame_number = None
+            self._last_timestamp = -1
             await conn.stream_frames(components=["6d"], on_packet=self._on_packet)
             with self._lock:
                 self._qtm_bodies = names
@@ -311,6 +326,14 @@ class QualisysSource:
 
     def _on_packet(self, packet: qtm_rt.QRTPacket) -> None:
         now = self._clock()
+        last = self._last_frame_number
+        if last is not None and not (
+            packet.framenumber > last and packet.timestamp > self._last_timestamp
+        ):
+            with self._lock:
+                self._counts["rejected"] += 1
+            return
+        self._last_timestamp = packet.timestamp
         try:
             capture = self._map(packet.timestamp * 1e-6, now)
             frame = frame_from_6d(packet, self._index, now, capture)

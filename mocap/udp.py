@@ -78,7 +78,10 @@ DROP_REASONS = (
     "unknown_body",
     "duplicate",
     "out_of_order",
+    "frame_jump",
+    "time_jump",
 )
+MAX_TIME = 1e10  # s: |capture time| beyond this (317 years) is no clock's reading
 DEFAULT_BODY_NAMES: Mapping[str, str] = MappingProxyType(
     {"bar": "bar", "uav1": "uav1", "uav2": "uav2"}
 )
@@ -114,11 +117,14 @@ class DecodedFrame:
 
 @dataclass(frozen=True)
 class UdpStats:
-    """Counters of a `UdpPoseSource`: datagrams read, frames accepted, drops by reason."""
+    """Counters of a `UdpPoseSource`: datagrams read, frames accepted, drops by reason, and
+    accepted frames `poll()` passed over for a newer one of the same drain (`skipped`).
+    received == accepted + dropped_total, always."""
 
     received: int
     accepted: int
     dropped: dict[str, int]
+    skipped: int = 0
 
     @property
     def dropped_total(self) -> int:
@@ -229,6 +235,8 @@ def decode_frame(data: bytes) -> DecodedFrame:
         raise DatagramError("malformed", f"{n - expected} trailing bytes")
     if not math.isfinite(capture_time):
         raise DatagramError("nan", "capture time")
+    if abs(capture_time) > MAX_TIME:
+        raise DatagramError("time_jump", f"capture time {capture_time:g} s")
     bodies = []
     names = set()
     for i in range(count):
@@ -272,6 +280,10 @@ class UdpPoseSource:
     clock_offset, nominal_latency: see `CaptureClockMap`.
     sequence_timeout: s without an accepted frame after which a lower frame number is
         taken as a restarted sender instead of out of order.
+    max_frame_rate: Hz, the fastest a sender counts frames: a frame number more than
+        ``max_frame_rate * (time since the last accepted frame) + 10`` ahead is a
+        "frame_jump".  max_time_jump: s, how far the sender's capture clock may run ahead
+        of ours between two accepted frames ("time_jump"; going backwards is one too).
     rcvbuf: socket receive buffer (bytes).
 
     Every bad datagram is counted in `stats.dropped` under one of `DROP_REASONS` and
@@ -288,6 +300,8 @@ class UdpPoseSource:
         nominal_latency: float = 0.0,
         sequence_timeout: float = 1.0,
         rcvbuf: int = 1 << 20,
+        max_frame_rate: float = 2000.0,
+        max_time_jump: float = 0.25,
     ) -> None:
         self._allowed = frozenset(allowed_sources)
         self._names = dict(body_names)
@@ -295,10 +309,14 @@ class UdpPoseSource:
         self._clock = clock
         self._map = CaptureClockMap(clock_offset, nominal_latency)
         self._sequence_timeout = sequence_timeout
+        self._max_frame_rate = max_frame_rate
+        self._max_time_jump = max_time_jump
+        self._last_capture = -math.inf
         self._last_frame: int | None = None
         self._last_accept_time = -math.inf
         self._received = 0
         self._accepted = 0
+        self._skipped = 0
         self._dropped = dict.fromkeys(DROP_REASONS, 0)
         self._closed = False
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -314,7 +332,7 @@ class UdpPoseSource:
     @property
     def stats(self) -> UdpStats:
         """A snapshot of the counters."""
-        return UdpStats(self._received, self._accepted, dict(self._dropped))
+        return UdpStats(self._received, self._accepted, dict(self._dropped), self._skipped)
 
     def _drop(self, reason: str) -> None:
         self._dropped[reason] += 1
@@ -342,9 +360,18 @@ class UdpPoseSource:
             if frame.frame_number < self._last_frame:
                 self._drop("out_of_order")
                 return None
+            elapsed = now - self._last_accept_time
+            if frame.frame_number - self._last_frame > self._max_frame_rate * elapsed + 10:
+                self._drop("frame_jump")
+                return None
+            ahead = frame.capture_time - self._last_capture
+            if not 0.0 < ahead <= elapsed + self._max_time_jump:
+                self._drop("time_jump")
+                return None
         if restarted and self._last_frame is not None and frame.frame_number <= self._last_frame:
             self._map.reset()
         self._last_frame = frame.frame_number
+        self._last_capture = frame.capture_time
         self._last_accept_time = now
         self._accepted += 1
         poses = []
@@ -382,7 +409,10 @@ class UdpPoseSource:
         if timeout > 0.0:
             select.select([self._sock], [], [], timeout)
         frames = self.receive()
-        return frames[-1] if frames else None
+        if not frames:
+            return None
+        self._skipped += len(frames) - 1
+        return frames[-1]
 
     def frames(self, idle_timeout: float = 0.1) -> Iterator[PoseFrame]:
         """Yield every accepted frame as it arrives, until `close()`."""

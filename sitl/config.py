@@ -29,6 +29,7 @@ __all__ = [
     "ElasticInitialConfig",
     "ElasticSimConfig",
     "MocapConfig",
+    "PlausibilityConfig",
     "QualisysConfig",
     "RcChannelConfig",
     "RcMapConfig",
@@ -65,6 +66,9 @@ def spec(default: Any = dataclasses.MISSING, doc: str = "", **limits: Any) -> An
 def _check_limits(value: Any, meta: Mapping[str, Any], path: str) -> None:
     items = value if isinstance(value, tuple) else (value,)
     for v in items:
+        if isinstance(v, tuple):  # a nested tuple (e.g. 3-vectors): the same limits apply
+            _check_limits(v, {k: meta[k] for k in ("gt", "ge", "lt", "le") if k in meta}, path)
+            continue
         if not isinstance(v, int | float) or isinstance(v, bool):
             continue
         if "gt" in meta and not v > meta["gt"]:
@@ -226,9 +230,11 @@ def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
 def load_yaml(path: Path) -> dict:
     """Read a YAML mapping; a missing file or bad YAML is a ConfigError."""
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a YAML text file (not UTF-8 at byte {exc.start})") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -283,25 +289,31 @@ class VehicleConfig:
     name: str
     sysid: int = spec(doc="MAVLink system id", ge=1, le=254)
     link: str = spec("udpout:127.0.0.1:14561", doc="pymavlink connection string")
-    baud: int = spec(57600, gt=0)
+    baud: int = spec(57600, gt=0, le=10_000_000)
     rc: RcMapConfig = spec(RcMapConfig())
     angle_max: float = spec(0.5235987755982988, doc="ANGLE_MAX, rad", gt=0.0, lt=1.5)
     hover_throttle: float = spec(0.5, doc="MOT_THST_HOVER", gt=0.1, lt=0.9)
-    thrust_max: float = spec(32.0, doc="N, total thrust at throttle 1, full battery", gt=0.0)
-    pilot_yaw_rate: float = spec(3.14159, doc="rad/s at full yaw stick", gt=0.0)
+    thrust_max: float = spec(
+        32.0, doc="N, total thrust at throttle 1, full battery", gt=0.0, le=10_000.0
+    )
+    pilot_yaw_rate: float = spec(3.14159, doc="rad/s at full yaw stick", gt=0.0, le=20.0)
 
 
 @dataclass(frozen=True)
 class SystemConfig:
     """The quadrotors-bar system as the controller knows it (P&D Section III, Table X)."""
 
-    gravity: float = spec(9.81, gt=0.0)
-    vehicle_masses: tuple[float, float] = spec((1.442, 1.442), doc="M_i, kg", gt=0.0)
-    cable_lengths: tuple[float, float] = spec((1.4, 1.4), doc="l_i, m", gt=0.0)
-    attachments: tuple[float, float] = spec((1.0, -1.0), doc="d_i, m, signed along n")
-    bar_length: float = spec(2.0, doc="m (drawing and inertia)", gt=0.0)
-    bar_inertia: float = spec(0.11, doc="J, kg m^2, about an axis perpendicular to n", gt=0.0)
-    attitude_gain: float = spec(6.0, doc="k_theta of (36), 1/s", gt=0.0)
+    gravity: float = spec(9.81, doc="m/s^2", ge=1.0, le=30.0)
+    vehicle_masses: tuple[float, float] = spec((1.442, 1.442), doc="M_i, kg", ge=0.05, le=50.0)
+    cable_lengths: tuple[float, float] = spec((1.4, 1.4), doc="l_i, m", ge=0.05, le=20.0)
+    attachments: tuple[float, float] = spec(
+        (1.0, -1.0), doc="d_i, m, signed along n", ge=-20.0, le=20.0
+    )
+    bar_length: float = spec(2.0, doc="m (drawing and inertia)", ge=0.01, le=50.0)
+    bar_inertia: float = spec(
+        0.11, doc="J, kg m^2, about an axis perpendicular to n", ge=1e-6, le=1000.0
+    )
+    attitude_gain: float = spec(6.0, doc="k_theta of (36), 1/s", ge=0.1, le=100.0)
 
     def validate(self, path: str) -> None:
         d1, d2 = self.attachments
@@ -316,9 +328,16 @@ class BatteryConfig:
     thrust_loss_per_minute: float = spec(
         0.02, doc="fraction of thrust lost per minute", ge=0.0, lt=1.0
     )
-    voltage_full: float = spec(12.6, gt=0.0)
-    voltage_empty: float = spec(10.5, gt=0.0)
-    capacity_minutes: float = spec(12.0, gt=0.0)
+    voltage_full: float = spec(12.6, doc="V", gt=0.0, le=100.0)
+    voltage_empty: float = spec(10.5, doc="V", gt=0.0, le=100.0)
+    capacity_minutes: float = spec(12.0, gt=0.0, le=1000.0)
+
+    def validate(self, path: str) -> None:
+        if self.voltage_empty >= self.voltage_full:
+            raise ConfigError(
+                f"{path}.voltage_empty: must be below voltage_full ({self.voltage_full} V), "
+                f"got {self.voltage_empty} V"
+            )
 
 
 @dataclass(frozen=True)
@@ -326,23 +345,37 @@ class SimMocapConfig:
     """The simulated motion capture's imperfections."""
 
     latency: float = spec(0.007, doc="s, exposure to arrival", ge=0.0, le=0.5)
-    position_noise: float = spec(0.0005, doc="m, std", ge=0.0)
-    angle_noise: float = spec(0.002, doc="rad, std", ge=0.0)
+    position_noise: float = spec(0.0005, doc="m, std", ge=0.0, le=0.1)
+    angle_noise: float = spec(0.002, doc="rad, std", ge=0.0, le=0.5)
 
 
 @dataclass(frozen=True)
 class UncertaintyConfig:
     """Ranges the Monte-Carlo sweep draws the truth from (uniform)."""
 
-    bar_mass: tuple[float, float] = spec((0.25, 0.40), doc="kg", ge=0.0)
+    bar_mass: tuple[float, float] = spec((0.25, 0.40), doc="kg", ge=0.0, le=100.0)
     cable_length_rel: float = spec(0.03, doc="relative half-width", ge=0.0, lt=0.5)
     vehicle_mass_rel: float = spec(0.05, ge=0.0, lt=0.5)
-    attitude_gain: tuple[float, float] = spec((4.0, 9.0), doc="1/s", gt=0.0)
+    attitude_gain: tuple[float, float] = spec((4.0, 9.0), doc="1/s", ge=0.1, le=100.0)
     thrust_loss_per_minute: tuple[float, float] = spec((0.0, 0.04), ge=0.0, lt=1.0)
-    mocap_noise: tuple[float, float] = spec((0.0, 0.002), doc="m", ge=0.0)
-    mocap_latency: tuple[float, float] = spec((0.003, 0.02), doc="s", ge=0.0)
-    position_tolerance: float = spec(0.05, doc="m, success bound at phase ends", gt=0.0)
-    attitude_tolerance: float = spec(0.0524, doc="rad, success bound at phase ends", gt=0.0)
+    mocap_noise: tuple[float, float] = spec((0.0, 0.002), doc="m", ge=0.0, le=0.1)
+    mocap_latency: tuple[float, float] = spec((0.003, 0.02), doc="s", ge=0.0, le=0.5)
+    position_tolerance: float = spec(0.05, doc="m, success bound at phase ends", gt=0.0, le=10.0)
+    attitude_tolerance: float = spec(
+        0.0524, doc="rad, success bound at phase ends", gt=0.0, le=3.15
+    )
+
+    def validate(self, path: str) -> None:
+        for name in (
+            "bar_mass",
+            "attitude_gain",
+            "thrust_loss_per_minute",
+            "mocap_noise",
+            "mocap_latency",
+        ):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ConfigError(f"{path}.{name}: need low <= high, got {lo}, {hi}")
 
 
 @dataclass(frozen=True)
@@ -352,12 +385,11 @@ class ElasticInitialConfig:
     cables carrying f̄ of T (8) for this pose and `internal_force` (N; null = the
     controller's t_L) put them (T (7)), then moved by `robot_offsets` (m, world)."""
 
-    position: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    euler_zyx: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    internal_force: float | None = None
-    robot_offsets: tuple[tuple[float, float, float], tuple[float, float, float]] = (
-        (0.0, 0.0, 0.0),
-        (0.0, 0.0, 0.0),
+    position: tuple[float, float, float] = spec((0.0, 0.0, 1.0), doc="m", ge=-100.0, le=100.0)
+    euler_zyx: tuple[float, float, float] = spec((0.0, 0.0, 0.0), doc="rad", ge=-7.0, le=7.0)
+    internal_force: float | None = spec(None, doc="N", ge=-1000.0, le=1000.0)
+    robot_offsets: tuple[tuple[float, float, float], tuple[float, float, float]] = spec(
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), doc="m, world", ge=-10.0, le=10.0
     )
 
 
@@ -371,23 +403,29 @@ class ElasticSimConfig:
         doc="attitude_loop: P&D (36) from the RC targets; double_integrator: the RC force "
         "acts at once (no attitude lag), the paper's position-controlled robot",
     )
-    load_mass: float | None = spec(None, doc="m_L, kg (null: sim.bar_mass)", gt=0.0)
-    load_inertia: tuple[float, float, float] | None = spec(None, doc="J_L diagonal, kg m^2", gt=0.0)
-    load_damping: tuple[float, float, float] | None = spec(None, doc="B_L, N m s", ge=0.0)
-    attachments: tuple[tuple[float, float, float], tuple[float, float, float]] | None = spec(
-        None, doc="^L b_i, m, load frame (null: system.attachments along x)"
+    load_mass: float | None = spec(None, doc="m_L, kg (null: sim.bar_mass)", gt=0.0, le=100.0)
+    load_inertia: tuple[float, float, float] | None = spec(
+        None, doc="J_L diagonal, kg m^2", ge=1e-6, le=1000.0
     )
-    stiffness: tuple[float, float] | None = spec(None, doc="k_i, N/m", gt=0.0)
-    rest_lengths: tuple[float, float] | None = spec(None, doc="l0_i, m", gt=0.0)
-    cable_damping: tuple[float, float] = spec((0.0, 0.0), doc="N s/m, only while taut", ge=0.0)
-    robot_drag: float = spec(0.0, doc="N s/m", ge=0.0)
+    load_damping: tuple[float, float, float] | None = spec(
+        None, doc="B_L, N m s", ge=0.0, le=1000.0
+    )
+    attachments: tuple[tuple[float, float, float], tuple[float, float, float]] | None = spec(
+        None, doc="^L b_i, m, load frame (null: system.attachments along x)", ge=-20.0, le=20.0
+    )
+    stiffness: tuple[float, float] | None = spec(None, doc="k_i, N/m", gt=0.0, le=1e6)
+    rest_lengths: tuple[float, float] | None = spec(None, doc="l0_i, m", ge=0.05, le=20.0)
+    cable_damping: tuple[float, float] = spec(
+        (0.0, 0.0), doc="N s/m, only while taut", ge=0.0, le=1e4
+    )
+    robot_drag: float = spec(0.0, doc="N s/m", ge=0.0, le=1000.0)
     ground: bool = False
-    ground_stiffness: float = spec(1.0e4, doc="N/m per contact point", gt=0.0)
-    ground_damping: float = spec(200.0, doc="N s/m per contact point", ge=0.0)
-    friction: float = spec(0.5, ge=0.0)
-    friction_speed: float = spec(0.01, doc="m/s", gt=0.0)
-    vehicle_rest_height: float = spec(0.1, doc="m", ge=0.0)
-    load_rest_height: float = spec(0.0, doc="m", ge=0.0)
+    ground_stiffness: float = spec(1.0e4, doc="N/m per contact point", gt=0.0, le=1e7)
+    ground_damping: float = spec(200.0, doc="N s/m per contact point", ge=0.0, le=1e5)
+    friction: float = spec(0.5, ge=0.0, le=10.0)
+    friction_speed: float = spec(0.01, doc="m/s", gt=0.0, le=10.0)
+    vehicle_rest_height: float = spec(0.1, doc="m", ge=0.0, le=10.0)
+    load_rest_height: float = spec(0.0, doc="m", ge=0.0, le=10.0)
     initial: ElasticInitialConfig | None = spec(
         None, doc="null: at rest at the equilibrium (7)-(8) of the mission's first target"
     )
@@ -397,20 +435,24 @@ class ElasticSimConfig:
 class SimConfig:
     """What the simulator treats as truth; unset values fall back to `system`."""
 
-    seed: int = spec(1, ge=0)
+    seed: int = spec(1, ge=0, le=2**32 - 1)
     plant: Literal["rigid", "elastic"] = "rigid"
-    step: float = spec(0.01, doc="s, largest integration step", gt=0.0, le=0.02)
-    bar_mass: float = spec(0.33, doc="kg, the true bar mass", ge=0.0)
-    vehicle_masses: tuple[float, float] | None = None
-    cable_lengths: tuple[float, float] | None = None
-    attitude_gain: float | None = spec(None, gt=0.0)
-    thrust_max: tuple[float, float] | None = None
-    headings: tuple[float, float] = spec((0.0, 0.0), doc="held vehicle yaw, rad (world z)")
+    step: float = spec(0.01, doc="s, largest integration step", ge=1e-5, le=0.02)
+    bar_mass: float = spec(0.33, doc="kg, the true bar mass", ge=0.01, le=100.0)
+    vehicle_masses: tuple[float, float] | None = spec(None, doc="kg", ge=0.05, le=50.0)
+    cable_lengths: tuple[float, float] | None = spec(None, doc="m", ge=0.05, le=20.0)
+    attitude_gain: float | None = spec(None, ge=0.1, le=100.0)
+    thrust_max: tuple[float, float] | None = spec(None, doc="N", gt=0.0, le=10_000.0)
+    headings: tuple[float, float] = spec(
+        (0.0, 0.0), doc="held vehicle yaw, rad (world z)", ge=-7.0, le=7.0
+    )
     battery: BatteryConfig = spec(BatteryConfig())
     mocap: SimMocapConfig = spec(SimMocapConfig())
     uncertainty: UncertaintyConfig = spec(UncertaintyConfig())
-    cable_stiffness: float = spec(2000.0, doc="N/m, elastic plant", gt=0.0)
-    bar_damping: tuple[float, float, float] = spec((0.01, 0.01, 0.01), doc="N m s, elastic")
+    cable_stiffness: float = spec(2000.0, doc="N/m, elastic plant", gt=0.0, le=1e7)
+    bar_damping: tuple[float, float, float] = spec(
+        (0.01, 0.01, 0.01), doc="N m s, elastic", ge=0.0, le=100.0
+    )
     elastic: ElasticSimConfig = spec(ElasticSimConfig())
 
 
@@ -428,16 +470,34 @@ class UdpMocapConfig:
 
 
 @dataclass(frozen=True)
+class PlausibilityConfig:
+    """What a tracked body can physically do (mocap/plausibility.py): a pose beyond it is a
+    bad frame for that body (counted, dropped, handled as lost)."""
+
+    max_speed: float = spec(5.0, doc="m/s, fastest any body moves", gt=0.0, le=50.0)
+    max_acceleration: float = spec(30.0, doc="m/s^2", gt=0.0, le=500.0)
+    slack: float = spec(0.05, doc="m, allowed beyond the motion bound (noise)", gt=0.0, le=1.0)
+    arena_margin: float = spec(
+        1.0, doc="m, the arena is the geofence grown by this", ge=0.0, le=10.0
+    )
+    max_capture_lead: float = spec(0.05, doc="s, capture time ahead of receipt", ge=0.0, le=1.0)
+    max_capture_jump: float = spec(
+        0.25, doc="s, capture clock ahead of receipt clock", gt=0.0, le=5.0
+    )
+
+
+@dataclass(frozen=True)
 class MocapConfig:
     """Where poses come from, and the names of the bodies in the mocap system."""
 
     source: Literal["sim", "qualisys", "udp", "mcap"] = "sim"
-    rate: float = spec(100.0, doc="Hz, expected frame rate", gt=0.0, le=2000.0)
+    rate: float = spec(100.0, doc="Hz, expected frame rate", ge=1.0, le=2000.0)
     bodies: dict[str, str] = spec({"bar": "bar", "uav1": "uav1", "uav2": "uav2"})
     bar_axis: Literal["x", "y", "z", "-x", "-y", "-z"] = "x"
     qualisys: QualisysConfig = spec(QualisysConfig())
     udp: UdpMocapConfig = spec(UdpMocapConfig())
     replay_log: str | None = None
+    plausibility: PlausibilityConfig = spec(PlausibilityConfig())
 
     def validate(self, path: str) -> None:
         missing = {"bar", "uav1", "uav2"} - set(self.bodies)

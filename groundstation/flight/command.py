@@ -11,8 +11,11 @@ from groundstation.config import Config, Mission, with_overrides
 from groundstation.flight.sequence import _FlightHistory, fly
 
 
-def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str = "") -> int:
-    """`groundstation fly` (and the second half of `sim --wire`)."""
+def run_fly_command(
+    config: Config, mission: Mission, args: Any, wire_note: str = "", dry_run: bool = False
+) -> int:
+    """`groundstation fly` (and the second half of `sim --wire`, `dry_run`: there a landing
+    on a failsafe is a failed run, exit 1 with the reason on one line)."""
     from datetime import datetime
 
     from groundstation.sim.rigid import summarise
@@ -62,6 +65,10 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
         f"p99 {result.latency_p99 * 1e3:.2f} ms, {result.deadline_misses} deadline misses"
     )
     print(f"log: {result.log_path}")
+    failsafe = next((e for e in result.events if e.level == "error"), None)
+    if dry_run and failsafe is not None:
+        print(f"dry run failed: {failsafe.state} on a failsafe: {failsafe.reason}", file=sys.stderr)
+        return 1
     return result.exit_code
 
 
@@ -95,7 +102,7 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
             flush=True,
         )
         wired = with_overrides(config, overrides)
-        return run_fly_command(wired, mission, args, wire_note=", over the wire")
+        return run_fly_command(wired, mission, args, wire_note=", over the wire", dry_run=True)
     finally:
         if child.poll() is None:
             child.terminate()

@@ -16,15 +16,24 @@ from groundstation.control.actuation import release_channels
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.signals import RcCommand
 from mocap.frames import BodyPose, PoseFrame
+from mocap.plausibility import PlausibilityGate, PlausibilityLimits
 
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
 
 
 class FlightSource:
-    """The flight's mocap source as the loop sees it: the newest frame each tick; when none
-    arrives within `timeout`, a frame with every body lost (stamped now), so the loop keeps
-    ticking and the supervisor sees the mocap go stale."""
+    """The flight's mocap source as the loop sees it.
+
+    A tick is driven only by a frame that passes the plausibility gate (`gate`, see
+    mocap/plausibility.py) or by the timer: when no such frame arrives within `timeout` s of
+    the last tick, a frame with every body lost (stamped now), so the loop keeps ticking and
+    the supervisor sees the mocap go stale. Datagrams that are dropped drive nothing. Ticks
+    are also capped by a token bucket at `max_rate` Hz (burst `burst`): a sender faster than
+    the configured rate (or a flood of plausible forgeries) cannot multiply the RC overrides;
+    a frame over the cap is counted (`rate_limited`) and skipped. Every counter is in
+    `health()` (the log's ``/mocap/health``).
+    """
 
     def __init__(
         self,
@@ -32,36 +41,130 @@ class FlightSource:
         clock: Callable[[], float],
         timeout: float,
         body_names: Sequence[str] = ("bar", "uav1", "uav2"),
+        gate: PlausibilityGate | None = None,
+        max_rate: float = math.inf,
+        burst: float = 3.0,
     ) -> None:
         self.source = source
         self.clock = clock
         self.timeout = timeout
         self.body_names = tuple(body_names)
+        self.gate = gate
+        self.max_rate = max_rate
+        self.burst = burst
         self.stop = threading.Event()
         self.frames_received = 0
         self.empty_ticks = 0
+        self.bad_frames = 0
+        self.rate_limited = 0
         self._last: PoseFrame | None = None
+        self._tokens = burst
+        self._token_time = -math.inf
+
+    def _token(self, now: float) -> bool:
+        self._tokens = min(self.burst, self._tokens + (now - self._token_time) * self.max_rate)
+        self._token_time = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
     def frames(self) -> Iterator[PoseFrame]:
+        clock, gate = self.clock, self.gate
+        deadline = clock() + self.timeout
         while not self.stop.is_set():
-            frame = self.source.poll(self.timeout)
+            wait = deadline - clock()
+            frame = self.source.poll(wait) if wait > 0.0 else None
             if frame is not None:
+                if gate is not None:
+                    frame = gate.check(frame)
+                    if frame is None:
+                        self.bad_frames += 1
+                        continue
+                if not self._token(clock()):
+                    self.rate_limited += 1
+                    continue
                 self.frames_received += 1
                 self._last = frame
                 yield frame
+                deadline = clock() + self.timeout
+                continue
+            now = clock()
+            if now < deadline:
+                continue  # only dropped datagrams arrived: no tick
+            deadline = now + self.timeout
+            if not self._token(now):
                 continue
             self.empty_ticks += 1
             last = self._last
             yield PoseFrame(
                 frame_number=last.frame_number if last else -1,
                 capture_time=last.capture_time if last else -math.inf,
-                receive_time=self.clock(),
+                receive_time=now,
                 bodies=tuple(BodyPose(n, _NAN3, _NAN4, False) for n in self.body_names),
             )
+
+    def health(self) -> dict[str, Any]:
+        """Every counter of the mocap path: the source's, the gate's and the ticks'."""
+        stats = getattr(self.source, "stats", None)
+        out: dict[str, Any] = {
+            "frames": self.frames_received,
+            "timer_ticks": self.empty_ticks,
+            "bad_frames": self.bad_frames,
+            "rate_limited": self.rate_limited,
+            "gate": dict(self.gate.counts) if self.gate is not None else {},
+        }
+        if stats is not None:
+            out["source"] = {
+                k: (dict(v) if isinstance(v, dict) else v)
+                for k, v in vars(stats).items()
+                if isinstance(v, int | float | dict)
+            }
+        return out
 
     def close(self) -> None:
         self.stop.set()
         self.source.close()
+
+
+class MocapHealthRecorder:
+    """A tick observer writing `FlightSource.health()` to ``/mocap/health`` every `period` s."""
+
+    def __init__(self, source: FlightSource, recorder: Any, period: float = 0.5) -> None:
+        self.source = source
+        self.recorder = recorder
+        self.period = period
+        self._next = -math.inf
+
+    def __call__(self, tick: Any) -> None:
+        if tick.t >= self._next:
+            self._next = tick.t + self.period
+            self.write(tick.t)
+
+    def write(self, t: float) -> None:
+        self.recorder.write_json(
+            "/mocap/health", t, self.source.health(), "groundstation.MocapHealth"
+        )
+
+
+def flight_source(config: Config, raw_source: Any, clock: Callable[[], float]) -> FlightSource:
+    """The flight's `FlightSource`: the gate's arena is the geofence grown by 1 m, its motion
+    bounds `mocap.plausibility`; ticks capped at `mocap.rate`."""
+    m, fence = config.mocap, config.supervisor
+    pl = m.plausibility
+    gate = PlausibilityGate(
+        PlausibilityLimits(
+            arena_min=tuple(v - pl.arena_margin for v in fence.geofence_min),  # type: ignore[arg-type]
+            arena_max=tuple(v + pl.arena_margin for v in fence.geofence_max),  # type: ignore[arg-type]
+            max_speed=pl.max_speed,
+            max_acceleration=pl.max_acceleration,
+            slack=pl.slack,
+            max_capture_lead=pl.max_capture_lead,
+            max_capture_jump=pl.max_capture_jump,
+        ),
+        ("bar", "uav1", "uav2"),
+    )
+    return FlightSource(raw_source, clock, 2.5 / m.rate, gate=gate, max_rate=m.rate)
 
 
 def open_source(config: Config, clock: Callable[[], float]) -> Any:

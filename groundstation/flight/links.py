@@ -20,6 +20,7 @@ import base64
 import binascii
 import math
 import select
+import socket
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ from typing import Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sitl.protocol.signing import SignedMAVLink
 
 __all__ = [
     "ARDUCOPTER_MODES",
@@ -71,6 +74,8 @@ class LinkHealth:
     bad_data: bytes that did not parse as MAVLink (counted and dropped).
     io_errors: transport errors (a radio unplugged, a refused datagram) caught on send or
     receive: the loop goes on, and the heartbeat age tells the supervisor the link is gone.
+    foreign_datagrams: UDP datagrams from an address other than the link's peer (dropped).
+    other_sysid: messages from a system other than the vehicle (dropped).
     """
 
     heartbeat_age: float
@@ -85,6 +90,8 @@ class LinkHealth:
     signature_rejects: int = 0
     bad_data: int = 0
     io_errors: int = 0
+    foreign_datagrams: int = 0
+    other_sysid: int = 0
 
 
 def read_signing_key(path: Path) -> bytes:
@@ -122,7 +129,12 @@ class MavlinkVehicleLink:
     target_sysid: the vehicle's system id (component 1).
     gcs_sysid: our system id; ArduCopter accepts overrides only from SYSID_MYGCS (255).
     signing_key_file: file with the MAVLink 2 key (see `read_signing_key`); then every
-        message we send is signed and unsigned vehicle messages are dropped.
+        message we send is signed and unsigned vehicle messages are dropped (the signature
+        is checked before a stream's timestamp moves: `sitl.protocol.signing`).
+
+    On UDP the link hears only its peer: for ``udpout:`` the configured address, for
+    ``udpin:`` the first address that sent a datagram; datagrams from any other address
+    are counted (`LinkHealth.foreign_datagrams`) and dropped unparsed.
     clock: monotonic time source, s (stamps every message and every age in `health`).
     name: the vehicle's name, used in errors.
     """
@@ -145,7 +157,7 @@ class MavlinkVehicleLink:
         )
         # Our own MAVLink 2 ardupilotmega parser/encoder on the connection (the dialect is
         # set once, here, not through pymavlink's MAVLINK20 environment global).
-        self._mav = mavlink2.MAVLink(self._conn, srcSystem=gcs_sysid, srcComponent=_GCS_COMPONENT)
+        self._mav = SignedMAVLink(self._conn, srcSystem=gcs_sysid, srcComponent=_GCS_COMPONENT)
         self._mav.robust_parsing = True
         self._conn.mav = self._mav
         self._conn.first_byte = False  # no protocol auto-switch
@@ -153,6 +165,14 @@ class MavlinkVehicleLink:
             key = read_signing_key(signing_key_file)
             self._conn.setup_signing(key, sign_outgoing=True, link_id=target_sysid & 0xFF)
         self._fd = getattr(self._conn, "fd", None)
+        self._peer: tuple[str, int] | None = None
+        if isinstance(self._conn, mavutil.mavudp) and not (
+            self._conn.udp_server or self._conn.broadcast
+        ):
+            host, port = self._conn.destination_addr
+            self._peer = (socket.gethostbyname(host), int(port))
+        self._foreign = 0
+        self._other_sysid = 0
         self._last_seq: dict[int, int] = {}
         self._received = 0
         self._lost = 0
@@ -172,12 +192,17 @@ class MavlinkVehicleLink:
     # --- receive ----------------------------------------------------------------------------
     def poll(self, max_reads: int = 32) -> None:
         """Drain what has arrived (non-blocking, at most `max_reads` reads) and update health."""
+        udp = isinstance(self._conn, mavutil.mavudp)
         for _ in range(max_reads):
             try:
-                data = self._conn.recv(4096)
+                data = self._recv_udp() if udp else self._conn.recv(4096)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                break  # nothing queued; a refused datagram is pymavlink's "no data" too
             except OSError:
                 self._io_errors += 1
                 break
+            if data is None:
+                continue  # a datagram from another address: counted, dropped
             if not data:
                 break
             msgs = self._mav.parse_buffer(data)
@@ -185,6 +210,24 @@ class MavlinkVehicleLink:
                 now = self._clock()
                 for m in msgs:
                     self._handle(m, now)
+
+    def _recv_udp(self) -> bytes | None:
+        """One datagram from the peer; None for one from another address (counted)."""
+        conn = self._conn
+        data, addr = conn.port.recvfrom(65535)
+        if self._peer is None:  # udpin/udpbcast: the first sender is the peer, replies too
+            self._peer = addr
+            if conn.udp_server:
+                conn.clients.add(addr)
+                conn.clients_last_alive[addr] = time.time()
+            else:
+                conn.last_address = addr
+        if addr != self._peer:
+            self._foreign += 1
+            return None
+        if conn.udp_server:
+            conn.clients_last_alive[addr] = time.time()
+        return data
 
     def _handle(self, m: mavlink2.MAVLink_message, now: float) -> None:
         if m.get_type() == "BAD_DATA":
@@ -194,6 +237,7 @@ class MavlinkVehicleLink:
                 self._bad_data += 1
             return
         if m.get_srcSystem() != self.target_sysid:
+            self._other_sysid += 1
             return
         comp = m.get_srcComponent()
         seq = m.get_seq()
@@ -396,6 +440,8 @@ class MavlinkVehicleLink:
             signature_rejects=self._sig_rejects,
             bad_data=self._bad_data,
             io_errors=self._io_errors,
+            foreign_datagrams=self._foreign,
+            other_sysid=self._other_sysid,
         )
 
     def close(self) -> None:

@@ -17,7 +17,14 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, Mission, with_overrides
-from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
+from groundstation.flight.ends import (
+    LinkSink,
+    MocapHealthRecorder,
+    call_quietly,
+    flight_source,
+    open_links,
+    open_source,
+)
 from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
@@ -259,7 +266,8 @@ def _run_flight(
         end_time=end,
         echo=echo if console is None else None,
     )
-    source = FlightSource(raw_source, clock.now, timeout=2.5 / config.mocap.rate)
+    source = flight_source(config, raw_source, clock.now)
+    health = MocapHealthRecorder(source, recorder)
     status = None
     if console is not None:
         console.commands()  # keys typed during the checks are not flight commands
@@ -270,7 +278,7 @@ def _run_flight(
         setpoints=setpoints,
         recorder=recorder,
         supervisor=sup,
-        observers=tuple(o for o in (status, *observers) if o is not None),
+        observers=tuple(o for o in (status, health, *observers) if o is not None),
         deadline=config.supervisor.deadline,
         scene_period=1.0 / config.recorder.scene_rate,
         latency_clock=clock.now,
@@ -287,6 +295,8 @@ def _run_flight(
         raise
     finally:
         source.stop.set()
+        sup.link_status(clock.now(), force=True)  # the log ends with every counter
+        health.write(clock.now())
         recorder.close()
     lat = np.array(result.latencies) if result.latencies else np.array([math.nan])
     landed = sup.sup.state in ("land", "killed") or not any(k.health().armed for k in links)

@@ -95,6 +95,13 @@ class FlightSupervisor:
                         "armed": h.armed,
                         "mode": h.mode,
                         "battery_voltage": h.battery_voltage,
+                        "packets_received": h.packets_received,
+                        "packets_lost": h.packets_lost,
+                        "signature_rejects": h.signature_rejects,
+                        "bad_data": h.bad_data,
+                        "io_errors": h.io_errors,
+                        "foreign_datagrams": h.foreign_datagrams,
+                        "other_sysid": h.other_sysid,
                     },
                     "groundstation.LinkHealth",
                 )

@@ -1,7 +1,9 @@
 """`groundstation info LOG`: what a log holds, in a few lines of text.
 
 Duration, every channel with its message count and rate, a config summary, the supervisor
-events and mission phases (``/events``), and tick latency statistics (``/loop/tick``).
+events and mission phases (``/events``), tick latency statistics (``/loop/tick``), and the
+last counters of the flight's mocap path (``/mocap/health``) and links (``/link/*``): what
+was received, accepted and dropped, and why.
 """
 
 from __future__ import annotations
@@ -20,7 +22,16 @@ from mocap.mcap_source import iter_raw
 __all__ = ["log_info"]
 
 _LEVEL_NAMES = {v: k.upper() for k, v in LOG_LEVELS.items()}
-_DECODED = ("/config", "/events", "/loop/tick")
+_DECODED = ("/config", "/events", "/loop/tick", "/mocap/health")
+_LINK_COUNTERS = (
+    "packets_received",
+    "packets_lost",
+    "signature_rejects",
+    "bad_data",
+    "io_errors",
+    "foreign_datagrams",
+    "other_sysid",
+)
 
 
 def _get(tree: Mapping, dotted: str) -> Any:
@@ -60,17 +71,23 @@ def log_info(path: Path | str) -> str:
     events: list[tuple[int, dict]] = []
     latency: list[float] = []
     misses = 0
+    health: dict | None = None
+    links: dict[str, dict] = {}
     for m in iter_raw(path):
         topic = m.topic
         counts[topic] = counts.get(topic, 0) + 1
         first.setdefault(topic, m.log_time)
         last[topic] = m.log_time
-        if topic in _DECODED:
+        if topic.startswith("/link/"):
+            links[topic[len("/link/") :]] = json.loads(m.data)
+        elif topic in _DECODED:
             msg = json.loads(m.data)
             if topic == "/config" and config is None:
                 config = msg
             elif topic == "/events":
                 events.append((m.log_time, msg))
+            elif topic == "/mocap/health":
+                health = msg
             elif topic == "/loop/tick":
                 latency.append(float(msg.get("latency", float("nan"))))
                 misses += bool(msg.get("deadline_miss", False))
@@ -115,4 +132,35 @@ def log_info(path: Path | str) -> str:
         )
     else:
         lines.append("tick latency: no /loop/tick channel")
+    lines.extend(_counter_lines(health, links))
     return "\n".join(lines)
+
+
+def _counter_lines(health: Mapping | None, links: Mapping[str, Mapping]) -> list[str]:
+    """The last /mocap/health and /link/* counters (logs before issue 12 have none)."""
+    out = []
+    if health is not None:
+        src = health.get("source", {})
+        dropped = {k: v for k, v in src.get("dropped", {}).items() if v}
+        gate = {k: v for k, v in health.get("gate", {}).items() if v}
+        scalars = ", ".join(f"{k} {v}" for k, v in src.items() if not isinstance(v, Mapping))
+        out.append(
+            f"mocap: {health.get('frames', 0)} frames ticked, {health.get('timer_ticks', 0)} "
+            f"timer ticks, {health.get('bad_frames', 0)} bad frames, "
+            f"{health.get('rate_limited', 0)} over the rate"
+        )
+        if scalars:
+            out.append(f"  source: {scalars}")
+        if "dropped" in src:
+            out.append(f"  source dropped: {_pairs(dropped)}")
+        out.append(f"  plausibility: {_pairs(gate)}")
+    for name in sorted(links):
+        rec = links[name]
+        counts = [f"{k} {rec[k]}" for k in _LINK_COUNTERS if k in rec]
+        if counts:
+            out.append(f"link {name}: {', '.join(counts)}")
+    return out
+
+
+def _pairs(d: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in d.items()) if d else "none"

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from sitl.protocol.signing import SignedMAVLink
+
 __all__ = [
     "ARM_MAGIC_FORCE",
     "DISARM_MAGIC_FORCE",
@@ -208,7 +210,7 @@ class SimArduCopter:
         self._sock.bind(bind)
         self._sock.setblocking(False)
         self._out = _LastPeer(self._sock)
-        self._mav = mavlink2.MAVLink(self._out, srcSystem=sysid, srcComponent=1)
+        self._mav = SignedMAVLink(self._out, srcSystem=sysid, srcComponent=1)  # verify first
         self._mav.robust_parsing = True
         if signing_key is not None:
             if len(signing_key) != 32:
