@@ -3,16 +3,19 @@
 Per body, against the last pose the gate accepted for that body (capture times, s):
 
 - ``arena``: the position lies outside the arena (the geofence grown by `arena_margin`);
-- ``jump``: it moved farther than a body can in dt = capture - last capture:
-  ``|p - p_last| <= min(v_max dt, |v_last| dt + a_max dt^2 / 2) + slack``, where v_last is
-  the speed between the last two accepted poses (capped at v_max) and `slack` covers the
-  mocap's noise; a body seen again after a gap is bounded by the same rule with the gap's dt.
+- ``jump``: it is farther than a body can get in dt = capture - last capture, from where it
+  was going: ``|p - (p_last + v_last dt)| <= a_max dt^2 / 2 + slack`` and
+  ``|p - p_last| <= v_max dt + slack``, where v_last is the velocity between the last two
+  accepted poses and `slack` covers the mocap's noise; a body seen again after a gap is
+  bounded by the same rule with the gap's dt (so a forged pose can pass only after a gap
+  long enough for a real body to have got there).
 
 Per frame: ``time``: its capture time does not advance on the last accepted frame, lies
 more than `max_capture_lead` s ahead of its receipt (a clock cannot see the future), or
 jumps ahead of the receipt clock by more than `max_capture_jump` s beyond the receipt gap.
 A bad frame is dropped whole; a bad body is marked lost in its frame (so the supervisor
-holds at T1 and lands at T2, as for a body the cameras lost), never fed to the estimator.
+holds at T1 and lands at T2, as for a body the cameras lost), never fed to the estimator;
+a frame whose every tracked body is bad does not move the gate's clock either.
 Every verdict is counted. All checks are O(1) in plain floats (no numpy per frame).
 """
 
@@ -41,19 +44,19 @@ class PlausibilityLimits:
 
     arena_min: tuple[float, float, float]
     arena_max: tuple[float, float, float]
-    max_speed: float = 5.0
-    max_acceleration: float = 30.0
+    max_speed: float = 3.0
+    max_acceleration: float = 15.0
     slack: float = 0.05
     max_capture_lead: float = 0.05
     max_capture_jump: float = 0.25
 
 
 class _Last:
-    __slots__ = ("speed", "t", "x", "y", "z")
+    __slots__ = ("t", "vx", "vy", "vz", "x", "y", "z")
 
     def __init__(self, x: float, y: float, z: float, t: float) -> None:
         self.x, self.y, self.z, self.t = x, y, z, t
-        self.speed = 0.0
+        self.vx = self.vy = self.vz = 0.0
 
 
 class PlausibilityGate:
@@ -84,14 +87,14 @@ class PlausibilityGate:
         ):
             self.counts["time"] += 1
             return None
-        self._capture, self._receive = tc, tr
-        self.frames_accepted += 1
         bad: list[int] = []
+        tracked = 0
         lo, hi = self._lo, self._hi
         v_max, a_max, slack = lim.max_speed, lim.max_acceleration, lim.slack
         for i, b in enumerate(frame.bodies):
             if not b.valid:
                 continue
+            tracked += 1
             p = b.position
             x, y, z = float(p[0]), float(p[1]), float(p[2])
             if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]):
@@ -103,14 +106,22 @@ class PlausibilityGate:
                 self._last[b.name] = _Last(x, y, z, tc)
                 continue
             dt = tc - last.t
-            dist = math.sqrt((x - last.x) ** 2 + (y - last.y) ** 2 + (z - last.z) ** 2)
-            reach = min(v_max * dt, last.speed * dt + 0.5 * a_max * dt * dt) + slack
-            if dist > reach:
+            dx, dy, dz = x - last.x, y - last.y, z - last.z
+            ex, ey, ez = dx - last.vx * dt, dy - last.vy * dt, dz - last.vz * dt
+            moved = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if (
+                math.sqrt(ex * ex + ey * ey + ez * ez) > 0.5 * a_max * dt * dt + slack
+                or moved > v_max * dt + slack
+            ):
                 self.counts["jump"] += 1
                 bad.append(i)
                 continue
-            last.speed = min(dist / dt, v_max) if dt > 0.0 else last.speed
+            if dt > 0.0:
+                last.vx, last.vy, last.vz = dx / dt, dy / dt, dz / dt
             last.x, last.y, last.z, last.t = x, y, z, tc
+        if not tracked or len(bad) < tracked:  # a frame of nothing but forgeries keeps no time
+            self._capture, self._receive = tc, tr
+            self.frames_accepted += 1
         if not bad:
             return frame
         bodies = list(frame.bodies)

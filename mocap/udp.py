@@ -80,6 +80,7 @@ DROP_REASONS = (
     "out_of_order",
     "frame_jump",
     "time_jump",
+    "implausible",
 )
 MAX_TIME = 1e10  # s: |capture time| beyond this (317 years) is no clock's reading
 DEFAULT_BODY_NAMES: Mapping[str, str] = MappingProxyType(
@@ -152,6 +153,18 @@ class CaptureClockMap:
         """Forget the estimated offset (after a reconnection)."""
         self._estimate = None
         self._last = None
+
+    def peek(self, mocap_time: float, receive_time: float) -> float:
+        """What `__call__` would return, without updating the estimate."""
+        if self._fixed is not None:
+            return mocap_time + self._fixed
+        estimate = self._estimate
+        if self._last is not None and mocap_time < self._last:
+            estimate = None
+        d = receive_time - mocap_time
+        if estimate is None or d < estimate:
+            estimate = d
+        return mocap_time + estimate - self._latency
 
     def __call__(self, mocap_time: float, receive_time: float) -> float:
         """The loop-clock capture time of a frame stamped `mocap_time`."""
@@ -285,6 +298,10 @@ class UdpPoseSource:
         "frame_jump".  max_time_jump: s, how far the sender's capture clock may run ahead
         of ours between two accepted frames ("time_jump"; going backwards is one too).
     rcvbuf: socket receive buffer (bytes).
+    gate: a plausibility check (`mocap.plausibility.PlausibilityGate.check`) applied before
+        a frame counts as the stream's: a frame it drops, or whose every tracked body it
+        marks lost, is dropped as "implausible" and does not advance the frame number, so a
+        forged frame cannot displace the genuine one of the same number.
 
     Every bad datagram is counted in `stats.dropped` under one of `DROP_REASONS` and
     dropped; nothing a sender does raises out of `receive`, `poll` or `frames`.
@@ -301,7 +318,8 @@ class UdpPoseSource:
         sequence_timeout: float = 1.0,
         rcvbuf: int = 1 << 20,
         max_frame_rate: float = 2000.0,
-        max_time_jump: float = 0.25,
+        max_time_jump: float = 0.1,
+        gate: Callable[[PoseFrame], PoseFrame | None] | None = None,
     ) -> None:
         self._allowed = frozenset(allowed_sources)
         self._names = dict(body_names)
@@ -311,6 +329,7 @@ class UdpPoseSource:
         self._sequence_timeout = sequence_timeout
         self._max_frame_rate = max_frame_rate
         self._max_time_jump = max_time_jump
+        self._gate = gate
         self._last_capture = -math.inf
         self._last_frame: int | None = None
         self._last_accept_time = -math.inf
@@ -368,21 +387,33 @@ class UdpPoseSource:
             if not 0.0 < ahead <= elapsed + self._max_time_jump:
                 self._drop("time_jump")
                 return None
-        if restarted and self._last_frame is not None and frame.frame_number <= self._last_frame:
+        last = self._last_frame
+        if restarted and last is not None and frame.frame_number <= last:
             self._map.reset()
-        self._last_frame = frame.frame_number
-        self._last_capture = frame.capture_time
-        self._last_accept_time = now
-        self._accepted += 1
         poses = []
+        tracked = 0
         for config_name, stream_name in self._names.items():
             b = by_name.get(stream_name)
             if b is None or not b.valid:
                 poses.append(BodyPose(config_name, np.full(3, np.nan), np.full(4, np.nan), False))
             else:
+                tracked += 1
                 poses.append(BodyPose(config_name, b.position, b.orientation, True))
-        capture = self._map(frame.capture_time, now)
-        return PoseFrame(frame.frame_number, capture, now, tuple(poses))
+        pose_frame = PoseFrame(
+            frame.frame_number, self._map.peek(frame.capture_time, now), now, tuple(poses)
+        )
+        if self._gate is not None:
+            gated = self._gate(pose_frame)
+            if gated is None or (tracked and not any(b.valid for b in gated.bodies)):
+                self._drop("implausible")
+                return None
+            pose_frame = gated
+        self._map(frame.capture_time, now)
+        self._last_frame = frame.frame_number
+        self._last_capture = frame.capture_time
+        self._last_accept_time = now
+        self._accepted += 1
+        return pose_frame
 
     def receive(self, max_datagrams: int = 10_000) -> list[PoseFrame]:
         """Read every queued datagram (at most `max_datagrams`) without blocking; return

@@ -474,8 +474,10 @@ class PlausibilityConfig:
     """What a tracked body can physically do (mocap/plausibility.py): a pose beyond it is a
     bad frame for that body (counted, dropped, handled as lost)."""
 
-    max_speed: float = spec(5.0, doc="m/s, fastest any body moves", gt=0.0, le=50.0)
-    max_acceleration: float = spec(30.0, doc="m/s^2", gt=0.0, le=500.0)
+    max_speed: float = spec(3.0, doc="m/s, fastest any body moves", gt=0.0, le=50.0)
+    max_acceleration: float = spec(
+        15.0, doc="m/s^2 (ANGLE_MAX 30 deg tilts to 5.7 horizontally)", gt=0.0, le=500.0
+    )
     slack: float = spec(0.05, doc="m, allowed beyond the motion bound (noise)", gt=0.0, le=1.0)
     arena_margin: float = spec(
         1.0, doc="m, the arena is the geofence grown by this", ge=0.0, le=10.0

@@ -57,6 +57,7 @@ class FlightSource:
         self.empty_ticks = 0
         self.bad_frames = 0
         self.rate_limited = 0
+        self.source_gate: PlausibilityGate | None = None  # the source's own, if it gates
         self._last: PoseFrame | None = None
         self._tokens = burst
         self._token_time = -math.inf
@@ -107,12 +108,13 @@ class FlightSource:
     def health(self) -> dict[str, Any]:
         """Every counter of the mocap path: the source's, the gate's and the ticks'."""
         stats = getattr(self.source, "stats", None)
+        gate = self.gate if self.gate is not None else self.source_gate
         out: dict[str, Any] = {
             "frames": self.frames_received,
             "timer_ticks": self.empty_ticks,
             "bad_frames": self.bad_frames,
             "rate_limited": self.rate_limited,
-            "gate": dict(self.gate.counts) if self.gate is not None else {},
+            "gate": dict(gate.counts) if gate is not None else {},
         }
         if stats is not None:
             out["source"] = {
@@ -148,11 +150,21 @@ class MocapHealthRecorder:
 
 
 def flight_source(config: Config, raw_source: Any, clock: Callable[[], float]) -> FlightSource:
-    """The flight's `FlightSource`: the gate's arena is the geofence grown by 1 m, its motion
-    bounds `mocap.plausibility`; ticks capped at `mocap.rate`."""
-    m, fence = config.mocap, config.supervisor
-    pl = m.plausibility
-    gate = PlausibilityGate(
+    """The flight's `FlightSource`: ticks capped at `mocap.rate`; frames through the
+    plausibility gate (the source's own when it has one, else `plausibility_gate`)."""
+    m = config.mocap
+    own = getattr(raw_source, "gate", None)
+    gate = plausibility_gate(config) if own is None else None
+    source = FlightSource(raw_source, clock, 2.5 / m.rate, gate=gate, max_rate=m.rate)
+    source.source_gate = own
+    return source
+
+
+def plausibility_gate(config: Config) -> PlausibilityGate:
+    """The flight's gate: the arena is the geofence grown by `mocap.plausibility.arena_margin`,
+    the motion bounds are `mocap.plausibility`'s."""
+    fence, pl = config.supervisor, config.mocap.plausibility
+    return PlausibilityGate(
         PlausibilityLimits(
             arena_min=tuple(v - pl.arena_margin for v in fence.geofence_min),  # type: ignore[arg-type]
             arena_max=tuple(v + pl.arena_margin for v in fence.geofence_max),  # type: ignore[arg-type]
@@ -164,11 +176,11 @@ def flight_source(config: Config, raw_source: Any, clock: Callable[[], float]) -
         ),
         ("bar", "uav1", "uav2"),
     )
-    return FlightSource(raw_source, clock, 2.5 / m.rate, gate=gate, max_rate=m.rate)
 
 
 def open_source(config: Config, clock: Callable[[], float]) -> Any:
-    """The configured mocap source (qualisys or udp), stamping frames with `clock`."""
+    """The configured mocap source (qualisys or udp), stamping frames with `clock`. The UDP
+    source checks plausibility itself, before a frame counts as the stream's (its `gate`)."""
     m = config.mocap
     names = dict(m.bodies)
     if m.source == "qualisys":
@@ -178,12 +190,18 @@ def open_source(config: Config, clock: Callable[[], float]) -> Any:
     if m.source == "udp":
         from mocap.udp import UdpPoseSource
 
-        return UdpPoseSource(
+        gate = plausibility_gate(config)
+        source = UdpPoseSource(
             (m.udp.bind, m.udp.port),
             allowed_sources=m.udp.allowed_sources,
             body_names=names,
             clock=clock,
+            max_frame_rate=2.0 * m.rate,
+            max_time_jump=m.plausibility.max_capture_jump,
+            gate=gate.check,
         )
+        source.gate = gate  # type: ignore[attr-defined]
+        return source
     raise ValueError(f"mocap.source {m.source!r} cannot fly (use qualisys or udp)")
 
 

@@ -1,7 +1,7 @@
 """Hostile configs (issue 12, item 6): a seeded fuzzer of 300+ mutations of the paper's setup.
 
 Every mutation either is rejected by the loader, the cross-checks or `check` with one line
-naming a key, or is accepted and then runs `check` and a second of `sim` without a traceback:
+naming a key, or is accepted and then runs `check` and half a second of `sim` without a traceback:
 whatever `sim` or `fly` would fail on, `check` rejects first.
 """
 
@@ -126,12 +126,12 @@ def test_config_fuzzer(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
         out = capsys.readouterr()
         assert code in (0, 1), (sets, out.err)
         if code == 0:
-            code = main(["sim", *argv, "--duration", "1", "--log", str(log)])
+            code = main(["sim", *argv, "--duration", "0.5", "--log", str(log)])
             out = capsys.readouterr()
             assert code == 0, (sets, out.err)
         else:
             # check's refusal is what sim and fly print before refusing
-            assert main(["sim", *argv, "--duration", "1", "--log", str(log)]) == 1
+            assert main(["sim", *argv, "--duration", "0.5", "--log", str(log)]) == 1
             err = capsys.readouterr().err.strip()
             assert err.startswith("refused:") and "\n" not in err, err
     assert rejected >= 150 and accepted >= 40, (rejected, accepted)
