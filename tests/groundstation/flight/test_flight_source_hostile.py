@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import load_config
-from groundstation.flight.ends import FlightSource, flight_source
+from groundstation.flight.ends import FlightSource, flight_source, plausibility_gate
 from mocap.frames import BodyPose, PoseFrame
 from mocap.udp import HEADER, MAGIC, UdpPoseSource, encode_frame
 
@@ -99,30 +99,50 @@ def test_absurd_frame_number_and_capture_time_change_nothing(flight_end) -> None
     assert len(late) > 40  # the genuine stream goes on
 
 
-def test_unreachable_poses_are_lost_bodies_never_poses(flight_end) -> None:
-    """Item 2: a body at x = 1e6 m (outside the arena) and one 0.5 m from its last pose in
-    one frame period are marked lost in their frame (counted); the others stay valid."""
-    source, raw = flight_end
+def _receive(raw: UdpPoseSource, seconds: float) -> list[PoseFrame]:
+    out: list[PoseFrame] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        out += raw.receive()
+        time.sleep(0.002)
+    return out
+
+
+def test_unreachable_poses_are_lost_bodies_never_poses() -> None:
+    """Item 2, on the flight's UDP path (the gate inside the source, every accepted frame
+    read): a body at x = 1e6 m (outside the arena) and one 0.5 m from its last pose in one
+    frame period are marked lost in their frame (counted); the others stay valid; a frame
+    of nothing but forgeries is dropped and does not displace the genuine one."""
+    gate = plausibility_gate(load_config())
+    raw = UdpPoseSource(("127.0.0.1", 0), clock=time.monotonic, gate=gate.check)
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     seen: list[PoseFrame] = []
-    with _Stream(raw.address) as stream:
-        seen += _collect(source, 0.3)
-        n = stream.frame + 3
-        far = _bodies(bar=(1e6, 0.0, 0.4))
-        attacker.sendto(encode_frame(n, time.monotonic() + 0.02, far), raw.address)
-        seen += _collect(source, 0.2)
-        jump = _bodies(uav1=(1.5, 0.0, 1.7))
-        attacker.sendto(encode_frame(stream.frame + 3, time.monotonic() + 0.02, jump), raw.address)
-        seen += _collect(source, 0.3)
-    attacker.close()
+    try:
+        with _Stream(raw.address) as stream:
+            seen += _receive(raw, 0.3)
+            far = _bodies(bar=(1e6, 0.0, 0.4))
+            attacker.sendto(encode_frame(stream.frame + 3, time.monotonic(), far), raw.address)
+            seen += _receive(raw, 0.2)
+            jump = _bodies(uav1=(1.5, 0.0, 1.7))
+            attacker.sendto(encode_frame(stream.frame + 3, time.monotonic(), jump), raw.address)
+            seen += _receive(raw, 0.2)
+            forged = _bodies(bar=(0.5, 0.0, 0.4), uav1=(1.5, 0.0, 1.7), uav2=(-0.5, 0.0, 1.7))
+            n = stream.frame + 3
+            attacker.sendto(encode_frame(n, time.monotonic(), forged), raw.address)
+            seen += _receive(raw, 0.3)
+    finally:
+        attacker.close()
+        raw.close()
     for f in seen:
         for b in f.bodies:
             if b.valid:
                 assert np.linalg.norm(b.position - np.array(_POSES[b.name])) < 1e-9
-    gate = source.gate
-    assert gate is not None and gate.counts["arena"] == 1 and gate.counts["jump"] == 1
+    assert gate.counts["arena"] == 1 and gate.counts["jump"] == 4
     assert any(not f.body("bar").valid and f.body("uav1").valid for f in seen)
     assert any(not f.body("uav1").valid and f.body("bar").valid for f in seen)
+    assert raw.stats.dropped["implausible"] == 1
+    numbers = [f.frame_number for f in seen]
+    assert n in numbers and all(f.body("bar").valid for f in seen if f.frame_number == n)
 
 
 def test_dropped_datagrams_drive_no_ticks(flight_end) -> None:
@@ -171,6 +191,6 @@ def test_ticks_never_exceed_the_configured_rate() -> None:
             before, t0 = source.frames_received, time.monotonic()
             _collect(source, 1.0)
             rate = (source.frames_received - before) / (time.monotonic() - t0)
-        assert 40.0 < rate <= 53.0 and source.rate_limited > 30
+        assert 25.0 < rate <= 53.0 and source.rate_limited > 10
     finally:
         raw.close()

@@ -294,8 +294,9 @@ def test_a_wire_flight_survives_a_fuzzer(tmp_path: Path) -> None:
 
 
 def test_a_dry_run_that_lands_on_a_failsafe_exits_non_zero(tmp_path: Path) -> None:
-    """`sim --wire` whose battery drops below the 10.5 V limit 7 s after the simulator starts: the supervisor
-    lands on the failsafe, and the dry run exits 1 saying why in one line."""
+    """`sim --wire` whose battery drops below the 10.5 V limit 7 s after the simulator
+    starts: the supervisor lands on the failsafe, and the dry run exits 1 saying why in one
+    line."""
     r = subprocess.run(
         [
             sys.executable,
