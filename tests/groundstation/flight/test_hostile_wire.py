@@ -38,7 +38,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wire")]
 
 KEY = bytes(range(7, 39))
 FUZZ_FROM, FUZZ_UNTIL, DURATION = 4.0, 35.0, 40.0
-ROUNDS = 2000  # x ~11 datagrams
+ROUNDS = 1000  # x ~40 datagrams: 20,000 sent even when a loaded machine slows the fuzzer
 
 
 def _own_udp_ports() -> set[int]:
@@ -107,6 +107,32 @@ class Fuzzer:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.foreign.bind(("127.0.0.2", 0))  # a host the allow-list does not name
+        self.flood = [b"GSPX" + bytes([k % 256]) * (20 + k % 40) for k in range(150)]
+        self.salvo = self._salvo()
+
+    def _salvo(self) -> list[tuple[str, bytes, tuple[str, int], socket.socket]]:
+        """Cheap datagrams made once, sent every round (so a slowed fuzzer still sends)."""
+        rng, now, out = self.rng, time.monotonic(), []
+        q = np.array([0.0, 0.0, 0.0, 1.0])
+        for k in range(4):
+            out.append(("truncated", os.urandom(rng.randint(0, HEADER.size - 1)), self.mocap))
+            out.append(("oversized", os.urandom(rng.randint(1201, 1472)), self.mocap))
+            out.append(("malformed", HEADER.pack(MAGIC, 3 + k, 0, 0, k, now), self.mocap))
+            body = BODY.pack(b"uav1", 1, math.nan, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+            out.append(("nan", HEADER.pack(MAGIC, 1, 0, 1, k, now) + body, self.mocap))
+            intruder = [BodyPose(f"intruder{k}", np.zeros(3), q)]
+            out.append(("unknown_body", encode_frame(k + 1, now, intruder), self.mocap))
+        items = [(kind, data, addr, self.sock) for kind, data, addr in out]
+        bodies = [BodyPose(n, np.zeros(3), q) for n in _NAMES]
+        for k in range(4):
+            frame = encode_frame(10 + k, now, bodies)
+            items.append(("source", frame, self.mocap, self.foreign))
+        for i, addr in enumerate(self.links):
+            for key in (None, os.urandom(32), KEY, None):
+                mav = _mav(i + 1, 1, key)
+                mav.heartbeat_send(m2.MAV_TYPE_QUADROTOR, m2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 3, 4)
+                items.append(("link_forged", mav.file.data, addr, self.sock))
+        return items
 
     @property
     def latest(self) -> tuple[int, list[BodyPose]] | None:
@@ -169,9 +195,9 @@ class Fuzzer:
                 for b in bodies
             ]
             self._to("arena", encode_frame(n + 1, now, far), self.mocap)
-        if r % 100 == 50:  # a flood
-            for _ in range(200):
-                self._to("malformed", b"GSPF" + os.urandom(30), self.mocap)
+        if r % 20 == 10:  # a flood
+            for junk in self.flood:
+                self._to("malformed", junk, self.mocap)
 
     def _mavlink_round(self, r: int) -> None:
         rng = self.rng
@@ -193,6 +219,8 @@ class Fuzzer:
         for r in range(ROUNDS):
             if stop.is_set():
                 break
+            for kind, data, addr, sock in self.salvo:
+                self._to(kind, data, addr, sock)
             self._mocap_round(r)
             self._mavlink_round(r)
             next_t += period
@@ -248,6 +276,9 @@ def test_a_wire_flight_survives_a_fuzzer(tmp_path: Path) -> None:
         extra = ["mocap.source=udp", "mocap.udp.bind=127.0.0.1", f"mocap.udp.port={port}"]
         observers = (watch, At(FUZZ_FROM, start), At(FUZZ_UNTIL, stop))
         _, result, log = _fly(wire, tmp_path, observers=observers, duration=DURATION, extra=extra)
+        assert wire.child is not None and wire.child.stdout is not None
+        wire.__exit__(None, None, None)  # python -m sitl prints its vehicles' counters
+        sitl_out = wire.child.stdout.read()
     stop_fuzz.set()
     sent = Counter(counts.get(timeout=30))
     box["fuzzer"].join(timeout=30)
@@ -287,6 +318,10 @@ def test_a_wire_flight_survives_a_fuzzer(tmp_path: Path) -> None:
     assert sum(h["foreign_datagrams"] for h in links.values()) == sent["link_forged"]
     for h in links.values():
         assert h["packets_lost"] == 0 and h["signature_rejects"] == 0 and h["bad_data"] == 0
+
+    # the wrongly signed frames sent to the vehicles: each rejected there, none applied
+    rejected = sum(int(m.group(1)) for m in re.finditer(r"bad_signature_rejected (\d+)", sitl_out))
+    assert rejected == sent["vehicle_forged"], sitl_out[-500:]
 
     text = log_info(log)
     assert f"received {src['received']}" in text
