@@ -6,9 +6,13 @@ Per body, against the last pose the gate accepted for that body (capture times, 
 - ``jump``: it is farther than a body can get in dt = capture - last capture, from where it
   was going: ``|p - (p_last + v_last dt)| <= a_max dt^2 / 2 + slack`` and
   ``|p - p_last| <= v_max dt + slack``, where v_last is the velocity between the last two
-  accepted poses and `slack` covers the mocap's noise; a body seen again after a gap is
-  bounded by the same rule with the gap's dt (so a forged pose can pass only after a gap
-  long enough for a real body to have got there).
+  accepted poses and `slack` covers the mocap's noise;
+- ``unconfirmed``: a body seen for the first time, or again after more than
+  `reacquire_after` s, is believed only once `confirm_frames` consecutive poses agree with
+  each other by the rule above. The same confirmation re-anchors a body whose poses keep
+  failing ``jump`` (the confirmed pose was wrong, or the body really was moved): so a
+  forger must out-send the mocap system, frame after frame, to be believed; one forged
+  frame after a gap is not enough.
 
 Per frame: ``time``: its capture time does not advance on the last accepted frame, lies
 more than `max_capture_lead` s ahead of its receipt (a clock cannot see the future), or
@@ -31,7 +35,7 @@ from mocap.frames import BodyPose, PoseFrame
 
 __all__ = ["GATE_REASONS", "PlausibilityGate", "PlausibilityLimits"]
 
-GATE_REASONS = ("time", "arena", "jump")
+GATE_REASONS = ("time", "arena", "jump", "unconfirmed")
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
 
@@ -40,7 +44,9 @@ _NAN4 = np.full(4, np.nan)
 class PlausibilityLimits:
     """arena_min, arena_max: m, world frame (z up), the box every body must be in.
     max_speed: m/s, max_acceleration: m/s^2, of any tracked body.  slack: m, allowed on top
-    of the motion bound (mocap noise).  max_capture_lead, max_capture_jump: s (see module)."""
+    of the motion bound (mocap noise).  max_capture_lead, max_capture_jump: s (see module).
+    reacquire_after: s unseen after which a body must be confirmed again; confirm_frames:
+    how many consecutive consistent poses confirm it."""
 
     arena_min: tuple[float, float, float]
     arena_max: tuple[float, float, float]
@@ -49,14 +55,23 @@ class PlausibilityLimits:
     slack: float = 0.05
     max_capture_lead: float = 0.05
     max_capture_jump: float = 0.25
+    reacquire_after: float = 0.1
+    confirm_frames: int = 3
 
 
-class _Last:
-    __slots__ = ("t", "vx", "vy", "vz", "x", "y", "z")
+class _Pose:
+    __slots__ = ("count", "t", "vx", "vy", "vz", "x", "y", "z")
 
     def __init__(self, x: float, y: float, z: float, t: float) -> None:
         self.x, self.y, self.z, self.t = x, y, z, t
         self.vx = self.vy = self.vz = 0.0
+        self.count = 1
+
+    def step(self, x: float, y: float, z: float, t: float) -> None:
+        dt = t - self.t
+        self.vx, self.vy, self.vz = (x - self.x) / dt, (y - self.y) / dt, (z - self.z) / dt
+        self.x, self.y, self.z, self.t = x, y, z, t
+        self.count += 1
 
 
 class PlausibilityGate:
@@ -69,9 +84,24 @@ class PlausibilityGate:
         self.frames_accepted = 0
         self._lo = tuple(float(v) for v in limits.arena_min)
         self._hi = tuple(float(v) for v in limits.arena_max)
-        self._last: dict[str, _Last] = {}
+        self._ref: dict[str, _Pose] = {}
+        self._candidate: dict[str, _Pose] = {}
         self._capture = -math.inf
         self._receive = -math.inf
+
+    def _reachable(self, ref: _Pose, x: float, y: float, z: float, t: float) -> bool:
+        """From `ref`, could a body be at (x, y, z) at t (the jump rule of the module)?"""
+        lim = self.limits
+        dt = t - ref.t
+        if not 0.0 < dt <= lim.reacquire_after:
+            return False
+        dx, dy, dz = x - ref.x, y - ref.y, z - ref.z
+        ex, ey, ez = dx - ref.vx * dt, dy - ref.vy * dt, dz - ref.vz * dt
+        return (
+            math.sqrt(ex * ex + ey * ey + ez * ez)
+            <= 0.5 * lim.max_acceleration * dt * dt + lim.slack
+            and math.sqrt(dx * dx + dy * dy + dz * dz) <= lim.max_speed * dt + lim.slack
+        )
 
     def check(self, frame: PoseFrame) -> PoseFrame | None:
         """`frame` with implausible bodies marked lost, or None for a bad frame (counted)."""
@@ -90,7 +120,6 @@ class PlausibilityGate:
         bad: list[int] = []
         tracked = 0
         lo, hi = self._lo, self._hi
-        v_max, a_max, slack = lim.max_speed, lim.max_acceleration, lim.slack
         for i, b in enumerate(frame.bodies):
             if not b.valid:
                 continue
@@ -101,24 +130,25 @@ class PlausibilityGate:
                 self.counts["arena"] += 1
                 bad.append(i)
                 continue
-            last = self._last.get(b.name)
-            if last is None:
-                self._last[b.name] = _Last(x, y, z, tc)
+            name = b.name
+            ref = self._ref.get(name)
+            if ref is not None and self._reachable(ref, x, y, z, tc):
+                ref.step(x, y, z, tc)
+                self._candidate.pop(name, None)
                 continue
-            dt = tc - last.t
-            dx, dy, dz = x - last.x, y - last.y, z - last.z
-            ex, ey, ez = dx - last.vx * dt, dy - last.vy * dt, dz - last.vz * dt
-            moved = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if (
-                math.sqrt(ex * ex + ey * ey + ez * ez) > 0.5 * a_max * dt * dt + slack
-                or moved > v_max * dt + slack
-            ):
-                self.counts["jump"] += 1
-                bad.append(i)
+            # not reachable from the confirmed pose (or none within reacquire_after): a
+            # candidate, confirmed by confirm_frames consecutive mutually reachable poses
+            cand = self._candidate.get(name)
+            if cand is not None and self._reachable(cand, x, y, z, tc):
+                cand.step(x, y, z, tc)
+            else:
+                cand = self._candidate[name] = _Pose(x, y, z, tc)
+            if cand.count >= lim.confirm_frames:
+                self._ref[name] = self._candidate.pop(name)
                 continue
-            if dt > 0.0:
-                last.vx, last.vy, last.vz = dx / dt, dy / dt, dz / dt
-            last.x, last.y, last.z, last.t = x, y, z, tc
+            fresh = ref is not None and 0.0 < tc - ref.t <= lim.reacquire_after
+            self.counts["jump" if fresh else "unconfirmed"] += 1
+            bad.append(i)
         if not tracked or len(bad) < tracked:  # a frame of nothing but forgeries keeps no time
             self._capture, self._receive = tc, tr
             self.frames_accepted += 1

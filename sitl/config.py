@@ -486,6 +486,10 @@ class PlausibilityConfig:
     max_capture_jump: float = spec(
         0.25, doc="s, capture clock ahead of receipt clock", gt=0.0, le=5.0
     )
+    reacquire_after: float = spec(
+        0.1, doc="s unseen after which a body must be confirmed again", gt=0.0, le=10.0
+    )
+    confirm_frames: int = spec(3, doc="consecutive consistent poses that confirm it", ge=1, le=50)
 
 
 @dataclass(frozen=True)

@@ -173,6 +173,8 @@ def plausibility_gate(config: Config) -> PlausibilityGate:
             slack=pl.slack,
             max_capture_lead=pl.max_capture_lead,
             max_capture_jump=pl.max_capture_jump,
+            reacquire_after=pl.reacquire_after,
+            confirm_frames=pl.confirm_frames,
         ),
         ("bar", "uav1", "uav2"),
     )

@@ -140,7 +140,9 @@ def test_unreachable_poses_are_lost_bodies_never_poses() -> None:
     assert gate.counts["arena"] == 1 and gate.counts["jump"] == 4
     assert any(not f.body("bar").valid and f.body("uav1").valid for f in seen)
     assert any(not f.body("uav1").valid and f.body("bar").valid for f in seen)
-    assert raw.stats.dropped["implausible"] == 1
+    # the forged frame, and the first two of the stream (a body is believed once three
+    # consecutive poses agree: mocap.plausibility.confirm_frames)
+    assert raw.stats.dropped["implausible"] == 3 and gate.counts["unconfirmed"] == 6
     numbers = [f.frame_number for f in seen]
     assert n in numbers and all(f.body("bar").valid for f in seen if f.frame_number == n)
 
