@@ -206,9 +206,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             v.close()
     lag_ms = stats.worst_lag * 1e3
     print(f"stopped: {stats.steps} steps, {stats.skipped} skipped, worst lag {lag_ms:.1f} ms")
-    for v in vehicles:
-        c = v.counters()
-        print(f"{v.name}: {', '.join(f'{k} {n}' for k, n in vars(c).items())}", flush=True)
+    for vehicle in vehicles:  # what each vehicle received and rejected (tests read this)
+        counts = vars(vehicle.counters()).items()
+        print(f"{vehicle.name}: {', '.join(f'{k} {n}' for k, n in counts)}", flush=True)
     return 0
 
 
