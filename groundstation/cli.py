@@ -26,6 +26,7 @@ from groundstation.config import (
     Config,
     ConfigError,
     Mission,
+    check_mission_fits,
     load_config,
     load_mission,
     to_plain,
@@ -307,7 +308,9 @@ def _load(args: argparse.Namespace) -> tuple[Config, Mission]:
         overrides.append(f"sim.seed={args.seed}")
     config = load_config(args.config, overrides)
     mission_file = getattr(args, "mission", None) or config.mission_path()
-    return config, load_mission(mission_file)
+    mission = load_mission(mission_file)
+    check_mission_fits(config, mission)
+    return config, mission
 
 
 def _refusal(config: Config) -> str | None:

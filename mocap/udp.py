@@ -78,7 +78,11 @@ DROP_REASONS = (
     "unknown_body",
     "duplicate",
     "out_of_order",
+    "frame_jump",
+    "time_jump",
+    "implausible",
 )
+MAX_TIME = 1e10  # s: |capture time| beyond this (317 years) is no clock's reading
 DEFAULT_BODY_NAMES: Mapping[str, str] = MappingProxyType(
     {"bar": "bar", "uav1": "uav1", "uav2": "uav2"}
 )
@@ -114,11 +118,14 @@ class DecodedFrame:
 
 @dataclass(frozen=True)
 class UdpStats:
-    """Counters of a `UdpPoseSource`: datagrams read, frames accepted, drops by reason."""
+    """Counters of a `UdpPoseSource`: datagrams read, frames accepted, drops by reason, and
+    accepted frames `poll()` passed over for a newer one of the same drain (`skipped`).
+    received == accepted + dropped_total, always."""
 
     received: int
     accepted: int
     dropped: dict[str, int]
+    skipped: int = 0
 
     @property
     def dropped_total(self) -> int:
@@ -146,6 +153,18 @@ class CaptureClockMap:
         """Forget the estimated offset (after a reconnection)."""
         self._estimate = None
         self._last = None
+
+    def peek(self, mocap_time: float, receive_time: float) -> float:
+        """What `__call__` would return, without updating the estimate."""
+        if self._fixed is not None:
+            return mocap_time + self._fixed
+        estimate = self._estimate
+        if self._last is not None and mocap_time < self._last:
+            estimate = None
+        d = receive_time - mocap_time
+        if estimate is None or d < estimate:
+            estimate = d
+        return mocap_time + estimate - self._latency
 
     def __call__(self, mocap_time: float, receive_time: float) -> float:
         """The loop-clock capture time of a frame stamped `mocap_time`."""
@@ -229,6 +248,8 @@ def decode_frame(data: bytes) -> DecodedFrame:
         raise DatagramError("malformed", f"{n - expected} trailing bytes")
     if not math.isfinite(capture_time):
         raise DatagramError("nan", "capture time")
+    if abs(capture_time) > MAX_TIME:
+        raise DatagramError("time_jump", f"capture time {capture_time:g} s")
     bodies = []
     names = set()
     for i in range(count):
@@ -272,7 +293,15 @@ class UdpPoseSource:
     clock_offset, nominal_latency: see `CaptureClockMap`.
     sequence_timeout: s without an accepted frame after which a lower frame number is
         taken as a restarted sender instead of out of order.
+    max_frame_rate: Hz, the fastest a sender counts frames: a frame number more than
+        ``max_frame_rate * (time since the last accepted frame) + 10`` ahead is a
+        "frame_jump".  max_time_jump: s, how far the sender's capture clock may run ahead
+        of ours between two accepted frames ("time_jump"; going backwards is one too).
     rcvbuf: socket receive buffer (bytes).
+    gate: a plausibility check (`mocap.plausibility.PlausibilityGate.check`) applied before
+        a frame counts as the stream's: a frame it drops, or whose every tracked body it
+        marks lost, is dropped as "implausible" and does not advance the frame number, so a
+        forged frame cannot displace the genuine one of the same number.
 
     Every bad datagram is counted in `stats.dropped` under one of `DROP_REASONS` and
     dropped; nothing a sender does raises out of `receive`, `poll` or `frames`.
@@ -288,6 +317,9 @@ class UdpPoseSource:
         nominal_latency: float = 0.0,
         sequence_timeout: float = 1.0,
         rcvbuf: int = 1 << 20,
+        max_frame_rate: float = 2000.0,
+        max_time_jump: float = 0.1,
+        gate: Callable[[PoseFrame], PoseFrame | None] | None = None,
     ) -> None:
         self._allowed = frozenset(allowed_sources)
         self._names = dict(body_names)
@@ -295,10 +327,15 @@ class UdpPoseSource:
         self._clock = clock
         self._map = CaptureClockMap(clock_offset, nominal_latency)
         self._sequence_timeout = sequence_timeout
+        self._max_frame_rate = max_frame_rate
+        self._max_time_jump = max_time_jump
+        self._gate = gate
+        self._last_capture = -math.inf
         self._last_frame: int | None = None
         self._last_accept_time = -math.inf
         self._received = 0
         self._accepted = 0
+        self._skipped = 0
         self._dropped = dict.fromkeys(DROP_REASONS, 0)
         self._closed = False
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -314,7 +351,7 @@ class UdpPoseSource:
     @property
     def stats(self) -> UdpStats:
         """A snapshot of the counters."""
-        return UdpStats(self._received, self._accepted, dict(self._dropped))
+        return UdpStats(self._received, self._accepted, dict(self._dropped), self._skipped)
 
     def _drop(self, reason: str) -> None:
         self._dropped[reason] += 1
@@ -342,20 +379,41 @@ class UdpPoseSource:
             if frame.frame_number < self._last_frame:
                 self._drop("out_of_order")
                 return None
-        if restarted and self._last_frame is not None and frame.frame_number <= self._last_frame:
+            elapsed = now - self._last_accept_time
+            if frame.frame_number - self._last_frame > self._max_frame_rate * elapsed + 10:
+                self._drop("frame_jump")
+                return None
+            ahead = frame.capture_time - self._last_capture
+            if not 0.0 < ahead <= elapsed + self._max_time_jump:
+                self._drop("time_jump")
+                return None
+        last = self._last_frame
+        if restarted and last is not None and frame.frame_number <= last:
             self._map.reset()
-        self._last_frame = frame.frame_number
-        self._last_accept_time = now
-        self._accepted += 1
         poses = []
+        tracked = 0
         for config_name, stream_name in self._names.items():
             got = by_name.get(stream_name)
             if got is None or not got.valid:
                 poses.append(BodyPose(config_name, np.full(3, np.nan), np.full(4, np.nan), False))
             else:
+                tracked += 1
                 poses.append(BodyPose(config_name, got.position, got.orientation, True))
-        capture = self._map(frame.capture_time, now)
-        return PoseFrame(frame.frame_number, capture, now, tuple(poses))
+        pose_frame = PoseFrame(
+            frame.frame_number, self._map.peek(frame.capture_time, now), now, tuple(poses)
+        )
+        if self._gate is not None:
+            gated = self._gate(pose_frame)
+            if gated is None or (tracked and not any(b.valid for b in gated.bodies)):
+                self._drop("implausible")
+                return None
+            pose_frame = gated
+        self._map(frame.capture_time, now)
+        self._last_frame = frame.frame_number
+        self._last_capture = frame.capture_time
+        self._last_accept_time = now
+        self._accepted += 1
+        return pose_frame
 
     def receive(self, max_datagrams: int = 10_000) -> list[PoseFrame]:
         """Read every queued datagram (at most `max_datagrams`) without blocking; return
@@ -382,7 +440,10 @@ class UdpPoseSource:
         if timeout > 0.0:
             select.select([self._sock], [], [], timeout)
         frames = self.receive()
-        return frames[-1] if frames else None
+        if not frames:
+            return None
+        self._skipped += len(frames) - 1
+        return frames[-1]
 
     def frames(self, idle_timeout: float = 0.1) -> Iterator[PoseFrame]:
         """Yield every accepted frame as it arrives, until `close()`."""

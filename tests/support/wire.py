@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from groundstation.config import Config, load_config
+from groundstation.config import Config, load_config, load_mission
+from groundstation.flight.sequence import fly
+from groundstation.logs.read import read_messages
 from groundstation.loop import Tick
 from groundstation.sim.sitl_process import SitlProcess
 
@@ -72,3 +75,32 @@ class ScriptedConsole:
     def commands(self) -> list:
         out, self.pending = self.pending, []
         return out
+
+
+def log_events(log: Path) -> list[dict]:
+    """The /events messages of a log."""
+    return [m for topic, _, _, m in read_messages(log, ["/events"])]
+
+
+def stamp_seconds(msg: dict) -> float:
+    """A Foxglove message's timestamp in seconds."""
+    ts = msg["timestamp"]
+    return ts["sec"] + ts["nsec"] * 1e-9
+
+
+def fly_wire(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.0, extra=()):
+    """Fly the config's mission against `wire` (yes, no echo); (config, result, log)."""
+    config = wire.config(extra)
+    mission = load_mission(config.mission_path())
+    log = tmp_path / "flight.mcap"
+    result = fly(
+        config,
+        mission,
+        log,
+        yes=True,
+        console=console,
+        echo=lambda s: None,
+        max_duration=duration,
+        observers=tuple(observers),
+    )
+    return config, result, log
