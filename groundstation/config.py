@@ -51,11 +51,13 @@ __all__ = [
 
 @dataclass(frozen=True)
 class GainsConfig:
-    """Gains of (10)-(11) and (43): kp in 1/s^2, kd in 1/s (x, y, z), ki_z in 1/s^3."""
+    """Gains of (10)-(11) and (43): kp in 1/s^2, kd in 1/s (x, y, z), ki_z in 1/s^3; k_psi in
+    1/s, the bar-yaw damping beyond P&D (docs/control.md; 0 = the paper's law)."""
 
     kp: tuple[float, float, float] = spec((2.9, 2.9, 1.0), gt=0.0)
     kd: tuple[float, float, float] = spec((2.4, 2.4, 1.2), gt=0.0)
     ki_z: float = spec(0.5, ge=0.0)
+    k_psi: float = spec(0.0, doc="1/s, bar-yaw damping (`check --suggest k_psi`)", ge=0.0)
 
 
 @dataclass(frozen=True)

@@ -157,7 +157,7 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
                 )
         setpoints: Any = MissionSetpoints(mission, config)
         law = PidLaw(
-            PidGains(c.gains.kp, c.gains.kd, c.gains.ki_z),
+            PidGains(c.gains.kp, c.gains.kd, c.gains.ki_z, c.gains.k_psi),
             PidSaturation(c.saturation.p, c.saturation.d, c.saturation.i_z),
             law_model(config),
             windup_fraction=c.windup_fraction,

@@ -67,6 +67,7 @@ __all__ = [
     "routh_first_column",
     "simulate",
     "steady_integral_prediction",
+    "yaw_damping_interval",
 ]
 
 MOTIONS = ("z", "theta", "x", "delta", "y", "psi")
@@ -107,6 +108,7 @@ class CertInputs:
     kp: tuple[float, float, float] = (2.9, 2.9, 1.0)
     kd: tuple[float, float, float] = (2.4, 2.4, 1.2)
     ki_z: float = 0.5
+    k_psi: float = 0.0
     sat_p: tuple[float, float, float] = (1.0, 1.0, 0.5)
     sat_d: tuple[float, float, float] = (1.0, 1.0, 0.5)
     sat_iz: float = 5.0
@@ -128,7 +130,7 @@ class CertInputs:
     def law(self) -> PidLaw:
         """The law (43) as implemented, with the law's bar mass."""
         return PidLaw(
-            PidGains(kp=self.kp, kd=self.kd, ki_z=self.ki_z),
+            PidGains(kp=self.kp, kd=self.kd, ki_z=self.ki_z, k_psi=self.k_psi),
             PidSaturation(p=self.sat_p, d=self.sat_d, i_z=self.sat_iz),
             LawModel(
                 gravity=self.gravity,
@@ -166,6 +168,7 @@ def inputs_from_config(config: Config, mission: Mission | None = None) -> CertIn
         kp=tuple(c.gains.kp),
         kd=tuple(c.gains.kd),
         ki_z=c.gains.ki_z,
+        k_psi=c.gains.k_psi,
         sat_p=tuple(c.saturation.p),
         sat_d=tuple(c.saturation.d),
         sat_iz=c.saturation.i_z,
@@ -387,7 +390,36 @@ def analytic_blocks(
         hd = (kpx + p2, kdx)
         hy = gamma4(p_lin, (kpy, kdy))
         hpsi = gamma4(p_psi, (kpy, kdy))
+    if inp.k_psi != 0.0:  # beyond P&D: the yaw damping moves only A_psi's s coefficient
+        a0, a1, *rest = hpsi
+        hpsi = (a0, a1 - p_psi[0] * inp.k_psi * (kt if attitude_loop else 1.0), *rest)
     return {"z": z, "theta": th, "x": hx, "delta": hd, "y": hy, "psi": hpsi}
+
+
+def yaw_damping_interval(inp: CertInputs) -> tuple[float, float]:
+    """(lo, hi): A_psi of (39)-(40) with the yaw damping k_psi of `PidLaw.yaw_damping` is
+    Hurwitz iff lo < k_psi < hi (Assumption 2; needs (41) for the y gains).
+
+    The term adds k_psi psi' to the vehicles' (differential) y input, so A_psi =
+    Gamma5(p, (k_py, k_dy)) with a1 = p3 p1 (k_dy - k_psi) instead of p3 p1 k_dy, p =
+    ((g/l) d^2 m/J, p_h, k_theta). k_psi enters the Routh table (19) of the quintic only
+    through its last two pivots; they are positive iff
+    a4 (a1 - a0/a4)^2 - a2 gamma (a1 - a0/a4) + gamma^2 a0 < 0, gamma = k_dy p3 - k_py of
+    (20), i.e. iff a1 - p1 k_py lies between gamma r- and gamma r+, the roots of
+    r^2 - (k_py + p1 + p2) r + p1 k_py = 0. Hence
+    k_psi in (k_dy - (p1 k_py + gamma r+)/(p3 p1), k_dy - (p1 k_py + gamma r-)/(p3 p1)):
+    (-0.085, 1.663) 1/s for the paper's system and gains (docs/stability.md)."""
+    if not assumption2_holds(inp):
+        raise ValueError("the yaw-damping bound needs Assumption 2 (m1 = m2, l1 = l2, d1 = -d2)")
+    g, M, m, ell = inp.gravity, inp.vehicle_masses[0], inp.true_bar_mass, inp.cable_lengths[0]
+    d, J, p3 = inp.attachments[0], inp.bar_inertia, inp.attitude_gain
+    kp, kd = inp.kp[1], inp.kd[1]
+    p1, p2 = (g / ell) * d * d * m / J, (g / ell) * m / (2 * M)
+    gamma = kd * p3 - kp
+    s = kp + p1 + p2
+    root = math.sqrt(max(s * s - 4.0 * p1 * kp, 0.0))
+    r_lo, r_hi = (s - root) / 2.0, (s + root) / 2.0
+    return kd - (p1 * kp + gamma * r_hi) / (p3 * p1), kd - (p1 * kp + gamma * r_lo) / (p3 * p1)
 
 
 def analytic_eigenvalues(
@@ -412,7 +444,9 @@ def analytic_conditions(inp: CertInputs) -> list[Condition]:
     """
     out: list[Condition] = []
     gains = (*inp.kp, *inp.kd)
-    fa_blocks = analytic_blocks(replace(inp, law_bar_mass=inp.true_bar_mass), False, False)
+    fa_blocks = analytic_blocks(
+        replace(inp, law_bar_mass=inp.true_bar_mass, k_psi=0.0), False, False
+    )
     fa_ok = all(is_hurwitz(a) for a in fa_blocks.values())
     c = Condition.make(
         "(14), (19) fully actuated blocks (28)-(33): gains > 0",
@@ -432,6 +466,12 @@ def analytic_conditions(inp: CertInputs) -> list[Condition]:
         "1/s; blocks (39)-(40)",
     )
     out.append(c)
+    if inp.k_psi != 0.0:
+        lo, hi = yaw_damping_interval(inp)
+        yaw = "yaw damping (beyond P&D): k_psi {} Routh bound of A_psi (39) with the term"
+        if inp.k_psi < 0.0:
+            out.append(Condition.make(yaw.format(">"), inp.k_psi, lo, "lower", "1/s"))
+        out.append(Condition.make(yaw.format("<"), inp.k_psi, hi, "upper", "1/s"))
 
     if inp.ki_z <= 0.0:
         a = _required_accel(inp)

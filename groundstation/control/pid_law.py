@@ -62,6 +62,11 @@ def _floats(a: np.ndarray) -> list:
     return np.asarray(a, dtype=float).tolist()
 
 
+def _add3(a: tuple, b: tuple) -> tuple[float, float, float]:
+    """a + b for 3-tuples of floats."""
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
 def sat_inv(y: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
     """sigma^{-1}(y, b) = b y / sqrt(b^2 - y^2) for |y| < b (Notation); ValueError else."""
     if np.any(np.abs(y) >= bound):
@@ -77,11 +82,13 @@ def sat_slope(x: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | 
 @dataclass(frozen=True)
 class PidGains:
     """kp: (x, y, z) 1/s^2, kd: (x, y, z) 1/s of (10); ki_z: 1/s^3 of (43). The x, y entries
-    act along n* and e3 x n* (Remark 1)."""
+    act along n* and e3 x n* (Remark 1). k_psi: 1/s, the bar-yaw damping beyond P&D
+    (`PidLaw.yaw_damping`; 0, the default, is the paper's law)."""
 
     kp: tuple[float, float, float]
     kd: tuple[float, float, float]
     ki_z: float
+    k_psi: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -165,6 +172,8 @@ class PidLaw:
             raise ValueError("vehicle masses and cable lengths must be positive")
         if model.bar_mass < 0.0 or gains.ki_z < 0.0 or saturation.i_z <= 0.0:
             raise ValueError("bar_mass and ki_z must be >= 0, i_z > 0")
+        if not math.isfinite(gains.k_psi):
+            raise ValueError("k_psi must be finite")
         self.gains = gains
         self.saturation = saturation
         self.model = model
@@ -302,6 +311,8 @@ class PidLaw:
             e_pos.append((ex, ey, ez))
             e_vel.append((fx, fy, fz))
             rate_xi.append(-ez if self.integrand_bound is None else _sat(-ez, self.integrand_bound))
+        if self.gains.k_psi != 0.0:  # beyond P&D: damp the bar's yaw swing (docs/control.md)
+            force = [_add3(f, u) for f, u in zip(force, self.yaw_damping(x), strict=True)]
         xi_next = state.xi
         if integrate and x.valid and all(math.isfinite(r) for r in rate_xi):
             lim = self.xi_max
@@ -314,3 +325,22 @@ class PidLaw:
             velocity_error=np.array(e_vel),
         )
         return PidState(xi=xi_next), out
+
+    def yaw_damping(self, x: SystemState) -> list[tuple[float, float, float]]:
+        """Beyond P&D: the force added to vehicle i's u_i of (43) to damp the bar's yaw swing,
+
+            u_i^psi = k_psi m_i sigma(d_i e3^T omega, sigma_dy) (e3 x n),
+
+        saturated like the y row of (10) (d_i e3^T omega is the tangential speed, m/s, of the
+        bar's attachment point i; omega and n are the estimator's). Along the attachment
+        point's yaw velocity: at the bar-yaw frequency the vehicle responds as a free mass,
+        so it moves against that velocity and its cable's tension brakes the bar
+        (docs/control.md). Both entries are zero for k_psi = 0."""
+        n0, n1, _ = _floats(x.n)
+        w = float(x.omega[2])
+        k, sdy = self.gains.k_psi, self._sd_f[1]
+        out = []
+        for d, m in zip(self._d_f, self._m_f, strict=True):
+            push = k * m * _sat(d * w, sdy)
+            out.append((-push * n1, push * n0, 0.0))  # e3 x n = (-n1, n0, 0)
+        return out
