@@ -60,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--monte-carlo", type=int, default=0, metavar="N")
     p.add_argument("--mission", type=Path, default=None)
+    p.add_argument("--suggest", choices=("k_psi",), help="sweep the gain, suggest a value")
 
     p = sub.add_parser("replay", help="recompute a log's commands")
     p.add_argument("log", type=Path)
@@ -128,6 +129,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         return 0 if ok else 1
     text, code = run_check(config, json=args.json, mission=mission)
     print(text)
+    if args.suggest == "k_psi":
+        from groundstation.analysis.check import suggestion_report
+
+        print(suggestion_report(config, mission))
     if args.monte_carlo > 0:
         from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
 

@@ -16,8 +16,10 @@ from groundstation.analysis.stability import (
     CertInputs,
     Condition,
     Mode,
+    YawSuggestion,
     certify,
     inputs_from_config,
+    suggest_k_psi,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -29,6 +31,7 @@ __all__ = [
     "refusal_for_config",
     "refusal_message",
     "run_check",
+    "suggestion_report",
 ]
 
 
@@ -180,3 +183,46 @@ def refusal_message(cert: Certificate) -> str | None:
 def refusal_for_config(config: Config, mission: Mission | None = None) -> str | None:
     """`refusal_message` for a setup (what `groundstation sim` / `fly` call)."""
     return refusal_message(certify(_inputs(config, mission)))
+
+
+def format_suggestion(sug: YawSuggestion) -> str:
+    """`check --suggest k_psi`'s lines: the suggested gain, its slowest mode against the
+    paper's law, and the margin to the unstable end (numerical and, under Assumption 2,
+    the Routh bound of `stability.yaw_damping_interval`)."""
+    s, p = sug.slowest, sug.paper
+    lo, hi = sug.plateau
+    lines = [
+        "suggest k_psi (bar-yaw damping beyond P&D; numerical linearisation, "
+        f"{sug.evaluated} spectra):",
+        f"  k_psi = 0: slowest mode {p.motion}, lambda = {_eig(p.eigenvalue)} 1/s, "
+        f"time constant {p.time_constant:.3g} s",
+        f"  slowest mode fastest for k_psi in [{lo:.3f}, {hi:.3f}] 1/s; suggested: the middle",
+        f"  k_psi = {sug.k_psi:g} 1/s: slowest mode {s.motion}, lambda = {_eig(s.eigenvalue)} "
+        f"1/s, time constant {s.time_constant:.3g} s, {sug.speedup:.2f}x faster",
+    ]
+    if sug.yaw is not None:
+        lines.append(
+            f"  slowest yaw (psi) mode there: {_eig(sug.yaw.eigenvalue)} 1/s, "
+            f"time constant {sug.yaw.time_constant:.3g} s"
+        )
+    if sug.unstable_end is None:
+        lines.append("  unstable end: none found")
+    else:
+        routh = (
+            "" if sug.analytic_end is None else f" (Routh bound of A_psi: {sug.analytic_end:.4g})"
+        )
+        lines.append(
+            f"  unstable end: k_psi = {sug.unstable_end:.4g} 1/s{routh}; margin "
+            f"{sug.margin:.3g}x ({sug.unstable_end - sug.k_psi:.3g} 1/s)"
+        )
+    lines.append(f"  use: --set controller.gains.k_psi={sug.k_psi:g}")
+    return "\n".join(lines)
+
+
+def suggestion_report(config: Config, mission: Mission | None = None) -> str:
+    """`format_suggestion` for a setup's gains (`check --suggest k_psi`); a one-line reason
+    instead if the other gains are not certified."""
+    try:
+        return format_suggestion(suggest_k_psi(_inputs(config, mission)))
+    except ValueError as exc:
+        return f"suggest k_psi: {exc}"

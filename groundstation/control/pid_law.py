@@ -312,7 +312,7 @@ class PidLaw:
             e_vel.append((fx, fy, fz))
             rate_xi.append(-ez if self.integrand_bound is None else _sat(-ez, self.integrand_bound))
         if self.gains.k_psi != 0.0:  # beyond P&D: damp the bar's yaw swing (docs/control.md)
-            force = [_add3(f, u) for f, u in zip(force, self.yaw_damping(x), strict=True)]
+            force = [_add3(f, u) for f, u in zip(force, self.yaw_damping(x, sp, rate), strict=True)]
         xi_next = state.xi
         if integrate and x.valid and all(math.isfinite(r) for r in rate_xi):
             lim = self.xi_max
@@ -326,18 +326,25 @@ class PidLaw:
         )
         return PidState(xi=xi_next), out
 
-    def yaw_damping(self, x: SystemState) -> list[tuple[float, float, float]]:
+    def yaw_damping(
+        self, x: SystemState, sp: Setpoint, rate: SetpointRate | None = None
+    ) -> list[tuple[float, float, float]]:
         """Beyond P&D: the force added to vehicle i's u_i of (43) to damp the bar's yaw swing,
 
-            u_i^psi = k_psi m_i sigma(d_i e3^T omega, sigma_dy) (e3 x n),
+            u_i^psi = k_psi m_i sigma(d_i e3^T (omega - omega*), sigma_dy) (e3 x n),
 
-        saturated like the y row of (10) (d_i e3^T omega is the tangential speed, m/s, of the
-        bar's attachment point i; omega and n are the estimator's). Along the attachment
-        point's yaw velocity: at the bar-yaw frequency the vehicle responds as a free mass,
-        so it moves against that velocity and its cable's tension brakes the bar
-        (docs/control.md). Both entries are zero for k_psi = 0."""
+        saturated like the y row of (10): d_i e3^T omega is the tangential speed (m/s) of the
+        bar's attachment point i, with omega and n the estimator's; omega* = n* x dn*/dt is
+        the set-point's (zero for a still set-point, so only the swing is damped, not a
+        commanded turn). Along the attachment point's yaw velocity: at the bar-yaw frequency
+        the vehicle responds as a free mass, moves against that velocity, and its cable's
+        tension brakes the bar (docs/control.md). Zero for k_psi = 0."""
         n0, n1, _ = _floats(x.n)
         w = float(x.omega[2])
+        if rate is not None:
+            s0, s1, _ = _floats(sp.n)
+            r0, r1, _ = _floats(rate.n_dot)
+            w -= (s0 * r1 - s1 * r0) / (s0 * s0 + s1 * s1)  # e3^T (n* x dn*/dt), n* unit
         k, sdy = self.gains.k_psi, self._sd_f[1]
         out = []
         for d, m in zip(self._d_f, self._m_f, strict=True):
