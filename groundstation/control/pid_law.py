@@ -344,7 +344,7 @@ class PidLaw:
         if rate is not None:
             s0, s1, _ = _floats(sp.n)
             r0, r1, _ = _floats(rate.n_dot)
-            w -= (s0 * r1 - s1 * r0) / (s0 * s0 + s1 * s1)  # e3^T (n* x dn*/dt), n* unit
+            w -= (s0 * r1 - s1 * r0) / math.sqrt(s0 * s0 + s1 * s1)  # e3^T (n* x dn*/dt)
         k, sdy = self.gains.k_psi, self._sd_f[1]
         out = []
         for d, m in zip(self._d_f, self._m_f, strict=True):

@@ -39,6 +39,7 @@ __all__ = [
     "load_tognon",
     "log_marks",
     "pd_figure",
+    "pd_overlay_figure",
     "plot_log",
     "plot_logs",
     "tognon_figure",
@@ -549,16 +550,65 @@ def plot_log(path: Path | str, out_png: Path | str | None = None) -> Path:
 
 
 def plot_logs(paths: Sequence[Path | str], out_png: Path | str | None = None) -> Path:
-    """Draw one log as `plot_log`, or several ``/tognon`` logs overlaid (one colour each, as T
-    Fig. 6's initial conditions) to `out_png` (default: beside the first log); the path."""
+    """Draw one log as `plot_log`, or several overlaid, one colour each: ``/tognon`` logs as
+    T Fig. 6's initial conditions, P&D logs with `pd_overlay_figure`, to `out_png`
+    (default: beside the first log); the path."""
     if not paths:
         raise LogError("no log to plot")
     if len(paths) == 1:
         return plot_log(paths[0], out_png)
     plain = [str(p) for p in paths if not has_tognon(p)]
+    out = Path(out_png) if out_png is not None else Path(paths[0]).with_suffix(".png")
+    if len(plain) == len(paths):
+        return _save(pd_overlay_figure(paths), out)
     if plain:
         raise LogError(
-            f"only logs with /tognon overlay; plot these one at a time: {', '.join(plain)}"
+            f"only logs with /tognon overlay (with each other); plot these apart: {', '.join(plain)}"
         )
-    out = Path(out_png) if out_png is not None else Path(paths[0]).with_suffix(".png")
     return _save(tognon_figure(paths), out)
+
+
+def _gains_label(path: Path | str) -> str:
+    """The log's name and its yaw damping gain k_psi (beyond P&D) from its config."""
+    try:
+        k = float(read_config(path)["controller"]["gains"].get("k_psi", 0.0))
+    except (LogError, KeyError, TypeError, ValueError, AttributeError):
+        return Path(path).name
+    return f"{Path(path).name} (k_psi = {k:g} 1/s)"
+
+
+def pd_overlay_figure(paths: Sequence[Path | str]) -> Any:
+    """Several P&D logs overlaid, one colour per log (e.g. the paper's law with and without
+    the bar-yaw damping, docs/control.md): 2 x 2 panels, (a) bar yaw error psi - psi*, (b)
+    bar position error |p - p*|, (c) the larger cable angle from vertical, (d) uav1's RC
+    roll and pitch commands; close it with ``matplotlib.pyplot.close``."""
+    plt = _pyplot()
+    series = [load_series(p) for p in paths]
+    fig, axes = plt.subplots(2, 2, figsize=_FIGSIZE, sharex=True, layout="constrained")
+    (ax_yaw, ax_pos), (ax_cab, ax_pwm) = axes
+    for k, (path, s) in enumerate(zip(paths, series, strict=True)):
+        c = f"C{k}"
+        err = np.angle(np.exp(1j * (s.yaw - s.yaw_set)))
+        ax_yaw.plot(s.t, np.degrees(err), color=c, lw=0.8, label=_gains_label(path))
+        ax_pos.plot(s.t, 100 * np.linalg.norm(s.bar_p - s.bar_p_set, axis=1), color=c, lw=0.8)
+        ax_cab.plot(s.t, np.degrees(np.nanmax(s.cable_angle, axis=1)), color=c, lw=0.8)
+        labels = {v: ch for ch, v in _channel_labels(path).items()}
+        for axis, ls in (("roll", "-"), ("pitch", "--")):
+            pwm = s.rc["uav1"][:, labels.get(axis, 0)].copy()
+            pwm[(pwm < 800) | (pwm > 2200)] = np.nan
+            ax_pwm.plot(s.rc_t["uav1"], pwm, color=c, ls=ls, lw=0.5, alpha=0.7,
+                        label=f"{axis} (log {k + 1})")  # fmt: skip
+    ax_yaw.set(title="(a) bar yaw error ψ − ψ*", ylabel="angle (deg)")
+    ax_pos.set(title="(b) bar position error |p − p*|", ylabel="error (cm)")
+    ax_cab.set(title="(c) larger cable angle from vertical", ylabel="angle (deg)")
+    ax_pwm.set(title="(d) uav1 RC roll (solid), pitch (dashed)", ylabel="PWM (µs)")
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+    ax_yaw.legend(loc="best", fontsize=7)
+    ax_pwm.legend(loc="best", fontsize=7, ncols=2)
+    span = (min(s.t[0] for s in series), max(s.t[-1] for s in series))
+    _draw_marks(fig, axes.flat, axes[0], series[0].marks, span)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s, log time)")
+    fig.suptitle(f"{len(paths)} logs overlaid: P&D law")
+    return fig

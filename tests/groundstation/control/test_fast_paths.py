@@ -12,6 +12,7 @@ from groundstation.control.pid_law import (
     EXPERIMENT_GAINS,
     EXPERIMENT_SATURATION,
     LawModel,
+    PidGains,
     PidLaw,
     sat,
     setpoint_frame,
@@ -115,3 +116,34 @@ def test_world_state_floats_are_the_flat_state() -> None:
     assert world.state_floats() == tuple(to_flat(world.state))
     state, _ = equilibrium(rigid, np.array([0.0, 0.0, 0.4]), np.array([0.0, 1.0, 0.0]))
     assert len(world.state_floats()) == len(to_flat(state)) == 24
+
+
+def test_yaw_damping_equals_its_matrix_form() -> None:
+    """The bar-yaw damping beyond P&D: u_i^psi = k_psi m_i sigma(d_i e3^T(omega - omega*),
+    sigma_dy) S(e3) n on top of the law's matrix form; k_psi = 0 is the paper's law exactly."""
+    gains = PidGains(EXPERIMENT_GAINS.kp, EXPERIMENT_GAINS.kd, EXPERIMENT_GAINS.ki_z, k_psi=0.8)
+    law = PidLaw(gains, EXPERIMENT_SATURATION, MODEL)
+    paper = PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, MODEL)
+    rng = np.random.default_rng(17)
+    m, d = np.asarray(MODEL.vehicle_masses), np.asarray(MODEL.attachments)
+    e3 = np.array([0.0, 0.0, 1.0])
+    worst = 0.0
+    for _ in range(200):
+        yaw = rng.uniform(-math.pi, math.pi)
+        sp = Setpoint(0.0, rng.normal(size=3), 1.7 * np.array([math.cos(yaw), math.sin(yaw), 0]))
+        n = rng.normal(size=3)
+        x = SystemState(
+            0.0, 0.0, rng.normal(size=3), rng.normal(size=3), n / np.linalg.norm(n),
+            rng.normal(size=3), rng.normal(size=(2, 3)), rng.normal(size=(2, 3)),
+            rng.normal(size=2), rng.normal(size=(2, 3)),
+        )  # fmt: skip
+        rate = SetpointRate(0.0, rng.normal(size=3), rng.normal(size=3)) if _ % 2 else None
+        xi = rng.uniform(-2.0, 2.0, size=2)
+        _, out = law.step(law.initial_state(xi), x, sp, 0.01, rate=rate)
+        _, ref = paper.step(paper.initial_state(xi), x, sp, 0.01, rate=rate)
+        ns = setpoint_frame(sp.n)[:, 0]
+        w_star = 0.0 if rate is None else float(np.cross(ns, rate.n_dot) @ e3)
+        w = float(x.omega @ e3) - w_star
+        term = (0.8 * m * sat(d * w, EXPERIMENT_SATURATION.d[1]))[:, None] * np.cross(e3, x.n)
+        worst = max(worst, float(np.max(np.abs(out.force - (ref.force + term)))))
+    assert worst < 1e-12
