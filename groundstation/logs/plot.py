@@ -563,7 +563,7 @@ def plot_logs(paths: Sequence[Path | str], out_png: Path | str | None = None) ->
         return _save(pd_overlay_figure(paths), out)
     if plain:
         raise LogError(
-            f"only logs with /tognon overlay (with each other); plot these apart: {', '.join(plain)}"
+            f"only logs with /tognon overlay with each other; plot apart: {', '.join(plain)}"
         )
     return _save(tognon_figure(paths), out)
 
