@@ -410,7 +410,7 @@ def yaw_damping_interval(inp: CertInputs) -> tuple[float, float]:
     (20), i.e. iff a1 - p1 k_py lies between gamma r- and gamma r+, the roots of
     r^2 - (k_py + p1 + p2) r + p1 k_py = 0. Hence
     k_psi in (k_dy - (p1 k_py + gamma r+)/(p3 p1), k_dy - (p1 k_py + gamma r-)/(p3 p1)):
-    (-0.085, 1.663) 1/s for the paper's system and gains (docs/stability.md)."""
+    (-0.084, 1.663) 1/s for the paper's system and gains (docs/stability.md)."""
     if not assumption2_holds(inp):
         raise ValueError("the yaw-damping bound needs Assumption 2 (m1 = m2, l1 = l2, d1 = -d2)")
     g, M, m, ell = inp.gravity, inp.vehicle_masses[0], inp.true_bar_mass, inp.cable_lengths[0]
