@@ -52,12 +52,17 @@ class FaultControl:
     ``mocap stop`` / ``mocap start`` (the QTM stream stops sending frames / resumes);
     ``body NAME lost SECONDS`` (the mocap loses one body for a while);
     ``link NAME down`` / ``link NAME up`` (a vehicle's radio dies: it hears and sends
-    nothing, and flies on its own failsafes).
+    nothing, and flies on its own failsafes);
+    ``impulse BODY JX JY JZ`` (an impulse in N s, world frame, on bar, uav1 or uav2: a
+    mission's disturbance, `RealtimeWorld.kick`).
     """
 
-    def __init__(self, vehicles: Sequence[SimArduCopter], clock=None) -> None:
+    def __init__(
+        self, vehicles: Sequence[SimArduCopter], clock=None, world: RealtimeWorld | None = None
+    ) -> None:
         import time
 
+        self.world = world
         self.vehicles = {v.name: v for v in vehicles}
         self.clock = clock or time.monotonic
         self.lost_until: dict[str, float] = {}
@@ -86,6 +91,12 @@ class FaultControl:
         if len(words) == 3 and words[0] == "link" and words[1] in self.vehicles:
             self.vehicles[words[1]].link_up = words[2] != "down"
             return f"link {words[1]} {'up' if self.vehicles[words[1]].link_up else 'down'}"
+        if len(words) == 5 and words[0] == "impulse" and self.world is not None:
+            try:
+                self.world.kick(words[1], [float(w) for w in words[2:]])
+            except ValueError as exc:
+                return str(exc)
+            return f"impulse on {words[1]}: ({', '.join(words[2:])}) N s"
         return f"unknown command: {line.strip()!r}"
 
     def serve(self, stream, stop: threading.Event) -> None:
@@ -135,7 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             v.close()
         return 1
     world = RealtimeWorld(cfg, vehicles)
-    control = FaultControl(vehicles)
+    control = FaultControl(vehicles, world=world)
     names = dict(cfg.mocap.bodies)
 
     def truth(t: float) -> dict:

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from groundstation.config import Config, Mission, with_overrides
 from groundstation.flight.sequence import _FlightHistory, fly
+from groundstation.flight.setpoints import liftoff_mission
+from groundstation.loop import Tick
 
 
-def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str = "") -> int:
-    """`groundstation fly` (and the second half of `sim --wire`)."""
+def run_fly_command(
+    config: Config, mission: Mission, args: Any, wire_note: str = "", observers: tuple = ()
+) -> int:
+    """`groundstation fly` (and the second half of `sim --wire`, with its `MissionKicks`)."""
     from datetime import datetime
 
     from groundstation.sim.rigid import summarise
@@ -39,7 +44,7 @@ def run_fly_command(config: Config, mission: Mission, args: Any, wire_note: str 
             console=console,
             echo=echo,
             max_duration=args.duration,
-            observers=(history,),
+            observers=(history, *observers),
         )
     finally:
         if console is not None:
@@ -95,7 +100,8 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
             flush=True,
         )
         wired = with_overrides(config, overrides)
-        return run_fly_command(wired, mission, args, wire_note=", over the wire")
+        kicks = MissionKicks(mission, lambda line: _tell(child, line))
+        return run_fly_command(wired, mission, args, ", over the wire", (kicks,))
     finally:
         if child.poll() is None:
             child.terminate()
@@ -103,6 +109,41 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
                 child.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 child.kill()
+
+
+class MissionKicks:
+    """A tick observer that gives the mission's disturbances (simulation only) to the
+    simulated world over the wire: at mission time d.t it sends ``impulse BODY JX JY JZ``
+    (`sitl.__main__.FaultControl`) through `send`. The mission's clock starts where the
+    flight's does, `liftoff_mission`'s offset after the first valid tick (the bar at rest)."""
+
+    def __init__(self, mission: Mission, send: Callable[[str], None]) -> None:
+        self.pending = sorted(mission.disturbances, key=lambda d: d.t)
+        self.mission = mission
+        self.send = send
+        self.start: float | None = None
+        self.sent: list[tuple[float, str]] = []  # (flight time s, line)
+
+    def __call__(self, tick: Tick) -> None:
+        if self.start is None:
+            if not tick.state.valid:
+                return
+            _, offset = liftoff_mission(self.mission, tick.state.p, tick.state.n)
+            self.start = tick.t + offset
+        while self.pending and tick.t >= self.start + self.pending[0].t:
+            d = self.pending.pop(0)
+            line = f"impulse {d.body} " + " ".join(f"{j:.17g}" for j in d.impulse)
+            self.send(line)
+            self.sent.append((tick.t, line))
+
+
+def _tell(child: Any, line: str) -> None:
+    """One line to a child's stdin (a dead child is ignored: the flight goes on)."""
+    try:
+        child.stdin.write(line + "\n")
+        child.stdin.flush()
+    except (OSError, ValueError):
+        pass
 
 
 def _read_endpoints(child: Any, timeout: float = 30.0) -> dict[str, int]:

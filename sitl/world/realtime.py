@@ -17,7 +17,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -153,7 +153,18 @@ class RealtimeWorld:
         self._steps = 0
         self._skipped = 0
         self._worst = 0.0
+        self._kicks: list[tuple[str, tuple[float, ...]]] = []
         self._publish()
+
+    def kick(self, body: str, impulse: Sequence[float]) -> None:
+        """An impulse disturbance (N s, world) on "bar" (at its centre of mass), "uav1" or
+        "uav2", applied before the next step (queued: safe from the control thread), as the
+        fast simulation's `rigid_world.Impulse`. ValueError for another body."""
+        if body not in ("bar", "uav1", "uav2") or len(impulse) != 3:
+            raise ValueError(f"impulse: body {body!r} is not bar, uav1 or uav2 (3 components)")
+        if not all(math.isfinite(float(j)) for j in impulse):
+            raise ValueError("impulse: components must be finite")
+        self._kicks.append((body, tuple(float(j) for j in impulse)))
 
     # --- physics ----------------------------------------------------------------------------
     def _inputs(self) -> elastic.ElasticInputs:
@@ -194,7 +205,17 @@ class RealtimeWorld:
         return min(total, thrust_max), force / max(total, 1e-12) if total > 0 else _E3
 
     def advance(self) -> None:
-        """One physics step; then the vehicles get their state back."""
+        """One physics step (after any queued `kick`); then the vehicles get their state back."""
+        while self._kicks:
+            body, j = self._kicks.pop(0)
+            s = self.state
+            if body == "bar":
+                self.state = replace(s, v_load=s.v_load + np.array(j) / self.params.load_mass)
+            else:
+                i = int(body[-1]) - 1
+                v = s.v_robots.copy()
+                v[i] += np.array(j) / self.params.robot_masses[i]
+                self.state = replace(s, v_robots=v)
         self.state = elastic.step(self.state, self._inputs(), self.step_size, self.params, self.t)
         self.t += self.step_size
         self._feedback()
