@@ -132,7 +132,7 @@ class MissionKicks:
             self.start = tick.t + offset
         while self.pending and tick.t >= self.start + self.pending[0].t:
             d = self.pending.pop(0)
-            line = f"impulse {d.body} " + " ".join(f"{j:.17g}" for j in d.impulse)
+            line = f"impulse {d.body} " + " ".join(repr(float(j)) for j in d.impulse)
             self.send(line)
             self.sent.append((tick.t, line))
 

@@ -1,66 +1,110 @@
 """The bar-yaw damping (beyond P&D, docs/control.md) over the wire: two flights against
 `python -m sitl` (elastic cables, from the floor), the paper's law and k_psi = 0.8 1/s, each
-kicked on uav1 tangentially (the paper's 100 s impulse, turned to the hover's n* = e2) by the
-`MissionKicks` that `groundstation sim --wire` uses. Only the bar's yaw after the kick is
-compared (timed from the kick itself, whatever the lift-off takes)."""
+kicked on uav1 tangentially (the paper's 100 s impulse, turned to the hover's n* = e2) with
+the simulator's ``impulse`` command that `groundstation sim --wire` sends (`MissionKicks`).
+The kick comes once the bar has hung still at its set-point for 2 s, and only the bar's yaw
+after it is compared, timed from the kick: whatever the lift-off takes."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from groundstation.config import Disturbance, load_mission
+from groundstation.config import Disturbance, load_config, load_mission
 from groundstation.flight.command import MissionKicks
 from groundstation.flight.sequence import fly
 from tests.support.wire import WireSim
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wire")]
-
-KICK = 4.0  # s of mission time (the hover at the first target)
 WINDOW = (8.0, 12.0)  # s after the kick
 
 
-def _yaw_after_kick(tmp_path: Path, k_psi: float) -> tuple[np.ndarray, np.ndarray, list]:
-    """(t since the kick, |yaw error| deg from the estimator) and the kicks sent."""
+class KickWhenSettled:
+    """Sends `line` once the estimated bar has been within 3 cm and 1 deg of its mission
+    set-point for 2 s; then records (t since the kick, |yaw error| deg)."""
+
+    def __init__(self, send, line: str) -> None:
+        self.send, self.line = send, line
+        self.kicked_at: float | None = None
+        self.still_since: float | None = None
+        self.rows: list[tuple[float, float]] = []
+
+    def __call__(self, tick) -> None:
+        if not tick.state.valid:
+            return
+        n, s = tick.state.n, tick.setpoint.n
+        yaw = abs(math.degrees(math.atan2(s[0] * n[1] - s[1] * n[0], s[0] * n[0] + s[1] * n[1])))
+        if self.kicked_at is None:
+            near = float(np.linalg.norm(tick.state.p - tick.setpoint.p)) < 0.03 and yaw < 1.0
+            hover = abs(tick.setpoint.p[2] - 0.4) < 1e-9  # the mission's first target
+            self.still_since = (self.still_since or tick.t) if near and hover else None
+            if self.still_since is not None and tick.t - self.still_since >= 2.0:
+                self.send(self.line)
+                self.kicked_at = tick.t
+            return
+        self.rows.append((tick.t - self.kicked_at, yaw))
+
+
+def _yaw_after_kick(tmp_path: Path, k_psi: float) -> np.ndarray:
     with WireSim([f"controller.gains.k_psi={k_psi}"]) as wire:
         config = wire.config()
         mission = load_mission(config.mission_path())
-        mission = replace(
-            mission,
-            duration=KICK + WINDOW[1] + 0.5,
-            targets=mission.targets[:1],
-            disturbances=(Disturbance(KICK, "uav1", (-1.0, 0.0, 0.0)),),
-        )
-        kicks = MissionKicks(mission, wire.inject)
-        rows: list[tuple[float, float]] = []
-
-        def watch(tick) -> None:
-            if tick.state.valid and kicks.sent:
-                n, s = tick.state.n, tick.setpoint.n
-                err = math.atan2(s[0] * n[1] - s[1] * n[0], s[0] * n[0] + s[1] * n[1])
-                rows.append((tick.t - kicks.sent[0][0], abs(math.degrees(err))))
-
+        mission = replace(mission, duration=24.0, targets=mission.targets[:1], disturbances=())
+        kick = KickWhenSettled(wire.inject, "impulse uav1 -1 0 0")
         result = fly(config, mission, tmp_path / f"k{k_psi}.mcap", yes=True,
-                     echo=lambda s: None, observers=(kicks, watch))  # fmt: skip
+                     echo=lambda s: None, observers=(kick,))  # fmt: skip
     assert result.exit_code == 0
-    a = np.array(rows)
-    return a[:, 0], a[:, 1], kicks.sent
+    assert kick.kicked_at is not None, "the bar never hung still at its set-point"
+    return np.array(kick.rows)
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("wire")
 def test_bar_yaw_rings_without_the_term_and_settles_with_it(tmp_path: Path) -> None:
-    t0, paper, sent = _yaw_after_kick(tmp_path, 0.0)
-    t1, damped, _ = _yaw_after_kick(tmp_path, 0.8)
-    assert sent and sent[0][1] == "impulse uav1 -1 0 0"
-    late0 = paper[(t0 >= WINDOW[0]) & (t0 <= WINDOW[1])]
-    late1 = damped[(t1 >= WINDOW[0]) & (t1 <= WINDOW[1])]
-    assert len(late0) > 200 and len(late1) > 200
-    # both swung after the kick ...
-    assert paper[t0 < 2.0].max() > 3.0 and damped[t1 < 2.0].max() > 3.0
-    # ... the paper's law still rings 8-12 s later, the term has settled it
-    assert late0.max() > 1.5
-    assert late1.max() < 1.0
-    assert late1.max() < 0.3 * late0.max()
+    paper = _yaw_after_kick(tmp_path, 0.0)
+    damped = _yaw_after_kick(tmp_path, 0.8)
+    late = []
+    for a in (paper, damped):
+        assert a[-1, 0] > WINDOW[1], "the flight ended too soon after the kick"
+        assert a[a[:, 0] < 2.0, 1].max() > 3.0  # the kick swung the bar
+        late.append(a[(a[:, 0] >= WINDOW[0]) & (a[:, 0] <= WINDOW[1]), 1])
+    # the paper's law still rings 8-12 s after the kick; the term has settled it
+    assert late[0].max() > 1.5
+    assert late[1].max() < 1.0
+    assert late[1].max() < 0.3 * late[0].max()
+
+
+def test_mission_kicks_follow_the_mission_clock() -> None:
+    """`MissionKicks` (unit, with stand-in ticks): the mission starts `liftoff_mission`'s
+    offset after the first valid tick (15.5 s for a bar resting 0.4 m below its first
+    target), and each disturbance is sent once, at its mission time."""
+    mission = load_mission(load_config().mission_path())
+    assert [d.t for d in mission.disturbances] == [90.0, 100.0]
+    mission = replace(mission, disturbances=(*mission.disturbances, Disturbance(5.0, "bar")))
+    sent: list[str] = []
+    kicks = MissionKicks(mission, sent.append)
+
+    def tick(t: float, valid: bool = True) -> SimpleNamespace:
+        state = SimpleNamespace(valid=valid, p=np.zeros(3), n=np.array([1.0, 0.0, 0.0]))
+        return SimpleNamespace(t=t, state=state)
+
+    kicks(tick(10.0, valid=False))
+    assert kicks.start is None
+    for t in np.arange(11.0, 140.0, 0.01):
+        kicks(tick(float(t)))
+    assert kicks.start == pytest.approx(11.0 + 15.5)
+    assert (
+        [line for _, line in kicks.sent]
+        == sent
+        == [
+            "impulse bar 0.0 0.0 0.0",
+            "impulse bar 0.0 0.4 0.0",
+            "impulse uav1 0.0 1.0 0.0",
+        ]
+    )
+    times = [t - kicks.start for t, _ in kicks.sent]
+    assert times == pytest.approx([5.0, 90.0, 100.0], abs=0.011)
