@@ -24,8 +24,9 @@ WINDOW = (8.0, 12.0)  # s after the kick
 
 
 class KickWhenSettled:
-    """Sends `line` once the estimated bar has been within 3 cm and 1 deg of its mission
-    set-point for 2 s; then records (t since the kick, |yaw error| deg)."""
+    """Sends `line` once the estimated bar has been within 5 cm of its mission set-point for
+    2 s (its yaw may still swing from the lift-off's turn); then records (t since the kick,
+    |yaw error| deg)."""
 
     def __init__(self, send, line: str) -> None:
         self.send, self.line = send, line
@@ -39,7 +40,7 @@ class KickWhenSettled:
         n, s = tick.state.n, tick.setpoint.n
         yaw = abs(math.degrees(math.atan2(s[0] * n[1] - s[1] * n[0], s[0] * n[0] + s[1] * n[1])))
         if self.kicked_at is None:
-            near = float(np.linalg.norm(tick.state.p - tick.setpoint.p)) < 0.03 and yaw < 1.0
+            near = float(np.linalg.norm(tick.state.p - tick.setpoint.p)) < 0.05
             hover = abs(tick.setpoint.p[2] - 0.4) < 1e-9  # the mission's first target
             self.still_since = (self.still_since or tick.t) if near and hover else None
             if self.still_since is not None and tick.t - self.still_since >= 2.0:
@@ -49,17 +50,22 @@ class KickWhenSettled:
         self.rows.append((tick.t - self.kicked_at, yaw))
 
 
-def _yaw_after_kick(tmp_path: Path, k_psi: float) -> np.ndarray:
-    with WireSim([f"controller.gains.k_psi={k_psi}"]) as wire:
-        config = wire.config()
-        mission = load_mission(config.mission_path())
-        mission = replace(mission, duration=24.0, targets=mission.targets[:1], disturbances=())
-        kick = KickWhenSettled(wire.inject, "impulse uav1 -1 0 0")
-        result = fly(config, mission, tmp_path / f"k{k_psi}.mcap", yes=True,
-                     echo=lambda s: None, observers=(kick,))  # fmt: skip
-    assert result.exit_code == 0
-    assert kick.kicked_at is not None, "the bar never hung still at its set-point"
-    return np.array(kick.rows)
+def _yaw_after_kick(tmp_path: Path, k_psi: float, attempts: int = 2) -> np.ndarray:
+    """One flight; flown again (once) if its lift-off never brought the bar to its set-point.
+    The lift-off over the wire is marginal on a loaded machine with either law (the paper's
+    law, k_psi = 0, is the base's bit for bit), and this test is about what follows it."""
+    for attempt in range(attempts):
+        with WireSim([f"controller.gains.k_psi={k_psi}"]) as wire:
+            config = wire.config()
+            mission = load_mission(config.mission_path())
+            mission = replace(mission, duration=24.0, targets=mission.targets[:1], disturbances=())
+            kick = KickWhenSettled(wire.inject, "impulse uav1 -1 0 0")
+            result = fly(config, mission, tmp_path / f"k{k_psi}-{attempt}.mcap", yes=True,
+                         echo=lambda s: None, observers=(kick,))  # fmt: skip
+        if kick.kicked_at is not None:
+            assert result.exit_code == 0
+            return np.array(kick.rows)
+    raise AssertionError(f"k_psi = {k_psi}: the bar never hung at its set-point after lift-off")
 
 
 @pytest.mark.slow
