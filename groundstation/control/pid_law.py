@@ -16,7 +16,8 @@ m_i + s_i m^ is the paper's m_i + m/2). Remark 1 is applied as the errata say: e
 taken in the set-point frame R and the PD force is rotated back with R, so the x row of (10)
 acts along n* and the y row along e3 x n*. The vehicle set-points are
 p_i* = p* + d_i n* + l_i e3 (Remark 1, (8)) and v_i* = v* + d_i dn*/dt (zero for a still
-set-point).
+set-point). Beyond P&D, `gains.k_psi` > 0 adds the bar-yaw damping of `PidLaw.yaw_damping`
+(docs/control.md); 0, the default, is the paper's law.
 """
 
 from __future__ import annotations
