@@ -20,8 +20,6 @@ from groundstation.flight.command import MissionKicks
 from groundstation.flight.sequence import fly
 from tests.support.wire import WireSim
 
-WINDOW = (8.0, 12.0)  # s after the kick
-
 
 class KickWhenSettled:
     """Sends `line` once the estimated bar has been within 10 cm of its mission set-point for
@@ -68,21 +66,28 @@ def _yaw_after_kick(tmp_path: Path, k_psi: float, attempts: int = 2) -> np.ndarr
     raise AssertionError(f"k_psi = {k_psi}: the bar never hung at its set-point after lift-off")
 
 
+def _decay_rate(rows: np.ndarray) -> float:
+    """1/s: the log-linear fit to the swing's envelope (1 s maxima of |yaw error|) 1-13 s
+    after the kick."""
+    bins = np.arange(1.0, 13.0)
+    env = [rows[(rows[:, 0] >= a) & (rows[:, 0] < a + 1.0), 1].max() for a in bins]
+    return float(-np.polyfit(bins + 0.5, np.log(env), 1)[0])
+
+
 @pytest.mark.slow
 @pytest.mark.xdist_group("wire")
 def test_bar_yaw_rings_without_the_term_and_settles_with_it(tmp_path: Path) -> None:
     paper = _yaw_after_kick(tmp_path, 0.0)
     damped = _yaw_after_kick(tmp_path, 0.8)
-    late = []
     for a in (paper, damped):
-        assert a[-1, 0] > WINDOW[1], "the flight ended too soon after the kick"
+        assert a[-1, 0] > 13.0, "the flight ended too soon after the kick"
         assert a[a[:, 0] < 2.0, 1].max() > 3.0  # the kick swung the bar
-        late.append(a[(a[:, 0] >= WINDOW[0]) & (a[:, 0] <= WINDOW[1]), 1])
-    # the paper's law still rings 8-12 s after the kick; with the term what is left is the
-    # wire world's slow height limit cycle leaking into yaw (1-2 deg on a loaded machine)
-    assert late[0].max() > 3.0
-    assert late[1].max() < 3.0
-    assert late[1].max() < 0.5 * late[0].max()
+    # the paper's law: about its certified 0.042/s (plus the wire world's own losses); the
+    # term: several times faster (0.39/s linearised; less under the wire world's slow
+    # height limit cycle on a loaded machine)
+    rate0, rate1 = _decay_rate(paper), _decay_rate(damped)
+    assert rate1 > 0.12
+    assert rate1 > 2.0 * rate0
 
 
 def test_mission_kicks_follow_the_mission_clock() -> None:
