@@ -21,14 +21,24 @@ IMPULSE = 100.0  # s, the impulse on uav1 the bar swings after
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[float, tuple[SimResult, Path]]:
+def runs() -> dict[float, SimResult]:
+    """The whole mission with each gain (no log: the history has what the tests need)."""
+    out = {}
+    for k in (0.0, SUGGESTED):
+        config = load_config(None, [f"controller.gains.k_psi={k}"])
+        out[k] = run_simulation(config, load_mission(config.mission_path()), keep_history=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def hover_logs(tmp_path_factory: pytest.TempPathFactory) -> dict[float, Path]:
+    """The mission's first 60 s (the hover) with each gain, logged (RC commands, plot)."""
     out = {}
     folder = tmp_path_factory.mktemp("yaw")
     for k in (0.0, SUGGESTED):
         config = load_config(None, [f"controller.gains.k_psi={k}"])
-        log = folder / f"k_psi_{k}.mcap"
-        result = run_simulation(config, load_mission(config.mission_path()), log, keep_history=True)
-        out[k] = (result, log)
+        out[k] = folder / f"k_psi_{k}.mcap"
+        run_simulation(config, load_mission(config.mission_path()), out[k], duration=60.0)
     return out
 
 
@@ -50,7 +60,7 @@ def _settled_at(result: SimResult, bound_deg: float = 0.5) -> float:
 
 def test_default_gain_is_the_papers_law_bit_for_bit(runs) -> None:
     """k_psi = 0 leaves the README's dry run as it was."""
-    result, _ = runs[0.0]
+    result = runs[0.0]
     first = result.phases[0]
     assert (round(first.sampled_at, 2), round(100 * first.position_error, 2)) == (59.01, 0.72)
     assert round(math.degrees(first.attitude_error), 2) == 0.03
@@ -60,7 +70,7 @@ def test_default_gain_is_the_papers_law_bit_for_bit(runs) -> None:
 
 
 def test_bar_yaw_settles_within_8_s_of_the_impulse(runs) -> None:
-    with_term, paper = runs[SUGGESTED][0], runs[0.0][0]
+    with_term, paper = runs[SUGGESTED], runs[0.0]
     settled = _settled_at(with_term)
     assert settled < IMPULSE + 8.0  # measured 107.57 s
     t, err = _attitude_error_deg(with_term)
@@ -77,7 +87,7 @@ def test_other_phases_no_worse(runs) -> None:
     """Every phase's error 1 s before its end, within the noise floor of the phase-end
     sample (1 mm, 0.1 deg: the spread of these numbers over seeds 1-4 with either law is
     0.2 cm and 0.05 deg); the peak cable angle after the impulse is lower."""
-    with_term, paper = runs[SUGGESTED][0], runs[0.0][0]
+    with_term, paper = runs[SUGGESTED], runs[0.0]
     for a, b in zip(with_term.phases, paper.phases, strict=True):
         assert a.position_error <= b.position_error + 1e-3, (a.start, a.position_error)
         assert math.degrees(a.attitude_error) <= math.degrees(b.attitude_error) + 0.1
@@ -97,10 +107,10 @@ def _hover_pwm_std(log: Path) -> np.ndarray:
     return np.array(rows)
 
 
-def test_rc_noise_at_hover(runs) -> None:
+def test_rc_noise_at_hover(hover_logs) -> None:
     """The term adds the bar's yaw-rate noise to the stick along e3 x n (pitch for the first
     target n* = e2 and heading 0), nothing to roll and throttle."""
-    paper, term = _hover_pwm_std(runs[0.0][1]), _hover_pwm_std(runs[SUGGESTED][1])
+    paper, term = _hover_pwm_std(hover_logs[0.0]), _hover_pwm_std(hover_logs[SUGGESTED])
     assert paper[:, :2] == pytest.approx(21.6, abs=0.3)  # us: roll, pitch without the term
     assert term[:, 0] == pytest.approx(paper[:, 0], abs=0.1)  # roll unchanged
     assert term[:, 1] == pytest.approx(23.9, abs=0.2)  # pitch with it
@@ -109,7 +119,7 @@ def test_rc_noise_at_hover(runs) -> None:
     assert term[:, 2] == pytest.approx(paper[:, 2], abs=0.05)  # throttle: ~1.4 us
 
 
-def test_both_runs_overlaid_in_one_plot(runs, tmp_path: Path) -> None:
+def test_both_runs_overlaid_in_one_plot(hover_logs, tmp_path: Path) -> None:
     pytest.importorskip("matplotlib")
-    out = plot_logs([runs[0.0][1], runs[SUGGESTED][1]], tmp_path / "yaw.png")
+    out = plot_logs([hover_logs[0.0], hover_logs[SUGGESTED]], tmp_path / "yaw.png")
     assert out.is_file() and out.stat().st_size > 20_000
