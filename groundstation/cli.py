@@ -172,6 +172,11 @@ def _add_check(sub: Any) -> None:
         metavar="N",
         help="also fly N randomised simulations and report their success",
     )
+    p.add_argument(
+        "--suggest",
+        choices=("k_psi",),
+        help="sweep the bar-yaw damping gain on the linearisation and suggest a value",
+    )
     _mission(p)
 
 
@@ -366,6 +371,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         return 0 if ok else 1
     text, code = run_check(config, json=args.json, mission=mission)
     print(text if args.json else paint(text, colour_enabled(sys.stdout)))
+    if args.suggest == "k_psi" and not args.json:
+        from groundstation.analysis.check import suggestion_report
+
+        print(suggestion_report(config, mission))
     if args.monte_carlo > 0:
         from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
 

@@ -291,7 +291,12 @@ class VehicleConfig:
     link: str = spec("udpout:127.0.0.1:14561", doc="pymavlink connection string")
     baud: int = spec(57600, gt=0, le=10_000_000)
     rc: RcMapConfig = spec(RcMapConfig())
-    angle_max: float = spec(0.5235987755982988, doc="ANGLE_MAX, rad", gt=0.0, lt=1.5)
+    angle_max: float = spec(
+        0.5235987755982988,
+        doc="ANGLE_MAX, rad (the firmware: 10..80 deg)",
+        ge=0.17453292519943295,
+        le=1.3962634015954636,
+    )
     hover_throttle: float = spec(0.5, doc="MOT_THST_HOVER", gt=0.1, lt=0.9)
     thrust_max: float = spec(
         32.0, doc="N, total thrust at throttle 1, full battery", gt=0.0, le=10_000.0

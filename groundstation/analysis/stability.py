@@ -50,6 +50,7 @@ __all__ = [
     "ClosedLoop",
     "Condition",
     "Mode",
+    "YawSuggestion",
     "analytic_blocks",
     "analytic_conditions",
     "analytic_eigenvalues",
@@ -67,6 +68,8 @@ __all__ = [
     "routh_first_column",
     "simulate",
     "steady_integral_prediction",
+    "suggest_k_psi",
+    "yaw_damping_interval",
 ]
 
 MOTIONS = ("z", "theta", "x", "delta", "y", "psi")
@@ -107,6 +110,7 @@ class CertInputs:
     kp: tuple[float, float, float] = (2.9, 2.9, 1.0)
     kd: tuple[float, float, float] = (2.4, 2.4, 1.2)
     ki_z: float = 0.5
+    k_psi: float = 0.0
     sat_p: tuple[float, float, float] = (1.0, 1.0, 0.5)
     sat_d: tuple[float, float, float] = (1.0, 1.0, 0.5)
     sat_iz: float = 5.0
@@ -128,7 +132,7 @@ class CertInputs:
     def law(self) -> PidLaw:
         """The law (43) as implemented, with the law's bar mass."""
         return PidLaw(
-            PidGains(kp=self.kp, kd=self.kd, ki_z=self.ki_z),
+            PidGains(kp=self.kp, kd=self.kd, ki_z=self.ki_z, k_psi=self.k_psi),
             PidSaturation(p=self.sat_p, d=self.sat_d, i_z=self.sat_iz),
             LawModel(
                 gravity=self.gravity,
@@ -167,8 +171,9 @@ def inputs_from_config(config: Config, mission: Mission | None = None) -> CertIn
         kp=c.gains.kp,
         kd=c.gains.kd,
         ki_z=c.gains.ki_z,
-        sat_p=c.saturation.p,
-        sat_d=c.saturation.d,
+        k_psi=c.gains.k_psi,
+        sat_p=tuple(c.saturation.p),
+        sat_d=tuple(c.saturation.d),
         sat_iz=c.saturation.i_z,
         windup_fraction=min(c.windup_fraction, 0.999999),
         p_star=p_star,
@@ -388,7 +393,36 @@ def analytic_blocks(
         hd = (kpx + p2, kdx)
         hy = gamma4(p_lin, (kpy, kdy))
         hpsi = gamma4(p_psi, (kpy, kdy))
+    if inp.k_psi != 0.0:  # beyond P&D: the yaw damping moves only A_psi's s coefficient
+        a0, a1, *rest = hpsi
+        hpsi = (a0, a1 - p_psi[0] * inp.k_psi * (kt if attitude_loop else 1.0), *rest)
     return {"z": z, "theta": th, "x": hx, "delta": hd, "y": hy, "psi": hpsi}
+
+
+def yaw_damping_interval(inp: CertInputs) -> tuple[float, float]:
+    """(lo, hi): A_psi of (39)-(40) with the yaw damping k_psi of `PidLaw.yaw_damping` is
+    Hurwitz iff lo < k_psi < hi (Assumption 2; needs (41) for the y gains).
+
+    The term adds k_psi psi' to the vehicles' (differential) y input, so A_psi =
+    Gamma5(p, (k_py, k_dy)) with a1 = p3 p1 (k_dy - k_psi) instead of p3 p1 k_dy, p =
+    ((g/l) d^2 m/J, p_h, k_theta). k_psi enters the Routh table (19) of the quintic only
+    through its last two pivots; they are positive iff
+    a4 (a1 - a0/a4)^2 - a2 gamma (a1 - a0/a4) + gamma^2 a0 < 0, gamma = k_dy p3 - k_py of
+    (20), i.e. iff a1 - p1 k_py lies between gamma r- and gamma r+, the roots of
+    r^2 - (k_py + p1 + p2) r + p1 k_py = 0. Hence
+    k_psi in (k_dy - (p1 k_py + gamma r+)/(p3 p1), k_dy - (p1 k_py + gamma r-)/(p3 p1)):
+    (-0.084, 1.663) 1/s for the paper's system and gains (docs/stability.md)."""
+    if not assumption2_holds(inp):
+        raise ValueError("the yaw-damping bound needs Assumption 2 (m1 = m2, l1 = l2, d1 = -d2)")
+    g, M, m, ell = inp.gravity, inp.vehicle_masses[0], inp.true_bar_mass, inp.cable_lengths[0]
+    d, J, p3 = inp.attachments[0], inp.bar_inertia, inp.attitude_gain
+    kp, kd = inp.kp[1], inp.kd[1]
+    p1, p2 = (g / ell) * d * d * m / J, (g / ell) * m / (2 * M)
+    gamma = kd * p3 - kp
+    s = kp + p1 + p2
+    root = math.sqrt(max(s * s - 4.0 * p1 * kp, 0.0))
+    r_lo, r_hi = (s - root) / 2.0, (s + root) / 2.0
+    return kd - (p1 * kp + gamma * r_hi) / (p3 * p1), kd - (p1 * kp + gamma * r_lo) / (p3 * p1)
 
 
 def analytic_eigenvalues(
@@ -413,7 +447,9 @@ def analytic_conditions(inp: CertInputs) -> list[Condition]:
     """
     out: list[Condition] = []
     gains = (*inp.kp, *inp.kd)
-    fa_blocks = analytic_blocks(replace(inp, law_bar_mass=inp.true_bar_mass), False, False)
+    fa_blocks = analytic_blocks(
+        replace(inp, law_bar_mass=inp.true_bar_mass, k_psi=0.0), False, False
+    )
     fa_ok = all(is_hurwitz(a) for a in fa_blocks.values())
     c = Condition.make(
         "(14), (19) fully actuated blocks (28)-(33): gains > 0",
@@ -433,6 +469,12 @@ def analytic_conditions(inp: CertInputs) -> list[Condition]:
         "1/s; blocks (39)-(40)",
     )
     out.append(c)
+    if inp.k_psi != 0.0:
+        lo, hi = yaw_damping_interval(inp)
+        yaw = "yaw damping (beyond P&D): k_psi {} Routh bound of A_psi (39) with the term"
+        if inp.k_psi < 0.0:
+            out.append(Condition.make(yaw.format(">"), inp.k_psi, lo, "lower", "1/s"))
+        out.append(Condition.make(yaw.format("<"), inp.k_psi, hi, "upper", "1/s"))
 
     if inp.ki_z <= 0.0:
         a = _required_accel(inp)
@@ -807,6 +849,114 @@ def certify(inp: CertInputs) -> Certificate:
         analytic=analytic,
         xi_star=xi_star,
         notes=tuple(notes),
+    )
+
+
+# --- the yaw damping's gain (beyond P&D) ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class YawSuggestion:
+    """`suggest_k_psi`'s answer (1/s). k_psi: the suggested gain.  slowest: the loop's
+    slowest mode there; paper: at k_psi = 0.  yaw: the slowest psi mode there.  plateau:
+    (lo, hi), the gains whose slowest mode is within `rtol` of the fastest reachable.
+    unstable_end: the smallest gain (numerical, to 1e-4) whose loop is not Hurwitz, None if
+    none below `k_max`.  analytic_end: `yaw_damping_interval`'s upper end (Assumption 2)."""
+
+    k_psi: float
+    slowest: Mode
+    paper: Mode
+    yaw: Mode | None
+    plateau: tuple[float, float]
+    unstable_end: float | None
+    analytic_end: float | None
+    evaluated: int
+
+    @property
+    def speedup(self) -> float:
+        """How many times faster the slowest mode decays than with k_psi = 0."""
+        return self.slowest.eigenvalue.real / self.paper.eigenvalue.real
+
+    @property
+    def margin(self) -> float | None:
+        """unstable_end / k_psi (above 1: the suggested gain is stable)."""
+        return None if self.unstable_end is None else self.unstable_end / self.k_psi
+
+
+def suggest_k_psi(
+    inp: CertInputs, points: int = 48, k_max: float = 32.0, rtol: float = 1e-3
+) -> YawSuggestion:
+    """Sweep k_psi on the numerical linearisation (`numerical_modes`) and suggest the gain
+    that makes the loop's slowest mode fastest.
+
+    The unstable end is bracketed by doubling from 1/4 and bisected. Once the yaw mode is
+    faster than every other motion the slowest mode is one k_psi does not touch (the z pair
+    for the paper's system), so the best value is a plateau: the suggestion is its middle
+    (rounded to 0.01 1/s), the gain farthest from both gains where yaw is the slowest mode
+    again, which leaves margin for what the linearisation omits (estimator lag, latency).
+    Where the optimum is a single gain the plateau shrinks to it. ValueError if the loop is
+    not Hurwitz at k_psi = 0 or has no equilibrium."""
+    evals = 0
+
+    def modes_at(k: float) -> list[Mode]:
+        nonlocal evals
+        evals += 1
+        return numerical_modes(ClosedLoop(replace(inp, k_psi=k)))[0]
+
+    def slowest(modes: list[Mode], motion: str | None = None) -> Mode | None:
+        picked = [md for md in modes if motion is None or md.motion == motion]
+        return max(picked, key=lambda md: md.eigenvalue.real) if picked else None
+
+    def rate(k: float) -> float:
+        return slowest(modes_at(k)).eigenvalue.real  # type: ignore[union-attr]
+
+    paper = slowest(modes_at(0.0))
+    if paper is None or paper.eigenvalue.real >= -1e-9:
+        raise ValueError("the loop is not Hurwitz at k_psi = 0: certify the other gains first")
+    end: float | None = None
+    lo, hi = 0.0, 0.25
+    while hi <= k_max:
+        if rate(hi) >= -1e-9:
+            end = hi
+            break
+        lo, hi = hi, 2.0 * hi
+    if end is not None:
+        while hi - lo > 1e-4 * hi:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if rate(mid) < -1e-9 else (lo, mid)
+        end = hi
+    top = lo if end is None else end
+    grid = [top * j / points for j in range(points)]
+    rates = [rate(k) for k in grid]
+    best = min(rates)
+    level = best + rtol * abs(best)
+    inside = [j for j, r in enumerate(rates) if r <= level]
+    j0, j1 = inside[0], inside[-1]
+
+    def edge(a: float, b: float) -> float:  # r(a) and r(b) on either side of level
+        ra = rate(a) <= level
+        for _ in range(20):
+            mid = 0.5 * (a + b)
+            if (rate(mid) <= level) == ra:
+                a = mid
+            else:
+                b = mid
+        return 0.5 * (a + b)
+
+    left = edge(grid[j0 - 1], grid[j0]) if j0 > 0 else 0.0
+    right = edge(grid[j1], grid[j1 + 1]) if j1 + 1 < points else top
+    k = round(0.5 * (left + right), 2) or 0.01
+    modes = modes_at(k)
+    analytic = yaw_damping_interval(inp)[1] if assumption2_holds(inp) else None
+    return YawSuggestion(
+        k_psi=k,
+        slowest=slowest(modes),  # type: ignore[arg-type]
+        paper=paper,
+        yaw=slowest(modes, "psi"),
+        plateau=(left, right),
+        unstable_end=end,
+        analytic_end=analytic,
+        evaluated=evals,
     )
 
 

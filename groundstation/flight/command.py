@@ -3,23 +3,33 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from groundstation.config import Config, Mission
 from groundstation.console.panel import format_event
 from groundstation.console.style import styled_printer
+from groundstation.flight.ends import call_quietly
 from groundstation.flight.sequence import FlightHistory, fly
+from groundstation.flight.setpoints import liftoff_mission
 from groundstation.logs.live import start_live
 from groundstation.logs.names import new_log_path
+from groundstation.loop import Tick
 from groundstation.sim.sitl_process import SitlProcess
 
 
 def run_fly_command(
-    config: Config, mission: Mission, args: Any, wire_note: str = "", dry_run: bool = False
+    config: Config,
+    mission: Mission,
+    args: Any,
+    wire_note: str = "",
+    dry_run: bool = False,
+    observers: tuple = (),
 ) -> int:
     """`groundstation fly` (and the second half of `sim --wire`, `dry_run`: there a landing
-    on a failsafe is a failed run, exit 1 with the reason on one line)."""
+    on a failsafe is a failed run, exit 1 with the reason on one line; `observers` such as
+    its `MissionKicks`)."""
 
     from groundstation.sim.summary import format_phases, summarise
 
@@ -45,7 +55,7 @@ def run_fly_command(
             console=console,
             echo=echo,
             max_duration=args.duration,
-            observers=(history,),
+            observers=(history, *observers),
             live=live,
         )
     finally:
@@ -89,4 +99,33 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
             flush=True,
         )
         wired = sitl.flight_config(config)
-        return run_fly_command(wired, mission, args, wire_note=", over the wire", dry_run=True)
+        kicks = MissionKicks(mission, lambda line: call_quietly(sitl.inject, line))
+        return run_fly_command(
+            wired, mission, args, ", over the wire", dry_run=True, observers=(kicks,)
+        )
+
+
+class MissionKicks:
+    """A tick observer that gives the mission's disturbances (simulation only) to the
+    simulated world over the wire: at mission time d.t it sends ``impulse BODY JX JY JZ``
+    (`sitl.__main__.FaultControl`) through `send`. The mission's clock starts where the
+    flight's does, `liftoff_mission`'s offset after the first valid tick (the bar at rest)."""
+
+    def __init__(self, mission: Mission, send: Callable[[str], None]) -> None:
+        self.pending = sorted(mission.disturbances, key=lambda d: d.t)
+        self.mission = mission
+        self.send = send
+        self.start: float | None = None
+        self.sent: list[tuple[float, str]] = []  # (flight time s, line)
+
+    def __call__(self, tick: Tick) -> None:
+        if self.start is None:
+            if not tick.state.valid:
+                return
+            _, offset = liftoff_mission(self.mission, tick.state.p, tick.state.n)
+            self.start = tick.t + offset
+        while self.pending and tick.t >= self.start + self.pending[0].t:
+            d = self.pending.pop(0)
+            line = f"impulse {d.body} " + " ".join(repr(float(j)) for j in d.impulse)
+            self.send(line)
+            self.sent.append((tick.t, line))
