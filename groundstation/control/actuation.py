@@ -40,6 +40,7 @@ from sitl.model.arducopter import (
 __all__ = [
     "Actuation",
     "force_to_channels",
+    "level_channels",
     "release_channels",
     "stick_to_pwm",
     "throttle_to_pwm",
@@ -243,6 +244,19 @@ def _channels(
     out[params.pitch.channel - 1] = pwm_pitch
     out[params.throttle.channel - 1] = pwm_thr
     out[params.yaw.channel - 1] = params.yaw.trim
+    return tuple(out)
+
+
+def level_channels(params: ArduCopterParams, pilot_throttle: float = 0.0) -> tuple[int, ...]:
+    """The 18 override values of level sticks: roll, pitch and yaw at trim, the throttle stick
+    where the pilot throttle is `pilot_throttle` (0 = RCx_MIN, the stick low; the vehicle's
+    MOT_THST_HOVER = mid stick). What the flight streams while no force is commanded: before
+    arming (throttle low), through the arming delay, and while LAND brings the vehicles down
+    (mid stick: LAND ignores it, STABILIZE hovers on it until the mode change arrives)."""
+    out = [PWM_IGNORE] * 8 + [PWM_RELEASE] * (RC_CHANNEL_COUNT - 8)
+    for ch in (params.roll, params.pitch, params.yaw):
+        out[ch.channel - 1] = ch.trim
+    out[params.throttle.channel - 1] = throttle_to_pwm(pilot_throttle, params)
     return tuple(out)
 
 

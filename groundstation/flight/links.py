@@ -167,7 +167,11 @@ class MavlinkVehicleLink:
         self._voltage: float | None = None
         self._attitude: tuple[float, float, float] | None = None
         self._acks: list[tuple[int, int]] = []
+        self._last_ack: dict[int, int] = {}
         self._texts: list[str] = []
+        self._params: dict[str, float] = {}
+        self._param_indices: set[int] = set()
+        self._param_count: int | None = None
 
     # --- receive ----------------------------------------------------------------------------
     def poll(self, max_reads: int = 32) -> None:
@@ -216,6 +220,13 @@ class MavlinkVehicleLink:
             self._attitude = (m.roll, m.pitch, m.yaw)
         elif mtype == "COMMAND_ACK":
             self._acks.append((m.command, m.result))
+            self._last_ack[m.command] = m.result
+        elif mtype == "PARAM_VALUE":
+            name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else str(m.param_id)
+            self._params[name] = float(m.param_value)
+            self._param_count = int(m.param_count)
+            if 0 <= m.param_index < 0xFFFF:
+                self._param_indices.add(int(m.param_index))
         elif mtype == "STATUSTEXT":
             self._texts.append(m.text)
             del self._texts[:-8]
@@ -377,6 +388,49 @@ class MavlinkVehicleLink:
         self._command_acked(
             f"set mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE, params, timeout, retries
         )
+
+    def request_arm(self) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM(1) without waiting: the answer arrives through `poll`
+        (see `ack`), so a caller can keep streaming RC overrides to every vehicle meanwhile."""
+        self._last_ack.pop(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, None)
+        self._texts.clear()
+        self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def ack(self, command: int) -> int | None:
+        """The MAV_RESULT of the last COMMAND_ACK for `command` since it was requested, or
+        None (not answered yet)."""
+        return self._last_ack.get(command)
+
+    def status_texts(self) -> list[str]:
+        """The vehicle's recent STATUSTEXT lines (at most 8), oldest first."""
+        return list(self._texts)
+
+    # --- parameters (MAVLink parameter protocol) -------------------------------------------
+    def request_param(self, name: str) -> None:
+        """PARAM_REQUEST_READ by name (index -1); the PARAM_VALUE arrives through `poll`."""
+        self._send(self._mav.param_request_read_send, self.target_sysid, 1, name.encode()[:16], -1)
+
+    def request_param_index(self, index: int) -> None:
+        """PARAM_REQUEST_READ by index (a gap left by PARAM_REQUEST_LIST)."""
+        self._send(self._mav.param_request_read_send, self.target_sysid, 1, b"", index)
+
+    def request_param_list(self) -> None:
+        """PARAM_REQUEST_LIST: the vehicle streams every PARAM_VALUE (see `params`)."""
+        self._send(self._mav.param_request_list_send, self.target_sysid, 1)
+
+    def params(self) -> dict[str, float]:
+        """Every parameter value received so far, by name."""
+        return dict(self._params)
+
+    def param_progress(self) -> tuple[int, int | None]:
+        """(distinct parameter indices received, the vehicle's param_count or None)."""
+        return len(self._param_indices), self._param_count
+
+    def missing_param_indices(self) -> list[int]:
+        """Indices below param_count not received yet (empty before the first PARAM_VALUE)."""
+        if self._param_count is None:
+            return []
+        return [i for i in range(self._param_count) if i not in self._param_indices]
 
     # --- state ------------------------------------------------------------------------------
     def health(self) -> LinkHealth:

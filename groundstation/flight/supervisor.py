@@ -1,4 +1,11 @@
-"""`FlightSupervisor`: the failsafe state machine plus the link actions it orders."""
+"""`FlightSupervisor`: the failsafe state machine plus the link actions it orders.
+
+The overrides never lapse while a vehicle is armed: with no receiver fitted, ArduCopter
+holds the last sticks when the overrides stop and then fires its radio failsafe
+(libraries/RC_Channel/RC_Channel.cpp ``RC_Channel::update``, ArduCopter/radio.cpp
+``read_radio``), so landing streams level sticks at mid throttle (LAND ignores the throttle,
+ArduCopter/mode_land.cpp) and a kill streams the throttle low; the channels are released only
+after the loop, once both vehicles are disarmed."""
 
 from __future__ import annotations
 
@@ -8,11 +15,12 @@ from dataclasses import replace
 from typing import Any
 
 from groundstation.config import Config
-from groundstation.control.actuation import release_channels
+from groundstation.control.actuation import level_channels
 from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
 from groundstation.loop import Decision
+from groundstation.pipeline import arducopter_params
 from groundstation.signals import RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 
@@ -31,6 +39,7 @@ class FlightSupervisor:
         commands: Callable[[], list[Any]] | None = None,
         end_time: float = math.inf,
         echo: Callable[[str], None] | None = None,
+        spool_until: float = -math.inf,
     ) -> None:
         self.sup = supervisor
         self.links = list(links)
@@ -45,11 +54,20 @@ class FlightSupervisor:
         self._ordered_land = False
         self._ordered_disarm = False
         self._next_link_record = -math.inf
-        release = tuple(release_channels())
-        self._release = tuple(RcCommand(0.0, v.name, release) for v in config.vehicles)
+        self._next_land_request = -math.inf
+        self.spool_until = spool_until  # the integral waits for the motors' spool-up
+        params = [arducopter_params(v) for v in config.vehicles]
+        self._landing = tuple(
+            RcCommand(0.0, v.name, level_channels(p, p.hover_throttle))
+            for v, p in zip(config.vehicles, params, strict=True)
+        )
+        self._low = tuple(
+            RcCommand(0.0, v.name, level_channels(p))
+            for v, p in zip(config.vehicles, params, strict=True)
+        )
 
-    def _released(self, t: float) -> tuple[RcCommand, ...]:
-        return tuple(replace(c, t=t) for c in self._release)
+    def _level(self, t: float, commands: tuple[RcCommand, ...]) -> tuple[RcCommand, ...]:
+        return tuple(replace(c, t=t) for c in commands)
 
     def _log(self, events: Sequence[Event]) -> None:
         for e in events:
@@ -113,17 +131,21 @@ class FlightSupervisor:
                 for link in self.links:
                     link.request_disarm(force=True)
                 self._ordered_disarm = True
-            return Decision(integrate=False, commands=self._released(t), stop=True)
+            return Decision(integrate=False, commands=self._level(t, self._low), stop=True)
         if self.sup.state == "descend" and self.sup.descent_done(t) and _bar_down(x):
             self._log([Event(t, "info", "land", "bar on the floor: vehicles land")])
             self.sup.state = "land"
             verdict = replace(verdict, land=True, state="land")
         if verdict.land:
             if not self._ordered_land:
-                for link in self.links:
-                    link.request_mode("LAND")
                 self._ordered_land = True
                 self._landing_since = t
+            if t >= self._next_land_request:  # again until each heartbeat says LAND
+                self._next_land_request = t + 0.5
+                for link in self.links:
+                    h = link.health()
+                    if h.mode != "LAND" and (h.armed or t == self._landing_since):
+                        link.request_mode("LAND")
             timeout = self.config.supervisor.heartbeat_timeout
             disarmed = all(
                 not h.armed or h.heartbeat_age > timeout  # a dead link lands on its own
@@ -132,8 +154,9 @@ class FlightSupervisor:
             done = disarmed and self._landing_since is not None and t - self._landing_since > 1.0
             if done:
                 self.link_status(t, force=True)  # the log ends with the disarmed vehicles
-            return Decision(integrate=False, commands=self._released(t), stop=done)
-        return Decision(integrate=verdict.integrate, setpoint=verdict.setpoint)
+            return Decision(integrate=False, commands=self._level(t, self._landing), stop=done)
+        integrate = verdict.integrate and t >= self.spool_until
+        return Decision(integrate=integrate, setpoint=verdict.setpoint)
 
 
 def _finite(v: float) -> float | None:
