@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sitl.config import ConfigError, apply_overrides, load_world_config, load_yaml
+from sitl.model.arducopter_firmware import simulated_vehicle
 from sitl.paths import default_config_path, resolve_config_path
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from sitl.world.realtime import RealtimeWorld, vehicle_bind
@@ -27,7 +28,12 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sitl", description=__doc__.splitlines()[0])
     p.add_argument("--config", type=str, default=None, help="setup YAML (default: paper)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="K=V")
-    p.add_argument("--rc-override-time", type=float, default=3.0, help="RC_OVERRIDE_TIME, s")
+    p.add_argument(
+        "--rc-override-time",
+        type=float,
+        default=None,
+        help="RC_OVERRIDE_TIME, s (default: the vehicle parameter, 3 s)",
+    )
     p.add_argument("--signing-key-file", type=Path, default=None, help="require signing")
     p.add_argument("--qtm-port", type=int, default=None, help="default: mocap.qualisys.port")
     p.add_argument("--no-qtm", action="store_true", help="do not serve the emulated QTM")
@@ -96,10 +102,11 @@ class FaultControl:
                 print(f"control: {self.handle(line)}", flush=True)
 
 
-def _gcs_section(path: Path, overrides: Sequence[str]) -> tuple[int, str | None]:
-    """gcs.sysid and gcs.signing_key_file of the setup file (outside the world sections)."""
+def _gcs_section(path: Path, overrides: Sequence[str]) -> str | None:
+    """gcs.signing_key_file of the setup file (outside the world sections). The vehicles'
+    SYSID_MYGCS is their own parameter (sim.vehicles[k].params, firmware default 255)."""
     gcs = apply_overrides(load_yaml(path), overrides).get("gcs") or {}
-    return int(gcs.get("sysid", 255)), gcs.get("signing_key_file")
+    return gcs.get("signing_key_file")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -108,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = resolve_config_path(args.config) if args.config else default_config_path()
     try:
         cfg = load_world_config(path, args.overrides)
-        gcs_sysid, key_name = _gcs_section(path, args.overrides)
+        key_name = _gcs_section(path, args.overrides)
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
@@ -119,12 +126,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if key_file is not None:
             key = _read_key(key_file)
         for k, v in enumerate(cfg.vehicles, start=1):
+            truth = simulated_vehicle(cfg, k - 1)
             vehicles.append(
                 SimArduCopter(
                     v.sysid,
                     vehicle_bind(v, k),
-                    gcs_sysid=gcs_sysid,
+                    params=truth.params,
                     rc_override_time=args.rc_override_time,
+                    receiver=truth.receiver,
+                    thrust_max=truth.thrust_max,
+                    field_elevation=cfg.sim.field_elevation,
                     signing_key=key,
                     name=v.name,
                 )
@@ -179,9 +190,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     signing = " (signing required)" if key is not None else ""
     for v in vehicles:
         host, port = v.address
+        rc = "receiver" if v.firmware.receiver is not None else "no receiver"
         print(
             f"{v.name}: sysid {v.sysid} MAVLink2 udp {host}:{port}"
-            f" (GCS: udpout:{host}:{port}, sysid {gcs_sysid}){signing}"
+            f" (GCS: udpout:{host}:{port}, sysid {v.gcs_sysid}), {rc}{signing}"
         )
     if qtm is not None:
         print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")

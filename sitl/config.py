@@ -21,6 +21,7 @@ from typing import Any, Literal
 
 import yaml
 
+from sitl.model.arducopter_params import params_with, vehicle_params
 from sitl.paths import default_config_path
 
 __all__ = [
@@ -32,8 +33,10 @@ __all__ = [
     "QualisysConfig",
     "RcChannelConfig",
     "RcMapConfig",
+    "ReceiverConfig",
     "SimConfig",
     "SimMocapConfig",
+    "SimVehicleConfig",
     "SystemConfig",
     "UdpMocapConfig",
     "UncertaintyConfig",
@@ -394,6 +397,36 @@ class ElasticSimConfig:
 
 
 @dataclass(frozen=True)
+class ReceiverConfig:
+    """A safety pilot's transmitter as the simulated vehicle's RC receiver sees it: the sticks
+    it holds, PWM in us (each on its RCMAP channel; other channels read 1500)."""
+
+    roll: int = spec(1500, ge=800, le=2200)
+    pitch: int = spec(1500, ge=800, le=2200)
+    throttle: int = spec(1000, ge=800, le=2200)
+    yaw: int = spec(1500, ge=800, le=2200)
+
+
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    """One simulated vehicle's truth (sitl/model/arducopter_params.py): the ArduCopter
+    parameters its firmware has (unset = the firmware default, so an entry without them is a
+    vehicle nobody set up), its RC receiver (null: none fitted) and its true thrust."""
+
+    params: dict[str, float] = spec({}, doc="ArduCopter parameters, firmware names and units")
+    receiver: ReceiverConfig | None = spec(None, doc="null: no RC receiver fitted")
+    thrust_max: float | None = spec(
+        None, doc="N at full throttle, full battery (null: vehicles[k].thrust_max)", gt=0.0
+    )
+
+    def validate(self, path: str) -> None:
+        try:
+            vehicle_params(params_with(self.params), self.thrust_max or 1.0)
+        except ValueError as exc:
+            raise ConfigError(f"{path}.params: {exc}") from None
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """What the simulator treats as truth; unset values fall back to `system`."""
 
@@ -412,6 +445,12 @@ class SimConfig:
     cable_stiffness: float = spec(2000.0, doc="N/m, elastic plant", gt=0.0)
     bar_damping: tuple[float, float, float] = spec((0.01, 0.01, 0.01), doc="N m s, elastic")
     elastic: ElasticSimConfig = spec(ElasticSimConfig())
+    vehicles: tuple[SimVehicleConfig, ...] = spec(
+        (), doc="per vehicle (uav1, uav2): firmware parameters, receiver, true thrust"
+    )
+    field_elevation: float = spec(
+        0.0, doc="m AMSL of the flying site (air density: the motors' compensation)", ge=-500.0
+    )
 
 
 @dataclass(frozen=True)

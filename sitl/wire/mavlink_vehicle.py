@@ -1,17 +1,21 @@
 """One simulated ArduCopter as a MAVLink 2 endpoint on UDP (real pymavlink encoding).
 
-`SimArduCopter` behaves like ArduCopter as far as this project uses it: HEARTBEAT at 1 Hz
-(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, the armed flag in base_mode, custom_mode
-STABILIZE 0 / LAND 9), SYS_STATUS, ATTITUDE and RC_CHANNELS streamed at the rates a GCS asks
-for (SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM); arming with COMMAND_ACK and the pre-arm
-throttle check; SET_MODE / MAV_CMD_DO_SET_MODE; RC_CHANNELS_OVERRIDE with ArduPilot's
-semantics (GCS_Common.cpp handle_rc_channels_override, RC_Channel::has_override): accepted only
-from SYSID_MYGCS, per-channel timeout RC_OVERRIDE_TIME; a radio failsafe that lands when the
-flight channels' overrides have timed out; optional MAVLink 2 signing (unsigned and wrongly
-signed messages rejected and counted).
+`SimArduCopter` serves one `sitl.model.arducopter_firmware.CopterFirmware` (arming checks,
+arming delay, spool-up, RC overrides, radio failsafe, LAND, auto-disarm as ArduCopter 4.5
+has them) on MAVLink: HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA,
+the armed flag in base_mode, custom_mode STABILIZE 0 / LAND 9, system status as
+GCS_MAVLINK_Copter::vehicle_system_status), SYS_STATUS, ATTITUDE and RC_CHANNELS (radio_in)
+streamed at the rates a GCS asks for (SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM);
+MAV_CMD_COMPONENT_ARM_DISARM with COMMAND_ACK and the firmware's refusal in a STATUSTEXT
+(GCS_MAVLINK::handle_command_component_arm_disarm); SET_MODE / MAV_CMD_DO_SET_MODE;
+RC_CHANNELS_OVERRIDE accepted only from SYSID_MYGCS (GCS_Common.cpp
+handle_rc_channels_override); the parameter protocol (PARAM_REQUEST_LIST / PARAM_REQUEST_READ
+/ PARAM_SET answered with PARAM_VALUE, values cast to float as ArduPilot sends them, GCS_Param.cpp);
+optional MAVLink 2 signing (unsigned and wrongly signed messages rejected and counted).
 
-It owns no physics: a runner (sitl/world/realtime.py) reads `status()` (effective RC channels,
-mode, armed) and feeds back `set_state(...)` (attitude, on-ground flag, battery voltage).
+It owns no physics: a runner (sitl/world/realtime.py) reads `status()` (the firmware's
+motor targets, radio_in, mode, armed) and feeds back `set_state(...)` (attitude, on-ground
+flag, battery voltage, position).
 Like pymavlink's ``udpin:`` it binds a UDP port and replies to the last peer it heard from.
 
 ArduPilot's attitude is reported in its NED convention: the world frame (z up) is mapped to
@@ -25,11 +29,19 @@ import contextlib
 import math
 import socket
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sitl.model.arducopter_firmware import (
+    MODES,
+    CopterFirmware,
+    FirmwareOutput,
+    receiver_channels,
+)
+from sitl.model.arducopter_params import PARAM_TYPES, params_with
 
 __all__ = [
     "ARM_MAGIC_FORCE",
@@ -45,11 +57,16 @@ __all__ = [
 
 RC_CHANNEL_COUNT = 18
 MODE_NUMBERS = {"STABILIZE": 0, "LAND": 9}
-_MODE_NAMES = {v: k for k, v in MODE_NUMBERS.items()}
+_MODE_BY_NUMBER = {v: k for k, v in MODES.items()}
 ARM_MAGIC_FORCE = 2989  # param2 of MAV_CMD_COMPONENT_ARM_DISARM: arm without pre-arm checks
 DISARM_MAGIC_FORCE = 21196  # param2: disarm even when flying
-_UINT16_MAX = 65535
-_RELEASE_AUX = 65534
+_PARAM_TYPE_IDS = {
+    "INT8": mavlink2.MAV_PARAM_TYPE_INT8,
+    "INT16": mavlink2.MAV_PARAM_TYPE_INT16,
+    "INT32": mavlink2.MAV_PARAM_TYPE_INT32,
+    "REAL32": mavlink2.MAV_PARAM_TYPE_REAL32,
+}
+_PARAMS_PER_SERVICE = 32  # PARAM_REQUEST_LIST answers go out this many per service() call
 _SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing epoch
 # REQUEST_DATA_STREAM stream ids -> the streamed messages this vehicle has (ArduPilot groups).
 _DATA_STREAMS = {
@@ -109,9 +126,10 @@ class VehicleStatus:
     """What the physics runner reads from a simulated vehicle.
 
     t: s, the vehicle's clock.  armed, mode ("STABILIZE" | "LAND").  channels: the 18
-    effective RC inputs in us PWM (override where active, else the no-receiver defaults).
-    override_active: any of channels 1-4 currently overridden.  failsafe: the radio failsafe
-    has fired (the vehicle stays in LAND until a GCS changes the mode).
+    radio_in values in us PWM (the firmware's RC inputs: the override where active, else the
+    receiver, else the last value held; 0 = never had one).  override_active: a flight
+    stick's channel is currently overridden.  failsafe: the radio failsafe is on.
+    output: the firmware's motor targets (`FirmwareOutput`).
     """
 
     t: float
@@ -120,6 +138,7 @@ class VehicleStatus:
     channels: tuple[int, ...]
     override_active: bool
     failsafe: bool
+    output: FirmwareOutput
 
 
 @dataclass(frozen=True)
@@ -160,21 +179,17 @@ class SimArduCopter:
     ----------
     sysid: the vehicle's MAVLink system id (component 1, the autopilot).
     bind: (host, port) to listen on; port 0 picks a free one (see `address`).
-    gcs_sysid: SYSID_MYGCS, the only sender whose RC overrides are accepted.
-    rc_override_time: RC_OVERRIDE_TIME, s (per-channel override timeout; 0 disables
-        overrides, negative never times out).
+    params: ArduCopter parameters (firmware names and units) the vehicle has; unset ones
+        are the firmware defaults (sitl/model/arducopter_params.py). SYSID_THISMAV = sysid.
+    gcs_sysid, rc_override_time: shorthands for SYSID_MYGCS and RC_OVERRIDE_TIME (s) when
+        given (they win over `params`).
+    receiver: a fitted RC receiver: the transmitter's sticks {roll, pitch, throttle, yaw}
+        (PWM) or all 18 channel values; None (default) = no receiver.
+    thrust_max: N, the true full-throttle thrust (for the firmware's parameter checks).
+    field_elevation: m AMSL (the barometer's air density, the motors' compensation).
     signing_key: 32-byte MAVLink 2 secret key; when set every outgoing message is signed and
         unsigned or wrongly signed incoming messages are rejected (RADIO_STATUS excepted).
     clock: monotonic time source, s.
-    fs_override_timeout: if set, the radio failsafe also fires this long after the last
-        accepted override frame (ArduCopter's FS_RADIO_RC_OVERRIDE_TIMEOUT_MS, 1 s in
-        current builds, with no receiver fitted); None: fire only when the flight channels'
-        overrides time out after RC_OVERRIDE_TIME.
-    rc_defaults: the 18 channel values with no override (no receiver fitted): sticks
-        centred, throttle low.
-    throttle_channel, throttle_min, throttle_dead_zone: the pre-arm "throttle too high"
-        check fails when the throttle input exceeds RC3_MIN + RC3_DZ.
-    land_detect_time: s on the ground in LAND before the vehicle disarms itself.
     """
 
     def __init__(
@@ -182,28 +197,34 @@ class SimArduCopter:
         sysid: int,
         bind: tuple[str, int] = ("127.0.0.1", 14561),
         *,
-        gcs_sysid: int = 255,
-        rc_override_time: float = 3.0,
+        params: Mapping[str, float] | None = None,
+        gcs_sysid: int | None = None,
+        rc_override_time: float | None = None,
+        receiver: Mapping[str, int] | Sequence[int] | None = None,
+        thrust_max: float = 32.0,
+        field_elevation: float = 0.0,
         signing_key: bytes | None = None,
         clock: Callable[[], float] = time.monotonic,
-        fs_override_timeout: float | None = None,
-        rc_defaults: Sequence[int] = (1500, 1500, 1000, 1500) + (0,) * 14,
-        throttle_channel: int = 3,
-        throttle_min: int = 1100,
-        throttle_dead_zone: int = 30,
-        land_detect_time: float = 1.0,
         name: str = "",
     ) -> None:
-        if len(rc_defaults) != RC_CHANNEL_COUNT:
-            raise ValueError(f"rc_defaults: expected {RC_CHANNEL_COUNT} values")
         self.sysid = sysid
         self.name = name or f"uav{sysid}"
-        self.gcs_sysid = gcs_sysid
-        self.rc_override_time = rc_override_time
-        self.fs_override_timeout = fs_override_timeout
-        self.land_detect_time = land_detect_time
         self._clock = clock
         self._boot = clock()
+        table = dict(params or {})
+        table["SYSID_THISMAV"] = sysid
+        if gcs_sysid is not None:
+            table["SYSID_MYGCS"] = gcs_sysid
+        if rc_override_time is not None:
+            table["RC_OVERRIDE_TIME"] = rc_override_time
+        table = params_with(table)
+        if isinstance(receiver, Mapping):
+            receiver = receiver_channels(table, receiver)
+        self.firmware = CopterFirmware(
+            table, receiver, thrust_max=thrust_max, field_elevation=field_elevation, now=self._boot
+        )
+        self._param_names = list(self.firmware.params)
+        self._param_queue: list[int] = []
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(bind)
         self._sock.setblocking(False)
@@ -220,20 +241,10 @@ class SimArduCopter:
             s.timestamp = signing_timestamp_now()
             s.allow_unsigned_callback = _accept_unsigned
         self._signing = signing_key is not None
-        self._rc_defaults = tuple(int(v) for v in rc_defaults)
-        self._ovr_value = [0] * RC_CHANNEL_COUNT
-        self._ovr_time = [-math.inf] * RC_CHANNEL_COUNT
-        self._last_frame = -math.inf
-        self._thr = throttle_channel - 1
-        self._thr_low = throttle_min + throttle_dead_zone
-        self.armed = False
-        self.mode = "STABILIZE"
-        self.failsafe = False
         self._attitude = (0.0, 0.0, 0.0)
         self._pos = (0.0, 0.0, 0.0)
         self._vel = (0.0, 0.0, 0.0)
         self._on_ground = True
-        self._ground_since = self._boot
         self._voltage = 12.6
         self._intervals = dict(_DEFAULT_INTERVALS)
         self._next_due = dict.fromkeys(_STREAMED, self._boot)
@@ -245,6 +256,26 @@ class SimArduCopter:
         self.link_up = True  # False: the radio is dead (fault injection), the vehicle flies on
 
     # --- runner side ------------------------------------------------------------------------
+    @property
+    def armed(self) -> bool:
+        """The motors are armed."""
+        return self.firmware.armed
+
+    @property
+    def mode(self) -> str:
+        """The flight mode's name."""
+        return self.firmware.mode
+
+    @property
+    def failsafe(self) -> bool:
+        """The radio failsafe is on."""
+        return self.firmware.failsafe_radio
+
+    @property
+    def gcs_sysid(self) -> int:
+        """SYSID_MYGCS."""
+        return int(self.firmware.params["SYSID_MYGCS"])
+
     @property
     def address(self) -> tuple[str, int]:
         """The bound (host, port)."""
@@ -258,13 +289,15 @@ class SimArduCopter:
     def status(self) -> VehicleStatus:
         """Effective RC channels (after override/timeout), mode and armed flag, now."""
         now = self._clock()
+        fw = self.firmware
         return VehicleStatus(
             t=now,
-            armed=self.armed,
-            mode=self.mode,
-            channels=self._channels(now),
-            override_active=any(self._has_override(i, now) for i in range(4)),
-            failsafe=self.failsafe,
+            armed=fw.armed,
+            mode=fw.mode,
+            channels=fw.channels(now),
+            override_active=fw.override_active(now),
+            failsafe=fw.failsafe_radio,
+            output=fw.output(),
         )
 
     def counters(self) -> VehicleCounters:
@@ -290,12 +323,9 @@ class SimArduCopter:
         """Feed back the physics: roll, pitch, yaw (rad, NED, see `ned_euler`), whether the
         vehicle rests on the ground, the battery voltage (V), and position (m) and velocity
         (m/s) in NED (north, east, down) for LOCAL_POSITION_NED."""
-        now = self._clock()
         self._pos = tuple(float(a) for a in position_ned)
         self._vel = tuple(float(a) for a in velocity_ned)
         self._attitude = tuple(float(a) for a in attitude_ned)
-        if on_ground and not self._on_ground:
-            self._ground_since = now
         self._on_ground = bool(on_ground)
         self._voltage = float(battery_voltage)
 
@@ -315,72 +345,26 @@ class SimArduCopter:
                     self._out.peer = peer  # reply to the last peer that spoke valid MAVLink
                 self._handle(msg)
         now = self._clock()
-        self._check_failsafe(now)
+        self.firmware.update(now, self._on_ground, -self._pos[2])
+        texts = self.firmware.drain_texts()
         if self.link_up:
+            for severity, text in texts:
+                self._statustext(severity, text)
+            self._send_params()
             self._send_streams(now)
 
     def close(self) -> None:
         """Close the socket."""
         self._sock.close()
 
-    # --- RC overrides -----------------------------------------------------------------------
-    def _has_override(self, i: int, now: float) -> bool:
-        if self._ovr_value[i] == 0:
-            return False
-        if self.rc_override_time < 0:
-            return True
-        if self.rc_override_time == 0:
-            return False
-        return now - self._ovr_time[i] < self.rc_override_time
-
-    def _channels(self, now: float) -> tuple[int, ...]:
-        return tuple(
-            self._ovr_value[i] if self._has_override(i, now) else self._rc_defaults[i]
-            for i in range(RC_CHANNEL_COUNT)
-        )
-
+    # --- RC overrides ---------------------------------------------------------------------
     def _handle_rc_override(self, msg: mavlink2.MAVLink_rc_channels_override_message) -> None:
         if msg.get_srcSystem() != self.gcs_sysid:
             self._n_wrong_sysid += 1
             return
-        now = self._clock()
         values = [getattr(msg, f"chan{i + 1}_raw") for i in range(RC_CHANNEL_COUNT)]
-        for i, v in enumerate(values):
-            if i < 8:
-                if v == _UINT16_MAX:
-                    continue  # leave this channel alone (not refreshed)
-                self._set_override(i, v, now)  # 0 releases to the receiver
-            else:
-                if v in (0, _UINT16_MAX):
-                    continue
-                self._set_override(i, 0 if v == _RELEASE_AUX else v, now)
-        self._last_frame = now
+        self.firmware.rc_override(values, self._clock())
         self._n_rc += 1
-
-    def _set_override(self, i: int, value: int, now: float) -> None:
-        if self.rc_override_time == 0:
-            return  # overrides disabled
-        self._ovr_value[i] = value
-        self._ovr_time[i] = now
-
-    def _check_failsafe(self, now: float) -> None:
-        landed = self.mode == "LAND" and self._on_ground
-        if self.armed and landed and now - self._ground_since >= self.land_detect_time:
-            self._disarm("Land complete: disarming")
-        if self.failsafe or not self.armed or self._last_frame == -math.inf:
-            return
-        timed_out = not any(self._has_override(i, now) for i in range(4))
-        late = self.fs_override_timeout is not None and (
-            now - self._last_frame >= self.fs_override_timeout
-        )
-        if timed_out or late:
-            self.failsafe = True
-            if self._on_ground:
-                self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Radio Failsafe - Disarming")
-                self._disarm(None)
-            else:
-                self.mode = "LAND"
-                self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Radio Failsafe - Landing")
 
     # --- commands ---------------------------------------------------------------------------
     def _handle(self, msg: mavlink2.MAVLink_message) -> None:
@@ -408,6 +392,19 @@ class SimArduCopter:
             )
             for mid in ids:
                 self._set_interval(mid, 1.0 / rate if rate > 0 else 0.0)
+        elif mtype == "PARAM_REQUEST_LIST":
+            self._param_queue = list(range(len(self._param_names)))
+        elif mtype == "PARAM_REQUEST_READ":
+            name = _param_name(msg.param_id)
+            index = int(msg.param_index)
+            if index < 0 or index >= len(self._param_names):
+                index = self._param_names.index(name) if name in self._param_names else -1
+            if index >= 0:
+                self._send_param(index)
+        elif mtype == "PARAM_SET":
+            name = _param_name(msg.param_id)
+            if self.firmware.set_param(name, float(msg.param_value)) is not None:
+                self._send_param(self._param_names.index(name))
 
     def _handle_command(self, msg: mavlink2.MAVLink_command_long_message) -> None:
         cmd = msg.command
@@ -429,45 +426,46 @@ class SimArduCopter:
         )
 
     def _arm_disarm(self, param1: float, param2: float) -> int:
+        """GCS_MAVLINK::handle_command_component_arm_disarm: param2 2989 arms without the
+        checks, 21196 disarms in flight; the firmware's reason goes out as STATUSTEXT."""
+        fw = self.firmware
+        now = self._clock()
+        fw.update(now, self._on_ground, -self._pos[2])  # the checks see this instant's RC
         if param1 == 1.0:
-            if self.armed:
-                return mavlink2.MAV_RESULT_ACCEPTED
-            if int(param2) != ARM_MAGIC_FORCE:
-                reason = self._prearm_failure()
-                if reason is not None:
-                    self._statustext(mavlink2.MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
-                    return mavlink2.MAV_RESULT_FAILED
-            self.armed = True
-            self.failsafe = False
-            self._statustext(mavlink2.MAV_SEVERITY_INFO, "Arming motors")
-            return mavlink2.MAV_RESULT_ACCEPTED
-        if param1 == 0.0:
-            if self.armed and not self._on_ground and int(param2) != DISARM_MAGIC_FORCE:
-                return mavlink2.MAV_RESULT_FAILED  # ArduCopter: no GCS disarm while flying
-            self._disarm("Disarming motors")
-            return mavlink2.MAV_RESULT_ACCEPTED
-        return mavlink2.MAV_RESULT_DENIED
-
-    def _prearm_failure(self) -> str | None:
-        if self.mode not in ("STABILIZE",):
-            return "Mode not armable"
-        if self._channels(self._clock())[self._thr] > self._thr_low:
-            return "Throttle too high"
-        return None
-
-    def _disarm(self, text: str | None) -> None:
-        if self.armed and text:
-            self._statustext(mavlink2.MAV_SEVERITY_INFO, text)
-        self.armed = False
+            ok = fw.arm(now, checks=int(param2) != ARM_MAGIC_FORCE)
+        elif param1 == 0.0:
+            ok = fw.disarm(forced=int(param2) == DISARM_MAGIC_FORCE)
+        else:
+            return mavlink2.MAV_RESULT_UNSUPPORTED
+        for severity, text in fw.drain_texts():
+            self._statustext(severity, text)
+        return mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_FAILED
 
     def _set_mode(self, custom_mode: int) -> int:
-        name = _MODE_NAMES.get(int(custom_mode))
-        if name is None:
-            return mavlink2.MAV_RESULT_FAILED
-        self.mode = name
-        if name != "LAND":
-            self.failsafe = False
-        return mavlink2.MAV_RESULT_ACCEPTED
+        name = _MODE_BY_NUMBER.get(int(custom_mode))
+        ok = name is not None and self.firmware.set_mode(name, self._clock())
+        for severity, text in self.firmware.drain_texts():
+            self._statustext(severity, text)
+        return mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_FAILED
+
+    # --- parameters -------------------------------------------------------------------------
+    def _send_param(self, index: int) -> None:
+        name = self._param_names[index]
+        self._mav.param_value_send(
+            name.encode(),
+            float(self.firmware.params[name]),
+            _PARAM_TYPE_IDS[PARAM_TYPES[name]],
+            len(self._param_names),
+            index,
+        )
+
+    def _send_params(self) -> None:
+        batch, self._param_queue = (
+            self._param_queue[:_PARAMS_PER_SERVICE],
+            self._param_queue[_PARAMS_PER_SERVICE:],
+        )
+        for index in batch:
+            self._send_param(index)
 
     def _message_interval(self, msg_id: int, interval_us: float) -> int:
         if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
@@ -502,16 +500,18 @@ class SimArduCopter:
     def _send_heartbeat(self) -> None:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
         base |= mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if self.armed:
+        fw = self.firmware
+        if fw.armed:
             base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        state = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
-        if self.failsafe:
+        # GCS_MAVLINK_Copter::vehicle_system_status
+        state = mavlink2.MAV_STATE_STANDBY if fw.land_complete else mavlink2.MAV_STATE_ACTIVE
+        if fw.failsafe_radio:
             state = mavlink2.MAV_STATE_CRITICAL
         self._mav.heartbeat_send(
             mavlink2.MAV_TYPE_QUADROTOR,
             mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
             base,
-            MODE_NUMBERS[self.mode],
+            MODES[fw.mode],
             state,
         )
 
@@ -530,10 +530,16 @@ class SimArduCopter:
             r, p, y = self._attitude
             self._mav.attitude_send(boot_ms, r, p, y, 0.0, 0.0, 0.0)
         elif mid == mavlink2.MAVLINK_MSG_ID_RC_CHANNELS:
-            ch = self._channels(now)
+            ch = self.firmware.channels(now)
             self._mav.rc_channels_send(boot_ms, RC_CHANNEL_COUNT, *ch, 255)
         elif mid == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             self._mav.local_position_ned_send(boot_ms, *self._pos, *self._vel)
+
+
+def _param_name(raw: bytes | str) -> str:
+    """A PARAM_* message's param_id as text (16 chars, NUL-padded when shorter)."""
+    text = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
+    return text.split("\x00", 1)[0]
 
 
 def _accept_unsigned(mav: mavlink2.MAVLink, msg_id: int) -> bool:

@@ -3,12 +3,15 @@
 rate paced to the wall clock, each vehicle served as a `SimArduCopter` MAVLink endpoint and
 the truth offered to the emulated QTM server.
 
-Per step, for each vehicle: disarmed -> zero thrust; STABILIZE -> the RC channels through
-sitl/model/arducopter.py (`stabilize_targets`, `thrust_direction`, `delivered_thrust`); LAND -> a
-descent controller on the vehicle's own state (vertical speed -LAND_SPEED by a PI on
-thrust, horizontal velocity damped by tilting, at most 10 deg), as ArduCopter's LAND without
-GPS with centred sticks. The world starts as a real flight: disarmed, everything at rest on
-the floor, cables slack (`elastic.on_floor_state`).
+Per step, for each vehicle, its firmware's motor targets (`SimArduCopter.status().output`,
+sitl/model/arducopter_firmware.py): disarmed, motors stopped or idling -> zero thrust;
+manual throttle (STABILIZE) -> the motor throttle through `delivered_thrust` along
+`thrust_direction` of the roll and pitch targets; an altitude-controller climb rate (LAND,
+``ModeLand::nogps_run``) -> a PI on vertical speed toward that rate (0 during the failsafe's
+pause, -LAND_SPEED after), the thrust along the level-or-pilot-lean attitude target with no
+horizontal damping (LAND has no position source), never above the spool's limit. The
+world starts as a real flight: disarmed, everything at rest on the floor, cables slack
+(`elastic.on_floor_state`).
 """
 
 from __future__ import annotations
@@ -29,9 +32,9 @@ from sitl.model.arducopter import (
     RcChannelMap,
     battery_voltage,
     delivered_thrust,
-    stabilize_targets,
     thrust_direction,
 )
+from sitl.model.arducopter_firmware import simulated_vehicle
 from sitl.wire.mavlink_vehicle import SimArduCopter, ned_euler
 from sitl.world.rigid_world import quat_from_axes_xz
 
@@ -119,7 +122,6 @@ class RealtimeWorld:
     vehicles: one `SimArduCopter` per configured vehicle, in order (uav1, uav2).
     clock: monotonic wall clock, s.
     step: physics step, s (default min(sim.step, 2 ms): the floor contact needs it).
-    land_speed: LAND_SPEED, m/s (ArduCopter default 0.5).
     """
 
     def __init__(
@@ -128,7 +130,6 @@ class RealtimeWorld:
         vehicles: Sequence[SimArduCopter],
         clock: Callable[[], float] = time.monotonic,
         step: float | None = None,
-        land_speed: float = 0.5,
         max_lag: float = 0.1,
     ) -> None:
         self.cfg = cfg
@@ -136,13 +137,11 @@ class RealtimeWorld:
         self.params = elastic_params(cfg)
         self.step_size = min(cfg.sim.step, MAX_CONTACT_STEP) if step is None else step
         self._clock = clock
-        thrust_max = cfg.sim.thrust_max or (None, None)
-        self._vp = tuple(arducopter_params(v, thrust_max[i]) for i, v in enumerate(cfg.vehicles))
+        self._vp = tuple(simulated_vehicle(cfg, i).model for i in range(len(cfg.vehicles)))
         b = cfg.sim.battery
         self._battery = BatteryParams(
             b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
         )
-        self.land_speed = land_speed
         self.max_lag = max_lag
         self.state = elastic.on_floor_state(self.params)
         self.t = 0.0
@@ -160,38 +159,34 @@ class RealtimeWorld:
         thrust = np.zeros(2)
         direction = np.tile(_E3, (2, 1))
         for i, sim in enumerate(self.vehicles[:2]):
-            st = sim.status()
-            if not st.armed:
+            out = sim.status().output
+            m, g = self.params.robot_masses[i], self.params.gravity
+            if not out.armed:
                 self._land_i[i] = 0.0
                 self._last_thrust[i] = 0.0
                 continue
-            if st.mode == "LAND":
-                thrust[i], direction[i] = self._land(i)
+            direction[i] = thrust_direction(out.roll, out.pitch, self._heading[i])
+            self._heading[i] -= out.yaw_rate * self.step_size  # NED yaw rate -> ENU
+            if out.climb_rate is None:
+                thrust[i] = delivered_thrust(out.throttle, self.t, self._vp[i], self._battery)
+                self._land_i[i] = thrust[i] - m * g
             else:
-                tg = stabilize_targets(st.channels, self._vp[i])
-                thrust[i] = delivered_thrust(tg.throttle, self.t, self._vp[i], self._battery)
-                direction[i] = thrust_direction(tg.roll, tg.pitch, self._heading[i])
-                self._heading[i] -= tg.yaw_rate * self.step_size  # NED yaw rate -> ENU
-                self._land_i[i] = thrust[i] - self.params.robot_masses[i] * self.params.gravity
+                thrust[i] = self._altitude_controller(i, out.climb_rate, direction[i][2])
+                full = delivered_thrust(1.0, self.t, self._vp[i], self._battery)
+                thrust[i] = min(thrust[i], out.throttle_limit * full)
+                sim.firmware.note_throttle(thrust[i] / max(full * out.compensation, 1e-9))
             self._last_thrust[i] = thrust[i]
         return elastic.ElasticInputs(thrust=thrust, direction=direction)
 
-    def _land(self, i: int) -> tuple[float, np.ndarray]:
-        """LAND: PI on vertical speed toward -land_speed, horizontal velocity damped."""
+    def _altitude_controller(self, i: int, climb_rate: float, cos_tilt: float) -> float:
+        """ArduCopter's vertical position controller as a PI on vertical speed (m/s, up)
+        toward `climb_rate`; thrust (N) along the tilted axis, divided by the tilt's cosine
+        (the throttle's angle boost), the integral starting at the last manual thrust."""
         m, g = self.params.robot_masses[i], self.params.gravity
-        v = self.state.v_robots[i]
-        err = -self.land_speed - v[2]
+        err = climb_rate - float(self.state.v_robots[i][2])
         self._land_i[i] += 2.0 * m * err * self.step_size
         vertical = max(m * (g + 3.0 * err) + self._land_i[i], 0.0)
-        lateral = -1.0 * m * v[:2]
-        limit = vertical * math.tan(math.radians(10.0))
-        norm = float(np.hypot(*lateral))
-        if norm > limit:
-            lateral *= limit / max(norm, 1e-12)
-        force = np.array([lateral[0], lateral[1], vertical])
-        total = float(np.linalg.norm(force))
-        thrust_max = self._vp[i].thrust_max
-        return min(total, thrust_max), force / max(total, 1e-12) if total > 0 else _E3
+        return vertical / max(cos_tilt, 0.1)
 
     def advance(self) -> None:
         """One physics step; then the vehicles get their state back."""

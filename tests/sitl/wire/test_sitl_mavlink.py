@@ -112,6 +112,27 @@ def test_heartbeat_identifies_an_arducopter_quadrotor(rig):
     assert hb.get_header().mlen == 9 and len(hb.get_msgbuf()) == 21  # MAVLink 2, 21 B
 
 
+def texts(gcs: Gcs) -> list[str]:
+    gcs.read()
+    return [t.text for t in gcs.of("STATUSTEXT")]
+
+
+NEUTRAL = (1500, 1500, 1100, 1500, 0, 0, 0, 0)  # sticks centred, throttle at RC3_MIN
+
+
+def stream(sim: SimArduCopter, gcs: Gcs, clock: ManualClock, seconds: float, ch=NEUTRAL) -> None:
+    """Overrides at 50 Hz for `seconds`, the vehicle serviced after each."""
+    for _ in range(round(seconds / 0.02)):
+        gcs.rc(*ch)
+        sim.service()
+        clock.t += 0.02
+
+
+def arm(sim: SimArduCopter, gcs: Gcs) -> int:
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    return ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM)
+
+
 def test_override_semantics_of_zero_and_uint16_max(rig):
     _clock, make = rig
     sim, gcs = make()
@@ -124,9 +145,10 @@ def test_override_semantics_of_zero_and_uint16_max(rig):
     gcs.rc(0, 65535, 1300, 1550, 65535, 65535, 65535, 65535, 65534, 0, *([0] * 8))
     sim.service()
     ch = sim.status().channels
-    assert ch[0] == 1500  # back to the no-receiver default (sticks centred)
+    # no receiver: RC_Channel::update leaves radio_in as it was on released channels
+    assert ch[0] == 1600 and ch[8] == 1700
     assert ch[1] == 1400 and ch[5] == 1200
-    assert ch[8] == 0
+    assert not sim.firmware.has_override(0, sim.status().t)
     assert sim.counters().rc_overrides == 2
 
 
@@ -137,14 +159,14 @@ def test_override_from_another_sysid_is_ignored_and_counted(rig):
     try:
         intruder.rc(1900, 1900, 1900, 1900, 0, 0, 0, 0)
         sim.service()
-        assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+        assert sim.status().channels[:4] == (0, 0, 0, 0)
         c = sim.counters()
         assert (c.rc_wrong_sysid, c.rc_overrides) == (1, 0)
     finally:
         intruder.close()
 
 
-def test_each_channel_times_out_after_rc_override_time(rig):
+def test_without_a_receiver_the_last_sticks_are_held_after_rc_override_time(rig):
     clock, make = rig
     sim, gcs = make(rc_override_time=3.0)
     gcs.rc(1600, 1400, 1300, 1550, 65535, 65535, 65535, 65535)
@@ -152,40 +174,104 @@ def test_each_channel_times_out_after_rc_override_time(rig):
     clock.t += 2.0
     gcs.rc(1610, 65535, 65535, 65535, 65535, 65535, 65535, 65535)  # refresh ch1 only
     sim.service()
-    clock.t += 0.999  # 2.999 s after the first frame
+    clock.t += 1.001  # ch2-4 expired; nothing else to read: radio_in stays
+    sim.service()
+    assert not sim.firmware.has_override(1, clock.t) and sim.firmware.has_override(0, clock.t)
     assert sim.status().channels[:4] == (1610, 1400, 1300, 1550)
-    clock.t += 0.002  # 3.001 s: ch2-4 expired, ch1 (1.001 s old) still held
-    assert sim.status().channels[:4] == (1610, 1500, 1000, 1500)
-    clock.t += 2.0  # 3.001 s after the refresh
+
+
+def test_with_a_receiver_each_channel_falls_back_to_the_transmitter_after_rc_override_time(rig):
+    clock, make = rig
+    sticks = {"roll": 1500, "pitch": 1500, "throttle": 1000, "yaw": 1500}
+    sim, gcs = make(rc_override_time=3.0, receiver=sticks)
+    sim.service()
     assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
-    assert not sim.status().override_active
+    gcs.rc(1600, 1400, 1300, 1550, 65535, 65535, 65535, 65535)
+    sim.service()
+    clock.t += 2.0
+    gcs.rc(1610, 65535, 65535, 65535, 65535, 65535, 65535, 65535)  # refresh ch1 only
+    sim.service()
+    clock.t += 0.999  # 2.999 s after the first frame
+    sim.service()
+    assert sim.status().channels[:4] == (1610, 1400, 1300, 1550)
+    clock.t += 0.002  # 3.001 s: ch2-4 back to the transmitter, ch1 (1.001 s old) still held
+    sim.service()
+    assert sim.status().channels[:4] == (1610, 1500, 1000, 1500)
+    clock.t += 2.0
+    sim.service()
+    assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
 
 
-def test_prearm_refuses_throttle_not_low_with_a_reason(rig):
+def test_arming_without_rc_is_refused_with_the_firmware_reasons(rig):
+    """AP_Arming_Copter: no RC ever seen, throttle below FS_THR_VALUE, throttle above
+    RC3_MIN + RC3_DZ, a stick outside its dead zone -- each refused with its text."""
     clock, make = rig
     sim, gcs = make()
-    gcs.rc(1500, 1500, 1131, 1500, 0, 0, 0, 0)  # RC3_MIN + RC3_DZ = 1130 is the limit
-    sim.service()
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
-    assert [t.text for t in gcs.of("STATUSTEXT")] == ["Arm: Throttle too high"]
-    assert not sim.armed
-    gcs.rc(1500, 1500, 1130, 1500, 0, 0, 0, 0)
-    sim.service()
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    clock.t += 1.0
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: RC not found"
+    stream(sim, gcs, clock, 0.1, (1500, 1500, 900, 1500, 0, 0, 0, 0))
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: Throttle below failsafe"
+    stream(sim, gcs, clock, 0.1, (1500, 1500, 1131, 1500, 0, 0, 0, 0))
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: Throttle too high"
+    stream(sim, gcs, clock, 0.1, (1500, 1521, 1130, 1500, 0, 0, 0, 0))
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: Pitch (RC2) is not neutral"
+    stream(sim, gcs, clock, 0.1, (1520, 1480, 1130, 1500, 0, 0, 0, 0))  # inside RCn_DZ 20
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    assert texts(gcs)[-1] == "Arming motors"
+    clock.t += 0.9  # the last override 0.92 s ago
     sim.service()
     gcs.read()
     assert gcs.of("HEARTBEAT")[-1].base_mode & m2.MAV_MODE_FLAG_SAFETY_ARMED
+    clock.t += 0.1
+    sim.service()
+    # a radio failsafe inside the arming delay disarms (should_disarm_on_failsafe)
+    assert not sim.armed and sim.failsafe
+    assert texts(gcs)[-2:] == ["Radio Failsafe - Disarming", "Disarming motors"]
+
+
+def test_forced_arm_skips_the_checks(rig):
+    _clock, make = rig
+    sim, gcs = make()
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    assert sim.armed
+
+
+def test_no_thrust_until_the_arming_delay_and_the_spool_up_end(rig):
+    """ARMING_DELAY_SEC 2 s with the interlock off (SHUT_DOWN), then GROUND_IDLE ->
+    SPOOLING_UP over MOT_SPOOL_TIME 0.5 s, then the throttle ramps up at 1/MOT_SPOOL_TIME."""
+    clock, make = rig
+    sim, gcs = make()
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    t_arm = clock.t
+    seen = []
+    while clock.t < t_arm + 4.0:
+        stream(sim, gcs, clock, 0.02, (1500, 1500, 1500, 1500, 0, 0, 0, 0))  # mid-stick
+        out = sim.status().output
+        seen.append((clock.t - t_arm, out.spool, out.throttle))
+    before = [thr for t, _, thr in seen if t < 2.5 - 0.03]
+    assert before and max(before) == 0.0
+    assert {sp for t, sp, _ in seen if t < 2.0 - 0.03} == {"SHUT_DOWN"}
+    first = next(t for t, _, thr in seen if thr > 0.0)
+    assert first == pytest.approx(2.5, abs=0.1)  # 50 Hz here, 400 Hz on the vehicle
+    # mid-stick gives MOT_THST_HOVER (0.35 default), reached 0.35 * MOT_SPOOL_TIME later
+    full = next(t for t, sp, _ in seen if sp == "THROTTLE_UNLIMITED")
+    assert full == pytest.approx(2.5 + 0.35 * 0.5, abs=0.1)
+    assert seen[-1][2] == pytest.approx(0.35)
 
 
 def test_no_gcs_disarm_in_flight_unless_forced(rig):
-    _clock, make = rig
+    clock, make = rig
     sim, gcs = make()
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
     sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+    stream(sim, gcs, clock, 3.0, (1500, 1500, 1600, 1500, 0, 0, 0, 0))  # took off
+    assert not sim.firmware.land_complete
     gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
     assert sim.armed
@@ -194,64 +280,135 @@ def test_no_gcs_disarm_in_flight_unless_forced(rig):
     assert not sim.armed
 
 
-def test_lost_override_stream_lands_then_disarms_on_the_ground(rig):
+def fly(sim: SimArduCopter, gcs: Gcs, clock: ManualClock) -> None:
+    """Arm on the ground with neutral sticks, take off on throttle up, 3 s airborne."""
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0, position_ned=(0, 0, -1))
+    stream(sim, gcs, clock, 3.0, (1500, 1600, 1600, 1500, 0, 0, 0, 0))  # pitch 100 us back
+
+
+def test_no_receiver_radio_failsafe_after_rc_fs_timeout_then_land_after_its_pause(rig):
+    """radio.cpp read_radio: RC_FS_TIMEOUT (1 s) after the last frame; events.cpp: FS_THR_ENABLE
+    1 (RTL) needs a position, so LAND with the 4 s pause; until then the last sticks hold."""
     clock, make = rig
-    sim, gcs = make(rc_override_time=3.0)
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
-    for _ in range(50):  # 1 s at 50 Hz, then silence
-        gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
-        sim.service()
-        clock.t += 0.02
+    sim, gcs = make()
+    fly(sim, gcs, clock)
     last = clock.t - 0.02
-    clock.t = last + 2.999
+    held = sim.status().output
+    assert held.pitch > 0.0 and held.throttle > 0.35  # the last lean and throttle
+    clock.t = last + 0.999
     sim.service()
-    assert sim.status().mode == "STABILIZE"
-    clock.t = last + 3.0
+    out = sim.status().output
+    assert (sim.mode, sim.failsafe) == ("STABILIZE", False)
+    assert (out.pitch, out.throttle) == (held.pitch, held.throttle)  # sticks held
+    clock.t = last + 1.0
     sim.service()
-    st = sim.status()
-    assert (st.mode, st.failsafe, st.armed) == ("LAND", True, True)
-    gcs.read()
-    assert "Radio Failsafe - Landing" in [t.text for t in gcs.of("STATUSTEXT")]
-    # new overrides do not end the failsafe: the vehicle stays in LAND
-    gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+    assert (sim.mode, sim.failsafe, sim.armed) == ("LAND", True, True)
+    assert texts(gcs)[-2:] == ["Radio Failsafe", "Mode change to RTL failed: requires position"]
+    out = sim.status().output
+    # ModeLand::nogps_run: no pilot lean in radio failsafe; the pause holds altitude
+    assert (out.roll, out.pitch, out.climb_rate) == (0.0, 0.0, 0.0)
+    clock.t = last + 1.0 + 3.99
     sim.service()
-    assert sim.status().mode == "LAND"
-    clock.t += 5.0
+    assert sim.status().output.climb_rate == 0.0
+    clock.t = last + 1.0 + 4.01
+    sim.service()
+    assert sim.status().output.climb_rate == pytest.approx(-0.5)  # LAND_SPEED 50 cm/s
+    # new overrides clear the failsafe (set_throttle_and_failsafe) but LAND stays
+    gcs.rc(*NEUTRAL)
+    sim.service()
+    assert (sim.mode, sim.failsafe) == ("LAND", False)
+    assert texts(gcs)[-1] == "Radio Failsafe Cleared"
+    # on the ground: the land detector (1 s at the lower limit), spool down, disarm
     sim.set_state((0.0, 0.0, 0.0), on_ground=True, battery_voltage=12.0)
-    clock.t += 0.999
-    sim.service()
-    assert sim.armed  # land detector needs 1 s on the ground
-    clock.t += 0.002
-    sim.service()
+    for _ in range(60):
+        clock.t += 0.02
+        sim.service()
+    assert sim.armed
+    for _ in range(60):
+        clock.t += 0.02
+        sim.service()
     assert not sim.armed
+    assert texts(gcs)[-1] == "Disarming motors"
 
 
-def test_failsafe_when_disarmed_on_the_ground_keeps_it_disarmed(rig):
+def test_with_a_receiver_the_sticks_take_over_and_no_failsafe_fires(rig):
     clock, make = rig
-    sim, gcs = make(rc_override_time=0.5)
-    gcs.rc(1500, 1500, 1000, 1500, 0, 0, 0, 0)
+    sticks = {"roll": 1500, "pitch": 1500, "throttle": 1000, "yaw": 1500}
+    sim, gcs = make(receiver=sticks)
+    fly(sim, gcs, clock)
+    last = clock.t - 0.02
+    clock.t = last + 2.99
     sim.service()
-    clock.t += 1.0
+    assert sim.status().output.throttle > 0.35  # the override still holds
+    clock.t = last + 3.01  # RC_OVERRIDE_TIME 3 s: the transmitter's throttle-low sticks
     sim.service()
-    assert (sim.status().mode, sim.failsafe) == ("STABILIZE", False)
+    out = sim.status().output
+    assert (sim.mode, sim.failsafe, sim.armed) == ("STABILIZE", False, True)
+    assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+    assert (out.pitch, out.throttle) == (0.0, 0.0)  # falls
+    clock.t += 20.0
+    sim.service()
+    assert not sim.failsafe
 
 
-def test_arducopter_fs_override_timeout_option_fires_after_one_second(rig):
+def test_fs_thr_enable_zero_never_fails_safe(rig):
     clock, make = rig
-    sim, gcs = make(rc_override_time=3.0, fs_override_timeout=1.0)
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM)
-    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
-    gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+    sim, gcs = make(params={"FS_THR_ENABLE": 0})
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED  # the RC checks are off with it
+    fly(sim, gcs, clock)
+    clock.t += 10.0
     sim.service()
-    clock.t += 0.999
+    assert (sim.mode, sim.failsafe, sim.armed) == ("STABILIZE", False, True)
+
+
+def test_disarm_delay_disarms_a_landed_vehicle_with_the_throttle_down(rig):
+    clock, make = rig
+    sim, gcs = make()
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    t_arm = clock.t
+    while sim.armed and clock.t < t_arm + 15.0:
+        stream(sim, gcs, clock, 0.1)
+    assert clock.t - t_arm == pytest.approx(10.0, abs=0.15)  # DISARM_DELAY 10 s
+    assert texts(gcs)[-1] == "Disarming motors"
+
+
+def test_parameter_protocol_lists_reads_and_sets(rig):
+    """GCS_Param.cpp: PARAM_REQUEST_LIST streams every PARAM_VALUE (count, index), READ by
+    name or index, SET stores (integers truncated) and answers with the stored value."""
+    from sitl.model.arducopter_params import FIRMWARE_DEFAULTS
+
+    clock, make = rig
+    sim, gcs = make(params={"MOT_THST_HOVER": 0.5})
+    gcs.mav.param_request_list_send(1, 1)
+    for _ in range(10):
+        clock.t += 0.01
+        sim.service()
+    gcs.read()
+    values = {p.param_id: p for p in gcs.of("PARAM_VALUE")}
+    assert len(values) == len(FIRMWARE_DEFAULTS) == values["ANGLE_MAX"].param_count
+    assert sorted(p.param_index for p in values.values()) == list(range(len(values)))
+    assert values["MOT_THST_HOVER"].param_value == pytest.approx(0.5)
+    assert values["MOT_THST_HOVER"].param_type == m2.MAV_PARAM_TYPE_REAL32
+    assert values["ANGLE_MAX"].param_value == 3000.0
+    assert values["ANGLE_MAX"].param_type == m2.MAV_PARAM_TYPE_INT16
+    assert values["RC3_DZ"].param_value == 30.0 and values["RC1_DZ"].param_value == 20.0
+    assert values["FS_THR_ENABLE"].param_value == 1.0
+    assert values["SYSID_THISMAV"].param_value == 1.0
+    gcs.got.clear()
+    gcs.mav.param_request_read_send(1, 1, b"RC_OVERRIDE_TIME", -1)
+    gcs.mav.param_request_read_send(1, 1, b"", values["DISARM_DELAY"].param_index)
+    gcs.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+    gcs.mav.param_set_send(1, 1, b"ANGLE_MAX", 4500.7, m2.MAV_PARAM_TYPE_INT16)
+    gcs.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, m2.MAV_PARAM_TYPE_REAL32)
     sim.service()
-    assert sim.mode == "STABILIZE"
-    clock.t += 0.001
-    sim.service()
-    assert sim.mode == "LAND"
+    gcs.read()
+    got = [(p.param_id, p.param_value) for p in gcs.of("PARAM_VALUE")]
+    assert got == [("RC_OVERRIDE_TIME", 3.0), ("DISARM_DELAY", 10.0), ("ANGLE_MAX", 4500.0)]
+    assert sim.firmware.output().compensation == 1.0
+    assert math.degrees(sim.firmware.model.angle_max) == pytest.approx(45.0)
 
 
 def test_modes_by_command_and_by_set_mode(rig):
@@ -262,7 +419,7 @@ def test_modes_by_command_and_by_set_mode(rig):
     assert sim.mode == "LAND"
     gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
-    assert gcs.of("STATUSTEXT")[-1].text == "Arm: Mode not armable"
+    assert gcs.of("STATUSTEXT")[-1].text == "Arm: LAND mode not armable"
     gcs.mav.set_mode_send(1, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
     sim.service()
     assert sim.mode == "STABILIZE"
@@ -309,7 +466,7 @@ def test_signing_rejects_unsigned_and_wrong_keys_and_accepts_the_right_one(rig):
         unsigned.rc(1600, 1600, 1000, 1600, 0, 0, 0, 0)
         wrong.rc(1700, 1700, 1000, 1700, 0, 0, 0, 0)
         sim.service()
-        assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+        assert sim.status().channels[:4] == (0, 0, 0, 0)
         c = sim.counters()
         assert (c.unsigned_rejected, c.bad_signature_rejected, c.rc_overrides) == (1, 1, 0)
         signed.rc(1450, 1550, 1000, 1500, 0, 0, 0, 0)

@@ -1,0 +1,664 @@
+"""The parts of ArduCopter's firmware a ground station meets, as a clocked state machine.
+
+`CopterFirmware` is one vehicle's flight code between its inputs (RC overrides from a GCS, an
+optional RC receiver, arm / mode commands, the physics' "resting on the ground" and altitude)
+and its outputs (attitude and throttle targets for the motors, STATUSTEXT lines). It owns no
+sockets (sitl/wire/mavlink_vehicle.py serves it on MAVLink) and no physics
+(sitl/world/realtime.py turns its targets into thrust). Each behaviour follows the firmware
+(ArduCopter 4.5; files and functions named where they are used):
+
+- RC input: ``RC_Channels::read_input`` / ``RC_Channel::update`` (an override while
+  ``has_override``; else the receiver if one was ever seen; else ``radio_in`` is left as it
+  was: the last sticks are held), ``RC_Channel::has_override`` (RC_OVERRIDE_TIME per
+  channel), ``GCS_MAVLINK::handle_rc_channels_override`` (0 / UINT16_MAX / UINT16_MAX-1).
+- Radio failsafe: ``Copter::read_radio`` (RC_FS_TIMEOUT after the last frame, armed or once
+  RC was seen), ``set_throttle_and_failsafe`` (3 frames below FS_THR_VALUE),
+  ``failsafe_radio_on_event`` / ``should_disarm_on_failsafe`` / ``announce_failsafe``
+  (events.cpp), ``set_mode_RTL_or_land_with_pause`` (RTL needs a position: LAND with
+  ``set_mode_land_with_pause``).
+- Arming: ``AP_Arming::arm`` ("Arm: " prefix while arming), ``AP_Arming_Copter::
+  rc_throttle_failsafe_checks`` ("RC not found", "Throttle below failsafe"),
+  ``AP_Arming_Copter::arm_checks`` ("Throttle too high"), ``AP_Arming::rc_arm_checks``
+  ("Roll (RC1) is not neutral"); ARMING_DELAY_SEC with the motor interlock off
+  (``Copter::motors_output``); GCS disarm only when landed (``AP_Arming_Copter::disarm``).
+- Motors: ``AP_MotorsMulticopter::output_logic`` (SHUT_DOWN, GROUND_IDLE, SPOOLING_UP over
+  MOT_SPOOL_TIME, THROTTLE_UNLIMITED, SPOOLING_DOWN), ``output_armed_stabilizing`` (throttle
+  times ``get_compensation_gain``, capped by the spool's ``_throttle_thrust_max``).
+- Modes: STABILIZE (``ModeStabilize::run``: spool desired from ``throttle_zero``, the
+  model's ``stabilize_targets``), LAND without a position source (``ModeLand::nogps_run``:
+  level attitude plus the pilot's lean unless in radio failsafe, the 4 s pause, then
+  ``land_run_vertical_control``'s descent at LAND_SPEED; no horizontal damping).
+- ``set_throttle_zero_flag`` (radio.cpp, 400 ms debounce), ``update_land_detector``
+  (land_detector.cpp, 1 s at the lower throttle limit at rest), ``auto_disarm_check``
+  (motors.cpp, DISARM_DELAY), ``update_auto_armed``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from sitl.config import SimVehicleConfig, WorldConfig
+from sitl.model.arducopter import (
+    ArduCopterParams,
+    angle_boost,
+    is_overridden,
+    lean_angles,
+    norm_input_dz,
+    pilot_desired_throttle,
+    throttle_control_in,
+)
+from sitl.model.arducopter_params import (
+    air_density_ratio,
+    density_compensation_gain,
+    params_with,
+    stored_value,
+    vehicle_params,
+)
+
+__all__ = [
+    "ARMING_DELAY_SEC",
+    "LAND_WITH_DELAY",
+    "RC_CHANNEL_COUNT",
+    "CopterFirmware",
+    "FirmwareOutput",
+    "SimulatedVehicle",
+    "receiver_channels",
+    "simulated_vehicle",
+]
+
+RC_CHANNEL_COUNT = 18
+ARMING_DELAY_SEC = 2.0  # ArduCopter/config.h ARMING_DELAY_SEC: motors held after arming
+LAND_WITH_DELAY = 4.0  # ArduCopter/config.h LAND_WITH_DELAY_MS: the failsafe LAND's pause
+THROTTLE_ZERO_DEBOUNCE = 0.4  # radio.cpp THROTTLE_ZERO_DEBOUNCE_TIME_MS
+LAND_DETECTOR_TRIGGER = 1.0  # land_detector.cpp LAND_DETECTOR_TRIGGER_SEC
+FS_COUNTER = 3  # radio.cpp: low-throttle frames before the failsafe
+_UINT16_MAX = 65535
+_MAV_SEVERITY_CRITICAL = 2
+_MAV_SEVERITY_WARNING = 4
+_MAV_SEVERITY_INFO = 6
+_SHUT_DOWN, _GROUND_IDLE, _SPOOLING_UP, _UNLIMITED, _SPOOLING_DOWN = (
+    "SHUT_DOWN",
+    "GROUND_IDLE",
+    "SPOOLING_UP",
+    "THROTTLE_UNLIMITED",
+    "SPOOLING_DOWN",
+)
+MODES = {"STABILIZE": 0, "RTL": 6, "LAND": 9}
+
+
+def receiver_channels(params: Mapping[str, float], sticks: Mapping[str, int]) -> tuple[int, ...]:
+    """The 18 PWM values a receiver delivers for transmitter sticks {roll, pitch, throttle,
+    yaw} (each on its RCMAP channel); other channels of its 8 read 1500, 9-18 nothing (0)."""
+    values = [1500] * 8 + [0] * (RC_CHANNEL_COUNT - 8)
+    for stick in ("roll", "pitch", "throttle", "yaw"):
+        values[int(params[f"RCMAP_{stick.upper()}"]) - 1] = int(sticks[stick])
+    return tuple(values)
+
+
+@dataclass(frozen=True)
+class FirmwareOutput:
+    """What the firmware asks of the motors now.
+
+    armed, mode.  spool: the motors' spool state (AP_Motors::SpoolState name).
+    roll, pitch: rad, NED body attitude targets.  yaw_rate: rad/s, NED.
+    throttle: motor throttle 0..1 (STABILIZE: pilot throttle, angle boost, density
+    compensation, capped by the spool), valid when climb_rate is None.
+    climb_rate: m/s (up) the altitude controller tracks (LAND descending or paused), or None.
+    throttle_limit: the spool's ceiling on the motor throttle (0 while stopped or idling).
+    compensation: the density compensation gain the altitude controller's throttle gets.
+    """
+
+    armed: bool
+    mode: str
+    spool: str
+    roll: float
+    pitch: float
+    yaw_rate: float
+    throttle: float
+    climb_rate: float | None
+    throttle_limit: float
+    compensation: float
+
+
+class CopterFirmware:
+    """One vehicle's ArduCopter flight code (see the module docstring).
+
+    params: parameter overrides (firmware names and units; unset = FIRMWARE_DEFAULTS).
+    receiver: the 18 PWM values a fitted RC receiver delivers (`receiver_channels`), or None
+        for no receiver (the default).
+    thrust_max: N, the true full-throttle thrust (only for the STABILIZE model's table).
+    field_elevation: m AMSL, sets the barometer's air density ratio.
+    now: the boot time, s.
+    """
+
+    def __init__(
+        self,
+        params: Mapping[str, float] | None = None,
+        receiver: Sequence[int] | None = None,
+        *,
+        thrust_max: float = 32.0,
+        field_elevation: float = 0.0,
+        now: float = 0.0,
+    ) -> None:
+        self.params = params_with(params)
+        self._thrust_max = thrust_max
+        self._vp = vehicle_params(self.params, thrust_max)
+        if receiver is not None and len(receiver) != RC_CHANNEL_COUNT:
+            raise ValueError(f"receiver: expected {RC_CHANNEL_COUNT} PWM values")
+        self.receiver = None if receiver is None else tuple(int(v) for v in receiver)
+        self.compensation = density_compensation_gain(air_density_ratio(field_elevation))
+        self.texts: list[tuple[int, str]] = []
+        self._now = now
+        self.radio_in = [0] * RC_CHANNEL_COUNT
+        self._ovr_value = [0] * RC_CHANNEL_COUNT
+        self._ovr_time = [-math.inf] * RC_CHANNEL_COUNT
+        self._new_overrides = False
+        self.has_had_override = False
+        self._rc_present = False  # ap.rc_receiver_present: any RC input seen (radio.cpp)
+        self._last_radio_update = now
+        self.failsafe_radio = False
+        self._fs_counter = 0
+        self.throttle_zero = True
+        self._last_nonzero_throttle = -math.inf
+        self.armed = False
+        self._arm_time = -math.inf
+        self.in_arming_delay = False
+        self.auto_armed = False
+        self.mode = "STABILIZE"
+        self.land_pause = False
+        self._land_start = now
+        self.land_complete = True
+        self._landed_since: float | None = None
+        self._auto_disarm_begin = now
+        self.spool = _SHUT_DOWN
+        self._spin_up_ratio = 0.0
+        self._thrust_max_ramp = 0.0
+        self._throttle = 0.0  # the attitude controller's throttle demand (pre-compensation)
+        self._on_ground = True
+        self._altitude = 0.0
+        self._home_altitude = 0.0
+        self._targets = (0.0, 0.0, 0.0)
+
+    # --- parameters -------------------------------------------------------------------------
+    def set_param(self, name: str, value: float) -> float | None:
+        """PARAM_SET: store `value` as the firmware stores it; returns the stored value, or
+        None for a name the vehicle does not have or a value the model rejects."""
+        if name not in self.params or not math.isfinite(value):
+            return None
+        trial = dict(self.params)
+        trial[name] = stored_value(name, value)
+        try:
+            vp = vehicle_params(trial, self._thrust_max)
+        except ValueError:
+            return None
+        self.params, self._vp = trial, vp
+        return trial[name]
+
+    @property
+    def model(self) -> ArduCopterParams:
+        """The STABILIZE model of the current parameters (sitl/model/arducopter.py)."""
+        return self._vp
+
+    def param(self, name: str) -> float:
+        """A parameter's current value."""
+        return self.params[name]
+
+    # --- RC ---------------------------------------------------------------------------------
+    def rc_override(self, values: Sequence[int], now: float) -> None:
+        """An accepted RC_CHANNELS_OVERRIDE (GCS_MAVLINK::handle_rc_channels_override, after
+        its SYSID_MYGCS check): channels 1-8 take every value but UINT16_MAX (0 releases),
+        9-18 ignore 0 and UINT16_MAX and release on UINT16_MAX-1."""
+        for i, v in enumerate(values[:RC_CHANNEL_COUNT]):
+            v = int(v)
+            if i < 8:
+                if v == _UINT16_MAX:
+                    continue
+            elif not is_overridden(v, i + 1) and v != _UINT16_MAX - 1:
+                continue
+            elif v == _UINT16_MAX - 1:
+                v = 0
+            # RC_Channel::set_override, RC_Channels::new_override_received
+            self._ovr_time[i] = now
+            self._ovr_value[i] = v
+            self._new_overrides = True
+            self.has_had_override = True
+
+    def has_override(self, i: int, now: float) -> bool:
+        """RC_Channel::has_override: a value > 0 younger than RC_OVERRIDE_TIME (s; negative:
+        never times out; 0: overrides disabled)."""
+        if self._ovr_value[i] <= 0:
+            return False
+        timeout = self.params["RC_OVERRIDE_TIME"]
+        return timeout < 0 or (timeout > 0 and now - self._ovr_time[i] < timeout)
+
+    def _read_input(self, now: float) -> bool:
+        """RC_Channels::read_input + RC_Channel::update: True when some channel got a value."""
+        if self.receiver is None and not self._new_overrides:
+            return False
+        self._new_overrides = False
+        success = False
+        for i in range(RC_CHANNEL_COUNT):
+            if self.has_override(i, now):
+                self.radio_in[i] = self._ovr_value[i]
+                success = True
+            elif self.receiver is not None:
+                self.radio_in[i] = self.receiver[i]
+                success = True
+        return success
+
+    def _channel_pwm(self, stick: str) -> int:
+        return self.radio_in[getattr(self._vp, stick).channel - 1]
+
+    def _control_in(self, stick: str) -> float:
+        """control_in of a stick (angle channels as -1..1, throttle 0..1000); a channel that
+        never had a value reads 0 (control_in is only computed by a successful update)."""
+        ch = getattr(self._vp, stick)
+        pwm = self.radio_in[ch.channel - 1]
+        if pwm == 0:
+            return 0.0
+        if stick == "throttle":
+            return float(throttle_control_in(pwm, ch))
+        return norm_input_dz(pwm, ch)
+
+    def _read_radio(self, now: float) -> None:
+        """Copter::read_radio."""
+        if self._read_input(now):
+            self._set_throttle_and_failsafe(self._channel_pwm("throttle"))
+            self._set_throttle_zero_flag(self._control_in("throttle"), now)
+            self._rc_present = True
+            self._last_radio_update = now
+            return
+        if self.failsafe_radio:
+            return
+        if now - self._last_radio_update < self.params["RC_FS_TIMEOUT"]:
+            return
+        if not self.params["FS_THR_ENABLE"]:
+            return
+        if not self._rc_present and not self.armed:
+            return
+        self._set_failsafe_radio(True, now)
+
+    def _set_throttle_and_failsafe(self, pwm: int) -> None:
+        """Copter::set_throttle_and_failsafe: FS_COUNTER frames below FS_THR_VALUE."""
+        if not self.params["FS_THR_ENABLE"]:
+            return
+        if pwm < self.params["FS_THR_VALUE"]:
+            if self.failsafe_radio or not (self._rc_present or self.armed):
+                return
+            self._fs_counter += 1
+            if self._fs_counter >= FS_COUNTER:
+                self._fs_counter = FS_COUNTER
+                self._set_failsafe_radio(True, self._now)
+        else:
+            self._fs_counter -= 1
+            if self._fs_counter <= 0:
+                self._fs_counter = 0
+                if self.failsafe_radio:
+                    self._set_failsafe_radio(False, self._now)
+
+    def _set_throttle_zero_flag(self, control: float, now: float) -> None:
+        """Copter::set_throttle_zero_flag (no interlock switch, no air mode)."""
+        if control > 0:
+            self._last_nonzero_throttle = now
+            self.throttle_zero = False
+        elif now - self._last_nonzero_throttle > THROTTLE_ZERO_DEBOUNCE:
+            self.throttle_zero = True
+
+    def _set_failsafe_radio(self, on: bool, now: float) -> None:
+        """Copter::set_failsafe_radio -> failsafe_radio_on_event / off_event."""
+        if self.failsafe_radio == on:
+            return
+        self.failsafe_radio = on
+        if not on:
+            self._text(_MAV_SEVERITY_WARNING, "Radio Failsafe Cleared")
+            return
+        if self._should_disarm_on_failsafe():
+            self._text(_MAV_SEVERITY_WARNING, "Radio Failsafe - Disarming")
+            self._disarm()
+            return
+        self._text(_MAV_SEVERITY_WARNING, "Radio Failsafe")
+        if self.params["FS_THR_ENABLE"] == 3:  # FS_THR_ENABLED_ALWAYS_LAND
+            self._set_mode_land_with_pause(now)
+        else:  # RTL, SmartRTL, Brake: each needs a position this vehicle has not
+            self._text(_MAV_SEVERITY_WARNING, "Mode change to RTL failed: requires position")
+            self._set_mode_land_with_pause(now)
+
+    def _should_disarm_on_failsafe(self) -> bool:
+        """Copter::should_disarm_on_failsafe."""
+        if self.in_arming_delay:
+            return True
+        if self.mode == "STABILIZE":
+            return self.throttle_zero or self.land_complete
+        return self.land_complete
+
+    # --- modes and arming -------------------------------------------------------------------
+    def _set_mode_land_with_pause(self, now: float) -> None:
+        """Copter::set_mode_land_with_pause: LAND, descent held for LAND_WITH_DELAY."""
+        self._enter_mode("LAND", now)
+        self.land_pause = True
+
+    def _enter_mode(self, name: str, now: float) -> None:
+        if name == "LAND" and self.mode != "LAND":  # ModeLand::init
+            self._land_start = now
+            self.land_pause = False
+        self.mode = name
+
+    def set_mode(self, name: str, now: float) -> bool:
+        """A GCS mode change (Copter::set_mode): STABILIZE and LAND; RTL needs a position."""
+        if name == "RTL":
+            self._text(_MAV_SEVERITY_WARNING, "Mode change to RTL failed: requires position")
+            return False
+        if name not in ("STABILIZE", "LAND"):
+            return False
+        self._enter_mode(name, now)
+        return True
+
+    def arm(self, now: float, checks: bool = True) -> bool:
+        """AP_Arming_Copter::arm (MAVLink method): the pre-arm and arm checks unless forced,
+        their failures as "Arm: ..." STATUSTEXT; then the arming delay starts."""
+        if self.armed:
+            return True
+        if checks and self.params["ARMING_CHECK"] != 0:
+            reason = self._arm_failure()
+            if reason is not None:
+                self._text(_MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
+                return False
+        self.armed = True
+        self._arm_time = now
+        self.in_arming_delay = True
+        self.auto_armed = False
+        self._home_altitude = self._altitude
+        self._auto_disarm_begin = now
+        self._text(_MAV_SEVERITY_INFO, "Arming motors")
+        return True
+
+    def _arm_failure(self) -> str | None:
+        """The first failing check, in the firmware's order."""
+        if self.mode == "LAND":
+            return "LAND mode not armable"  # ModeLand::allows_arming is false
+        # AP_Arming_Copter::rc_throttle_failsafe_checks (pre-arm)
+        if self.params["FS_THR_ENABLE"]:
+            if self.receiver is None and not self.has_had_override:
+                return "RC not found"
+            if self._channel_pwm("throttle") < self.params["FS_THR_VALUE"]:
+                return "Throttle below failsafe"
+        # AP_Arming_Copter::arm_checks: in manual-throttle modes the throttle must be zero
+        if self._control_in("throttle") > 0:
+            return "Throttle too high"
+        # AP_Arming::rc_arm_checks (only with input in the last second)
+        if self._now - self._last_radio_update <= 1.0 and self._rc_present:
+            for stick, name in (("roll", "Roll"), ("pitch", "Pitch"), ("yaw", "Yaw")):
+                if self._control_in(stick) != 0.0:
+                    return f"{name} (RC{getattr(self._vp, stick).channel}) is not neutral"
+        return None
+
+    def disarm(self, forced: bool = False) -> bool:
+        """A GCS disarm (AP_Arming_Copter::disarm): refused while not landed unless forced."""
+        if not self.armed:
+            return True
+        if not forced and not self.land_complete:
+            return False
+        self._disarm()
+        return True
+
+    def _disarm(self) -> None:
+        if self.armed:
+            self._text(_MAV_SEVERITY_INFO, "Disarming motors")
+        self.armed = False
+        self.in_arming_delay = False
+        self.auto_armed = False
+
+    # --- the main loop ----------------------------------------------------------------------
+    def update(self, now: float, on_ground: bool, altitude: float) -> None:
+        """One pass of the scheduler at `now` (s): read the radio, update the arming delay,
+        run the mode, the motors' spool logic, the land detector and auto-disarm.
+        on_ground: the vehicle rests on the ground (the land detector's sensors);
+        altitude: m, up (the barometer)."""
+        dt = max(now - self._now, 0.0)
+        self._now = now
+        self._on_ground = bool(on_ground)
+        self._altitude = float(altitude)
+        self._read_radio(now)
+        if self.in_arming_delay and (not self.armed or now - self._arm_time > ARMING_DELAY_SEC):
+            self.in_arming_delay = False
+        self._update_auto_armed()
+        self._targets = self._mode_targets()
+        desired = self._desired_spool()
+        self._output_logic(desired, dt)
+        if self.mode == "LAND" and self.land_pause and now - self._land_start >= LAND_WITH_DELAY:
+            self.land_pause = False
+        self._update_land_detector(now)
+        if self.mode == "LAND" and self.land_complete and self.spool == _GROUND_IDLE:
+            self._disarm()  # ModeLand::nogps_run: disarm once landed and idling
+        self._auto_disarm_check(now)
+
+    def _update_auto_armed(self) -> None:
+        """Copter::update_auto_armed (manual-throttle rules)."""
+        if self.auto_armed:
+            if not self.armed or (
+                self.mode == "STABILIZE" and self.throttle_zero and not self.failsafe_radio
+            ):
+                self.auto_armed = False
+        elif self.armed and not self.throttle_zero:
+            self.auto_armed = True
+
+    def _desired_spool(self) -> str:
+        if not self.armed:
+            return _SHUT_DOWN
+        if self.mode == "STABILIZE":  # ModeStabilize::run
+            return _GROUND_IDLE if self.throttle_zero else _UNLIMITED
+        # ModeLand::nogps_run
+        if not self.auto_armed or self.land_complete:
+            return _GROUND_IDLE
+        return _UNLIMITED
+
+    def _output_logic(self, desired: str, dt: float) -> None:
+        """AP_MotorsMulticopter::output_logic, integrated over dt (the firmware steps
+        1/(MOT_SPOOL_TIME loop_rate) per loop)."""
+        interlock = self.armed and not self.in_arming_delay
+        if not interlock:
+            desired, self.spool = _SHUT_DOWN, _SHUT_DOWN
+        step = dt / max(self.params["MOT_SPOOL_TIME"], 0.05)
+        spin_min = self.params["MOT_SPIN_MIN"]
+        idle_ratio = self.params["MOT_SPIN_ARM"] / spin_min if spin_min > 0 else 0.0
+        if self.spool == _SHUT_DOWN:
+            self._spin_up_ratio = 0.0
+            self._thrust_max_ramp = 0.0
+            if desired != _SHUT_DOWN:
+                self.spool = _GROUND_IDLE
+        elif self.spool == _GROUND_IDLE:
+            if desired == _SHUT_DOWN:
+                self._spin_up_ratio -= step
+                if self._spin_up_ratio <= 0.0:
+                    self._spin_up_ratio, self.spool = 0.0, _SHUT_DOWN
+            elif desired == _UNLIMITED:
+                self._spin_up_ratio += step
+                if self._spin_up_ratio >= 1.0:
+                    self._spin_up_ratio, self.spool = 1.0, _SPOOLING_UP
+            else:
+                delta = idle_ratio - self._spin_up_ratio
+                self._spin_up_ratio += min(max(delta, -step), step)
+            self._thrust_max_ramp = 0.0
+        elif self.spool == _SPOOLING_UP:
+            if desired != _UNLIMITED:
+                self.spool = _SPOOLING_DOWN
+            else:
+                self._thrust_max_ramp += step
+                if self._thrust_max_ramp >= min(self._throttle, 1.0):
+                    self._thrust_max_ramp, self.spool = 1.0, _UNLIMITED
+        elif self.spool == _UNLIMITED:
+            if desired != _UNLIMITED:
+                self.spool = _SPOOLING_DOWN
+            self._thrust_max_ramp = 1.0
+        elif self.spool == _SPOOLING_DOWN:
+            if desired == _UNLIMITED:
+                self.spool = _SPOOLING_UP
+            else:
+                down = self.params["MOT_SPOOL_TIM_DN"] or self.params["MOT_SPOOL_TIME"]
+                self._thrust_max_ramp -= dt / max(down, 0.05)
+                if self._thrust_max_ramp <= 0.0:
+                    self._thrust_max_ramp, self.spool = 0.0, _GROUND_IDLE
+
+    def _throttle_lower_limit(self) -> bool:
+        """limit.throttle_lower: motors idle or stopped, or no throttle asked for; LAND on
+        the ground counts (its altitude controller drives the throttle to its minimum)."""
+        if self.spool in (_SHUT_DOWN, _GROUND_IDLE):
+            return True
+        if self.mode == "LAND":
+            return self._on_ground and not self.land_pause
+        return self._throttle <= 0.0
+
+    def _update_land_detector(self, now: float) -> None:
+        """Copter::update_land_detector, with the physics' resting flag standing in for the
+        accelerometer and vertical speed tests; STABILIZE clears the flag as in
+        ModeStabilize::run (THROTTLE_UNLIMITED and not at the lower limit)."""
+        if not self.armed:
+            self.land_complete, self._landed_since = True, None
+            return
+        lower = self._throttle_lower_limit()
+        if self.land_complete:
+            if self.mode == "STABILIZE" and self.spool == _UNLIMITED and not lower:
+                self.land_complete = False
+            self._landed_since = None
+            return
+        if lower and self._on_ground:
+            if self._landed_since is None:
+                self._landed_since = now
+            if now - self._landed_since >= LAND_DETECTOR_TRIGGER:
+                self.land_complete = True
+        else:
+            self._landed_since = None
+
+    def _auto_disarm_check(self, now: float) -> None:
+        """Copter::auto_disarm_check: DISARM_DELAY s landed with the throttle at zero."""
+        delay = min(max(int(self.params["DISARM_DELAY"]), 0), 127)
+        if not self.armed or delay == 0:
+            self._auto_disarm_begin = now
+            return
+        if not self.throttle_zero or not self.land_complete:
+            self._auto_disarm_begin = now
+        if now - self._auto_disarm_begin >= delay:
+            self._disarm()
+            self._auto_disarm_begin = now
+
+    # --- outputs ----------------------------------------------------------------------------
+    def _mode_targets(self) -> tuple[float, float, float]:
+        """The mode's roll, pitch (rad) and yaw-rate (rad/s) targets; STABILIZE also sets
+        the throttle demand (ModeStabilize::run: pilot throttle with angle boost, zero while
+        the motors are stopped or idling)."""
+        roll = pitch = yaw_rate = 0.0
+        lean = self.mode == "STABILIZE" or (
+            not self.failsafe_radio and self.params["LAND_REPOSITION"] != 0
+        )  # ModeLand::nogps_run: pilot lean unless in radio failsafe
+        if lean:
+            roll, pitch = lean_angles(
+                self._control_in("roll"), self._control_in("pitch"), self._vp.angle_max
+            )
+            yaw_rate = self._vp.pilot_yaw_rate * self._control_in("yaw")
+        if self.mode == "STABILIZE":
+            pilot = pilot_desired_throttle(int(self._control_in("throttle")), self._vp)
+            if self.spool in (_SHUT_DOWN, _GROUND_IDLE):
+                pilot = 0.0
+            if self._vp.angle_boost:
+                pilot = angle_boost(pilot, roll, pitch)
+            self._throttle = min(max(pilot, 0.0), 1.0)
+        elif self._desired_spool() != _UNLIMITED:
+            self._throttle = 0.0
+        return roll, pitch, yaw_rate
+
+    def output(self) -> FirmwareOutput:
+        """The motors' targets after the last `update`."""
+        spool_limit = 0.0 if self.spool in (_SHUT_DOWN, _GROUND_IDLE) else self._thrust_max_ramp
+        limit = min(spool_limit * self.compensation, 1.0)
+        roll, pitch, yaw_rate = self._targets
+        climb: float | None = None
+        throttle = 0.0
+        if self.mode == "STABILIZE":
+            throttle = min(self._throttle * self.compensation, limit)
+        elif self.armed and self._desired_spool() == _UNLIMITED:
+            climb = 0.0 if self.land_pause else -self._land_descent_speed()
+        return FirmwareOutput(
+            armed=self.armed,
+            mode=self.mode,
+            spool=self.spool,
+            roll=roll,
+            pitch=pitch,
+            yaw_rate=yaw_rate,
+            throttle=max(throttle, 0.0),
+            climb_rate=climb,
+            throttle_limit=limit,
+            compensation=self.compensation,
+        )
+
+    def note_throttle(self, throttle: float) -> None:
+        """The altitude controller's throttle (LAND), for the spool-up and land detector."""
+        self._throttle = min(max(throttle, 0.0), 1.0)
+
+    def _land_descent_speed(self) -> float:
+        """Mode::land_run_vertical_control: LAND_SPEED below LAND_ALT_LOW (m/s), above it
+        LAND_SPEED_HIGH (or WPNAV_SPEED_DN when 0), never slower than LAND_SPEED."""
+        slow = abs(self.params["LAND_SPEED"]) / 100.0
+        if (self._altitude - self._home_altitude) * 100.0 < max(self.params["LAND_ALT_LOW"], 100):
+            return slow
+        fast = self.params["LAND_SPEED_HIGH"] or self.params["WPNAV_SPEED_DN"]
+        return max(abs(fast) / 100.0, slow)
+
+    def channels(self, now: float) -> tuple[int, ...]:
+        """radio_in of every channel (what RC_CHANNELS reports)."""
+        return tuple(self.radio_in)
+
+    def override_active(self, now: float) -> bool:
+        """Any of the flight sticks' channels currently overridden."""
+        chans = {getattr(self._vp, s).channel - 1 for s in ("roll", "pitch", "throttle", "yaw")}
+        return any(self.has_override(i, now) for i in chans)
+
+    def drain_texts(self) -> list[tuple[int, str]]:
+        """STATUSTEXT lines (severity, text) since the last call."""
+        out, self.texts = self.texts, []
+        return out
+
+    def _text(self, severity: int, text: str) -> None:
+        self.texts.append((severity, text))
+
+
+@dataclass(frozen=True)
+class SimulatedVehicle:
+    """One simulated vehicle's truth from a world config (`simulated_vehicle`).
+
+    params: its full parameter table.  receiver: its receiver's 18 channel values, or None.
+    thrust_max: N, the true full-throttle thrust.  model: the STABILIZE model of `params`.
+    compensation: the motors' air-density gain at sim.field_elevation.
+    """
+
+    params: Mapping[str, float]
+    receiver: tuple[int, ...] | None
+    thrust_max: float
+    model: ArduCopterParams
+    compensation: float
+
+
+def simulated_vehicle(cfg: WorldConfig, index: int) -> SimulatedVehicle:
+    """Vehicle `index`'s truth: sim.vehicles[index] (missing = an entry with nothing set:
+    firmware defaults, no receiver), SYSID_THISMAV = vehicles[index].sysid, thrust_max from
+    sim.vehicles[index].thrust_max, else sim.thrust_max[index], else vehicles[index]."""
+    entry = cfg.sim.vehicles[index] if index < len(cfg.sim.vehicles) else SimVehicleConfig()
+    thrust = entry.thrust_max
+    if thrust is None and cfg.sim.thrust_max is not None:
+        thrust = cfg.sim.thrust_max[index]
+    if thrust is None:
+        thrust = cfg.vehicles[index].thrust_max
+    params = params_with({**entry.params, "SYSID_THISMAV": cfg.vehicles[index].sysid})
+    receiver = None
+    if entry.receiver is not None:
+        r = entry.receiver
+        sticks = {"roll": r.roll, "pitch": r.pitch, "throttle": r.throttle, "yaw": r.yaw}
+        receiver = receiver_channels(params, sticks)
+    return SimulatedVehicle(
+        params=params,
+        receiver=receiver,
+        thrust_max=thrust,
+        model=vehicle_params(params, thrust),
+        compensation=density_compensation_gain(air_density_ratio(cfg.sim.field_elevation)),
+    )

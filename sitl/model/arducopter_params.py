@@ -1,0 +1,263 @@
+"""ArduCopter's parameters as the simulated firmware has them: names, firmware defaults, units.
+
+One table both ends import: the simulated vehicles (sitl/wire/mavlink_vehicle.py serves it on
+the MAVLink parameter protocol, the worlds read their truth from it) and the ground station
+(its ``params`` command and pre-flight check compare a vehicle's values with its config).
+
+Defaults are ArduCopter 4.5's (read, not copied, from ``ArduCopter/Parameters.cpp``,
+``ArduCopter/config.h``, ``ArduCopter/radio.cpp`` ``default_dead_zones``,
+``libraries/AP_Motors/AP_MotorsMulticopter.cpp`` and ``AP_Motors_Class.cpp`` var_info,
+``libraries/RC_Channel/RC_Channel.cpp`` / ``RC_Channels_VarInfo.h``,
+``libraries/AC_AttitudeControl/AC_AttitudeControl.cpp``). Names and units are the firmware's
+own: ``ANGLE_MAX`` in centidegrees, ``LAND_SPEED`` in cm/s, PWM in us (ArduPilot master
+renames some of them, e.g. ``ATC_ANGLE_MAX`` in degrees and ``MAV_GCS_SYSID``; this table is
+the 4.5 stable release's).
+
+`FIRMWARE_DEFAULTS` holds every parameter the simulated vehicle serves; `vehicle_params`
+turns a table into the STABILIZE model's `ArduCopterParams`; `config_params` gives the values
+a ground-station vehicle entry assumes (what a pre-flight check compares with the vehicle's).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Protocol
+
+from sitl.model.arducopter import ArduCopterParams, RcChannelMap
+
+__all__ = [
+    "FIRMWARE_DEFAULTS",
+    "FORCE_MAP_PARAMS",
+    "PARAM_TYPES",
+    "PARAM_UNITS",
+    "RC_CHANNELS_SERVED",
+    "air_density_ratio",
+    "config_params",
+    "density_compensation_gain",
+    "params_with",
+    "stored_value",
+    "vehicle_params",
+]
+
+RC_CHANNELS_SERVED = 8
+"""RC1_* .. RC8_* are served (the firmware has 16; the rest are never used here)."""
+
+# name -> (firmware default, unit, MAV_PARAM_TYPE name)
+_TABLE: dict[str, tuple[float, str, str]] = {
+    # AP_MotorsMulticopter var_info
+    "MOT_THST_HOVER": (0.35, "", "REAL32"),
+    "MOT_THST_EXPO": (0.65, "", "REAL32"),
+    "MOT_SPIN_ARM": (0.10, "", "REAL32"),
+    "MOT_SPIN_MIN": (0.15, "", "REAL32"),
+    "MOT_SPIN_MAX": (0.95, "", "REAL32"),
+    "MOT_SPOOL_TIME": (0.5, "s", "REAL32"),
+    "MOT_SPOOL_TIM_DN": (0.0, "s", "REAL32"),
+    "MOT_HOVER_LEARN": (2.0, "", "INT8"),
+    "MOT_BAT_VOLT_MAX": (0.0, "V", "REAL32"),
+    "MOT_BAT_VOLT_MIN": (0.0, "V", "REAL32"),
+    "MOT_PWM_MIN": (0.0, "PWM", "INT16"),
+    "MOT_PWM_MAX": (0.0, "PWM", "INT16"),
+    # AP_RCMapper
+    "RCMAP_ROLL": (1.0, "", "INT8"),
+    "RCMAP_PITCH": (2.0, "", "INT8"),
+    "RCMAP_THROTTLE": (3.0, "", "INT8"),
+    "RCMAP_YAW": (4.0, "", "INT8"),
+    # RC_Channels_VarInfo.h
+    "RC_OVERRIDE_TIME": (3.0, "s", "REAL32"),
+    "RC_FS_TIMEOUT": (1.0, "s", "REAL32"),
+    "RC_OPTIONS": (32.0, "", "INT32"),  # ArduCopter: ARMING_CHECK_THROTTLE
+    # ArduCopter/Parameters.cpp
+    "FS_THR_ENABLE": (1.0, "", "INT8"),
+    "FS_THR_VALUE": (975.0, "PWM", "INT16"),
+    "FS_OPTIONS": (0.0, "", "INT32"),
+    "FS_GCS_ENABLE": (0.0, "", "INT8"),
+    "ANGLE_MAX": (3000.0, "cdeg", "INT16"),
+    "PILOT_Y_RATE": (202.5, "deg/s", "REAL32"),
+    "PILOT_Y_EXPO": (0.0, "", "REAL32"),
+    "PILOT_THR_BHV": (0.0, "", "INT16"),
+    "THR_DZ": (100.0, "PWM", "INT16"),
+    "SYSID_THISMAV": (1.0, "", "INT16"),
+    "SYSID_MYGCS": (255.0, "", "INT16"),
+    "SIMPLE": (0.0, "", "INT8"),
+    "SUPER_SIMPLE": (0.0, "", "INT8"),
+    "ARMING_CHECK": (1.0, "", "INT32"),
+    "DISARM_DELAY": (10.0, "s", "INT8"),
+    "LAND_SPEED": (50.0, "cm/s", "INT16"),
+    "LAND_SPEED_HIGH": (0.0, "cm/s", "INT16"),
+    "LAND_ALT_LOW": (1000.0, "cm", "INT16"),
+    "LAND_REPOSITION": (1.0, "", "INT8"),
+    "WPNAV_SPEED_DN": (150.0, "cm/s", "REAL32"),
+    "FRAME_CLASS": (1.0, "", "INT8"),
+    "FRAME_TYPE": (1.0, "", "INT8"),
+    # AC_AttitudeControl var_info
+    "ATC_ANGLE_BOOST": (1.0, "", "INT8"),
+}
+# RC_Channel.cpp var_info (1100/1500/1900, not reversed); dead zones as radio.cpp
+# default_dead_zones sets them on the default RCMAP channels (20 roll/pitch/yaw, 30 throttle).
+for _n in range(1, RC_CHANNELS_SERVED + 1):
+    _TABLE[f"RC{_n}_MIN"] = (1100.0, "PWM", "INT16")
+    _TABLE[f"RC{_n}_TRIM"] = (1500.0, "PWM", "INT16")
+    _TABLE[f"RC{_n}_MAX"] = (1900.0, "PWM", "INT16")
+    _TABLE[f"RC{_n}_REVERSED"] = (0.0, "", "INT8")
+    _TABLE[f"RC{_n}_DZ"] = ({1: 20.0, 2: 20.0, 3: 30.0, 4: 20.0}.get(_n, 0.0), "PWM", "INT16")
+    _TABLE[f"RC{_n}_OPTION"] = (0.0, "", "INT16")
+
+FIRMWARE_DEFAULTS: Mapping[str, float] = MappingProxyType({k: v[0] for k, v in _TABLE.items()})
+"""Every served parameter's ArduCopter default (firmware units)."""
+PARAM_UNITS: Mapping[str, str] = MappingProxyType({k: v[1] for k, v in _TABLE.items()})
+"""Firmware units ("" for none): PWM us, cdeg, s, cm/s, cm, deg/s, V."""
+PARAM_TYPES: Mapping[str, str] = MappingProxyType({k: v[2] for k, v in _TABLE.items()})
+"""MAV_PARAM_TYPE name (without the prefix) each parameter is stored as."""
+
+FORCE_MAP_PARAMS: tuple[str, ...] = (
+    "MOT_THST_HOVER",
+    "MOT_THST_EXPO",
+    "MOT_SPIN_MIN",
+    "MOT_SPIN_MAX",
+    "ANGLE_MAX",
+    "ATC_ANGLE_BOOST",
+    "PILOT_Y_RATE",
+    "RCMAP_ROLL",
+    "RCMAP_PITCH",
+    "RCMAP_THROTTLE",
+    "RCMAP_YAW",
+    "SIMPLE",
+    "SUPER_SIMPLE",
+    *(f"RC{n}_{f}" for n in range(1, 5) for f in ("MIN", "TRIM", "MAX", "DZ", "REVERSED")),
+)
+"""The parameters the force -> PWM map (docs/actuation.md) depends on, RC1-4 for the
+default RCMAP (a remapped vehicle also needs its mapped channels' RCn_*)."""
+
+_INT_TYPES = ("INT8", "INT16", "INT32")
+_INT_RANGE = {"INT8": (-128, 127), "INT16": (-32768, 32767), "INT32": (-(2**31), 2**31 - 1)}
+
+
+def stored_value(name: str, value: float) -> float:
+    """`value` as the firmware stores parameter `name`: integer types rounded toward zero and
+    clamped to their range (AP_Param::set_value casts the float), floats as float32."""
+    kind = PARAM_TYPES[name]
+    if kind in _INT_TYPES:
+        lo, hi = _INT_RANGE[kind]
+        return float(min(max(int(value), lo), hi))
+    return struct.unpack("<f", struct.pack("<f", float(value)))[0]
+
+
+def params_with(overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+    """The firmware defaults with `overrides` applied (stored as the firmware stores them).
+
+    Raises ValueError naming the parameter on an unknown name or a non-finite value.
+    """
+    table = dict(FIRMWARE_DEFAULTS)
+    for name, value in (overrides or {}).items():
+        if name not in table:
+            raise ValueError(f"{name}: not an ArduCopter parameter this vehicle has")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{name}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: must be finite, got {value!r}")
+        table[name] = stored_value(name, value)
+    return table
+
+
+def _channel(params: Mapping[str, float], n: int) -> RcChannelMap:
+    if not 1 <= n <= RC_CHANNELS_SERVED:
+        raise ValueError(f"RCMAP: channel {n} is not one of RC1..RC{RC_CHANNELS_SERVED}")
+    return RcChannelMap(
+        channel=n,
+        min=int(params[f"RC{n}_MIN"]),
+        trim=int(params[f"RC{n}_TRIM"]),
+        max=int(params[f"RC{n}_MAX"]),
+        reversed=params[f"RC{n}_REVERSED"] != 0,
+        dead_zone=abs(int(params[f"RC{n}_DZ"])),
+    )
+
+
+def vehicle_params(params: Mapping[str, float], thrust_max: float) -> ArduCopterParams:
+    """The STABILIZE model's parameters (sitl/model/arducopter.py) of a parameter table.
+
+    RCMAP_* pick the channels, RCn_* their ranges; ANGLE_MAX cdeg -> rad; MOT_THST_HOVER;
+    PILOT_Y_RATE deg/s -> rad/s; ATC_ANGLE_BOOST. thrust_max: the true total thrust (N) at
+    motor throttle 1 with a full battery. Raises ValueError on values the model rejects.
+    """
+    return ArduCopterParams(
+        roll=_channel(params, int(params["RCMAP_ROLL"])),
+        pitch=_channel(params, int(params["RCMAP_PITCH"])),
+        throttle=_channel(params, int(params["RCMAP_THROTTLE"])),
+        yaw=_channel(params, int(params["RCMAP_YAW"])),
+        angle_max=math.radians(params["ANGLE_MAX"] / 100.0),
+        hover_throttle=params["MOT_THST_HOVER"],
+        thrust_max=thrust_max,
+        pilot_yaw_rate=math.radians(params["PILOT_Y_RATE"]),
+        angle_boost=params["ATC_ANGLE_BOOST"] != 0,
+    )
+
+
+class _RcChannelLike(Protocol):
+    channel: int
+    min: int
+    trim: int
+    max: int
+    reversed: bool
+    dead_zone: int
+
+
+class _RcMapLike(Protocol):
+    roll: _RcChannelLike
+    pitch: _RcChannelLike
+    throttle: _RcChannelLike
+    yaw: _RcChannelLike
+
+
+class _VehicleLike(Protocol):
+    """What `config_params` reads of a vehicle entry (sitl.config.VehicleConfig)."""
+
+    sysid: int
+    rc: _RcMapLike
+    angle_max: float
+    hover_throttle: float
+    pilot_yaw_rate: float
+
+
+def config_params(vehicle: _VehicleLike) -> dict[str, float]:
+    """The ArduCopter parameters a ground-station vehicle entry (`vehicles[k]`) assumes, in
+    firmware units: MOT_THST_HOVER, ANGLE_MAX (cdeg, rounded), PILOT_Y_RATE (deg/s),
+    ATC_ANGLE_BOOST 1, SIMPLE 0, SUPER_SIMPLE 0, RCMAP_* and each mapped channel's RCn_*.
+    The inverse of `vehicle_params` (up to rounding), so a config whose sim sets exactly
+    these flies the vehicle the config describes."""
+    out: dict[str, float] = {
+        "MOT_THST_HOVER": stored_value("MOT_THST_HOVER", vehicle.hover_throttle),
+        "ANGLE_MAX": float(round(math.degrees(vehicle.angle_max) * 100.0)),
+        "PILOT_Y_RATE": stored_value("PILOT_Y_RATE", math.degrees(vehicle.pilot_yaw_rate)),
+        "ATC_ANGLE_BOOST": 1.0,
+        "SIMPLE": 0.0,
+        "SUPER_SIMPLE": 0.0,
+    }
+    for stick in ("roll", "pitch", "throttle", "yaw"):
+        c = getattr(vehicle.rc, stick)
+        out[f"RCMAP_{stick.upper()}"] = float(c.channel)
+        out[f"RC{c.channel}_MIN"] = float(c.min)
+        out[f"RC{c.channel}_TRIM"] = float(c.trim)
+        out[f"RC{c.channel}_MAX"] = float(c.max)
+        out[f"RC{c.channel}_REVERSED"] = 1.0 if c.reversed else 0.0
+        out[f"RC{c.channel}_DZ"] = float(c.dead_zone)
+    return out
+
+
+def air_density_ratio(altitude: float) -> float:
+    """ISA air density relative to sea level at `altitude` m AMSL (troposphere):
+    (1 - 2.25577e-5 h)^4.2559. ArduPilot's AP_Baro::get_air_density_ratio gives the same
+    from the barometer (1 / EAS2TAS^2); 0.971 at 300 m, 0.907 at 1000 m."""
+    return (1.0 - 2.25577e-5 * altitude) ** 4.2559
+
+
+def density_compensation_gain(ratio: float) -> float:
+    """The factor the motors multiply the throttle by for air density
+    (AP_MotorsMulticopter::get_compensation_gain, AP_MOTORS_DENSITY_COMP on by default):
+    1 / clamp(ratio, 0.5, 1.25) when 0.3 < ratio < 1.5, else 1 (battery scaling, off with
+    MOT_BAT_VOLT_MAX 0, not included)."""
+    if 0.3 < ratio < 1.5:
+        return 1.0 / min(max(ratio, 0.5), 1.25)
+    return 1.0
