@@ -1,4 +1,4 @@
-"""`groundstation`: sim, check, fly, replay, plot, info, bench.
+"""`groundstation`: sim, check, fly, params, replay, plot, info, bench.
 
 Every command takes ``--config F`` (default: the packaged paper experiment) and
 ``--set dotted.key=value`` overrides. A bad config prints one line naming the key and exits 2.
@@ -54,6 +54,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
     p.add_argument("--duration", type=float, default=None, help="land after this many s")
     p.add_argument("--no-console", action="store_true", help="plain text, no key console")
+
+    p = sub.add_parser(
+        "params",
+        help="pull the vehicles' ArduCopter parameters, diff them with the config, save .param",
+        epilog="example: groundstation params --vehicle uav1 --write params/",
+    )
+    _common(p)
+    p.add_argument("--vehicle", action="append", default=[], help="only this one (repeatable)")
+    p.add_argument("--all", action="store_true", help="every parameter, not just the checked")
+    p.add_argument("--write", type=Path, default=None, metavar="DIR", help="write DIR/NAME.param")
+    p.add_argument("--timeout", type=float, default=None, help="s (default preflight's)")
 
     p = sub.add_parser("check", help="certify the gains (Pereira & Dimarogonas)")
     _common(p)
@@ -171,6 +182,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return run_fly_command(config, mission, args)
 
 
+def cmd_params(args: argparse.Namespace) -> int:
+    from groundstation.flight.params import run_params_command
+
+    config = load_config(args.config, args.overrides)
+    return run_params_command(
+        config, args.vehicle, pull_all=args.all, write=args.write, timeout=args.timeout
+    )
+
+
 def _refusal(config: Config) -> str | None:
     """Why the gains must not fly, or None (groundstation check)."""
     if config.controller.type == "admittance":
@@ -189,6 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     handlers = {
         "sim": cmd_sim,
         "fly": cmd_fly,
+        "params": cmd_params,
         "check": cmd_check,
         "replay": cmd_replay,
         "plot": cmd_plot,

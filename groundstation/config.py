@@ -38,6 +38,7 @@ __all__ = [
     "GcsConfig",
     "Mission",
     "MissionTarget",
+    "PreflightConfig",
     "RecorderConfig",
     "SaturationConfig",
     "SupervisorConfig",
@@ -153,6 +154,18 @@ class SupervisorConfig:
 
 
 @dataclass(frozen=True)
+class PreflightConfig:
+    """What `fly` checks of the vehicles' parameters before arming (docs/mavlink.md)."""
+
+    params: dict[str, float] = spec(
+        {},
+        doc="expected ArduCopter parameters the vehicles section has no key for (both "
+        "vehicles; e.g. MOT_THST_EXPO: 0.7); default: the firmware's defaults",
+    )
+    param_timeout: float = spec(5.0, doc="s to wait for the vehicles' parameters", gt=0.0)
+
+
+@dataclass(frozen=True)
 class RecorderConfig:
     directory: str = "logs"
     chunk_size: int = spec(65536, doc="bytes per MCAP chunk", gt=0)
@@ -177,6 +190,7 @@ class Config:
     gcs: GcsConfig = spec(GcsConfig())
     mocap: MocapConfig = spec(MocapConfig())
     supervisor: SupervisorConfig = spec(SupervisorConfig())
+    preflight: PreflightConfig = spec(PreflightConfig())
     recorder: RecorderConfig = spec(RecorderConfig())
     sim: SimConfig = spec(SimConfig())
     mission: str = spec("missions/paper_experiment.yaml", doc="path, relative to the config file")

@@ -17,13 +17,16 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, Mission, with_overrides
+from groundstation.control.actuation import level_channels
+from groundstation.flight.arming import ArmTiming, RcStreamer, arm_all, disarm_all
 from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
 from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
+from groundstation.flight.params import check_params, checked_names, read_params
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.loop import Tick, WallClock
-from groundstation.pipeline import build_pipeline, record_setup, recorder_for
+from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
 from mocap.frames import PoseFrame
 
 
@@ -125,6 +128,19 @@ def preflight(
     return results, last
 
 
+def param_checks(config: Config, values: Sequence[dict[str, float]]) -> list[CheckResult]:
+    """The vehicles' parameters as pre-flight lines: one per mismatch (config value and
+    vehicle value), or one line per vehicle saying all matched."""
+    out: list[CheckResult] = []
+    for k, v in enumerate(config.vehicles):
+        found = check_params(config, k, values[k])
+        out += [CheckResult(f"param {f.vehicle}", f.passed, f.detail) for f in found]
+        if not found:
+            n = len(values[k])
+            out.append(CheckResult(f"params {v.name}", True, f"{n} read, as the config"))
+    return out
+
+
 def _axis(name: str) -> np.ndarray:
     sign = -1.0 if name.startswith("-") else 1.0
     return sign * np.eye(3)["xyz".index(name[-1])]
@@ -174,9 +190,17 @@ def fly(
                 echo(f"FAIL link {link.name}: no heartbeat in 10 s")
                 return FlightResult(1, [])
             link.request_streams()
+        values = read_params(
+            links,
+            [checked_names(v) for v in config.vehicles],
+            timeout=config.preflight.param_timeout,
+            clock=clock.now,
+        )
         checks, last = preflight(config, raw_source, links, clock.now)
+        checks += param_checks(config, values)
         for c in checks:
-            echo(f"{'PASS' if c.passed else 'FAIL'}  {c.name:20s} {c.detail}")
+            label = "FAIL" if not c.passed else "WARN" if c.detail.endswith("(warning)") else "PASS"
+            echo(f"{label}  {c.name:20s} {c.detail}")
         if not all(c.passed for c in checks) or last is None:
             echo("pre-flight checks failed: not arming")
             return FlightResult(1, [])
@@ -187,16 +211,23 @@ def fly(
                 return FlightResult(1, [])
         for link in links:
             link.set_mode("STABILIZE")
+        # level sticks, throttle low, to both vehicles from before the arm commands until
+        # the loop takes over (the firmware must see RC to arm; docs/mavlink.md, "Arming")
+        vehicle_params = [arducopter_params(v) for v in config.vehicles]
+        low = RcStreamer(links, [level_channels(p) for p in vehicle_params], clock.now)
+        echo("streaming level sticks, throttle low; arming ...")
         try:
-            for link in links:
-                link.arm()
+            arm_all(low, ArmTiming())
         except LinkError as exc:
             echo(f"arming failed: {exc}")
-            for link in links:
-                call_quietly(link.disarm, force=True)
+            if not disarm_all(low):
+                echo("warning: a vehicle did not report disarmed")
             return FlightResult(1, [])
         echo("armed: lifting off")
-        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers))
+        spool = [x.get("MOT_SPOOL_TIME", 0.5) for x in values]
+        ends = _FlightEnds(
+            links, raw_source, clock, console, echo, tuple(observers), spool_time=max(spool)
+        )
         return _run_flight(config, mission, log_path, last, ends, max_duration)
     finally:
         for link in links:
@@ -215,6 +246,7 @@ class _FlightEnds:
     console: Any
     echo: Callable[[str], None]
     observers: tuple[Callable[[Tick], None], ...]
+    spool_time: float = 0.5  # MOT_SPOOL_TIME, s: the motors reach full thrust after it
 
 
 def _run_flight(
@@ -258,6 +290,7 @@ def _run_flight(
         commands=console.commands if console is not None else None,
         end_time=end,
         echo=echo if console is None else None,
+        spool_until=t0 + ends.spool_time,
     )
     source = FlightSource(raw_source, clock.now, timeout=2.5 / config.mocap.rate)
     status = None
@@ -284,6 +317,13 @@ def _run_flight(
         recorder.write_event(clock.now(), "error", "land", "operator: interrupt (both land)")
         for link in links:
             call_quietly(link.request_mode, "LAND")
+        echo("landing: level sticks streamed until both disarm (Ctrl-C again to leave)")
+        landing = [
+            level_channels(p, p.hover_throttle) for p in map(arducopter_params, config.vehicles)
+        ]
+        RcStreamer(links, landing, clock.now).run_until(
+            lambda: not any(k.health().armed for k in links), 120.0
+        )
         raise
     finally:
         source.stop.set()

@@ -14,6 +14,7 @@ from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.flight.sequence import fly
 from groundstation.logs.read import read_messages
 from groundstation.logs.replay import replay_log
+from tests.support.serial_bridge import PtyUdpBridge
 from tests.support.wire import At, ScriptedConsole, WireSim
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wire")]
@@ -30,6 +31,29 @@ def _t(msg: dict) -> float:
 
 def _link_modes(log: Path, name: str) -> list[tuple[float, str, bool]]:
     return [(_t(m), m["mode"], m["armed"]) for _, _, _, m in read_messages(log, [f"/link/{name}"])]
+
+
+def assert_overridden_until_disarmed(log: Path) -> None:
+    """No armed tick without an override: every tick while a vehicle's last reported state was
+    armed sent it roll, pitch, throttle and yaw PWMs (no release, no "leave alone"), and the
+    ticks went on until both vehicles reported disarmed."""
+    for name in ("uav1", "uav2"):
+        states = _link_modes(log, name)
+        assert states and states[-1][2] is False, f"{name} did not end disarmed"
+        rc = [(_t(m), m["channels"]) for _, _, _, m in read_messages(log, [f"/rc/{name}"])]
+        assert rc
+        i = 0
+        armed = True  # the log starts after both acked the arm command
+        for t, channels in rc:
+            while i < len(states) and states[i][0] <= t:
+                armed = states[i][2]
+                i += 1
+            if armed:
+                assert all(800 <= c <= 2200 for c in channels[:4]), (name, t, channels)
+        disarmed_at = min(
+            t for t, _, a in states if not a and t >= max(u for u, _, b in states if b)
+        )
+        assert rc[-1][0] >= disarmed_at - 1e-6
 
 
 def _fly(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.0, extra=()):
@@ -84,6 +108,7 @@ def test_lift_off_hold_and_mocap_faults(tmp_path: Path) -> None:
         assert any(mode == "LAND" for t, mode, _ in modes if t > _t(lands[0]))
         assert modes[-1][2] is False
     assert result.exit_code == 0
+    assert_overridden_until_disarmed(log)
     # the flight log replays exactly, holds and landing included (the supervisor's word and
     # the set-points are re-applied from /loop/tick); other gains change the commands
     same = replay_log(log, out=tmp_path / "same.mcap", progress=False, commands_only=True)
@@ -140,8 +165,10 @@ def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
     assert result.exit_code == 1
 
 
-def test_flight_on_the_udp_pose_stream(tmp_path: Path) -> None:
-    """The same flight fed by the documented UDP pose stream instead of Qualisys."""
+def test_flight_on_the_udp_pose_stream_and_serial_radios(tmp_path: Path) -> None:
+    """The same flight fed by the documented UDP pose stream instead of Qualisys, with both
+    vehicles on serial radios: the links open pty devices at the configured 57600 baud,
+    bridged to the simulated vehicles' UDP ports at that line rate (a SiK radio pair)."""
     import socket
 
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -154,11 +181,22 @@ def test_flight_on_the_udp_pose_stream(tmp_path: Path) -> None:
         if tick.state.valid:
             errors.append((tick.t, float(np.linalg.norm(tick.state.p - tick.setpoint.p))))
 
-    with WireSim(sitl_args=["--udp-target", f"127.0.0.1:{port}"]) as wire:
+    with (
+        WireSim(sitl_args=["--udp-target", f"127.0.0.1:{port}"]) as wire,
+        PtyUdpBridge(wire.endpoints["uav1"], baud=57600) as radio1,
+        PtyUdpBridge(wire.endpoints["uav2"], baud=57600) as radio2,
+    ):
         extra = ["mocap.source=udp", "mocap.udp.bind=127.0.0.1", f"mocap.udp.port={port}"]
+        extra += [f"vehicles.0.link={radio1.device}", f"vehicles.1.link={radio2.device}"]
+        extra += ["vehicles.0.baud=57600", "vehicles.1.baud=57600"]
         _, result, log = _fly(wire, tmp_path, observers=(watch,), duration=32.0, extra=extra)
     t0 = errors[0][0]
     late = [e for t, e in errors if 28.0 <= t - t0 <= 32.0]
     assert late and max(late) < 0.05  # lifted and holding the first set-point
     assert result.exit_code == 0
     assert [e["name"] for e in _events(log)][-1] == "land"
+    assert_overridden_until_disarmed(log)
+    # a flight's worth of overrides and telemetry went through each radio, within its line rate
+    for radio in (radio1, radio2):
+        assert radio.to_vehicle > 30 * 100 * 25  # >= 30 s of 100 Hz overrides (~30 B each)
+        assert radio.to_gcs > 1000

@@ -1,0 +1,387 @@
+"""The vehicles' ArduCopter parameters: read over MAVLink, checked against the config, saved.
+
+The force -> PWM map (groundstation/control/actuation.py) inverts STABILIZE with the
+parameters the config describes (`vehicles[k]`: MOT_THST_HOVER, RCx_*, ANGLE_MAX), and the
+flight's failsafes rest on others (RC_OVERRIDE_TIME, FS_THR_*, SYSID_MYGCS). None of them is
+assumed: `read_params` asks each vehicle (PARAM_REQUEST_READ, or PARAM_REQUEST_LIST for all),
+`check_params` compares with the config and the rules below, one line per mismatch naming the
+config's value and the vehicle's. docs/mavlink.md, "Parameters", says where each comes from
+in the firmware.
+
+Renamed on ArduPilot's master branch, read under either name: ANGLE_MAX (centidegrees) ->
+ATC_ANGLE_MAX (degrees), SYSID_MYGCS -> MAV_GCS_SYSID.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from groundstation.config import Config
+from groundstation.flight.arming import ARMING_DELAY
+from groundstation.flight.ends import call_quietly, open_links
+from groundstation.flight.links import MavlinkVehicleLink
+from sitl.config import VehicleConfig
+from sitl.model.arducopter_params import FIRMWARE_DEFAULTS, config_params
+
+__all__ = [
+    "RENAMED",
+    "ParamFinding",
+    "check_params",
+    "checked_names",
+    "config_overrides",
+    "expected_params",
+    "format_param_file",
+    "read_all_params",
+    "read_param_file",
+    "read_params",
+]
+
+RENAMED = {"ANGLE_MAX": "ATC_ANGLE_MAX", "SYSID_MYGCS": "MAV_GCS_SYSID"}
+"""Old name -> master's name; master's ATC_ANGLE_MAX is in degrees (ANGLE_MAX centidegrees)."""
+
+FORCE_MAP = "changes the force map"
+FAILSAFE = "changes the failsafes"
+# Parameters the force map assumes at the firmware default when the config has no key for
+# them (thrust_max was measured with them); preflight.params may name other values.
+_ASSUMED = ("MOT_THST_EXPO", "MOT_SPIN_MIN", "MOT_SPIN_MAX")
+# Differences only warned about: the yaw stick stays at trim, and the rest changes no command.
+_INFO = ("PILOT_Y_RATE", "RC_FS_TIMEOUT", "ARMING_CHECK", "MOT_SPOOL_TIME")
+_TOLERANCE = {"MOT_THST_HOVER": 0.005, "ANGLE_MAX": 0.5}
+
+
+def checked_names(vehicle: VehicleConfig) -> list[str]:
+    """Every parameter `check_params` reads for one vehicle (old names; see RENAMED)."""
+    rc = vehicle.rc
+    names = ["MOT_THST_HOVER", "MOT_THST_EXPO", "MOT_SPIN_MIN", "MOT_SPIN_MAX"]
+    names += ["RCMAP_ROLL", "RCMAP_PITCH", "RCMAP_THROTTLE", "RCMAP_YAW"]
+    for ch in (rc.roll, rc.pitch, rc.throttle, rc.yaw):
+        n = ch.channel
+        names += [f"RC{n}_MIN", f"RC{n}_TRIM", f"RC{n}_MAX", f"RC{n}_DZ", f"RC{n}_REVERSED"]
+    names += ["ANGLE_MAX", "ATC_ANGLE_BOOST", "SIMPLE", "SUPER_SIMPLE", "SYSID_MYGCS"]
+    names += ["RC_OVERRIDE_TIME"]
+    names += ["FS_THR_ENABLE", "FS_THR_VALUE", "DISARM_DELAY", *_INFO]
+    return names
+
+
+def expected_params(config: Config, k: int) -> dict[str, float]:
+    """What vehicle k's parameters must be for this config: the config's own keys
+    (vehicles[k] -> MOT_THST_HOVER, RCMAP_*, RCx_*, ANGLE_MAX, PILOT_Y_RATE, with
+    ATC_ANGLE_BOOST 1 and SIMPLE 0 as the force map assumes; gcs.sysid -> SYSID_MYGCS), the
+    firmware defaults for the force-map parameters the config has no key for, then
+    `preflight.params`."""
+    v = config.vehicles[k]
+    out = {n: float(FIRMWARE_DEFAULTS[n]) for n in _ASSUMED + _INFO if n in FIRMWARE_DEFAULTS}
+    out.update({n: float(x) for n, x in config_params(v).items()})
+    out["SYSID_MYGCS"] = float(config.gcs.sysid)
+    out.update({n: float(x) for n, x in config.preflight.params.items()})
+    return out
+
+
+@dataclass(frozen=True)
+class ParamFinding:
+    """One pre-flight parameter line: `passed` False fails the pre-flight check."""
+
+    vehicle: str
+    name: str
+    passed: bool
+    detail: str
+
+
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "missing"
+    return f"{x:g}" if abs(x - round(x)) > 1e-6 else f"{round(x)}"
+
+
+def _value(values: Mapping[str, float], name: str) -> float | None:
+    """A parameter under its old name, else under master's (ATC_ANGLE_MAX deg -> cdeg)."""
+    if name in values:
+        return float(values[name])
+    new = RENAMED.get(name)
+    if new is not None and new in values:
+        return float(values[new]) * (100.0 if name == "ANGLE_MAX" else 1.0)
+    return None
+
+
+def _differs(name: str, a: float, b: float) -> bool:
+    tol = _TOLERANCE.get(name, 1e-4 * max(1.0, abs(b)))
+    return abs(a - b) > tol
+
+
+def check_params(config: Config, k: int, values: Mapping[str, float]) -> list[ParamFinding]:
+    """Vehicle k's parameters against the config: one finding per mismatch or missing value
+    (config value and vehicle value in the line), and the failsafe rules:
+
+    - RC_OVERRIDE_TIME > 0: 0 ignores every override, < 0 never times one out
+      (libraries/RC_Channel/RC_Channel.cpp ``RC_Channel::has_override``).
+    - FS_THR_ENABLE != 0: with no receiver it is the only thing that lands a vehicle whose
+      overrides stop (ArduCopter/radio.cpp ``read_radio``).
+    - 910 <= FS_THR_VALUE < RCx_MIN - 10 of the throttle (the lowest throttle we send): the
+      firmware's own pre-arm rule (ArduCopter/AP_Arming_Copter.cpp ``parameter_checks``,
+      "Check FS_THR_VALUE"); a throttle below it is a radio failsafe (radio.cpp
+      ``set_throttle_and_failsafe``).
+    - DISARM_DELAY 0 or longer than the arming delay plus 1 s: the vehicle sits at throttle
+      minimum that long after arming (ArduCopter/motors.cpp ``auto_disarm_check``).
+    RC_FS_TIMEOUT, ARMING_CHECK, MOT_SPOOL_TIME differing from the defaults are warnings.
+    """
+    v = config.vehicles[k]
+    expected = expected_params(config, k)
+    out: list[ParamFinding] = []
+
+    def add(name: str, ok: bool, text: str, why: str) -> None:
+        out.append(ParamFinding(v.name, name, ok, f"{text} ({why})"))
+
+    for name, want in expected.items():
+        got = _value(values, name)
+        why = "warning" if name in _INFO else FAILSAFE if name == "SYSID_MYGCS" else FORCE_MAP
+        if got is None:
+            add(name, name in _INFO, f"{name}: config {_fmt(want)}, vehicle missing", why)
+        elif _differs(name, got, want):
+            add(name, name in _INFO, f"{name}: config {_fmt(want)}, vehicle {_fmt(got)}", why)
+    thr_min = float(v.rc.throttle.min)
+    rules: list[tuple[str, Callable[[float], bool], str]] = [
+        ("RC_OVERRIDE_TIME", lambda x: x > 0, "need > 0"),
+        ("FS_THR_ENABLE", lambda x: x != 0, "need the radio failsafe on (1)"),
+        (
+            "FS_THR_VALUE",
+            lambda x: 910 <= x < thr_min - 10,
+            f"need 910 .. RC{v.rc.throttle.channel}_MIN - 10 ({thr_min - 10:g})",
+        ),
+        ("DISARM_DELAY", lambda x: x == 0 or x > ARMING_DELAY + 1.0, "need 0 or > 3 s"),
+    ]
+    for name, rule, need in rules:
+        got = _value(values, name)
+        if got is None:
+            add(name, False, f"{name}: vehicle missing", FAILSAFE)
+        elif not rule(got):
+            add(name, False, f"{name}: vehicle {_fmt(got)}, {need}", FAILSAFE)
+    return out
+
+
+def config_overrides(values: Mapping[str, float], k: int) -> list[str]:
+    """``--set`` overrides that make `vehicles[k]` of a config describe a vehicle with these
+    parameters (hover throttle, lean limit, RC map and ranges): a config from the vehicle."""
+    out: list[str] = []
+    if "MOT_THST_HOVER" in values:
+        out.append(f"vehicles.{k}.hover_throttle={values['MOT_THST_HOVER']:.4g}")
+    cdeg = _value(values, "ANGLE_MAX")
+    if cdeg is not None:
+        out.append(f"vehicles.{k}.angle_max={math.radians(cdeg / 100.0):.6g}")
+    if "PILOT_Y_RATE" in values:
+        out.append(f"vehicles.{k}.pilot_yaw_rate={math.radians(values['PILOT_Y_RATE']):.6g}")
+    for stick in ("roll", "pitch", "throttle", "yaw"):
+        n = values.get(f"RCMAP_{stick.upper()}")
+        if n is None:
+            continue
+        n = int(n)
+        out.append(f"vehicles.{k}.rc.{stick}.channel={n}")
+        for key, field in (("MIN", "min"), ("TRIM", "trim"), ("MAX", "max"), ("DZ", "dead_zone")):
+            if f"RC{n}_{key}" in values:
+                out.append(f"vehicles.{k}.rc.{stick}.{field}={int(values[f'RC{n}_{key}'])}")
+        if f"RC{n}_REVERSED" in values:
+            rev = "true" if values[f"RC{n}_REVERSED"] else "false"
+            out.append(f"vehicles.{k}.rc.{stick}.reversed={rev}")
+    return out
+
+
+# --- reading over MAVLink -------------------------------------------------------------------
+
+
+def read_params(
+    links: Sequence[MavlinkVehicleLink],
+    names: Sequence[Sequence[str]],
+    timeout: float = 5.0,
+    clock: Callable[[], float] = time.monotonic,
+    resend: float = 1.0,
+    batch: int = 10,
+) -> list[dict[str, float]]:
+    """PARAM_REQUEST_READ of `names[i]` on `links[i]`, all links at once, re-asked every
+    `resend` s, `batch` requests at a time (ArduPilot queues only a few, GCS_Param.cpp), until
+    each name (or master's name for it, RENAMED) has arrived or `timeout` s pass. Returns
+    what arrived per link; a name the firmware does not have is simply absent."""
+    wanted = [list(dict.fromkeys(n)) for n in names]
+
+    def missing(i: int) -> list[str]:
+        got = links[i].params()
+        return [n for n in wanted[i] if n not in got and RENAMED.get(n) not in got]
+
+    end = clock() + timeout
+    next_ask = [-math.inf] * len(links)
+    while True:
+        now = clock()
+        todo = [missing(i) for i in range(len(links))]
+        if not any(todo) or now >= end:
+            break
+        for i, link in enumerate(links):
+            if todo[i] and now >= next_ask[i]:
+                next_ask[i] = now + resend
+                for n in todo[i][:batch]:
+                    link.request_param(n)
+                    if n in RENAMED:
+                        link.request_param(RENAMED[n])
+            link.poll()
+            link.send_heartbeat_if_due()
+        time.sleep(0.01)
+    return [
+        {n: x for n, x in link.params().items() if n in w or n in RENAMED.values()}
+        for link, w in zip(links, wanted, strict=True)
+    ]
+
+
+def read_all_params(
+    links: Sequence[MavlinkVehicleLink],
+    timeout: float = 30.0,
+    clock: Callable[[], float] = time.monotonic,
+) -> list[dict[str, float]]:
+    """PARAM_REQUEST_LIST on every link, then PARAM_REQUEST_READ by index for the gaps, until
+    each link has param_count values or `timeout` s pass. Returns every value per link."""
+    for link in links:
+        link.request_param_list()
+    end = clock() + timeout
+    quiet_since = [clock()] * len(links)
+    counts = [0] * len(links)
+    while clock() < end:
+        done = True
+        for i, link in enumerate(links):
+            link.poll()
+            link.send_heartbeat_if_due()
+            got, total = link.param_progress()
+            if got != counts[i]:
+                counts[i], quiet_since[i] = got, clock()
+            if total is None or got < total:
+                done = False
+                if clock() - quiet_since[i] > 1.0:  # the stream stalled: ask for the gaps
+                    quiet_since[i] = clock()
+                    gaps = link.missing_param_indices()
+                    if not gaps and total is None:
+                        link.request_param_list()
+                    for idx in gaps[:10]:
+                        link.request_param_index(idx)
+        if done:
+            break
+        time.sleep(0.01)
+    return [link.params() for link in links]
+
+
+# --- the .param file ------------------------------------------------------------------------
+
+
+def format_param_file(values: Mapping[str, float], header: str = "") -> str:
+    """Parameters as a ``.param`` file: ``NAME,VALUE`` per line, sorted by name, ``#``
+    comments first. Mission Planner writes this form; MAVProxy's ``param load`` reads it too
+    (pymavlink mavparm.py ``MAVParmDict.load``: '#' starts a comment, ',' is a separator)."""
+    lines = [f"# {h}" for h in header.splitlines() if h]
+    for name in sorted(values):
+        x = float(values[name])
+        text = f"{int(x)}" if x.is_integer() else f"{x:.6g}"
+        lines.append(f"{name},{text}")
+    return "\n".join(lines) + "\n"
+
+
+def read_param_file(path: Path) -> dict[str, float]:
+    """A ``.param`` file (``NAME,VALUE`` or ``NAME VALUE`` lines, ``#`` comments) as a dict;
+    a malformed line raises ValueError naming the file and the line number."""
+    out: dict[str, float] = {}
+    for i, raw in enumerate(Path(path).read_text().splitlines(), start=1):
+        line = raw.split("#")[0].strip().replace(",", " ")
+        if not line:
+            continue
+        parts = line.split()
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            out[parts[0]] = float(
+                int(parts[1], 16) if parts[1].lower().startswith("0x") else parts[1]
+            )
+        except ValueError:
+            raise ValueError(f"{path}:{i}: expected NAME,VALUE, got {raw.strip()!r}") from None
+    return out
+
+
+# --- `groundstation params` -----------------------------------------------------------------
+
+
+def format_param_table(
+    config: Config, k: int, values: Mapping[str, float], names: Sequence[str] | None = None
+) -> str:
+    """Vehicle k's parameters beside the config's value and the firmware default; the last
+    column marks a difference from the config (``!``) or from the default (``*``)."""
+    expected = expected_params(config, k)
+    rows = [f"{'NAME':16s} {'VEHICLE':>10s} {'CONFIG':>10s} {'DEFAULT':>10s}"]
+    for name in names if names is not None else sorted(values):
+        got = _value(values, name)
+        want = expected.get(name)
+        default = FIRMWARE_DEFAULTS.get(name)
+        mark = ""
+        if got is not None and want is not None and _differs(name, got, want):
+            mark = "! config"
+        elif got is not None and default is not None and _differs(name, got, default):
+            mark = "* default"
+        cells = [
+            _fmt(got),
+            "" if want is None else _fmt(want),
+            "" if default is None else _fmt(default),
+        ]
+        rows.append(f"{name:16s} {cells[0]:>10s} {cells[1]:>10s} {cells[2]:>10s}  {mark}".rstrip())
+    return "\n".join(rows)
+
+
+def run_params_command(
+    config: Config,
+    vehicles: Sequence[str] = (),
+    pull_all: bool = False,
+    write: Path | None = None,
+    timeout: float | None = None,
+    echo: Callable[[str], None] = print,
+) -> int:
+    """`groundstation params`: pull each vehicle's parameters (the checked ones, or all),
+    show them against the config and the firmware defaults, print the pre-flight findings
+    and the ``--set`` overrides that make the config describe the vehicle, and optionally
+    write ``<write>/<name>.param``. Exit 0 all as the config, 1 a mismatch fails the
+    pre-flight check, 2 a vehicle did not answer."""
+    ks = [k for k, v in enumerate(config.vehicles) if not vehicles or v.name in vehicles]
+    links = open_links(config, time.monotonic)
+    chosen = [links[k] for k in ks]
+    try:
+        for link in chosen:
+            if not link.wait_heartbeat(timeout=10.0):
+                echo(f"{link.name}: no heartbeat in 10 s")
+                return 2
+        wait = timeout if timeout is not None else config.preflight.param_timeout
+        if pull_all:
+            got = read_all_params(chosen, timeout=max(wait, 30.0))
+        else:
+            got = read_params(chosen, [checked_names(config.vehicles[k]) for k in ks], wait)
+    finally:
+        for link in links:
+            call_quietly(link.close)
+    code = 0
+    for k, values in zip(ks, got, strict=True):
+        v = config.vehicles[k]
+        if not values:
+            echo(f"{v.name} (sysid {v.sysid}): no parameters in {wait:g} s")
+            code = 2
+            continue
+        echo(f"{v.name} (sysid {v.sysid}): {len(values)} parameters")
+        names = sorted(values) if pull_all else checked_names(v)
+        echo(format_param_table(config, k, values, names))
+        for f in check_params(config, k, values):
+            echo(f"{'WARN' if f.passed else 'FAIL'}  {f.detail}")
+            code = max(code, 0 if f.passed else 1)
+        made = [
+            o
+            for o in config_overrides(values, k)
+            if o not in config_overrides(expected_params(config, k), k)
+        ]
+        if made:
+            echo(f"config from {v.name}: " + " ".join(f"--set {o}" for o in made))
+        if write is not None:
+            write.mkdir(parents=True, exist_ok=True)
+            path = write / f"{v.name}.param"
+            path.write_text(format_param_file(values, header=f"{v.name} (sysid {v.sysid})"))
+            echo(f"wrote {path}")
+    return code
