@@ -46,6 +46,25 @@ sim:
       internal_force: 1.5          # N: robots where f̄ of (8) for this pose puts them (7)
       robot_offsets: [[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]]   # m
   mocap: {latency: 0.007, position_noise: 0.0005, angle_noise: 0.002}
+  vehicles:                        # the simulated ArduCopters' truth (sitl/model/arducopter_params.py)
+    # params: what their firmware has, firmware names and units; unset = the ArduCopter
+    # default (a vehicle nobody set up: MOT_THST_HOVER 0.35, ANGLE_MAX 3000 cdeg...). Set here
+    # to what `vehicles` above assumes. receiver: null = no RC receiver fitted, or a safety
+    # pilot's transmitter sticks {roll, pitch, throttle, yaw} in PWM. thrust_max: null = vehicles[k].
+    - params: {MOT_THST_HOVER: 0.5, ANGLE_MAX: 3000, PILOT_Y_RATE: 180.0, ATC_ANGLE_BOOST: 1,
+               SYSID_MYGCS: 255, RC1_MIN: 1100, RC1_TRIM: 1500, RC1_MAX: 1900, RC1_DZ: 20,
+               RC2_MIN: 1100, RC2_TRIM: 1500, RC2_MAX: 1900, RC2_DZ: 20,
+               RC3_MIN: 1100, RC3_TRIM: 1500, RC3_MAX: 1900, RC3_DZ: 30,
+               RC4_MIN: 1100, RC4_TRIM: 1500, RC4_MAX: 1900, RC4_DZ: 20}
+      receiver: null
+      thrust_max: null
+    - params: {MOT_THST_HOVER: 0.5, ANGLE_MAX: 3000, PILOT_Y_RATE: 180.0, ATC_ANGLE_BOOST: 1,
+               SYSID_MYGCS: 255, RC1_MIN: 1100, RC1_TRIM: 1500, RC1_MAX: 1900, RC1_DZ: 20,
+               RC2_MIN: 1100, RC2_TRIM: 1500, RC2_MAX: 1900, RC2_DZ: 20,
+               RC3_MIN: 1100, RC3_TRIM: 1500, RC3_MAX: 1900, RC3_DZ: 30,
+               RC4_MIN: 1100, RC4_TRIM: 1500, RC4_MAX: 1900, RC4_DZ: 20}
+      receiver: null
+      thrust_max: null
 
 mocap:
   rate: 100.0                      # Hz, also the law's rate

@@ -15,8 +15,9 @@ import numpy as np
 from groundstation.config import Config, Mission
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
-from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
+from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from sitl.model.arducopter import BatteryParams
+from sitl.model.arducopter_firmware import simulated_vehicle
 from sitl.model.rigid import RigidParams
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams
@@ -36,8 +37,7 @@ def world_params(config: Config, mission: Mission) -> WorldParams:
         cable_lengths=sim.cable_lengths or s.cable_lengths,
         attachments=s.attachments,
     )
-    thrust = sim.thrust_max or (None, None)
-    vehicles = tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles))
+    vehicles = tuple(simulated_vehicle(config, i).model for i in range(len(config.vehicles)))
     b = sim.battery
     return WorldParams(
         rigid=rigid,

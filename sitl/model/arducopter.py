@@ -23,7 +23,8 @@ Behaviour reimplemented from ArduPilot's sources (read, not copied):
 - ``libraries/AP_Motors/AP_MotorsMulticopter.cpp`` / ``AP_Motors_Thrust_Linearization.cpp``:
   ``apply_thrust_curve_and_volt_scaling``: MOT_THST_EXPO linearisation, so thrust is
   proportional to the motor throttle; battery compensation only with MOT_BAT_VOLT_MAX > 0
-  (off by default, not modelled).
+  (off by default, not modelled); ``get_compensation_gain``: the air-density gain
+  (`ArduCopterParams.compensation`).
 
 ArduPilot's body frame is NED (x forward, y right, z down); attitude targets here use it.
 The world frame is z up with headings about +z from +x (ENU-like), as everywhere else.
@@ -116,6 +117,8 @@ class ArduCopterParams:
     pilot_yaw_rate: rad/s at full yaw stick (PILOT_Y_RATE; PILOT_Y_EXPO taken as 0).
     angle_boost: ATC_ANGLE_BOOST (ArduPilot default on): STABILIZE divides the pilot
     throttle by cos(tilt), so the stick sets the vertical thrust component.
+    compensation: the motors' air-density gain on the throttle
+    (AP_MotorsMulticopter::get_compensation_gain; 1 at sea level, 1/density ratio above).
     """
 
     roll: RcChannelMap
@@ -127,6 +130,7 @@ class ArduCopterParams:
     thrust_max: float
     pilot_yaw_rate: float
     angle_boost: bool = True
+    compensation: float = 1.0
 
     def __post_init__(self) -> None:
         if not math.radians(10.0) <= self.angle_max <= math.radians(80.0):
@@ -329,6 +333,8 @@ def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> Stab
     throttle = pilot_desired_throttle(control, params)
     if params.angle_boost:
         throttle = angle_boost(throttle, roll, pitch)
+    if params.compensation != 1.0:
+        throttle *= params.compensation  # AP_MotorsMatrix::output_armed_stabilizing
     throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
     return StabilizeTargets(
         roll=roll, pitch=pitch, throttle=throttle, yaw_rate=params.pilot_yaw_rate * yaw_in

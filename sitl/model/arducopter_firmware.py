@@ -37,9 +37,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Protocol
 
-from sitl.config import SimVehicleConfig, WorldConfig
+from sitl.config import SimConfig, SimVehicleConfig, VehicleConfig
 from sitl.model.arducopter import (
     ArduCopterParams,
     angle_boost,
@@ -628,7 +629,8 @@ class SimulatedVehicle:
     """One simulated vehicle's truth from a world config (`simulated_vehicle`).
 
     params: its full parameter table.  receiver: its receiver's 18 channel values, or None.
-    thrust_max: N, the true full-throttle thrust.  model: the STABILIZE model of `params`.
+    thrust_max: N, the true full-throttle thrust.  model: the STABILIZE model of `params`
+    with the density compensation (what the fast simulation's vehicles fly).
     compensation: the motors' air-density gain at sim.field_elevation.
     """
 
@@ -639,7 +641,17 @@ class SimulatedVehicle:
     compensation: float
 
 
-def simulated_vehicle(cfg: WorldConfig, index: int) -> SimulatedVehicle:
+class _WorldLike(Protocol):
+    """The sections `simulated_vehicle` reads (a WorldConfig or the ground station's Config)."""
+
+    @property
+    def sim(self) -> SimConfig: ...
+
+    @property
+    def vehicles(self) -> Sequence[VehicleConfig]: ...
+
+
+def simulated_vehicle(cfg: _WorldLike, index: int) -> SimulatedVehicle:
     """Vehicle `index`'s truth: sim.vehicles[index] (missing = an entry with nothing set:
     firmware defaults, no receiver), SYSID_THISMAV = vehicles[index].sysid, thrust_max from
     sim.vehicles[index].thrust_max, else sim.thrust_max[index], else vehicles[index]."""
@@ -655,10 +667,11 @@ def simulated_vehicle(cfg: WorldConfig, index: int) -> SimulatedVehicle:
         r = entry.receiver
         sticks = {"roll": r.roll, "pitch": r.pitch, "throttle": r.throttle, "yaw": r.yaw}
         receiver = receiver_channels(params, sticks)
+    gain = density_compensation_gain(air_density_ratio(cfg.sim.field_elevation))
     return SimulatedVehicle(
         params=params,
         receiver=receiver,
         thrust_max=thrust,
-        model=vehicle_params(params, thrust),
-        compensation=density_compensation_gain(air_density_ratio(cfg.sim.field_elevation)),
+        model=replace(vehicle_params(params, thrust), compensation=gain),
+        compensation=gain,
     )
