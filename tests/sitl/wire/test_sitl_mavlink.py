@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as m2
@@ -495,8 +496,10 @@ def test_attitude_is_reported_in_arducopter_ned(roll, pitch, heading):
 @pytest.mark.slow
 def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
     """`python -m sitl` (paper config, elastic world on the floor): a plain pymavlink script
-    arms both vehicles and climbs with the throttle up; LOCAL_POSITION_NED shows them leave
-    the floor (rest height 0.1 m) by more than 0.3 m within 4 s."""
+    is refused an arm without RC ("Arm: RC not found"), streams throttle-low overrides, arms
+    both vehicles and, once the arming delay and the spool-up are over, climbs with the
+    throttle up; LOCAL_POSITION_NED shows them on the floor (rest height 0.1 m) for the
+    first 2.3 s of full-up throttle and more than 0.4 m up 4 s later."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     args = [sys.executable, "-m", "sitl", "--qtm-port", "0"]
     args += ["--set", "vehicles.0.link=udpout:127.0.0.1:0"]
@@ -511,6 +514,29 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
                 ports.append(int(found.group(1)))
         assert len(ports) == 2
         gcs = [Gcs(p) for p in ports]
+
+        def acks(g: Gcs) -> list[int]:
+            return [a.result for a in g.of("COMMAND_ACK") if a.command == 400]
+
+        def wait_acks(n: int, throttle: int | None) -> None:
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and not all(len(acks(g)) >= n for g in gcs):
+                for k, g in enumerate(gcs, start=1):
+                    if throttle is not None:
+                        g.mav.rc_channels_override_send(
+                            k, 1, 1500, 1500, throttle, 1500, 0, 0, 0, 0
+                        )
+                    g.read()
+                time.sleep(0.02)
+
+        def fly(seconds: float, throttle: int) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                for k, g in enumerate(gcs, start=1):
+                    g.mav.rc_channels_override_send(k, 1, 1500, 1500, throttle, 1500, 0, 0, 0, 0)
+                    g.read()
+                time.sleep(0.02)
+
         for k, g in enumerate(gcs, start=1):
             g.mav.srcSystem = 255
             g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -519,21 +545,22 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
                 m2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000, 0, 0, 0, 0, 0,
             )  # fmt: skip
             g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and not all(
-            any(a.command == 400 for a in g.of("COMMAND_ACK")) for g in gcs
-        ):
-            for g in gcs:
-                g.read()
-            time.sleep(0.01)
+        wait_acks(1, None)
         for g in gcs:
-            assert [a.result for a in g.of("COMMAND_ACK") if a.command == 400] == [0]
-        end = time.monotonic() + 4.0
-        while time.monotonic() < end:
-            for k, g in enumerate(gcs, start=1):
-                g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1750, 1500, 0, 0, 0, 0)
-                g.read()
-            time.sleep(0.02)
+            assert acks(g) == [m2.MAV_RESULT_FAILED]
+            assert "Arm: RC not found" in [t.text for t in g.of("STATUSTEXT")]
+        fly(0.5, 1100)
+        for k, g in enumerate(gcs, start=1):
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        wait_acks(2, 1100)
+        for g in gcs:
+            assert acks(g) == [m2.MAV_RESULT_FAILED, m2.MAV_RESULT_ACCEPTED]
+        for g in gcs:
+            g.got.clear()
+        fly(2.3, 1750)  # throttle up at once: ARMING_DELAY_SEC 2 s, then the spool-up
+        still = [-min(p.z for p in g.of("LOCAL_POSITION_NED")) for g in gcs]
+        assert all(h < 0.11 for h in still), still  # not a millimetre of lift
+        fly(4.0, 1750)
         heights = [-min(p.z for p in g.of("LOCAL_POSITION_NED")) for g in gcs]
         assert all(h > 0.4 for h in heights), heights
         for g in gcs:
@@ -545,49 +572,77 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
 
 @pytest.mark.slow
 def test_realtime_world_climbs_then_lands_and_disarms_when_the_stream_stops():
-    """The runner of `python -m sitl`, stepped without pacing on the vehicles' clock: from the
-    floor, throttle up lifts both vehicles and the bar; 0.5 s after the last override the
-    radio failsafe lands them at LAND_SPEED 0.5 m/s, and they disarm on the floor."""
+    """The runner of `python -m sitl`, stepped without pacing on the vehicles' clock: neutral
+    throttle-low overrides, arm, throttle up lifts both vehicles and the bar, the last second
+    leans them forward; RC_FS_TIMEOUT 1 s after the last override the radio failsafe switches
+    to LAND, which holds the altitude for its 4 s pause with level attitude and no
+    horizontal damping (the drift goes on), then descends at LAND_SPEED 0.5 m/s, and the
+    vehicles disarm on the floor."""
     from sitl.config import load_world_config
     from sitl.world.realtime import RealtimeWorld
 
     cfg = load_world_config(None)
     holder: list[RealtimeWorld] = []
     clock = lambda: holder[0].t if holder else 0.0  # noqa: E731
-    sims = [SimArduCopter(k, ("127.0.0.1", 0), clock=clock, rc_override_time=0.5) for k in (1, 2)]
+    sims = [SimArduCopter(k, ("127.0.0.1", 0), clock=clock, params=cfg.sim.vehicles[k - 1].params)
+            for k in (1, 2)]  # fmt: skip
     world = RealtimeWorld(cfg, sims)
     holder.append(world)
     gcs = [Gcs(s.address[1]) for s in sims]
+
+    def step() -> None:
+        for s in sims:
+            s.service()
+        world.advance()
+
+    def rc(pitch: int, throttle: int) -> None:
+        for k, g in enumerate(gcs, start=1):
+            g.mav.rc_channels_override_send(k, 1, 1500, pitch, throttle, 1500, 0, 0, 0, 0)
+
     try:
         assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=1e-3)
+        n = 0
+        while world.t < 0.5:
+            if n % 10 == 0:
+                rc(1500, 1100)
+            step()
+            n += 1
         for k, g in enumerate(gcs, start=1):
             g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        for s in sims:
-            s.service()
+        step()
         assert all(s.armed for s in sims)
-        peak, t_peak, bar_peak, touchdown, n = 0.0, 0.0, 0.0, None, 0
-        while world.t < 25.0 and any(s.armed for s in sims):
-            if world.t < 1.0 and n % 10 == 0:  # 50 Hz overrides for 1 s
-                for k, g in enumerate(gcs, start=1):
-                    g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1560, 1500, 0, 0, 0, 0)
-            for s in sims:
-                s.service()
-            world.advance()
+        t_arm, last = world.t, 0.0
+        while world.t < 7.0:  # 50 Hz: climb, then near hover, the last second pitched forward
+            if n % 10 == 0:
+                rc(1500 if world.t < 6.0 else 1450, 1560 if world.t < t_arm + 2.9 else 1490)
+                last = world.t
+            if world.t < t_arm + 2.5:  # ARMING_DELAY_SEC + MOT_SPOOL_TIME: no thrust at all
+                assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=2e-3)
+            step()
             n += 1
-            z = float(world.state.p_robots[:, 2].min())
-            bar_peak = max(bar_peak, float(world.state.p_load[2]))
-            if z > peak:
-                peak, t_peak = z, world.t
-            if touchdown is None and world.t > t_peak + 1.0 and z < 0.12:
-                touchdown = world.t
-            if world.t < 1.45:  # last frame at 0.98 s, timeout 0.5 s
-                assert all(s.mode == "STABILIZE" for s in sims)
+        while world.t < last + 1.0 - 0.003:
+            step()
+        assert all(s.mode == "STABILIZE" and not s.failsafe for s in sims)
+        while world.t < last + 1.0 + 0.003:
+            step()
         assert all(s.mode == "LAND" and s.failsafe for s in sims)
-        assert peak > 1.0 and bar_peak > 0.5
-        # mean descent from the top to touchdown: LAND_SPEED 0.5 m/s (the bar's touchdown
-        # and the slack cables perturb it on the way)
-        assert (peak - 0.1) / (touchdown - t_peak) == pytest.approx(0.5, abs=0.08)
+        z0 = world.state.p_robots[:, 2].copy()
+        v0 = float(np.linalg.norm(world.state.v_robots[:, :2], axis=1).min())
+        while world.t < last + 1.0 + 3.9:  # the pause: altitude held, the drift goes on
+            step()
+        assert world.state.p_robots[:, 2] == pytest.approx(z0, abs=0.15)
+        assert v0 > 0.3
+        assert float(np.linalg.norm(world.state.v_robots[:, :2], axis=1).min()) > 0.3 * v0
+        top, t_top, touchdown = float(world.state.p_robots[:, 2].min()), world.t, None
+        while world.t < 40.0 and any(s.armed for s in sims):
+            step()
+            if touchdown is None and float(world.state.p_robots[:, 2].min()) < 0.12:
+                touchdown = world.t
+        assert top > 1.0
+        # mean descent from the pause's end to touchdown: LAND_SPEED 0.5 m/s (the bar's
+        # touchdown and the slack cables perturb it on the way)
+        assert (top - 0.1) / (touchdown - t_top) == pytest.approx(0.5, abs=0.08)
         assert not any(s.armed for s in sims)
         assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=0.02)
     finally:
