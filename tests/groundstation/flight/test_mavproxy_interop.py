@@ -1,5 +1,7 @@
 """A third-party ground station, MAVProxy, connects to a simulated ArduCopter, sees its
-heartbeat and arms it (the `interop` extra; skipped when MAVProxy is not installed)."""
+heartbeat and arms it (the `interop` extra; skipped when MAVProxy is not installed). The
+vehicle has no RC receiver, so as on the real firmware MAVProxy's rc module must send a
+throttle-low override first ("Arm: RC not found" otherwise)."""
 
 from __future__ import annotations
 
@@ -29,7 +31,8 @@ def test_mavproxy_sees_the_heartbeat_and_arms_the_vehicle(tmp_path):
     thread.start()
     args = [sys.executable, "-m", "MAVProxy.mavproxy"]
     args += [f"--master=udpout:127.0.0.1:{sim.address[1]}", "--source-system=255", "--mav20"]
-    args += ["--non-interactive", "--default-modules=arm,mode,cmdlong", "--cmd=arm throttle"]
+    args += ["--non-interactive", "--default-modules=arm,mode,cmdlong,rc"]
+    args += ["--cmd=rc 3 1000; arm throttle"]
     args += [f"--state-basedir={tmp_path}"]
     proc = subprocess.Popen(
         args,
