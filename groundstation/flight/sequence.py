@@ -290,7 +290,9 @@ def _run_flight(
         commands=console.commands if console is not None else None,
         end_time=end,
         echo=echo if console is None else None,
-        spool_until=t0 + ends.spool_time,
+        # the motors spin up to ground idle, then the throttle limit ramps, MOT_SPOOL_TIME
+        # each (libraries/AP_Motors/AP_MotorsMulticopter.cpp output_logic): no integral
+        spool_until=t0 + 2.0 * ends.spool_time,
     )
     source = FlightSource(raw_source, clock.now, timeout=2.5 / config.mocap.rate)
     status = None
