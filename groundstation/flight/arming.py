@@ -140,8 +140,12 @@ def _all_answered(links: Sequence[MavlinkVehicleLink]) -> bool:
 
 
 def disarm_all(streamer: RcStreamer, timeout: float = 3.0) -> bool:
-    """Force-disarm every vehicle, streaming until all heartbeats say disarmed (True) or
-    `timeout` s pass (False)."""
+    """Force-disarm every vehicle, streaming until each has acked it (True) or `timeout` s
+    pass (False)."""
     for link in streamer.links:
         link.request_disarm(force=True)
-    return streamer.run_until(lambda: not any(k.health().armed for k in streamer.links), timeout)
+    return streamer.run_until(partial(_all_accepted, streamer.links), timeout)
+
+
+def _all_accepted(links: Sequence[MavlinkVehicleLink]) -> bool:
+    return all(k.ack(_ARM) == mavlink2.MAV_RESULT_ACCEPTED for k in links)

@@ -334,6 +334,7 @@ class MavlinkVehicleLink:
 
     def request_disarm(self, force: bool = False) -> None:
         """MAV_CMD_COMPONENT_ARM_DISARM(0) without waiting (the kill key: never blocks)."""
+        self._last_ack.pop(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, None)
         self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, _DISARM_FORCE if force else 0)
 
     def _command_acked(

@@ -330,6 +330,27 @@ def format_param_table(
     return "\n".join(rows)
 
 
+def _changed_overrides(
+    values: Mapping[str, float], expected: Mapping[str, float], k: int
+) -> list[str]:
+    """`config_overrides` of the vehicle's values, less those the config already has."""
+    have = dict(o.split("=", 1) for o in config_overrides(expected, k))
+
+    def same(a: str, b: str | None) -> bool:
+        if b is None:
+            return False
+        try:
+            return math.isclose(float(a), float(b), rel_tol=1e-3)
+        except ValueError:
+            return a == b
+
+    return [
+        o
+        for o in config_overrides(values, k)
+        if not same(o.split("=", 1)[1], have.get(o.split("=", 1)[0]))
+    ]
+
+
 def run_params_command(
     config: Config,
     vehicles: Sequence[str] = (),
@@ -372,11 +393,7 @@ def run_params_command(
         for f in check_params(config, k, values):
             echo(f"{'WARN' if f.passed else 'FAIL'}  {f.detail}")
             code = max(code, 0 if f.passed else 1)
-        made = [
-            o
-            for o in config_overrides(values, k)
-            if o not in config_overrides(expected_params(config, k), k)
-        ]
+        made = _changed_overrides(values, expected_params(config, k), k)
         if made:
             echo(f"config from {v.name}: " + " ".join(f"--set {o}" for o in made))
         if write is not None:
