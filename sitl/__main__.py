@@ -125,19 +125,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if key_file is not None:
             key = _read_key(key_file)
-        for k, v in enumerate(cfg.vehicles, start=1):
-            truth = simulated_vehicle(cfg, k - 1)
+        for k, vc in enumerate(cfg.vehicles, start=1):
+            true_vehicle = simulated_vehicle(cfg, k - 1)
             vehicles.append(
                 SimArduCopter(
-                    v.sysid,
-                    vehicle_bind(v, k),
-                    params=truth.params,
+                    vc.sysid,
+                    vehicle_bind(vc, k),
+                    params=true_vehicle.params,
                     rc_override_time=args.rc_override_time,
-                    receiver=truth.receiver,
-                    thrust_max=truth.thrust_max,
+                    receiver=true_vehicle.receiver,
+                    thrust_max=true_vehicle.thrust_max,
                     field_elevation=cfg.sim.field_elevation,
                     signing_key=key,
-                    name=v.name,
+                    name=vc.name,
                 )
             )
     except (OSError, ValueError) as exc:
