@@ -334,6 +334,24 @@ def test_no_receiver_radio_failsafe_after_rc_fs_timeout_then_land_after_its_paus
     assert texts(gcs)[-1] == "Disarming motors"
 
 
+def test_gcs_land_descends_at_once_and_takes_the_pilots_lean(rig):
+    """A LAND the GCS asks for has no pause (only set_mode_land_with_pause sets it) and, with
+    the overrides streaming, LAND_REPOSITION lets the sticks lean the vehicle
+    (ModeLand::nogps_run): a ground station must stream level sticks while landing."""
+    clock, make = rig
+    sim, gcs = make()
+    fly(sim, gcs, clock)
+    gcs.command(m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
+    assert ack_of(gcs, sim, m2.MAV_CMD_DO_SET_MODE) == m2.MAV_RESULT_ACCEPTED
+    stream(sim, gcs, clock, 0.1, (1500, 1600, 1500, 1500, 0, 0, 0, 0))
+    out = sim.status().output
+    assert (out.mode, out.climb_rate) == ("LAND", pytest.approx(-0.5))
+    assert out.pitch > 0.05  # the stick's lean
+    stream(sim, gcs, clock, 0.1, NEUTRAL)
+    out = sim.status().output
+    assert (out.roll, out.pitch) == (0.0, 0.0)
+
+
 def test_with_a_receiver_the_sticks_take_over_and_no_failsafe_fires(rig):
     clock, make = rig
     sticks = {"roll": 1500, "pitch": 1500, "throttle": 1000, "yaw": 1500}
