@@ -89,6 +89,17 @@ def stream(links, channels, seconds: float, rate: float = 50.0) -> None:
         time.sleep(1.0 / rate)
 
 
+LOW = (1500, 1500, 1100, 1500)  # level sticks, throttle at RC3_MIN: what arming needs
+
+
+def arm(links) -> None:
+    """Arm as a real ArduCopter without a receiver needs: RC first (throttle low), then the
+    blocking arm calls (each acked within milliseconds on loopback)."""
+    stream(links, LOW, 0.3)
+    for link in links:
+        link.arm()
+
+
 def test_links_arm_both_vehicles_stream_overrides_read_telemetry_and_disarm(fleet):
     sims, links = fleet()
     for s, v in zip(sims, (12.3, 11.9), strict=True):
@@ -103,8 +114,9 @@ def test_links_arm_both_vehicles_stream_overrides_read_telemetry_and_disarm(flee
             for s in sims
         )
     )
-    for link in links:
-        link.arm()
+    with pytest.raises(LinkError, match=r"arm refused: MAV_RESULT_FAILED \(Arm: RC not found\)"):
+        links[0].arm()
+    arm(links)
     assert all(s.armed for s in sims)
     sent = (1480, 1530, 1620, 1500, 65535, 65535, 65535, 65535)
     stream(links, sent, 1.3)
@@ -136,7 +148,7 @@ def test_override_from_a_wrong_gcs_sysid_is_ignored(fleet):
     link = links[0]
     assert link.wait_heartbeat(3.0)
     stream(links, (1900, 1900, 1900, 1900), 0.2)
-    assert sims[0].status().channels[:4] == (1500, 1500, 1000, 1500)
+    assert sims[0].status().channels[:4] == (0, 0, 0, 0)  # no RC input ever
     c = sims[0].counters()
     assert c.rc_wrong_sysid >= 5 and c.rc_overrides == 0
 
@@ -145,11 +157,12 @@ def test_stopping_the_override_stream_makes_the_vehicle_land(fleet):
     sims, links = fleet(1, rc_override_time=0.5)
     link, sim = links[0], sims[0]
     assert link.wait_heartbeat(3.0)
-    link.arm()
+    arm(links)
     sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
-    stream(links, (1500, 1500, 1600, 1500), 1.5)  # three timeouts long, all refreshed
+    stream(links, (1500, 1500, 1600, 1500), 3.0)  # through the arming delay, all refreshed
     assert sim.status().mode == "STABILIZE" and not sim.failsafe
-    assert until(lambda: sim.status().mode == "LAND", 2.0)
+    # no receiver: the radio failsafe 1 s after the last frame (radio.cpp read_radio), LAND
+    assert until(lambda: sim.status().mode == "LAND", 2.5)
     assert sim.failsafe and sim.armed
     assert until(lambda: link.health().mode == "LAND", 2.5, pump=link.poll)
 
@@ -162,7 +175,7 @@ def test_signing_required_rejects_unsigned_and_accepts_signed(fleet, tmp_path):
     # the vehicle drops everything unsigned, so it never learns where to answer
     assert not unsigned.wait_heartbeat(0.5)
     stream([unsigned], (1600, 1600, 1000, 1600), 0.2)
-    assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+    assert sim.status().channels[:4] == (0, 0, 0, 0)
     assert sim.counters().unsigned_rejected >= 5
     with pytest.raises(LinkError, match=r"uav1 \(sysid 1\): arm: no COMMAND_ACK after 2 tries"):
         unsigned.arm(timeout=0.2, retries=2)
@@ -171,9 +184,9 @@ def test_signing_required_rejects_unsigned_and_accepts_signed(fleet, tmp_path):
     )
     try:
         assert signed.wait_heartbeat(3.0)
-        signed.arm()
-        stream([signed], (1450, 1550, 1000, 1500), 0.2)
-        assert sim.status().channels[:4] == (1450, 1550, 1000, 1500)
+        arm([signed])
+        stream([signed], (1450, 1550, 1100, 1500), 0.2)
+        assert sim.status().channels[:4] == (1450, 1550, 1100, 1500)
         assert sim.armed and sim.counters().rc_overrides >= 5
         assert signed.health().signature_rejects == 0
     finally:
@@ -197,8 +210,9 @@ def test_set_mode_and_forced_disarm(fleet):
     sims, links = fleet(1)
     link, sim = links[0], sims[0]
     assert link.wait_heartbeat(3.0)
-    link.arm()
+    arm(links)
     sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+    stream(links, (1500, 1500, 1600, 1500), 3.0)  # airborne: the land detector clears
     with pytest.raises(LinkError, match="disarm refused: MAV_RESULT_FAILED"):
         link.disarm()
     link.set_mode("LAND")
@@ -223,8 +237,9 @@ def test_channels_are_released_only_on_purpose(fleet):
     link.send_rc((1400, 1600, 1000, 1500, 1500, 1500, 1500, 1500, 1800))
     assert until(lambda: sim.status().channels[:9] == (1400, 1600, 1000) + (1500,) * 5 + (1800,))
     link.release_rc()
-    assert until(lambda: sim.status().channels[:9] == (1500, 1500, 1000, 1500) + (0,) * 5)
-    assert not sim.status().override_active
+    assert until(lambda: not sim.status().override_active)
+    # no receiver: the released channels hold their last values (RC_Channel::update)
+    assert sim.status().channels[:9] == (1400, 1600, 1000) + (1500,) * 5 + (1800,)
 
 
 def test_packet_loss_from_sequence_gaps():
