@@ -196,29 +196,42 @@ def vehicle_params(params: Mapping[str, float], thrust_max: float) -> ArduCopter
 
 
 class _RcChannelLike(Protocol):
-    channel: int
-    min: int
-    trim: int
-    max: int
-    reversed: bool
-    dead_zone: int
+    @property
+    def channel(self) -> int: ...
+    @property
+    def min(self) -> int: ...
+    @property
+    def trim(self) -> int: ...
+    @property
+    def max(self) -> int: ...
+    @property
+    def reversed(self) -> bool: ...
+    @property
+    def dead_zone(self) -> int: ...
 
 
 class _RcMapLike(Protocol):
-    roll: _RcChannelLike
-    pitch: _RcChannelLike
-    throttle: _RcChannelLike
-    yaw: _RcChannelLike
+    @property
+    def roll(self) -> _RcChannelLike: ...
+    @property
+    def pitch(self) -> _RcChannelLike: ...
+    @property
+    def throttle(self) -> _RcChannelLike: ...
+    @property
+    def yaw(self) -> _RcChannelLike: ...
 
 
 class _VehicleLike(Protocol):
     """What `config_params` reads of a vehicle entry (sitl.config.VehicleConfig)."""
 
-    sysid: int
-    rc: _RcMapLike
-    angle_max: float
-    hover_throttle: float
-    pilot_yaw_rate: float
+    @property
+    def rc(self) -> _RcMapLike: ...
+    @property
+    def angle_max(self) -> float: ...
+    @property
+    def hover_throttle(self) -> float: ...
+    @property
+    def pilot_yaw_rate(self) -> float: ...
 
 
 def config_params(vehicle: _VehicleLike) -> dict[str, float]:
