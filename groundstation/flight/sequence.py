@@ -133,6 +133,10 @@ def param_checks(config: Config, values: Sequence[dict[str, float]]) -> list[Che
     vehicle value), or one line per vehicle saying all matched."""
     out: list[CheckResult] = []
     for k, v in enumerate(config.vehicles):
+        if not values[k]:
+            wait = config.preflight.param_timeout
+            out.append(CheckResult(f"params {v.name}", False, f"no PARAM_VALUE in {wait:g} s"))
+            continue
         found = check_params(config, k, values[k])
         out += [CheckResult(f"param {f.vehicle}", f.passed, f.detail) for f in found]
         if not found:

@@ -39,6 +39,12 @@ def test_a_vehicle_set_up_as_the_config_passes() -> None:
     lines = param_checks(CONFIG, [_vehicle_as_config(), _vehicle_as_config()])
     assert [c.name for c in lines] == ["params uav1", "params uav2"]
     assert all(c.passed for c in lines)
+    silent = param_checks(CONFIG, [_vehicle_as_config(), {}])
+    assert [(c.name, c.passed, c.detail) for c in silent][-1] == (
+        "params uav2",
+        False,
+        "no PARAM_VALUE in 5 s",
+    )
 
 
 def test_hover_throttle_and_rc_range_mismatches_name_both_values() -> None:
