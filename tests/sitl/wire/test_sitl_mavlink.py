@@ -511,6 +511,38 @@ def test_attitude_is_reported_in_arducopter_ned(roll, pitch, heading):
     assert (r, p, y) == pytest.approx((roll, pitch, math.pi / 2 - heading))
 
 
+def test_python_m_sitl_fits_the_receiver_the_config_gives():
+    """`sim.vehicles.0.receiver` fits uav1 with a transmitter (throttle low): it arms with no
+    override at all; uav2 has none and refuses ("Arm: RC not found")."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    args = [sys.executable, "-m", "sitl", "--qtm-port", "0", "--duration", "20"]
+    args += ["--set", "vehicles.0.link=udpout:127.0.0.1:0"]
+    args += ["--set", "vehicles.1.link=udpout:127.0.0.1:0"]
+    args += ["--set", "sim.vehicles.0.receiver={throttle: 1000}"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    gcs: list[Gcs] = []
+    try:
+        lines = [proc.stdout.readline() for _ in range(2)]
+        assert "), receiver" in lines[0] and "), no receiver" in lines[1], lines
+        ports = [int(re.search(r"udp 127\.0\.0\.1:(\d+)", line).group(1)) for line in lines]
+        gcs = [Gcs(p) for p in ports]
+        for k, g in enumerate(gcs, start=1):
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and not all(g.of("COMMAND_ACK") for g in gcs):
+            for g in gcs:
+                g.read()
+            time.sleep(0.01)
+        results = [[a.result for a in g.of("COMMAND_ACK")] for g in gcs]
+        assert results == [[m2.MAV_RESULT_ACCEPTED], [m2.MAV_RESULT_FAILED]]
+        assert "Arm: RC not found" in [t.text for t in gcs[1].of("STATUSTEXT")]
+    finally:
+        for g in gcs:
+            g.close()
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
 @pytest.mark.slow
 def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
     """`python -m sitl` (paper config, elastic world on the floor): a plain pymavlink script
