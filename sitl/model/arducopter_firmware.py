@@ -362,9 +362,10 @@ class CopterFirmware:
         if self.armed:
             return True
         if checks and self.params["ARMING_CHECK"] != 0:
-            reason = self._arm_failure()
-            if reason is not None:
+            failures = self._arm_failures()
+            for reason in failures:
                 self._text(_MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
+            if failures:
                 return False
         self.armed = True
         self._arm_time = now
@@ -375,25 +376,36 @@ class CopterFirmware:
         self._text(_MAV_SEVERITY_INFO, "Arming motors")
         return True
 
-    def _arm_failure(self) -> str | None:
-        """The first failing check, in the firmware's order."""
+    def _arm_failures(self) -> list[str]:
+        """The failing checks as the firmware reports them: every failing pre-arm check
+        (AP_Arming_Copter::pre_arm_checks ANDs them all), else the arm checks (copter's
+        throttle checks stop at the first, AP_Arming::rc_arm_checks lists every stick)."""
         if self.mode == "LAND":
-            return "LAND mode not armable"  # ModeLand::allows_arming is false
-        # AP_Arming_Copter::rc_throttle_failsafe_checks (pre-arm)
+            return ["LAND mode not armable"]  # ModeLand::allows_arming is false
+        pre = []
+        thr_min = self._vp.throttle.min
+        fs_value = self.params["FS_THR_VALUE"]
         if self.params["FS_THR_ENABLE"]:
+            # AP_Arming_Copter::parameter_checks: RC3_MIN above FS_THR_VALUE + 10, >= 910
+            if thr_min <= fs_value + 10 or fs_value < 910:
+                pre.append("Check FS_THR_VALUE")
+            # AP_Arming_Copter::rc_throttle_failsafe_checks
             if self.receiver is None and not self.has_had_override:
-                return "RC not found"
-            if self._channel_pwm("throttle") < self.params["FS_THR_VALUE"]:
-                return "Throttle below failsafe"
+                pre.append("RC not found")
+            elif self._channel_pwm("throttle") < fs_value:
+                pre.append("Throttle below failsafe")
+        if pre:
+            return pre
         # AP_Arming_Copter::arm_checks: in manual-throttle modes the throttle must be zero
         if self._control_in("throttle") > 0:
-            return "Throttle too high"
+            return ["Throttle too high"]
         # AP_Arming::rc_arm_checks (only with input in the last second)
+        failed = []
         if self._now - self._last_radio_update <= 1.0 and self._rc_present:
             for stick, name in (("roll", "Roll"), ("pitch", "Pitch"), ("yaw", "Yaw")):
                 if self._control_in(stick) != 0.0:
-                    return f"{name} (RC{getattr(self._vp, stick).channel}) is not neutral"
-        return None
+                    failed.append(f"{name} (RC{getattr(self._vp, stick).channel}) is not neutral")
+        return failed
 
     def disarm(self, forced: bool = False) -> bool:
         """A GCS disarm (AP_Arming_Copter::disarm): refused while not landed unless forced."""

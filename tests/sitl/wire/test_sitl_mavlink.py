@@ -216,9 +216,9 @@ def test_arming_without_rc_is_refused_with_the_firmware_reasons(rig):
     stream(sim, gcs, clock, 0.1, (1500, 1500, 1131, 1500, 0, 0, 0, 0))
     assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
     assert texts(gcs)[-1] == "Arm: Throttle too high"
-    stream(sim, gcs, clock, 0.1, (1500, 1521, 1130, 1500, 0, 0, 0, 0))
+    stream(sim, gcs, clock, 0.1, (1500, 1521, 1130, 1479, 0, 0, 0, 0))
     assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
-    assert texts(gcs)[-1] == "Arm: Pitch (RC2) is not neutral"
+    assert texts(gcs)[-2:] == ["Arm: Pitch (RC2) is not neutral", "Arm: Yaw (RC4) is not neutral"]
     stream(sim, gcs, clock, 0.1, (1520, 1480, 1130, 1500, 0, 0, 0, 0))  # inside RCn_DZ 20
     assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
     assert texts(gcs)[-1] == "Arming motors"
@@ -231,6 +231,15 @@ def test_arming_without_rc_is_refused_with_the_firmware_reasons(rig):
     # a radio failsafe inside the arming delay disarms (should_disarm_on_failsafe)
     assert not sim.armed and sim.failsafe
     assert texts(gcs)[-2:] == ["Radio Failsafe - Disarming", "Disarming motors"]
+
+
+def test_every_failing_pre_arm_check_is_reported(rig):
+    """AP_Arming_Copter::parameter_checks: RC3_MIN must exceed FS_THR_VALUE + 10; the pre-arm
+    checks all run, so a vehicle without RC and with RC3_MIN 980 reports both."""
+    _clock, make = rig
+    sim, gcs = make(params={"RC3_MIN": 980})
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-2:] == ["Arm: Check FS_THR_VALUE", "Arm: RC not found"]
 
 
 def test_forced_arm_skips_the_checks(rig):
