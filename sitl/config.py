@@ -418,6 +418,13 @@ class SimVehicleConfig:
     thrust_max: float | None = spec(
         None, doc="N at full throttle, full battery (null: vehicles[k].thrust_max)", gt=0.0
     )
+    thrust_expo: float | None = spec(
+        None,
+        doc="the propulsion's true thrust curve expo (null: 0.65, the one the default "
+        "MOT_THST_EXPO linearises); differing from MOT_THST_EXPO bends thrust vs throttle",
+        ge=-1.0,
+        le=1.0,
+    )
 
     def validate(self, path: str) -> None:
         try:

@@ -46,6 +46,7 @@ __all__ = [
     "BatteryParams",
     "RcChannelMap",
     "StabilizeTargets",
+    "actuator_thrust",
     "angle_boost",
     "battery_voltage",
     "default_arducopter_params",
@@ -59,6 +60,7 @@ __all__ = [
     "steady_state_force",
     "throttle_control_in",
     "throttle_control_mid",
+    "thrust_actuator",
     "thrust_direction",
     "thrust_factor",
 ]
@@ -119,6 +121,9 @@ class ArduCopterParams:
     throttle by cos(tilt), so the stick sets the vertical thrust component.
     compensation: the motors' air-density gain on the throttle
     (AP_MotorsMulticopter::get_compensation_gain; 1 at sea level, 1/density ratio above).
+    thrust_expo: MOT_THST_EXPO, the curve the firmware linearises.  true_thrust_expo: the
+    propulsion's real curve (thrust = (1 - e) a + e a^2 of the actuator a), None = the same:
+    thrust then is exactly proportional to the motor throttle.
     """
 
     roll: RcChannelMap
@@ -131,6 +136,8 @@ class ArduCopterParams:
     pilot_yaw_rate: float
     angle_boost: bool = True
     compensation: float = 1.0
+    thrust_expo: float = 0.65
+    true_thrust_expo: float | None = None
 
     def __post_init__(self) -> None:
         if not math.radians(10.0) <= self.angle_max <= math.radians(80.0):
@@ -374,9 +381,32 @@ def battery_voltage(t: float, battery: BatteryParams) -> float:
 def delivered_thrust(
     throttle: float, t: float, params: ArduCopterParams, battery: BatteryParams
 ) -> float:
-    """Total thrust (N) of a motor throttle at time t: throttle * thrust_max * thrust_factor(t)."""
+    """Total thrust (N) of a motor throttle at time t: throttle * thrust_max * thrust_factor(t)
+    (with a true_thrust_expo, the propulsion's curve of the linearised actuator instead of
+    the throttle)."""
     throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
+    if params.true_thrust_expo is not None:
+        throttle = actuator_thrust(
+            thrust_actuator(throttle, params.thrust_expo), params.true_thrust_expo
+        )
     return throttle * params.thrust_max * thrust_factor(t, battery)
+
+
+def thrust_actuator(thrust: float, expo: float) -> float:
+    """The actuator fraction (0..1 of MOT_SPIN_MIN..MAX) the firmware outputs for a thrust
+    fraction (AP_Motors_Thrust_Linearization::apply_thrust_curve_and_volt_scaling, no
+    battery scaling): the root of (1 - e) a + e a^2 = thrust, e = clamp(expo, -1, 1)."""
+    e = -1.0 if expo < -1.0 else 1.0 if expo > 1.0 else expo
+    if e == 0.0:
+        return thrust
+    a = ((e - 1.0) + math.sqrt(max((1.0 - e) ** 2 + 4.0 * e * thrust, 0.0))) / (2.0 * e)
+    return 0.0 if a < 0.0 else 1.0 if a > 1.0 else a
+
+
+def actuator_thrust(actuator: float, expo: float) -> float:
+    """Thrust fraction of an actuator fraction on a propulsion whose curve has `expo`:
+    (1 - e) a + e a^2 (the model MOT_THST_EXPO describes)."""
+    return (1.0 - expo) * actuator + expo * actuator * actuator
 
 
 def steady_state_force(

@@ -51,6 +51,7 @@ from sitl.model.arducopter import (
     throttle_control_in,
 )
 from sitl.model.arducopter_params import (
+    FIRMWARE_DEFAULTS,
     air_density_ratio,
     density_compensation_gain,
     params_with,
@@ -666,7 +667,8 @@ class _WorldLike(Protocol):
 def simulated_vehicle(cfg: _WorldLike, index: int) -> SimulatedVehicle:
     """Vehicle `index`'s truth: sim.vehicles[index] (missing = an entry with nothing set:
     firmware defaults, no receiver), SYSID_THISMAV = vehicles[index].sysid, thrust_max from
-    sim.vehicles[index].thrust_max, else sim.thrust_max[index], else vehicles[index]."""
+    sim.vehicles[index].thrust_max, else sim.thrust_max[index], else vehicles[index]; the
+    propulsion's curve sim.vehicles[index].thrust_expo (default 0.65) against MOT_THST_EXPO."""
     entry = cfg.sim.vehicles[index] if index < len(cfg.sim.vehicles) else SimVehicleConfig()
     thrust = entry.thrust_max
     if thrust is None and cfg.sim.thrust_max is not None:
@@ -680,10 +682,15 @@ def simulated_vehicle(cfg: _WorldLike, index: int) -> SimulatedVehicle:
         sticks = {"roll": r.roll, "pitch": r.pitch, "throttle": r.throttle, "yaw": r.yaw}
         receiver = receiver_channels(params, sticks)
     gain = density_compensation_gain(air_density_ratio(cfg.sim.field_elevation))
+    true_expo = (
+        FIRMWARE_DEFAULTS["MOT_THST_EXPO"] if entry.thrust_expo is None else entry.thrust_expo
+    )
+    model = vehicle_params(params, thrust)
+    mismatch = None if true_expo == model.thrust_expo else true_expo
     return SimulatedVehicle(
         params=params,
         receiver=receiver,
         thrust_max=thrust,
-        model=replace(vehicle_params(params, thrust), compensation=gain),
+        model=replace(model, compensation=gain, true_thrust_expo=mismatch),
         compensation=gain,
     )

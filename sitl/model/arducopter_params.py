@@ -192,6 +192,7 @@ def vehicle_params(params: Mapping[str, float], thrust_max: float) -> ArduCopter
         thrust_max=thrust_max,
         pilot_yaw_rate=math.radians(params["PILOT_Y_RATE"]),
         angle_boost=params["ATC_ANGLE_BOOST"] != 0,
+        thrust_expo=params["MOT_THST_EXPO"],
     )
 
 

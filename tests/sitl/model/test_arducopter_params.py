@@ -126,3 +126,32 @@ def test_a_missing_entry_is_a_vehicle_nobody_set_up():
     truth = simulated_vehicle(cfg, 0)
     assert truth.receiver is not None and truth.receiver[:5] == (1500, 1500, 1000, 1500, 1500)
     assert truth.thrust_max == 28.0
+
+
+def test_a_thrust_expo_mismatch_bends_thrust_against_throttle():
+    """AP_Motors_Thrust_Linearization linearises with MOT_THST_EXPO; propulsion with another
+    curve (sim.vehicles[k].thrust_expo) no longer gives thrust proportional to throttle."""
+    from sitl.model.arducopter import (
+        BatteryParams,
+        actuator_thrust,
+        delivered_thrust,
+        thrust_actuator,
+    )
+
+    for e in (-0.5, 0.0, 0.3, 0.65, 1.0):
+        for thrust in (0.0, 0.1, 0.35, 0.5, 1.0):
+            assert actuator_thrust(thrust_actuator(thrust, e), e) == pytest.approx(thrust)
+    battery = BatteryParams(0.0, 12.6, 10.5, 12.0)
+    matched = simulated_vehicle(load_world_config(None), 0)
+    assert matched.model.true_thrust_expo is None  # 0.65 motors, MOT_THST_EXPO 0.65
+    assert delivered_thrust(0.5, 0.0, matched.model, battery) == 16.0
+    cfg = load_world_config(None, ["sim.vehicles.0.params.MOT_THST_EXPO=0.5"])
+    wrong = simulated_vehicle(cfg, 0)
+    assert wrong.model.true_thrust_expo == 0.65
+    # the firmware takes the curve for flatter than it is: the actuator is set too low
+    a = thrust_actuator(0.5, 0.5)
+    assert delivered_thrust(0.5, 0.0, wrong.model, battery) == pytest.approx(
+        32.0 * (0.35 * a + 0.65 * a * a)
+    )
+    assert delivered_thrust(0.5, 0.0, wrong.model, battery) < 16.0
+    assert delivered_thrust(1.0, 0.0, wrong.model, battery) == pytest.approx(32.0)
