@@ -60,16 +60,19 @@ def _fly(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.
     config = wire.config(extra)
     mission = load_mission(config.mission_path())
     log = tmp_path / "flight.mcap"
+    said: list[str] = []
     result = fly(
         config,
         mission,
         log,
         yes=True,
         console=console,
-        echo=lambda s: None,
+        echo=said.append,
         max_duration=duration,
         observers=tuple(observers),
     )
+    if result.ticks == 0:
+        pytest.fail("no flight:\n" + "\n".join(said))
     return config, result, log
 
 

@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 
 from groundstation.config import load_config, load_mission
+from groundstation.console.keys import OperatorCommand
 from groundstation.flight.failsafe import FailsafeMachine, LinkStatus
+from groundstation.flight.links import LinkHealth
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
+from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
 
@@ -139,3 +142,67 @@ def test_flight_setpoints_step_and_resume_return_to_the_mission() -> None:
     assert sp(back).p == pytest.approx([0.0, 0.0, 0.4])
     assert sp.manual is None  # following the mission again: its 60 s turn comes on time
     assert sp(offset + 75.0).n == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
+
+
+class _Link:
+    """Stands in for a MavlinkVehicleLink in the FlightSupervisor unit test: records the
+    commands, reports a settable armed flag and mode."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.armed, self.mode = True, "STABILIZE"
+        self.sent: list[tuple] = []
+
+    def health(self):
+        return LinkHealth(0.1, 0.01, 10, 0, 0.0, self.armed, self.mode, 12.4, None)
+
+    def request_mode(self, mode: str) -> None:
+        self.sent.append(("mode", mode))
+
+    def request_disarm(self, force: bool = False) -> None:
+        self.sent.append(("disarm", force))
+
+
+def _flight_supervisor(spool_until: float = -math.inf, commands=None):
+    config = load_config()
+    links = [_Link("uav1"), _Link("uav2")]
+    mission = load_mission(config.mission_path())
+    sup = FlightSupervisor(
+        FailsafeMachine(config.supervisor),
+        links,
+        FlightSetpoints(mission, config),
+        config,
+        commands=commands,
+        spool_until=spool_until,
+    )
+    return sup, links
+
+
+def test_integral_waits_for_the_spool_up_and_landing_streams_level_sticks() -> None:
+    pending: list = []
+    sup, links = _flight_supervisor(spool_until=1.0, commands=lambda: pending.copy() or [])
+    assert sup.decide(0.5, _frame(0.5), _state(0.5), SP).integrate is False
+    assert sup.decide(1.0, _frame(1.0), _state(1.0), SP).integrate is True
+    pending.append(OperatorCommand("abort"))
+    d = sup.decide(2.0, _frame(2.0), _state(2.0), SP)
+    pending.clear()
+    # LAND ordered; level sticks with the throttle at mid stick (hover 0.5), never a release
+    assert d.commands is not None and not d.stop
+    for cmd in d.commands:
+        assert cmd.channels[:4] == (1500, 1500, 1500, 1500)
+    assert all(k.sent == [("mode", "LAND")] for k in links)
+    links[0].mode = "LAND"
+    sup.decide(2.6, _frame(2.6), _state(2.6), SP)  # LAND again to the one not in LAND yet
+    assert links[0].sent == [("mode", "LAND")] and links[1].sent[-1] == ("mode", "LAND")
+    assert len(links[1].sent) == 2
+    for k in links:
+        k.armed = False
+    d = sup.decide(3.1, _frame(3.1), _state(3.1), SP)
+    assert d.stop and all(c.channels[:4] == (1500, 1500, 1500, 1500) for c in d.commands)
+
+
+def test_kill_sends_the_throttle_low_with_the_forced_disarm() -> None:
+    sup, links = _flight_supervisor(commands=lambda: [OperatorCommand("kill")])
+    d = sup.decide(1.0, _frame(1.0), _state(1.0), SP)
+    assert d.stop and all(c.channels[:4] == (1500, 1500, 1100, 1500) for c in d.commands)
+    assert all(k.sent == [("disarm", True)] for k in links)
