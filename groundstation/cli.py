@@ -1,4 +1,4 @@
-"""`groundstation`: sim, fly, check, replay, plot, info, bench, configs, config show.
+"""`groundstation`: sim, fly, params, check, replay, plot, info, bench, configs, config show.
 
 One function per command: ``_add_<name>`` registers its options (each with help text, and
 an example at the end of its ``--help``) and points `handler` at ``cmd_<name>``; adding a
@@ -155,6 +155,21 @@ def _add_fly(sub: Any) -> None:
     _live_option(p)
 
 
+def _add_params(sub: Any) -> None:
+    p = _command(
+        sub,
+        "params",
+        "pull the vehicles' ArduCopter parameters, diff them with the config, save .param",
+        "groundstation params --config arena/paper_experiment.yaml --vehicle uav1 --write params/",
+        cmd_params,
+    )
+    _common(p)
+    p.add_argument("--vehicle", action="append", default=[], help="only this one (repeatable)")
+    p.add_argument("--all", action="store_true", help="every parameter, not just the checked")
+    p.add_argument("--write", type=Path, default=None, metavar="DIR", help="write DIR/NAME.param")
+    p.add_argument("--timeout", type=float, default=None, help="s (default preflight's)")
+
+
 def _add_check(sub: Any) -> None:
     p = _command(
         sub,
@@ -292,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     for add in (
         _add_sim,
         _add_fly,
+        _add_params,
         _add_check,
         _add_replay,
         _add_plot,
@@ -437,6 +453,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
 def _packaged() -> list[Path]:
     root = configs_dir()
     return sorted(root.glob("*.yaml")) + sorted((root / "missions").glob("*.yaml"))
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    from groundstation.flight.params import run_params_command
+
+    config = load_config(args.config, args.overrides)
+    return run_params_command(
+        config, args.vehicle, pull_all=args.all, write=args.write, timeout=args.timeout
+    )
 
 
 def _summary_line(path: Path) -> str:

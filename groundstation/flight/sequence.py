@@ -18,6 +18,8 @@ import numpy as np
 
 from groundstation.config import Config, Mission, with_overrides
 from groundstation.console.panel import EVENT_LINES, ConsoleStatus, VehicleEvents, format_event
+from groundstation.control.actuation import level_channels
+from groundstation.flight.arming import ArmTiming, RcStreamer, arm_all, disarm_all
 from groundstation.flight.ends import (
     LinkSink,
     MocapHealthRecorder,
@@ -28,10 +30,11 @@ from groundstation.flight.ends import (
 )
 from groundstation.flight.failsafe import Event, FailsafeMachine
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
+from groundstation.flight.params import check_params, checked_names, read_params
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.loop import Tick, WallClock
-from groundstation.pipeline import build_pipeline, record_setup, recorder_for
+from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
 from mocap.frames import PoseFrame
 
 
@@ -133,6 +136,23 @@ def preflight(
     return results, last
 
 
+def param_checks(config: Config, values: Sequence[dict[str, float]]) -> list[CheckResult]:
+    """The vehicles' parameters as pre-flight lines: one per mismatch (config value and
+    vehicle value), or one line per vehicle saying all matched."""
+    out: list[CheckResult] = []
+    for k, v in enumerate(config.vehicles):
+        if not values[k]:
+            wait = config.preflight.param_timeout
+            out.append(CheckResult(f"params {v.name}", False, f"no PARAM_VALUE in {wait:g} s"))
+            continue
+        found = check_params(config, k, values[k])
+        out += [CheckResult(f"param {f.vehicle}", f.passed, f.detail) for f in found]
+        if not found:
+            n = len(values[k])
+            out.append(CheckResult(f"params {v.name}", True, f"{n} read, as the config"))
+    return out
+
+
 def _axis(name: str) -> np.ndarray:
     sign = -1.0 if name.startswith("-") else 1.0
     return sign * np.eye(3)["xyz".index(name[-1])]
@@ -190,9 +210,17 @@ def fly(
                 echo(f"FAIL link {link.name}: no heartbeat in 10 s")
                 return FlightResult(1, [])
             link.request_streams()
+        values = read_params(
+            links,
+            [checked_names(v) for v in config.vehicles],
+            timeout=config.preflight.param_timeout,
+            clock=clock.now,
+        )
         checks, last = preflight(config, raw_source, links, clock.now)
+        checks += param_checks(config, values)
         for c in checks:
-            echo(f"{'PASS' if c.passed else 'FAIL'}  {c.name:20s} {c.detail}")
+            label = "FAIL" if not c.passed else "WARN" if c.detail.endswith("(warning)") else "PASS"
+            echo(f"{label}  {c.name:20s} {c.detail}")
         if not all(c.passed for c in checks) or last is None:
             echo("pre-flight checks failed: not arming")
             return FlightResult(1, [])
@@ -203,16 +231,30 @@ def fly(
                 return FlightResult(1, [])
         for link in links:
             link.set_mode("STABILIZE")
+        # level sticks, throttle low, to both vehicles from before the arm commands until
+        # the loop takes over (the firmware must see RC to arm; docs/mavlink.md, "Arming")
+        vehicle_params = [arducopter_params(v) for v in config.vehicles]
+        low = RcStreamer(links, [level_channels(p) for p in vehicle_params], clock.now)
+        echo("streaming level sticks, throttle low; arming ...")
         try:
-            for link in links:
-                link.arm()
+            arm_all(low, ArmTiming())
         except LinkError as exc:
             echo(f"arming failed: {exc}")
-            for link in links:
-                call_quietly(link.disarm, force=True)
+            if not disarm_all(low):
+                echo("warning: a vehicle did not report disarmed")
             return FlightResult(1, [])
         echo("armed: lifting off")
-        ends = _FlightEnds(links, raw_source, clock, console, echo, tuple(observers), live)
+        spool = [x.get("MOT_SPOOL_TIME", 0.5) for x in values]
+        ends = _FlightEnds(
+            links,
+            raw_source,
+            clock,
+            console,
+            echo,
+            tuple(observers),
+            live,
+            spool_time=max(spool),
+        )
         return _run_flight(config, mission, log_path, last, ends, max_duration)
     finally:
         for link in links:
@@ -233,6 +275,7 @@ class _FlightEnds:
     echo: Callable[[str], None]
     observers: tuple[Callable[[Tick], None], ...]
     live: Any = None
+    spool_time: float = 0.5  # MOT_SPOOL_TIME, s: the motors reach full thrust after it
 
 
 def _run_flight(
@@ -276,6 +319,9 @@ def _run_flight(
         commands=console.commands if console is not None else None,
         end_time=end,
         echo=echo if console is None else None,
+        # the motors spin up to ground idle, then the throttle limit ramps, MOT_SPOOL_TIME
+        # each (libraries/AP_Motors/AP_MotorsMulticopter.cpp output_logic): no integral
+        spool_until=t0 + 2.0 * ends.spool_time,
     )
     source = flight_source(config, raw_source, clock.now)
     health = MocapHealthRecorder(source, recorder)
@@ -303,6 +349,13 @@ def _run_flight(
         recorder.write_event(clock.now(), "error", "land", "operator: interrupt (both land)")
         for link in links:
             call_quietly(link.request_mode, "LAND")
+        echo("landing: level sticks streamed until both disarm (Ctrl-C again to leave)")
+        landing = [
+            level_channels(p, p.hover_throttle) for p in map(arducopter_params, config.vehicles)
+        ]
+        RcStreamer(links, landing, clock.now).run_until(
+            lambda: not any(k.health().armed for k in links), 120.0
+        )
         raise
     finally:
         source.stop.set()

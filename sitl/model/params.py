@@ -13,6 +13,7 @@ from typing import Protocol
 
 from sitl.config import RcChannelConfig, SimConfig, SystemConfig, VehicleConfig
 from sitl.model.arducopter import ArduCopterParams, BatteryParams, RcChannelMap
+from sitl.model.arducopter_firmware import simulated_vehicle
 from sitl.model.elastic import ElasticParams
 from sitl.model.rigid import RigidParams
 
@@ -63,12 +64,10 @@ def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> Ardu
     )
 
 
-def vehicle_params(cfg: WorldSections) -> tuple[ArduCopterParams, ArduCopterParams]:
-    """The simulated vehicles' truth: each vehicle's model, its thrust from `sim.thrust_max`
-    when set."""
-    thrust = cfg.sim.thrust_max or (None, None)
-    a, b = (arducopter_params(v, thrust[i]) for i, v in enumerate(cfg.vehicles))
-    return a, b
+def vehicle_params(cfg: WorldSections) -> tuple[ArduCopterParams, ...]:
+    """The simulated vehicles' truth: each vehicle's firmware model from `sim.vehicles`
+    (`arducopter_firmware.simulated_vehicle`: its parameters, thrust and air density)."""
+    return tuple(simulated_vehicle(cfg, i).model for i in range(len(cfg.vehicles)))
 
 
 def battery_params(sim: SimConfig) -> BatteryParams:

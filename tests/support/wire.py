@@ -11,6 +11,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pytest
+
 from groundstation.config import Config, load_config, load_mission
 from groundstation.flight.sequence import fly
 from groundstation.logs.read import read_messages
@@ -89,18 +91,22 @@ def stamp_seconds(msg: dict) -> float:
 
 
 def fly_wire(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.0, extra=()):
-    """Fly the config's mission against `wire` (yes, no echo); (config, result, log)."""
+    """Fly the config's mission against `wire` (yes; what fly said is shown if no flight
+    happened); (config, result, log)."""
     config = wire.config(extra)
     mission = load_mission(config.mission_path())
     log = tmp_path / "flight.mcap"
+    said: list[str] = []
     result = fly(
         config,
         mission,
         log,
         yes=True,
         console=console,
-        echo=lambda s: None,
+        echo=said.append,
         max_duration=duration,
         observers=tuple(observers),
     )
+    if result.ticks == 0:
+        pytest.fail("no flight:\n" + "\n".join(said))
     return config, result, log

@@ -6,10 +6,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as m2
@@ -111,6 +113,27 @@ def test_heartbeat_identifies_an_arducopter_quadrotor(rig):
     assert hb.get_header().mlen == 9 and len(hb.get_msgbuf()) == 21  # MAVLink 2, 21 B
 
 
+def texts(gcs: Gcs) -> list[str]:
+    gcs.read()
+    return [t.text for t in gcs.of("STATUSTEXT")]
+
+
+NEUTRAL = (1500, 1500, 1100, 1500, 0, 0, 0, 0)  # sticks centred, throttle at RC3_MIN
+
+
+def stream(sim: SimArduCopter, gcs: Gcs, clock: ManualClock, seconds: float, ch=NEUTRAL) -> None:
+    """Overrides at 50 Hz for `seconds`, the vehicle serviced after each."""
+    for _ in range(round(seconds / 0.02)):
+        gcs.rc(*ch)
+        sim.service()
+        clock.t += 0.02
+
+
+def arm(sim: SimArduCopter, gcs: Gcs) -> int:
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    return ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM)
+
+
 def test_override_semantics_of_zero_and_uint16_max(rig):
     _clock, make = rig
     sim, gcs = make()
@@ -123,9 +146,10 @@ def test_override_semantics_of_zero_and_uint16_max(rig):
     gcs.rc(0, 65535, 1300, 1550, 65535, 65535, 65535, 65535, 65534, 0, *([0] * 8))
     sim.service()
     ch = sim.status().channels
-    assert ch[0] == 1500  # back to the no-receiver default (sticks centred)
+    # no receiver: RC_Channel::update leaves radio_in as it was on released channels
+    assert ch[0] == 1600 and ch[8] == 1700
     assert ch[1] == 1400 and ch[5] == 1200
-    assert ch[8] == 0
+    assert not sim.firmware.has_override(0, sim.status().t)
     assert sim.counters().rc_overrides == 2
 
 
@@ -136,14 +160,14 @@ def test_override_from_another_sysid_is_ignored_and_counted(rig):
     try:
         intruder.rc(1900, 1900, 1900, 1900, 0, 0, 0, 0)
         sim.service()
-        assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+        assert sim.status().channels[:4] == (0, 0, 0, 0)
         c = sim.counters()
         assert (c.rc_wrong_sysid, c.rc_overrides) == (1, 0)
     finally:
         intruder.close()
 
 
-def test_each_channel_times_out_after_rc_override_time(rig):
+def test_without_a_receiver_the_last_sticks_are_held_after_rc_override_time(rig):
     clock, make = rig
     sim, gcs = make(rc_override_time=3.0)
     gcs.rc(1600, 1400, 1300, 1550, 65535, 65535, 65535, 65535)
@@ -151,40 +175,113 @@ def test_each_channel_times_out_after_rc_override_time(rig):
     clock.t += 2.0
     gcs.rc(1610, 65535, 65535, 65535, 65535, 65535, 65535, 65535)  # refresh ch1 only
     sim.service()
-    clock.t += 0.999  # 2.999 s after the first frame
+    clock.t += 1.001  # ch2-4 expired; nothing else to read: radio_in stays
+    sim.service()
+    assert not sim.firmware.has_override(1, clock.t) and sim.firmware.has_override(0, clock.t)
     assert sim.status().channels[:4] == (1610, 1400, 1300, 1550)
-    clock.t += 0.002  # 3.001 s: ch2-4 expired, ch1 (1.001 s old) still held
-    assert sim.status().channels[:4] == (1610, 1500, 1000, 1500)
-    clock.t += 2.0  # 3.001 s after the refresh
+
+
+def test_with_a_receiver_each_channel_falls_back_to_the_transmitter_after_rc_override_time(rig):
+    clock, make = rig
+    sticks = {"roll": 1500, "pitch": 1500, "throttle": 1000, "yaw": 1500}
+    sim, gcs = make(rc_override_time=3.0, receiver=sticks)
+    sim.service()
     assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
-    assert not sim.status().override_active
+    gcs.rc(1600, 1400, 1300, 1550, 65535, 65535, 65535, 65535)
+    sim.service()
+    clock.t += 2.0
+    gcs.rc(1610, 65535, 65535, 65535, 65535, 65535, 65535, 65535)  # refresh ch1 only
+    sim.service()
+    clock.t += 0.999  # 2.999 s after the first frame
+    sim.service()
+    assert sim.status().channels[:4] == (1610, 1400, 1300, 1550)
+    clock.t += 0.002  # 3.001 s: ch2-4 back to the transmitter, ch1 (1.001 s old) still held
+    sim.service()
+    assert sim.status().channels[:4] == (1610, 1500, 1000, 1500)
+    clock.t += 2.0
+    sim.service()
+    assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
 
 
-def test_prearm_refuses_throttle_not_low_with_a_reason(rig):
+def test_arming_without_rc_is_refused_with_the_firmware_reasons(rig):
+    """AP_Arming_Copter: no RC ever seen, throttle below FS_THR_VALUE, throttle above
+    RC3_MIN + RC3_DZ, a stick outside its dead zone -- each refused with its text."""
     clock, make = rig
     sim, gcs = make()
-    gcs.rc(1500, 1500, 1131, 1500, 0, 0, 0, 0)  # RC3_MIN + RC3_DZ = 1130 is the limit
-    sim.service()
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
-    assert [t.text for t in gcs.of("STATUSTEXT")] == ["Arm: Throttle too high"]
-    assert not sim.armed
-    gcs.rc(1500, 1500, 1130, 1500, 0, 0, 0, 0)
-    sim.service()
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    clock.t += 1.0
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: RC not found"
+    stream(sim, gcs, clock, 0.1, (1500, 1500, 900, 1500, 0, 0, 0, 0))
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: Throttle below failsafe"
+    stream(sim, gcs, clock, 0.1, (1500, 1500, 1131, 1500, 0, 0, 0, 0))
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-1] == "Arm: Throttle too high"
+    stream(sim, gcs, clock, 0.1, (1500, 1521, 1130, 1479, 0, 0, 0, 0))
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-2:] == ["Arm: Pitch (RC2) is not neutral", "Arm: Yaw (RC4) is not neutral"]
+    stream(sim, gcs, clock, 0.1, (1520, 1480, 1130, 1500, 0, 0, 0, 0))  # inside RCn_DZ 20
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    assert texts(gcs)[-1] == "Arming motors"
+    clock.t += 0.9  # the last override 0.92 s ago
     sim.service()
     gcs.read()
     assert gcs.of("HEARTBEAT")[-1].base_mode & m2.MAV_MODE_FLAG_SAFETY_ARMED
+    clock.t += 0.1
+    sim.service()
+    # a radio failsafe inside the arming delay disarms (should_disarm_on_failsafe)
+    assert not sim.armed and sim.failsafe
+    assert texts(gcs)[-2:] == ["Radio Failsafe - Disarming", "Disarming motors"]
+
+
+def test_every_failing_pre_arm_check_is_reported(rig):
+    """AP_Arming_Copter::parameter_checks: RC3_MIN must exceed FS_THR_VALUE + 10; the pre-arm
+    checks all run, so a vehicle without RC and with RC3_MIN 980 reports both."""
+    _clock, make = rig
+    sim, gcs = make(params={"RC3_MIN": 980})
+    assert arm(sim, gcs) == m2.MAV_RESULT_FAILED
+    assert texts(gcs)[-2:] == ["Arm: Check FS_THR_VALUE", "Arm: RC not found"]
+
+
+def test_forced_arm_skips_the_checks(rig):
+    _clock, make = rig
+    sim, gcs = make()
+    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989)
+    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    assert sim.armed
+
+
+def test_no_thrust_until_the_arming_delay_and_the_spool_up_end(rig):
+    """ARMING_DELAY_SEC 2 s with the interlock off (SHUT_DOWN), then GROUND_IDLE ->
+    SPOOLING_UP over MOT_SPOOL_TIME 0.5 s, then the throttle ramps up at 1/MOT_SPOOL_TIME."""
+    clock, make = rig
+    sim, gcs = make()
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    t_arm = clock.t
+    seen = []
+    while clock.t < t_arm + 4.0:
+        stream(sim, gcs, clock, 0.02, (1500, 1500, 1500, 1500, 0, 0, 0, 0))  # mid-stick
+        out = sim.status().output
+        seen.append((clock.t - t_arm, out.spool, out.throttle))
+    before = [thr for t, _, thr in seen if t < 2.5 - 0.03]
+    assert before and max(before) == 0.0
+    assert {sp for t, sp, _ in seen if t < 2.0 - 0.03} == {"SHUT_DOWN"}
+    first = next(t for t, _, thr in seen if thr > 0.0)
+    assert first == pytest.approx(2.5, abs=0.1)  # 50 Hz here, 400 Hz on the vehicle
+    # mid-stick gives MOT_THST_HOVER (0.35 default), reached 0.35 * MOT_SPOOL_TIME later
+    full = next(t for t, sp, _ in seen if sp == "THROTTLE_UNLIMITED")
+    assert full == pytest.approx(2.5 + 0.35 * 0.5, abs=0.1)
+    assert seen[-1][2] == pytest.approx(0.35)
 
 
 def test_no_gcs_disarm_in_flight_unless_forced(rig):
-    _clock, make = rig
+    clock, make = rig
     sim, gcs = make()
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
     sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+    stream(sim, gcs, clock, 3.0, (1500, 1500, 1600, 1500, 0, 0, 0, 0))  # took off
+    assert not sim.firmware.land_complete
     gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
     assert sim.armed
@@ -193,64 +290,153 @@ def test_no_gcs_disarm_in_flight_unless_forced(rig):
     assert not sim.armed
 
 
-def test_lost_override_stream_lands_then_disarms_on_the_ground(rig):
+def fly(sim: SimArduCopter, gcs: Gcs, clock: ManualClock) -> None:
+    """Arm on the ground with neutral sticks, take off on throttle up, 3 s airborne."""
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0, position_ned=(0, 0, -1))
+    stream(sim, gcs, clock, 3.0, (1500, 1600, 1600, 1500, 0, 0, 0, 0))  # pitch 100 us back
+
+
+def test_no_receiver_radio_failsafe_after_rc_fs_timeout_then_land_after_its_pause(rig):
+    """radio.cpp read_radio: RC_FS_TIMEOUT (1 s) after the last frame; events.cpp: FS_THR_ENABLE
+    1 (RTL) needs a position, so LAND with the 4 s pause; until then the last sticks hold."""
     clock, make = rig
-    sim, gcs = make(rc_override_time=3.0)
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
-    for _ in range(50):  # 1 s at 50 Hz, then silence
-        gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
-        sim.service()
-        clock.t += 0.02
+    sim, gcs = make()
+    fly(sim, gcs, clock)
     last = clock.t - 0.02
-    clock.t = last + 2.999
+    held = sim.status().output
+    assert held.pitch > 0.0 and held.throttle > 0.35  # the last lean and throttle
+    clock.t = last + 0.999
     sim.service()
-    assert sim.status().mode == "STABILIZE"
-    clock.t = last + 3.0
+    out = sim.status().output
+    assert (sim.mode, sim.failsafe) == ("STABILIZE", False)
+    assert (out.pitch, out.throttle) == (held.pitch, held.throttle)  # sticks held
+    clock.t = last + 1.0
     sim.service()
-    st = sim.status()
-    assert (st.mode, st.failsafe, st.armed) == ("LAND", True, True)
-    gcs.read()
-    assert "Radio Failsafe - Landing" in [t.text for t in gcs.of("STATUSTEXT")]
-    # new overrides do not end the failsafe: the vehicle stays in LAND
-    gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+    assert (sim.mode, sim.failsafe, sim.armed) == ("LAND", True, True)
+    assert texts(gcs)[-2:] == ["Radio Failsafe", "Mode change to RTL failed: requires position"]
+    out = sim.status().output
+    # ModeLand::nogps_run: no pilot lean in radio failsafe; the pause holds altitude
+    assert (out.roll, out.pitch, out.climb_rate) == (0.0, 0.0, 0.0)
+    clock.t = last + 1.0 + 3.99
     sim.service()
-    assert sim.status().mode == "LAND"
-    clock.t += 5.0
+    assert sim.status().output.climb_rate == 0.0
+    clock.t = last + 1.0 + 4.01
+    sim.service()
+    assert sim.status().output.climb_rate == pytest.approx(-0.5)  # LAND_SPEED 50 cm/s
+    # new overrides clear the failsafe (set_throttle_and_failsafe) but LAND stays
+    gcs.rc(*NEUTRAL)
+    sim.service()
+    assert (sim.mode, sim.failsafe) == ("LAND", False)
+    assert texts(gcs)[-1] == "Radio Failsafe Cleared"
+    # on the ground: the land detector (1 s at the lower limit), spool down, disarm
     sim.set_state((0.0, 0.0, 0.0), on_ground=True, battery_voltage=12.0)
-    clock.t += 0.999
-    sim.service()
-    assert sim.armed  # land detector needs 1 s on the ground
-    clock.t += 0.002
-    sim.service()
+    for _ in range(60):
+        clock.t += 0.02
+        sim.service()
+    assert sim.armed
+    for _ in range(60):
+        clock.t += 0.02
+        sim.service()
     assert not sim.armed
+    assert texts(gcs)[-1] == "Disarming motors"
 
 
-def test_failsafe_when_disarmed_on_the_ground_keeps_it_disarmed(rig):
+def test_gcs_land_descends_at_once_and_takes_the_pilots_lean(rig):
+    """A LAND the GCS asks for has no pause (only set_mode_land_with_pause sets it) and, with
+    the overrides streaming, LAND_REPOSITION lets the sticks lean the vehicle
+    (ModeLand::nogps_run): a ground station must stream level sticks while landing."""
     clock, make = rig
-    sim, gcs = make(rc_override_time=0.5)
-    gcs.rc(1500, 1500, 1000, 1500, 0, 0, 0, 0)
-    sim.service()
-    clock.t += 1.0
-    sim.service()
-    assert (sim.status().mode, sim.failsafe) == ("STABILIZE", False)
+    sim, gcs = make()
+    fly(sim, gcs, clock)
+    gcs.command(m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
+    assert ack_of(gcs, sim, m2.MAV_CMD_DO_SET_MODE) == m2.MAV_RESULT_ACCEPTED
+    stream(sim, gcs, clock, 0.1, (1500, 1600, 1500, 1500, 0, 0, 0, 0))
+    out = sim.status().output
+    assert (out.mode, out.climb_rate) == ("LAND", pytest.approx(-0.5))
+    assert out.pitch > 0.05  # the stick's lean
+    stream(sim, gcs, clock, 0.1, NEUTRAL)
+    out = sim.status().output
+    assert (out.roll, out.pitch) == (0.0, 0.0)
 
 
-def test_arducopter_fs_override_timeout_option_fires_after_one_second(rig):
+def test_with_a_receiver_the_sticks_take_over_and_no_failsafe_fires(rig):
     clock, make = rig
-    sim, gcs = make(rc_override_time=3.0, fs_override_timeout=1.0)
-    gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM)
-    sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
-    gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+    sticks = {"roll": 1500, "pitch": 1500, "throttle": 1000, "yaw": 1500}
+    sim, gcs = make(receiver=sticks)
+    fly(sim, gcs, clock)
+    last = clock.t - 0.02
+    clock.t = last + 2.99
     sim.service()
-    clock.t += 0.999
+    assert sim.status().output.throttle > 0.35  # the override still holds
+    clock.t = last + 3.01  # RC_OVERRIDE_TIME 3 s: the transmitter's throttle-low sticks
     sim.service()
-    assert sim.mode == "STABILIZE"
-    clock.t += 0.001
+    out = sim.status().output
+    assert (sim.mode, sim.failsafe, sim.armed) == ("STABILIZE", False, True)
+    assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+    assert (out.pitch, out.throttle) == (0.0, 0.0)  # falls
+    clock.t += 20.0
     sim.service()
-    assert sim.mode == "LAND"
+    assert not sim.failsafe
+
+
+def test_fs_thr_enable_zero_never_fails_safe(rig):
+    clock, make = rig
+    sim, gcs = make(params={"FS_THR_ENABLE": 0})
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED  # the RC checks are off with it
+    fly(sim, gcs, clock)
+    clock.t += 10.0
+    sim.service()
+    assert (sim.mode, sim.failsafe, sim.armed) == ("STABILIZE", False, True)
+
+
+def test_disarm_delay_disarms_a_landed_vehicle_with_the_throttle_down(rig):
+    clock, make = rig
+    sim, gcs = make()
+    stream(sim, gcs, clock, 0.5)
+    assert arm(sim, gcs) == m2.MAV_RESULT_ACCEPTED
+    t_arm = clock.t
+    while sim.armed and clock.t < t_arm + 15.0:
+        stream(sim, gcs, clock, 0.1)
+    assert clock.t - t_arm == pytest.approx(10.0, abs=0.15)  # DISARM_DELAY 10 s
+    assert texts(gcs)[-1] == "Disarming motors"
+
+
+def test_parameter_protocol_lists_reads_and_sets(rig):
+    """GCS_Param.cpp: PARAM_REQUEST_LIST streams every PARAM_VALUE (count, index), READ by
+    name or index, SET stores (integers truncated) and answers with the stored value."""
+    from sitl.model.arducopter_params import FIRMWARE_DEFAULTS
+
+    clock, make = rig
+    sim, gcs = make(params={"MOT_THST_HOVER": 0.5})
+    gcs.mav.param_request_list_send(1, 1)
+    for _ in range(10):
+        clock.t += 0.01
+        sim.service()
+    gcs.read()
+    values = {p.param_id: p for p in gcs.of("PARAM_VALUE")}
+    assert len(values) == len(FIRMWARE_DEFAULTS) == values["ANGLE_MAX"].param_count
+    assert sorted(p.param_index for p in values.values()) == list(range(len(values)))
+    assert values["MOT_THST_HOVER"].param_value == pytest.approx(0.5)
+    assert values["MOT_THST_HOVER"].param_type == m2.MAV_PARAM_TYPE_REAL32
+    assert values["ANGLE_MAX"].param_value == 3000.0
+    assert values["ANGLE_MAX"].param_type == m2.MAV_PARAM_TYPE_INT16
+    assert values["RC3_DZ"].param_value == 30.0 and values["RC1_DZ"].param_value == 20.0
+    assert values["FS_THR_ENABLE"].param_value == 1.0
+    assert values["SYSID_THISMAV"].param_value == 1.0
+    gcs.got.clear()
+    gcs.mav.param_request_read_send(1, 1, b"RC_OVERRIDE_TIME", -1)
+    gcs.mav.param_request_read_send(1, 1, b"", values["DISARM_DELAY"].param_index)
+    gcs.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+    gcs.mav.param_set_send(1, 1, b"ANGLE_MAX", 4500.7, m2.MAV_PARAM_TYPE_INT16)
+    gcs.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, m2.MAV_PARAM_TYPE_REAL32)
+    sim.service()
+    gcs.read()
+    got = [(p.param_id, p.param_value) for p in gcs.of("PARAM_VALUE")]
+    assert got == [("RC_OVERRIDE_TIME", 3.0), ("DISARM_DELAY", 10.0), ("ANGLE_MAX", 4500.0)]
+    assert sim.firmware.output().compensation == 1.0
+    assert math.degrees(sim.firmware.model.angle_max) == pytest.approx(45.0)
 
 
 def test_modes_by_command_and_by_set_mode(rig):
@@ -261,7 +447,7 @@ def test_modes_by_command_and_by_set_mode(rig):
     assert sim.mode == "LAND"
     gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack_of(gcs, sim, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_FAILED
-    assert gcs.of("STATUSTEXT")[-1].text == "Arm: Mode not armable"
+    assert gcs.of("STATUSTEXT")[-1].text == "Arm: LAND mode not armable"
     gcs.mav.set_mode_send(1, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
     sim.service()
     assert sim.mode == "STABILIZE"
@@ -308,7 +494,7 @@ def test_signing_rejects_unsigned_and_wrong_keys_and_accepts_the_right_one(rig):
         unsigned.rc(1600, 1600, 1000, 1600, 0, 0, 0, 0)
         wrong.rc(1700, 1700, 1000, 1700, 0, 0, 0, 0)
         sim.service()
-        assert sim.status().channels[:4] == (1500, 1500, 1000, 1500)
+        assert sim.status().channels[:4] == (0, 0, 0, 0)
         c = sim.counters()
         assert (c.unsigned_rejected, c.bad_signature_rejected, c.rc_overrides) == (1, 1, 0)
         signed.rc(1450, 1550, 1000, 1500, 0, 0, 0, 0)
@@ -334,11 +520,46 @@ def test_attitude_is_reported_in_arducopter_ned(roll, pitch, heading):
     assert (r, p, y) == pytest.approx((roll, pitch, math.pi / 2 - heading))
 
 
+def test_python_m_sitl_fits_the_receiver_the_config_gives():
+    """`sim.vehicles.0.receiver` fits uav1 with a transmitter (throttle low): it arms with no
+    override at all; uav2 has none and refuses ("Arm: RC not found")."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    args = [sys.executable, "-m", "sitl", "--qtm-port", "0", "--duration", "20"]
+    args += ["--set", "vehicles.0.link=udpout:127.0.0.1:0"]
+    args += ["--set", "vehicles.1.link=udpout:127.0.0.1:0"]
+    args += ["--set", "sim.vehicles.0.receiver={throttle: 1000}"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    gcs: list[Gcs] = []
+    try:
+        proc.stdout.readline()  # the endpoints as JSON, then in words
+        lines = [proc.stdout.readline() for _ in range(2)]
+        assert "), receiver" in lines[0] and "), no receiver" in lines[1], lines
+        ports = [int(re.search(r"udp 127\.0\.0\.1:(\d+)", line).group(1)) for line in lines]
+        gcs = [Gcs(p) for p in ports]
+        for k, g in enumerate(gcs, start=1):
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and not all(g.of("COMMAND_ACK") for g in gcs):
+            for g in gcs:
+                g.read()
+            time.sleep(0.01)
+        results = [[a.result for a in g.of("COMMAND_ACK")] for g in gcs]
+        assert results == [[m2.MAV_RESULT_ACCEPTED], [m2.MAV_RESULT_FAILED]]
+        assert "Arm: RC not found" in [t.text for t in gcs[1].of("STATUSTEXT")]
+    finally:
+        for g in gcs:
+            g.close()
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
 @pytest.mark.slow
 def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
     """`python -m sitl` (paper config, elastic world on the floor): a plain pymavlink script
-    arms both vehicles and climbs with the throttle up; LOCAL_POSITION_NED shows them leave
-    the floor (rest height 0.1 m) by more than 0.3 m within 4 s."""
+    is refused an arm without RC ("Arm: RC not found"), streams throttle-low overrides, arms
+    both vehicles and, once the arming delay and the spool-up are over, climbs with the
+    throttle up; LOCAL_POSITION_NED shows them on the floor (rest height 0.1 m) for the
+    first 2.3 s of full-up throttle and more than 0.4 m up 4 s later."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     args = [sys.executable, "-m", "sitl", "--qtm-port", "0"]
     args += ["--set", "vehicles.0.link=udpout:127.0.0.1:0"]
@@ -350,6 +571,29 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
         assert endpoints["qtm"]["port"] > 0 and endpoints["signing"] is False
         assert proc.stdout.readline().startswith("uav1: sysid 1 MAVLink2 udp 127.0.0.1:")
         gcs = [Gcs(p) for p in ports]
+
+        def acks(g: Gcs) -> list[int]:
+            return [a.result for a in g.of("COMMAND_ACK") if a.command == 400]
+
+        def wait_acks(n: int, throttle: int | None) -> None:
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and not all(len(acks(g)) >= n for g in gcs):
+                for k, g in enumerate(gcs, start=1):
+                    if throttle is not None:
+                        g.mav.rc_channels_override_send(
+                            k, 1, 1500, 1500, throttle, 1500, 0, 0, 0, 0
+                        )
+                    g.read()
+                time.sleep(0.02)
+
+        def fly(seconds: float, throttle: int) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                for k, g in enumerate(gcs, start=1):
+                    g.mav.rc_channels_override_send(k, 1, 1500, 1500, throttle, 1500, 0, 0, 0, 0)
+                    g.read()
+                time.sleep(0.02)
+
         for k, g in enumerate(gcs, start=1):
             g.mav.srcSystem = 255
             g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -358,21 +602,22 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
                 m2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000, 0, 0, 0, 0, 0,
             )  # fmt: skip
             g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and not all(
-            any(a.command == 400 for a in g.of("COMMAND_ACK")) for g in gcs
-        ):
-            for g in gcs:
-                g.read()
-            time.sleep(0.01)
+        wait_acks(1, None)
         for g in gcs:
-            assert [a.result for a in g.of("COMMAND_ACK") if a.command == 400] == [0]
-        end = time.monotonic() + 4.0
-        while time.monotonic() < end:
-            for k, g in enumerate(gcs, start=1):
-                g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1750, 1500, 0, 0, 0, 0)
-                g.read()
-            time.sleep(0.02)
+            assert acks(g) == [m2.MAV_RESULT_FAILED]
+            assert "Arm: RC not found" in [t.text for t in g.of("STATUSTEXT")]
+        fly(0.5, 1100)
+        for k, g in enumerate(gcs, start=1):
+            g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        wait_acks(2, 1100)
+        for g in gcs:
+            assert acks(g) == [m2.MAV_RESULT_FAILED, m2.MAV_RESULT_ACCEPTED]
+        for g in gcs:
+            g.got.clear()
+        fly(2.3, 1750)  # throttle up at once: ARMING_DELAY_SEC 2 s, then the spool-up
+        still = [-min(p.z for p in g.of("LOCAL_POSITION_NED")) for g in gcs]
+        assert all(h < 0.11 for h in still), still  # not a millimetre of lift
+        fly(4.0, 1750)
         heights = [-min(p.z for p in g.of("LOCAL_POSITION_NED")) for g in gcs]
         assert all(h > 0.4 for h in heights), heights
         for g in gcs:
@@ -384,49 +629,77 @@ def test_python_m_sitl_serves_two_vehicles_that_fly_with_overrides():
 
 @pytest.mark.slow
 def test_realtime_world_climbs_then_lands_and_disarms_when_the_stream_stops():
-    """The runner of `python -m sitl`, stepped without pacing on the vehicles' clock: from the
-    floor, throttle up lifts both vehicles and the bar; 0.5 s after the last override the
-    radio failsafe lands them at LAND_SPEED 0.5 m/s, and they disarm on the floor."""
+    """The runner of `python -m sitl`, stepped without pacing on the vehicles' clock: neutral
+    throttle-low overrides, arm, throttle up lifts both vehicles and the bar, the last second
+    leans them forward; RC_FS_TIMEOUT 1 s after the last override the radio failsafe switches
+    to LAND, which holds the altitude for its 4 s pause with level attitude and no
+    horizontal damping (the drift goes on), then descends at LAND_SPEED 0.5 m/s, and the
+    vehicles disarm on the floor."""
     from sitl.config import load_world_config
     from sitl.world.realtime import RealtimeWorld
 
     cfg = load_world_config(None)
     holder: list[RealtimeWorld] = []
     clock = lambda: holder[0].t if holder else 0.0  # noqa: E731
-    sims = [SimArduCopter(k, ("127.0.0.1", 0), clock=clock, rc_override_time=0.5) for k in (1, 2)]
+    sims = [SimArduCopter(k, ("127.0.0.1", 0), clock=clock, params=cfg.sim.vehicles[k - 1].params)
+            for k in (1, 2)]  # fmt: skip
     world = RealtimeWorld(cfg, sims)
     holder.append(world)
     gcs = [Gcs(s.address[1]) for s in sims]
+
+    def step() -> None:
+        for s in sims:
+            s.service()
+        world.advance()
+
+    def rc(pitch: int, throttle: int) -> None:
+        for k, g in enumerate(gcs, start=1):
+            g.mav.rc_channels_override_send(k, 1, 1500, pitch, throttle, 1500, 0, 0, 0, 0)
+
     try:
         assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=1e-3)
+        n = 0
+        while world.t < 0.5:
+            if n % 10 == 0:
+                rc(1500, 1100)
+            step()
+            n += 1
         for k, g in enumerate(gcs, start=1):
             g.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             g.mav.command_long_send(k, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        for s in sims:
-            s.service()
+        step()
         assert all(s.armed for s in sims)
-        peak, t_peak, bar_peak, touchdown, n = 0.0, 0.0, 0.0, None, 0
-        while world.t < 25.0 and any(s.armed for s in sims):
-            if world.t < 1.0 and n % 10 == 0:  # 50 Hz overrides for 1 s
-                for k, g in enumerate(gcs, start=1):
-                    g.mav.rc_channels_override_send(k, 1, 1500, 1500, 1560, 1500, 0, 0, 0, 0)
-            for s in sims:
-                s.service()
-            world.advance()
+        t_arm, last = world.t, 0.0
+        while world.t < 7.0:  # 50 Hz: climb, then near hover, the last second pitched forward
+            if n % 10 == 0:
+                rc(1500 if world.t < 6.0 else 1450, 1560 if world.t < t_arm + 2.9 else 1490)
+                last = world.t
+            if world.t < t_arm + 2.5:  # ARMING_DELAY_SEC + MOT_SPOOL_TIME: no thrust at all
+                assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=2e-3)
+            step()
             n += 1
-            z = float(world.state.p_robots[:, 2].min())
-            bar_peak = max(bar_peak, float(world.state.p_load[2]))
-            if z > peak:
-                peak, t_peak = z, world.t
-            if touchdown is None and world.t > t_peak + 1.0 and z < 0.12:
-                touchdown = world.t
-            if world.t < 1.45:  # last frame at 0.98 s, timeout 0.5 s
-                assert all(s.mode == "STABILIZE" for s in sims)
+        while world.t < last + 1.0 - 0.003:
+            step()
+        assert all(s.mode == "STABILIZE" and not s.failsafe for s in sims)
+        while world.t < last + 1.0 + 0.003:
+            step()
         assert all(s.mode == "LAND" and s.failsafe for s in sims)
-        assert peak > 1.0 and bar_peak > 0.5
-        # mean descent from the top to touchdown: LAND_SPEED 0.5 m/s (the bar's touchdown
-        # and the slack cables perturb it on the way)
-        assert (peak - 0.1) / (touchdown - t_peak) == pytest.approx(0.5, abs=0.08)
+        z0 = world.state.p_robots[:, 2].copy()
+        v0 = float(np.linalg.norm(world.state.v_robots[:, :2], axis=1).min())
+        while world.t < last + 1.0 + 3.9:  # the pause: altitude held, the drift goes on
+            step()
+        assert world.state.p_robots[:, 2] == pytest.approx(z0, abs=0.15)
+        assert v0 > 0.3
+        assert float(np.linalg.norm(world.state.v_robots[:, :2], axis=1).min()) > 0.3 * v0
+        top, t_top, touchdown = float(world.state.p_robots[:, 2].min()), world.t, None
+        while world.t < 40.0 and any(s.armed for s in sims):
+            step()
+            if touchdown is None and float(world.state.p_robots[:, 2].min()) < 0.12:
+                touchdown = world.t
+        assert top > 1.0
+        # mean descent from the pause's end to touchdown: LAND_SPEED 0.5 m/s (the bar's
+        # touchdown and the slack cables perturb it on the way)
+        assert (top - 0.1) / (touchdown - t_top) == pytest.approx(0.5, abs=0.08)
         assert not any(s.armed for s in sims)
         assert world.state.p_robots[:, 2] == pytest.approx([0.1, 0.1], abs=0.02)
     finally:
