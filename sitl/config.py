@@ -34,6 +34,7 @@ __all__ = [
     "RcMapConfig",
     "SimConfig",
     "SimMocapConfig",
+    "SimVehicleConfig",
     "SystemConfig",
     "UdpMocapConfig",
     "UncertaintyConfig",
@@ -393,6 +394,27 @@ class ElasticSimConfig:
     )
 
 
+# --- issue 16's minimal version of issue 13a's simulated-vehicle truth (merge with 13a's) ---
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    """One simulated vehicle's truth, where it differs from what `vehicles[k]` believes.
+
+    params: ArduCopter parameters the simulated firmware has (here only MOT_THST_HOVER acts:
+    the hover throttle of its throttle curve; null = vehicles[k].hover_throttle).
+    receiver: reserved (no RC receiver is simulated).  thrust_max: N at full throttle, full
+    battery (null = sim.thrust_max, else vehicles[k].thrust_max).
+    """
+
+    params: dict[str, float] = spec({}, doc="ArduCopter parameters of the simulated firmware")
+    receiver: dict[str, Any] | None = spec(None, doc="reserved (issue 13a)")
+    thrust_max: float | None = spec(None, doc="N, the true thrust at full throttle", gt=0.0)
+
+    def validate(self, path: str) -> None:
+        hover = self.params.get("MOT_THST_HOVER")
+        if hover is not None and not 0.125 <= hover <= 0.6875:
+            raise ConfigError(f"{path}.params.MOT_THST_HOVER: must be 0.125..0.6875, got {hover}")
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """What the simulator treats as truth; unset values fall back to `system`."""
@@ -412,6 +434,7 @@ class SimConfig:
     cable_stiffness: float = spec(2000.0, doc="N/m, elastic plant", gt=0.0)
     bar_damping: tuple[float, float, float] = spec((0.01, 0.01, 0.01), doc="N m s, elastic")
     elastic: ElasticSimConfig = spec(ElasticSimConfig())
+    vehicles: tuple[SimVehicleConfig, ...] = spec((), doc="per vehicle truth (issue 16 minimal)")
 
 
 @dataclass(frozen=True)

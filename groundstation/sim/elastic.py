@@ -13,11 +13,11 @@ from groundstation.analysis.tognon import LoadPose, pitch_yaw, storage_function
 from groundstation.config import Config, Mission
 from groundstation.control.admittance import AdmittanceParams, admittance_params, equilibrium_forces
 from groundstation.loop import Tick
-from groundstation.pipeline import arducopter_params
 from groundstation.signals import Setpoint
 from sitl.model import elastic
 from sitl.model.arducopter import BatteryParams
 from sitl.world.elastic_world import ElasticWorld, ElasticWorldParams
+from sitl.world.realtime import sim_vehicle_params
 from sitl.world.rigid_world import Impulse
 
 __all__ = [
@@ -113,11 +113,10 @@ def build_elastic_world(config: Config, mission: Mission) -> ElasticWorld:
     that balances its cable until the loop's first command."""
     sim, e = config.sim, config.sim.elastic
     plant = elastic_plant_params(config)
-    thrust = sim.thrust_max or (None, None)
     b = sim.battery
     params = ElasticWorldParams(
         elastic=plant,
-        vehicles=tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles)),
+        vehicles=sim_vehicle_params(config.vehicles, sim),  # type: ignore[arg-type]
         battery=BatteryParams(
             b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
         ),

@@ -15,10 +15,11 @@ import numpy as np
 from groundstation.config import Config, Mission
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
-from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
+from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from sitl.model.arducopter import BatteryParams
 from sitl.model.rigid import RigidParams
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
+from sitl.world.realtime import sim_vehicle_params
 from sitl.world.rigid_world import Impulse, World, WorldParams
 
 __all__ = ["PhaseSummary", "SimResult", "build_world", "format_summary", "run_simulation"]
@@ -36,8 +37,7 @@ def world_params(config: Config, mission: Mission) -> WorldParams:
         cable_lengths=sim.cable_lengths or s.cable_lengths,
         attachments=s.attachments,
     )
-    thrust = sim.thrust_max or (None, None)
-    vehicles = tuple(arducopter_params(v, thrust[i]) for i, v in enumerate(config.vehicles))
+    vehicles = sim_vehicle_params(config.vehicles, sim)
     b = sim.battery
     return WorldParams(
         rigid=rigid,

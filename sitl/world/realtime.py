@@ -17,11 +17,11 @@ import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sitl.config import VehicleConfig, WorldConfig
+from sitl.config import SimConfig, VehicleConfig, WorldConfig
 from sitl.model import elastic
 from sitl.model.arducopter import (
     ArduCopterParams,
@@ -40,6 +40,7 @@ __all__ = [
     "RunStats",
     "arducopter_params",
     "elastic_params",
+    "sim_vehicle_params",
     "vehicle_bind",
 ]
 
@@ -63,6 +64,26 @@ def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> Ardu
         thrust_max=v.thrust_max if thrust_max is None else thrust_max,
         pilot_yaw_rate=v.pilot_yaw_rate,
     )
+
+
+def sim_vehicle_params(
+    vehicles: Sequence[VehicleConfig], sim: SimConfig
+) -> tuple[ArduCopterParams, ...]:
+    """The simulated vehicles' truth (issue 16's minimal `sim.vehicles`, to merge with 13a):
+    vehicles[k] with MOT_THST_HOVER from sim.vehicles[k].params and thrust_max from
+    sim.vehicles[k].thrust_max, else sim.thrust_max[k], else vehicles[k] itself. The law's
+    actuation keeps using vehicles[k] (the config's belief)."""
+    out = []
+    for k, v in enumerate(vehicles):
+        truth = sim.vehicles[k] if k < len(sim.vehicles) else None
+        thrust = sim.thrust_max[k] if sim.thrust_max is not None else None
+        if truth is not None and truth.thrust_max is not None:
+            thrust = truth.thrust_max
+        p = arducopter_params(v, thrust)
+        if truth is not None and "MOT_THST_HOVER" in truth.params:
+            p = replace(p, hover_throttle=float(truth.params["MOT_THST_HOVER"]))
+        out.append(p)
+    return tuple(out)
 
 
 def elastic_params(cfg: WorldConfig) -> elastic.ElasticParams:
@@ -136,8 +157,7 @@ class RealtimeWorld:
         self.params = elastic_params(cfg)
         self.step_size = min(cfg.sim.step, MAX_CONTACT_STEP) if step is None else step
         self._clock = clock
-        thrust_max = cfg.sim.thrust_max or (None, None)
-        self._vp = tuple(arducopter_params(v, thrust_max[i]) for i, v in enumerate(cfg.vehicles))
+        self._vp = sim_vehicle_params(cfg.vehicles, cfg.sim)
         b = cfg.sim.battery
         self._battery = BatteryParams(
             b.thrust_loss_per_minute, b.voltage_full, b.voltage_empty, b.capacity_minutes
