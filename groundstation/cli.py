@@ -1,4 +1,4 @@
-"""`groundstation`: sim, check, fly, replay, plot, info, bench.
+"""`groundstation`: sim, check, fly, replay, plot, info, bench, identify.
 
 Every command takes ``--config F`` (default: the packaged paper experiment) and
 ``--set dotted.key=value`` overrides. A bad config prints one line naming the key and exits 2.
@@ -75,6 +75,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("info", help="summarise a log")
     p.add_argument("log", type=Path)
+
+    p = sub.add_parser(
+        "identify",
+        help="estimate thrust maps, bar mass, battery drain and mocap from flight logs",
+        description="Estimate each vehicle's hover throttle (and thrust at full throttle "
+        "when excited), the bar's mass two ways (force balance, Theorem 5), the battery's "
+        "thrust loss, the mocap latency and noise and the attitude loop from the hover and "
+        "transition segments of flight, sim or sim --wire logs (docs/identify.md). Prints "
+        "config value, estimate, 95%% interval and change; --out writes the estimates as "
+        "--set keys.",
+        epilog="example: groundstation identify logs/sim-1.mcap --out patch.yaml, then "
+        "groundstation sim --set vehicles.0.hover_throttle=0.5 ... (the keys of patch.yaml)",
+    )
+    p.add_argument("log", type=Path, nargs="+")
+    p.add_argument("--config", type=Path, default=None, help="compare with and patch this")
+    p.add_argument("--out", type=Path, default=None, help="write the patch (YAML, --set keys)")
 
     p = sub.add_parser("bench", help="measure the loop's speed on this machine")
     _common(p)
@@ -156,6 +172,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    from groundstation.analysis.identify import format_identification, identify, write_patch
+
+    config = load_config(args.config) if args.config is not None else None
+    ident = identify(args.log, config)
+    print(format_identification(ident))
+    if args.out is not None:
+        write_patch(ident, args.out)
+        print(f"patch: {args.out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from groundstation.bench.measure import run_bench
 
@@ -194,6 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "plot": cmd_plot,
         "info": cmd_info,
         "bench": cmd_bench,
+        "identify": cmd_identify,
     }
     try:
         return handlers[args.command](args)

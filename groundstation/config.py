@@ -146,6 +146,13 @@ class SupervisorConfig:
     max_bar_pitch: float = spec(0.6, doc="rad", gt=0.0)
     min_battery_voltage: float = spec(10.5, doc="V", ge=0.0)
     deadline: float = spec(0.005, doc="s, tick latency budget", gt=0.0)
+    integral_warning: float = spec(
+        0.2,
+        doc="pre-flight warns when the previous flight's sigma(k_iz xi) settled more than "
+        "this fraction of sigma_iz from its start (the model is off: groundstation identify)",
+        gt=0.0,
+        le=1.0,
+    )
 
     def validate(self, path: str) -> None:
         if self.stale_land <= self.stale_hold:

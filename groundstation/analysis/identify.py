@@ -58,8 +58,10 @@ __all__ = [
     "identify",
     "integral_settling",
     "load_flight",
+    "load_patch",
     "patch_overrides",
     "previous_flight_log",
+    "previous_integral_warning",
     "write_patch",
 ]
 
@@ -74,6 +76,7 @@ MIN_HOVER = 8.0  # s of settled still set-point the integral and drift estimates
 MIN_SWING = 0.002  # rms of tan(thrust tilt) - tan(cable angle) that separates bar and thrust
 MIN_THROTTLE_RANGE = 0.15  # motor-throttle spread (5-95 %) that excites the curve's shape
 AIRBORNE = 0.05  # m above a body's lowest logged height: off the floor
+FLOOR = 0.25  # m: a body whose lowest logged height is below this rested on the floor
 
 
 @dataclass(frozen=True)
@@ -110,8 +113,8 @@ class FlightData:
 
     t (N,); bar position pb (N, 3), bar axis n (N, 3); vehicle positions q (2, N, 3), thrust
     axes r (2, N, 3) (body z), headings (2, N); the RC override in force at each t
-    (2, N, 18); integral xi (2, N), vertical position error p_i - p_i* ez (2, N, m), still (N,) (set-point not moving, integrating);
-    valid (N,) all bodies tracked. Also the raw latencies (receive - capture, s) and the
+    (2, N, 18); integral xi (2, N); vertical position error p_i - p_i* ez (2, N, m); still
+    (N,) (set-point not moving, integrating); valid (N,) all bodies tracked. Also the raw latencies (receive - capture, s) and the
     links' battery voltages (time s, volts) per vehicle, and the log's config.
     """
 
@@ -418,10 +421,8 @@ def _samples(d: FlightData) -> _Samples | None:
         control[i] = [throttle_control_in(int(v), p.throttle) for v in thr]
         if p.angle_boost:
             boost[i] = [angle_boost(1.0, tg.roll, tg.pitch) for tg in _targets(d, i, p)]
-    lowest_bar = np.nanmin(d.pb[d.valid, 2])
-    lowest_q = [np.nanmin(d.q[i][d.valid, 2]) for i in (0, 1)]
-    bar_air = pbs[idx, 2] > lowest_bar + AIRBORNE
-    veh_air = (qz[0][idx] > lowest_q[0] + AIRBORNE) & (qz[1][idx] > lowest_q[1] + AIRBORNE)
+    bar_air = _airborne(pbs[:, 2], d.pb[d.valid, 2])[idx]
+    veh_air = (_airborne(qz[0], d.q[0][d.valid, 2]) & _airborne(qz[1], d.q[1][d.valid, 2]))[idx]
     # errors in variables: the smoothed tilt keeps h0 sigma_a^2 of the mocap's angle noise;
     # scaling the regressor by kappa = 1 - that / its mean square undoes the attenuation
     noise = float(np.sum(hann(half) ** 2)) * _mocap(d)[3] ** 2
@@ -450,6 +451,15 @@ def _samples(d: FlightData) -> _Samples | None:
         gravity=float(s.gravity),
         vehicles=vp,
     )
+
+
+def _airborne(z: np.ndarray, logged: np.ndarray) -> np.ndarray:
+    """Off the floor: more than AIRBORNE above the lowest logged height when that is within
+    FLOOR of z = 0 (the body rested on the floor), else always (it never landed)."""
+    low = float(np.nanmin(logged)) if len(logged) else 0.0
+    if low > FLOOR:
+        return np.isfinite(z)
+    return np.nan_to_num(z, nan=-np.inf) > low + AIRBORNE
 
 
 def _throttle_table(p: ArduCopterParams, hover: float) -> np.ndarray:
@@ -1170,24 +1180,29 @@ def load_patch(path: Path | str) -> list[str]:
 # --- the pre-flight check ----------------------------------------------------------------
 
 
-def integral_settling(path: Path | str) -> tuple[float, float, float] | None:
-    """(start, settled, sigma_iz) of a log's integral as forces, m/s^2: sigma(k_iz xi) at the
-    start the law predicted (the warm start's steady_integral of integral_init_bar_mass, or
-    the first logged xi when there is none) and the median over its last still set-point
-    window, the larger of the two vehicles' differences. None when the log has no integral."""
+def integral_settling(
+    path: Path | str, reference: Config | None = None
+) -> tuple[float, float, float] | None:
+    """(start, settled, sigma_iz) of a log's integral as forces sigma(k_iz xi), m/s^2: the
+    median over its first settled still set-point window, against its start: the
+    warm start's steady_integral(integral_init_bar_mass) of the log's config, or, when that
+    is null (fly builds the integral from 0 on the floor), of `reference`'s, else the first
+    logged xi. The vehicle with the larger difference. None when the log has no integral."""
     d = load_flight(path)
     c = d.config.controller
     if c.type != "pid" or c.gains.ki_z <= 0.0 or not np.isfinite(d.xi).any():
         return None
-    ok = d.still & np.all(np.isfinite(d.xi), axis=0)
+    xi_typ = np.nanmedian(d.xi[:, d.still]) if d.still.any() else 0.0
+    ok = _settled_still(d, _settle_time(d.config, c.gains.ki_z * float(np.nan_to_num(xi_typ))))
     if not ok.any():
         return None
     edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
-    a, b = edges[-2], edges[-1]
-    settled = np.median(d.xi[:, a + (b - a) // 2 : b], axis=1)
-    first = d.xi[:, np.flatnonzero(np.all(np.isfinite(d.xi), axis=0))[0]]
-    start = first
-    if c.integral_init_bar_mass is not None:
+    settled = np.median(d.xi[:, edges[0] : edges[1]], axis=1)  # the first: least battery drain
+    start = d.xi[:, np.flatnonzero(np.all(np.isfinite(d.xi), axis=0))[0]]
+    init = c.integral_init_bar_mass
+    if init is None and reference is not None:
+        init = reference.controller.integral_init_bar_mass
+    if init is not None:
         law = PidLaw(
             PidGains(c.gains.kp, c.gains.kd, c.gains.ki_z),
             PidSaturation(c.saturation.p, c.saturation.d, c.saturation.i_z),
@@ -1195,13 +1210,38 @@ def integral_settling(path: Path | str) -> tuple[float, float, float] | None:
             windup_fraction=c.windup_fraction,
         )
         try:
-            start = law.steady_integral(c.integral_init_bar_mass)
+            start = law.steady_integral(init)
         except ValueError:
-            start = first
+            pass
     fs = sat(c.gains.ki_z * np.asarray(start), c.saturation.i_z)
     fe = sat(c.gains.ki_z * settled, c.saturation.i_z)
     k = int(np.argmax(np.abs(fe - fs)))
     return float(fs[k]), float(fe[k]), float(c.saturation.i_z)
+
+
+def previous_integral_warning(config: Config) -> tuple[bool, str]:
+    """The pre-flight check on the previous flight (the newest fly-*.mcap in
+    recorder.directory): (warn, detail); warn when its integral settled more than
+    supervisor.integral_warning sigma_iz from its start."""
+    log = previous_flight_log(config.recorder.directory)
+    if log is None:
+        return False, "no previous flight log"
+    try:
+        got = integral_settling(log, config)
+    except (LogError, ValueError, KeyError) as exc:
+        return False, f"{log.name}: not readable ({exc})"
+    if got is None:
+        return False, f"{log.name}: no settled integral"
+    start, settled, bound = got
+    frac = abs(settled - start) / bound
+    limit = config.supervisor.integral_warning
+    detail = (
+        f"{log.name}: sigma(k_iz xi) settled at {settled:.2f} m/s^2 from {start:.2f} "
+        f"({100 * frac:.0f}% of sigma_iz, limit {100 * limit:.0f}%)"
+    )
+    if frac > limit:
+        detail += ": the model is off, run groundstation identify on it"
+    return frac > limit, detail
 
 
 def previous_flight_log(directory: Path | str) -> Path | None:

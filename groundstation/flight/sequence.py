@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.analysis.identify import previous_integral_warning
 from groundstation.config import Config, Mission, with_overrides
 from groundstation.flight.ends import FlightSource, LinkSink, call_quietly, open_links, open_source
 from groundstation.flight.failsafe import Event, FailsafeMachine
@@ -32,6 +33,7 @@ class CheckResult:
     name: str
     passed: bool
     detail: str
+    warning: bool = False  # passed, but the operator should know (printed WARN)
 
 
 def preflight(
@@ -122,6 +124,8 @@ def preflight(
         results.append(
             CheckResult("geofence", inside, "all bodies inside" if inside else "outside")
         )
+    warn, detail = previous_integral_warning(config)  # issue 16: the model is off
+    results.append(CheckResult("previous integral", True, detail, warning=warn))
     return results, last
 
 
@@ -176,7 +180,8 @@ def fly(
             link.request_streams()
         checks, last = preflight(config, raw_source, links, clock.now)
         for c in checks:
-            echo(f"{'PASS' if c.passed else 'FAIL'}  {c.name:20s} {c.detail}")
+            label = "FAIL" if not c.passed else "WARN" if c.warning else "PASS"
+            echo(f"{label}  {c.name:20s} {c.detail}")
         if not all(c.passed for c in checks) or last is None:
             echo("pre-flight checks failed: not arming")
             return FlightResult(1, [])
