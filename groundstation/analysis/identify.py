@@ -21,6 +21,7 @@ number. Frames: world, z up; ArduPilot's NED angles only inside `stabilize_targe
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -46,8 +47,8 @@ from sitl.model.arducopter import (
     angle_boost,
     pilot_desired_throttle,
     stabilize_targets,
-    thrust_direction,
     throttle_control_in,
+    thrust_direction,
 )
 
 __all__ = [
@@ -75,6 +76,7 @@ MIN_DRIFT_SPAN = 20.0  # s of flight before the force model fits a battery drift
 MIN_HOVER = 8.0  # s of settled still set-point the integral and drift estimates need
 MIN_SWING = 0.002  # rms of tan(thrust tilt) - tan(cable angle) that separates bar and thrust
 MIN_THROTTLE_RANGE = 0.15  # motor-throttle spread (5-95 %) that excites the curve's shape
+MAX_GAP = 5.0  # frame periods: a longer gap between tracked frames is not interpolated
 AIRBORNE = 0.05  # m above a body's lowest logged height: off the floor
 FLOOR = 0.25  # m: a body whose lowest logged height is below this rested on the floor
 
@@ -109,13 +111,14 @@ class Identification:
 
 @dataclass(frozen=True)
 class FlightData:
-    """One log on the mocap's time grid (s, loop clock), decimated by nothing yet.
+    """One log on a uniform grid at the mocap rate (s, loop clock; capture times).
 
     t (N,); bar position pb (N, 3), bar axis n (N, 3); vehicle positions q (2, N, 3), thrust
     axes r (2, N, 3) (body z), headings (2, N); the RC override in force at each t
     (2, N, 18); integral xi (2, N); vertical position error p_i - p_i* ez (2, N, m); still
-    (N,) (set-point not moving, integrating); valid (N,) all bodies tracked. Also the raw latencies (receive - capture, s) and the
-    links' battery voltages (time s, volts) per vehicle, and the log's config.
+    (N,) (set-point not moving, integrating); valid (N,) (tracked frames on both sides, gap
+    <= MAX_GAP periods). Also each frame's latency (receive - capture, s), the links'
+    battery voltages (time s, volts) per vehicle, and the log's config.
     """
 
     path: str
@@ -190,7 +193,7 @@ def load_flight(path: Path | str) -> FlightData:
             e1 = (msg["uav1"].get("position_error") or {}).get("z")
             e2 = (msg["uav2"].get("position_error") or {}).get("z")
             if msg.get("valid") and None not in (x1, x2, e1, e2):
-                ctrl.append((msg["t"], x1, x2, e1, e2))
+                ctrl.append((msg["t"], float(x1), float(x2), float(e1), float(e2)))  # type: ignore[arg-type]
         elif topic == "/loop/tick":
             sp = msg.get("setpoint") or {}
             v = sp.get("v")
@@ -206,20 +209,39 @@ def load_flight(path: Path | str) -> FlightData:
                 volts[int(topic[-1]) - 1].append((ts["sec"] + 1e-9 * ts["nsec"], float(v)))
     if len(frames) < 10:
         raise LogError(f"{path}: fewer than 10 mocap frames (/mocap/frame)")
-    cap = np.array([f[0] for f in frames])
+    raw = np.array([f[0] for f in frames])
     latency = np.array([f[1] - f[0] for f in frames])
-    keys = [max(0, round(c * 1e9)) for c in cap]
-    valid = np.array([all(f[2]) for f in frames]) & np.array(
+    keys = [max(0, round(c * 1e9)) for c in raw]
+    ok = np.array([all(f[2]) for f in frames]) & np.array(
         [all(k in poses[b] for b in bodies) for k in keys]
     )
-    nan_pose = ([math.nan] * 3, [0.0, 0.0, 0.0, 1.0])
-    arr = {
-        b: (
-            np.array([poses[b].get(k, nan_pose)[0] for k in keys]),
-            np.array([poses[b].get(k, nan_pose)[1] for k in keys]),
+    # each capture once, tracked; then a uniform grid at the mocap rate (a flight's loop
+    # hands over the newest frame only, so frames are missed and repeated)
+    first = np.unique(raw[ok], return_index=True)[1]
+    take = np.flatnonzero(ok)[first]
+    # a frame whose poses repeat the previous one's exactly is a stale repeat, not a capture
+    same = [
+        k > 0 and all(poses[b][keys[take[k]]] == poses[b][keys[take[k - 1]]] for b in bodies)
+        for k in range(len(take))
+    ]
+    take = take[~np.array(same, dtype=bool)]
+    if len(take) < 10:
+        raise LogError(f"{path}: fewer than 10 mocap frames with all bodies tracked")
+    tk = raw[take]
+    dt = 1.0 / config.mocap.rate
+    cap = np.arange(tk[0], tk[-1] + 0.5 * dt, dt)
+    j = np.clip(np.searchsorted(tk, cap), 1, len(tk) - 1)
+    valid = (tk[j] - tk[j - 1]) <= MAX_GAP * dt + 1e-9
+    arr = {}
+    for b in bodies:
+        pos = np.array([poses[b][keys[k]][0] for k in take])
+        quat = np.array([poses[b][keys[k]][1] for k in take])
+        flip = np.concatenate([[1.0], np.sign(np.sum(quat[1:] * quat[:-1], axis=1))])
+        quat = quat * np.cumprod(np.where(flip == 0.0, 1.0, flip))[:, None]  # one hemisphere
+        arr[b] = (
+            np.stack([np.interp(cap, tk, pos[:, a]) for a in range(3)], axis=1),
+            np.stack([np.interp(cap, tk, quat[:, a]) for a in range(4)], axis=1),
         )
-        for b in bodies
-    }
     rb = _rotations(arr["bar"][1])
     n = rb @ _bar_axis(config.mocap.bar_axis)
     q = np.stack([arr["uav1"][0], arr["uav2"][0]])
@@ -737,8 +759,8 @@ def _commanded_accel(d: FlightData, i: int, sel: slice | np.ndarray) -> np.ndarr
     assumed mass at a still set-point (43), the integral plus the P part the battery's ramp
     leaves (errata: one integrator under a ramp keeps an offset; D is zero at rest)."""
     c = d.config.controller
-    acc = sat(c.gains.ki_z * d.xi[i, sel], c.saturation.i_z)
-    acc = acc - c.gains.kp[2] * sat(d.ez[i, sel], c.saturation.p[2])
+    acc = np.asarray(sat(c.gains.ki_z * d.xi[i, sel], c.saturation.i_z))
+    acc = acc - c.gains.kp[2] * np.asarray(sat(d.ez[i, sel], c.saturation.p[2]))
     return d.config.system.gravity + acc
 
 
@@ -1209,12 +1231,10 @@ def integral_settling(
             law_model(d.config),
             windup_fraction=c.windup_fraction,
         )
-        try:
+        with contextlib.suppress(ValueError):  # beyond the integral's authority: as logged
             start = law.steady_integral(init)
-        except ValueError:
-            pass
-    fs = sat(c.gains.ki_z * np.asarray(start), c.saturation.i_z)
-    fe = sat(c.gains.ki_z * settled, c.saturation.i_z)
+    fs = np.asarray(sat(c.gains.ki_z * np.asarray(start), c.saturation.i_z))
+    fe = np.asarray(sat(c.gains.ki_z * settled, c.saturation.i_z))
     k = int(np.argmax(np.abs(fe - fs)))
     return float(fs[k]), float(fe[k]), float(c.saturation.i_z)
 
