@@ -757,7 +757,7 @@ def _theorem5(d: FlightData, fit: _Fit) -> tuple[float, float, float] | str:
 def _commanded_accel(d: FlightData, i: int, sel: slice | np.ndarray) -> np.ndarray:
     """g + sigma(k_iz xi_i) - k_pz sigma(e_iz): the law's vertical command per unit of its
     assumed mass at a still set-point (43), the integral plus the P part the battery's ramp
-    leaves (errata: one integrator under a ramp keeps an offset; D is zero at rest)."""
+    leaves (one integrator under a ramp keeps an offset; D is zero at rest)."""
     c = d.config.controller
     acc = np.asarray(sat(c.gains.ki_z * d.xi[i, sel], c.saturation.i_z))
     acc = acc - c.gains.kp[2] * np.asarray(sat(d.ez[i, sel], c.saturation.p[2]))

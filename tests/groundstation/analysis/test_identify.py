@@ -216,7 +216,7 @@ def test_other_truths(
     """Hover throttle configured +15 % / -15 %, bar 0.33 / 0.6 kg, thrust loss 0 / 1 %/min,
     mocap latency 20 / 0 ms: recovered within the stated intervals. With a 15 % wrong map
     the warm-started integral is far from its steady value and the vertical motion diverges
-    (errata: the integral must start near it), so no hover settles: Theorem 5 and the drift
+    (docs/control.md: the integral must start near it), so no hover settles: Theorem 5 and the drift
     say so instead of a number, and the force balance still weighs the bar."""
     sets = [
         f"vehicles.0.hover_throttle={hover_cfg}",
