@@ -40,10 +40,9 @@ from groundstation.control.pid_law import (
     sat_slope,
 )
 from groundstation.logs.read import LogError, read_config, read_messages
-from groundstation.pipeline import law_model
+from groundstation.pipeline import arducopter_params, law_model
 from sitl.model.arducopter import (
     ArduCopterParams,
-    RcChannelMap,
     angle_boost,
     pilot_desired_throttle,
     stabilize_targets,
@@ -63,6 +62,7 @@ __all__ = [
     "patch_overrides",
     "previous_flight_log",
     "previous_integral_warning",
+    "t95",
     "write_patch",
 ]
 
@@ -373,26 +373,9 @@ class _Samples:
 
 
 def _vehicle_params(config: Config) -> tuple[ArduCopterParams, ArduCopterParams]:
-    """The firmware model of the log's vehicles as the config describes them
-    (groundstation.control.actuation inverts exactly this)."""
-
-    def ch(c: object) -> RcChannelMap:
-        return RcChannelMap(c.channel, c.min, c.trim, c.max, c.reversed, c.dead_zone)  # type: ignore[attr-defined]
-
-    out = [
-        ArduCopterParams(
-            roll=ch(v.rc.roll),
-            pitch=ch(v.rc.pitch),
-            throttle=ch(v.rc.throttle),
-            yaw=ch(v.rc.yaw),
-            angle_max=v.angle_max,
-            hover_throttle=v.hover_throttle,
-            thrust_max=v.thrust_max,
-            pilot_yaw_rate=v.pilot_yaw_rate,
-        )
-        for v in config.vehicles
-    ]
-    return out[0], out[1]
+    """The firmware model of the log's vehicles as the config describes them (the map
+    groundstation/control/actuation.py inverts)."""
+    return arducopter_params(config.vehicles[0]), arducopter_params(config.vehicles[1])
 
 
 def _targets(d: FlightData, i: int, p: ArduCopterParams) -> list:
@@ -571,6 +554,7 @@ class _Fit:
     cov: np.ndarray
     rms: tuple[float, ...]
     samples: int
+    quantile: float  # the 95 % two-sided Student t quantile of the cluster-robust covariance
 
 
 def _theta_of(free: Sequence[str], v: np.ndarray, start: _Theta) -> _Theta:
@@ -636,7 +620,16 @@ def _fit(runs: Sequence[_Samples], free: Sequence[str], start: _Theta) -> _Fit:
         if outer == 2:
             cov = _sandwich(groups, v, free, steps, sig, blocks)
     n = sum(int(np.isfinite(r).sum()) for r in groups(v))
-    return _Fit(build(v), tuple(free), v, cov, rms, n)
+    dof = max(len(np.unique(np.concatenate(blocks))) - len(free), 1)
+    return _Fit(build(v), tuple(free), v, cov, rms, n, t95(dof))
+
+
+def t95(dof: int) -> float:
+    """The two-sided 95 % quantile of Student's t with `dof` degrees of freedom
+    (Cornish-Fisher expansion about 1.96; 2.306 at 8, 2.086 at 20): a cluster-robust
+    covariance from B blocks is used with B - p of them."""
+    z, n = Z95, float(dof)
+    return z + (z**3 + z) / (4 * n) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * n * n)
 
 
 def _sandwich(groups, v, free, steps, sig, blocks) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -975,7 +968,7 @@ def identify(paths: Sequence[Path | str], config: Config | None = None) -> Ident
                 key,
                 v[i].hover_throttle,
                 fit.theta.h[i],
-                Z95 * se[f"h{i + 1}"],
+                fit.quantile * se[f"h{i + 1}"],
                 "",
                 note,
                 fit.rms[1],
@@ -990,7 +983,7 @@ def identify(paths: Sequence[Path | str], config: Config | None = None) -> Ident
                     f"vehicles.{i}.thrust_max",
                     v[i].thrust_max,
                     fit.theta.s[i] * v[i].thrust_max,
-                    Z95 * se[f"s{i + 1}"] * v[i].thrust_max,
+                    fit.quantile * se[f"s{i + 1}"] * v[i].thrust_max,
                     "N",
                 )
             )
@@ -1014,7 +1007,7 @@ def identify(paths: Sequence[Path | str], config: Config | None = None) -> Ident
                 None,
                 c.bar_mass,
                 fit.theta.m,
-                Z95 * se["m"],
+                fit.quantile * se["m"],
                 "kg",
                 "P&D (6) summed",
                 fit.rms[0],
@@ -1030,7 +1023,7 @@ def identify(paths: Sequence[Path | str], config: Config | None = None) -> Ident
                     None,
                     c.bar_mass,
                     m5,
-                    Z95 * se5,
+                    fit.quantile * se5,
                     "kg",
                     "the integral's steady value",
                 )
@@ -1042,7 +1035,12 @@ def identify(paths: Sequence[Path | str], config: Config | None = None) -> Ident
     if fit is not None and "lam" in se:
         out.append(
             Estimate(
-                "thrust loss (force model)", None, loss, fit.theta.lam, Z95 * se["lam"], "1/min"
+                "thrust loss (force model)",
+                None,
+                loss,
+                fit.theta.lam,
+                fit.quantile * se["lam"],
+                "1/min",
             )
         )
     else:

@@ -151,6 +151,17 @@ def test_patch_warm_start_and_preflight_warning(
 
     assert np.all(start_vs_steady(log2) < 0.05)
     assert np.all(start_vs_steady(wrong_log) > 0.4)
+    # both flights together (each log's PWM read with its own config): one vehicle truth
+    both = identify([wrong_log, log2])
+    assert both.get("uav1 hover throttle").config == 0.55  # compared with the first log's
+    for name, truth, tol in (
+        ("uav1 hover throttle", TRUE_HOVER, 0.01),
+        ("uav2 hover throttle", TRUE_HOVER, 0.01),
+        ("bar mass (force balance)", 0.33, 0.03),
+    ):
+        e = both.get(name)
+        assert e.value is not None and abs(e.value - truth) < tol
+        assert e.interval < ident.get(name).interval  # more data, a narrower interval
     flights = tmp_path / "logs"
     flights.mkdir()
     config = load_config(None, [f"recorder.directory={flights}"])
