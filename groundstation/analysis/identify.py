@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -180,7 +181,10 @@ def load_flight(path: Path | str) -> FlightData:
     ticks: list[tuple[float, bool]] = []
     volts: list[list[tuple[float, float]]] = [[], []]
     topics = [f"/mocap/{b}" for b in bodies] + ["/mocap/frame", "/rc/uav1", "/rc/uav2"]
-    topics += ["/control/state", "/loop/tick", "/link/uav1", "/link/uav2"]
+    topics += ["/control/state", "/loop/tick", "/link/uav1", "/link/uav2", "/events"]
+    # (t, ok) series whose latest values say the vehicles fly STABILIZE on our override:
+    # the tick's override not released; each link STABILIZE and armed; no landing event
+    flying: dict[str, list[tuple[float, bool]]] = {"tick": [], "uav1": [], "uav2": [], "ev": []}
     for topic, _log_ns, pub_ns, msg in read_messages(path, topics):
         if topic == "/mocap/frame":
             frames.append((msg["capture_time"], msg["receive_time"], list(msg["valid"])))
@@ -202,7 +206,14 @@ def load_flight(path: Path | str) -> FlightData:
             moving = moving or (nd is not None and any(abs(a) > 1e-9 for a in nd))
             ok = bool(msg.get("valid")) and bool(msg.get("integrate")) and not msg.get("released")
             ticks.append((pub_ns * 1e-9, ok and not moving))
+            flying["tick"].append((pub_ns * 1e-9, not msg.get("released")))
+        elif topic == "/events":
+            name = msg.get("name")
+            if name in ("land", "descend", "killed", "fly"):
+                flying["ev"].append((pub_ns * 1e-9, name == "fly"))
         else:
+            ok_link = msg.get("mode") in (None, "STABILIZE") and msg.get("armed") is not False
+            flying[topic[6:]].append((pub_ns * 1e-9, ok_link))
             v = msg.get("battery_voltage")
             if v is not None:
                 ts = msg["timestamp"]
@@ -270,6 +281,14 @@ def load_flight(path: Path | str) -> FlightData:
         ts = np.array([b for _, b in ticks])
         k = np.searchsorted(tt, cap, side="right") - 1
         still = np.where(k >= 0, ts[np.clip(k, 0, None)], False)
+    # from a landing (event), a released override or a link not in STABILIZE / disarmed on,
+    # the thrust is not the override's: those samples are not used
+    for series in flying.values():
+        if series:
+            tf = np.array([a for a, _ in series])
+            of = np.array([b for _, b in series])
+            k = np.searchsorted(tf, cap, side="right") - 1
+            valid &= np.where(k >= 0, of[np.clip(k, 0, None)], True)
     return FlightData(
         path=str(path),
         config=config,
@@ -942,7 +961,14 @@ def _force_fit(runs: Sequence[_Samples], base: Config) -> tuple[_Fit | None, str
 
 def identify(paths: Sequence[Path | str], config: Config | None = None) -> Identification:
     """Identify from the logs (docs/identify.md). `config`: the config the table compares
-    with and the patch amends (default: the first log's)."""
+    with and the patch amends (default: the first log's). Lost frames are NaN inside; the
+    estimates that lack data say so (numpy's warnings about them are silenced)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _identify(paths, config)
+
+
+def _identify(paths: Sequence[Path | str], config: Config | None) -> Identification:
     if not paths:
         raise LogError("identify needs at least one log")
     flights = [load_flight(p) for p in paths]
