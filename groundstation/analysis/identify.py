@@ -1272,8 +1272,8 @@ def previous_integral_warning(config: Config) -> tuple[bool, str]:
         return False, "no previous flight log"
     try:
         got = integral_settling(log, config)
-    except (LogError, ValueError, KeyError) as exc:
-        return False, f"{log.name}: not readable ({exc})"
+    except (LogError, ValueError, KeyError, IndexError, TypeError, OSError) as exc:
+        return False, f"{log.name}: not readable ({exc})"  # an old or torn log: no verdict
     if got is None:
         return False, f"{log.name}: no settled integral"
     start, settled, bound = got

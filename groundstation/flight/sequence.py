@@ -45,6 +45,8 @@ def preflight(
 ) -> tuple[list[CheckResult], PoseFrame | None]:
     """Every check printed before arming: mocap, links, batteries, geometry, geofence."""
     results: list[CheckResult] = []
+    # issue 16: the previous flight's integral (read first: the window below keeps the links)
+    previous = previous_integral_warning(config)
     names = ("bar", "uav1", "uav2")
     frames: list[PoseFrame] = []
     t_end = clock() + window
@@ -124,8 +126,7 @@ def preflight(
         results.append(
             CheckResult("geofence", inside, "all bodies inside" if inside else "outside")
         )
-    warn, detail = previous_integral_warning(config)  # issue 16: the model is off
-    results.append(CheckResult("previous integral", True, detail, warning=warn))
+    results.append(CheckResult("previous integral", True, previous[1], warning=previous[0]))
     return results, last
 
 

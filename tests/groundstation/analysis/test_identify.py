@@ -174,6 +174,9 @@ def test_patch_warm_start_and_preflight_warning(
     shutil.copy(log2, flights / "fly-2.mcap")  # newer: the previous flight
     warn, detail = previous_integral_warning(config)
     assert not warn and "fly-2" in detail
+    (flights / "fly-3.mcap").write_bytes(b"not a log")  # a torn log: no verdict, no crash
+    warn, detail = previous_integral_warning(config)
+    assert not warn and "fly-3.mcap: not readable" in detail
 
 
 def test_too_short_or_without_hover_says_what_is_missing(
