@@ -252,3 +252,6 @@ def test_other_truths(
         assert abs(e.value - TRUE_HOVER) <= e.interval
     _covers(ident, "thrust loss (force model)", loss, 0.002)
     assert ident.get("mocap latency").value == pytest.approx(latency, abs=1e-6)
+    if hover_cfg < TRUE_HOVER:  # this flight's climb and fall span the throttle curve
+        for k in (1, 2):
+            _covers(ident, f"uav{k} thrust max", 32.0, 5.0)
