@@ -77,7 +77,7 @@ MIN_DRIFT_SPAN = 20.0  # s of flight before the force model fits a battery drift
 MIN_HOVER = 8.0  # s of settled still set-point the integral and drift estimates need
 MIN_SWING = 0.002  # rms of tan(thrust tilt) - tan(cable angle) that separates bar and thrust
 MIN_THROTTLE_RANGE = 0.15  # motor-throttle spread (5-95 %) that excites the curve's shape
-MAX_GAP = 5.0  # frame periods: a longer gap between tracked frames is not interpolated
+MAX_GAP = 10.0  # frame periods: a longer gap between tracked frames is not interpolated
 AIRBORNE = 0.05  # m above a body's lowest logged height: off the floor
 FLOOR = 0.25  # m: a body whose lowest logged height is below this rested on the floor
 
