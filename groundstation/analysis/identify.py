@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from mcap.exceptions import McapError
 
 from groundstation.config import Config, config_from_plain
 from groundstation.control.pid_law import (
@@ -167,7 +168,15 @@ def _pose(msg: dict) -> tuple[list[float], list[float]]:
 
 
 def load_flight(path: Path | str) -> FlightData:
-    """Read what identification needs from one log (LogError if it has no config/mocap)."""
+    """Read what identification needs from one log (LogError if it is not an MCAP log or
+    has no config or mocap)."""
+    try:
+        return _load_flight(path)
+    except McapError as exc:
+        raise LogError(f"{path}: not a readable MCAP log ({exc})") from None
+
+
+def _load_flight(path: Path | str) -> FlightData:
     plain = read_config(path)  # LogError: not found / no /config
     try:
         config = config_from_plain(plain)
@@ -1272,7 +1281,7 @@ def previous_integral_warning(config: Config) -> tuple[bool, str]:
         return False, "no previous flight log"
     try:
         got = integral_settling(log, config)
-    except (LogError, ValueError, KeyError, IndexError, TypeError, OSError) as exc:
+    except (LogError, McapError, ValueError, KeyError, IndexError, TypeError, OSError) as exc:
         return False, f"{log.name}: not readable ({exc})"  # an old or torn log: no verdict
     if got is None:
         return False, f"{log.name}: no settled integral"

@@ -212,6 +212,9 @@ def test_cli_writes_the_patch(wrong_log: Path, tmp_path: Path, capsys) -> None:
     assert "bar mass (force balance)" in text and "--set vehicles.0.hover_throttle=" in text
     assert load_patch(out)
     assert main(["identify", str(tmp_path / "missing.mcap")]) == 2
+    (tmp_path / "torn.mcap").write_bytes(b"not a log")
+    assert main(["identify", str(tmp_path / "torn.mcap")]) == 2  # one line, no traceback
+    assert "not a readable MCAP log" in capsys.readouterr().err
 
 
 @pytest.mark.slow
