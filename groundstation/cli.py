@@ -1,4 +1,5 @@
-"""`groundstation`: sim, fly, params, check, replay, plot, info, bench, configs, config show.
+"""`groundstation`: sim, fly, params, check, replay, plot, info, identify, bench, configs,
+config show.
 
 One function per command: ``_add_<name>`` registers its options (each with help text, and
 an example at the end of its ``--help``) and points `handler` at ``cmd_<name>``; adding a
@@ -238,6 +239,25 @@ def _add_info(sub: Any) -> None:
     p.add_argument("log", type=Path, help="the MCAP log")
 
 
+def _add_identify(sub: Any) -> None:
+    p = _command(
+        sub,
+        "identify",
+        "estimate thrust maps, bar mass, battery drain and mocap from flight logs "
+        "(docs/identify.md): config value, estimate, 95%% interval, change",
+        "groundstation identify logs/fly-20261215-101500.mcap --out patch.yaml\n"
+        "groundstation sim --set vehicles.0.hover_throttle=0.5  # the keys of patch.yaml",
+        cmd_identify,
+    )
+    p.add_argument("log", type=Path, nargs="+", help="flight, sim or sim --wire MCAP logs")
+    p.add_argument(
+        "--config", type=Path, default=None, metavar="F", help="compare with and patch this"
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, metavar="F", help="write the patch (YAML, --set keys)"
+    )
+
+
 def _add_bench(sub: Any) -> None:
     p = _command(
         sub,
@@ -312,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_replay,
         _add_plot,
         _add_info,
+        _add_identify,
         _add_bench,
         _add_configs,
         _add_config,
@@ -426,6 +447,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     finally:
         if live is not None:
             live.close()
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from groundstation.analysis.identify import format_identification, identify, write_patch
+
+    config = load_config(args.config) if args.config is not None else None
+    ident = identify(args.log, config)
+    print(format_identification(ident))
+    if args.out is not None:
+        write_patch(ident, args.out)
+        print(f"patch: {args.out}")
+    return 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

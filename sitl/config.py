@@ -470,6 +470,10 @@ class SimVehicleConfig:
     )
 
     def validate(self, path: str) -> None:
+        hover = self.params.get("MOT_THST_HOVER")
+        # AP_MotorsMulticopter keeps the hover throttle in [0.125, 0.6875]
+        if isinstance(hover, int | float) and not 0.125 <= hover <= 0.6875:
+            raise ConfigError(f"{path}.params.MOT_THST_HOVER: must be 0.125..0.6875, got {hover}")
         try:
             vehicle_params(params_with(self.params), self.thrust_max or 1.0)
         except ValueError as exc:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.analysis.identify import previous_integral_warning
 from groundstation.config import Config, Mission, with_overrides
 from groundstation.console.panel import EVENT_LINES, ConsoleStatus, VehicleEvents, format_event
 from groundstation.control.actuation import level_channels
@@ -43,6 +44,7 @@ class CheckResult:
     name: str
     passed: bool
     detail: str
+    warning: bool = False  # passed, but the operator should know (printed WARN)
 
 
 def preflight(
@@ -54,6 +56,8 @@ def preflight(
 ) -> tuple[list[CheckResult], PoseFrame | None]:
     """Every check printed before arming: mocap, links, batteries, geometry, geofence."""
     results: list[CheckResult] = []
+    # issue 16: the previous flight's integral (read first: the window below keeps the links)
+    previous = previous_integral_warning(config)
     names = ("bar", "uav1", "uav2")
     frames: list[PoseFrame] = []
     t_end = clock() + window
@@ -133,6 +137,7 @@ def preflight(
         results.append(
             CheckResult("geofence", inside, "all bodies inside" if inside else "outside")
         )
+    results.append(CheckResult("previous integral", True, previous[1], warning=previous[0]))
     return results, last
 
 
@@ -219,7 +224,8 @@ def fly(
         checks, last = preflight(config, raw_source, links, clock.now)
         checks += param_checks(config, values)
         for c in checks:
-            label = "FAIL" if not c.passed else "WARN" if c.detail.endswith("(warning)") else "PASS"
+            warned = c.warning or c.detail.endswith("(warning)")
+            label = "FAIL" if not c.passed else "WARN" if warned else "PASS"
             echo(f"{label}  {c.name:20s} {c.detail}")
         if not all(c.passed for c in checks) or last is None:
             echo("pre-flight checks failed: not arming")
