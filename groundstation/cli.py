@@ -60,6 +60,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--monte-carlo", type=int, default=0, metavar="N")
     p.add_argument("--mission", type=Path, default=None)
+    p.add_argument("--seed", type=int, default=None, help="Monte Carlo seed (sim.seed)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: CPUs)")
+    p.add_argument("--mc-out", type=Path, default=None, metavar="F", help="per-run CSV")
+    p.add_argument("--min-success", type=float, default=0.95, metavar="R")
 
     p = sub.add_parser("replay", help="recompute a log's commands")
     p.add_argument("log", type=Path)
@@ -127,12 +132,15 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(text)
         return 0 if ok else 1
     text, code = run_check(config, json=args.json, mission=mission)
-    print(text)
     if args.monte_carlo > 0:
-        from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
+        from groundstation.analysis.montecarlo import check_monte_carlo
 
-        mc = run_monte_carlo(config, args.monte_carlo, mission=mission)
-        print(format_monte_carlo(mc))
+        text, mc_code = check_monte_carlo(
+            config, mission, text, args.monte_carlo, args.json, args.scheduler,
+            args.workers, args.mc_out, args.min_success,
+        )  # fmt: skip
+        code = max(code, mc_code)
+    print(text)
     return code
 
 

@@ -1,5 +1,6 @@
 """`groundstation check --monte-carlo N`: N closed-loop simulations of the mission with the
-truth drawn around the config, spread over every CPU core (docs/stability.md).
+truth drawn around the config, spread over every CPU core, or over a Dask cluster with
+`--scheduler ADDRESS` (docs/stability.md).
 
 Each sample i draws, uniformly within `sim.uncertainty` (UncertaintyConfig), the true bar
 mass, each cable length and vehicle mass (relative half-widths), the attitude gain k_theta
@@ -20,27 +21,33 @@ next to it.
 
 from __future__ import annotations
 
+import csv
+import json
 import math
 import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
 from groundstation.analysis.stability import certify, inputs_from_config
-from groundstation.config import Config, Mission, load_mission
+from groundstation.config import Config, ConfigError, Mission, load_mission
 from sitl.config import UncertaintyConfig
 
 __all__ = [
     "McResult",
     "McSample",
+    "check_monte_carlo",
     "draw_truth",
     "format_monte_carlo",
+    "monte_carlo_json",
     "run_monte_carlo",
     "run_sample",
+    "write_samples_csv",
 ]
 
 
@@ -173,16 +180,52 @@ def run_sample(
     return McSample(index, truth, ok, pos, att, cable, certified)
 
 
-def _progress(done: int, n: int, started: float, stream) -> None:
-    width = 30
-    fill = int(width * done / n) if n else width
-    el = time.perf_counter() - started
-    eta = el / done * (n - done) if done else math.nan
-    stream.write(
-        f"\rmonte carlo [{'#' * fill}{'.' * (width - fill)}] {done}/{n}  {el:6.0f} s"
-        + (f"  eta {eta:5.0f} s" if done and done < n else "          ")
+def _progress_bar(n: int, enabled: bool | None):
+    """A tqdm bar on stderr, shown only when stderr is a terminal (never in a pipe or a log);
+    plain ASCII without colour when NO_COLOR is set (https://no-color.org)."""
+    from tqdm import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(
+        total=n,
+        desc="monte carlo",
+        unit="run",
+        file=sys.stderr,
+        disable=not enabled,
+        ascii=True if os.environ.get("NO_COLOR") else None,
+        dynamic_ncols=True,
     )
-    stream.flush()
+
+
+def _local_samples(jobs: Sequence[tuple], workers: int) -> Iterator[McSample]:
+    """The samples in completion order from `workers` spawned processes (1: this process)."""
+    if workers == 1:
+        for job in jobs:
+            yield run_sample(job)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(workers) as pool:
+        yield from pool.imap_unordered(run_sample, jobs, chunksize=1)
+
+
+def _dask_samples(jobs: Sequence[tuple], scheduler: str) -> tuple[Iterator[McSample], int]:
+    """The samples in completion order from the Dask cluster at `scheduler` (its workers need
+    this package importable), and the cluster's thread count."""
+    from distributed import Client, as_completed
+
+    client = Client(scheduler)
+    threads = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+
+    def gen() -> Iterator[McSample]:
+        try:
+            futures = client.map(run_sample, jobs, pure=False)
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            client.close()
+
+    return gen(), max(threads, 1)
 
 
 def run_monte_carlo(
@@ -190,45 +233,37 @@ def run_monte_carlo(
     n: int,
     ranges: UncertaintyConfig | None = None,
     workers: int | None = os.cpu_count(),
-    progress: bool = True,
+    progress: bool | None = None,
     mission: Mission | None = None,
     duration: float | None = None,
     on_sample: Callable[[McSample], None] | None = None,
+    scheduler: str | None = None,
 ) -> McResult:
     """N simulations of the mission (default: the config's) with drawn truths, over
-    `workers` processes (1: in this process). ranges default to `config.sim.uncertainty`;
-    duration (s) shortens every flight (default: the mission's). Progress on stderr."""
+    `workers` local processes (1: in this process) or, with `scheduler` (a Dask scheduler's
+    address, e.g. tcp://host:8786), over that cluster's workers. ranges default to
+    `config.sim.uncertainty`; duration (s) shortens every flight (default: the mission's).
+    progress: a bar on stderr (None: only when stderr is a terminal). Each sample depends only
+    on its index and `config.sim.seed`, so the results do not depend on the workers."""
     if n < 1:
         raise ValueError("n must be >= 1")
     ranges = ranges or config.sim.uncertainty
     mission = mission or load_mission(config.mission_path())
     seqs = np.random.SeedSequence(config.sim.seed).spawn(n)
     jobs = [(config, mission, ranges, i, seqs[i], duration) for i in range(n)]
-    workers = max(1, min(int(workers or 1), n))
     started = time.perf_counter()
-    samples: list[McSample] = []
-    stream = sys.stderr
-
-    def collect(s: McSample) -> None:
-        samples.append(s)
-        if on_sample is not None:
-            on_sample(s)
-        if progress:
-            _progress(len(samples), n, started, stream)
-
-    if progress:
-        _progress(0, n, started, stream)
-    if workers == 1:
-        for job in jobs:
-            collect(run_sample(job))
+    if scheduler:
+        stream, workers = _dask_samples(jobs, scheduler)
     else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(workers) as pool:
-            for s in pool.imap_unordered(run_sample, jobs, chunksize=1):
-                collect(s)
-    if progress:
-        stream.write("\n")
-        stream.flush()
+        workers = max(1, min(int(workers or 1), n))
+        stream = _local_samples(jobs, workers)
+    samples: list[McSample] = []
+    with _progress_bar(n, progress) as bar:
+        for s in stream:
+            samples.append(s)
+            if on_sample is not None:
+                on_sample(s)
+            bar.update(1)
     wall = time.perf_counter() - started
     samples.sort(key=lambda s: s.index)
     return McResult(
@@ -240,6 +275,69 @@ def run_monte_carlo(
         position_tolerance=ranges.position_tolerance,
         attitude_tolerance=ranges.attitude_tolerance,
     )
+
+
+_TRUTH_COLUMNS = (
+    ("bar_mass", "bar_mass_kg"),
+    ("cable_lengths", ("cable_length_1_m", "cable_length_2_m")),
+    ("vehicle_masses", ("vehicle_mass_1_kg", "vehicle_mass_2_kg")),
+    ("attitude_gain", "attitude_gain_per_s"),
+    ("thrust_loss_per_minute", "thrust_loss_per_minute"),
+    ("mocap_noise", "mocap_noise_m"),
+    ("mocap_latency", "mocap_latency_s"),
+)
+
+
+def _sample_row(s: McSample) -> dict[str, object]:
+    row: dict[str, object] = {
+        "index": s.index,
+        "success": int(s.success),
+        "certified": int(s.certified),
+        "position_error_m": s.position_error,
+        "attitude_error_rad": s.attitude_error,
+        "max_cable_angle_rad": s.max_cable_angle,
+    }
+    for key, cols in _TRUTH_COLUMNS:
+        if isinstance(cols, tuple):
+            row.update(zip(cols, s.truth[key], strict=True))
+        else:
+            row[cols] = s.truth[key]
+    row["error"] = s.error
+    return row
+
+
+def write_samples_csv(result: McResult, path: Path) -> None:
+    """The per-run table (one row per sample in index order: outcome, errors, the drawn
+    truth; SI units in the column names) as CSV, floats written exactly (repr)."""
+    rows = [_sample_row(s) for s in result.samples]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def monte_carlo_json(result: McResult) -> dict:
+    """The sweep as JSON-ready data (NaN -> null): rates, tolerances, workers, wall time and
+    every sample's row as `write_samples_csv` writes it."""
+    return {
+        "runs": len(result.samples),
+        "success_rate": result.success_rate,
+        "certified_rate": result.certified_rate,
+        "position_tolerance_m": result.position_tolerance,
+        "attitude_tolerance_rad": result.attitude_tolerance,
+        "workers": result.workers,
+        "wall_time_s": result.wall_time,
+        "samples": [
+            {k: _finite(v) if isinstance(v, float) else v for k, v in _sample_row(s).items()}
+            for s in result.samples
+        ],
+    }
 
 
 def _truth_line(t: dict) -> str:
@@ -278,3 +376,41 @@ def format_monte_carlo(result: McResult) -> str:
         )
     lines.append(f"wall time {result.wall_time:.1f} s on {result.workers} workers")
     return "\n".join(lines)
+
+
+def check_monte_carlo(
+    config: Config,
+    mission: Mission,
+    certificate_text: str,
+    n: int,
+    as_json: bool = False,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    csv_path: Path | None = None,
+    min_success: float = 0.95,
+) -> tuple[str, int]:
+    """`check --monte-carlo N`: the sweep after the certificate. Returns the text to print
+    (with `as_json`, the certificate's JSON object gains a "monte_carlo" member, so stdout
+    stays one JSON document) and exit code 1 when the success rate is below `min_success`."""
+    if not 0.0 <= min_success <= 1.0:
+        raise ConfigError(f"--min-success: {min_success} is not a fraction in [0, 1]")
+    mc = run_monte_carlo(
+        config, n, mission=mission, scheduler=scheduler, workers=workers or os.cpu_count()
+    )
+    if csv_path is not None:
+        write_samples_csv(mc, csv_path)
+    code = 0 if mc.success_rate >= min_success else 1
+    if as_json:
+        doc = json.loads(certificate_text)
+        doc["monte_carlo"] = {**monte_carlo_json(mc), "min_success": min_success}
+        return json.dumps(doc, indent=2), code
+    verdict = (
+        f"success rate {100 * mc.success_rate:.1f} % "
+        + (">=" if code == 0 else "<")
+        + f" the required {100 * min_success:.1f} %"
+        + ("" if code == 0 else ": FAILED")
+    )
+    lines = [certificate_text, format_monte_carlo(mc), verdict]
+    if csv_path is not None:
+        lines.append(f"per-run table: {csv_path}")
+    return "\n".join(lines), code

@@ -1,12 +1,18 @@
 """The Monte-Carlo sweep (groundstation/analysis/montecarlo.py): reproducible draws within the
-ranges, the same results on any number of workers."""
+ranges, the same results on any number of workers or a Dask cluster; `check --monte-carlo`'s
+JSON, CSV and exit code."""
 
 from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from groundstation.analysis.montecarlo import draw_truth, format_monte_carlo, run_monte_carlo
+from groundstation.cli import main
 from groundstation.config import load_config
 
 
@@ -38,3 +44,71 @@ def test_sweep_is_deterministic_across_workers() -> None:
     assert max(s.position_error for s in two.samples) < 0.05
     text = format_monte_carlo(two)
     assert "2/2 succeeded (100.0 %)" in text
+
+
+def _short_mission(tmp_path: Path) -> Path:
+    """A 15 s hover at the paper's first target (so the sweep is quick)."""
+    path = tmp_path / "short.yaml"
+    path.write_text(
+        "duration: 15.0\n"
+        "targets:\n"
+        "  - {t: 0.0, position: [0.0, 0.0, 0.4], direction: [0.0, 1.0, 0.0]}\n"
+    )
+    return path
+
+
+def _check(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(["check", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_check_json_csv_and_min_success(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """--json stays one JSON document with the sweep inside; --mc-out writes the per-run
+    table; no progress bar in a pipe; missing --min-success exits 1."""
+    mission = _short_mission(tmp_path)
+    out_csv = tmp_path / "mc.csv"
+    args = ["--mission", str(mission), "--monte-carlo", "3", "--workers", "1", "--seed", "7"]
+    code, out, err = _check([*args, "--json", "--mc-out", str(out_csv)], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["passed"] is True
+    mc = doc["monte_carlo"]
+    assert mc["runs"] == 3 and mc["success_rate"] == 1.0 and mc["min_success"] == 0.95
+    assert "monte carlo" not in err  # stderr is not a terminal: no bar
+    with out_csv.open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["index"]) for r in rows] == [0, 1, 2]
+    for row, sample in zip(rows, mc["samples"], strict=True):
+        assert float(row["position_error_m"]) == sample["position_error_m"]
+        assert float(row["bar_mass_kg"]) == sample["bar_mass_kg"]
+        assert 0.0 < sample["position_error_m"] < 0.05 and row["success"] == "1"
+    # a tolerance no flight meets: the sweep fails and so does the command
+    tight = ["--set", "sim.uncertainty.position_tolerance=0.0001"]
+    code, out, _ = _check([*args, *tight], capsys)
+    assert code == 1
+    assert "0/3 succeeded" in out and "FAILED" in out
+    code, out, _ = _check([*args, *tight, "--min-success", "0"], capsys)
+    assert code == 0
+    assert _check([*args, "--min-success", "1.5"], capsys)[0] == 2
+
+
+@pytest.mark.slow
+def test_sweep_on_a_dask_local_cluster(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """`--scheduler ADDRESS` runs the sweep on a Dask cluster (here a `distributed`
+    LocalCluster of 2 worker processes) with the same per-run results as one local process."""
+    from distributed import LocalCluster
+
+    mission = _short_mission(tmp_path)
+    args = ["--mission", str(mission), "--monte-carlo", "4", "--seed", "3", "--json"]
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        code, out, _ = _check([*args, "--scheduler", cluster.scheduler_address], capsys)
+    assert code == 0
+    on_dask = json.loads(out)["monte_carlo"]
+    assert on_dask["workers"] == 2
+    code, out, _ = _check([*args, "--workers", "1"], capsys)
+    local = json.loads(out)["monte_carlo"]
+    assert on_dask["samples"] == local["samples"]
+    assert local["success_rate"] == 1.0
