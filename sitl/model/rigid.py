@@ -14,13 +14,21 @@ For speed the vector field works on a flat sequence of 24 floats (hand-written f
 arithmetic, the 2x2 solve of (7) in closed form): the order is that of (2),
 ``(p, v, n, ω, p1, p2, v1, v2)`` -- see `to_flat` / `from_flat`. The `RigidState` functions
 are thin wrappers for tests and callers who prefer arrays.
+
+`compiled` makes numba versions (nopython, cached on disk) of these same functions; the
+worlds step with `rk4_project_step`, RK4 and the projection in one compiled call (the same
+arithmetic in the same order, IEEE without fast-math, so the same results as the Python
+functions: tests/sitl/model/test_rigid.py compares them).
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+import types
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +37,8 @@ __all__ = [
     "RigidState",
     "cable_directions",
     "cable_tensions",
+    "compiled",
+    "compiled_step",
     "derivative",
     "derivative_flat",
     "equilibrium",
@@ -36,6 +46,7 @@ __all__ = [
     "plant_constants",
     "project",
     "project_flat",
+    "rk4_project_step",
     "rk4_step_flat",
     "tensions_flat",
     "to_flat",
@@ -459,3 +470,71 @@ def equilibrium(
     )
     forces = np.stack(((m1 + m * d2 / (d2 - d1)) * g * e3, (m2 + m * d1 / (d1 - d2)) * g * e3))
     return state, forces
+
+
+def compiled(f: Callable[..., Any], **deps: Callable[..., Any]) -> Callable[..., Any]:
+    """`f` compiled by numba (nopython, cache=True: compiled once per machine, then loaded
+    from __pycache__), with the module globals named in `deps` (functions `f` calls)
+    replaced by their compiled versions; `f` itself when numba is not installed."""
+    try:  # imported here: numba takes 0.4 s to import, and only the simulators need it
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency; kept for odd platforms
+        return f
+    copy = types.FunctionType(f.__code__, {**f.__globals__, **deps}, f.__name__, f.__defaults__)
+    return numba.njit(cache=True)(copy)
+
+
+def _rk4_project(
+    x: Sequence[float],
+    u0: Sequence[float],
+    u_half: Sequence[float],
+    u1: Sequence[float],
+    h: float,
+    c: Sequence[float],
+) -> np.ndarray:
+    """`rk4_step_flat` then `project_flat` on 24 floats, as array loops (compiled below)."""
+    f = derivative_flat
+    hh = 0.5 * h
+    y = np.empty(24)
+    k1 = f(0.0, x, u0, c)
+    for i in range(24):
+        y[i] = x[i] + hh * k1[i]
+    k2 = f(0.0, y, u_half, c)
+    for i in range(24):
+        y[i] = x[i] + hh * k2[i]
+    k3 = f(0.0, y, u_half, c)
+    for i in range(24):
+        y[i] = x[i] + h * k3[i]
+    k4 = f(0.0, y, u1, c)
+    h6 = h / 6.0
+    for i in range(24):
+        y[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    out = np.empty(24)
+    z = project_flat(y, c)
+    for i in range(24):
+        out[i] = z[i]
+    return out
+
+
+@functools.cache
+def compiled_step() -> Callable[..., np.ndarray]:
+    """The compiled `_rk4_project`: (x (24,) array, u0, u_half, u1 (6 floats each, N), h s,
+    c `plant_constants` tuple) -> (24,) array. Built on first use."""
+    return compiled(
+        _rk4_project,
+        derivative_flat=compiled(derivative_flat),
+        project_flat=compiled(project_flat, _impulse_matrix=compiled(_impulse_matrix)),
+    )
+
+
+def rk4_project_step(
+    x: Sequence[float],
+    u0: Sequence[float],
+    u_half: Sequence[float],
+    u1: Sequence[float],
+    h: float,
+    c: Sequence[float],
+) -> np.ndarray:
+    """One RK4 step of (6) and the projection onto (1) (`rk4_step_flat` + `project_flat`),
+    compiled: the same numbers. x: (24,) array; returns a new (24,) array."""
+    return compiled_step()(x, u0, u_half, u1, h, c)

@@ -12,8 +12,9 @@ step. Battery flight time is the time since the world was created (t − t0).
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,11 +28,13 @@ from sitl.model.arducopter import (
 from sitl.model.rigid import (
     RigidParams,
     RigidState,
+    compiled,
+    compiled_step,
     equilibrium,
     from_flat,
     plant_constants,
     project_flat,
-    rk4_step_flat,
+    rk4_project_step,
     tensions_flat,
     to_flat,
 )
@@ -229,26 +232,10 @@ class World:
         Ta = cache[2] if cache is not None and cache[0] == t else self._thrusts(t)
         Tb = self._thrusts(t_next)
         self._thrust_cache = (t_next, Ta, Tb)
-        x = self._x
-        k = self._k
-        r0 = (x[24:27], x[27:30])
-        rm = (_turn(r0[0], self._rd[0], k * 0.5 * h), _turn(r0[1], self._rd[1], k * 0.5 * h))
-        r1 = (_turn(r0[0], self._rd[0], k * h), _turn(r0[1], self._rd[1], k * h))
-        T1m, T2m = 0.5 * (Ta[0] + Tb[0]), 0.5 * (Ta[1] + Tb[1])
-        y = rk4_step_flat(
-            x[:24],
-            (Ta[0] * r0[0][0], Ta[0] * r0[0][1], Ta[0] * r0[0][2],
-             Ta[1] * r0[1][0], Ta[1] * r0[1][1], Ta[1] * r0[1][2]),
-            (T1m * rm[0][0], T1m * rm[0][1], T1m * rm[0][2],
-             T2m * rm[1][0], T2m * rm[1][1], T2m * rm[1][2]),
-            (Tb[0] * r1[0][0], Tb[0] * r1[0][1], Tb[0] * r1[0][2],
-             Tb[1] * r1[1][0], Tb[1] * r1[1][1], Tb[1] * r1[1][2]),
-            h,
-            self._c,
-        )  # fmt: skip
-        self._x = project_flat(y, self._c)
-        self._x.extend(r1[0])
-        self._x.extend(r1[1])
+        rd0, rd1 = self._rd
+        self._x = _compiled_world_step()(
+            np.array(self._x), rd0, rd1, Ta[0], Ta[1], Tb[0], Tb[1], self._k, h, self._c
+        ).tolist()
         self.t = t_next
         for i in (0, 1):
             if self._yaw_rate[i] != 0.0:
@@ -336,6 +323,50 @@ class World:
         world). The bar's body x is n with no roll (mocap.geometry.quat_from_axis_yaw); a
         vehicle's body z is its thrust direction r_i and its yaw its heading."""
         return {k: (np.array(p), np.array(q)) for k, (p, q) in self.truth_floats().items()}
+
+
+def _world_step(
+    x: np.ndarray,
+    rd0: Sequence[float],
+    rd1: Sequence[float],
+    Ta0: float,
+    Ta1: float,
+    Tb0: float,
+    Tb1: float,
+    k: float,
+    h: float,
+    c: Sequence[float],
+) -> np.ndarray:
+    """`World._step`'s arithmetic on the flat state x (30,): (36) in closed form for each
+    thrust direction (`_turn`, at the step's middle and end), u_i = T_i r_i at the three RK4
+    stage times with thrust Ta at the start, Tb at the end (linear between), one RK4 step of
+    (6) and the projection onto (1). Returns the new (30,) state (compiled below)."""
+    r00 = (x[24], x[25], x[26])
+    r01 = (x[27], x[28], x[29])
+    rm0 = _turn(r00, rd0, k * 0.5 * h)
+    rm1 = _turn(r01, rd1, k * 0.5 * h)
+    r10 = _turn(r00, rd0, k * h)
+    r11 = _turn(r01, rd1, k * h)
+    T1m = 0.5 * (Ta0 + Tb0)
+    T2m = 0.5 * (Ta1 + Tb1)
+    y = rk4_project_step(
+        x[:24],
+        (Ta0 * r00[0], Ta0 * r00[1], Ta0 * r00[2], Ta1 * r01[0], Ta1 * r01[1], Ta1 * r01[2]),
+        (T1m * rm0[0], T1m * rm0[1], T1m * rm0[2], T2m * rm1[0], T2m * rm1[1], T2m * rm1[2]),
+        (Tb0 * r10[0], Tb0 * r10[1], Tb0 * r10[2], Tb1 * r11[0], Tb1 * r11[1], Tb1 * r11[2]),
+        h,
+        c,
+    )
+    out = np.empty(30)
+    out[:24] = y
+    out[24], out[25], out[26] = r10
+    out[27], out[28], out[29] = r11
+    return out
+
+
+@functools.cache
+def _compiled_world_step() -> Callable[..., np.ndarray]:
+    return compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
 
 
 def _turn(r: Sequence[float], rd: Sequence[float], kt: float) -> tuple[float, float, float]:

@@ -19,6 +19,7 @@ from sitl.model.rigid import (
     plant_constants,
     project,
     project_flat,
+    rk4_project_step,
     rk4_step_flat,
     to_flat,
 )
@@ -342,3 +343,20 @@ def test_work_energy_balance_with_constant_forces():
     assert drift5 < 1e-8
     assert drift10 < 1e-6
     assert drift10 / drift5 > 2.0**3.5
+
+
+def test_compiled_step_matches_the_python_functions_exactly():
+    """The numba kernel (`rk4_project_step`: RK4 + projection in one compiled call) gives
+    the same floats as `project_flat(rk4_step_flat(...))`, large violations included."""
+    rng = np.random.default_rng(11)
+    for params in (EXPERIMENT, UNEQUAL):
+        c = plant_constants(params)
+        for _ in range(50):
+            x = to_flat(_random_state(rng, params))
+            u = [float(a) for a in rng.normal(0.0, 8.0, size=6)]
+            uh = [a + 0.1 for a in u]
+            u1 = [a - 0.2 for a in u]
+            h = float(rng.uniform(1e-4, 0.01))
+            ref = project_flat(rk4_step_flat(x, u, uh, u1, h, c), c)
+            got = rk4_project_step(np.array(x), tuple(u), tuple(uh), tuple(u1), h, c)
+            assert got.tolist() == ref
