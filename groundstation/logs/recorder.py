@@ -23,14 +23,16 @@ import enum
 import json
 import math
 import queue
+import struct
 import threading
 from collections.abc import Callable, Mapping, Sequence
-from functools import partial
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from groundstation.logs import scene
@@ -84,11 +86,64 @@ _COMPRESSION = {
 }
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # MCAP Message record: opcode, length, header fields
+_MESSAGE_OPCODE = 0x05
+
+
+class _Writer(Writer):
+    """`mcap.writer.Writer` with a faster `add_message`: the same bytes (opcode, length,
+    channel, sequence, log and publish time, data) and the same statistics, chunk times and
+    message index, appended in one struct pack instead of a `Message` object and six small
+    stream writes (about 4 us a message; tests/groundstation/logs/test_recorder.py checks
+    the file is byte-identical to the stock writer's). It reads the writer's private state,
+    so it falls back to the stock method if a future mcap release renames it."""
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
+        st = getattr(self, "_Writer__statistics", None)
+        cb = getattr(self, "_Writer__chunk_builder", None)
+        limit = getattr(self, "_Writer__chunk_size", None)
+        if st is None or cb is None or limit is None:
+            super().add_message(channel_id, log_time, data, publish_time, sequence)
+            return
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id, [])
+        buf = cb.record_writer._buffer
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(
+            _MESSAGE_HEAD.pack(
+                _MESSAGE_OPCODE, 22 + len(data), channel_id, sequence, log_time, publish_time
+            )
+        )
+        buf.write(data)
+        if buf.tell() > limit:
+            self._Writer__finalize_chunk()  # type: ignore[attr-defined]
+
+
 def load_schema(name: str) -> bytes | None:
     """The shipped JSON schema text of `name` (``foxglove.X`` or ``groundstation.X``), or None."""
     package, _, leaf = name.partition(".")
     node = resources.files("groundstation").joinpath("schemas", package, f"{leaf}.json")
     return node.read_bytes() if node.is_file() else None
+
+
+def _dumps(msg: Any) -> bytes:
+    """Compact JSON of a record (orjson: shortest round-trip floats, NaN and infinities as
+    null, since JSON has neither; numpy values and config objects through `_plain`)."""
+    return orjson.dumps(msg, default=_plain, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def _ns(t: float) -> int:
@@ -114,42 +169,6 @@ def _pose_msg(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dict:
             "orientation": {"x": qx, "y": qy, "z": qz, "w": qw},
         },
     }
-
-
-# Fast paths: the hot messages as %-templates of the exact text the JSON encoder writes for the
-# dicts above (compact separators, floats by repr, keys in the same order; a test checks the
-# bytes are equal). A template is filled only when every number is finite (`_all_finite`);
-# otherwise the dict is built and non-finite numbers become null, as before.
-_XYZ = '{"x":%r,"y":%r,"z":%r}'
-_TS = '{"sec":%d,"nsec":%d}'
-_POSE_TEXT = (
-    '{"timestamp":' + _TS + ',"frame_id":' + json.dumps(scene.WORLD_FRAME)
-    + ',"pose":{"position":' + _XYZ + ',"orientation":{"x":%r,"y":%r,"z":%r,"w":%r}}}'
-)  # fmt: skip
-_FRAME_TEXT = (
-    '{"timestamp":' + _TS + ',"frame_number":%d,"capture_time":%r,"receive_time":%r,'
-    '"bodies":%s,"valid":[%s]}'
-)
-_RC_TEXT = '{"timestamp":' + _TS + ',"vehicle":%s,"channels":[%s]}'
-_UAV_TEXT = (
-    '{"position":' + _XYZ + ',"velocity":' + _XYZ + ',"yaw":%r,"cable_dir":' + _XYZ
-    + ',"cable_angle":%r,"force":' + _XYZ + ',"position_error":' + _XYZ
-    + ',"velocity_error":' + _XYZ + ',"integral":%r}'
-)  # fmt: skip
-_CONTROL_TEXT = (
-    '{"timestamp":' + _TS + ',"t":%r,"capture_time":%r,"valid":%s,'
-    '"bar":{"position":' + _XYZ + ',"velocity":' + _XYZ + ',"n":' + _XYZ + ',"omega":' + _XYZ
-    + ',"pitch":%r,"yaw":%r},"setpoint":{"position":' + _XYZ + ',"n":' + _XYZ + ',"yaw":%r},'
-    '"uav1":' + _UAV_TEXT + ',"uav2":' + _UAV_TEXT + ',"extra":%s}'
-)  # fmt: skip
-_BOOL = ("false", "true")
-
-
-def _all_finite(values: Sequence[float]) -> bool:
-    """True if no value is NaN or infinite (a sum of finite floats is finite; NaN and inf
-    propagate; a finite sum that overflows only sends the caller to the slow path)."""
-    s = sum(values)
-    return s - s == 0.0
 
 
 def _control_msg(
@@ -206,31 +225,14 @@ def _control_msg(
     return msg
 
 
-def _pose(sec: int, nsec: int, position: np.ndarray, orientation: np.ndarray) -> Any:
-    """A foxglove.PoseInFrame for `_emit`: the template when finite, else the dict."""
-    values = (*position.tolist(), *orientation.tolist())
-    if _all_finite(values):
-        return (_POSE_TEXT, (sec, nsec, *values))
-    return _pose_msg({"sec": sec, "nsec": nsec}, position, orientation)
-
-
-def _finite(obj: Any) -> Any:
-    """`obj` with every non-finite float replaced by None (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
 def _plain(obj: Any) -> Any:
-    """JSON fallback for config values: dataclasses, paths, enums, numpy."""
+    """JSON fallback for config values and records: dataclasses, paths, enums, numpy."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return dataclasses.asdict(obj)
     if isinstance(obj, np.ndarray | np.generic):
         return obj.tolist()
+    if isinstance(obj, tuple):
+        return list(obj)
     if isinstance(obj, enum.Enum):
         return obj.value
     if isinstance(obj, Path):
@@ -269,7 +271,7 @@ class Recorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("wb")
-        self._writer = Writer(
+        self._writer = _Writer(
             self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
         )
         self._writer.start(profile="", library="groundstation.logs.recorder")
@@ -281,25 +283,42 @@ class Recorder:
         self._scene_tick = -1
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._names_text: dict[Any, str] = {}  # JSON text of body-name lists, vehicle names
-        self._encode = json.JSONEncoder(separators=(",", ":"), check_circular=False).encode
         self._closed = False
         self._queue: queue.SimpleQueue | None = None
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
+        for topic, schema_name in REQUIRED_TOPICS.items():
+            self._channel(topic, schema_name)
         if threaded:
             self._queue = queue.SimpleQueue()
             self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
             self._thread.start()
-        for topic, schema_name in REQUIRED_TOPICS.items():
-            self._channel(topic, schema_name)
 
     # --- plumbing --------------------------------------------------------------------------
 
+    def _submit(self, fn: Callable[..., None], *args: Any) -> None:
+        """Run fn(*args) now, or, threaded, on the writer thread in call order: the caller
+        only queues its (immutable) records; encoding and writing happen there."""
+        if self._queue is None:
+            fn(*args)
+            return
+        if self._error is not None:
+            raise RuntimeError("recorder thread failed") from self._error
+        self._queue.put((fn, args))
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while (item := self._queue.get()) is not None:
+            if self._error is not None:
+                continue
+            try:
+                item[0](*item[1])
+            except BaseException as exc:
+                self._error = exc
+
     def _channel(self, topic: str, schema_name: str, schema: Mapping | bytes | None = None) -> int:
         """The channel id of `topic`, registering it (and its schema: `schema` as a mapping or
-        as the exact bytes, else the shipped one) on first use, in write order (ids are
-        sequential, as the mcap writer assigns them)."""
+        as the exact bytes, else the shipped one) on first use (writer side)."""
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
@@ -314,41 +333,16 @@ class Recorder:
                     load_schema(schema_name)
                     or json.dumps({"title": schema_name, "type": "object"}).encode()
                 )
-            sid = self._schemas[schema_name] = len(self._schemas) + 1
-            self._call(partial(self._register_schema, sid, schema_name, data))
-        cid = self._channels[topic] = len(self._channels) + 1
-        self._call(partial(self._register_channel, cid, topic, sid))
+            sid = self._schemas[schema_name] = self._writer.register_schema(
+                schema_name, "jsonschema", data
+            )
+        cid = self._channels[topic] = self._writer.register_channel(topic, "json", sid)
         return cid
 
-    def _register_schema(self, sid: int, name: str, data: bytes) -> None:
-        if self._writer.register_schema(name, "jsonschema", data) != sid:
-            raise RuntimeError(f"schema id of {name} out of order")
-
-    def _register_channel(self, cid: int, topic: str, sid: int) -> None:
-        if self._writer.register_channel(topic, "json", sid) != cid:
-            raise RuntimeError(f"channel id of {topic} out of order")
-
-    def _emit(self, cid: int, log_ns: int, pub_ns: int, msg: Any, seq: int = 0) -> None:
-        """Queue or write `msg`: a dict (JSON-encoded), a (template, values) pair of finite
-        numbers (filled with %), or bytes (written as they are)."""
-        if self._queue is None:
-            self._write(cid, log_ns, pub_ns, msg, seq)
-        else:
-            if self._error is not None:
-                raise RuntimeError("recorder thread failed") from self._error
-            self._queue.put((cid, log_ns, pub_ns, msg, seq))
-
-    def _write(self, cid: int, log_ns: int, pub_ns: int, msg: Any, seq: int) -> None:
-        kind = type(msg)
-        if kind is tuple:
-            data = (msg[0] % msg[1]).encode()
-        elif kind is bytes:
-            data = msg
-        else:
-            text = self._encode(msg)
-            if "NaN" in text or "Infinity" in text:
-                text = self._encode(_finite(msg))
-            data = text.encode()
+    def _write(self, cid: int, log_ns: int, pub_ns: int, msg: Any, seq: int = 0) -> None:
+        """Write `msg` (JSON-encoded by orjson, NaN and infinities as null; or bytes as they
+        are) and flush when `flush_period` of log time has passed (writer side)."""
+        data = msg if type(msg) is bytes else _dumps(msg)
         self._writer.add_message(cid, log_ns, data, pub_ns, seq)
         if log_ns >= self._next_flush:
             self._flush()
@@ -360,28 +354,17 @@ class Recorder:
             flush()
         self._file.flush()
 
-    def _drain(self) -> None:
-        assert self._queue is not None
-        while (item := self._queue.get()) is not None:
-            if self._error is not None:
-                continue
-            try:
-                if callable(item):
-                    item()
-                else:
-                    self._write(*item)
-            except BaseException as exc:
-                self._error = exc
-
     # --- the loop's stages -----------------------------------------------------------------
 
     def write_config(self, t: float, config: Mapping) -> None:
         """``/config``: the full resolved config (plain mapping, e.g. `to_plain(config)`), once
         at start, flushed at once so even a killed log can be replayed."""
-        ns = _ns(t)
         msg = json.loads(json.dumps(config, default=_plain))
-        self._emit(self._channels["/config"], ns, ns, msg)
-        self._call(self._flush)
+        self._submit(self._config_now, _ns(t), msg)
+
+    def _config_now(self, ns: int, msg: dict) -> None:
+        self._write(self._channels["/config"], ns, ns, msg)
+        self._flush()
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
         """``<prefix>/<body>`` (foxglove.PoseInFrame) per tracked body, then
@@ -390,9 +373,12 @@ class Recorder:
         and a stale pose would be drawn as current); its valid flag says it was lost.
         The MCAP sequence of every message of the frame is the frame number (mod 2^32).
         """
+        self._submit(self._frame_now, t, frame, prefix)
+
+    def _frame_now(self, t: float, frame: PoseFrame, prefix: str) -> None:
         log_ns = _ns(t)
         pub_ns = _ns(frame.capture_time)
-        sec, nsec = divmod(pub_ns, 1_000_000_000)
+        ts = _stamp(pub_ns)
         seq = frame.frame_number & 0xFFFFFFFF
         names = []
         valid = []
@@ -402,50 +388,40 @@ class Recorder:
             valid.append(ok)
             if ok:
                 cid = self._channel(f"{prefix}/{body.name}", POSE)
-                self._emit(
-                    cid, log_ns, pub_ns, _pose(sec, nsec, body.position, body.orientation), seq
+                self._write(
+                    cid, log_ns, pub_ns, _pose_msg(ts, body.position, body.orientation), seq
                 )
-        capture, receive = float(frame.capture_time), float(frame.receive_time)
-        key = tuple(names)
-        bodies = self._names_text.get(key)
-        if bodies is None:
-            bodies = self._names_text[key] = self._encode(names)
-        if _all_finite((capture, receive)):
-            flags = ",".join([_BOOL[v] for v in valid])
-            side: Any = (
-                _FRAME_TEXT,
-                (sec, nsec, frame.frame_number, capture, receive, bodies, flags),
-            )
-        else:
-            side = {
-                "timestamp": {"sec": sec, "nsec": nsec},
-                "frame_number": int(frame.frame_number),
-                "capture_time": capture,
-                "receive_time": receive,
-                "bodies": names,
-                "valid": valid,
-            }
-        self._emit(self._channel(f"{prefix}/frame", MOCAP_FRAME), log_ns, pub_ns, side, seq)
+        side = {
+            "timestamp": ts,
+            "frame_number": int(frame.frame_number),
+            "capture_time": float(frame.capture_time),
+            "receive_time": float(frame.receive_time),
+            "bodies": names,
+            "valid": valid,
+        }
+        self._write(self._channel(f"{prefix}/frame", MOCAP_FRAME), log_ns, pub_ns, side, seq)
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         """``/sim/truth/<name>`` (foxglove.PoseInFrame): the plant's (position, quaternion
         x y z w) per body, world frame; the bar's body x along its n."""
+        self._submit(self._truth_now, t, poses)
+
+    def _truth_now(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         ns = _ns(t)
-        sec, nsec = divmod(ns, 1_000_000_000)
+        ts = _stamp(ns)
         for name, (position, orientation) in poses.items():
             cid = self._channel(f"/sim/truth/{name}", POSE)
-            msg = _pose(sec, nsec, np.asarray(position), np.asarray(orientation))
-            self._emit(cid, ns, ns, msg)
+            msg = _pose_msg(ts, np.asarray(position), np.asarray(orientation))
+            self._write(cid, ns, ns, msg)
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         """``<topic_prefix>/<vehicle>`` (groundstation.RcCommand): the 18 channel values sent."""
+        self._submit(self._rc_now, cmd, topic_prefix)
+
+    def _rc_now(self, cmd: RcCommand, topic_prefix: str) -> None:
         ns = _ns(cmd.t)
-        name = self._names_text.get(cmd.vehicle)
-        if name is None:
-            name = self._names_text[cmd.vehicle] = self._encode(cmd.vehicle)
-        channels = ",".join(map(str, map(int, cmd.channels)))
-        msg = (_RC_TEXT, (*divmod(ns, 1_000_000_000), name, channels))
-        self._emit(self._channel(f"{topic_prefix}/{cmd.vehicle}", RC), ns, ns, msg)
+        msg = {"timestamp": _stamp(ns), "vehicle": cmd.vehicle, "channels": list(cmd.channels)}
+        self._write(self._channel(f"{topic_prefix}/{cmd.vehicle}", RC), ns, ns, msg)
 
     def write_control(
         self,
@@ -462,35 +438,20 @@ class Recorder:
 
         Bar pitch and yaw follow n = (cos(theta) cos(psi), cos(theta) sin(psi), sin(theta)).
         """
-        log_ns = _ns(t)
-        pub_ns = _ns(out.t)
-        cid = self._channel(topic, CONTROL)
-        extra_text = "{}"
-        if extra:
-            extra_text = self._encode({k: float(v) for k, v in extra.items()})
-        nx, ny, nz = n = state.n.tolist()
-        sn = setpoint.n.tolist()
-        sx, sy = sn[0], sn[1]
-        pu, vu, dirs = state.p_uav.tolist(), state.v_uav.tolist(), state.cable_dirs.tolist()
-        force, e_p = out.force.tolist(), out.position_error.tolist()
-        e_v, xi, yaw = out.velocity_error.tolist(), out.integral.tolist(), state.yaw_uav.tolist()
-        values = (
-            float(out.t), float(state.capture_time),
-            *state.p.tolist(), *state.v.tolist(), *n, *state.omega.tolist(),
-            math.asin(max(-1.0, min(1.0, nz))), math.atan2(ny, nx),
-            *setpoint.p.tolist(), *sn, math.atan2(sy, sx),
-            *pu[0], *vu[0], yaw[0], *dirs[0], math.acos(max(-1.0, min(1.0, dirs[0][2]))),
-            *force[0], *e_p[0], *e_v[0], xi[0],
-            *pu[1], *vu[1], yaw[1], *dirs[1], math.acos(max(-1.0, min(1.0, dirs[1][2]))),
-            *force[1], *e_p[1], *e_v[1], xi[1],
-        )  # fmt: skip
-        if _all_finite(values) and "NaN" not in extra_text and "Infinity" not in extra_text:
-            sec, nsec = divmod(pub_ns, 1_000_000_000)
-            text = (sec, nsec, values[0], values[1], _BOOL[bool(state.valid)], *values[2:])
-            msg: Any = (_CONTROL_TEXT, (*text, extra_text))
-        else:  # an invalid estimate: the dict, its non-finite numbers written as null
-            msg = _control_msg(state, setpoint, out, extra)
-        self._emit(cid, log_ns, pub_ns, msg)
+        extra = {k: float(v) for k, v in extra.items()} if extra else None
+        self._submit(self._control_now, t, state, setpoint, out, extra, topic)
+
+    def _control_now(
+        self,
+        t: float,
+        state: SystemState,
+        setpoint: Setpoint,
+        out: ControlOutput,
+        extra: dict[str, float] | None,
+        topic: str,
+    ) -> None:
+        msg = _control_msg(state, setpoint, out, extra)
+        self._write(self._channel(topic, CONTROL), _ns(t), _ns(out.t), msg)
 
     def write_raw(
         self,
@@ -509,10 +470,24 @@ class Recorder:
         else `schema_bytes` as given (e.g. the source log's), else the shipped schema of that
         name, else a bare object schema. An empty `schema_name` is registered as "unknown".
         """
+        self._submit(
+            self._raw_now, topic, schema_name, schema_bytes, log_ns, pub_ns, seq, bytes(data)
+        )
+
+    def _raw_now(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_bytes: bytes,
+        log_ns: int,
+        pub_ns: int,
+        seq: int,
+        data: bytes,
+    ) -> None:
         cid = self._channels.get(topic)
         if cid is None:
             cid = self._channel(topic, schema_name or "unknown", schema_bytes or None)
-        self._emit(cid, log_ns, pub_ns, bytes(data), seq)
+        self._write(cid, log_ns, pub_ns, data, seq)
 
     def write_event(self, t: float, level: str, name: str, message: str) -> None:
         """``/events`` (foxglove.Log). level: debug, info, warning, error or fatal. name: the
@@ -533,7 +508,7 @@ class Recorder:
             "file": "",
             "line": 0,
         }
-        self._emit(self._channels["/events"], ns, ns, msg)
+        self._submit(self._write, self._channels["/events"], ns, ns, msg)
 
     def write_scene(
         self,
@@ -553,16 +528,26 @@ class Recorder:
         if tick <= self._scene_tick or not state.valid:
             return
         self._scene_tick = tick
-        ns = _ns(t)
-        update = scene.scene_update(
-            ns,
+        self._submit(
+            self._scene_now,
+            _ns(t),
             state,
             setpoint,
             self._attachments if attachments is None else attachments,
             self._bar_length if bar_length is None else bar_length,
         )
-        self._emit(self._channels["/scene"], ns, ns, update)
-        self._emit(self._channels["/tf"], ns, ns, scene.frame_transforms(ns, state, setpoint))
+
+    def _scene_now(
+        self,
+        ns: int,
+        state: SystemState,
+        setpoint: Setpoint,
+        attachments: Sequence[float],
+        bar_length: float,
+    ) -> None:
+        update = scene.scene_update(ns, state, setpoint, attachments, bar_length)
+        self._write(self._channels["/scene"], ns, ns, update)
+        self._write(self._channels["/tf"], ns, ns, scene.frame_transforms(ns, state, setpoint))
 
     def write_json(
         self,
@@ -580,16 +565,14 @@ class Recorder:
         ns = _ns(t)
         msg = dict(message)
         msg.setdefault("timestamp", _stamp(ns))
-        self._emit(self._channel(topic, schema_name, schema), ns, ns, msg)
+        self._submit(self._json_now, topic, ns, msg, schema_name, schema)
+
+    def _json_now(
+        self, topic: str, ns: int, msg: dict, schema_name: str, schema: Mapping | None
+    ) -> None:
+        self._write(self._channel(topic, schema_name, schema), ns, ns, msg)
 
     # --- lifetime --------------------------------------------------------------------------
-
-    def _call(self, fn: Callable[[], None]) -> None:
-        """Run `fn` in write order (on the writer thread when threaded)."""
-        if self._queue is None:
-            fn()
-        else:
-            self._queue.put(fn)
 
     def close(self) -> None:
         """Finish the file (summary, index, footer). Idempotent."""

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import numpy as np
@@ -380,15 +381,35 @@ def test_write_control_on_another_topic_writes_the_same_bytes(tmp_path: Path) ->
     assert names["/replay/control/state"] == "groundstation.ControlState"
 
 
-def _reference_text(msg: dict) -> bytes:
-    """What the recorder wrote before its fast paths: the dict, JSON-encoded compactly, with
-    non-finite numbers as null."""
-    from groundstation.logs.recorder import _finite
+def _finite(obj: Any) -> Any:
+    """`obj` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
 
+
+def _reference_text(msg: dict) -> bytes:
+    """What the recorder wrote before orjson: the dict, JSON-encoded compactly by the standard
+    library, with non-finite numbers as null."""
     text = json.dumps(msg, separators=(",", ":"))
     if "NaN" in text or "Infinity" in text:
         text = json.dumps(_finite(msg), separators=(",", ":"))
     return text.encode()
+
+
+class _Same:
+    """Equal to JSON bytes that decode to the same values, key order included (orjson and the
+    standard library spell some floats differently, e.g. 1e-05 and 0.00001)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.items = json.loads(data, object_pairs_hook=list)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, bytes) and json.loads(other, object_pairs_hook=list) == self.items
 
 
 def _variants() -> list[tuple]:
@@ -411,7 +432,9 @@ def _variants() -> list[tuple]:
     return out
 
 
-def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
+def test_records_hold_the_reference_values(tmp_path: Path) -> None:
+    """Every hot record decodes to exactly the values (and key order) of the reference dict
+    as the standard library's JSON wrote it before, non-finite numbers as null."""
     import dataclasses as dc
 
     from groundstation.logs.recorder import _control_msg, _pose_msg
@@ -432,7 +455,7 @@ def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
     for m in iter_raw(path):
         got.setdefault(m.topic, []).append(m.data)
     want = [_reference_text(_control_msg(x, sp, u, extra)) for x, sp, u, extra in cases]
-    assert got["/control/state"] == want
+    assert [_Same(w) for w in want] == got["/control/state"]
     assert b"null" in want[-6] and b"null" in want[-5] and b"null" in want[-2]
     for f, data in zip(frames, got["/mocap/frame"], strict=True):
         side = {
@@ -443,19 +466,44 @@ def test_fast_paths_write_the_reference_bytes(tmp_path: Path) -> None:
             "bodies": [b.name for b in f.bodies],
             "valid": [bool(b.valid) for b in f.bodies],
         }
-        assert data == _reference_text(side)
+        assert _Same(_reference_text(side)) == data
     ts = scene.stamp(round(frames[-1].capture_time * 1e9))
-    assert got["/mocap/bar"][-1] == _reference_text(_pose_msg(ts, *(np.asarray(a) for a in (
-        nan_pose.position, nan_pose.orientation))))  # fmt: skip
+    assert got["/mocap/bar"][-1] == _Same(_reference_text(_pose_msg(ts, *(np.asarray(a) for a in (
+        nan_pose.position, nan_pose.orientation)))))  # fmt: skip
     assert b'"x":null' in got["/mocap/bar"][-1]
     one = {"sec": 1, "nsec": 0}
     assert got["/sim/truth/bar"] == [
-        _reference_text(_pose_msg(one, np.array([1, 2, 3]), np.array([0.0, 0.0, 0.0, 1.0])))
+        _Same(_reference_text(_pose_msg(one, np.array([1, 2, 3]), np.array([0.0, 0.0, 0.0, 1.0]))))
     ]
     cmd = syn.rc(5)[1]
     assert got["/rc/uav2"] == [
-        _reference_text(
+        _Same(_reference_text(
             {"timestamp": scene.stamp(round(cmd.t * 1e9)), "vehicle": "uav2",
              "channels": list(cmd.channels)}
-        )
+        ))
     ]  # fmt: skip
+
+
+def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None:
+    """The recorder's `_Writer.add_message` (one struct pack per message) produces the very
+    file `mcap.writer.Writer.add_message` does: records, chunk indexes and statistics."""
+    from mcap.writer import CompressionType, Writer
+
+    from groundstation.logs.recorder import _Writer
+
+    files = []
+    for cls in (Writer, _Writer):
+        path = tmp_path / f"{cls.__name__}.mcap"
+        with path.open("wb") as f:
+            w = cls(f, chunk_size=4096, compression=CompressionType.LZ4)
+            w.start(profile="", library="test")
+            sid = w.register_schema("s", "jsonschema", b"{}")
+            cids = [w.register_channel(f"/c{i}", "json", sid) for i in range(3)]
+            for k in range(2000):
+                cid = cids[k % 3]
+                w.add_message(cid, 1000 * k + (7 if k % 5 == 0 else 0), b'{"k":%d}' % k, k, k)
+                if k % 500 == 0:
+                    w.flush()
+            w.finish()
+        files.append(path.read_bytes())
+    assert files[0] == files[1]
