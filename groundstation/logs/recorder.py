@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 import orjson
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
@@ -90,6 +92,18 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # MCAP Message record: opcode, length,
 _MESSAGE_OPCODE = 0x05
 
 
+class _MessageIndex(MessageIndex):
+    """`mcap.records.MessageIndex` written in one pack (the same bytes as its `write`)."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        flat = [v for pair in self.records for v in pair]
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(8 * len(flat))
+        stream.write(struct.pack(f"<{len(flat)}Q", *flat))
+        stream.finish_record()
+
+
 class _Writer(Writer):
     """`mcap.writer.Writer` with a faster `add_message`: the same bytes (opcode, length,
     channel, sequence, log and publish time, data) and the same statistics, chunk times and
@@ -119,7 +133,7 @@ class _Writer(Writer):
             cb.message_end_time = log_time
         index = cb.message_indices.get(channel_id)
         if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id, [])
+            index = cb.message_indices[channel_id] = _MessageIndex(channel_id, [])
         buf = cb.record_writer._buffer
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
