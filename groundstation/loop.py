@@ -8,6 +8,7 @@ own: sources, sinks, clock and recorder are passed in (docs/architecture.md).
 from __future__ import annotations
 
 import time
+from array import array
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -125,7 +126,8 @@ class LoopResult:
     ticks: int = 0
     deadline_misses: int = 0
     invalid_ticks: int = 0
-    latencies: list[float] = field(default_factory=list)
+    # 8 bytes a tick (a list would hold 32): 1.4 MB for 30 min at 100 Hz
+    latencies: array[float] = field(default_factory=lambda: array("d"))
 
 
 _CONTINUE = Decision()

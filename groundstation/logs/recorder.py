@@ -264,9 +264,11 @@ class Recorder:
     flush_period: s of log time between forced flushes (chunk finished + file flushed):
         the most a SIGKILL can lose.
     scene_rate: Hz of ``/scene`` and ``/tf`` (`write_scene` drops calls in between).
-    threaded: encode and write on a background thread (a queue), keeping the JSON encoding
-        and file I/O off the caller's hot path; the file's content is identical.
-    compression: ``"lz4"`` (default), ``"zstd"`` or ``"none"``, per chunk.
+    threaded: encode and write on a background thread: the caller only queues its records
+        (a few us a tick), the JSON encoding and file I/O happen on the thread; the file's
+        content is identical.
+    compression: ``"zstd"`` (default: 40 % smaller files than lz4 at the same speed for
+        these JSON records, docs/benchmarks.md), ``"lz4"`` or ``"none"``, per chunk.
     attachments, bar_length: the scene's geometry (`system.attachments`, d_i in m along n;
         `system.bar_length`, m), used when `write_scene` is not given them.
     """
@@ -278,7 +280,7 @@ class Recorder:
         flush_period: float = 1.0,
         scene_rate: float = 20.0,
         threaded: bool = False,
-        compression: str = "lz4",
+        compression: str = "zstd",
         attachments: Sequence[float] = (1.0, -1.0),
         bar_length: float = 2.0,
     ) -> None:

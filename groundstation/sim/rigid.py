@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 from pathlib import Path
@@ -96,11 +97,88 @@ class SimResult:
         return self.duration / self.wall_time if self.wall_time > 0 else math.inf
 
 
-class _History:
-    """Per-tick truth and commands, kept in lists (of plain floats) for the summary and tests."""
+class PhaseStats:
+    """The per-phase summary of `summarise` as running statistics (constant memory): for
+    each phase the peaks over its ticks and the tick sampled 1 s before its end (the first
+    at or after max(start, end - 1 s), else the last tick of the run)."""
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, bounds: list[tuple[float, float]]) -> None:
+        self.bounds = bounds
+        self._at = [max(a, b - 1.0) for a, b in bounds]
+        n = len(bounds)
+        self._sample: list[tuple | None] = [None] * n
+        self._cable = [-math.inf] * n
+        self._lo = [math.inf] * n
+        self._hi = [-math.inf] * n
+        self._seen = [False] * n
+        self._phase = 0
+        self._pending = 0  # the first phase whose sample is not yet taken
+        self.last: tuple | None = None
+
+    def add(
+        self,
+        t: float,
+        p: Sequence[float],
+        n: Sequence[float],
+        sp_p: np.ndarray,
+        sp_n: np.ndarray,
+        cable: float,
+        pwm_lo: int,
+        pwm_hi: int,
+        xi: np.ndarray,
+    ) -> None:
+        """One tick (times increasing): bar p, n (truth), set-point p*, n*, the larger cable
+        angle from vertical (rad), the PWM range, the integral xi."""
+        row = (t, p, n, sp_p, sp_n, xi)
+        self.last = row
+        while self._pending < len(self._at) and t >= self._at[self._pending]:
+            self._sample[self._pending] = row
+            self._pending += 1
+        bounds = self.bounds
+        k = self._phase
+        while k < len(bounds) and t >= bounds[k][1]:
+            k += 1
+        self._phase = k
+        if k < len(bounds) and t >= bounds[k][0]:
+            self._seen[k] = True
+            self._cable[k] = max(self._cable[k], cable)
+            self._lo[k] = min(self._lo[k], pwm_lo)
+            self._hi[k] = max(self._hi[k], pwm_hi)
+
+    def phases(self) -> list[PhaseSummary]:
+        """The PhaseSummary of every phase that had a tick (as `summarise`)."""
+        out = []
+        for i, (a, b) in enumerate(self.bounds):
+            if not self._seen[i]:
+                continue
+            t, p, n, sp_p, sp_n, xi = self._sample[i] or self.last  # type: ignore[misc]
+            pe = float(np.linalg.norm(np.asarray(p) - sp_p))
+            ae = float(np.arccos(np.clip(np.dot(np.asarray(n), sp_n), -1.0, 1.0)))
+            out.append(
+                PhaseSummary(
+                    start=a,
+                    end=b,
+                    sampled_at=float(t),
+                    position_error=pe,
+                    attitude_error=ae,
+                    max_cable_angle=float(self._cable[i]),
+                    pwm_min=int(self._lo[i]),
+                    pwm_max=int(self._hi[i]),
+                    integral=(float(xi[0]), float(xi[1])),
+                )
+            )
+        return out
+
+
+class _History:
+    """Per-tick truth and commands, kept in lists (of plain floats) for tests
+    (`keep_history`); the summary itself comes from `PhaseStats`, whose memory does not grow
+    with the flight's length."""
+
+    def __init__(self, world: World, stats: PhaseStats) -> None:
         self.world = world
+        self.stats = stats
+        self.keep = False
         self._d = tuple(float(d) for d in world.params.rigid.attachments)
         self.t: list[float] = []
         self.p: list[tuple[float, ...]] = []
@@ -115,11 +193,6 @@ class _History:
     def __call__(self, tick: Tick) -> None:
         x = self.world.state_floats()
         p, n = x[0:3], x[6:9]
-        self.t.append(tick.t)
-        self.p.append(p)
-        self.n.append(n)
-        self.sp_p.append(tick.setpoint.p)
-        self.sp_n.append(tick.setpoint.n)
         angle = -math.inf
         for i, d in enumerate(self._d):  # cable angle from vertical, from the true positions
             q = x[12 + 3 * i : 15 + 3 * i]
@@ -128,10 +201,20 @@ class _History:
             r2 = q[2] - (p[2] + d * n[2])
             cz = r2 / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
             angle = max(angle, math.acos(min(max(cz, -1.0), 1.0)))
-        self.cable.append(angle)
         vals = [c for cmd in tick.commands for c in cmd.channels[:4]]
-        self.pwm_lo.append(min(vals) if vals else 0)
-        self.pwm_hi.append(max(vals) if vals else 0)
+        lo, hi = (min(vals), max(vals)) if vals else (0, 0)
+        sp = tick.setpoint
+        self.stats.add(tick.t, p, n, sp.p, sp.n, angle, lo, hi, tick.output.integral)
+        if not self.keep:
+            return
+        self.t.append(tick.t)
+        self.p.append(p)
+        self.n.append(n)
+        self.sp_p.append(sp.p)
+        self.sp_n.append(sp.n)
+        self.cable.append(angle)
+        self.pwm_lo.append(lo)
+        self.pwm_hi.append(hi)
         self.xi.append(tick.output.integral)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -223,7 +306,7 @@ def _assemble(
         angle_noise=m.angle_noise,
         rng=rng,
     )
-    history = _History(world)
+    history = _History(world, PhaseStats(phase_bounds(mission, duration)))
     recorder = None
     if log_path is not None:
         log_path = Path(log_path)
@@ -249,6 +332,7 @@ def _assemble(
 
 
 def _run(a: _Assembly, mission: Mission, keep_history: bool) -> SimResult:
+    a.history.keep = keep_history
     started = time.perf_counter()
     try:
         result = a.loop.run()
@@ -257,17 +341,16 @@ def _run(a: _Assembly, mission: Mission, keep_history: bool) -> SimResult:
         if a.recorder is not None:
             a.recorder.close()
     wall = time.perf_counter() - started
-    h = a.history.arrays()
-    phases = summarise(h, mission, a.duration)
-    xi = h["xi"][-1] if len(h["xi"]) else np.zeros(2)
+    last = a.history.stats.last
+    xi = last[5] if last is not None else np.zeros(2)
     return SimResult(
-        phases=tuple(phases),
+        phases=tuple(a.history.stats.phases()),
         duration=a.duration,
         wall_time=wall,
         ticks=result.ticks,
         log_path=a.log_path,
         final_integral=(float(xi[0]), float(xi[1])),
-        history=h if keep_history else {},
+        history=a.history.arrays() if keep_history else {},
     )
 
 

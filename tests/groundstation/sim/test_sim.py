@@ -91,3 +91,16 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
 
     assert content(a) == content(b)
     assert content(a) != content(c)
+
+
+def test_running_phase_statistics_equal_the_summary_of_the_whole_history() -> None:
+    """The summary kept as running statistics (constant memory) is `summarise` of the
+    per-tick history, phase for phase, also for a run cut inside a phase."""
+    from groundstation.sim.rigid import summarise
+
+    for duration in (21.0, 65.5):
+        config = load_config(None)
+        mission = load_mission(config.mission_path())
+        res = run_simulation(config, mission, duration=duration, keep_history=True)
+        assert list(res.phases) == summarise(res.history, mission, duration)
+        assert res.final_integral == tuple(float(v) for v in res.history["xi"][-1])
