@@ -507,7 +507,7 @@ def _loop_rows(results: Sequence[LoopWireResult]) -> list[tuple[str, str, str, s
                 f"{r.send_p50 * 1e6:.0f} ({r.send_p99 * 1e6:.0f})",
                 "us",
                 "handoff from the mocap thread + estimator/supervisor/law/actuation + "
-                "2 x send_rc and 2 x poll",
+                "2 x send_rc and 2 x poll (aim: compute < 100 us, send < 60 us)",
             )
         )
         rows.append(
@@ -746,14 +746,17 @@ def _machine() -> str:
 
 
 QUICK_SIZES: Mapping[str, float] = MappingProxyType(
-    {"loop": 1.5, "sim": 20.0, "replay": 5.0, "link_ticks": 300, "decode": 5000, "rec": 3.0}
-)
+    {"loop": 1.5, "sim": 20.0, "replay": 5.0, "link_ticks": 300, "decode": 5000, "rec": 3.0,
+     "tognon": 5.0, "mc_runs": 2, "mem": 20.0}
+)  # fmt: skip
 """`run_bench(quick=True)`: s of each loop rate, simulated s, replayed s, link ticks, decoded
-frames, simulated s of recorder input."""
+frames, simulated s of recorder input, and the sizes of `scale_rows`."""
 FULL_SIZES: Mapping[str, float] = MappingProxyType(
-    {"loop": 5.0, "sim": 120.0, "replay": 20.0, "link_ticks": 1000, "decode": 20000, "rec": 10.0}
-)
-"""`run_bench()`: the same, full length."""
+    {"loop": 5.0, "sim": 120.0, "replay": 20.0, "link_ticks": 1000, "decode": 20000, "rec": 10.0,
+     "tognon": 20.0, "mc_runs": 8, "mem": 120.0}
+)  # fmt: skip
+"""`run_bench()`: the same, full length (tognon: simulated s of the elastic plant; mc_runs:
+Monte Carlo runs of the whole mission; mem: the shorter run of the memory row, s)."""
 
 
 def _progress(line: str) -> None:
@@ -801,7 +804,7 @@ def run_bench(
                 "us",
                 "both vehicles: 2 x send_rc + 2 x poll at 100 Hz"
                 + (" with MAVLink 2 signing" if signed else "")
-                + " (aim: < 100 us)",
+                + " (aim: < 60 us)",
             )
         )
 
@@ -811,7 +814,7 @@ def run_bench(
             "mocap decode per frame, QTM",
             f"{qtm_decode_cost(sizes['decode']):.1f}",
             "us",
-            "qtm_rt packet parse + PoseFrame of 3 bodies (no socket)",
+            "qtm_rt packet parse + PoseFrame of 3 bodies (no socket) (aim: < 30 us)",
         )
     )
     rows.append(
@@ -844,7 +847,7 @@ def run_bench(
             f"{rp['speed']:.0f}",
             "x real time",
             f"replay_log of a {sizes['replay']:g} s sim log ({rp['us_per_tick']:.0f} us/tick; "
-            f"commands identical: {'yes' if rp['identical'] else 'NO'}; aim: >= 100x)",
+            f"commands identical: {'yes' if rp['identical'] else 'NO'}; aim: >= 200x)",
         )
     )
 
@@ -858,9 +861,21 @@ def run_bench(
                 "us",
                 "the loop's writes per tick (+ close() per tick)"
                 + (": the caller's share, encoding on a thread" if threaded else "")
-                + f"; {rc['bytes_per_tick']:.0f} B/tick",
+                + f"; {rc['bytes_per_tick']:.0f} B/tick"
+                + (" (aim: < 50 us)" if threaded else ""),
             )
         )
+    mb_30 = rc["bytes_per_tick"] * config.mocap.rate * 1800.0 / 1e6
+    rows.append(
+        (
+            "log size, 30 min at the mocap rate",
+            f"{mb_30:.0f}",
+            "MB",
+            f"{rc['bytes_per_tick']:.0f} B/tick x {config.mocap.rate:g} Hz x 1800 s "
+            "(zstd chunks) (aim: < 200 MB)",
+        )
+    )
+    rows += scale_rows(config, mission, sizes, say)
     return header + "\n" + _table(rows)
 
 
@@ -913,7 +928,7 @@ def _sim_rows(config: Config, mission: Mission, duration: float) -> list[tuple[s
     def by_cpu(k: int) -> str:
         return f" ({cpu[k]:.0f}x by this process's CPU time)" if cpu else ""
 
-    what = f"{duration:g} s experiment, {ticks} ticks{by_cpu(0)} (aim: >= 100x)"
+    what = f"{duration:g} s experiment, {ticks} ticks{by_cpu(0)} (aim: >= 500x)"
     return [
         ("fast simulation RTF, no log", f"{rtf_nolog:.0f}", "x real time", what),
         (
@@ -921,6 +936,69 @@ def _sim_rows(config: Config, mission: Mission, duration: float) -> list[tuple[s
             f"{rtf_log:.0f}",
             "x real time",
             f"the same, writing the MCAP log{by_cpu(1)}"
-            + (f"; time goes to {split}" if split else ""),
+            + (f"; time goes to {split}" if split else "")
+            + " (aim: >= 200x)",
         ),
     ]
+
+
+def scale_rows(
+    config: Config, mission: Mission, sizes: Mapping[str, float], say: Callable[[str], None]
+) -> list[tuple[str, str, str, str]]:
+    """The compiled plant's compile time, the Tognon simulation, the Monte Carlo sweep and
+    the memory per minute of flight (`groundstation.bench.scale`), with their aims."""
+    from groundstation.bench import scale
+
+    rows = []
+    say("plant kernels: compile time ...")
+    k = scale.kernel_compile_time()
+    rows.append(
+        (
+            "plant kernels: first run / cached",
+            f"{k['cold']:.2f} / {k['cached']:.2f}",
+            "s",
+            "the first 0.05 s simulation in a new process: numba compiles the RK4 kernel and "
+            "caches it on disk / later runs load it",
+        )
+    )
+    say("Tognon simulation ...")
+    tognon_s = float(sizes.get("tognon", 5.0))
+    tg = scale.tognon_speed(tognon_s)
+    rows.append(
+        (
+            "Tognon simulation RTF",
+            f"{tg['rtf']:.0f}",
+            "x real time",
+            f"elastic plant (configs/{scale.TOGNON_CONFIG}), no log, {tognon_s:g} s "
+            f"({tg['rtf_cpu']:.0f}x by this process's CPU time) (aim: >= 100x)",
+        )
+    )
+    runs = int(sizes.get("mc_runs", 2))
+    workers = min(2, os.cpu_count() or 1, runs)
+    say("Monte Carlo ...")
+    mc = scale.monte_carlo_cost(config, mission, runs, workers)
+    rows.append(
+        (
+            "Monte Carlo, 1000 runs (from a sample)",
+            f"{mc['for_1000']:.0f}",
+            "s",
+            f"{runs} runs of the {mission.duration:g} s mission on {mc['workers']:.0f} local "
+            f"processes in {mc['wall']:.1f} s: {mc['per_run']:.2f} s per run per process "
+            "(aim: < 180 s on 2 cores)",
+        )
+    )
+    say("memory ...")
+    short = float(sizes.get("mem", 10.0))
+    mem = scale.memory_growth(config, mission, short, 3.0 * short)
+    rows.append(
+        (
+            "sim memory growth",
+            f"{mem['per_minute']:.2f}",
+            "MB/min",
+            f"peak Python heap {mem['short']:.1f} MB at {short:g} s, {mem['long']:.1f} MB at "
+            f"{3 * short:g} s of simulation: {28 * mem['per_minute']:.1f} MB more at 30 min "
+            "than at 2 min if it kept growing so (aim: < 20 MB; the world's RC memo fills "
+            "up to its bound of 4096 overrides in the first minutes)",
+        )
+    )
+    return rows

@@ -13,7 +13,10 @@ from groundstation.bench.measure import hold_mission, hover_truth, measure_loop_
 from groundstation.config import load_config, load_mission
 from mocap.geometry import quat_to_matrix
 
-TINY = {"loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5}
+TINY = {
+    "loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5,
+    "tognon": 0.2, "mc_runs": 1, "mem": 0.5,
+}  # fmt: skip
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf", re.IGNORECASE)
 
 
@@ -78,6 +81,11 @@ def test_bench_table(paper) -> None:
         "replay speed",
         "recorder per tick, plain",
         "recorder per tick, threaded",
+        "log size, 30 min at the mocap rate",
+        "plant kernels: first run / cached",
+        "Tognon simulation RTF",
+        "Monte Carlo, 1000 runs (from a sample)",
+        "sim memory growth",
     ):
         assert expected in names
     for row, name in zip(rows, names, strict=True):
