@@ -183,7 +183,7 @@ def run_sample(
 def _progress_bar(n: int, enabled: bool | None):
     """A tqdm bar on stderr, shown only when stderr is a terminal (never in a pipe or a log);
     plain ASCII without colour when NO_COLOR is set (https://no-color.org)."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # type: ignore[import-untyped]
 
     if enabled is None:
         enabled = sys.stderr.isatty()

@@ -495,7 +495,7 @@ def _rk4_project(
     """`rk4_step_flat` then `project_flat` on 24 floats, as array loops (compiled below)."""
     f = derivative_flat
     hh = 0.5 * h
-    y = np.empty(24)
+    y: Any = np.empty(24)  # a float sequence to the flat functions
     k1 = f(0.0, x, u0, c)
     for i in range(24):
         y[i] = x[i] + hh * k1[i]
@@ -528,7 +528,7 @@ def compiled_step() -> Callable[..., np.ndarray]:
 
 
 def rk4_project_step(
-    x: Sequence[float],
+    x: Sequence[float] | np.ndarray,
     u0: Sequence[float],
     u_half: Sequence[float],
     u1: Sequence[float],
