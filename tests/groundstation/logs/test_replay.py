@@ -230,3 +230,18 @@ def test_commands_only_log_holds_config_recorded_and_replayed_commands(
         "/replay/rc/uav2",
     }
     assert all(len(topics[f"{p}/{v}"]) == TICKS for p in ("/rc", "/replay/rc") for v in VEHICLES)
+
+
+def test_a_log_written_before_issue_14_still_reads_and_replays_exactly(tmp_path: Path) -> None:
+    """tests/data/sim-before-issue14.mcap: 0.3 s of `groundstation sim` written by the code
+    before issue 14 (lz4 chunks, the standard library's JSON). It reads with today's readers
+    and its replay recomputes every command exactly; today's recorder writes zstd."""
+    old = Path(__file__).resolve().parents[2] / "data" / "sim-before-issue14.mcap"
+    assert read_config(old)["sim"]["seed"] == 1
+    topics = {topic for topic, *_ in read_messages(old)}
+    assert {"/mocap/frame", "/control/state", "/rc/uav1", "/rc/uav2"} <= topics
+    r = replay_log(old, out=tmp_path / "replay.mcap", progress=False)
+    assert r.ticks == 31 and r.identical  # frames 0 to 30 (0.3 s at 100 Hz)
+    with (tmp_path / "replay.mcap").open("rb") as f:
+        chunks = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
+    assert chunks == {"zstd"}
