@@ -189,6 +189,28 @@ def _add_check(sub: Any) -> None:
         help="also fly N randomised simulations and report their success",
     )
     p.add_argument(
+        "--seed", type=int, default=None, help="Monte Carlo seed (default: the config's sim.seed)"
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the Monte Carlo on this Dask scheduler (default: local processes)",
+    )
+    p.add_argument(
+        "--workers", type=int, default=None, help="local Monte Carlo processes (default: CPUs)"
+    )
+    p.add_argument(
+        "--mc-out", type=Path, default=None, metavar="F", help="write the per-run table (CSV)"
+    )
+    p.add_argument(
+        "--min-success",
+        type=float,
+        default=0.95,
+        metavar="R",
+        help="exit 1 when the Monte Carlo success rate is below R (default 0.95)",
+    )
+    p.add_argument(
         "--suggest",
         choices=("k_psi",),
         help="sweep the bar-yaw damping gain on the linearisation and suggest a value",
@@ -407,18 +429,19 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(paint(text, colour_enabled(sys.stdout)))
         return 0 if ok else 1
     text, code = run_check(config, json=args.json, mission=mission)
+    if args.monte_carlo > 0:
+        from groundstation.analysis.montecarlo import check_monte_carlo
+
+        text, mc_code = check_monte_carlo(
+            config, mission, text, args.monte_carlo, args.json, args.scheduler,
+            args.workers, args.mc_out, args.min_success,
+        )  # fmt: skip
+        code = max(code, mc_code)
     print(text if args.json else paint(text, colour_enabled(sys.stdout)))
     if args.suggest == "k_psi" and not args.json:
         from groundstation.analysis.check import suggestion_report
 
         print(suggestion_report(config, mission))
-    if args.monte_carlo > 0:
-        from groundstation.analysis.montecarlo import format_monte_carlo, run_monte_carlo
-
-        bar = sys.stderr.isatty()  # a progress bar on a terminal; no carriage returns in a log
-        mc = run_monte_carlo(config, args.monte_carlo, mission=mission, progress=bar)
-        # with --json stdout holds the JSON document only
-        print(format_monte_carlo(mc), file=sys.stderr if args.json else sys.stdout)
     return code
 
 

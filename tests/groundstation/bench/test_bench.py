@@ -10,7 +10,10 @@ import pytest
 
 from groundstation.bench.measure import hold_mission, measure_loop_wire, run_bench
 
-TINY = {"loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5}
+TINY = {
+    "loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5,
+    "tognon": 0.2, "mc_runs": 1, "mem": 0.5,
+}  # fmt: skip
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf", re.IGNORECASE)
 
 
@@ -63,6 +66,11 @@ def test_bench_table(paper) -> None:
         "recorder per tick, plain",
         "recorder per tick, threaded",
         "loop tick latency, 100 Hz, live client: p50 / p99",
+        "log size, 30 min at the mocap rate",
+        "plant kernels: first run / cached",
+        "Tognon simulation RTF",
+        "Monte Carlo, 1000 runs (from a sample)",
+        "sim memory growth",
     ):
         assert expected in names
     for row, name in zip(rows, names, strict=True):
