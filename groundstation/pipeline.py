@@ -87,7 +87,8 @@ class TargetSetpoints:
     def __init__(self, mission: Mission) -> None:
         self.times: list[float] = []
         self.values: list[tuple[np.ndarray, np.ndarray]] = []
-        p = n = None
+        p: Any = None
+        n: Any = None
         for tg in mission.targets:
             p = np.asarray(tg.position, dtype=float) if tg.position is not None else p
             if tg.direction is not None:

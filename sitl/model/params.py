@@ -64,10 +64,10 @@ def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> Ardu
     )
 
 
-def vehicle_params(cfg: WorldSections) -> tuple[ArduCopterParams, ...]:
+def vehicle_params(cfg: WorldSections) -> tuple[ArduCopterParams, ArduCopterParams]:
     """The simulated vehicles' truth: each vehicle's firmware model from `sim.vehicles`
     (`arducopter_firmware.simulated_vehicle`: its parameters, thrust and air density)."""
-    return tuple(simulated_vehicle(cfg, i).model for i in range(len(cfg.vehicles)))
+    return simulated_vehicle(cfg, 0).model, simulated_vehicle(cfg, 1).model
 
 
 def battery_params(sim: SimConfig) -> BatteryParams:
