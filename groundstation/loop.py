@@ -254,6 +254,7 @@ class Loop:
                         # re-applies them (groundstation/logs/replay.py)
                         "integrate": decision.integrate,
                         "released": decision.commands is not None,
+                        **_commands_record(decision.commands),
                         "setpoint": _setpoint_record(sp),
                     },
                     "groundstation.Tick",
@@ -275,6 +276,13 @@ _INF = float("inf")
 
 def _floats(a: np.ndarray | None) -> list[float] | None:
     return None if a is None else [float(v) for v in a]
+
+
+def _commands_record(commands: Sequence[RcCommand] | None) -> dict:
+    """The supervisor's own commands of a tick, by vehicle, for the replay (none: {})."""
+    if commands is None:
+        return {}
+    return {"commands": {c.vehicle: list(c.channels) for c in commands}}
 
 
 def _setpoint_record(sp: Setpoint) -> dict:

@@ -14,6 +14,7 @@ import time
 import tracemalloc
 
 from groundstation.config import Config, Mission, load_config, load_mission
+from sitl.paths import configs_dir
 
 __all__ = [
     "TOGNON_CONFIG",
@@ -58,7 +59,7 @@ def tognon_speed(duration: float) -> dict[str, float]:
     `duration` s: real-time factor by wall and by this process's CPU time."""
     from groundstation.sim.rigid import run_simulation
 
-    config = load_config(TOGNON_CONFIG)
+    config = load_config(configs_dir() / TOGNON_CONFIG)
     mission = load_mission(config.mission_path())
     run_simulation(config, mission, duration=0.05)  # compile the kernels first
     cpu = time.process_time()

@@ -385,7 +385,8 @@ def _compare(
 class RecordedDecisions:
     """What the flight's supervisor and operator did, tick by tick, from the log's
     ``/loop/tick``: the set-point the law used (mission, operator steps, hold, descent), whether
-    the integral ran, and whether the commands were released. A replay re-applies them, so it
+    the integral ran, and the commands the supervisor sent instead of the law's (landing
+    sticks, kill; in older logs only a flag: the RC released). A replay re-applies them, so it
     recomputes only what the gains change. Ticks the log lacks (an old or cut log) fall back
     to the mission's set-point and no supervisor."""
 
@@ -418,7 +419,11 @@ class RecordedDecisions:
             return Decision()
         commands = None
         if rec.get("released"):
-            commands = tuple(RcCommand(t, n, self._release) for n in self._names)
+            sent = rec.get("commands")  # absent in logs written before it: the RC released
+            if isinstance(sent, dict):
+                commands = tuple(RcCommand(t, n, tuple(c)) for n, c in sent.items())
+            else:
+                commands = tuple(RcCommand(t, n, self._release) for n in self._names)
         return Decision(integrate=bool(rec.get("integrate", True)), commands=commands)
 
 

@@ -62,6 +62,7 @@ class SitlProcess:
         self.timeout = timeout
         self.child: subprocess.Popen[str] | None = None
         self.ports = SitlPorts({}, None)
+        self.final_output = ""
 
     def start(self) -> SitlProcess:
         """Start the child and read its ports (RuntimeError if it fails to start)."""
@@ -119,7 +120,8 @@ class SitlProcess:
         self.child.stdin.flush()
 
     def close(self) -> None:
-        """Stop the child (SIGTERM, then SIGKILL after 10 s)."""
+        """Stop the child (SIGTERM, then SIGKILL after 10 s); what it printed after its
+        endpoints (e.g. the vehicles' counters at exit) stays in `final_output`."""
         child, self.child = self.child, None
         if child is None:
             return
@@ -130,6 +132,9 @@ class SitlProcess:
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait(timeout=5)
+        if child.stdout is not None:
+            with contextlib.suppress(OSError, ValueError):  # what it printed as it stopped
+                self.final_output = child.stdout.read()
         for stream in (child.stdin, child.stdout):
             if stream is not None:
                 with contextlib.suppress(OSError):  # a pipe to a killed child

@@ -277,9 +277,8 @@ def test_a_wire_flight_survives_a_fuzzer(tmp_path: Path) -> None:
         _, result, log = fly_wire(
             wire, tmp_path, observers=observers, duration=DURATION, extra=extra
         )
-        assert wire.child is not None and wire.child.stdout is not None
         wire.__exit__(None, None, None)  # python -m sitl prints its vehicles' counters
-        sitl_out = wire.child.stdout.read()
+        sitl_out = wire.sitl.final_output
     stop_fuzz.set()
     sent = Counter(counts.get(timeout=30))
     box["fuzzer"].join(timeout=30)

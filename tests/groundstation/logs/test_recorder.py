@@ -8,7 +8,6 @@ import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 import jsonschema
 import numpy as np
@@ -17,7 +16,7 @@ from mcap.reader import NonSeekingReader, make_reader
 
 from groundstation.logs import scene
 from groundstation.logs.read import is_complete, read_config, read_messages
-from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, load_schema
+from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, finite_or_none, load_schema
 from groundstation.signals import Setpoint, SystemState
 from mocap.mcap_source import iter_raw
 from tests.support import REPO
@@ -380,23 +379,12 @@ def test_write_control_on_another_topic_writes_the_same_bytes(tmp_path: Path) ->
     assert names["/replay/control/state"] == "groundstation.ControlState"
 
 
-def _finite(obj: Any) -> Any:
-    """`obj` with every non-finite float replaced by None (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
 def _reference_text(msg: dict) -> bytes:
     """What the recorder wrote before orjson: the dict, JSON-encoded compactly by the standard
     library, with non-finite numbers as null."""
     text = json.dumps(msg, separators=(",", ":"))
     if "NaN" in text or "Infinity" in text:
-        text = json.dumps(_finite(msg), separators=(",", ":"))
+        text = json.dumps(finite_or_none(msg), separators=(",", ":"))
     return text.encode()
 
 

@@ -245,3 +245,25 @@ def test_a_log_written_before_issue_14_still_reads_and_replays_exactly(tmp_path:
     with (tmp_path / "replay.mcap").open("rb") as f:
         chunks = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
     assert chunks == {"zstd"}
+
+
+def test_replay_re_applies_the_supervisors_commands_and_old_flags_release() -> None:
+    """A tick whose commands the supervisor replaced is replayed with the channels it sent
+    (`commands`, since the landing streams sticks until disarm); a flight log written before
+    that field carries only `released` and is replayed with the RC released, as it flew."""
+    from groundstation.control.actuation import release_channels
+    from groundstation.logs.replay import RecordedDecisions
+
+    config = load_config(None)
+    sticks = [1500, 1500, 1500, 1500] + [0] * 14
+    new = {"integrate": False, "released": True, "commands": {"uav1": sticks, "uav2": sticks}}
+    old = {"integrate": False, "released": True}
+    ticks = {1_000_000_000: new, 2_000_000_000: old}
+    decisions = RecordedDecisions(ticks, lambda t: None, config)
+    frame, state, sp = None, None, None
+    d_new = decisions.decide(1.0, frame, state, sp)  # type: ignore[arg-type]
+    assert d_new.commands is not None and not d_new.integrate
+    assert [c.channels for c in d_new.commands] == [tuple(sticks)] * 2
+    d_old = decisions.decide(2.0, frame, state, sp)  # type: ignore[arg-type]
+    assert d_old.commands is not None
+    assert [c.channels for c in d_old.commands] == [tuple(release_channels())] * 2
