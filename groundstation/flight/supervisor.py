@@ -115,10 +115,20 @@ class FlightSupervisor:
             self._next_link_record = t + 0.5
         return out
 
+    def _tilts(self) -> list[float]:
+        """Each vehicle's tilt from its ATTITUDE telemetry (0 before the first)."""
+        out = []
+        for link in self.links:
+            attitude = link.health().attitude
+            known = attitude is not None and all(math.isfinite(a) for a in attitude)
+            out.append(_tilt(attitude) if known else 0.0)
+        return out
+
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
         self._operator(t, sp)
         if t >= self.end_time and self.sup.state in ("fly", "hold"):
             self._log(self.sup.command(t, "land", sp))
+        self._log(self.sup.check_tilt(t, self._tilts()))
         verdict = self.sup.step(t, frame, x, sp, self.link_status(t))
         self._log(verdict.events)
         if verdict.disarm:
@@ -151,6 +161,13 @@ class FlightSupervisor:
             return Decision(integrate=False, commands=self._level(t, self._landing), stop=done)
         integrate = verdict.integrate and t >= self.spool_until
         return Decision(integrate=integrate, setpoint=verdict.setpoint)
+
+
+def _tilt(attitude: Sequence[float]) -> float:
+    """rad from level of a (roll, pitch, yaw) attitude (NED/FRD, ZYX Euler): the body z axis
+    against the vertical, cos(tilt) = cos(roll) cos(pitch)."""
+    c = math.cos(attitude[0]) * math.cos(attitude[1])
+    return math.acos(max(-1.0, min(1.0, c)))
 
 
 def _bar_down(x: SystemState, floor: float = 0.08) -> bool:

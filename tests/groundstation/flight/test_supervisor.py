@@ -308,3 +308,20 @@ def test_kill_sends_the_throttle_low_with_the_forced_disarm() -> None:
     d = sup.decide(1.0, _frame(1.0), _state(1.0), SP)
     assert d.stop and all(c.channels[:4] == (1500, 1500, 1100, 1500) for c in d.commands)
     assert all(k.sent == [("disarm", True)] for k in links)
+
+
+def test_a_vehicle_tilted_past_max_tilt_lands_both() -> None:
+    """supervisor.max_tilt (0.7 rad) is enforced in flight from the ATTITUDE telemetry:
+    uav2 rolled 0.5 rad and pitched 0.6 rad (tilt 0.76 rad) -> both land."""
+    sup, links = _flight_supervisor()
+    assert sup.decide(1.0, _frame(1.0), _state(1.0), SP).integrate
+    assert sup.sup.state == "fly"
+
+    def tilted() -> LinkHealth:
+        return LinkHealth(0.1, 0.01, 10, 0, 0.0, True, "STABILIZE", 12.4, (0.5, 0.6, 0.0))
+
+    links[1].health = tilted  # type: ignore[method-assign]
+    d = sup.decide(1.1, _frame(1.1), _state(1.1), SP)
+    assert sup.sup.state == "land" and not d.integrate
+    assert any(e.reason == "uav2 tilt 44 deg" for e in sup.events), sup.events
+    assert all(k.sent == [("mode", "LAND")] for k in links)
