@@ -120,8 +120,10 @@ class FlightSupervisor:
         out = []
         for link in self.links:
             attitude = link.health().attitude
-            known = attitude is not None and all(math.isfinite(a) for a in attitude)
-            out.append(_tilt(attitude) if known else 0.0)
+            if attitude is None or not all(math.isfinite(a) for a in attitude):
+                out.append(0.0)
+            else:
+                out.append(_tilt(attitude))
         return out
 
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
