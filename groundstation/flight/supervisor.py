@@ -19,7 +19,7 @@ from groundstation.console.keys import OperatorCommand, apply_command
 from groundstation.console.panel import format_event
 from groundstation.control.actuation import level_channels
 from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
-from groundstation.flight.links import MavlinkVehicleLink
+from groundstation.flight.links import LinkHealth, MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
 from groundstation.logs.recorder import finite_or_none
 from groundstation.loop import Decision
@@ -84,11 +84,14 @@ class FlightSupervisor:
         for cmd in self.commands():
             self._log(apply_command(cmd, t, sp, self.sup, self.setpoints))
 
-    def link_status(self, t: float, force: bool = False) -> dict[str, LinkStatus]:
+    def link_status(
+        self, t: float, force: bool = False, healths: Sequence[LinkHealth] | None = None
+    ) -> dict[str, LinkStatus]:
+        """Each link's status for the failsafe machine (`healths`: this tick's, if fetched);
+        recorded on ``/link/<name>`` at its period (or now with `force`)."""
         out = {}
         record = self.recorder is not None and (force or t >= self._next_link_record)
-        for link in self.links:
-            h = link.health()
+        for link, h in zip(self.links, healths or [k.health() for k in self.links], strict=True):
             out[link.name] = LinkStatus(h.heartbeat_age, h.battery_voltage)
             if record:
                 self.recorder.write_json(
@@ -115,11 +118,12 @@ class FlightSupervisor:
             self._next_link_record = t + 0.5
         return out
 
-    def _tilts(self) -> list[float]:
+    @staticmethod
+    def _tilts(healths: Sequence[LinkHealth]) -> list[float]:
         """Each vehicle's tilt from its ATTITUDE telemetry (0 before the first)."""
         out = []
-        for link in self.links:
-            attitude = link.health().attitude
+        for h in healths:
+            attitude = h.attitude
             if attitude is None or not all(math.isfinite(a) for a in attitude):
                 out.append(0.0)
             else:
@@ -130,8 +134,9 @@ class FlightSupervisor:
         self._operator(t, sp)
         if t >= self.end_time and self.sup.state in ("fly", "hold"):
             self._log(self.sup.command(t, "land", sp))
-        self._log(self.sup.check_tilt(t, self._tilts()))
-        verdict = self.sup.step(t, frame, x, sp, self.link_status(t))
+        healths = [link.health() for link in self.links]
+        self._log(self.sup.check_tilt(t, self._tilts(healths)))
+        verdict = self.sup.step(t, frame, x, sp, self.link_status(t, healths=healths))
         self._log(verdict.events)
         if verdict.disarm:
             if not self._ordered_disarm:

@@ -41,11 +41,10 @@ from sitl.model.arducopter import (
     thrust_direction,
 )
 from sitl.model.rigid import RigidParams
-from sitl.world.rigid_world import Impulse
+from sitl.world.rigid_world import BODIES, Impulse
 
 __all__ = ["ElasticWorld", "ElasticWorldParams", "ElasticWorldState"]
 
-BODIES = ("bar", "uav1", "uav2")
 ROBOT_MODELS = ("attitude_loop", "double_integrator")
 
 

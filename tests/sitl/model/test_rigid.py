@@ -23,17 +23,11 @@ from sitl.model.rigid import (
     rk4_step_flat,
     to_flat,
 )
+from tests.support import paper_rigid_params
 
 G = 9.81
 # Section X: IRIS+ M = 1.442 kg, bar m = 0.33 kg of length 2 m, l = 1.4 m, d = ±1 m.
-EXPERIMENT = RigidParams(
-    gravity=G,
-    bar_mass=0.33,
-    bar_inertia=0.33 * 2.0**2 / 12.0,
-    vehicle_masses=(1.442, 1.442),
-    cable_lengths=(1.4, 1.4),
-    attachments=(1.0, -1.0),
-)
+EXPERIMENT = paper_rigid_params()
 UNEQUAL = RigidParams(
     gravity=G,
     bar_mass=0.41,

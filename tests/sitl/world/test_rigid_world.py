@@ -17,19 +17,13 @@ from sitl.model.arducopter import (
     stabilize_targets,
     thrust_direction,
 )
-from sitl.model.rigid import RigidParams, equilibrium
+from sitl.model.rigid import equilibrium
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams
+from tests.support import paper_rigid_params
 
 G = 9.81
-RIGID = RigidParams(
-    gravity=G,
-    bar_mass=0.33,
-    bar_inertia=0.33 * 2.0**2 / 12.0,
-    vehicle_masses=(1.442, 1.442),
-    cable_lengths=(1.4, 1.4),
-    attachments=(1.0, -1.0),
-)
+RIGID = paper_rigid_params()
 VEHICLE = default_arducopter_params(thrust_max=32.0, hover_throttle=0.5)
 NO_DRAIN = BatteryParams(0.0, 12.6, 10.5, 15.0)
 DRAIN = BatteryParams(0.05, 12.6, 10.5, 15.0)
