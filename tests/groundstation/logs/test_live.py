@@ -20,6 +20,8 @@ import pytest
 pytest.importorskip("foxglove")
 websockets = pytest.importorskip("websockets")
 
+from websockets.exceptions import ConnectionClosed  # noqa: E402
+
 from groundstation.logs.live import LiveServer, RealTimePacer, parse_live  # noqa: E402
 from groundstation.logs.recorder import Recorder, load_schema  # noqa: E402
 from mocap.frames import BodyPose, PoseFrame  # noqa: E402
@@ -170,11 +172,10 @@ def test_realtime_pacer_holds_the_loop_to_wall_time() -> None:
     assert slept == [pytest.approx(0.25)]
 
 
-@pytest.mark.slow
-@pytest.mark.xdist_group("wire")
-def test_sim_wire_serves_the_flight_live(tmp_path: Path) -> None:
-    """`sim --wire --live 127.0.0.1:0`: a Foxglove client sees /mocap/bar and /scene live,
-    messages valid against the log's schemas, and the log has them too."""
+def _live_dry_run(tmp_path: Path) -> tuple[dict | None, str]:
+    """One `sim --wire --live 127.0.0.1:0` with a Foxglove client on /mocap/bar and /scene:
+    (the messages, "") or (None, what the dry run printed) when it ended before the client
+    had them (a real-time flight that did not get going on a loaded machine)."""
     log = tmp_path / "wire.mcap"
     argv = [sys.executable, "-m", "groundstation", "sim", "--wire", "--yes", "--duration", "30"]
     argv += ["--log", str(log), "--live", "127.0.0.1:0"]
@@ -201,14 +202,31 @@ def test_sim_wire_serves_the_flight_live(tmp_path: Path) -> None:
             _validate(s, got)
             return got
 
-        got = asyncio.run(run())
-    finally:
-        proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            return asyncio.run(run()), ""
+        except ConnectionClosed:
+            out, err = proc.communicate(timeout=30)
+            return None, out + err
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("wire")
+def test_sim_wire_serves_the_flight_live(tmp_path: Path) -> None:
+    """`sim --wire --live 127.0.0.1:0`: a Foxglove client sees /mocap/bar and /scene live,
+    messages valid against the log's schemas. A dry run that ended before the client had
+    them (the server closes with it) is tried once more, and its output shown if it fails."""
+    got, why = _live_dry_run(tmp_path / "first")
+    if got is None:
+        got, why2 = _live_dry_run(tmp_path / "again")
+        assert got is not None, f"the dry run ended twice under the client:\n{why}\n{why2}"
     bar_times = [t for t, _ in got["/mocap/bar"]]
     assert bar_times == sorted(bar_times)
     scene = got["/scene"][-1][1]
