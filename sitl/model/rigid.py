@@ -25,19 +25,19 @@ from __future__ import annotations
 
 import functools
 import math
-import types
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from sitl.model.compiled import compiled
+
 __all__ = [
     "RigidParams",
     "RigidState",
     "cable_directions",
     "cable_tensions",
-    "compiled",
     "compiled_step",
     "derivative",
     "derivative_flat",
@@ -470,18 +470,6 @@ def equilibrium(
     )
     forces = np.stack(((m1 + m * d2 / (d2 - d1)) * g * e3, (m2 + m * d1 / (d1 - d2)) * g * e3))
     return state, forces
-
-
-def compiled(f: Callable[..., Any], **deps: Callable[..., Any]) -> Callable[..., Any]:
-    """`f` compiled by numba (nopython, cache=True: compiled once per machine, then loaded
-    from __pycache__), with the module globals named in `deps` (functions `f` calls)
-    replaced by their compiled versions; `f` itself when numba is not installed."""
-    try:  # imported here: numba takes 0.4 s to import, and only the simulators need it
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency; kept for odd platforms
-        return f
-    copy = types.FunctionType(f.__code__, {**f.__globals__, **deps}, f.__name__, f.__defaults__)
-    return numba.njit(cache=True)(copy)
 
 
 def _rk4_project(

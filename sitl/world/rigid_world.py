@@ -26,10 +26,10 @@ from sitl.model.arducopter import (
     delivered_thrust,
     stabilize_targets,
 )
+from sitl.model.compiled import compiled
 from sitl.model.rigid import (
     RigidParams,
     RigidState,
-    compiled,
     compiled_step,
     equilibrium,
     from_flat,
