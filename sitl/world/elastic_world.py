@@ -20,7 +20,9 @@ Per vehicle, the RC override goes through sitl/model/arducopter.py exactly as in
   (docs/tognon.md).
 
 Inputs are held over each RK4 step (thrust at the step's start time: the battery drains by
-~3e-6 per step). World frame z up, SI units; headings are ENU yaw (about +z from +x).
+~3e-6 per step). The plant's state is kept as its 36 flat floats and stepped by the compiled
+`elastic.step_flat` (the same numbers as `elastic.step`). World frame z up, SI units;
+headings are ENU yaw (about +z from +x).
 """
 
 from __future__ import annotations
@@ -126,7 +128,10 @@ class ElasticWorld:
         self.params = params
         self.t = float(t0)
         self.t0 = float(t0)
-        self._x = initial
+        self._x = elastic.to_flat(initial)  # the plant's state, `elastic.to_flat` order
+        self._c = elastic.plant_constants(params.elastic)
+        self._u = np.zeros(14)  # the step's inputs, `elastic.inputs_flat` order
+        self._step_flat = elastic.step_flat
         self._heading = [float(h) for h in params.headings]
         self._throttle = [0.0, 0.0]
         self._yaw_rate = [0.0, 0.0]
@@ -178,9 +183,7 @@ class ElasticWorld:
         self._throttle[index] = 0.5 * (lo + hi)
         self._yaw_rate[index] = 0.0
         self._rd[index] = u / mag if mag > 0.0 else (0.0, 0.0, 1.0)
-        dirs = self._x.thrust_dirs.copy()
-        dirs[index] = self._rd[index]
-        self._x = replace(self._x, thrust_dirs=dirs)
+        self._x[30 + 3 * index : 33 + 3 * index] = self._rd[index]
         self._rc[index] = None
 
     def set_rc(self, index: int, channels: Sequence[int]) -> None:
@@ -200,9 +203,7 @@ class ElasticWorld:
         self._tilt[index] = (roll, pitch)
         self._rd[index] = thrust_direction(roll, pitch, self._heading[index])
         if self.params.robot_model == "double_integrator":
-            dirs = self._x.thrust_dirs.copy()
-            dirs[index] = self._rd[index]
-            self._x = replace(self._x, thrust_dirs=dirs)
+            self._x[30 + 3 * index : 33 + 3 * index] = self._rd[index]
 
     def _thrusts(self) -> np.ndarray:
         ft = self.t - self.t0
@@ -213,8 +214,10 @@ class ElasticWorld:
 
     # --- integration ------------------------------------------------------------------------
     def _step(self, h: float) -> None:
-        u = elastic.ElasticInputs(thrust=self._thrusts(), direction=self._rd.copy())
-        self._x = elastic.step(self._x, u, h, self.params.elastic, self.t)
+        u = self._u
+        u[0:2] = self._thrusts()
+        u[2:8] = self._rd.ravel()
+        self._x = self._step_flat(self._x, u, h, self._c)
         self.t += h
         for i in (0, 1):
             if self._yaw_rate[i] != 0.0:
@@ -244,37 +247,35 @@ class ElasticWorld:
         e = self.params.elastic
         j = np.asarray(imp.impulse, dtype=float)
         if imp.body == "bar":
-            self._x = replace(self._x, v_load=self._x.v_load + j / e.load_mass)
+            self._x[3:6] = self._x[3:6] + j / e.load_mass
         else:
             i = BODIES.index(imp.body) - 1
-            v = self._x.v_robots.copy()
-            v[i] += j / e.robot_masses[i]
-            self._x = replace(self._x, v_robots=v)
+            self._x[24 + 3 * i : 27 + 3 * i] += j / e.robot_masses[i]
 
     # --- outputs ----------------------------------------------------------------------------
     @property
     def plant(self) -> elastic.ElasticState:
-        """The plant's state (T (1)-(2))."""
-        return self._x
+        """The plant's state (T (1)-(2)), a copy."""
+        return elastic.from_flat(self._x)
 
     @property
     def state(self) -> ElasticWorldState:
         """The state in the rigid world's terms (p, n, p_uav) plus the plant state."""
-        x = self._x
+        x = self.plant
         return ElasticWorldState(x.p_load.copy(), x.rot_load[:, 0].copy(), x.p_robots.copy(), x)
 
     def state_floats(self) -> tuple[float, ...]:
         """24 plain floats in `sitl.model.rigid.to_flat` order, as `World.state_floats`: p_L, v_L,
         the load axis n = R_L e1, its angular velocity R_L ω_L (world), p_R, v_R."""
         x = self._x
-        w = x.rot_load @ x.w_load
-        parts = (x.p_load, x.v_load, x.rot_load[:, 0], w, x.p_robots.ravel(), x.v_robots.ravel())
-        return tuple(float(a) for part in parts for a in part)
+        w = x[6:15].reshape(3, 3) @ x[15:18]
+        a = x.tolist()
+        return (*a[0:6], a[6], a[9], a[12], *w.tolist(), *a[18:30])
 
     @property
     def thrust_dirs(self) -> np.ndarray:
         """(2, 3) the thrust directions r_i, unit, world frame."""
-        return self._x.thrust_dirs.copy()
+        return self._x[30:36].reshape(2, 3).copy()
 
     @property
     def headings(self) -> tuple[float, float]:
@@ -283,27 +284,23 @@ class ElasticWorld:
 
     def forces(self) -> np.ndarray:
         """(2, 3) the forces T_i r_i (N) on the vehicles now."""
-        return self._x.thrust_dirs * self._thrusts()[:, None]
+        return self.thrust_dirs * self._thrusts()[:, None]
 
     def cable_forces(self) -> np.ndarray:
         """(2, 3) f_i of T (1), N, world: the force of cable i on the load."""
-        return elastic.cable_forces(self._x, self.params.elastic)
-
-    def _vehicle_quat(self, i: int) -> tuple[float, float, float, float]:
-        """Body z along r_i, body x in the vertical plane of the heading."""
-        return quat_from_z_heading(self._x.thrust_dirs[i].tolist(), self._heading[i])
+        return elastic.cable_forces(self.plant, self.params.elastic)
 
     def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
-        """As `truth`, in plain floats (the mocap source's path)."""
-        x = self._x
-        R = x.rot_load
-        bar_q = quat_from_axes_xz(tuple(map(float, R[:, 0])), tuple(map(float, R[:, 2])))
-        out: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
-            "bar": (tuple(float(a) for a in x.p_load), bar_q)
+        """As `truth`, in plain floats (the mocap source's path). A vehicle's body z is along
+        r_i, its body x in the vertical plane of its heading."""
+        a = self._x.tolist()
+        bar_q = quat_from_axes_xz((a[6], a[9], a[12]), (a[8], a[11], a[14]))
+        h = self._heading
+        return {
+            "bar": ((a[0], a[1], a[2]), bar_q),
+            BODIES[1]: ((a[18], a[19], a[20]), quat_from_z_heading(a[30:33], h[0])),
+            BODIES[2]: ((a[21], a[22], a[23]), quat_from_z_heading(a[33:36], h[1])),
         }
-        for i in (0, 1):
-            out[BODIES[i + 1]] = (tuple(float(a) for a in x.p_robots[i]), self._vehicle_quat(i))
-        return out
 
     def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """ "bar", "uav1", "uav2" -> (position (3,) m, quaternion (4,) x, y, z, w body to
