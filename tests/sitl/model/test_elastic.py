@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from sitl.model import elastic as el
+from sitl.model.compiled import compiled
+from sitl.model.elastic import fma
 
 G = 9.81
 
@@ -181,3 +183,80 @@ def test_attitude_loop_turns_thrust_direction() -> None:
     d = el.derivative(0.0, x, el.ElasticInputs(thrust=np.zeros(2), direction=target), p)
     np.testing.assert_allclose(d.thrust_dirs[0], [10 * math.sin(0.2), 0, 0], atol=1e-12)
     np.testing.assert_allclose(d.thrust_dirs[1], 0.0, atol=1e-15)
+
+
+def _random_case(rng: np.random.Generator, trial: int) -> tuple:
+    """A state, inputs and parameters off any equilibrium: slack and taut cables, ground
+    contact (every other trial), cable damping, drag and load disturbances now and then."""
+    ground = trial % 2 == 1
+    p = el.table1_params(
+        robot_model="attitude_loop",
+        ground=ground,
+        cable_damping=(0.3, 0.5) if trial % 3 == 0 else (0.0, 0.0),
+        robot_drag=0.1 if trial % 4 == 0 else 0.0,
+    )
+    R = el.rotation_zyx(*rng.normal(size=3))
+    x = el.hover_state(p, rng.normal(size=3) * 0.3, R)
+    p_L, p_R = x.p_load, x.p_robots + rng.normal(size=(2, 3)) * 0.2
+    if ground:  # the load's ends and the robots' feet near or in the floor
+        p_L, p_R = p_L * [1, 1, 0] + [0, 0, -0.01], p_R * [1, 1, 0] + [0, 0, 0.05]
+    x = el.ElasticState(
+        p_L, rng.normal(size=3), R, rng.normal(size=3), p_R, rng.normal(size=(2, 3)),
+        x.thrust_dirs,
+    )  # fmt: skip
+    disturbed = trial % 5 == 0
+    direction = rng.normal(size=(2, 3))
+    if trial % 7 == 0:
+        direction[1] = 0.0  # no target: r_2 held
+    u = el.ElasticInputs(
+        thrust=np.abs(rng.normal(size=2)) * 10,
+        direction=direction,
+        load_force=rng.normal(size=3) if disturbed else np.zeros(3),
+        load_torque=rng.normal(size=3) if disturbed else np.zeros(3),
+    )
+    return x, u, p
+
+
+def test_flat_step_is_step_bit_for_bit() -> None:
+    """The flat functions (plain Python) and the compiled kernel give exactly the numbers of
+    the numpy `derivative` and `step` (numpy's einsum order, its matmul's fused
+    multiply-adds), over random states with and without ground contact; a state at rest
+    (ω_L = 0, zero entries in R_L) keeps its signs of zero too."""
+    rng = np.random.default_rng(14)
+    for trial in range(60):
+        x, u, p = _random_case(rng, trial)
+        c, xf, uf = el.plant_constants(p), el.to_flat(x), el.inputs_flat(u)
+        d = el.to_flat(el.derivative(0.0, x, u, p))
+        np.testing.assert_array_equal(el.derivative_flat(xf, uf, c), d)
+        expected = el.to_flat(el.step(x, u, 0.01, p))
+        plain = el.rk4_step_flat(xf, uf, 0.01, c)
+        el.project_rotation(plain)
+        np.testing.assert_array_equal(plain, expected)
+        np.testing.assert_array_equal(el.step_flat(xf, uf, 0.01, c), expected)
+    p = el.table1_params(robot_model="attitude_loop")
+    x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), el.rotation_zyx(0.0, 0.0, 0.3))
+    u = el.ElasticInputs(thrust=np.array([15.0, 14.0]), direction=np.array([[0, 0, 1.0]] * 2))
+    xf, uf, c = el.to_flat(x), el.inputs_flat(u), el.plant_constants(p)
+    for _ in range(3):
+        x, xf = el.step(x, u, 0.01, p), el.step_flat(xf, uf, 0.01, c)
+        np.testing.assert_array_equal(xf, el.to_flat(x))
+        np.testing.assert_array_equal(np.signbit(xf), np.signbit(el.to_flat(x)))
+    back = el.from_flat(xf)
+    for name in ("p_load", "v_load", "rot_load", "w_load", "p_robots", "v_robots"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(x, name))
+
+
+def test_fma_rounds_once() -> None:
+    """`fma` and its compiled twin round a b + c once: (1 + 2⁻⁵²)(1 - 2⁻⁵²) - 1 is -2⁻¹⁰⁴,
+    which a b + c (two roundings) loses."""
+    a, b = 1.0 + 2.0**-52, 1.0 - 2.0**-52
+    assert a * b - 1.0 == 0.0
+    assert el.fma(a, b, -1.0) == -(2.0**-104)
+    assert el.fma(2.0, 3.0, 1.0) == 7.0 and math.copysign(1.0, el.fma(-0.0, 1.0, -0.0)) == -1.0
+    twin = compiled(_fma_kernel, fma=el.fused_multiply_add())
+    assert twin(a, b, -1.0) == -(2.0**-104)
+    assert math.copysign(1.0, twin(-0.0, 1.0, -0.0)) == -1.0
+
+
+def _fma_kernel(a: float, b: float, c: float) -> float:
+    return fma(a, b, c)
