@@ -35,13 +35,16 @@ tracking PD: with perfect tracking the vehicle is the paper's double integrator.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from groundstation.signals import ControlOutput, Setpoint, SystemState
+from sitl.model.compiled import compiled
 
 if TYPE_CHECKING:  # pragma: no cover
     from groundstation.config import Config
@@ -53,11 +56,14 @@ __all__ = [
     "AdmittanceState",
     "admittance_acceleration",
     "admittance_params",
+    "admittance_tick",
     "axis_zyx",
     "build_admittance_controller",
+    "compiled_tick",
     "equilibrium_forces",
     "equilibrium_robot_positions",
     "forcing_input",
+    "law_constants",
     "measured_cable_forces",
     "table1_law",
     "transport_profile",
@@ -191,6 +197,74 @@ def transport_profile(s: float) -> float:
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
+def law_constants(params: AdmittanceParams) -> np.ndarray:
+    """The constants of `admittance_tick`, (29,): g, k_p, k_d, then per robot i: ±|^L b_1|,
+    k_i, l0_i, m_Ri, -B_Ai (3), K_Ai (3), M_Ai (3)."""
+    p = params
+    c = [p.gravity, p.tracking_kp, p.tracking_kd]
+    for i, sign in ((0, 1.0), (1, -1.0)):
+        c += [p.half_length * sign, p.stiffness[i], p.rest_lengths[i], p.robot_masses[i]]
+        c += [-float(b) for b in p.virtual_damping[i]]
+        c += [*p.virtual_stiffness[i], *p.virtual_mass[i]]
+    return np.array(c, dtype=float)
+
+
+def admittance_tick(
+    p_L: np.ndarray,
+    n: np.ndarray,
+    p_R: np.ndarray,
+    v_R: np.ndarray,
+    p_ref: np.ndarray,
+    v_ref: np.ndarray,
+    pi_from: np.ndarray,
+    pi_to: np.ndarray,
+    c: np.ndarray,
+    blend: float,
+    dt: float,
+) -> np.ndarray:
+    """One step of `AdmittanceLaw` in plain floats (compiled by `compiled_tick`): the cable
+    forces f_i of (1) from the measured poses (`measured_cable_forces`), π_A of (19) at
+    `blend`, the filter (3) (`admittance_acceleration`) advanced by semi-implicit Euler, the
+    vehicles' forces. Operation for operation as the array functions, so the same numbers.
+    p_L, n: (3,); p_R, v_R, p_ref, v_ref, pi_from, pi_to: (2, 3); c: `law_constants`.
+    Returns (30,): force, p_R - p_ref, v_R - v_ref, the next p_ref and v_ref, each (2, 3)
+    row-major."""
+    out = np.empty(30)
+    g, kp, kd = c[0], c[1], c[2]
+    for i in range(2):
+        o = 3 + 13 * i
+        hs, k, l0, m = c[o], c[o + 1], c[o + 2], c[o + 3]
+        # f_i = k_i max(|l_i| - l0_i, 0) l_i/|l_i|, l_i = p_Ri - (p_L ± |^L b_1| n)   (1)
+        e0 = p_R[i, 0] - (p_L[0] + hs * n[0])
+        e1 = p_R[i, 1] - (p_L[1] + hs * n[1])
+        e2 = p_R[i, 2] - (p_L[2] + hs * n[2])
+        length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        stretch = length - l0
+        # np.maximum's choices (NaN stays NaN)
+        q = k * (0.0 if stretch < 0.0 else stretch) / (1e-12 if length < 1e-12 else length)
+        for j in range(3):
+            f = q * (e0 if j == 0 else (e1 if j == 1 else e2))
+            pf = pi_from[i, j]
+            pi = pf + blend * (pi_to[i, j] - pf)  # (19)
+            pr, vr = p_ref[i, j], v_ref[i, j]
+            a = (((c[o + 4 + j] * vr - c[o + 7 + j] * pr) - f) + pi) / c[o + 10 + j]  # (3)
+            vn = vr + dt * a
+            ep, ev = p_R[i, j] - pr, v_R[i, j] - vr
+            gz = g * (1.0 if j == 2 else 0.0)  # g e3
+            out[3 * i + j] = (m * (a + gz) + f) - m * (kp * ep + kd * ev)
+            out[6 + 3 * i + j] = ep
+            out[12 + 3 * i + j] = ev
+            out[18 + 3 * i + j] = pr + dt * vn
+            out[24 + 3 * i + j] = vn
+    return out
+
+
+@functools.cache
+def compiled_tick() -> Callable[..., np.ndarray]:
+    """The compiled `admittance_tick` (built on first use)."""
+    return compiled(admittance_tick)
+
+
 @dataclass(frozen=True)
 class AdmittanceState:
     """The law's memory.
@@ -212,10 +286,14 @@ class AdmittanceState:
 
 class AdmittanceLaw:
     """The law (3) with forcing input (6)-(8) and transport (19); same call shape as the PID
-    law: `initial_state(x, sp)` then `step(state, x, sp, dt) -> (state, ControlOutput)`."""
+    law: `initial_state(x, sp)` then `step(state, x, sp, dt) -> (state, ControlOutput)`.
+
+    `step` runs the compiled `admittance_tick`."""
 
     def __init__(self, params: AdmittanceParams) -> None:
         self.params = params
+        self._c = law_constants(params)
+        self._tick = compiled_tick()
 
     def forcing(self, state: AdmittanceState, t: float) -> np.ndarray:
         """π_A(t) of (19), (2, 3)."""
@@ -244,7 +322,8 @@ class AdmittanceLaw:
         vehicles' forces (N, world). A new set-point starts a transport (19) from the
         current π_A."""
         prm = self.params
-        if not (np.array_equal(sp.p, state.target_p) and np.array_equal(sp.n, state.target_n)):
+        sp_p, sp_n = np.asarray(sp.p).tolist(), np.asarray(sp.n).tolist()
+        if sp_p != state.target_p.tolist() or sp_n != state.target_n.tolist():  # a new target
             now = self.forcing(state, x.t)
             state = replace(
                 state,
@@ -254,21 +333,39 @@ class AdmittanceLaw:
                 target_p=np.array(sp.p, dtype=float),
                 target_n=np.array(sp.n, dtype=float),
             )
-        f = measured_cable_forces(prm, x.p, x.n, x.p_uav)
-        pi = self.forcing(state, x.t)
-        a = admittance_acceleration(prm, state.p_ref, state.v_ref, f, pi)
-        v_ref = state.v_ref + dt * a
-        p_ref = state.p_ref + dt * v_ref
-        m = np.asarray(prm.robot_masses)[:, None]
-        e_p = np.asarray(x.p_uav) - state.p_ref
-        e_v = np.asarray(x.v_uav) - state.v_ref
-        force = (
-            m * (a + prm.gravity * _E3) + f - m * (prm.tracking_kp * e_p + prm.tracking_kd * e_v)
-        )
+        t = x.t
+        blend = transport_profile((t - state.blend_start) / prm.transport_time)
+        out5 = self._tick(
+            np.asarray(x.p, dtype=float),
+            np.asarray(x.n, dtype=float),
+            np.asarray(x.p_uav, dtype=float),
+            np.asarray(x.v_uav, dtype=float),
+            state.p_ref,
+            state.v_ref,
+            state.pi_from,
+            state.pi_to,
+            self._c,
+            blend,
+            dt,
+        ).reshape(5, 2, 3)  # force, e_p, e_v, p_ref, v_ref
         out = ControlOutput(
-            t=x.t, force=force, integral=np.zeros(2), position_error=e_p, velocity_error=e_v
+            t=t,
+            force=out5[0],
+            integral=np.zeros(2),
+            position_error=out5[1],
+            velocity_error=out5[2],
         )
-        return replace(state, t=x.t, p_ref=p_ref, v_ref=v_ref), out
+        new = AdmittanceState(
+            t,
+            out5[3],
+            out5[4],
+            state.pi_from,
+            state.pi_to,
+            state.blend_start,
+            state.target_p,
+            state.target_n,
+        )
+        return new, out
 
 
 def admittance_params(config: Config) -> AdmittanceParams:

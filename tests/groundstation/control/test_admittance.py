@@ -333,3 +333,54 @@ def test_attitude_loop_vehicles_follow_the_filter() -> None:
     assert np.linalg.norm(x.p_load - DESIRED.position) < 2e-3
     assert _angle_deg(x.rot_load[:, 0], AXIS) < 0.2
     assert np.abs(out.position_error).max() < 1e-3
+
+
+def _array_step(
+    law: adm.AdmittanceLaw, s: adm.AdmittanceState, x: SystemState, dt: float
+) -> tuple[np.ndarray, ...]:
+    """The law's tick written with the array functions (its definition): force, e_p, e_v,
+    the next p_ref and v_ref."""
+    prm = law.params
+    f = adm.measured_cable_forces(prm, x.p, x.n, x.p_uav)
+    a = adm.admittance_acceleration(prm, s.p_ref, s.v_ref, f, law.forcing(s, x.t))
+    v_ref = s.v_ref + dt * a
+    m = np.asarray(prm.robot_masses)[:, None]
+    e_p, e_v = x.p_uav - s.p_ref, x.v_uav - s.v_ref
+    force = (
+        m * (a + prm.gravity * np.array([0.0, 0.0, 1.0]))
+        + f
+        - m * (prm.tracking_kp * e_p + prm.tracking_kd * e_v)
+    )
+    return force, e_p, e_v, s.p_ref + dt * v_ref, v_ref
+
+
+def test_step_is_the_array_functions_bit_for_bit() -> None:
+    """`AdmittanceLaw.step` (the compiled `admittance_tick`) gives exactly the numbers of the
+    array functions (1), (3), (19), and so does `admittance_tick` run as plain Python: taut
+    and slack cables, in the middle of a transport, moving filter."""
+    law = adm.AdmittanceLaw(LAW)
+    rng = np.random.default_rng(14)
+    eq = ana.equilibrium_state(ana.equilibria(LAW, DESIRED, 1.5)[0])
+    sp0 = Setpoint(0.0, DESIRED.position, AXIS)
+    sp1 = Setpoint(0.0, DESIRED.position + np.array([0.5, 0.0, 0.2]), AXIS)
+    for trial in range(40):
+        x0 = replace(eq, p_robots=eq.p_robots + rng.normal(size=(2, 3)) * 0.3)
+        if trial % 5 == 0:  # both cables slack: the robots halfway to their attachment points
+            b = eq.p_load + LAW.half_length * np.array([[1.0], [-1.0]]) * eq.rot_load[:, 0]
+            x0 = replace(x0, p_robots=b + 0.5 * (eq.p_robots - b))
+            assert not adm.measured_cable_forces(LAW, eq.p_load, AXIS, x0.p_robots).any()
+        x = replace(_sense(0.0, x0), v_uav=rng.normal(size=(2, 3)))
+        s = law.initial_state(x, sp0)
+        s = replace(s, v_ref=rng.normal(size=(2, 3)), p_ref=s.p_ref + rng.normal(size=(2, 3)))
+        if trial % 2:  # a transport (19) under way
+            s, _ = law.step(s, x, sp1, 0.01)
+            x = replace(x, t=float(rng.uniform(0.0, 12.0)))
+        expected = _array_step(law, s, x, 0.01)
+        s2, out = law.step(s, x, sp1 if trial % 2 else sp0, 0.01)
+        got = (out.force, out.position_error, out.velocity_error, s2.p_ref, s2.v_ref)
+        for a, b in zip(got, expected, strict=True):
+            np.testing.assert_array_equal(a, b)
+        blend = adm.transport_profile((x.t - s.blend_start) / LAW.transport_time)
+        args = (x.p, x.n, x.p_uav, x.v_uav, s.p_ref, s.v_ref, s.pi_from, s.pi_to)
+        plain = adm.admittance_tick(*args, adm.law_constants(LAW), blend, 0.01)
+        np.testing.assert_array_equal(plain, np.concatenate([g.ravel() for g in got]))
