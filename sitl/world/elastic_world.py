@@ -135,7 +135,8 @@ class ElasticWorld:
         self._heading = [float(h) for h in params.headings]
         self._throttle = [0.0, 0.0]
         self._yaw_rate = [0.0, 0.0]
-        self._rd = np.tile([0.0, 0.0, 1.0], (2, 1))
+        self._rd = self._u[2:8].reshape(2, 3)  # the target directions r_di, in the inputs
+        self._rd[:] = (0.0, 0.0, 1.0)
         self._tilt = [(0.0, 0.0), (0.0, 0.0)]  # roll, pitch targets (rad, ArduPilot NED)
         self._rc: list[tuple[int, ...] | None] = [None, None]
         self._impulses = sorted((i for i in params.impulses if i.t >= self.t), key=lambda i: i.t)
@@ -190,7 +191,7 @@ class ElasticWorld:
         """Latest RC override of vehicle `index` (0 = uav1): channel values (µs), index 0 =
         channel 1, read as `arducopter.stabilize_targets` does (no PWM on a channel: trim,
         throttle minimum)."""
-        ch = tuple(int(c) for c in channels[:18])
+        ch = tuple(map(int, channels[:18]))
         if ch == self._rc[index]:
             return
         self._rc[index] = ch
@@ -214,9 +215,9 @@ class ElasticWorld:
 
     # --- integration ------------------------------------------------------------------------
     def _step(self, h: float) -> None:
-        u = self._u
-        u[0:2] = self._thrusts()
-        u[2:8] = self._rd.ravel()
+        u, ft, p = self._u, self.t - self.t0, self.params
+        u[0] = delivered_thrust(self._throttle[0], ft, p.vehicles[0], p.battery)
+        u[1] = delivered_thrust(self._throttle[1], ft, p.vehicles[1], p.battery)
         self._x = self._step_flat(self._x, u, h, self._c)
         self.t += h
         for i in (0, 1):
