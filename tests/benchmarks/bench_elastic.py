@@ -160,12 +160,17 @@ class _Timed:
         return getattr(self._inner, name)
 
 
-def bench_stages(duration: float = 20.0) -> dict[str, float]:
-    """µs per tick by stage, one instrumented run without a log (wall; the timers' own cost
-    lands in the stages they wrap)."""
+def bench_stages(duration: float = 20.0, repeat: int = 3) -> dict[str, float]:
+    """µs per tick by stage, each the min over `repeat` instrumented runs without a log
+    (wall; the timers' own cost lands in the stages they wrap)."""
     config = load_config(CONFIG)
     mission = load_mission(config.mission_path())
     run_assembled(assemble_simulation(config, mission, None, 0.05), mission, False)
+    runs = [_instrumented(config, mission, duration) for _ in range(repeat)]
+    return {k: min(r[k] for r in runs) for k in STAGES}
+
+
+def _instrumented(config: Any, mission: Any, duration: float) -> dict[str, float]:
     timers = _Timers()
     saved = el.step_flat, elastic_world.delivered_thrust
     el.step_flat = timers.wrap("plant step", el.step_flat)  # bound by ElasticWorld.__init__
