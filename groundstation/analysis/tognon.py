@@ -45,6 +45,7 @@ __all__ = [
     "ClosedLoopRun",
     "Equilibrium",
     "LoadPose",
+    "StorageTerms",
     "admittance_check_report",
     "closed_loop_inputs",
     "equilibria",
@@ -54,6 +55,7 @@ __all__ = [
     "pose_of_axis",
     "simulate_closed_loop",
     "storage_function",
+    "storage_terms",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -166,12 +168,35 @@ def closed_loop_inputs(
     return inputs
 
 
+@dataclass(frozen=True)
+class StorageTerms:
+    """The terms of V (18) the desired pose fixes: f̄ (2, 3) of (8), p̄_R (2, 3) of (7), and
+    V_0 = Σ (½|f̄_i|²/k_i + l0_i |f̄_i|), J."""
+
+    f_bar: np.ndarray
+    p_bar: np.ndarray
+    v0: float
+
+
+def storage_terms(
+    plant: ElasticParams, law: AdmittanceParams, desired: LoadPose, t_L: float
+) -> StorageTerms:
+    """`StorageTerms` of V w.r.t. `desired` with internal force t_L (once per set-point)."""
+    f_bar = equilibrium_forces(law, desired.axis, t_L)
+    p_bar = equilibrium_robot_positions(law, desired.position, desired.axis, t_L)
+    k = np.asarray(plant.stiffness)
+    l0 = np.asarray(plant.rest_lengths)
+    tb = np.linalg.norm(f_bar, axis=-1)
+    return StorageTerms(f_bar, p_bar, float(np.sum(0.5 * tb**2 / k + l0 * tb)))
+
+
 def storage_function(
     x: ElasticState,
     plant: ElasticParams,
     law: AdmittanceParams,
     desired: LoadPose,
     t_L: float,
+    terms: StorageTerms | None = None,
 ) -> np.ndarray:
     """V of (18) with the errata's factor 2|^L b_1| on the attitude term, (...,) J:
 
@@ -179,9 +204,11 @@ def storage_function(
         - Σ l_iᵀ f̄_i + 2|^L b_1| t_L (1 - (R̄_L e1)ᵀ R_L e1) + V_0,
 
     e_R = p̄_R - p_R; V_0 = Σ (½|f̄_i|²/k_i + l0_i |f̄_i|) makes V(x̄) = 0. Along the closed
-    loop (4) with constant π̄_A, V' = -v_Rᵀ B_A v_R - ω_Lᵀ B_L ω_L (Theorem 3)."""
-    f_bar = equilibrium_forces(law, desired.axis, t_L)
-    p_bar = equilibrium_robot_positions(law, desired.position, desired.axis, t_L)
+    loop (4) with constant π̄_A, V' = -v_Rᵀ B_A v_R - ω_Lᵀ B_L ω_L (Theorem 3).
+    `terms`: `storage_terms(plant, law, desired, t_L)` when already at hand."""
+    if terms is None:
+        terms = storage_terms(plant, law, desired, t_L)
+    f_bar, p_bar = terms.f_bar, terms.p_bar
     M = np.asarray(law.virtual_mass)
     K = np.asarray(law.virtual_stiffness)
     e_R = p_bar - x.p_robots
@@ -196,8 +223,7 @@ def storage_function(
     v = v - np.sum(ell * f_bar, axis=(-2, -1))
     axis = x.rot_load[..., :, 0]
     v = v + 2.0 * law.half_length * t_L * (1.0 - axis @ desired.axis)
-    tb = np.linalg.norm(f_bar, axis=-1)
-    return v + float(np.sum(0.5 * tb**2 / k + l0 * tb))
+    return v + terms.v0
 
 
 def pitch_yaw(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

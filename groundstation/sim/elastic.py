@@ -5,11 +5,19 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from groundstation.analysis.tognon import LoadPose, pitch_yaw, pose_of_axis, storage_function
+from groundstation.analysis.tognon import (
+    LoadPose,
+    StorageTerms,
+    pitch_yaw,
+    pose_of_axis,
+    storage_function,
+    storage_terms,
+)
 from groundstation.config import Config, Mission
 from groundstation.control.admittance import AdmittanceParams, admittance_params, equilibrium_forces
 from groundstation.loop import Tick
@@ -21,8 +29,10 @@ from sitl.world.rigid_world import Impulse
 
 __all__ = [
     "TognonRecorder",
+    "TognonTarget",
     "build_elastic_world",
     "tognon_record",
+    "tognon_target",
 ]
 
 _E3 = np.array([0.0, 0.0, 1.0])
@@ -65,20 +75,52 @@ def build_elastic_world(config: Config, mission: Mission) -> ElasticWorld:
     return ElasticWorld.at_rest(params, pose.position, pose.rotation, forces, offsets)
 
 
+@dataclass(frozen=True)
+class TognonTarget:
+    """What ``/tognon`` reports of one set-point (computed once per set-point): the desired
+    pose, its ZYX pitch and yaw (rad), with a law the terms of its storage function V (18)
+    and the internal force ½(f̄_1 - f̄_2)ᵀ R̄_L e1 of f̄ (8), N."""
+
+    desired: LoadPose
+    pitch: float
+    yaw: float
+    storage: StorageTerms | None
+    internal_force_set: float | None
+
+
+def tognon_target(
+    setpoint: Setpoint, plant: elastic.ElasticParams, law: AdmittanceParams | None = None
+) -> TognonTarget:
+    """The `TognonTarget` of `setpoint` (the law's internal force t_L)."""
+    desired = pose_of_axis(setpoint.p, setpoint.n)
+    pitch_d, yaw_d = (float(a) for a in pitch_yaw(desired.rotation))
+    if law is None:
+        return TognonTarget(desired, pitch_d, yaw_d, None, None)
+    t_L = law.internal_force
+    fb = equilibrium_forces(law, desired.axis, t_L)
+    internal = float(0.5 * (fb[0] - fb[1]) @ desired.axis)
+    return TognonTarget(desired, pitch_d, yaw_d, storage_terms(plant, law, desired, t_L), internal)
+
+
 def tognon_record(
-    world: ElasticWorld, setpoint: Setpoint, law: AdmittanceParams | None = None
+    world: ElasticWorld,
+    setpoint: Setpoint,
+    law: AdmittanceParams | None = None,
+    target: TognonTarget | None = None,
 ) -> dict[str, Any]:
     """One ``/tognon`` message (plant truth; T's ZYX pitch/yaw): load position and pitch/yaw
     with the set-point's, Fig. 6's errors (|p_L - p̄_L| and |pitch err| + |yaw err|), robot
     positions, the cable forces f_i on the load and the internal force ½(f_1 - f_2)ᵀ R_L e1,
-    and, given the law, the storage function V of (18) w.r.t. the set-point."""
+    and, given the law, the storage function V of (18) w.r.t. the set-point. `target`:
+    `tognon_target(setpoint, world.params.elastic, law)` when already at hand."""
     x = world.plant
     plant = world.params.elastic
-    f = elastic.cable_forces(x, plant)
+    if target is None:
+        target = tognon_target(setpoint, plant, law)
+    f = world.cable_forces()
     axis = x.rot_load[:, 0]
     pitch, yaw = (float(a) for a in pitch_yaw(x.rot_load))
-    desired = pose_of_axis(setpoint.p, setpoint.n)
-    pitch_d, yaw_d = (float(a) for a in pitch_yaw(desired.rotation))
+    desired, pitch_d, yaw_d = target.desired, target.pitch, target.yaw
     dyaw = math.remainder(yaw - yaw_d, 2.0 * math.pi)
     msg: dict[str, Any] = {
         "load": {
@@ -98,9 +140,8 @@ def tognon_record(
     }
     if law is not None:
         t_L = law.internal_force
-        msg["storage"] = float(storage_function(x, plant, law, desired, t_L))
-        fb = equilibrium_forces(law, desired.axis, t_L)
-        msg["internal_force_set"] = float(0.5 * (fb[0] - fb[1]) @ desired.axis)
+        msg["storage"] = float(storage_function(x, plant, law, desired, t_L, target.storage))
+        msg["internal_force_set"] = target.internal_force_set
     return msg
 
 
@@ -120,10 +161,15 @@ class TognonRecorder:
         self.recorder = recorder
         self.period = period
         self._next = -math.inf
+        self._target: tuple[tuple[float, ...], TognonTarget] | None = None
 
     def __call__(self, tick: Tick) -> None:
         if tick.t < self._next:
             return
         self._next = tick.t + self.period
-        msg = tognon_record(self.world, tick.setpoint, self.law)
+        sp = tick.setpoint
+        key = (*np.asarray(sp.p, dtype=float).tolist(), *np.asarray(sp.n, dtype=float).tolist())
+        if self._target is None or self._target[0] != key:  # a new set-point
+            self._target = (key, tognon_target(sp, self.world.params.elastic, self.law))
+        msg = tognon_record(self.world, sp, self.law, self._target[1])
         self.recorder.write_json("/tognon", tick.t, msg, "groundstation.Tognon")

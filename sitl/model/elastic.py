@@ -52,6 +52,8 @@ __all__ = [
     "ElasticState",
     "attachment_points",
     "cable_forces",
+    "cable_forces_flat",
+    "compiled_cable_forces",
     "compiled_rk4",
     "derivative",
     "derivative_flat",
@@ -502,6 +504,41 @@ def _contact_flat(
     return s * vx, s * vy, fn
 
 
+def _cable_flat(x: np.ndarray, c: np.ndarray, k: int) -> tuple[float, ...]:
+    """`_tensions` for cable k of a flat state: (f_k (3), the height of b_k, b_k' (3))."""
+    R = x[6:15]
+    w0, w1, w2 = x[15], x[16], x[17]
+    l0, l1, l2 = c[8 + 3 * k], c[9 + 3 * k], c[10 + 3 * k]
+    # b_i = p_L + R_L ^L b_i;  b_i' = v_L + R_L (ω_L × ^L b_i)
+    rb0 = (R[0] * l0 + R[2] * l2) + R[1] * l1
+    rb1 = (R[3] * l0 + R[5] * l2) + R[4] * l1
+    rb2 = (R[6] * l0 + R[8] * l2) + R[7] * l1
+    b0, b1, b2 = x[0] + rb0, x[1] + rb1, x[2] + rb2
+    c0, c1, c2 = w1 * l2 - w2 * l1, w2 * l0 - w0 * l2, w0 * l1 - w1 * l0
+    bd0 = x[3] + ((R[0] * c0 + R[2] * c2) + R[1] * c1)
+    bd1 = x[4] + ((R[3] * c0 + R[5] * c2) + R[4] * c1)
+    bd2 = x[5] + ((R[6] * c0 + R[8] * c2) + R[7] * c1)
+    e0, e1, e2 = x[18 + 3 * k] - b0, x[19 + 3 * k] - b1, x[20 + 3 * k] - b2
+    length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    den = 1e-12 if length < 1e-12 else length  # np.maximum's choice (NaN stays NaN)
+    n0, n1, n2 = e0 / den, e1 / den, e2 / den
+    stretch = length - c[16 + k]
+    q0, q1, q2 = x[24 + 3 * k] - bd0, x[25 + 3 * k] - bd1, x[26 + 3 * k] - bd2
+    rate = (n0 * q0 + n2 * q2) + n1 * q1
+    t = c[14 + k] * stretch + c[18 + k] * rate
+    t = (t if (t >= 0.0 or t != t) else 0.0) if stretch > 0.0 else 0.0
+    return t * n0, t * n1, t * n2, b2, bd0, bd1, bd2
+
+
+def cable_forces_flat(x: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """`cable_forces` of a flat state, (6,): f_1, f_2 (N, world)."""
+    out = np.empty(6)
+    for k in range(2):
+        f0, f1, f2, _, _, _, _ = _cable_flat(x, c, k)
+        out[3 * k], out[3 * k + 1], out[3 * k + 2] = f0, f1, f2
+    return out
+
+
 def derivative_flat(x: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
     """`derivative` on flat arrays (x (36,), u (14,), c `plant_constants`) -> (36,)."""
     d = np.empty(36)
@@ -510,26 +547,7 @@ def derivative_flat(x: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
     g, m_L = c[0], c[1]
     fb = np.empty(6)  # forces at B_i, world
     for k in range(2):
-        l0, l1, l2 = c[8 + 3 * k], c[9 + 3 * k], c[10 + 3 * k]
-        # b_i = p_L + R_L ^L b_i;  b_i' = v_L + R_L (ω_L × ^L b_i)
-        rb0 = (R[0] * l0 + R[2] * l2) + R[1] * l1
-        rb1 = (R[3] * l0 + R[5] * l2) + R[4] * l1
-        rb2 = (R[6] * l0 + R[8] * l2) + R[7] * l1
-        b0, b1, b2 = x[0] + rb0, x[1] + rb1, x[2] + rb2
-        c0, c1, c2 = w1 * l2 - w2 * l1, w2 * l0 - w0 * l2, w0 * l1 - w1 * l0
-        bd0 = x[3] + ((R[0] * c0 + R[2] * c2) + R[1] * c1)
-        bd1 = x[4] + ((R[3] * c0 + R[5] * c2) + R[4] * c1)
-        bd2 = x[5] + ((R[6] * c0 + R[8] * c2) + R[7] * c1)
-        e0, e1, e2 = x[18 + 3 * k] - b0, x[19 + 3 * k] - b1, x[20 + 3 * k] - b2
-        length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        den = length if length >= 1e-12 else 1e-12
-        n0, n1, n2 = e0 / den, e1 / den, e2 / den
-        stretch = length - c[16 + k]
-        q0, q1, q2 = x[24 + 3 * k] - bd0, x[25 + 3 * k] - bd1, x[26 + 3 * k] - bd2
-        rate = (n0 * q0 + n2 * q2) + n1 * q1
-        t = c[14 + k] * stretch + c[18 + k] * rate
-        t = (t if (t >= 0.0 or t != t) else 0.0) if stretch > 0.0 else 0.0
-        f0, f1, f2 = t * n0, t * n1, t * n2
+        f0, f1, f2, b2, bd0, bd1, bd2 = _cable_flat(x, c, k)
         fb[3 * k], fb[3 * k + 1], fb[3 * k + 2] = f0, f1, f2
         if c[24] != 0.0:
             g0, g1, g2 = _contact_flat(b2, bd0, bd1, bd2, c[30], c)
@@ -551,7 +569,7 @@ def derivative_flat(x: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
         a0, a1, a2 = u[2 + 3 * k], u[3 + 3 * k], u[4 + 3 * k]
         nrd = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         if nrd > 1e-9:
-            den = nrd if nrd >= 1e-12 else 1e-12
+            den = 1e-12 if nrd < 1e-12 else nrd
             a0, a1, a2 = a0 / den, a1 / den, a2 / den
         else:
             a0, a1, a2 = r0, r1, r2
@@ -633,9 +651,18 @@ def compiled_rk4() -> Callable[[np.ndarray, np.ndarray, float, np.ndarray], np.n
     return compiled(
         rk4_step_flat,
         derivative_flat=compiled(
-            derivative_flat, fma=fused_multiply_add(), _contact_flat=compiled(_contact_flat)
+            derivative_flat,
+            fma=fused_multiply_add(),
+            _contact_flat=compiled(_contact_flat),
+            _cable_flat=compiled(_cable_flat),
         ),
     )
+
+
+@functools.cache
+def compiled_cable_forces() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The compiled `cable_forces_flat` (x (36,), c `plant_constants`) -> (6,)."""
+    return compiled(cable_forces_flat, _cable_flat=compiled(_cable_flat))
 
 
 def step_flat(x: np.ndarray, u: np.ndarray, h: float, c: np.ndarray) -> np.ndarray:

@@ -288,8 +288,9 @@ class ElasticWorld:
         return self.thrust_dirs * self._thrusts()[:, None]
 
     def cable_forces(self) -> np.ndarray:
-        """(2, 3) f_i of T (1), N, world: the force of cable i on the load."""
-        return elastic.cable_forces(self.plant, self.params.elastic)
+        """(2, 3) f_i of T (1), N, world: the force of cable i on the load (compiled
+        `elastic.cable_forces_flat`, the numbers of `elastic.cable_forces`)."""
+        return elastic.compiled_cable_forces()(self._x, self._c).reshape(2, 3)
 
     def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
         """As `truth`, in plain floats (the mocap source's path). A vehicle's body z is along

@@ -218,8 +218,8 @@ def _random_case(rng: np.random.Generator, trial: int) -> tuple:
 
 
 def test_flat_step_is_step_bit_for_bit() -> None:
-    """The flat functions (plain Python) and the compiled kernel give exactly the numbers of
-    the numpy `derivative` and `step` (numpy's einsum order, its matmul's fused
+    """The flat functions (plain Python) and the compiled kernels give exactly the numbers of
+    the numpy `derivative`, `cable_forces` and `step` (numpy's einsum order, its matmul's fused
     multiply-adds), over random states with and without ground contact; a state at rest
     (ω_L = 0, zero entries in R_L) keeps its signs of zero too."""
     rng = np.random.default_rng(14)
@@ -228,6 +228,9 @@ def test_flat_step_is_step_bit_for_bit() -> None:
         c, xf, uf = el.plant_constants(p), el.to_flat(x), el.inputs_flat(u)
         d = el.to_flat(el.derivative(0.0, x, u, p))
         np.testing.assert_array_equal(el.derivative_flat(xf, uf, c), d)
+        f = el.cable_forces(x, p).ravel()
+        np.testing.assert_array_equal(el.cable_forces_flat(xf, c), f)
+        np.testing.assert_array_equal(el.compiled_cable_forces()(xf, c), f)
         expected = el.to_flat(el.step(x, u, 0.01, p))
         plain = el.rk4_step_flat(xf, uf, 0.01, c)
         el.project_rotation(plain)
