@@ -137,3 +137,21 @@ def test_check_report_names_the_equilibria_and_their_stability() -> None:
             load_config(CONFIG, [f"controller.admittance.internal_force={t_L}"])
         )
         assert not ok
+
+
+def test_tognon_record_with_a_kept_target_is_the_same_message() -> None:
+    """`TognonRecorder` computes a set-point's terms once (`tognon_target`); the record made
+    with them is the record made from scratch, number for number, away from equilibrium."""
+    from groundstation.control.admittance import admittance_params
+    from groundstation.signals import Setpoint
+    from groundstation.sim.elastic import build_elastic_world, tognon_record, tognon_target
+
+    config = load_config(CONFIG)
+    world = build_elastic_world(config, load_mission(config.mission_path()))
+    world.advance(0.37)
+    law = admittance_params(config)
+    sp = Setpoint(0.0, DESIRED_P, DESIRED_N)
+    target = tognon_target(sp, world.params.elastic, law)
+    kept = tognon_record(world, sp, law, target)
+    assert kept == tognon_record(world, sp, law)
+    assert kept["storage"] > 0.0 and kept["tensions"][0] > 0.0
