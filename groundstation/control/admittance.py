@@ -335,11 +335,12 @@ class AdmittanceLaw:
             )
         t = x.t
         blend = transport_profile((t - state.blend_start) / prm.transport_time)
+        c_array = np.ascontiguousarray  # one signature, so one compiled version
         out5 = self._tick(
-            np.asarray(x.p, dtype=float),
-            np.asarray(x.n, dtype=float),
-            np.asarray(x.p_uav, dtype=float),
-            np.asarray(x.v_uav, dtype=float),
+            c_array(x.p, dtype=float),
+            c_array(x.n, dtype=float),
+            c_array(x.p_uav, dtype=float),
+            c_array(x.v_uav, dtype=float),
             state.p_ref,
             state.v_ref,
             state.pi_from,
