@@ -22,7 +22,9 @@ World frame z up (e3), SI units. Read with the corrections of docs/errata.md:
   a vehicle at its position p_Ri lifted by `vehicle_rest_height` (landing gear).
 
 Every function broadcasts over leading batch axes: a state whose fields carry shape
-(..., 3), (..., 3, 3), (..., 2, 3) simulates many initial conditions at once.
+(..., 3), (..., 3, 3), (..., 2, 3) simulates many initial conditions at once. For one state,
+`step_flat` is `step` on 36 flat floats with a compiled (numba) RK4: the same numbers, bit
+for bit (the flat functions at the end of this module).
 
 Step size (measured with `table1_params()`): airborne, RK4 at dt = 0.01 s keeps the cable
 modes (≈ 6.7 rad/s) accurate: energy drift ≈ 2e-9 J/s with taut cables, ≈ 4e-6 J/s when a
@@ -408,9 +410,11 @@ def on_floor_state(
 # One unbatched state as 36 floats (`to_flat`): p_L, v_L, R_L (row-major), ω_L, p_R1, p_R2,
 # v_R1, v_R2, r_1, r_2; the inputs as 14 floats (`inputs_flat`): T_1, T_2, r_d1, r_d2, load
 # force, load torque; the parameters as `plant_constants`. The flat functions repeat the
-# arithmetic of `derivative` and `step` operation for operation, in numpy's order (its
-# einsum sums 3 products as (p0 + p2) + p1, its 3x3 matmul is a chain of fused multiply-adds),
-# so they give the same bits (tests/sitl/model/test_elastic.py compares them).
+# arithmetic of `derivative` and `step` operation for operation, in the order numpy 2 takes
+# on x86-64 (SIMD): an einsum over a contiguous axis of 3 sums (p0 + p2) + p1, one over a
+# strided axis p0 + p1 + p2, and the 3x3 matmul (BLAS) is a chain of fused multiply-adds; so
+# they give the same bits (tests/sitl/model/test_elastic.py compares them). numpy's SVD,
+# which projects R_L back onto SO(3), has no compiled twin and stays numpy.
 
 N_FLAT = 36
 """Floats in a flat state (`to_flat`)."""
