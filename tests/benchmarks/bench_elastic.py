@@ -8,12 +8,13 @@ Reports, on configs/tognon_table1.yaml (elastic plant, admittance law, no log):
 - one tick of the admittance law: the array functions against `AdmittanceLaw.step`
   (the compiled `admittance_tick`);
 - the whole simulation's real-time factor (min-of-3 wall and process CPU);
-- the per-stage split of a tick (µs, wall, no log): plant step, thrust model, RC model
+- the per-stage split of a tick (µs of CPU time, no log): plant step, thrust model, RC model
   (`set_rc`), truth read-out, the rest of the mocap source, estimator, law, actuation, the
   summary's bookkeeping and the loop's glue;
 - the first-run compile time of the kernels (a fresh numba cache) and the cached load.
 
-Times are min-of-N wall on a shared machine, or process CPU time where said.
+Times are min-of-N wall or process CPU time (which a shared, busy machine inflates less).
+The aim (issue 14): the Tognon simulation at >= 100x real time.
 """
 
 from __future__ import annotations
@@ -41,13 +42,13 @@ CONFIG = configs_dir() / "tognon_table1.yaml"
 
 
 def _best(fn: Callable[[], Any], n: int, repeat: int = 5) -> float:
-    """Min over `repeat` of the mean µs of `n` calls of fn."""
+    """Min over `repeat` of the mean µs (process CPU time) of `n` calls of fn."""
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - t0) / n)
+        best = min(best, (time.process_time() - t0) / n)
     return 1e6 * best
 
 
@@ -133,11 +134,12 @@ STAGES = (
 
 
 class _Timers:
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float]) -> None:
         self.total = dict.fromkeys((*STAGES, "source"), 0.0)
+        self.clock = clock
 
     def wrap(self, stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        total, clock = self.total, time.perf_counter
+        total, clock = self.total, self.clock
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             t0 = clock()
@@ -160,18 +162,23 @@ class _Timed:
         return getattr(self._inner, name)
 
 
-def bench_stages(duration: float = 20.0, repeat: int = 3) -> dict[str, float]:
-    """µs per tick by stage, each the min over `repeat` instrumented runs without a log
-    (wall; the timers' own cost lands in the stages they wrap)."""
+def bench_stages(
+    duration: float = 20.0, repeat: int = 3, clock: Callable[[], float] = time.process_time
+) -> dict[str, float]:
+    """µs per tick by stage, each the min over `repeat` instrumented runs without a log, by
+    `clock` (default this process's CPU time, which a busy machine inflates less than wall
+    time; the timers' own cost lands in the stages they wrap)."""
     config = load_config(CONFIG)
     mission = load_mission(config.mission_path())
     run_assembled(assemble_simulation(config, mission, None, 0.05), mission, False)
-    runs = [_instrumented(config, mission, duration) for _ in range(repeat)]
+    runs = [_instrumented(config, mission, duration, clock) for _ in range(repeat)]
     return {k: min(r[k] for r in runs) for k in STAGES}
 
 
-def _instrumented(config: Any, mission: Any, duration: float) -> dict[str, float]:
-    timers = _Timers()
+def _instrumented(
+    config: Any, mission: Any, duration: float, clock: Callable[[], float]
+) -> dict[str, float]:
+    timers = _Timers(clock)
     saved = el.step_flat, elastic_world.delivered_thrust
     el.step_flat = timers.wrap("plant step", el.step_flat)  # bound by ElasticWorld.__init__
     elastic_world.delivered_thrust = timers.wrap("thrust model", elastic_world.delivered_thrust)
@@ -191,13 +198,13 @@ def _run_stages(a: Any, timers: _Timers) -> dict[str, float]:
         def frames(self) -> Iterator[Any]:
             it = inner.frames()
             while True:
-                t0 = time.perf_counter()
+                t0 = timers.clock()
                 try:
                     frame = next(it)
                 except StopIteration:
                     return
                 finally:
-                    timers.total["source"] += time.perf_counter() - t0
+                    timers.total["source"] += timers.clock() - t0
                 yield frame
 
         def close(self) -> None:
@@ -208,14 +215,14 @@ def _run_stages(a: Any, timers: _Timers) -> dict[str, float]:
     loop.controller = _Timed(loop.controller, "step", "law", timers)
     loop.actuation = _Timed(loop.actuation, "command", "actuation", timers)
     loop.observers = tuple(timers.wrap("summary", obs) for obs in loop.observers)
-    t0 = time.perf_counter()
+    t0 = timers.clock()
     result = loop.run()
-    wall = time.perf_counter() - t0
+    spent = timers.clock() - t0
     tt = timers.total
     in_source = ("plant step", "thrust model", "truth read-out")  # inside the source's next()
     outside = ("RC model", "estimator", "law", "actuation", "summary")
     tt["mocap rest"] = tt["source"] - sum(tt[k] for k in in_source)
-    tt["loop glue"] = wall - tt["source"] - sum(tt[k] for k in outside)
+    tt["loop glue"] = spent - tt["source"] - sum(tt[k] for k in outside)
     ticks = max(result.ticks, 1)
     return {k: 1e6 * tt[k] / ticks for k in STAGES}
 
@@ -252,10 +259,13 @@ def report() -> None:
     for k, v in bench_law().items():
         print(f"law tick    {k:<20s} {v:8.2f} us")
     r = bench_rtf()
-    print(f"Tognon simulation, no log: RTF {r['rtf_wall']:.1f}x (wall), {r['rtf_cpu']:.1f}x (CPU)")
+    print(
+        f"Tognon simulation, no log: RTF {r['rtf_wall']:.1f}x (wall), {r['rtf_cpu']:.1f}x (CPU)"
+        "  (aim >= 100x)"
+    )
     stages = bench_stages()
     total = sum(stages.values())
-    print(f"per stage, us per tick (wall, no log), total {total:.1f}:")
+    print(f"per stage, us per tick (CPU time, no log), total {total:.1f}:")
     for k, v in stages.items():
         print(f"  {k:<15s} {v:8.1f}  {100.0 * v / total:5.1f} %")
     c = bench_compile()
