@@ -64,6 +64,7 @@ __all__ = [
     "fused_multiply_add",
     "hover_state",
     "inputs_flat",
+    "matmul_fuses",
     "mechanical_energy",
     "on_floor_state",
     "plant_constants",
@@ -412,18 +413,20 @@ def on_floor_state(
 # force, load torque; the parameters as `plant_constants`. The flat functions repeat the
 # arithmetic of `derivative` and `step` operation for operation, in the order numpy 2 takes
 # on x86-64 (SIMD): an einsum over a contiguous axis of 3 sums (p0 + p2) + p1, one over a
-# strided axis p0 + p1 + p2, and the 3x3 matmul (BLAS) is a chain of fused multiply-adds; so
-# they give the same bits (tests/sitl/model/test_elastic.py compares them). numpy's SVD,
-# which projects R_L back onto SO(3), has no compiled twin and stays numpy.
+# strided axis p0 + p1 + p2, and the 3x3 matmul (BLAS) is a chain of multiply-adds, fused
+# where the BLAS fuses them (`matmul_fuses`); so they give the same bits
+# (tests/sitl/model/test_elastic.py compares them). numpy's SVD, which projects R_L back
+# onto SO(3), has no compiled twin and stays numpy.
 
 N_FLAT = 36
 """Floats in a flat state (`to_flat`)."""
 
 
 def plant_constants(params: ElasticParams) -> np.ndarray:
-    """The constants of the flat functions, (31,): g, m_L, J_L (3), B_L (3), ^L b_1, ^L b_2,
+    """The constants of the flat functions, (32,): g, m_L, J_L (3), B_L (3), ^L b_1, ^L b_2,
     k_i (2), l0_i (2), c_i (2), m_Ri (2), d_R, k_θ, ground (1.0 or 0.0), k_g, c_g, μ, ε²,
-    vehicle rest height, load rest height. Attitude-loop robots only."""
+    vehicle rest height, load rest height, and 1.0 if numpy's matmul fuses multiply-adds
+    here (`matmul_fuses`) else 0.0. Attitude-loop robots only."""
     if params.robot_model != "attitude_loop":
         raise ValueError("plant_constants: the flat step has attitude-loop robots only")
     p = params
@@ -448,9 +451,21 @@ def plant_constants(params: ElasticParams) -> np.ndarray:
             p.friction_speed**2,
             p.vehicle_rest_height,
             p.load_rest_height,
+            1.0 if matmul_fuses() else 0.0,
         ],
         dtype=float,
     )
+
+
+@functools.cache
+def matmul_fuses() -> bool:
+    """Whether numpy's 3x3 matmul (its BLAS) sums with fused multiply-adds on this machine
+    (OpenBLAS on x86-64 with FMA does; without FMA, or another BLAS, it may not): the probe
+    row (1, 1 + 2⁻⁵², 0) times the column (-1, 1 - 2⁻⁵², 0) is -2⁻¹⁰⁴ fused, 0 unfused."""
+    a, b = np.zeros((3, 3)), np.zeros((3, 3))
+    a[0, :2] = (1.0, 1.0 + 2.0**-52)
+    b[:2, 0] = (-1.0, 1.0 - 2.0**-52)
+    return bool((a @ b)[0, 0] != 0.0)
 
 
 def to_flat(state: ElasticState) -> np.ndarray:
@@ -606,12 +621,19 @@ def derivative_flat(x: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
     tq1 = ((tq1 + u[12]) - (w2 * j0 - w0 * j2)) - c[6] * w1
     tq2 = ((tq2 + u[13]) - (w0 * j1 - w1 * j0)) - c[7] * w2
     d[15], d[16], d[17] = tq0 / J0, tq1 / J1, tq2 / J2
-    # R_L' = R_L S(ω_L), as numpy's matmul: Σ_k R_ik S_kj by fused multiply-adds, k = 0, 1, 2
+    # R_L' = R_L S(ω_L), as numpy's matmul: Σ_k R_ik S_kj, k = 0, 1, 2, by fused multiply-adds
+    # where its BLAS fuses them (c[31])
+    fused = c[31] != 0.0
     for i in range(3):
         a0, a1, a2 = R[3 * i], R[3 * i + 1], R[3 * i + 2]
-        d[6 + 3 * i] = fma(a2, -w1, fma(a1, w2, fma(a0, 0.0, 0.0)))
-        d[7 + 3 * i] = fma(a2, w0, fma(a1, 0.0, fma(a0, -w2, 0.0)))
-        d[8 + 3 * i] = fma(a2, 0.0, fma(a1, -w0, fma(a0, w1, 0.0)))
+        if fused:
+            d[6 + 3 * i] = fma(a2, -w1, fma(a1, w2, fma(a0, 0.0, 0.0)))
+            d[7 + 3 * i] = fma(a2, w0, fma(a1, 0.0, fma(a0, -w2, 0.0)))
+            d[8 + 3 * i] = fma(a2, 0.0, fma(a1, -w0, fma(a0, w1, 0.0)))
+        else:
+            d[6 + 3 * i] = (a0 * 0.0 + a1 * w2) + a2 * -w1
+            d[7 + 3 * i] = (a0 * -w2 + a1 * 0.0) + a2 * w0
+            d[8 + 3 * i] = (a0 * w1 + a1 * -w0) + a2 * 0.0
     return d
 
 

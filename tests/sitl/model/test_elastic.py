@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +17,7 @@ from sitl.model.compiled import compiled
 from sitl.model.elastic import fma
 
 G = 9.81
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_table1_defaults() -> None:
@@ -263,3 +268,27 @@ def test_fma_rounds_once() -> None:
 
 def _fma_kernel(a: float, b: float, c: float) -> float:
     return fma(a, b, c)
+
+
+_UNFUSED_CHECK = """
+import numpy as np
+from sitl.model import elastic as el
+from tests.sitl.model.test_elastic import test_flat_step_is_step_bit_for_bit
+assert not el.matmul_fuses()
+test_flat_step_is_step_bit_for_bit()
+print("ok")
+"""
+
+
+def test_flat_step_follows_a_blas_that_does_not_fuse() -> None:
+    """With OpenBLAS's pre-FMA kernels (OPENBLAS_CORETYPE=Prescott) numpy's matmul rounds
+    every product; `matmul_fuses` sees it and the flat step still equals `step` bit for bit."""
+    if not el.matmul_fuses():
+        pytest.skip("numpy's BLAS does not fuse here: the first test covers this machine")
+    env = {**os.environ, "OPENBLAS_CORETYPE": "Prescott", "PYTHONPATH": str(ROOT)}
+    run = subprocess.run(
+        [sys.executable, "-c", _UNFUSED_CHECK], env=env, capture_output=True, text=True, cwd=ROOT
+    )
+    if "AssertionError" in run.stderr and "matmul_fuses" in run.stderr:
+        pytest.skip("numpy's BLAS is not a DYNAMIC_ARCH OpenBLAS (OPENBLAS_CORETYPE ignored)")
+    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]
