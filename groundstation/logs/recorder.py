@@ -18,13 +18,19 @@ of the last `flush_period` (default 1 s); `groundstation.logs.read` reads such a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import json
+import marshal
 import math
+import multiprocessing
+import pickle
 import queue
+import signal
 import struct
 import threading
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -38,6 +44,7 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from groundstation.logs import scene
+from groundstation.logs.encode import Template, V, dumps, xyz, xyzw
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 
@@ -111,46 +118,65 @@ class _MessageIndex(MessageIndex):
 
 
 class FastWriter(Writer):
-    """`mcap.writer.Writer` with a faster `add_message`: the same bytes (opcode, length,
-    channel, sequence, log and publish time, data) and the same statistics, chunk times and
-    message index, appended in one struct pack instead of a `Message` object and six small
-    stream writes (about 4 us a message; tests/groundstation/logs/test_recorder.py checks
-    the file is byte-identical to the stock writer's). It reads the writer's private state,
-    so it falls back to the stock method if a future mcap release renames it."""
+    """`mcap.writer.Writer` with a faster `add_message`: the same file (records, chunk times,
+    message indexes and statistics; tests/groundstation/logs/test_recorder.py checks it is
+    byte-identical to the stock writer's). A message is appended to the open chunk in one
+    struct pack and one index append (about 0.6 us, the stock method about 4 us); the chunk's
+    times and the file's statistics are folded in once per chunk, when it is finished. It
+    reads the writer's private state, so it falls back to the stock methods if a future mcap
+    release renames it."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._chunk = getattr(self, "_Writer__chunk_builder", None)
+        self._stats = getattr(self, "_Writer__statistics", None)
+        self._limit: int = getattr(self, "_Writer__chunk_size", 0)
+        self._finish_chunk = getattr(Writer, "_Writer__finalize_chunk", None)
+        if self._stats is None or self._finish_chunk is None:
+            self._chunk = None
 
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
     ) -> None:
-        st = getattr(self, "_Writer__statistics", None)
-        cb = getattr(self, "_Writer__chunk_builder", None)
-        limit = getattr(self, "_Writer__chunk_size", None)
-        if st is None or cb is None or limit is None:
+        cb = self._chunk
+        if cb is None:
             super().add_message(channel_id, log_time, data, publish_time, sequence)
             return
-        if st.message_count == 0 or log_time < st.message_start_time:
-            st.message_start_time = log_time
-        if log_time > st.message_end_time:
-            st.message_end_time = log_time
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        if cb.num_messages == 0 or log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
         index = cb.message_indices.get(channel_id)
         if index is None:
             index = cb.message_indices[channel_id] = _MessageIndex(channel_id, [])
         buf = cb.record_writer._buffer
         index.records.append((log_time, buf.tell()))
-        cb.num_messages += 1
         buf.write(
             _MESSAGE_HEAD.pack(
                 _MESSAGE_OPCODE, 22 + len(data), channel_id, sequence, log_time, publish_time
             )
         )
         buf.write(data)
-        if buf.tell() > limit:
-            self._Writer__finalize_chunk()  # type: ignore[attr-defined]
+        if buf.tell() > self._limit:
+            self._Writer__finalize_chunk()
+
+    def _Writer__finalize_chunk(self) -> None:  # the stock writer's, after the chunk's counts
+        cb = self._chunk
+        if cb is not None and cb.num_messages == 0 and cb.message_indices:
+            st = self._stats
+            assert st is not None
+            lo = hi = None
+            for cid, index in cb.message_indices.items():
+                times = [r[0] for r in index.records]
+                st.channel_message_counts[cid] += len(times)
+                cb.num_messages += len(times)
+                first, last = min(times), max(times)
+                lo = first if lo is None or first < lo else lo
+                hi = last if hi is None or last > hi else hi
+            assert lo is not None and hi is not None
+            cb.message_start_time = lo
+            cb.message_end_time = max(hi, 0)
+            st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
+            st.message_end_time = max(hi, st.message_end_time)
+            st.message_count += cb.num_messages
+        assert self._finish_chunk is not None
+        self._finish_chunk(self)
 
 
 def load_schema(name: str) -> bytes | None:
@@ -174,10 +200,6 @@ def _ns(t: float) -> int:
 _stamp = scene.stamp
 
 
-def _vec(a: Sequence[float]) -> dict:
-    return {"x": a[0], "y": a[1], "z": a[2]}
-
-
 def finite_or_none(obj: Any) -> Any:
     """`obj` with every non-finite float replaced by None (JSON has no NaN)."""
     if isinstance(obj, float):
@@ -189,48 +211,90 @@ def finite_or_none(obj: Any) -> Any:
     return obj
 
 
-def pose_message(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dict:
-    x, y, z = position.tolist()
-    qx, qy, qz, qw = orientation.tolist()
-    return {
-        "timestamp": ts,
+_TS = {"sec": V, "nsec": V}
+_E9 = 1_000_000_000
+POSE_TEMPLATE = Template(
+    {
+        "timestamp": _TS,
         "frame_id": scene.WORLD_FRAME,
-        "pose": {
-            "position": {"x": x, "y": y, "z": z},
-            "orientation": {"x": qx, "y": qy, "z": qz, "w": qw},
-        },
+        "pose": {"position": xyz(), "orientation": xyzw()},
     }
+)
+FRAME_TEMPLATE = Template(
+    {
+        "timestamp": _TS,
+        "frame_number": V,
+        "capture_time": V,
+        "receive_time": V,
+        "bodies": V,
+        "valid": V,
+    }
+)
+RC_TEMPLATE = Template({"timestamp": _TS, "vehicle": V, "channels": V})
+_UAV_CONTROL = {
+    "position": xyz(),
+    "velocity": xyz(),
+    "yaw": V,
+    "cable_dir": xyz(),
+    "cable_angle": V,
+    "force": xyz(),
+    "position_error": xyz(),
+    "velocity_error": xyz(),
+    "integral": V,
+}
+CONTROL_TEMPLATE = Template(
+    {
+        "timestamp": _TS,
+        "t": V,
+        "capture_time": V,
+        "valid": V,
+        "bar": {
+            "position": xyz(),
+            "velocity": xyz(),
+            "n": xyz(),
+            "omega": xyz(),
+            "pitch": V,
+            "yaw": V,
+        },
+        "setpoint": {"position": xyz(), "n": xyz(), "yaw": V},
+        "uav1": _UAV_CONTROL,
+        "uav2": _UAV_CONTROL,
+        "extra": V,
+    }
+)
+_EMPTY = b"{}"
 
 
-def control_message(
-    state: SystemState,
-    setpoint: Setpoint,
-    out: ControlOutput,
-    extra: Mapping[str, float] | None,
-) -> dict:
-    """The ``/control/state`` message as a dict (the reference the fast template matches)."""
-    pub_ns = _ns(out.t)
+def pose_message(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dict:
+    values = [ts["sec"], ts["nsec"], *position.tolist(), *orientation.tolist()]
+    return POSE_TEMPLATE.fill(values)
+
+
+def control_values(state: SystemState, setpoint: Setpoint, out: ControlOutput) -> list:
+    """The ``/control/state`` leaves in order, ``extra`` excepted (`CONTROL_TEMPLATE`)."""
+    sec, nsec = divmod(_ns(out.t), _E9)
     nx, ny, nz = state.n.tolist()
     sx, sy, sz = setpoint.n.tolist()
-    msg = {
-        "timestamp": _stamp(pub_ns),
-        "t": float(out.t),
-        "capture_time": float(state.capture_time),
-        "valid": bool(state.valid),
-        "bar": {
-            "position": _vec(state.p.tolist()),
-            "velocity": _vec(state.v.tolist()),
-            "n": {"x": nx, "y": ny, "z": nz},
-            "omega": _vec(state.omega.tolist()),
-            "pitch": math.asin(max(-1.0, min(1.0, nz))) if math.isfinite(nz) else None,
-            "yaw": math.atan2(ny, nx),
-        },
-        "setpoint": {
-            "position": _vec(setpoint.p.tolist()),
-            "n": {"x": sx, "y": sy, "z": sz},
-            "yaw": math.atan2(sy, sx),
-        },
-    }
+    values = [
+        sec,
+        nsec,
+        float(out.t),
+        float(state.capture_time),
+        bool(state.valid),
+        *state.p.tolist(),
+        *state.v.tolist(),
+        nx,
+        ny,
+        nz,
+        *state.omega.tolist(),
+        math.asin(max(-1.0, min(1.0, nz))) if math.isfinite(nz) else None,
+        math.atan2(ny, nx),
+        *setpoint.p.tolist(),
+        sx,
+        sy,
+        sz,
+        math.atan2(sy, sx),
+    ]
     p_uav = state.p_uav.tolist()
     v_uav = state.v_uav.tolist()
     dirs = state.cable_dirs.tolist()
@@ -239,21 +303,35 @@ def control_message(
     e_v = out.velocity_error.tolist()
     xi = out.integral.tolist()
     yaw = state.yaw_uav.tolist()
-    for i, name in enumerate(("uav1", "uav2")):
-        cz = dirs[i][2]
-        msg[name] = {
-            "position": _vec(p_uav[i]),
-            "velocity": _vec(v_uav[i]),
-            "yaw": yaw[i],
-            "cable_dir": _vec(dirs[i]),
-            "cable_angle": math.acos(max(-1.0, min(1.0, cz))) if math.isfinite(cz) else None,
-            "force": _vec(force[i]),
-            "position_error": _vec(e_p[i]),
-            "velocity_error": _vec(e_v[i]),
-            "integral": xi[i],
-        }
-    msg["extra"] = {k: float(v) for k, v in extra.items()} if extra else {}
-    return msg
+    for i in (0, 1):
+        d = dirs[i]
+        cz = d[2]
+        values += (
+            *p_uav[i],
+            *v_uav[i],
+            yaw[i],
+            *d,
+            math.acos(max(-1.0, min(1.0, cz))) if math.isfinite(cz) else None,
+            *force[i],
+            *e_p[i],
+            *e_v[i],
+            xi[i],
+        )
+    return values
+
+
+def control_message(
+    state: SystemState,
+    setpoint: Setpoint,
+    out: ControlOutput,
+    extra: Mapping[str, float] | None,
+) -> dict:
+    """The ``/control/state`` message as a dict (what `CONTROL_TEMPLATE` writes as JSON).
+
+    Bar pitch and yaw follow n = (cos(theta) cos(psi), cos(theta) sin(psi), sin(theta));
+    cable angles are from vertical."""
+    extra_dict = {k: float(v) for k, v in extra.items()} if extra else {}
+    return CONTROL_TEMPLATE.fill([*control_values(state, setpoint, out), extra_dict])
 
 
 def _plain(obj: Any) -> Any:
@@ -271,89 +349,35 @@ def _plain(obj: Any) -> Any:
     raise TypeError(f"cannot write {type(obj).__name__} to the log")
 
 
-class Recorder:
-    """Writes the loop's records to an MCAP file (docs/log-schema.md lists every channel).
-
-    Parameters
-    ----------
-    path: the .mcap file (created; parent folders too).
-    chunk_size: bytes of messages per MCAP chunk before it is written out.
-    flush_period: s of log time between forced flushes (chunk finished + file flushed):
-        the most a SIGKILL can lose.
-    scene_rate: Hz of ``/scene`` and ``/tf`` (`write_scene` drops calls in between).
-    threaded: encode and write on a background thread: the caller only queues its records
-        (a few us a tick), the JSON encoding and file I/O happen on the thread; the file's
-        content is identical.
-    compression: ``"zstd"`` (default: 40 % smaller files than lz4 at the same speed for
-        these JSON records, docs/benchmarks.md), ``"lz4"`` or ``"none"``, per chunk.
-    attachments, bar_length: the scene's geometry (`system.attachments`, d_i in m along n;
-        `system.bar_length`, m), used when `write_scene` is not given them.
-    """
+class _LogWriter:
+    """The writer side of a `Recorder`: channels, the JSON of each record, the MCAP file and
+    its flushes. Its record methods take plain values only (numbers, strings, lists, dicts,
+    bytes; the first one the log time in ns), so a writer process can run them."""
 
     def __init__(
         self,
-        path: Path | str,
-        chunk_size: int = 65536,
-        flush_period: float = 1.0,
-        scene_rate: float = 20.0,
-        threaded: bool = False,
-        compression: str = "zstd",
-        attachments: Sequence[float] = (1.0, -1.0),
-        bar_length: float = 2.0,
+        path: Path,
+        chunk_size: int,
+        compression: str,
+        flush_ns: int,
         live: LiveServer | None = None,
     ) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("wb")
+        self._file = path.open("wb")
         writer = FastWriter(
             self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
         )
         self._writer = writer if live is None else live.tee(writer)  # the live view's hook
         self._writer.start(profile="", library="groundstation.logs.recorder")
-        self._flush_ns = _ns(flush_period)
+        self._flush_ns = flush_ns
         self._next_flush = 0
-        self._scene_rate = scene_rate
-        self._attachments = tuple(attachments)
-        self._bar_length = bar_length
-        self._scene_tick = -1
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._closed = False
-        self._queue: queue.SimpleQueue | None = None
-        self._thread: threading.Thread | None = None
-        self._error: BaseException | None = None
         for topic, schema_name in REQUIRED_TOPICS.items():
             self._channel(topic, schema_name)
-        if threaded:
-            self._queue = queue.SimpleQueue()
-            self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
-            self._thread.start()
-
-    # --- plumbing --------------------------------------------------------------------------
-
-    def _submit(self, fn: Callable[..., None], *args: Any) -> None:
-        """Run fn(*args) now, or, threaded, on the writer thread in call order: the caller
-        only queues its (immutable) records; encoding and writing happen there."""
-        if self._queue is None:
-            fn(*args)
-            return
-        if self._error is not None:
-            raise RuntimeError("recorder thread failed") from self._error
-        self._queue.put((fn, args))
-
-    def _drain(self) -> None:
-        assert self._queue is not None
-        while (item := self._queue.get()) is not None:
-            if self._error is not None:
-                continue
-            try:
-                item[0](*item[1])
-            except BaseException as exc:
-                self._error = exc
 
     def _channel(self, topic: str, schema_name: str, schema: Mapping | bytes | None = None) -> int:
         """The channel id of `topic`, registering it (and its schema: `schema` as a mapping or
-        as the exact bytes, else the shipped one) on first use (writer side)."""
+        as the exact bytes, else the shipped one) on first use."""
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
@@ -374,20 +398,284 @@ class Recorder:
         cid = self._channels[topic] = self._writer.register_channel(topic, "json", sid)
         return cid
 
-    def _write(self, cid: int, log_ns: int, pub_ns: int, msg: Any, seq: int = 0) -> None:
-        """Write `msg` (JSON-encoded by orjson, NaN and infinities as null; or bytes as they
-        are) and flush when `flush_period` of log time has passed (writer side)."""
-        data = msg if type(msg) is bytes else _dumps(msg)
+    def _write(self, cid: int, log_ns: int, pub_ns: int, data: bytes, seq: int = 0) -> None:
+        """Write one encoded message and flush when `flush_period` of log time has passed."""
         self._writer.add_message(cid, log_ns, data, pub_ns, seq)
         if log_ns >= self._next_flush:
-            self._flush()
+            self.flush()
             self._next_flush = log_ns + self._flush_ns
 
-    def _flush(self) -> None:
+    def flush(self) -> None:
         flush: Callable[[], None] | None = getattr(self._writer, "flush", None)
         if flush is not None:  # mcap >= 1.6; older writers finish chunks by size only
             flush()
         self._file.flush()
+
+    def close(self) -> None:
+        self._writer.finish()
+        self._file.close()
+
+    # --- the records (plain values in, see the Recorder's write_* for what they mean) --------
+
+    def config(self, ns: int, msg: dict) -> None:
+        self._write(self._channels["/config"], ns, ns, _dumps(msg))
+        self.flush()
+
+    def frame(
+        self,
+        log_ns: int,
+        pub_ns: int,
+        seq: int,
+        prefix: str,
+        names: list[str],
+        valid: list[bool],
+        poses: list[float],
+        side: list,
+    ) -> None:
+        sec, nsec = divmod(pub_ns, _E9)
+        pose = POSE_TEMPLATE.json
+        k = 0
+        for name, ok in zip(names, valid, strict=True):
+            if ok:
+                cid = self._channel(f"{prefix}/{name}", POSE)
+                self._write(cid, log_ns, pub_ns, pose([sec, nsec, *poses[k : k + 7]]), seq)
+                k += 7
+        msg = FRAME_TEMPLATE.json([sec, nsec, *side], dumps(names), dumps(valid))
+        self._write(self._channel(f"{prefix}/frame", MOCAP_FRAME), log_ns, pub_ns, msg, seq)
+
+    def truth(self, ns: int, names: list[str], poses: list[float]) -> None:
+        sec, nsec = divmod(ns, _E9)
+        pose = POSE_TEMPLATE.json
+        for k, name in enumerate(names):
+            cid = self._channel(f"/sim/truth/{name}", POSE)
+            self._write(cid, ns, ns, pose([sec, nsec, *poses[7 * k : 7 * k + 7]]))
+
+    def rc(self, ns: int, prefix: str, vehicle: str, channels: list[int]) -> None:
+        msg = RC_TEMPLATE.json(divmod(ns, _E9), dumps(vehicle), dumps(channels))
+        self._write(self._channel(f"{prefix}/{vehicle}", RC), ns, ns, msg)
+
+    def control(
+        self, log_ns: int, pub_ns: int, topic: str, values: list, extra: dict | None
+    ) -> None:
+        msg = CONTROL_TEMPLATE.json(values, _EMPTY if extra is None else dumps(extra))
+        self._write(self._channel(topic, CONTROL), log_ns, pub_ns, msg)
+
+    def raw(
+        self,
+        log_ns: int,
+        topic: str,
+        schema_name: str,
+        schema_bytes: bytes,
+        pub_ns: int,
+        seq: int,
+        data: bytes,
+    ) -> None:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, schema_name or "unknown", schema_bytes or None)
+        self._write(cid, log_ns, pub_ns, data, seq)
+
+    def event(self, ns: int, msg: dict) -> None:
+        self._write(self._channels["/events"], ns, ns, _dumps(msg))
+
+    def scene(self, ns: int, bar_length: float, scene_values: list, tf_values: list) -> None:
+        self._write(
+            self._channels["/scene"], ns, ns, scene.scene_template(bar_length).json(scene_values)
+        )
+        self._write(self._channels["/tf"], ns, ns, scene.TF_TEMPLATE.json(tf_values))
+
+    def json(
+        self, ns: int, topic: str, msg: dict, schema_name: str, schema: Mapping | None
+    ) -> None:
+        self._write(self._channel(topic, schema_name, schema), ns, ns, _dumps(msg))
+
+
+_WRITERS = ("inline", "thread", "process")
+_BATCH = 64  # records a writer process gets at once (the caller sends no later than that)
+
+
+def _pack(batch: list) -> bytes:
+    """A batch of (record, args) for the writer process: marshal (plain values, fast), or
+    pickle when a value is not plain (a numpy scalar in a `write_json` message ...)."""
+    try:
+        return b"m" + marshal.dumps(batch)
+    except ValueError:
+        return b"p" + pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _unpack(data: bytes) -> list:
+    return marshal.loads(data[1:]) if data[:1] == b"m" else pickle.loads(data[1:])
+
+
+def _serve(conn: Any, parent_end: Any, args: tuple) -> None:
+    """The writer process: write every batch the recorder sends until it says stop (an empty
+    message) or its end of the pipe closes (the recorder's process died: the file is then
+    finished all the same), and answer the first error (text) or None."""
+    parent_end.close()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the recorder's to handle
+    writer = _LogWriter(*args)
+    error: str | None = None
+    try:
+        while True:
+            try:
+                data = conn.recv_bytes()
+            except (EOFError, OSError):
+                break
+            if not data:
+                break
+            if error is not None:
+                continue
+            try:
+                for name, values in _unpack(data):
+                    getattr(writer, name)(*values)
+            except Exception:
+                error = traceback.format_exc(limit=4)
+    finally:
+        writer.close()
+        with contextlib.suppress(BrokenPipeError, OSError):
+            conn.send(error)
+
+
+class Recorder:
+    """Writes the loop's records to an MCAP file (docs/log-schema.md lists every channel).
+
+    Parameters
+    ----------
+    path: the .mcap file (created; parent folders too).
+    chunk_size: bytes of messages per MCAP chunk before it is written out.
+    flush_period: s of log time between forced flushes (chunk finished + file flushed):
+        the most a SIGKILL can lose.
+    scene_rate: Hz of ``/scene`` and ``/tf`` (`write_scene` drops calls in between).
+    threaded: the same as ``writer="thread"``.
+    compression: ``"zstd"`` (default: 40 % smaller files than lz4 at the same speed for
+        these JSON records, docs/benchmarks.md), ``"lz4"`` or ``"none"``, per chunk.
+    attachments, bar_length: the scene's geometry (`system.attachments`, d_i in m along n;
+        `system.bar_length`, m), used when `write_scene` is not given them.
+    live: a `LiveServer` that gets every message too (not with a writer process: then the
+        writer is a thread).
+    writer: where the JSON encoding and the file writing happen: ``"inline"`` (in the call),
+        ``"thread"`` (a background thread: the caller only queues its records, but the thread
+        holds the GIL while it encodes) or ``"process"`` (a writer process on another core: the
+        caller only takes the numbers out of its records and hands them over in batches of
+        `_BATCH`, at least every quarter `flush_period` of log time; the writer process
+        flushes that much earlier, so a SIGKILL of either process still loses at most
+        `flush_period`; killing the caller alone loses only the last batch, the writer
+        process then finishes the file). The file's content is the same in all three.
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        chunk_size: int = 65536,
+        flush_period: float = 1.0,
+        scene_rate: float = 20.0,
+        threaded: bool = False,
+        compression: str = "zstd",
+        attachments: Sequence[float] = (1.0, -1.0),
+        bar_length: float = 2.0,
+        live: LiveServer | None = None,
+        writer: str | None = None,
+    ) -> None:
+        mode = writer if writer is not None else ("thread" if threaded else "inline")
+        if mode not in _WRITERS:
+            raise ValueError(f"Recorder: writer must be one of {', '.join(_WRITERS)}, got {mode!r}")
+        if mode == "process" and live is not None:
+            mode = "thread"  # the live server lives in this process
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.writer = mode
+        self._scene_rate = scene_rate
+        self._attachments = tuple(attachments)
+        self._bar_length = bar_length
+        self._scene_tick = -1
+        self._closed = False
+        self._error: BaseException | None = None
+        flush_ns = _ns(flush_period)
+        self._send_ns = flush_ns // 4
+        self._next_send = 0
+        self._batch: list = []
+        self._queue: queue.SimpleQueue | None = None
+        self._thread: threading.Thread | None = None
+        self._process: Any = None
+        self._conn: Any = None
+        self._ops: dict[str, Callable[..., None]] = {}
+        if mode == "process":
+            ctx: Any = multiprocessing.get_context(
+                "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+            )
+            mine, theirs = ctx.Pipe()
+            args = (self.path, chunk_size, compression, flush_ns - self._send_ns)
+            self._process = ctx.Process(
+                target=_serve, args=(theirs, mine, args), name="recorder", daemon=True
+            )
+            self._process.start()
+            theirs.close()
+            self._conn = mine
+            self._submit = self._submit_process  # type: ignore[method-assign]
+            return
+        sink = _LogWriter(self.path, chunk_size, compression, flush_ns, live)
+        self._sink = sink
+        self._ops = {name: getattr(sink, name) for name in _RECORDS}
+        if mode == "thread":
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
+            self._thread.start()
+            self._submit = self._submit_thread  # type: ignore[method-assign]
+
+    # --- plumbing --------------------------------------------------------------------------
+
+    def _submit(self, name: str, *args: Any) -> None:
+        """Run writer record `name` with `args` (plain values, the log time in ns first): now,
+        queued for the writer thread, or batched for the writer process, in call order."""
+        self._ops[name](*args)
+
+    def _submit_thread(self, name: str, *args: Any) -> None:
+        if self._error is not None:
+            raise RuntimeError("recorder thread failed") from self._error
+        assert self._queue is not None
+        self._queue.put((name, args))
+
+    def _submit_process(self, name: str, *args: Any) -> None:
+        batch = self._batch
+        batch.append((name, args))
+        if len(batch) >= _BATCH or args[0] >= self._next_send:
+            self._send()
+            self._next_send = args[0] + self._send_ns
+
+    def _send(self) -> None:
+        if self._conn.poll():  # the writer process answers only when it stops: an error
+            self._stop()
+        if self._batch:
+            self._conn.send_bytes(_pack(self._batch))
+            self._batch = []
+
+    def _stop(self) -> None:
+        """End the writer process (what it has is written, the file finished); raise its
+        error, if it had one."""
+        conn, self._conn = self._conn, None
+        if conn is None:
+            return
+        try:
+            if not conn.poll():
+                conn.send_bytes(b"")
+            error = conn.recv()
+        except (EOFError, OSError) as exc:
+            error = f"the writer process ended without an answer ({exc})"
+        finally:
+            conn.close()
+            self._process.join()
+        if error is not None:
+            raise RuntimeError(f"recorder process failed:\n{error}")
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while (item := self._queue.get()) is not None:
+            if self._error is not None:
+                continue
+            try:
+                self._ops[item[0]](*item[1])
+            except BaseException as exc:
+                self._error = exc
 
     # --- the loop's stages -----------------------------------------------------------------
 
@@ -395,11 +683,7 @@ class Recorder:
         """``/config``: the full resolved config (plain mapping, e.g. `to_plain(config)`), once
         at start, flushed at once so even a killed log can be replayed."""
         msg = json.loads(json.dumps(config, default=_plain))
-        self._submit(self._config_now, _ns(t), msg)
-
-    def _config_now(self, ns: int, msg: dict) -> None:
-        self._write(self._channels["/config"], ns, ns, msg)
-        self._flush()
+        self._submit("config", _ns(t), msg)
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
         """``<prefix>/<body>`` (foxglove.PoseInFrame) per tracked body, then
@@ -408,55 +692,34 @@ class Recorder:
         and a stale pose would be drawn as current); its valid flag says it was lost.
         The MCAP sequence of every message of the frame is the frame number (mod 2^32).
         """
-        self._submit(self._frame_now, t, frame, prefix)
-
-    def _frame_now(self, t: float, frame: PoseFrame, prefix: str) -> None:
-        log_ns = _ns(t)
-        pub_ns = _ns(frame.capture_time)
-        ts = _stamp(pub_ns)
-        seq = frame.frame_number & 0xFFFFFFFF
         names = []
         valid = []
+        poses: list[float] = []
         for body in frame.bodies:
             names.append(body.name)
             ok = bool(body.valid)
             valid.append(ok)
             if ok:
-                cid = self._channel(f"{prefix}/{body.name}", POSE)
-                self._write(
-                    cid, log_ns, pub_ns, pose_message(ts, body.position, body.orientation), seq
-                )
-        side = {
-            "timestamp": ts,
-            "frame_number": int(frame.frame_number),
-            "capture_time": float(frame.capture_time),
-            "receive_time": float(frame.receive_time),
-            "bodies": names,
-            "valid": valid,
-        }
-        self._write(self._channel(f"{prefix}/frame", MOCAP_FRAME), log_ns, pub_ns, side, seq)
+                poses += body.position.tolist()
+                poses += body.orientation.tolist()
+        number = int(frame.frame_number)
+        capture = float(frame.capture_time)
+        side = [number, capture, float(frame.receive_time)]
+        args = (_ns(capture), number & 0xFFFFFFFF, prefix, names, valid, poses, side)
+        self._submit("frame", _ns(t), *args)
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         """``/sim/truth/<name>`` (foxglove.PoseInFrame): the plant's (position, quaternion
         x y z w) per body, world frame; the bar's body x along its n."""
-        self._submit(self._truth_now, t, poses)
-
-    def _truth_now(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
-        ns = _ns(t)
-        ts = _stamp(ns)
-        for name, (position, orientation) in poses.items():
-            cid = self._channel(f"/sim/truth/{name}", POSE)
-            msg = pose_message(ts, np.asarray(position), np.asarray(orientation))
-            self._write(cid, ns, ns, msg)
+        numbers: list[float] = []
+        for position, orientation in poses.values():
+            numbers += np.asarray(position).tolist()
+            numbers += np.asarray(orientation).tolist()
+        self._submit("truth", _ns(t), list(poses), numbers)
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         """``<topic_prefix>/<vehicle>`` (groundstation.RcCommand): the 18 channel values sent."""
-        self._submit(self._rc_now, cmd, topic_prefix)
-
-    def _rc_now(self, cmd: RcCommand, topic_prefix: str) -> None:
-        ns = _ns(cmd.t)
-        msg = {"timestamp": _stamp(ns), "vehicle": cmd.vehicle, "channels": list(cmd.channels)}
-        self._write(self._channel(f"{topic_prefix}/{cmd.vehicle}", RC), ns, ns, msg)
+        self._submit("rc", _ns(cmd.t), topic_prefix, cmd.vehicle, [int(c) for c in cmd.channels])
 
     def write_control(
         self,
@@ -474,19 +737,8 @@ class Recorder:
         Bar pitch and yaw follow n = (cos(theta) cos(psi), cos(theta) sin(psi), sin(theta)).
         """
         extra = {k: float(v) for k, v in extra.items()} if extra else None
-        self._submit(self._control_now, t, state, setpoint, out, extra, topic)
-
-    def _control_now(
-        self,
-        t: float,
-        state: SystemState,
-        setpoint: Setpoint,
-        out: ControlOutput,
-        extra: dict[str, float] | None,
-        topic: str,
-    ) -> None:
-        msg = control_message(state, setpoint, out, extra)
-        self._write(self._channel(topic, CONTROL), _ns(t), _ns(out.t), msg)
+        values = control_values(state, setpoint, out)
+        self._submit("control", _ns(t), _ns(out.t), topic, values, extra)
 
     def write_raw(
         self,
@@ -505,24 +757,7 @@ class Recorder:
         else `schema_bytes` as given (e.g. the source log's), else the shipped schema of that
         name, else a bare object schema. An empty `schema_name` is registered as "unknown".
         """
-        self._submit(
-            self._raw_now, topic, schema_name, schema_bytes, log_ns, pub_ns, seq, bytes(data)
-        )
-
-    def _raw_now(
-        self,
-        topic: str,
-        schema_name: str,
-        schema_bytes: bytes,
-        log_ns: int,
-        pub_ns: int,
-        seq: int,
-        data: bytes,
-    ) -> None:
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._channel(topic, schema_name or "unknown", schema_bytes or None)
-        self._write(cid, log_ns, pub_ns, data, seq)
+        self._submit("raw", log_ns, topic, schema_name, schema_bytes, pub_ns, seq, bytes(data))
 
     def write_event(self, t: float, level: str, name: str, message: str) -> None:
         """``/events`` (foxglove.Log). level: debug, info, warning, error or fatal. name: the
@@ -543,7 +778,7 @@ class Recorder:
             "file": "",
             "line": 0,
         }
-        self._submit(self._write, self._channels["/events"], ns, ns, msg)
+        self._submit("event", ns, msg)
 
     def write_scene(
         self,
@@ -563,26 +798,12 @@ class Recorder:
         if tick <= self._scene_tick or not state.valid:
             return
         self._scene_tick = tick
-        self._submit(
-            self._scene_now,
-            _ns(t),
-            state,
-            setpoint,
-            self._attachments if attachments is None else attachments,
-            self._bar_length if bar_length is None else bar_length,
-        )
-
-    def _scene_now(
-        self,
-        ns: int,
-        state: SystemState,
-        setpoint: Setpoint,
-        attachments: Sequence[float],
-        bar_length: float,
-    ) -> None:
-        update = scene.scene_update(ns, state, setpoint, attachments, bar_length)
-        self._write(self._channels["/scene"], ns, ns, update)
-        self._write(self._channels["/tf"], ns, ns, scene.frame_transforms(ns, state, setpoint))
+        ns = _ns(t)
+        poses = scene.scene_poses(state, setpoint)
+        attachments = self._attachments if attachments is None else attachments
+        values = scene.scene_values(ns, state, setpoint, attachments, poses)
+        length = float(self._bar_length if bar_length is None else bar_length)
+        self._submit("scene", ns, length, values, scene.tf_values(ns, poses))
 
     def write_json(
         self,
@@ -600,12 +821,7 @@ class Recorder:
         ns = _ns(t)
         msg = dict(message)
         msg.setdefault("timestamp", _stamp(ns))
-        self._submit(self._json_now, topic, ns, msg, schema_name, schema)
-
-    def _json_now(
-        self, topic: str, ns: int, msg: dict, schema_name: str, schema: Mapping | None
-    ) -> None:
-        self._write(self._channel(topic, schema_name, schema), ns, ns, msg)
+        self._submit("json", ns, topic, msg, schema_name, None if schema is None else dict(schema))
 
     # --- lifetime --------------------------------------------------------------------------
 
@@ -614,11 +830,16 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        if self._conn is not None:
+            try:
+                self._send()
+            finally:
+                self._stop()
+            return
         if self._queue is not None and self._thread is not None:
             self._queue.put(None)
             self._thread.join()
-        self._writer.finish()
-        self._file.close()
+        self._sink.close()
         if self._error is not None:
             raise RuntimeError("recorder thread failed") from self._error
 
@@ -627,3 +848,6 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_RECORDS = ("config", "frame", "truth", "rc", "control", "raw", "event", "scene", "json")

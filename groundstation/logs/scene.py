@@ -14,12 +14,25 @@ Transforms: world -> bar, uav1, uav2, setpoint (the same poses as the entities).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Mapping, Sequence
 
+from groundstation.logs.encode import Template, V, xyz, xyzw
 from groundstation.signals import Setpoint, SystemState
 from mocap.geometry import quat_from_yaw, quat_of_axis
 
-__all__ = ["WORLD_FRAME", "frame_transforms", "scene_update", "stamp"]
+__all__ = [
+    "TF_TEMPLATE",
+    "WORLD_FRAME",
+    "frame_transforms",
+    "scene_json",
+    "scene_poses",
+    "scene_template",
+    "scene_update",
+    "scene_values",
+    "stamp",
+    "tf_values",
+]
 
 WORLD_FRAME = "world"
 _BAR_COLOR = {"r": 0.95, "g": 0.55, "b": 0.1, "a": 1.0}
@@ -30,6 +43,7 @@ _UAV_COLORS = (
     {"r": 0.85, "g": 0.2, "b": 0.85, "a": 1.0},
 )
 _ZERO = {"sec": 0, "nsec": 0}
+_TS = {"sec": V, "nsec": V}  # a varying time stamp in a shape
 
 
 def stamp(ns: int) -> dict:
@@ -69,45 +83,32 @@ def _entity(ts: dict, entity_id: str, **primitives: list) -> dict:
     return out
 
 
-def _bar_cube(p: list[float], q: Sequence[float], length: float, color: dict) -> dict:
+def _bar_cube(p: Sequence[float], q: Sequence[float], length: float, color: dict) -> dict:
     return {"pose": _pose(p, q), "size": {"x": length, "y": 0.03, "z": 0.03}, "color": color}
 
 
-def _poses(
+def scene_poses(
     state: SystemState, setpoint: Setpoint
 ) -> dict[str, tuple[list[float], Sequence[float]]]:
     """Name -> (position, quaternion x y z w) of the bar, the vehicles and the set-point."""
-    out: dict[str, tuple[list[float], Sequence[float]]] = {
-        "bar": (state.p.tolist(), quat_of_axis(state.n.tolist()))
+    p_uav = state.p_uav.tolist()
+    yaw = state.yaw_uav.tolist()
+    return {
+        "bar": (state.p.tolist(), quat_of_axis(state.n.tolist())),
+        "uav1": (p_uav[0], quat_from_yaw(float(yaw[0]))),
+        "uav2": (p_uav[1], quat_from_yaw(float(yaw[1]))),
+        "setpoint": (setpoint.p.tolist(), quat_of_axis(setpoint.n.tolist())),
     }
-    for i, name in enumerate(("uav1", "uav2")):
-        out[name] = (state.p_uav[i].tolist(), quat_from_yaw(float(state.yaw_uav[i])))
-    out["setpoint"] = (setpoint.p.tolist(), quat_of_axis(setpoint.n.tolist()))
-    return out
 
 
-def scene_update(
-    ns: int,
-    state: SystemState,
-    setpoint: Setpoint,
-    attachments: Sequence[float],
+def _scene_shape(
+    ts: dict,
+    poses: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    points: list[dict],
     bar_length: float,
-    vehicle_diameter: float = 0.4,
+    vehicle_diameter: float,
 ) -> dict:
-    """foxglove.SceneUpdate of the estimate at time `ns` (ns, loop clock).
-
-    attachments: d_i (m), signed positions of the cable attachment points along n (P&D (3)).
-    bar_length: m, the drawn length of the bar.
-    """
-    ts = stamp(ns)
-    poses = _poses(state, setpoint)
-    p = poses["bar"][0]
-    n = state.n.tolist()
-    points = []
-    for i, name in enumerate(("uav1", "uav2")):
-        d = attachments[i]
-        points.append({"x": p[0] + d * n[0], "y": p[1] + d * n[1], "z": p[2] + d * n[2]})
-        points.append(_vec(poses[name][0]))
+    """The SceneUpdate of the given time stamp, poses and cable points (values or `V`)."""
     cables = {
         "type": 2,  # LINE_LIST: one segment per pair of points
         "pose": _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]),
@@ -136,18 +137,100 @@ def scene_update(
     return {"deletions": [], "entities": entities}
 
 
-def frame_transforms(ns: int, state: SystemState, setpoint: Setpoint) -> dict:
-    """foxglove.FrameTransforms world -> bar, uav1, uav2, setpoint at time `ns`."""
-    ts = stamp(ns)
-    transforms = []
-    for child, (p, q) in _poses(state, setpoint).items():
-        transforms.append(
+@functools.lru_cache(maxsize=8)
+def scene_template(bar_length: float, vehicle_diameter: float = 0.4) -> Template:
+    """The JSON template of `scene_update` (its values: `scene_values`)."""
+    pose = ([V] * 3, [V] * 4)
+    poses = dict.fromkeys(("bar", "uav1", "uav2", "setpoint"), pose)
+    return Template(
+        _scene_shape(_TS, poses, [xyz() for _ in range(4)], bar_length, vehicle_diameter)
+    )
+
+
+def scene_values(
+    ns: int,
+    state: SystemState,
+    setpoint: Setpoint,
+    attachments: Sequence[float],
+    poses: dict[str, tuple[list[float], Sequence[float]]] | None = None,
+) -> list:
+    """The varying leaves of `scene_update` in order: per entity its time stamp, then the bar's
+    pose, the cable points (attachment p + d_i n, vehicle i), the vehicles' and the set-point's
+    poses. `poses`: `scene_poses(state, setpoint)` if already computed."""
+    sec, nsec = divmod(ns, 1_000_000_000)
+    if poses is None:
+        poses = scene_poses(state, setpoint)
+    p, q = poses["bar"]
+    n = state.n.tolist()
+    out = [sec, nsec, *p, *q, sec, nsec]
+    for i, name in enumerate(("uav1", "uav2")):
+        d = attachments[i]
+        out += (p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2], *poses[name][0])
+    for name in ("uav1", "uav2", "setpoint"):
+        position, q = poses[name]
+        out += (sec, nsec, *position, *q)
+    return out
+
+
+def scene_update(
+    ns: int,
+    state: SystemState,
+    setpoint: Setpoint,
+    attachments: Sequence[float],
+    bar_length: float,
+    vehicle_diameter: float = 0.4,
+) -> dict:
+    """foxglove.SceneUpdate of the estimate at time `ns` (ns, loop clock).
+
+    attachments: d_i (m), signed positions of the cable attachment points along n (P&D (3)).
+    bar_length: m, the drawn length of the bar.
+    """
+    values = scene_values(ns, state, setpoint, attachments)
+    return scene_template(bar_length, vehicle_diameter).fill(values)
+
+
+TF_TEMPLATE = Template(
+    {
+        "transforms": [
             {
-                "timestamp": ts,
+                "timestamp": _TS,
                 "parent_frame_id": WORLD_FRAME,
                 "child_frame_id": child,
-                "translation": _vec(p),
-                "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
+                "translation": xyz(),
+                "rotation": xyzw(),
             }
-        )
-    return {"transforms": transforms}
+            for child in ("bar", "uav1", "uav2", "setpoint")
+        ]
+    }
+)
+
+
+def tf_values(ns: int, poses: dict[str, tuple[list[float], Sequence[float]]]) -> list:
+    """The varying leaves of `frame_transforms` in order (`poses`: `scene_poses`)."""
+    sec, nsec = divmod(ns, 1_000_000_000)
+    out: list = []
+    for name in ("bar", "uav1", "uav2", "setpoint"):
+        p, q = poses[name]
+        out += (sec, nsec, *p, *q)
+    return out
+
+
+def frame_transforms(ns: int, state: SystemState, setpoint: Setpoint) -> dict:
+    """foxglove.FrameTransforms world -> bar, uav1, uav2, setpoint at time `ns`."""
+    return TF_TEMPLATE.fill(tf_values(ns, scene_poses(state, setpoint)))
+
+
+def scene_json(
+    ns: int,
+    state: SystemState,
+    setpoint: Setpoint,
+    attachments: Sequence[float],
+    bar_length: float,
+) -> tuple[bytes, bytes]:
+    """The JSON of `scene_update` and of `frame_transforms` (the same bytes orjson writes of
+    those dicts), the poses computed once for both."""
+    poses = scene_poses(state, setpoint)
+    scene_bytes = scene_template(bar_length).json(
+        scene_values(ns, state, setpoint, attachments, poses)
+    )
+    return scene_bytes, TF_TEMPLATE.json(tf_values(ns, poses))
