@@ -86,7 +86,7 @@ supervisor:
 
 recorder:
   directory: logs
-  chunk_size: 65536
+  chunk_size: 1048576              # about 2 s of records: chunks end at each flush_period
   flush_period: 1.0
   scene_rate: 20.0
   truth: true

@@ -206,10 +206,18 @@ class PreflightConfig:
 @dataclass(frozen=True)
 class RecorderConfig:
     directory: str = "logs"
-    chunk_size: int = spec(65536, doc="bytes per MCAP chunk", ge=1024, le=1 << 30)
+    chunk_size: int = spec(1 << 20, doc="bytes per MCAP chunk", ge=1024, le=1 << 30)
     flush_period: float = spec(1.0, doc="s of log time between forced flushes", gt=0.0, le=3600.0)
     scene_rate: float = spec(20.0, doc="Hz of /scene and /tf", gt=0.0, le=1000.0)
     truth: bool = True
+    truth_rate: float = spec(
+        20.0, doc="Hz of /sim/truth/* (0: every tick; a seeded sim reruns exactly)", ge=0.0
+    )
+    writer: str = spec(
+        "process",
+        doc="where records are encoded and written: inline, thread or process",
+        choices=("inline", "thread", "process"),
+    )
 
 
 @dataclass(frozen=True)

@@ -151,17 +151,19 @@ def recorder_for(
     config: Config, path: Path, threaded: bool = False, live: LiveServer | None = None
 ) -> Recorder:
     """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say;
-    `live` (a `LiveServer`) also gets every message."""
+    `live` (a `LiveServer`) also gets every message; `threaded`: not in the caller's thread
+    (a thread if `recorder.writer` is inline)."""
     r = config.recorder
     return Recorder(
         path,
         chunk_size=r.chunk_size,
         flush_period=r.flush_period,
         scene_rate=r.scene_rate,
-        threaded=threaded,
         attachments=config.system.attachments,
         bar_length=config.system.bar_length,
         live=live,
+        writer="thread" if threaded and r.writer == "inline" else r.writer,
+        truth_rate=r.truth_rate,
     )
 
 

@@ -31,6 +31,7 @@ import signal
 import struct
 import threading
 import traceback
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -38,9 +39,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
+import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
+from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from groundstation.logs import scene
@@ -94,6 +96,10 @@ REQUIRED_TOPICS: dict[str, str] = {
     "/tf": TF,
 }
 
+#: zstd level of the chunks: level 1 writes these JSON records both faster and smaller than
+#: the library's default 3 (tests/benchmarks/bench_recorder.py measures 1 to 3)
+ZSTD_LEVEL = 1
+
 _COMPRESSION = {
     "none": CompressionType.NONE,
     "lz4": CompressionType.LZ4,
@@ -126,7 +132,7 @@ class FastWriter(Writer):
     reads the writer's private state, so it falls back to the stock methods if a future mcap
     release renames it."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, zstd_level: int | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._chunk = getattr(self, "_Writer__chunk_builder", None)
         self._stats = getattr(self, "_Writer__statistics", None)
@@ -134,6 +140,11 @@ class FastWriter(Writer):
         self._finish_chunk = getattr(Writer, "_Writer__finalize_chunk", None)
         if self._stats is None or self._finish_chunk is None:
             self._chunk = None
+        private = ("_Writer__stream", "_Writer__record_builder", "_Writer__chunk_indices")
+        zstd = getattr(self, "_Writer__compression", None) == CompressionType.ZSTD
+        self._zstd = None  # None: the stock chunk end (zstd at its default level 3, lz4, none)
+        if zstd and zstd_level is not None and all(hasattr(self, n) for n in private):
+            self._zstd = zstandard.ZstdCompressor(level=zstd_level)
 
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
@@ -156,7 +167,9 @@ class FastWriter(Writer):
         if buf.tell() > self._limit:
             self._Writer__finalize_chunk()
 
-    def _Writer__finalize_chunk(self) -> None:  # the stock writer's, after the chunk's counts
+    def _Writer__finalize_chunk(self) -> None:
+        """The stock writer's chunk end (the same records), after folding in the chunk's
+        counts, and with zstd at `zstd_level` through one reused compressor."""
         cb = self._chunk
         if cb is not None and cb.num_messages == 0 and cb.message_indices:
             st = self._stats
@@ -175,8 +188,50 @@ class FastWriter(Writer):
             st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
             st.message_end_time = max(hi, st.message_end_time)
             st.message_count += cb.num_messages
-        assert self._finish_chunk is not None
-        self._finish_chunk(self)
+        if self._zstd is None or cb is None:
+            assert self._finish_chunk is not None
+            self._finish_chunk(self)
+            return
+        if cb.num_messages == 0:
+            return
+        st = self._stats
+        assert st is not None
+        st.chunk_count += 1
+        chunk_data = cb.end()
+        chunk = Chunk(
+            compression="zstd",
+            data=self._zstd.compress(chunk_data),
+            message_start_time=cb.message_start_time,
+            message_end_time=cb.message_end_time,
+            uncompressed_crc=zlib.crc32(chunk_data),
+            uncompressed_size=len(chunk_data),
+        )
+        stream = self._Writer__stream  # type: ignore[attr-defined]
+        records = self._Writer__record_builder  # type: ignore[attr-defined]
+        flush = self._Writer__flush  # type: ignore[attr-defined]
+        flush()
+        chunk_start = stream.tell()
+        chunk.write(records)
+        chunk_index = ChunkIndex(
+            message_start_time=chunk.message_start_time,
+            message_end_time=chunk.message_end_time,
+            chunk_start_offset=chunk_start,
+            chunk_length=records.count,
+            message_index_offsets={},
+            message_index_length=0,
+            compression=chunk.compression,
+            compressed_size=len(chunk.data),
+            uncompressed_size=chunk.uncompressed_size,
+        )
+        flush()
+        index_start = stream.tell()
+        for cid, index in cb.message_indices.items():
+            chunk_index.message_index_offsets[cid] = index_start + records.count
+            index.write(records)
+        chunk_index.message_index_length = records.count
+        flush()
+        self._Writer__chunk_indices.append(chunk_index)  # type: ignore[attr-defined]
+        cb.reset()
 
 
 def load_schema(name: str) -> bytes | None:
@@ -364,7 +419,10 @@ class _LogWriter:
     ) -> None:
         self._file = path.open("wb")
         writer = FastWriter(
-            self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
+            self._file,
+            chunk_size=chunk_size,
+            compression=_COMPRESSION[compression],
+            zstd_level=ZSTD_LEVEL,
         )
         self._writer = writer if live is None else live.tee(writer)  # the live view's hook
         self._writer.start(profile="", library="groundstation.logs.recorder")
@@ -553,6 +611,7 @@ class Recorder:
         `system.bar_length`, m), used when `write_scene` is not given them.
     live: a `LiveServer` that gets every message too (not with a writer process: then the
         writer is a thread).
+    truth_rate: Hz of ``/sim/truth/*`` (`write_truth` drops calls in between); 0: every call.
     writer: where the JSON encoding and the file writing happen: ``"inline"`` (in the call),
         ``"thread"`` (a background thread: the caller only queues its records, but the thread
         holds the GIL while it encodes) or ``"process"`` (a writer process on another core: the
@@ -566,7 +625,7 @@ class Recorder:
     def __init__(
         self,
         path: Path | str,
-        chunk_size: int = 65536,
+        chunk_size: int = 1 << 20,
         flush_period: float = 1.0,
         scene_rate: float = 20.0,
         threaded: bool = False,
@@ -575,6 +634,7 @@ class Recorder:
         bar_length: float = 2.0,
         live: LiveServer | None = None,
         writer: str | None = None,
+        truth_rate: float = 0.0,
     ) -> None:
         mode = writer if writer is not None else ("thread" if threaded else "inline")
         if mode not in _WRITERS:
@@ -588,6 +648,8 @@ class Recorder:
         self._attachments = tuple(attachments)
         self._bar_length = bar_length
         self._scene_tick = -1
+        self._truth_rate = truth_rate
+        self._truth_tick = -1
         self._closed = False
         self._error: BaseException | None = None
         flush_ns = _ns(flush_period)
@@ -710,7 +772,12 @@ class Recorder:
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         """``/sim/truth/<name>`` (foxglove.PoseInFrame): the plant's (position, quaternion
-        x y z w) per body, world frame; the bar's body x along its n."""
+        x y z w) per body, world frame; the bar's body x along its n. At `truth_rate`."""
+        if self._truth_rate > 0.0:
+            tick = math.floor(t * self._truth_rate + 1e-6)
+            if tick <= self._truth_tick:
+                return
+            self._truth_tick = tick
         numbers: list[float] = []
         for position, orientation in poses.values():
             numbers += np.asarray(position).tolist()
@@ -801,7 +868,8 @@ class Recorder:
         ns = _ns(t)
         poses = scene.scene_poses(state, setpoint)
         attachments = self._attachments if attachments is None else attachments
-        values = scene.scene_values(ns, state, setpoint, attachments, poses)
+        p_uav = [poses["uav1"][0], poses["uav2"][0]]
+        values = scene.scene_values(ns, state, attachments, p_uav)
         length = float(self._bar_length if bar_length is None else bar_length)
         self._submit("scene", ns, length, values, scene.tf_values(ns, poses))
 

@@ -1,21 +1,24 @@
 """Foxglove 3-D scene of the system: foxglove.SceneUpdate and foxglove.FrameTransforms.
 
-Pure builders of JSON-ready dicts (the recorder writes them to ``/scene`` and ``/tf``). All in
-frame ``world``, z up, metres. Drawn from the estimate (`SystemState`) and the set-point:
+Pure builders of JSON-ready dicts (the recorder writes them to ``/scene`` and ``/tf``), z up,
+metres. Drawn from the estimate (`SystemState`) and the set-point:
 
-- ``bar``: a cube of the bar's length along n (body x along n, no roll:
-  `mocap.geometry.quat_of_axis`);
-- ``cables``: one line per cable, attachment point p + d_i n to the vehicle position;
-- ``uav1``, ``uav2``: flat cylinders at the vehicle positions, yawed to their headings;
-- ``setpoint``: a translucent ghost bar at p*, along n*.
+Transforms (``/tf``): world -> bar (body x along n, no roll: `mocap.geometry.quat_of_axis`),
+uav1, uav2 (at the vehicle positions, yawed to their headings), setpoint (p*, along n*).
 
-Transforms: world -> bar, uav1, uav2, setpoint (the same poses as the entities).
+Entities (``/scene``), each drawn in its own frame of ``/tf`` at its origin (so the poses are
+written once, in ``/tf``; logs before issue 14 drew them in ``world`` with the same poses):
+
+- ``bar``: a cube of the bar's length along its x axis, in frame ``bar``;
+- ``cables``: one line per cable in ``world``, attachment point p + d_i n to the vehicle;
+- ``uav1``, ``uav2``: flat cylinders in frames ``uav1``, ``uav2``;
+- ``setpoint``: a translucent ghost bar in frame ``setpoint``.
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 from groundstation.logs.encode import Template, V, xyz, xyzw
 from groundstation.signals import Setpoint, SystemState
@@ -60,10 +63,10 @@ def _pose(position: Sequence[float], q: Sequence[float]) -> dict:
     return {"position": _vec(position), "orientation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]}}
 
 
-def _entity(ts: dict, entity_id: str, **primitives: list) -> dict:
+def _entity(ts: dict, entity_id: str, frame_id: str, **primitives: list) -> dict:
     out = {
         "timestamp": ts,
-        "frame_id": WORLD_FRAME,
+        "frame_id": frame_id,
         "id": entity_id,
         "lifetime": _ZERO,
         "frame_locked": False,
@@ -101,17 +104,14 @@ def scene_poses(
     }
 
 
-def _scene_shape(
-    ts: dict,
-    poses: Mapping[str, tuple[Sequence[float], Sequence[float]]],
-    points: list[dict],
-    bar_length: float,
-    vehicle_diameter: float,
-) -> dict:
-    """The SceneUpdate of the given time stamp, poses and cable points (values or `V`)."""
+_ORIGIN = ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])  # an entity at its frame's origin
+
+
+def _scene_shape(ts: dict, points: list[dict], bar_length: float, vehicle_diameter: float) -> dict:
+    """The SceneUpdate of the given time stamp and cable points (values or `V`)."""
     cables = {
         "type": 2,  # LINE_LIST: one segment per pair of points
-        "pose": _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]),
+        "pose": _pose(*_ORIGIN),
         "thickness": 0.01,
         "scale_invariant": False,
         "points": points,
@@ -120,55 +120,44 @@ def _scene_shape(
         "indices": [],
     }
     entities = [
-        _entity(ts, "bar", cubes=[_bar_cube(*poses["bar"], bar_length, _BAR_COLOR)]),
-        _entity(ts, "cables", lines=[cables]),
+        _entity(ts, "bar", "bar", cubes=[_bar_cube(*_ORIGIN, bar_length, _BAR_COLOR)]),
+        _entity(ts, "cables", WORLD_FRAME, lines=[cables]),
     ]
     for i, name in enumerate(("uav1", "uav2")):
         cylinder = {
-            "pose": _pose(*poses[name]),
+            "pose": _pose(*_ORIGIN),
             "size": {"x": vehicle_diameter, "y": vehicle_diameter, "z": 0.08},
             "bottom_scale": 1.0,
             "top_scale": 1.0,
             "color": _UAV_COLORS[i],
         }
-        entities.append(_entity(ts, name, cylinders=[cylinder]))
-    ghost = _bar_cube(*poses["setpoint"], bar_length, _GHOST_COLOR)
-    entities.append(_entity(ts, "setpoint", cubes=[ghost]))
+        entities.append(_entity(ts, name, name, cylinders=[cylinder]))
+    ghost = _bar_cube(*_ORIGIN, bar_length, _GHOST_COLOR)
+    entities.append(_entity(ts, "setpoint", "setpoint", cubes=[ghost]))
     return {"deletions": [], "entities": entities}
 
 
 @functools.lru_cache(maxsize=8)
 def scene_template(bar_length: float, vehicle_diameter: float = 0.4) -> Template:
     """The JSON template of `scene_update` (its values: `scene_values`)."""
-    pose = ([V] * 3, [V] * 4)
-    poses = dict.fromkeys(("bar", "uav1", "uav2", "setpoint"), pose)
-    return Template(
-        _scene_shape(_TS, poses, [xyz() for _ in range(4)], bar_length, vehicle_diameter)
-    )
+    return Template(_scene_shape(_TS, [xyz() for _ in range(4)], bar_length, vehicle_diameter))
 
 
 def scene_values(
-    ns: int,
-    state: SystemState,
-    setpoint: Setpoint,
-    attachments: Sequence[float],
-    poses: dict[str, tuple[list[float], Sequence[float]]] | None = None,
+    ns: int, state: SystemState, attachments: Sequence[float], p_uav: list | None = None
 ) -> list:
-    """The varying leaves of `scene_update` in order: per entity its time stamp, then the bar's
-    pose, the cable points (attachment p + d_i n, vehicle i), the vehicles' and the set-point's
-    poses. `poses`: `scene_poses(state, setpoint)` if already computed."""
+    """The varying leaves of `scene_update` in order: the time stamp of each entity and the
+    cable points (attachment point p + d_i n, vehicle i). `p_uav`: the vehicle positions
+    (`state.p_uav` as lists) if already at hand."""
     sec, nsec = divmod(ns, 1_000_000_000)
-    if poses is None:
-        poses = scene_poses(state, setpoint)
-    p, q = poses["bar"]
+    p = state.p.tolist()
     n = state.n.tolist()
-    out = [sec, nsec, *p, *q, sec, nsec]
-    for i, name in enumerate(("uav1", "uav2")):
+    uav = state.p_uav.tolist() if p_uav is None else p_uav
+    out = [sec, nsec, sec, nsec]
+    for i in (0, 1):
         d = attachments[i]
-        out += (p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2], *poses[name][0])
-    for name in ("uav1", "uav2", "setpoint"):
-        position, q = poses[name]
-        out += (sec, nsec, *position, *q)
+        out += (p[0] + d * n[0], p[1] + d * n[1], p[2] + d * n[2], *uav[i])
+    out += (sec, nsec, sec, nsec, sec, nsec)
     return out
 
 
@@ -185,7 +174,7 @@ def scene_update(
     attachments: d_i (m), signed positions of the cable attachment points along n (P&D (3)).
     bar_length: m, the drawn length of the bar.
     """
-    values = scene_values(ns, state, setpoint, attachments)
+    values = scene_values(ns, state, attachments)
     return scene_template(bar_length, vehicle_diameter).fill(values)
 
 
@@ -228,9 +217,6 @@ def scene_json(
     bar_length: float,
 ) -> tuple[bytes, bytes]:
     """The JSON of `scene_update` and of `frame_transforms` (the same bytes orjson writes of
-    those dicts), the poses computed once for both."""
-    poses = scene_poses(state, setpoint)
-    scene_bytes = scene_template(bar_length).json(
-        scene_values(ns, state, setpoint, attachments, poses)
-    )
-    return scene_bytes, TF_TEMPLATE.json(tf_values(ns, poses))
+    those dicts)."""
+    scene_bytes = scene_template(bar_length).json(scene_values(ns, state, attachments))
+    return scene_bytes, TF_TEMPLATE.json(tf_values(ns, scene_poses(state, setpoint)))
