@@ -508,7 +508,7 @@ class _LogWriter:
             cid = self._channel(f"/sim/truth/{name}", POSE)
             self._write(cid, ns, ns, pose([sec, nsec, *poses[7 * k : 7 * k + 7]]))
 
-    def rc(self, ns: int, prefix: str, vehicle: str, channels: list[int]) -> None:
+    def rc(self, ns: int, prefix: str, vehicle: str, channels: Sequence[int]) -> None:
         msg = RC_TEMPLATE.json(divmod(ns, _E9), dumps(vehicle), dumps(channels))
         self._write(self._channel(f"{prefix}/{vehicle}", RC), ns, ns, msg)
 
@@ -616,7 +616,7 @@ class Recorder:
         ``"thread"`` (a background thread: the caller only queues its records, but the thread
         holds the GIL while it encodes) or ``"process"`` (a writer process on another core: the
         caller only takes the numbers out of its records and hands them over in batches of
-        `_BATCH`, at least every quarter `flush_period` of log time; the writer process
+        `_BATCH`, at least every tenth of `flush_period` of log time; the writer process
         flushes that much earlier, so a SIGKILL of either process still loses at most
         `flush_period`; killing the caller alone loses only the last batch, the writer
         process then finishes the file). The file's content is the same in all three.
@@ -653,7 +653,7 @@ class Recorder:
         self._closed = False
         self._error: BaseException | None = None
         flush_ns = _ns(flush_period)
-        self._send_ns = flush_ns // 4
+        self._send_ns = flush_ns // 10
         self._next_send = 0
         self._batch: list = []
         self._queue: queue.SimpleQueue | None = None
@@ -705,10 +705,12 @@ class Recorder:
             self._next_send = args[0] + self._send_ns
 
     def _send(self) -> None:
-        if self._conn.poll():  # the writer process answers only when it stops: an error
-            self._stop()
         if self._batch:
-            self._conn.send_bytes(_pack(self._batch))
+            try:
+                self._conn.send_bytes(_pack(self._batch))
+            except (BrokenPipeError, OSError):  # the writer process is gone: say why
+                self._stop()
+                raise RuntimeError("recorder process ended early") from None
             self._batch = []
 
     def _stop(self) -> None:
@@ -786,7 +788,7 @@ class Recorder:
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         """``<topic_prefix>/<vehicle>`` (groundstation.RcCommand): the 18 channel values sent."""
-        self._submit("rc", _ns(cmd.t), topic_prefix, cmd.vehicle, [int(c) for c in cmd.channels])
+        self._submit("rc", _ns(cmd.t), topic_prefix, cmd.vehicle, tuple(cmd.channels))
 
     def write_control(
         self,
@@ -898,11 +900,12 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        if self._conn is not None:
-            try:
-                self._send()
-            finally:
-                self._stop()
+        if self._process is not None:
+            if self._conn is not None:
+                try:
+                    self._send()
+                finally:
+                    self._stop()
             return
         if self._queue is not None and self._thread is not None:
             self._queue.put(None)

@@ -15,6 +15,7 @@ import argparse
 import copy
 import json
 import math
+import struct
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
@@ -60,7 +62,8 @@ REPLAY_RC_PREFIX = "/replay/rc"
 #: Where the recomputed control state goes (same message type as ``/control/state``).
 REPLAY_CONTROL_TOPIC = "/replay/control/state"
 _RC_PREFIX = "/rc/"
-_TORN = (McapError, ValueError, RuntimeError)  # what mcap and lz4 raise at a torn end
+# what mcap, lz4 and zstd raise at a torn end
+_TORN = (McapError, ValueError, RuntimeError, struct.error, zstandard.ZstdError)
 
 
 @dataclass(frozen=True)

@@ -160,11 +160,12 @@ def write_log(path: Path, ticks: int, **kwargs: object) -> Path:
     return path
 
 
-def _child(path: str, mode: str, flush_period: float) -> None:
+def _child(path: str, mode: str, flush_period: float, writer: str = "inline") -> None:
     """Kill-test child: 'ready' writes to 4.5 s and waits; 'paced' writes at 5x real time,
     printing each tick's loop time, until killed. Chunks are mcap's default 1 MiB (about 4 s
-    of this data), so only the recorder's periodic flush bounds the loss."""
-    rec = Recorder(Path(path), chunk_size=1 << 20, flush_period=flush_period)
+    of this data), so only the recorder's periodic flush bounds the loss. `writer`: the
+    Recorder's (with "process", the writer process is this child's own child)."""
+    rec = Recorder(Path(path), chunk_size=1 << 20, flush_period=flush_period, writer=writer)
     k = 0
     while True:
         write_tick(rec, k)
@@ -177,12 +178,18 @@ def _child(path: str, mode: str, flush_period: float) -> None:
         k += 1
 
 
-def kill_child(path: Path, mode: str, until: float) -> float:
+def kill_child(
+    path: Path, mode: str, until: float, writer: str = "inline", group: bool = False
+) -> float:
     """Run recorder_synth as a child writing `path`; SIGKILL it once it reports loop time
-    `until`; return the last loop time it reported (all of it written before the report)."""
+    `until` (`group`: it and every process it started, at once); return the last loop time it
+    reported (all of it written before the report)."""
     script = Path(__file__)
     child = subprocess.Popen(
-        [sys.executable, str(script), str(path), mode], stdout=subprocess.PIPE, text=True
+        [sys.executable, str(script), str(path), mode, "1.0", writer],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=group,
     )
     try:
         last = -1.0
@@ -191,7 +198,10 @@ def kill_child(path: Path, mode: str, until: float) -> float:
             last = float(line.split()[-1])
             if last >= until:
                 break
-        os.kill(child.pid, signal.SIGKILL)
+        if group:
+            os.killpg(child.pid, signal.SIGKILL)
+        else:
+            os.kill(child.pid, signal.SIGKILL)
     finally:
         child.kill()
         child.wait()
@@ -200,4 +210,9 @@ def kill_child(path: Path, mode: str, until: float) -> float:
 
 
 if __name__ == "__main__":
-    _child(sys.argv[1], sys.argv[2], float(sys.argv[3]) if len(sys.argv) > 3 else 1.0)
+    _child(
+        sys.argv[1],
+        sys.argv[2],
+        float(sys.argv[3]) if len(sys.argv) > 3 else 1.0,
+        sys.argv[4] if len(sys.argv) > 4 else "inline",
+    )
