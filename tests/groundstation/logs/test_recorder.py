@@ -7,6 +7,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import time
 from pathlib import Path
 
 import jsonschema
@@ -31,6 +32,9 @@ PUBLISHED_SHA256 = {
     "FrameTransforms": "95a598789fd7e5a588448cd527fce6a90830a64613ed0daa514a954f7c597099",
 }
 TICKS = 400  # 4 s at 100 Hz: every event, lost bodies, both set-points
+# SHA-256 of the messages (topic, data) but /scene of `syn.write_log(path, 400)` as the recorder
+# wrote them before issue 14 (commit a50fcee)
+BEFORE_ISSUE_14 = "7e15befed2ac7e7c9924afcb75bd0b256bcb92b7269bc67ef3fcefd400d01cf5"
 
 
 @pytest.fixture(scope="module")
@@ -139,13 +143,23 @@ def test_scene_geometry(log: Path) -> None:
         np.testing.assert_allclose(np.linalg.norm(s.p_uav[i] - pts[2 * i]), syn.CABLE, atol=1e-12)
     assert ents["bar"]["cubes"][0]["size"]["x"] == 2.0
     assert ents["setpoint"]["cubes"][0]["color"]["a"] < 1.0  # the ghost
+    # each body is drawn at the origin of its own /tf frame (its pose is written once, there)
+    origin = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+              "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}  # fmt: skip
+    for name, kind in (("bar", "cubes"), ("uav1", "cylinders"), ("setpoint", "cubes")):
+        assert ents[name]["frame_id"] == name and ents[name][kind][0]["pose"] == origin
+    assert ents["cables"]["frame_id"] == "world"
     tfs = next(m for _, ln, _, m in read_messages(log, ["/tf"]) if ln == log_ns)["transforms"]
-    bar = next(x for x in tfs if x["child_frame_id"] == "bar")
-    q = [bar["rotation"][c] for c in "xyzw"]
-    # the bar frame's body x-axis is n
+    tf = {x["child_frame_id"]: x for x in tfs}
+    assert {x["parent_frame_id"] for x in tfs} == {"world"}
+    q = [tf["bar"]["rotation"][c] for c in "xyzw"]
+    # the bar frame's body x-axis is n, its origin p; the vehicles' frames at p_uav
     from mocap.geometry import quat_to_matrix
 
     np.testing.assert_allclose(quat_to_matrix(np.array(q))[:, 0], s.n, atol=1e-12)
+    assert [tf["bar"]["translation"][c] for c in "xyz"] == s.p.tolist()
+    assert [tf["uav2"]["translation"][c] for c in "xyz"] == s.p_uav[1].tolist()
+    assert [tf["setpoint"]["translation"][c] for c in "xyz"] == syn.setpoint(k).p.tolist()
 
 
 def test_non_finite_values_are_written_as_null(tmp_path: Path) -> None:
@@ -180,6 +194,62 @@ def test_same_inputs_give_identical_files_threaded_or_not(tmp_path: Path) -> Non
     b = syn.write_log(tmp_path / "b.mcap", 150)
     c = syn.write_log(tmp_path / "c.mcap", 150, threaded=True)
     assert a.read_bytes() == b.read_bytes() == c.read_bytes()
+    # a writer process writes the same messages (its chunks end a tenth of flush_period
+    # earlier, so the chunking differs), and a file every reader takes
+    d = syn.write_log(tmp_path / "d.mcap", 150, writer="process")
+    assert _messages(d) == _messages(a) and is_complete(d)
+    assert _library_messages(d) == [(t, lt, pt, data) for t, lt, pt, _, data in _messages(a)]
+
+
+def _messages(path: Path) -> list[tuple]:
+    return [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in iter_raw(path)]
+
+
+def test_records_are_the_bytes_written_before_issue_14(tmp_path: Path) -> None:
+    """Templates and the writer process change how records are encoded, not what: every
+    message of the synthetic flight (but /scene, whose bodies now sit in their /tf frames) is
+    the very bytes the recorder wrote before issue 14, whatever the writer."""
+    for writer in ("inline", "process"):
+        path = syn.write_log(tmp_path / f"{writer}.mcap", 400, writer=writer)
+        digest = hashlib.sha256()
+        for m in iter_raw(path):
+            if m.topic != "/scene":
+                digest.update(m.topic.encode() + b"\0" + m.data + b"\0")
+        assert digest.hexdigest() == BEFORE_ISSUE_14
+
+
+def test_templates_write_what_orjson_writes_of_the_record(tmp_path: Path) -> None:
+    """`Template.json(values)` is byte for byte `orjson.dumps(Template.fill(values))`, for
+    every hot record and the inputs a fast path could get wrong (NaN, inf, integers, clamps)."""
+    import orjson
+
+    from groundstation.logs.recorder import CONTROL_TEMPLATE, control_values
+
+    for x, sp, u, extra in _variants():
+        values = control_values(x, sp, u)
+        tail = {k: float(v) for k, v in extra.items()} if extra else {}
+        want = orjson.dumps(CONTROL_TEMPLATE.fill([*values, tail]))
+        assert CONTROL_TEMPLATE.json(values, orjson.dumps(tail)) == want
+        if x.valid:
+            poses = scene.scene_poses(x, sp)
+            values = scene.scene_values(5_000_000_007, x, syn.ATTACHMENTS)
+            got = scene.scene_json(5_000_000_007, x, sp, syn.ATTACHMENTS, 2.0)
+            want_scene = scene.scene_update(5_000_000_007, x, sp, syn.ATTACHMENTS, 2.0)
+            assert got == (orjson.dumps(want_scene), orjson.dumps(scene.frame_transforms(
+                5_000_000_007, x, sp)))  # fmt: skip
+            assert len(values) == scene.scene_template(2.0).leaves
+            assert len(scene.tf_values(1, poses)) == scene.TF_TEMPLATE.leaves
+
+
+def test_truth_rate_keeps_one_truth_per_period(tmp_path: Path) -> None:
+    path = syn.write_log(tmp_path / "truth.mcap", 100, truth_rate=20.0)
+    times = [m.log_time for m in iter_raw(path, ["/sim/truth/bar"])]
+    slots = {math.floor(syn.loop_time(k) * 20.0 + 1e-6) for k in range(100)}
+    assert len(times) == len(slots) == 21
+    every = [
+        m.log_time for m in iter_raw(syn.write_log(tmp_path / "all.mcap", 100), ["/sim/truth/bar"])
+    ]
+    assert set(times) <= set(every) and len(every) == 100
 
 
 def _reference(tmp_path: Path, ticks: int) -> list[tuple]:
@@ -199,17 +269,36 @@ def _library_messages(path: Path) -> list[tuple]:
     return out
 
 
-@pytest.mark.parametrize("mode", ["ready", "paced"])
-def test_sigkilled_writer_loses_at_most_the_last_second(tmp_path: Path, mode: str) -> None:
-    path = tmp_path / f"killed_{mode}.mcap"
+@pytest.mark.parametrize(
+    ("mode", "writer", "group"),
+    [
+        ("ready", "inline", False),
+        ("paced", "inline", False),
+        ("paced", "process", False),  # the recorder's process killed, its writer process not
+        ("paced", "process", True),  # both killed at once
+    ],
+)
+def test_sigkilled_writer_loses_at_most_the_last_second(
+    tmp_path: Path, mode: str, writer: str, group: bool
+) -> None:
+    path = tmp_path / f"killed_{mode}_{writer}.mcap"
     # at 4 s a 1 MiB chunk holds about 2.3 s of data: without the flush the loss would be >1 s
-    reported = syn.kill_child(path, mode, until=4.0)
+    reported = syn.kill_child(path, mode, until=4.0, writer=writer, group=group)
     assert reported >= 4.0
-    assert not is_complete(path)
+    if writer == "process" and not group:
+        # the writer process sees its pipe close, writes what it got and finishes the file
+        deadline = time.monotonic() + 30.0
+        while not is_complete(path) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert is_complete(path)
+    else:
+        assert not is_complete(path)
     got = [(m.topic, m.log_time, m.publish_time, m.data) for m in iter_raw(path)]
     last_ns = max(m[1] for m in got)
-    # everything up to one flush period (1 s of log time) before the last reported tick
-    assert last_ns >= round((reported - 1.0) * 1e9)
+    # everything up to one flush period (1 s of log time) before the last reported tick; with
+    # only the caller killed, all but its last batch (a tenth of flush_period at most)
+    lost = 0.1 if writer == "process" and not group else 1.0
+    assert last_ns >= round((reported - lost) * 1e9)
     # ... and exactly what an unkilled writer writes, in order: a clean prefix
     ref = _reference(tmp_path, int(reported * syn.RATE) + 200)
     assert got == ref[: len(got)]
@@ -481,10 +570,17 @@ def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None
     from groundstation.logs.recorder import FastWriter
 
     files = []
-    for cls in (Writer, FastWriter):
-        path = tmp_path / f"{cls.__name__}.mcap"
+    # lz4 through the stock chunk end, zstd at the stock level 3 through the reused compressor
+    writers = [
+        (Writer, CompressionType.LZ4, {}),
+        (FastWriter, CompressionType.LZ4, {}),
+        (Writer, CompressionType.ZSTD, {}),
+        (FastWriter, CompressionType.ZSTD, {"zstd_level": 3}),
+    ]
+    for n, (cls, compression, kw) in enumerate(writers):
+        path = tmp_path / f"{cls.__name__}{n}.mcap"
         with path.open("wb") as f:
-            w = cls(f, chunk_size=4096, compression=CompressionType.LZ4)
+            w = cls(f, chunk_size=4096, compression=compression, **kw)
             w.start(profile="", library="test")
             sid = w.register_schema("s", "jsonschema", b"{}")
             cids = [w.register_channel(f"/c{i}", "json", sid) for i in range(3)]
@@ -495,4 +591,4 @@ def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None
                     w.flush()
             w.finish()
         files.append(path.read_bytes())
-    assert files[0] == files[1]
+    assert files[0] == files[1] and files[2] == files[3] and files[0] != files[2]
