@@ -13,13 +13,13 @@ Files whose writer was killed (no footer) are read up to their last whole chunk.
 
 from __future__ import annotations
 
-import json
 import struct
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
+import orjson
 from mcap.exceptions import InvalidMagic
 from mcap.opcode import Opcode
 from mcap.writer import MCAP0_MAGIC
@@ -124,7 +124,7 @@ def read_json_messages(
 ) -> Iterator[tuple[str, int, int, dict]]:
     """(topic, log_time ns, publish_time ns, decoded JSON) in file order (see `iter_raw`)."""
     for m in iter_raw(path, topics):
-        yield m.topic, m.log_time, m.publish_time, json.loads(m.data)
+        yield m.topic, m.log_time, m.publish_time, orjson.loads(m.data)
 
 
 class PacingClock(Protocol):
@@ -185,7 +185,7 @@ class McapPoseSource:
             frame = None
             if topic == frame_topic:
                 has_side = True
-                frame = self._frame(json.loads(message.data), message.publish_time, pending)
+                frame = self._frame(orjson.loads(message.data), message.publish_time, pending)
                 pending = {}
             else:
                 if not has_side and pending:
@@ -193,7 +193,7 @@ class McapPoseSource:
                     if first.publish_time != message.publish_time:
                         frame = self._grouped(pending)
                         pending = {}
-                pending[body_topics[topic]] = (message, *_pose(json.loads(message.data)))
+                pending[body_topics[topic]] = (message, *_pose(orjson.loads(message.data)))
             if frame is None:
                 continue
             if self.pace == "recorded":

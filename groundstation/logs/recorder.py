@@ -32,7 +32,7 @@ import struct
 import threading
 import traceback
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +49,7 @@ from groundstation.logs import scene
 from groundstation.logs.encode import Template, V, dumps, xyz, xyzw
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
+from mocap.mcap_source import RawMessage, iter_raw
 
 if TYPE_CHECKING:
     from groundstation.logs.live import LiveServer
@@ -430,6 +431,9 @@ class _LogWriter:
         self._next_flush = 0
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._copy: Iterator[RawMessage] = iter(())
+        self._copy_next: RawMessage | None = None
+        self._copy_schemas: dict[str, tuple[str, bytes]] = {}
         for topic, schema_name in REQUIRED_TOPICS.items():
             self._channel(topic, schema_name)
 
@@ -532,6 +536,22 @@ class _LogWriter:
         if cid is None:
             cid = self._channel(topic, schema_name or "unknown", schema_bytes or None)
         self._write(cid, log_ns, pub_ns, data, seq)
+
+    def copy_from(
+        self, ns: int, path: str, topics: list[str] | None, schemas: dict[str, tuple[str, bytes]]
+    ) -> None:
+        self._copy = iter_raw(path, topics)
+        self._copy_next = next(self._copy, None)
+        self._copy_schemas = schemas
+
+    def copy_until(self, ns: float) -> None:
+        m, source, schemas, raw = self._copy_next, self._copy, self._copy_schemas, self.raw
+        none = ("", b"")
+        while m is not None and m.log_time <= ns:
+            name, schema = schemas.get(m.topic, none)
+            raw(m.log_time, m.topic, name, schema, m.publish_time, m.sequence, m.data)
+            m = next(source, None)
+        self._copy_next = m
 
     def event(self, ns: int, msg: dict) -> None:
         self._write(self._channels["/events"], ns, ns, _dumps(msg))
@@ -828,6 +848,22 @@ class Recorder:
         """
         self._submit("raw", log_ns, topic, schema_name, schema_bytes, pub_ns, seq, bytes(data))
 
+    def copy_from(
+        self,
+        path: Path | str,
+        topics: Iterable[str] | None = None,
+        schemas: Mapping[str, tuple[str, bytes]] | None = None,
+    ) -> None:
+        """Open another log whose messages (on `topics`, all if None) `copy_until` copies
+        verbatim, as `write_raw` would (`schemas`: topic -> (schema name, schema bytes) for
+        new topics). The writer reads that log itself: the caller hands over only a time."""
+        wanted = None if topics is None else sorted(topics)
+        self._submit("copy_from", 0, str(path), wanted, dict(schemas or {}))
+
+    def copy_until(self, log_ns: float) -> None:
+        """Copy the `copy_from` log's next messages up to log time `log_ns` (ns; inf: all)."""
+        self._submit("copy_until", log_ns)
+
     def write_event(self, t: float, level: str, name: str, message: str) -> None:
         """``/events`` (foxglove.Log). level: debug, info, warning, error or fatal. name: the
         emitter; `PHASE_EVENT_NAME` ("mission") marks a mission phase, anything else (e.g.
@@ -921,4 +957,16 @@ class Recorder:
         self.close()
 
 
-_RECORDS = ("config", "frame", "truth", "rc", "control", "raw", "event", "scene", "json")
+_RECORDS = (
+    "config",
+    "frame",
+    "truth",
+    "rc",
+    "control",
+    "raw",
+    "event",
+    "scene",
+    "json",
+    "copy_from",
+    "copy_until",
+)

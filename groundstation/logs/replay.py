@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+import orjson
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -43,7 +44,7 @@ from groundstation.loop import Decision, Tick, setpoint_from_record
 from groundstation.pipeline import build_pipeline, recorder_for
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
-from mocap.mcap_source import McapPoseSource, RawMessage, iter_raw
+from mocap.mcap_source import McapPoseSource, iter_raw
 from sitl.config import apply_overrides, from_mapping
 
 __all__ = [
@@ -187,38 +188,13 @@ def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int
     return out, None
 
 
-class _Copier:
-    """Copies the original's messages (on `topics`, all if None) verbatim into the new log in
-    log-time order, collecting the recorded commands."""
-
-    def __init__(
-        self,
-        log: Path,
-        rec: Recorder,
-        schemas: Mapping[str, tuple[str, bytes]],
-        topics: frozenset[str] | None = None,
-    ) -> None:
-        self._messages = iter_raw(log, topics)
-        self._next: RawMessage | None = next(self._messages, None)
-        self._rec = rec
-        self._schemas = schemas
-        self.recorded: dict[str, dict[int, tuple[int, ...]]] = {}
-
-    def until(self, ns: float) -> None:
-        """Copy every message up to log time `ns` (ns)."""
-        m = self._next
-        while m is not None and m.log_time <= ns:
-            self._copy(m)
-            m = next(self._messages, None)
-        self._next = m
-
-    def _copy(self, m: RawMessage) -> None:
-        if m.topic.startswith(_RC_PREFIX):
-            vehicle = m.topic[len(_RC_PREFIX) :]
-            channels = tuple(json.loads(m.data)["channels"])
-            self.recorded.setdefault(vehicle, {})[m.log_time] = channels
-        name, data = self._schemas.get(m.topic, ("", b""))
-        self._rec.write_raw(m.topic, name, data, m.log_time, m.publish_time, m.sequence, m.data)
+def _recorded_commands(log: Path, vehicles: Sequence[str]) -> dict[str, dict[int, tuple[int, ...]]]:
+    """vehicle -> {log time ns: the 18 channels recorded on ``/rc/<vehicle>``}."""
+    out: dict[str, dict[int, tuple[int, ...]]] = {}
+    for m in iter_raw(log, [f"{_RC_PREFIX}{v}" for v in vehicles]):
+        channels = tuple(orjson.loads(m.data)["channels"])
+        out.setdefault(m.topic[len(_RC_PREFIX) :], {})[m.log_time] = channels
+    return out
 
 
 class _ReplayTap:
@@ -228,14 +204,14 @@ class _ReplayTap:
     ``/replay/control/state``; the loop's other records are dropped (the mocap and scene
     would be the original's again, the tick latency is the replay's, not the flight's)."""
 
-    def __init__(self, rec: Recorder, copier: _Copier, control: bool = True) -> None:
+    def __init__(self, rec: Recorder, control: bool = True) -> None:
         self._rec = rec
-        self._copier = copier
+        self._copy_until = rec.copy_until
         self._control = control
         self.replayed: dict[str, dict[int, tuple[int, ...]]] = {}
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
-        self._copier.until(_ns(t))
+        self._copy_until(_ns(t))
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         pass
@@ -405,7 +381,7 @@ class RecordedDecisions:
     def from_log(cls, log: Path, mission_setpoints: Callable, config) -> RecordedDecisions:
         ticks = {}
         for m in iter_raw(log, ("/loop/tick",)):
-            rec = json.loads(m.data)
+            rec = orjson.loads(m.data)
             if "setpoint" in rec:
                 ticks[m.log_time] = rec
         return cls(ticks, mission_setpoints, config)
@@ -482,11 +458,11 @@ def replay_log(
         if commands_only:
             rc = (f"{_RC_PREFIX}{v.name}" for v in config.vehicles)
             topics = frozenset(("/config", "/mission", *rc))
-        copier = _Copier(log, rec, schemas, topics)
-        copier.until(0)  # /config (and /mission) first
+        rec.copy_from(log, topics, schemas)  # the writer copies the original itself
+        rec.copy_until(0)  # /config (and /mission) first
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
-        tap = _ReplayTap(rec, copier, control=not commands_only)
+        tap = _ReplayTap(rec, control=not commands_only)
         decisions = RecordedDecisions.from_log(log, pipe.setpoints, config)
         loop = pipe.loop(
             source,
@@ -499,7 +475,7 @@ def replay_log(
             scene_period=1.0 / r.scene_rate,
         )
         result = loop.run()
-        copier.until(math.inf)
+        rec.copy_until(math.inf)
     finally:
         source.close()
         rec.close()
@@ -507,12 +483,13 @@ def replay_log(
     if bar is not None:
         bar.finish(times[-1] if times else 0.0)
     names = _channel_names(config)
+    recorded = _recorded_commands(log, [v.name for v in config.vehicles])
     vehicles = []
     for i, v in enumerate(config.vehicles):
         vehicles.append(
             _compare(
                 v.name,
-                copier.recorded.get(v.name, {}),
+                recorded.get(v.name, {}),
                 tap.replayed.get(v.name, {}),
                 names[i],
             )
