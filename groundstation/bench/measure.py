@@ -515,20 +515,32 @@ def _sim_ticks(config: Config, mission: Mission, duration: float) -> list[tuple[
 
 
 def recorder_cost(
-    config: Config, mission: Mission, duration: float = 10.0, threaded: bool = False
+    config: Config,
+    mission: Mission,
+    duration: float = 10.0,
+    threaded: bool = False,
+    writer: str | None = None,
 ) -> dict[str, float]:
     """us per tick in the `Recorder` calls the loop makes (frame, truth, 2 RC, control state,
     /loop/tick, /scene + /tf at the scene rate), on the ticks of a `duration` s fast
-    simulation (prebuilt), and of `close()` spread over the ticks. Returns hot_us, close_us,
-    bytes_per_tick and ticks."""
+    simulation (prebuilt), and of `close()` spread over the ticks. `writer`: the recorder's
+    (inline, thread, process; default: thread if `threaded` else inline). Returns hot_us,
+    close_us, cpu_us (this process's CPU, close included), writer_us (a writer process's
+    CPU), bytes_per_tick and ticks."""
+    import resource
+
     from groundstation.pipeline import recorder_for
 
+    writer = writer or ("thread" if threaded else "inline")
+    config = with_overrides(config, [f"recorder.writer={writer}"])
     ticks = _sim_ticks(config, mission, duration)
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         path = Path(tmp) / "rec.mcap"
-        rec = recorder_for(config, path, threaded=threaded)
+        rec = recorder_for(config, path)
         rec.write_config(0.0, to_plain(config))
         clock = time.perf_counter
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu0 = time.process_time()
         t0 = clock()
         for tick, truth in ticks:
             t = tick.t
@@ -547,11 +559,16 @@ def recorder_cost(
         t1 = clock()
         rec.close()
         t2 = clock()
+        cpu = time.process_time() - cpu0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        child = after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime
         size = path.stat().st_size
     n = max(len(ticks), 1)
     return {
         "hot_us": 1e6 * (t1 - t0) / n,
         "close_us": 1e6 * (t2 - t1) / n,
+        "cpu_us": 1e6 * cpu / n,
+        "writer_us": 1e6 * child / n,
         "bytes_per_tick": size / n,
         "ticks": float(len(ticks)),
     }
@@ -691,17 +708,23 @@ def run_bench(
     )
 
     say("recorder ...")
-    for threaded in (False, True):
-        rc = recorder_cost(config, mission, sizes["rec"], threaded)
+    for writer in ("inline", "thread", "process"):
+        rc = recorder_cost(config, mission, sizes["rec"], writer=writer)
         rows.append(
             (
-                f"recorder per tick, {'threaded' if threaded else 'plain'}",
+                f"recorder per tick, {writer}",
                 f"{rc['hot_us']:.0f} (+{rc['close_us']:.0f})",
                 "us",
-                "the loop's writes per tick (+ close() per tick)"
-                + (": the caller's share, encoding on a thread" if threaded else "")
-                + f"; {rc['bytes_per_tick']:.0f} B/tick"
-                + (" (aim: < 50 us)" if threaded else ""),
+                "the loop's writes per tick (+ close() per tick); "
+                + {
+                    "inline": "encoding and writing in the call",
+                    "thread": "the caller's share, encoding on a thread (holding the GIL)",
+                    "process": "the caller's share, encoding in a writer process "
+                    f"({rc['writer_us']:.0f} us/tick of CPU there)",
+                }[writer]
+                + f"; this process's CPU {rc['cpu_us']:.0f} us/tick; "
+                + f"{rc['bytes_per_tick']:.0f} B/tick"
+                + (" (aim: < 50 us)" if writer == "process" else ""),
             )
         )
     mb_30 = rc["bytes_per_tick"] * config.mocap.rate * 1800.0 / 1e6
