@@ -25,6 +25,7 @@ import json
 import marshal
 import math
 import multiprocessing
+import os
 import pickle
 import queue
 import signal
@@ -545,11 +546,21 @@ class _LogWriter:
         self._copy_schemas = schemas
 
     def copy_until(self, ns: float) -> None:
-        m, source, schemas, raw = self._copy_next, self._copy, self._copy_schemas, self.raw
-        none = ("", b"")
+        """`raw` of each message up to `ns`, in one loop (a replay copies every message)."""
+        m = self._copy_next
+        if m is None or m.log_time > ns:
+            return
+        source, channels, add = self._copy, self._channels, self._writer.add_message
         while m is not None and m.log_time <= ns:
-            name, schema = schemas.get(m.topic, none)
-            raw(m.log_time, m.topic, name, schema, m.publish_time, m.sequence, m.data)
+            cid = channels.get(m.topic)
+            if cid is None:
+                name, schema = self._copy_schemas.get(m.topic, ("", b""))
+                cid = self._channel(m.topic, name or "unknown", schema or None)
+            log_ns = m.log_time
+            add(cid, log_ns, m.data, m.publish_time, m.sequence)
+            if log_ns >= self._next_flush:
+                self.flush()
+                self._next_flush = log_ns + self._flush_ns
             m = next(source, None)
         self._copy_next = m
 
@@ -585,11 +596,17 @@ def _unpack(data: bytes) -> list:
     return marshal.loads(data[1:]) if data[:1] == b"m" else pickle.loads(data[1:])
 
 
-def _serve(conn: Any, parent_end: Any, args: tuple) -> None:
+def _serve(conn: Any, parent_end: Any, args: tuple, forked: bool) -> None:
     """The writer process: write every batch the recorder sends until it says stop (an empty
     message) or its end of the pipe closes (the recorder's process died: the file is then
-    finished all the same), and answer the first error (text) or None."""
+    finished all the same), and answer the first error (text) or None. A forked one first
+    closes every file it inherited but its pipe and stdio, so the sockets and files of the
+    recorder's process close when that process closes them."""
     parent_end.close()
+    if forked:
+        keep = conn.fileno()
+        os.closerange(3, keep)
+        os.closerange(keep + 1, os.sysconf("SC_OPEN_MAX"))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the recorder's to handle
     writer = _LogWriter(*args)
     error: str | None = None
@@ -682,13 +699,12 @@ class Recorder:
         self._conn: Any = None
         self._ops: dict[str, Callable[..., None]] = {}
         if mode == "process":
-            ctx: Any = multiprocessing.get_context(
-                "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-            )
+            forked = "fork" in multiprocessing.get_all_start_methods()
+            ctx: Any = multiprocessing.get_context("fork" if forked else "spawn")
             mine, theirs = ctx.Pipe()
             args = (self.path, chunk_size, compression, flush_ns - self._send_ns)
             self._process = ctx.Process(
-                target=_serve, args=(theirs, mine, args), name="recorder", daemon=True
+                target=_serve, args=(theirs, mine, args, forked), name="recorder", daemon=True
             )
             self._process.start()
             theirs.close()
