@@ -247,6 +247,26 @@ def test_a_log_written_before_issue_14_still_reads_and_replays_exactly(tmp_path:
     assert chunks == {"zstd"}
 
 
+def test_a_log_written_before_issue_14_reads_in_info_and_plot_and_keeps_its_scene(
+    tmp_path: Path,
+) -> None:
+    """The old log's truth at the tick rate and its scene in `world` (today: truth at
+    `recorder.truth_rate`, scene bodies in their /tf frames) read as before, and its replay
+    (written by a writer process) carries them verbatim."""
+    from groundstation.logs.info import log_info
+    from groundstation.logs.plot import load_series
+
+    old = Path(__file__).resolve().parents[2] / "data" / "sim-before-issue14.mcap"
+    assert "/sim/truth/bar" in log_info(old) and len(load_series(old).t) == 31
+    assert len(list(iter_raw(old, ["/sim/truth/bar"]))) == 31
+    scenes = [json.loads(m.data) for m in iter_raw(old, ["/scene"])]
+    assert scenes and {e["frame_id"] for e in scenes[0]["entities"]} == {"world"}
+    r = replay_log(old, ["recorder.writer=process"], out=tmp_path / "r.mcap", progress=False)
+    assert r.identical
+    copied = {m.topic: m.data for m in iter_raw(tmp_path / "r.mcap", ["/scene", "/sim/truth/bar"])}
+    assert copied["/scene"] == list(iter_raw(old, ["/scene"]))[-1].data
+
+
 def test_replay_re_applies_the_supervisors_commands_and_old_flags_release() -> None:
     """A tick whose commands the supervisor replaced is replayed with the channels it sent
     (`commands`, since the landing streams sticks until disarm); a flight log written before
