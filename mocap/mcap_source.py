@@ -47,6 +47,10 @@ _MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish tim
 _CHANNEL = struct.Struct("<HHI")  # channel id, schema id, topic length
 _CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _WANTED = frozenset((Opcode.MESSAGE, Opcode.CHANNEL, Opcode.CHUNK))
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)  # plain ints: no enum lookups in the scan
+_CHANNEL_OPCODE = int(Opcode.CHANNEL)
+_CHUNK_OPCODE = int(Opcode.CHUNK)
+_DATA_END_OPCODE = int(Opcode.DATA_END)
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -76,21 +80,27 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
     names: dict[int, str | None] = {}  # channel id -> topic, None if not wanted
 
     def scan(data: bytes, off: int, end: int) -> Iterator[RawMessage]:
+        record, message, topic_of, message_op = (
+            _RECORD.unpack_from,
+            _MESSAGE.unpack_from,
+            names.get,
+            _MESSAGE_OPCODE,
+        )
         while off + 9 <= end:
-            opcode, length = _RECORD.unpack_from(data, off)
+            opcode, length = record(data, off)
             off += 9
             if off + length > end:
                 return  # torn record
-            if opcode == Opcode.MESSAGE:
-                cid, seq, log, pub = _MESSAGE.unpack_from(data, off)
-                topic = names.get(cid)
+            if opcode == message_op:
+                topic = topic_of(data[off] | data[off + 1] << 8)  # the channel id, u16 LE
                 if topic is not None:
+                    _, seq, log, pub = message(data, off)
                     yield RawMessage(topic, log, pub, seq, data[off + 22 : off + length])
-            elif opcode == Opcode.CHANNEL:
+            elif opcode == _CHANNEL_OPCODE:
                 cid, _, size = _CHANNEL.unpack_from(data, off)
                 topic = data[off + 8 : off + 8 + size].decode()
                 names[cid] = topic if wanted is None or topic in wanted else None
-            elif opcode == Opcode.CHUNK:
+            elif opcode == _CHUNK_OPCODE:
                 _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
                 at = off + _CHUNK.size
                 compression = data[at : at + clen].decode()
@@ -98,7 +108,7 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
                 body = data[at + clen + 8 : at + clen + 8 + rlen]
                 records = _decompress(compression, body, usize)
                 yield from scan(records, 0, len(records))
-            elif opcode == Opcode.DATA_END:
+            elif opcode == _DATA_END_OPCODE:
                 return
             off += length
 

@@ -188,13 +188,21 @@ def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int
     return out, None
 
 
-def _recorded_commands(log: Path, vehicles: Sequence[str]) -> dict[str, dict[int, tuple[int, ...]]]:
-    """vehicle -> {log time ns: the 18 channels recorded on ``/rc/<vehicle>``}."""
-    out: dict[str, dict[int, tuple[int, ...]]] = {}
-    for m in iter_raw(log, [f"{_RC_PREFIX}{v}" for v in vehicles]):
-        channels = tuple(orjson.loads(m.data)["channels"])
-        out.setdefault(m.topic[len(_RC_PREFIX) :], {})[m.log_time] = channels
-    return out
+def _recorded(
+    log: Path, vehicles: Sequence[str]
+) -> tuple[dict[int, dict], dict[str, dict[int, tuple[int, ...]]]]:
+    """In one pass over the log: the ``/loop/tick`` records that carry the set-point, by log
+    time (ns), and per vehicle the 18 channels recorded on ``/rc/<vehicle>``, by log time."""
+    ticks: dict[int, dict] = {}
+    commands: dict[str, dict[int, tuple[int, ...]]] = {}
+    for m in iter_raw(log, ["/loop/tick", *(f"{_RC_PREFIX}{v}" for v in vehicles)]):
+        rec = orjson.loads(m.data)
+        if m.topic == "/loop/tick":
+            if "setpoint" in rec:
+                ticks[m.log_time] = rec
+        else:
+            commands.setdefault(m.topic[len(_RC_PREFIX) :], {})[m.log_time] = tuple(rec["channels"])
+    return ticks, commands
 
 
 class _ReplayTap:
@@ -379,12 +387,7 @@ class RecordedDecisions:
 
     @classmethod
     def from_log(cls, log: Path, mission_setpoints: Callable, config) -> RecordedDecisions:
-        ticks = {}
-        for m in iter_raw(log, ("/loop/tick",)):
-            rec = orjson.loads(m.data)
-            if "setpoint" in rec:
-                ticks[m.log_time] = rec
-        return cls(ticks, mission_setpoints, config)
+        return cls(_recorded(log, ())[0], mission_setpoints, config)
 
     def setpoint(self, t: float) -> Setpoint:
         rec = self.ticks.get(_ns(t))
@@ -463,7 +466,8 @@ def replay_log(
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
         tap = _ReplayTap(rec, control=not commands_only)
-        decisions = RecordedDecisions.from_log(log, pipe.setpoints, config)
+        ticks, recorded = _recorded(log, [v.name for v in config.vehicles])
+        decisions = RecordedDecisions(ticks, pipe.setpoints, config)
         loop = pipe.loop(
             source,
             _NoSink(),
@@ -483,7 +487,6 @@ def replay_log(
     if bar is not None:
         bar.finish(times[-1] if times else 0.0)
     names = _channel_names(config)
-    recorded = _recorded_commands(log, [v.name for v in config.vehicles])
     vehicles = []
     for i, v in enumerate(config.vehicles):
         vehicles.append(
