@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import functools
 import json
 import marshal
 import math
@@ -711,14 +712,23 @@ class Recorder:
             self._conn = mine
             self._submit = self._submit_process  # type: ignore[method-assign]
             return
-        sink = _LogWriter(self.path, chunk_size, compression, flush_ns, live)
-        self._sink = sink
-        self._ops = {name: getattr(sink, name) for name in _RECORDS}
         if mode == "thread":
+            # an inline recorder on the thread: the caller queues its calls as they are (its
+            # records are immutable), the thread takes the numbers out, encodes and writes
+            self._inner = Recorder(
+                path, chunk_size, flush_period, scene_rate, False, compression,
+                attachments, bar_length, live, "inline", truth_rate,
+            )  # fmt: skip
             self._queue = queue.SimpleQueue()
             self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
             self._thread.start()
             self._submit = self._submit_thread  # type: ignore[method-assign]
+            for name in _QUEUED:
+                setattr(self, name, functools.partial(self._queue_call, name))
+            return
+        sink = _LogWriter(self.path, chunk_size, compression, flush_ns, live)
+        self._sink = sink
+        self._ops = {name: getattr(sink, name) for name in _RECORDS}
 
     # --- plumbing --------------------------------------------------------------------------
 
@@ -731,7 +741,14 @@ class Recorder:
         if self._error is not None:
             raise RuntimeError("recorder thread failed") from self._error
         assert self._queue is not None
-        self._queue.put((name, args))
+        self._queue.put((None, name, args, None))
+
+    def _queue_call(self, name: str, *args: Any, **kwargs: Any) -> None:
+        """A `write_*` call, queued as it is for the writer thread's inline recorder."""
+        if self._error is not None:
+            raise RuntimeError("recorder thread failed") from self._error
+        assert self._queue is not None
+        self._queue.put((name, None, args, kwargs))
 
     def _submit_process(self, name: str, *args: Any) -> None:
         batch = self._batch
@@ -769,11 +786,16 @@ class Recorder:
 
     def _drain(self) -> None:
         assert self._queue is not None
+        inner = self._inner
         while (item := self._queue.get()) is not None:
             if self._error is not None:
                 continue
+            call, record, args, kwargs = item
             try:
-                self._ops[item[0]](*item[1])
+                if call is not None:
+                    getattr(inner, call)(*args, **kwargs)
+                else:
+                    inner._ops[record](*args)
             except BaseException as exc:
                 self._error = exc
 
@@ -962,7 +984,9 @@ class Recorder:
         if self._queue is not None and self._thread is not None:
             self._queue.put(None)
             self._thread.join()
-        self._sink.close()
+            self._inner.close()
+        else:
+            self._sink.close()
         if self._error is not None:
             raise RuntimeError("recorder thread failed") from self._error
 
@@ -973,6 +997,19 @@ class Recorder:
         self.close()
 
 
+#: What a threaded recorder queues as called (`write_event` checks its level in the call).
+_QUEUED = (
+    "write_config",
+    "write_frame",
+    "write_truth",
+    "write_rc",
+    "write_control",
+    "write_raw",
+    "write_scene",
+    "write_json",
+    "copy_from",
+    "copy_until",
+)
 _RECORDS = (
     "config",
     "frame",
