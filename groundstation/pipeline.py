@@ -151,8 +151,8 @@ def recorder_for(
     config: Config, path: Path, threaded: bool = False, live: LiveServer | None = None
 ) -> Recorder:
     """The MCAP recorder as `config.recorder` and the system's geometry (for the scene) say;
-    `live` (a `LiveServer`) also gets every message; `threaded`: not in the caller's thread
-    (a thread if `recorder.writer` is inline)."""
+    `live` (a `LiveServer`) also gets every message; `threaded`: the caller only queues its
+    calls (`Recorder`'s `threaded`)."""
     r = config.recorder
     return Recorder(
         path,
@@ -162,7 +162,8 @@ def recorder_for(
         attachments=config.system.attachments,
         bar_length=config.system.bar_length,
         live=live,
-        writer="thread" if threaded and r.writer == "inline" else r.writer,
+        threaded=threaded,
+        writer=r.writer,
         truth_rate=r.truth_rate,
     )
 

@@ -642,7 +642,9 @@ class Recorder:
     flush_period: s of log time between forced flushes (chunk finished + file flushed):
         the most a SIGKILL can lose.
     scene_rate: Hz of ``/scene`` and ``/tf`` (`write_scene` drops calls in between).
-    threaded: the same as ``writer="thread"``.
+    threaded: the caller only queues its calls for a thread (``writer="thread"``); with
+        ``writer="process"`` that thread hands the numbers on to the writer process (in
+        flight: the least time in the loop's tick).
     compression: ``"zstd"`` (default: 40 % smaller files than lz4 at the same speed for
         these JSON records, docs/benchmarks.md), ``"lz4"`` or ``"none"``, per chunk.
     attachments, bar_length: the scene's geometry (`system.attachments`, d_i in m along n;
@@ -677,8 +679,12 @@ class Recorder:
         mode = writer if writer is not None else ("thread" if threaded else "inline")
         if mode not in _WRITERS:
             raise ValueError(f"Recorder: writer must be one of {', '.join(_WRITERS)}, got {mode!r}")
+        inner = "inline"  # what the thread of a threaded recorder writes through
         if mode == "process" and live is not None:
             mode = "thread"  # the live server lives in this process
+        elif threaded:
+            inner = "process" if mode == "process" else "inline"
+            mode = "thread"
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.writer = mode
@@ -717,7 +723,7 @@ class Recorder:
             # records are immutable), the thread takes the numbers out, encodes and writes
             self._inner = Recorder(
                 path, chunk_size, flush_period, scene_rate, False, compression,
-                attachments, bar_length, live, "inline", truth_rate,
+                attachments, bar_length, live, inner, truth_rate,
             )  # fmt: skip
             self._queue = queue.SimpleQueue()
             self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
@@ -795,7 +801,7 @@ class Recorder:
                 if call is not None:
                     getattr(inner, call)(*args, **kwargs)
                 else:
-                    inner._ops[record](*args)
+                    inner._submit(record, *args)
             except BaseException as exc:
                 self._error = exc
 

@@ -198,6 +198,9 @@ def test_same_inputs_give_identical_files_threaded_or_not(tmp_path: Path) -> Non
     # earlier, so the chunking differs), and a file every reader takes
     d = syn.write_log(tmp_path / "d.mcap", 150, writer="process")
     assert _messages(d) == _messages(a) and is_complete(d)
+    # threaded with a writer process (flight): a thread hands the numbers to the process
+    e = syn.write_log(tmp_path / "e.mcap", 150, writer="process", threaded=True)
+    assert _messages(e) == _messages(a) and is_complete(e)
     assert _library_messages(d) == [(t, lt, pt, data) for t, lt, pt, _, data in _messages(a)]
 
 
