@@ -531,12 +531,12 @@ def recorder_cost(
 
     from groundstation.pipeline import recorder_for
 
-    writer = writer or ("thread" if threaded else "inline")
+    writer = writer or ("thread" if threaded else "inline")  # threaded + process: flight
     config = with_overrides(config, [f"recorder.writer={writer}"])
     ticks = _sim_ticks(config, mission, duration)
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         path = Path(tmp) / "rec.mcap"
-        rec = recorder_for(config, path)
+        rec = recorder_for(config, path, threaded=threaded and writer == "process")
         rec.write_config(0.0, to_plain(config))
         clock = time.perf_counter
         children = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -708,23 +708,28 @@ def run_bench(
     )
 
     say("recorder ...")
-    for writer in ("inline", "thread", "process"):
-        rc = recorder_cost(config, mission, sizes["rec"], writer=writer)
+    for writer, threaded in (("inline", 0), ("thread", 1), ("process", 0), ("process", 1)):
+        rc = recorder_cost(config, mission, sizes["rec"], bool(threaded), writer)
         rows.append(
             (
-                f"recorder per tick, {writer}",
+                f"recorder per tick, {writer}" + (", threaded (flight)" if threaded else ""),
                 f"{rc['hot_us']:.0f} (+{rc['close_us']:.0f})",
                 "us",
                 "the loop's writes per tick (+ close() per tick); "
                 + {
                     "inline": "encoding and writing in the call",
                     "thread": "the caller's share, encoding on a thread (holding the GIL)",
-                    "process": "the caller's share, encoding in a writer process "
-                    f"({rc['writer_us']:.0f} us/tick of CPU there)",
+                    "process": (
+                        "the caller's share (a thread takes the numbers out)"
+                        if threaded
+                        else "the caller's share (it takes the numbers out)"
+                    )
+                    + f", encoding in a writer process ({rc['writer_us']:.0f} us/tick of CPU "
+                    "there)",
                 }[writer]
                 + f"; this process's CPU {rc['cpu_us']:.0f} us/tick; "
                 + f"{rc['bytes_per_tick']:.0f} B/tick"
-                + (" (aim: < 50 us)" if writer == "process" else ""),
+                + (" (aim: < 50 us)" if writer == "process" and not threaded else ""),
             )
         )
     mb_30 = rc["bytes_per_tick"] * config.mocap.rate * 1800.0 / 1e6

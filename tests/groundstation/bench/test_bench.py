@@ -66,6 +66,7 @@ def test_bench_table(paper) -> None:
         "recorder per tick, inline",
         "recorder per tick, thread",
         "recorder per tick, process",
+        "recorder per tick, process, threaded (flight)",
         "loop tick latency, 100 Hz, live client: p50 / p99",
         "log size, 30 min at the mocap rate",
         "plant kernels: first run / cached",
