@@ -680,8 +680,8 @@ class Recorder:
         if mode not in _WRITERS:
             raise ValueError(f"Recorder: writer must be one of {', '.join(_WRITERS)}, got {mode!r}")
         inner = "inline"  # what the thread of a threaded recorder writes through
-        if mode == "process" and live is not None:
-            mode = "thread"  # the live server lives in this process
+        if mode == "process" and (live is not None or multiprocessing.current_process().daemon):
+            mode = "thread"  # the live server lives in this process; a daemon has no children
         elif threaded:
             inner = "process" if mode == "process" else "inline"
             mode = "thread"
