@@ -13,13 +13,13 @@ Files whose writer was killed (no footer) are read up to their last whole chunk.
 
 from __future__ import annotations
 
-import json
 import struct
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
+import orjson
 from mcap.exceptions import InvalidMagic
 from mcap.opcode import Opcode
 from mcap.writer import MCAP0_MAGIC
@@ -47,6 +47,10 @@ _MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish tim
 _CHANNEL = struct.Struct("<HHI")  # channel id, schema id, topic length
 _CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _WANTED = frozenset((Opcode.MESSAGE, Opcode.CHANNEL, Opcode.CHUNK))
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)  # plain ints: no enum lookups in the scan
+_CHANNEL_OPCODE = int(Opcode.CHANNEL)
+_CHUNK_OPCODE = int(Opcode.CHUNK)
+_DATA_END_OPCODE = int(Opcode.DATA_END)
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -76,21 +80,27 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
     names: dict[int, str | None] = {}  # channel id -> topic, None if not wanted
 
     def scan(data: bytes, off: int, end: int) -> Iterator[RawMessage]:
+        record, message, topic_of, message_op = (
+            _RECORD.unpack_from,
+            _MESSAGE.unpack_from,
+            names.get,
+            _MESSAGE_OPCODE,
+        )
         while off + 9 <= end:
-            opcode, length = _RECORD.unpack_from(data, off)
+            opcode, length = record(data, off)
             off += 9
             if off + length > end:
                 return  # torn record
-            if opcode == Opcode.MESSAGE:
-                cid, seq, log, pub = _MESSAGE.unpack_from(data, off)
-                topic = names.get(cid)
+            if opcode == message_op:
+                topic = topic_of(data[off] | data[off + 1] << 8)  # the channel id, u16 LE
                 if topic is not None:
+                    _, seq, log, pub = message(data, off)
                     yield RawMessage(topic, log, pub, seq, data[off + 22 : off + length])
-            elif opcode == Opcode.CHANNEL:
+            elif opcode == _CHANNEL_OPCODE:
                 cid, _, size = _CHANNEL.unpack_from(data, off)
                 topic = data[off + 8 : off + 8 + size].decode()
                 names[cid] = topic if wanted is None or topic in wanted else None
-            elif opcode == Opcode.CHUNK:
+            elif opcode == _CHUNK_OPCODE:
                 _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
                 at = off + _CHUNK.size
                 compression = data[at : at + clen].decode()
@@ -98,7 +108,7 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
                 body = data[at + clen + 8 : at + clen + 8 + rlen]
                 records = _decompress(compression, body, usize)
                 yield from scan(records, 0, len(records))
-            elif opcode == Opcode.DATA_END:
+            elif opcode == _DATA_END_OPCODE:
                 return
             off += length
 
@@ -124,7 +134,7 @@ def read_json_messages(
 ) -> Iterator[tuple[str, int, int, dict]]:
     """(topic, log_time ns, publish_time ns, decoded JSON) in file order (see `iter_raw`)."""
     for m in iter_raw(path, topics):
-        yield m.topic, m.log_time, m.publish_time, json.loads(m.data)
+        yield m.topic, m.log_time, m.publish_time, orjson.loads(m.data)
 
 
 class PacingClock(Protocol):
@@ -185,7 +195,7 @@ class McapPoseSource:
             frame = None
             if topic == frame_topic:
                 has_side = True
-                frame = self._frame(json.loads(message.data), message.publish_time, pending)
+                frame = self._frame(orjson.loads(message.data), message.publish_time, pending)
                 pending = {}
             else:
                 if not has_side and pending:
@@ -193,7 +203,7 @@ class McapPoseSource:
                     if first.publish_time != message.publish_time:
                         frame = self._grouped(pending)
                         pending = {}
-                pending[body_topics[topic]] = (message, *_pose(json.loads(message.data)))
+                pending[body_topics[topic]] = (message, *_pose(orjson.loads(message.data)))
             if frame is None:
                 continue
             if self.pace == "recorded":
