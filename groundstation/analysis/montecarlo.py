@@ -8,6 +8,9 @@ of (36), the battery's thrust loss per minute, the mocap position noise (angle n
 alike) and latency; the law keeps its configured model and gains. The draws come from
 `numpy.random.SeedSequence(sim.seed).spawn(N)[i]`, and the sample's simulation seed from
 the same sequence, so a sweep is reproducible and independent of the number of workers.
+Each local worker process imports the simulation and loads its compiled kernels once, when
+it starts (`_warm_worker`), so a sample's times are its own: `setup_time` (the draw, the
+certificate and the assembly) and `flight_time` (the loop).
 
 A sample succeeds when every mission phase ends (1 s before the next event, as
 `groundstation.sim.summary.summarise` samples it) with the bar within position_tolerance of p*, and
@@ -29,7 +32,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +60,9 @@ class McSample:
     vehicle_masses kg, attitude_gain 1/s, thrust_loss_per_minute, mocap_noise m,
     mocap_latency s).  position_error m / attitude_error rad: the worst over the phase ends;
     max_cable_angle rad over the flight.  certified: the linear certificate of this truth
-    passes.  error: why the simulation did not finish ("" if it did)."""
+    passes.  error: why the simulation did not finish ("" if it did).  setup_time /
+    flight_time: wall s in the worker for the draw, certificate and assembly / the loop
+    (not part of the result: equality and the per-run table ignore them)."""
 
     index: int
     truth: dict
@@ -67,11 +72,15 @@ class McSample:
     max_cable_angle: float
     certified: bool
     error: str = ""
+    setup_time: float = field(default=0.0, compare=False)
+    flight_time: float = field(default=0.0, compare=False)
 
 
 @dataclass(frozen=True)
 class McResult:
-    """samples in index order; success_rate in [0, 1]; wall_time s; workers used."""
+    """samples in index order; success_rate in [0, 1]; wall_time s; workers used; startup:
+    s until the workers could fly (spawning, imports, loading the compiled kernels), taken
+    as the first sample's arrival less its own setup and flight time."""
 
     samples: tuple[McSample, ...]
     success_rate: float
@@ -80,6 +89,15 @@ class McResult:
     workers: int
     position_tolerance: float
     attitude_tolerance: float
+    startup: float = 0.0
+
+    def mean_times(self) -> tuple[float, float]:
+        """The mean wall s per sample in its worker: (setup, flight)."""
+        n = max(len(self.samples), 1)
+        return (
+            sum(s.setup_time for s in self.samples) / n,
+            sum(s.flight_time for s in self.samples) / n,
+        )
 
     def worst(self, key: str) -> McSample:
         """The sample with the largest `key` ("position_error", "attitude_error",
@@ -155,6 +173,7 @@ def run_sample(
     """Draw sample `index`'s truth from its seed sequence and fly the mission."""
     from groundstation.sim.rigid import run_simulation
 
+    started = time.perf_counter()
     config, mission, ranges, index, seq, duration = args
     rng = np.random.default_rng(seq)
     truth = draw_truth(config, ranges, rng)
@@ -164,7 +183,11 @@ def run_sample(
     try:
         result = run_simulation(cfg, mission, log_path=None, duration=duration)
     except Exception as exc:
-        return McSample(index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc))
+        setup = time.perf_counter() - started
+        return McSample(
+            index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc), setup
+        )
+    setup = time.perf_counter() - started - result.wall_time
     pos = max((ph.position_error for ph in result.phases), default=math.nan)
     att = max((ph.attitude_error for ph in result.phases), default=math.nan)
     cable = max((ph.max_cable_angle for ph in result.phases), default=math.nan)
@@ -177,7 +200,7 @@ def run_sample(
             for ph in result.phases
         )
     )
-    return McSample(index, truth, ok, pos, att, cable, certified)
+    return McSample(index, truth, ok, pos, att, cable, certified, "", setup, result.wall_time)
 
 
 def _progress_bar(n: int, enabled: bool | None):
@@ -198,14 +221,26 @@ def _progress_bar(n: int, enabled: bool | None):
     )
 
 
+def _warm_worker(config: Config, mission: Mission) -> None:
+    """A worker's start: import the simulation and fly 0.05 s, so numba's cached kernels are
+    loaded before the first sample."""
+    from groundstation.sim.rigid import run_simulation
+
+    run_simulation(config, mission, duration=0.05)
+
+
 def _local_samples(jobs: Sequence[tuple], workers: int) -> Iterator[McSample]:
-    """The samples in completion order from `workers` spawned processes (1: this process)."""
+    """The samples in completion order from `workers` spawned processes (1: this process).
+    One job per task: a run takes far longer than its dispatch (about 0.2 ms for the pickled
+    job and sample), and single jobs keep the workers' ends level."""
+    config, mission = jobs[0][0], jobs[0][1]
     if workers == 1:
+        _warm_worker(config, mission)
         for job in jobs:
             yield run_sample(job)
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers) as pool:
+    with ctx.Pool(workers, initializer=_warm_worker, initargs=(config, mission)) as pool:
         yield from pool.imap_unordered(run_sample, jobs, chunksize=1)
 
 
@@ -258,8 +293,11 @@ def run_monte_carlo(
         workers = max(1, min(int(workers or 1), n))
         stream = _local_samples(jobs, workers)
     samples: list[McSample] = []
+    startup = 0.0
     with _progress_bar(n, progress) as bar:
         for s in stream:
+            if not samples:
+                startup = time.perf_counter() - started - s.setup_time - s.flight_time
             samples.append(s)
             if on_sample is not None:
                 on_sample(s)
@@ -274,6 +312,7 @@ def run_monte_carlo(
         workers=workers,
         position_tolerance=ranges.position_tolerance,
         attitude_tolerance=ranges.attitude_tolerance,
+        startup=max(startup, 0.0),
     )
 
 
@@ -333,6 +372,7 @@ def monte_carlo_json(result: McResult) -> dict:
         "attitude_tolerance_rad": result.attitude_tolerance,
         "workers": result.workers,
         "wall_time_s": result.wall_time,
+        "startup_s": result.startup,
         "samples": [
             {k: _finite(v) if isinstance(v, float) else v for k, v in _sample_row(s).items()}
             for s in result.samples
@@ -374,7 +414,11 @@ def format_monte_carlo(result: McResult) -> str:
         lines.append(
             f"{len(failed)} runs did not finish, e.g. sample {failed[0].index}: {failed[0].error}"
         )
-    lines.append(f"wall time {result.wall_time:.1f} s on {result.workers} workers")
+    setup, flight = result.mean_times()
+    lines.append(
+        f"wall time {result.wall_time:.1f} s on {result.workers} workers (start-up "
+        f"{result.startup:.1f} s; per run {1e3 * setup:.0f} ms setup + {flight:.2f} s flight)"
+    )
     return "\n".join(lines)
 
 
