@@ -21,7 +21,11 @@ What is measured (wall time on this machine; reported, never asserted):
    `UdpPoseSource.receive` on a real socket);
 5. the replay speed (`groundstation.logs.replay.replay_log` of a sim log);
 6. the recorder's cost per tick (the loop's writes of real ticks, plain and threaded);
-7. the loop's tick latency with the log teed to a live Foxglove client (`live_client_rows`).
+7. the loop's tick latency with the log teed to a live Foxglove client (`live_client_rows`);
+8. the plant kernels' compile time, the Tognon simulation, the Monte Carlo sweep, and the
+   peak memory and log size of longer simulations (`scale_rows`, groundstation/bench/scale.py).
+
+A closing table sets each of issue 14's aims beside its measured number (`format_aims`).
 """
 
 from __future__ import annotations
@@ -46,7 +50,9 @@ from groundstation.sim.sitl_process import LOOPBACK, SitlPorts, SitlProcess
 __all__ = [
     "FULL_SIZES",
     "QUICK_SIZES",
+    "Aim",
     "LoopWireResult",
+    "format_aims",
     "format_loop_wire",
     "hold_mission",
     "link_tick_cost",
@@ -583,17 +589,53 @@ def _machine() -> str:
 
 
 QUICK_SIZES: Mapping[str, float] = MappingProxyType(
-    {"loop": 1.5, "sim": 20.0, "replay": 5.0, "link_ticks": 300, "decode": 5000, "rec": 3.0,
-     "tognon": 5.0, "mc_runs": 2, "mem": 20.0}
+    {"loop": 1.5, "sim": 20.0, "sim_rtf": 0.0, "replay": 20.0, "link_ticks": 300,
+     "decode": 5000, "rec": 3.0, "tognon": 5.0, "mc_runs": 2, "mem": 20.0, "mem_long": 60.0}
 )  # fmt: skip
-"""`run_bench(quick=True)`: s of each loop rate, simulated s, replayed s, link ticks, decoded
-frames, simulated s of recorder input, and the sizes of `scale_rows`."""
+"""`run_bench(quick=True)`: s of each loop rate, simulated s of the instrumented fast
+simulation and of the estimator's error, simulated s of the fast simulation's real-time
+factors (0: the whole mission), replayed s, link ticks, decoded frames, simulated s of
+recorder input, and the sizes of `scale_rows`."""
 FULL_SIZES: Mapping[str, float] = MappingProxyType(
-    {"loop": 5.0, "sim": 120.0, "replay": 20.0, "link_ticks": 1000, "decode": 20000, "rec": 10.0,
-     "tognon": 20.0, "mc_runs": 8, "mem": 120.0}
+    {"loop": 5.0, "sim": 120.0, "sim_rtf": 0.0, "replay": 60.0, "link_ticks": 1000,
+     "decode": 20000, "rec": 10.0, "tognon": 20.0, "mc_runs": 8, "mem": 120.0,
+     "mem_long": 600.0}
 )  # fmt: skip
 """`run_bench()`: the same, full length (tognon: simulated s of the elastic plant; mc_runs:
-Monte Carlo runs of the whole mission; mem: the shorter run of the memory row, s)."""
+Monte Carlo runs of the whole mission; mem, mem_long: the simulated s of the two fresh
+processes of the memory and log-size rows)."""
+
+
+@dataclass(frozen=True)
+class Aim:
+    """One of issue 14's aims: `value` (in `unit`) against `target`; op "<" or ">="."""
+
+    name: str
+    value: float
+    unit: str
+    op: str
+    target: float
+
+    @property
+    def met(self) -> bool:
+        return self.value < self.target if self.op == "<" else self.value >= self.target
+
+
+def format_aims(aims: Sequence[Aim]) -> str:
+    """The closing table of `groundstation bench`: each aim, its measured number, met or not."""
+
+    def num(x: float) -> str:
+        return f"{x:.0f}" if abs(x) >= 10 else f"{x:.1f}"
+
+    rows = [(a.name, f"{num(a.value)} {a.unit}", f"{a.op} {num(a.target)} {a.unit}") for a in aims]
+    head = ("issue 14 aim", "measured", "aim")
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(head, widths, strict=True)) + "  met"]
+    lines.append("-" * (sum(widths) + 9))
+    for cells, aim in zip(rows, aims, strict=True):
+        line = "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True))
+        lines.append(line + ("  yes" if aim.met else "  NO"))
+    return "\n".join(lines)
 
 
 def _progress(line: str) -> None:
@@ -609,8 +651,9 @@ def run_bench(
     echo: Callable[[str], None] | None = _progress,
     sizes: Mapping[str, float] | None = None,
 ) -> str:
-    """Every measurement of the module docstring, as the one table `groundstation bench`
-    prints (a header line with the date, CPUs and load, then the table).
+    """Every measurement of the module docstring, as `groundstation bench` prints it: a
+    header line with the date, CPUs and load, the table, a blank line and the table of issue
+    14's aims (`format_aims`).
 
     quick: `QUICK_SIZES` instead of `FULL_SIZES`; sizes: replaces some of them (tests).
     echo: called with a line as each measurement starts (default: stderr), or None.
@@ -619,6 +662,7 @@ def run_bench(
     sizes = {**(QUICK_SIZES if quick else FULL_SIZES), **(sizes or {})}
     counts = {k: int(sizes[k]) for k in ("link_ticks", "decode")}
     rows: list[tuple[str, str, str, str]] = []
+    aims: list[Aim] = []
     header = _machine()
 
     loops = []
@@ -626,16 +670,19 @@ def run_bench(
         say(f"loop over loopback at {rate:.0f} Hz ...")
         loops.append(measure_loop_wire(config, mission, rate, sizes["loop"]))
     rows += _loop_rows(loops)
+    aims.append(Aim("tick compute p50, 100 Hz", loops[0].compute_p50 * 1e6, "us", "<", 100.0))
 
     say("loop over loopback at 100 Hz with a live Foxglove client ...")
     rows += live_client_rows(config, mission, sizes["loop"], loops[0])
 
     say("fast simulation ...")
-    rows += _sim_rows(config, mission, sizes["sim"])
+    rows += _sim_rows(config, mission, sizes["sim_rtf"] or None, sizes["sim"], aims)
 
     say("link work per tick ...")
     for signed in (False, True):
         c = link_tick_cost(config, ticks=counts["link_ticks"], rate_hz=100.0, signed=signed)
+        if not signed:
+            aims.append(Aim("link work per tick p50, both vehicles", c["p50_us"], "us", "<", 60))
         rows.append(
             (
                 f"link work per tick{', signed' if signed else ''}: p50 / p99",
@@ -648,10 +695,12 @@ def run_bench(
         )
 
     say("mocap decode ...")
+    qtm_us = qtm_decode_cost(counts["decode"])
+    aims.append(Aim("QTM frame decode", qtm_us, "us", "<", 30.0))
     rows.append(
         (
             "mocap decode per frame, QTM",
-            f"{qtm_decode_cost(counts['decode']):.1f}",
+            f"{qtm_us:.1f}",
             "us",
             "qtm_rt packet parse + PoseFrame of 3 bodies (no socket) (aim: < 30 us)",
         )
@@ -680,12 +729,14 @@ def run_bench(
 
     say("replay ...")
     rp = replay_speed(config, mission, sizes["replay"])
+    aims.append(Aim(f"replay speed, {sizes['replay']:g} s log", rp["speed"], "x", ">=", 200.0))
     rows.append(
         (
             "replay speed",
             f"{rp['speed']:.0f}",
             "x real time",
-            f"replay_log of a {sizes['replay']:g} s sim log ({rp['us_per_tick']:.0f} us/tick; "
+            f"replay_log of a {sizes['replay']:g} s sim log, opening it included "
+            f"({rp['us_per_tick']:.0f} us/tick; "
             f"commands identical: {'yes' if rp['identical'] else 'NO'}; aim: >= 200x)",
         )
     )
@@ -693,6 +744,8 @@ def run_bench(
     say("recorder ...")
     for threaded in (False, True):
         rc = recorder_cost(config, mission, sizes["rec"], threaded)
+        if threaded:
+            aims.append(Aim("recorder per tick, in the caller", rc["hot_us"], "us", "<", 50.0))
         rows.append(
             (
                 f"recorder per tick, {'threaded' if threaded else 'plain'}",
@@ -711,11 +764,11 @@ def run_bench(
             f"{mb_30:.0f}",
             "MB",
             f"{rc['bytes_per_tick']:.0f} B/tick x {config.mocap.rate:g} Hz x 1800 s "
-            "(zstd chunks) (aim: < 200 MB)",
+            "(the recorder's input alone; the sim log's own size: 'sim log size' below)",
         )
     )
-    rows += scale_rows(config, mission, sizes, say)
-    return header + "\n" + _table(rows)
+    rows += scale_rows(config, mission, sizes, say, aims)
+    return header + "\n" + _table(rows) + "\n\n" + format_aims(aims)
 
 
 def estimator_velocity_error(config: Config, mission: Mission, duration: float) -> dict:
@@ -742,42 +795,42 @@ def estimator_velocity_error(config: Config, mission: Mission, duration: float) 
     return {"bar": rms(bar), "uav": rms(uav), "duration": duration}
 
 
-def _sim_rows(config: Config, mission: Mission, duration: float) -> list[tuple[str, str, str, str]]:
-    measure_sim: Callable[..., dict] | None
-    try:
-        from groundstation.bench.sim_speed import measure_sim
-    except ImportError:  # helper P's module missing: time run_simulation itself
-        measure_sim = None
-    if measure_sim is not None:
-        m = measure_sim(config, mission, duration)
-        rtf_nolog, rtf_log, ticks = m["rtf_nolog"], m["rtf_log"], m["ticks"]
-        cpu = (duration / m["cpu_nolog"], duration / m["cpu_log"])
-        us = m["us_per_tick"]
-        total = sum(us.values())
-        top = sorted(us.items(), key=lambda kv: -kv[1])[:3]
-        split = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in top) if total > 0 else ""
-    else:
-        from groundstation.sim.rigid import run_simulation
+def _sim_rows(
+    config: Config,
+    mission: Mission,
+    duration: float | None,
+    split_duration: float,
+    aims: list[Aim],
+) -> list[tuple[str, str, str, str]]:
+    """The fast simulation's real-time factors over `duration` s (None: the whole mission,
+    as issue 14's aims mean) and the per-stage split over `split_duration` s."""
+    from groundstation.bench.sim_speed import measure_sim
 
-        a = run_simulation(config, mission, None, duration)
-        with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
-            b = run_simulation(config, mission, Path(tmp) / "s.mcap", duration)
-        rtf_nolog, rtf_log, ticks, split = a.real_time_factor, b.real_time_factor, a.ticks, ""
-        cpu = None
-
-    def by_cpu(k: int) -> str:
-        return f" ({cpu[k]:.0f}x by this process's CPU time)" if cpu else ""
-
-    what = f"{duration:g} s experiment, {ticks} ticks{by_cpu(0)} (aim: >= 500x)"
+    m = measure_sim(config, mission, duration, split_duration)
+    ticks = max(m["ticks"], 1)
+    cpu = (m["duration"] / m["cpu_nolog"], m["duration"] / m["cpu_log"])
+    us = m["us_per_tick"]
+    total = sum(us.values())
+    top = sorted(us.items(), key=lambda kv: -kv[1])[:3]
+    split = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in top) if total > 0 else ""
+    what = f"{m['duration']:g} s experiment"
+    aims.append(Aim(f"fast simulation, {what}, with log", m["rtf_log"], "x", ">=", 200.0))
+    aims.append(Aim(f"fast simulation, {what}, no log", m["rtf_nolog"], "x", ">=", 500.0))
     return [
-        ("fast simulation RTF, no log", f"{rtf_nolog:.0f}", "x real time", what),
+        (
+            "fast simulation RTF, no log",
+            f"{m['rtf_nolog']:.0f}",
+            "x real time",
+            f"{what}, {ticks} ticks, {1e6 * m['wall_nolog'] / ticks:.1f} us/tick "
+            f"({cpu[0]:.0f}x by this process's CPU time) (aim: >= 500x)",
+        ),
         (
             "fast simulation RTF, with log",
-            f"{rtf_log:.0f}",
+            f"{m['rtf_log']:.0f}",
             "x real time",
-            f"the same, writing the MCAP log{by_cpu(1)}"
-            + (f"; time goes to {split}" if split else "")
-            + " (aim: >= 200x)",
+            f"the same, writing the MCAP log, {1e6 * m['wall_log'] / ticks:.1f} us/tick "
+            f"({cpu[1]:.0f}x by CPU time); time goes to {split} "
+            f"(instrumented {m['split_duration']:g} s) (aim: >= 200x)",
         ),
     ]
 
@@ -866,12 +919,18 @@ def live_client_rows(
 
 
 def scale_rows(
-    config: Config, mission: Mission, sizes: Mapping[str, float], say: Callable[[str], None]
+    config: Config,
+    mission: Mission,
+    sizes: Mapping[str, float],
+    say: Callable[[str], None],
+    aims: list[Aim] | None = None,
 ) -> list[tuple[str, str, str, str]]:
     """The compiled plant's compile time, the Tognon simulation, the Monte Carlo sweep and
-    the memory per minute of flight (`groundstation.bench.scale`), with their aims."""
+    the peak memory and log size of longer simulations (`groundstation.bench.scale`), with
+    their aims (appended to `aims`)."""
     from groundstation.bench import scale
 
+    aims = [] if aims is None else aims
     rows = []
     say("plant kernels: compile time ...")
     k = scale.kernel_compile_time()
@@ -880,13 +939,14 @@ def scale_rows(
             "plant kernels: first run / cached",
             f"{k['cold']:.2f} / {k['cached']:.2f}",
             "s",
-            "the first 0.05 s simulation in a new process: numba compiles the RK4 kernel and "
-            "caches it on disk / later runs load it",
+            "the first 0.05 s simulation in a new process: numba compiles the kernels and "
+            "caches them on disk / later runs load them",
         )
     )
     say("Tognon simulation ...")
     tognon_s = float(sizes.get("tognon", 5.0))
     tg = scale.tognon_speed(tognon_s)
+    aims.append(Aim(f"Tognon simulation, {tognon_s:g} s", tg["rtf"], "x", ">=", 100.0))
     rows.append(
         (
             "Tognon simulation RTF",
@@ -900,28 +960,50 @@ def scale_rows(
     workers = min(2, os.cpu_count() or 1, runs)
     say("Monte Carlo ...")
     mc = scale.monte_carlo_cost(config, mission, runs, workers)
+    aims.append(Aim("Monte Carlo, 1000 runs (from a sample)", mc["for_1000"], "s", "<", 180.0))
     rows.append(
         (
             "Monte Carlo, 1000 runs (from a sample)",
             f"{mc['for_1000']:.0f}",
             "s",
-            f"{runs} runs of the {mission.duration:g} s mission on {mc['workers']:.0f} local "
-            f"processes in {mc['wall']:.1f} s: {mc['per_run']:.2f} s per run per process "
-            "(aim: < 180 s on 2 cores)",
+            f"start-up {mc['startup']:.1f} s + 1000 x {mc['per_run']:.3f} s / "
+            f"{mc['workers']:.0f} processes; from {runs} runs of the {mission.duration:g} s "
+            f"mission in {mc['wall']:.1f} s (aim: < 180 s on 2 cores)",
         )
     )
-    say("memory ...")
-    short = float(sizes.get("mem", 10.0))
-    mem = scale.memory_growth(config, mission, short, 3.0 * short)
     rows.append(
         (
-            "sim memory growth",
-            f"{mem['per_minute']:.2f}",
+            "  Monte Carlo per run: setup + flight",
+            f"{1e3 * mc['setup']:.0f} + {1e3 * mc['flight']:.0f}",
+            "ms",
+            f"setup: draw, linear certificate, assembly; flight: {mc['ticks']:.0f} ticks x "
+            f"{mc['tick_us']:.1f} us (1000 runs in 180 s on 2 cores: setup + flight "
+            "< 0.35 s per run)",
+        )
+    )
+    say("memory and log size of longer simulations ...")
+    short, long = float(sizes.get("mem", 20.0)), float(sizes.get("mem_long", 60.0))
+    fp = scale.sim_footprint(config, mission, (short, long))
+    aims.append(Aim("30-min sim peak RSS over a 2-min one", fp["rss_growth"], "MB", "<", 20.0))
+    aims.append(Aim("30-min sim log", fp["log_at"], "MB", "<", 200.0))
+    span = f"fresh processes flying {short:g} s and {long:g} s with the log"
+    rows.append(
+        (
+            "sim peak RSS growth",
+            f"{fp['rss_per_min']:.2f}",
             "MB/min",
-            f"peak Python heap {mem['short']:.1f} MB at {short:g} s, {mem['long']:.1f} MB at "
-            f"{3 * short:g} s of simulation: {28 * mem['per_minute']:.1f} MB more at 30 min "
-            "than at 2 min if it kept growing so (aim: < 20 MB; the world's RC memo fills "
-            "up to its bound of 4096 overrides in the first minutes)",
+            f"{span}: peak RSS {fp['rss_short']:.1f} / {fp['rss_long']:.1f} MB; "
+            f"{fp['rss_growth']:.1f} MB more at 30 min than at 2 min if it kept growing so "
+            "(aim: < 20 MB)",
+        )
+    )
+    rows.append(
+        (
+            "sim log size, 30 min",
+            f"{fp['log_at']:.0f}",
+            "MB",
+            f"{span}: {fp['log_short']:.1f} / {fp['log_long']:.1f} MB, extended linearly "
+            "to 1800 s (aim: < 200 MB)",
         )
     )
     return rows

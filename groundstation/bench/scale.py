@@ -1,17 +1,17 @@
 """`groundstation bench`'s rows for issue 14's aims: the compiled plant (first-run compile
 time and the cached load), the elastic (Tognon) simulation's speed, the Monte Carlo sweep's
-cost per run, the memory a simulated run keeps per minute of flight, and the log size of a
-30-minute flight. Reported, never asserted (docs/benchmarks.md).
+cost per run, and the peak memory and log size of a simulated flight as it gets longer.
+Reported, never asserted (docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import subprocess
 import sys
 import tempfile
 import time
-import tracemalloc
 
 from groundstation.config import Config, Mission, load_config, load_mission
 from sitl.paths import configs_dir
@@ -19,8 +19,8 @@ from sitl.paths import configs_dir
 __all__ = [
     "TOGNON_CONFIG",
     "kernel_compile_time",
-    "memory_growth",
     "monte_carlo_cost",
+    "sim_footprint",
     "tognon_speed",
 ]
 
@@ -69,32 +69,81 @@ def tognon_speed(duration: float) -> dict[str, float]:
 
 
 def monte_carlo_cost(config: Config, mission: Mission, runs: int, workers: int) -> dict:
-    """`run_monte_carlo` of `runs` full missions on `workers` local processes: wall s,
-    s per run per worker, and the wall time 1000 runs would take at that rate."""
+    """`run_monte_carlo` of `runs` full missions on `workers` local processes, and what 1000
+    runs would take on them: the measured start-up (spawning, imports, loading the kernels)
+    plus 1000 x the mean run (setup: draw, certificate, assembly; flight: the loop) over the
+    workers, as if they ran in parallel without slowing each other. Returns wall, workers,
+    startup, setup, flight (s), ticks (per run), tick_us (flight per tick), per_run
+    (setup + flight), for_1000 (s) and success_rate."""
     from groundstation.analysis.montecarlo import run_monte_carlo
 
     r = run_monte_carlo(config, runs, workers=workers, progress=False, mission=mission)
-    per_run = r.wall_time * r.workers / runs
+    setup, flight = r.mean_times()
+    ticks = round(mission.duration * config.mocap.rate) + 1
     return {
         "wall": r.wall_time,
         "workers": float(r.workers),
-        "per_run": per_run,
-        "for_1000": 1000 * per_run / r.workers,
+        "startup": r.startup,
+        "setup": setup,
+        "flight": flight,
+        "ticks": float(ticks),
+        "tick_us": 1e6 * flight / ticks,
+        "per_run": setup + flight,
+        "for_1000": r.startup + 1000 * (setup + flight) / r.workers,
         "success_rate": r.success_rate,
     }
 
 
-def memory_growth(config: Config, mission: Mission, short: float, long: float) -> dict:
-    """Peak Python heap (tracemalloc, MB) of a fast simulation without a log of `short` and of
-    `long` simulated s, and the growth per simulated minute between them."""
-    from groundstation.sim.rigid import run_simulation
+_SIM_FOOTPRINT = (
+    "import pickle, sys\n"
+    "from groundstation.sim.rigid import run_simulation\n"
+    "config, mission = pickle.loads(open(sys.argv[1], 'rb').read())\n"
+    "run_simulation(config, mission, log_path=sys.argv[2], duration=float(sys.argv[3]))\n"
+)
 
-    run_simulation(config, mission, duration=0.05)  # imports and kernels outside the count
-    peaks = []
-    for d in (short, long):
-        tracemalloc.start()
-        run_simulation(config, mission, duration=d)
-        peaks.append(tracemalloc.get_traced_memory()[1] / 1e6)
-        tracemalloc.stop()
-    per_min = (peaks[1] - peaks[0]) / ((long - short) / 60.0)
-    return {"short": peaks[0], "long": peaks[1], "per_minute": per_min}
+
+def _peak_rss_of(args: list[str]) -> float:
+    """Peak resident memory (MB) of a child process running `args` (its own, from wait4)."""
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=err)
+        _pid, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            err.seek(0)
+            lines = err.read().decode(errors="replace").strip().splitlines()
+            raise RuntimeError(f"the simulation child failed: {(lines or ['?'])[-1]}")
+    return usage.ru_maxrss / 1024.0  # kB on Linux
+
+
+def sim_footprint(
+    config: Config, mission: Mission, durations: tuple[float, float], at: float = 1800.0
+) -> dict:
+    """Peak RSS (MB) and log size (MB) of two fresh processes that each fly the fast simulation
+    with its MCAP log, as `groundstation sim` does, for `durations` (short, long) simulated s;
+    the growth per simulated minute between them, and both extrapolated linearly to `at` s.
+    Returns short_s, long_s, rss_short, rss_long, rss_per_min, rss_growth (MB more at `at`
+    than at 120 s), log_short, log_long, log_at (MB)."""
+    short, long = durations
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        setup = os.path.join(tmp, "setup.pickle")
+        with open(setup, "wb") as f:
+            pickle.dump((config, mission), f)
+        rss, size = [], []
+        for d in (short, long):
+            log = os.path.join(tmp, f"sim-{d:g}.mcap")
+            rss.append(_peak_rss_of([sys.executable, "-c", _SIM_FOOTPRINT, setup, log, str(d)]))
+            size.append(os.path.getsize(log) / 1e6)
+    minutes = (long - short) / 60.0
+    rss_rate = (rss[1] - rss[0]) / minutes
+    log_rate = (size[1] - size[0]) / (long - short)
+    return {
+        "short_s": short,
+        "long_s": long,
+        "rss_short": rss[0],
+        "rss_long": rss[1],
+        "rss_per_min": rss_rate,
+        "rss_growth": rss_rate * (at - 120.0) / 60.0,
+        "log_short": size[0],
+        "log_long": size[1],
+        "log_at": size[1] + log_rate * (at - long),
+    }

@@ -159,17 +159,25 @@ def _instrumented(config: Config, mission: Mission, log: Path | None, duration: 
     }
 
 
-def measure_sim(config: Config, mission: Mission, duration: float | None = None) -> dict:
+def measure_sim(
+    config: Config,
+    mission: Mission,
+    duration: float | None = None,
+    split_duration: float | None = None,
+) -> dict:
     """Real-time factors of the fast simulation without and with the MCAP log, and the
     per-stage split of a tick (µs) from an instrumented run with the log.
 
     Returns {"duration": s, "ticks": n, "rtf_nolog": x, "rtf_log": x, "wall_nolog": s,
     "wall_log": s, "cpu_nolog": s, "cpu_log": s (process CPU time, which a busy machine
-    inflates less than wall time), "us_per_tick": {stage: µs}, "instrumented_wall": s};
+    inflates less than wall time), "us_per_tick": {stage: µs}, "instrumented_wall": s,
+    "split_duration": s};
     stages in `STAGES`.
-    duration: simulated s (default: the mission's).
+    duration: simulated s (default: the mission's); split_duration: of the instrumented run
+    (default: duration).
     """
     duration = mission.duration if duration is None else float(duration)
+    split_duration = duration if split_duration is None else float(split_duration)
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         cpu0 = time.process_time()
         nolog = run_assembled(assemble_simulation(config, mission, None, duration), mission, False)
@@ -178,7 +186,7 @@ def measure_sim(config: Config, mission: Mission, duration: float | None = None)
         withlog = run_assembled(assemble_simulation(config, mission, log, duration), mission, False)
         cpu2 = time.process_time()
         log.unlink()
-        split = _instrumented(config, mission, Path(tmp) / "split.mcap", duration)
+        split = _instrumented(config, mission, Path(tmp) / "split.mcap", split_duration)
     return {
         "duration": duration,
         "ticks": nolog.ticks,
@@ -190,6 +198,7 @@ def measure_sim(config: Config, mission: Mission, duration: float | None = None)
         "cpu_log": cpu2 - cpu1,
         "us_per_tick": split["us_per_tick"],
         "instrumented_wall": split["wall"],
+        "split_duration": split_duration,
     }
 
 
@@ -202,7 +211,7 @@ def format_measurement(m: dict) -> str:
         f"{1e6 * m['wall_nolog'] / ticks:7.1f} us/tick  (CPU {m['cpu_nolog']:.2f} s)",
         f"  with log:    {m['wall_log']:7.2f} s wall  RTF {m['rtf_log']:7.1f}x  "
         f"{1e6 * m['wall_log'] / ticks:7.1f} us/tick  (CPU {m['cpu_log']:.2f} s)",
-        "  per stage (instrumented run with log), us per tick:",
+        f"  per stage (instrumented run with log, {m['split_duration']:.0f} s), us per tick:",
     ]
     us = m["us_per_tick"]
     total = sum(us.values())

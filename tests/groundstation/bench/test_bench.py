@@ -11,9 +11,22 @@ import pytest
 from groundstation.bench.measure import hold_mission, measure_loop_wire, run_bench
 
 TINY = {
-    "loop": 0.4, "sim": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200, "rec": 0.5,
-    "tognon": 0.2, "mc_runs": 1, "mem": 0.5,
+    "loop": 0.4, "sim": 1.0, "sim_rtf": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200,
+    "rec": 0.5, "tognon": 0.2, "mc_runs": 1, "mem": 0.5, "mem_long": 1.5,
 }  # fmt: skip
+AIMS = (
+    "tick compute p50, 100 Hz",
+    "fast simulation, 1 s experiment, with log",
+    "fast simulation, 1 s experiment, no log",
+    "link work per tick p50, both vehicles",
+    "QTM frame decode",
+    "replay speed, 1 s log",
+    "recorder per tick, in the caller",
+    "Tognon simulation, 0.2 s",
+    "Monte Carlo, 1000 runs (from a sample)",
+    "30-min sim peak RSS over a 2-min one",
+    "30-min sim log",
+)
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|inf", re.IGNORECASE)
 
 
@@ -44,6 +57,7 @@ def test_loop_over_loopback_flies_and_measures(paper) -> None:
 def test_bench_table(paper) -> None:
     config, mission = paper
     text = run_bench(config, mission, quick=True, echo=None, sizes=TINY)
+    text, aims = text.split("\n\n")
     lines = text.splitlines()
     assert "CPUs" in lines[0] and "load average" in lines[0]
     assert lines[1].split()[:2] == ["measurement", "value"] and "what this means" in lines[1]
@@ -70,7 +84,9 @@ def test_bench_table(paper) -> None:
         "plant kernels: first run / cached",
         "Tognon simulation RTF",
         "Monte Carlo, 1000 runs (from a sample)",
-        "sim memory growth",
+        "Monte Carlo per run: setup + flight",
+        "sim peak RSS growth",
+        "sim log size, 30 min",
     ):
         assert expected in names
     for row, name in zip(rows, names, strict=True):
@@ -79,7 +95,9 @@ def test_bench_table(paper) -> None:
         meaning = row[cols[2] :].strip()
         assert value and unit and meaning, row
         numbers = [float(x) for x in NUMBER.findall(value)]
-        assert numbers and all(math.isfinite(x) and x >= 0 for x in numbers), row
+        assert numbers and all(math.isfinite(x) for x in numbers), row
+        # a peak RSS may come out a page smaller in the longer of two processes
+        assert name == "sim peak RSS growth" or all(x >= 0 for x in numbers), row
         if "live client" in name:  # the log teed to a subscribed Foxglove client
             p50, p99 = numbers
             assert 0 < p50 <= p99
@@ -91,7 +109,20 @@ def test_bench_table(paper) -> None:
         elif "misses" in name:
             misses, ticks = numbers
             assert misses <= ticks and ticks > 0
+        elif name == "sim peak RSS growth":
+            pass
         elif not name.startswith("frames"):
             assert all(x > 0 for x in numbers), row
     replay = rows[names.index("replay speed")]
     assert "commands identical: yes" in replay
+    # the aims: each one measured, its aim beside it, and whether it is met
+    head, rule, *table = aims.splitlines()
+    assert head.split()[:3] == ["issue", "14", "aim"] and head.endswith("met")
+    assert set(rule) == {"-"}
+    assert [r[: head.index("measured")].strip() for r in table] == list(AIMS)
+    for r in table:
+        measured, aim = r[head.index("measured") : head.index("met")].split("  ", 1)
+        assert math.isfinite(float(measured.split()[0])), r
+        op, target, _unit = aim.split()
+        assert op in ("<", ">=") and float(target) > 0, r
+        assert r.split()[-1] in ("yes", "NO"), r
