@@ -95,32 +95,37 @@ def monte_carlo_cost(config: Config, mission: Mission, runs: int, workers: int) 
 
 
 _SIM_FOOTPRINT = (
-    "import pickle, sys\n"
+    "import pickle, resource, sys\n"
     "from groundstation.sim.rigid import run_simulation\n"
     "config, mission = pickle.loads(open(sys.argv[1], 'rb').read())\n"
     "run_simulation(config, mission, log_path=sys.argv[2], duration=float(sys.argv[3]))\n"
+    "try:\n"
+    "    status = open('/proc/self/status').read().split('VmHWM:')[1]\n"
+    "    print(int(status.split()[0]) / 1024)\n"
+    "except (OSError, IndexError):\n"
+    "    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
 )
+"""A fresh process's simulation with its log, printing its peak RSS (MB): the VmHWM of its
+own memory map (getrusage's ru_maxrss where there is no /proc would also count what the
+parent held when it forked the child)."""
 
 
 def _peak_rss_of(args: list[str]) -> float:
-    """Peak resident memory (MB) of a child process running `args` (its own, from wait4)."""
-    with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=err)
-        _pid, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        if proc.returncode != 0:
-            err.seek(0)
-            lines = err.read().decode(errors="replace").strip().splitlines()
-            raise RuntimeError(f"the simulation child failed: {(lines or ['?'])[-1]}")
-    return usage.ru_maxrss / 1024.0  # kB on Linux
+    """The peak RSS (MB) the child process running `args` prints last."""
+    run = subprocess.run(args, capture_output=True, text=True)
+    if run.returncode != 0:
+        lines = run.stderr.strip().splitlines()
+        raise RuntimeError(f"the simulation child failed: {(lines or ['?'])[-1]}")
+    return float(run.stdout.split()[-1])
 
 
 def sim_footprint(
     config: Config, mission: Mission, durations: tuple[float, float], at: float = 1800.0
 ) -> dict:
-    """Peak RSS (MB) and log size (MB) of two fresh processes that each fly the fast simulation
-    with its MCAP log, as `groundstation sim` does, for `durations` (short, long) simulated s;
-    the growth per simulated minute between them, and both extrapolated linearly to `at` s.
+    """Peak RSS (MB, `_SIM_FOOTPRINT`) and log size (MB) of two fresh processes that each
+    fly the fast simulation with its MCAP log, as `groundstation sim` does, for `durations`
+    (short, long) simulated s; the growth per simulated minute between them, and both
+    extrapolated linearly to `at` s (a memory that fills to a bound is overestimated).
     Returns short_s, long_s, rss_short, rss_long, rss_per_min, rss_growth (MB more at `at`
     than at 120 s), log_short, log_long, log_at (MB)."""
     short, long = durations
