@@ -37,7 +37,15 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.analysis.stability import certify, inputs_from_config
+from groundstation.analysis.stability import (
+    HURWITZ_BOUND,
+    CertInputs,
+    ClosedLoop,
+    assumption2_holds,
+    certify,
+    inputs_from_config,
+    jacobian,
+)
 from groundstation.config import Config, ConfigError, Mission, load_mission
 from sitl.config import UncertaintyConfig
 
@@ -50,6 +58,8 @@ __all__ = [
     "monte_carlo_json",
     "run_monte_carlo",
     "run_sample",
+    "truth_certified",
+    "truth_inputs",
     "write_samples_csv",
 ]
 
@@ -149,11 +159,18 @@ def truth_config(config: Config, truth: dict, seed: int) -> Config:
     return replace(config, sim=new_sim)
 
 
-def _truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
-    """The linear certificate of the drawn plant (the law as configured)."""
+CERTIFY_SCREEN = 1e-4
+"""1/s: `truth_certified` answers from the quick spectrum (central differences alone, half
+the certificate's evaluations) only when its slowest real part is this far from
+`HURWITZ_BOUND`; the two spectra differ by about 1e-7 1/s on the drawn truths (a test
+compares them), so the answer is the full certificate's."""
+
+
+def truth_inputs(config: Config, mission: Mission, truth: dict) -> CertInputs:
+    """The certificate's inputs for the drawn plant (the law as configured)."""
     inp = inputs_from_config(config, mission)
     bar_length = config.system.bar_length
-    inp = replace(
+    return replace(
         inp,
         true_bar_mass=truth["bar_mass"],
         bar_inertia=max(truth["bar_mass"], 1e-6) * bar_length**2 / 12.0,
@@ -161,6 +178,23 @@ def _truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
         vehicle_masses=truth["vehicle_masses"],
         cable_lengths=truth["cable_lengths"],
     )
+
+
+def truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
+    """Whether the linear certificate (`certify`) of the drawn plant passes. Outside
+    Assumption 2 (unequal drawn masses or cables) that is the numerical condition alone,
+    decided here from the quick spectrum unless it lies within `CERTIFY_SCREEN` of the bound;
+    otherwise, and whenever the quick spectrum is not finite, from `certify` itself."""
+    inp = truth_inputs(config, mission, truth)
+    if not assumption2_holds(inp):
+        try:
+            loop = ClosedLoop(inp)
+            a = jacobian(loop.rate, loop.equilibrium(), richardson=False)
+            slowest = float(np.max(np.linalg.eigvals(a).real))
+        except ValueError:  # no equilibrium, or a spectrum that did not converge
+            slowest = math.nan
+        if math.isfinite(slowest) and abs(slowest - HURWITZ_BOUND) > CERTIFY_SCREEN:
+            return slowest < HURWITZ_BOUND
     try:
         return certify(inp).passed
     except ValueError:
@@ -179,7 +213,7 @@ def run_sample(
     truth = draw_truth(config, ranges, rng)
     seed = int(seq.generate_state(1)[0])
     cfg = truth_config(config, truth, seed)
-    certified = _truth_certified(config, mission, truth)
+    certified = truth_certified(config, mission, truth)
     try:
         result = run_simulation(cfg, mission, log_path=None, duration=duration)
     except Exception as exc:

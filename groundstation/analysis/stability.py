@@ -44,6 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from groundstation.config import Config, Mission
 
 __all__ = [
+    "HURWITZ_BOUND",
     "MOTIONS",
     "CertInputs",
     "Certificate",
@@ -733,15 +734,21 @@ class ClosedLoop:
         return np.array(rows), groups
 
 
-def jacobian(f: Callable[[np.ndarray], np.ndarray], q: np.ndarray, h: float = 1e-3) -> np.ndarray:
+def jacobian(
+    f: Callable[[np.ndarray], np.ndarray], q: np.ndarray, h: float = 1e-3, richardson: bool = True
+) -> np.ndarray:
     """Df(q) by central differences with one Richardson step, (4 D(h/2) - D(h))/3: error
-    O(h^4) ~ 1e-12 for h = 1e-3 on the closed loop's scales, round-off ~ 1e-13."""
+    O(h^4) ~ 1e-12 for h = 1e-3 on the closed loop's scales, round-off ~ 1e-13. Without
+    `richardson`: D(h/2) alone, half the evaluations, error O(h^2) ~ 1e-6."""
     q = np.asarray(q, float)
     n = q.size
     cols = []
     for j in range(n):
         e = np.zeros(n)
         e[j] = 1.0
+        if not richardson:
+            cols.append((f(q + 0.5 * h * e) - f(q - 0.5 * h * e)) / h)
+            continue
         d1 = (f(q + h * e) - f(q - h * e)) / (2 * h)
         d2 = (f(q + 0.5 * h * e) - f(q - 0.5 * h * e)) / h
         cols.append((4.0 * d2 - d1) / 3.0)
@@ -783,6 +790,9 @@ def numerical_modes(loop: ClosedLoop) -> tuple[list[Mode], np.ndarray, np.ndarra
 
 
 # --- the certificate ---------------------------------------------------------------------
+
+HURWITZ_BOUND = -1e-9
+"""1/s: the numerical condition of `certify`, every eigenvalue's real part below it."""
 
 
 def certify(inp: CertInputs) -> Certificate:
@@ -830,7 +840,7 @@ def certify(inp: CertInputs) -> Certificate:
                 re,
                 0.0,
                 "upper",
-                re < -1e-9,
+                re < HURWITZ_BOUND,
                 None,
                 f"1/s; slowest mode: {slowest.motion}, time constant {slowest.time_constant:.3g} s",
             )

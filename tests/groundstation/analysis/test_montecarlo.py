@@ -11,9 +11,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.analysis.montecarlo import draw_truth, format_monte_carlo, run_monte_carlo
+from groundstation.analysis.montecarlo import (
+    CERTIFY_SCREEN,
+    draw_truth,
+    format_monte_carlo,
+    run_monte_carlo,
+    truth_certified,
+    truth_inputs,
+)
+from groundstation.analysis.stability import (
+    ClosedLoop,
+    assumption2_holds,
+    certify,
+    jacobian,
+)
 from groundstation.cli import main
-from groundstation.config import load_config
+from groundstation.config import load_config, load_mission, with_overrides
 
 
 def test_draws_stay_in_the_ranges() -> None:
@@ -31,6 +44,36 @@ def test_draws_stay_in_the_ranges() -> None:
         assert u.mocap_latency[0] <= t["mocap_latency"] <= u.mocap_latency[1]
     again = draw_truth(config, u, np.random.default_rng(seqs[3]))
     assert again == draw_truth(config, u, np.random.default_rng(seqs[3]))
+
+
+def test_the_quick_certificate_answers_as_certify() -> None:
+    """Each sample's certificate comes from half the evaluations (central differences alone)
+    unless its slowest mode is near the bound: the answer is `certify`'s, for drawn truths
+    that pass and that fail (attitude gains down to 0.3/s), and under Assumption 2 (equal
+    drawn cables and vehicles, where certify's analytic conditions count too)."""
+    wide = with_overrides(load_config(), ["sim.uncertainty.attitude_gain=[0.3, 3.0]"])
+    equal = with_overrides(
+        load_config(), ["sim.uncertainty.cable_length_rel=0", "sim.uncertainty.vehicle_mass_rel=0"]
+    )
+    mission = load_mission(wide.mission_path())
+    answers, gaps = [], []
+    for config, n in ((wide, 12), (equal, 2)):
+        for seq in np.random.SeedSequence(5).spawn(n):
+            truth = draw_truth(config, config.sim.uncertainty, np.random.default_rng(seq))
+            inp = truth_inputs(config, mission, truth)
+            full = certify(inp)
+            assert truth_certified(config, mission, truth) == full.passed
+            answers.append(full.passed)
+            if assumption2_holds(inp):
+                continue
+            loop = ClosedLoop(inp)
+            quick = jacobian(loop.rate, loop.equilibrium(), richardson=False)
+            slowest = float(np.max(np.linalg.eigvals(quick).real))
+            assert full.slowest is not None
+            gaps.append(abs(slowest - full.slowest.eigenvalue.real))
+    assert True in answers and False in answers
+    assert assumption2_holds(inp)  # the last samples took certify's own path
+    assert max(gaps) < 1e-3 * CERTIFY_SCREEN  # the screen is far wider than the difference
 
 
 @pytest.mark.slow
