@@ -8,7 +8,7 @@ of (36), the battery's thrust loss per minute, the mocap position noise (angle n
 alike) and latency; the law keeps its configured model and gains. The draws come from
 `numpy.random.SeedSequence(sim.seed).spawn(N)[i]`, and the sample's simulation seed from
 the same sequence, so a sweep is reproducible and independent of the number of workers.
-Each local worker process imports the simulation and loads its compiled kernels once, when
+Each worker process (local or Dask) imports the simulation and loads its compiled kernels once, when
 it starts (`_warm_worker`), so a sample's times are its own: `setup_time` (the draw, the
 certificate and the assembly) and `flight_time` (the loop).
 
@@ -280,7 +280,8 @@ def _local_samples(jobs: Sequence[tuple], workers: int) -> Iterator[McSample]:
 
 def _dask_samples(jobs: Sequence[tuple], scheduler: str) -> tuple[Iterator[McSample], int]:
     """The samples in completion order from the Dask cluster at `scheduler` (its workers need
-    this package importable), and the cluster's thread count."""
+    this package importable; each is warmed once, `_warm_worker`), and the cluster's thread
+    count."""
     from distributed import Client, as_completed
 
     client = Client(scheduler)
@@ -288,6 +289,7 @@ def _dask_samples(jobs: Sequence[tuple], scheduler: str) -> tuple[Iterator[McSam
 
     def gen() -> Iterator[McSample]:
         try:
+            client.run(_warm_worker, jobs[0][0], jobs[0][1])  # once on every worker
             futures = client.map(run_sample, jobs, pure=False)
             for fut in as_completed(futures):
                 yield fut.result()
