@@ -589,21 +589,22 @@ def _machine() -> str:
 
 
 QUICK_SIZES: Mapping[str, float] = MappingProxyType(
-    {"loop": 1.5, "sim": 20.0, "sim_rtf": 0.0, "replay": 20.0, "link_ticks": 300,
-     "decode": 5000, "rec": 3.0, "tognon": 5.0, "mc_runs": 2, "mem": 20.0, "mem_long": 60.0}
+    {"loop": 1.5, "sim": 20.0, "sim_rtf": 0.0, "replay": 20.0, "link_ticks": 200,
+     "decode": 5000, "rec": 3.0, "tognon": 5.0, "mc_runs": 2, "mem": 120.0, "mem_long": 240.0}
 )  # fmt: skip
 """`run_bench(quick=True)`: s of each loop rate, simulated s of the instrumented fast
 simulation and of the estimator's error, simulated s of the fast simulation's real-time
 factors (0: the whole mission), replayed s, link ticks, decoded frames, simulated s of
 recorder input, and the sizes of `scale_rows`."""
 FULL_SIZES: Mapping[str, float] = MappingProxyType(
-    {"loop": 5.0, "sim": 120.0, "sim_rtf": 0.0, "replay": 60.0, "link_ticks": 1000,
+    {"loop": 5.0, "sim": 120.0, "sim_rtf": 0.0, "replay": 60.0, "link_ticks": 500,
      "decode": 20000, "rec": 10.0, "tognon": 20.0, "mc_runs": 8, "mem": 120.0,
-     "mem_long": 600.0}
+     "mem_long": 1800.0}
 )  # fmt: skip
 """`run_bench()`: the same, full length (tognon: simulated s of the elastic plant; mc_runs:
 Monte Carlo runs of the whole mission; mem, mem_long: the simulated s of the two fresh
-processes of the memory and log-size rows)."""
+processes of the memory and log-size rows: 2 and 30 minutes, issue 14's aim measured as it
+is stated; the quick bench extends 2 and 4 minutes to 30)."""
 
 
 @dataclass(frozen=True)
@@ -982,8 +983,9 @@ def scale_rows(
         )
     )
     say("memory and log size of longer simulations ...")
-    short, long = float(sizes.get("mem", 20.0)), float(sizes.get("mem_long", 60.0))
+    short, long = float(sizes.get("mem", 120.0)), float(sizes.get("mem_long", 240.0))
     fp = scale.sim_footprint(config, mission, (short, long))
+    how = "measured" if long == 1800.0 else "extended linearly to 1800 s"
     aims.append(Aim("30-min sim peak RSS over a 2-min one", fp["rss_growth"], "MB", "<", 20.0))
     aims.append(Aim("30-min sim log", fp["log_at"], "MB", "<", 200.0))
     span = f"fresh processes flying {short:g} s and {long:g} s with the log"
@@ -993,8 +995,7 @@ def scale_rows(
             f"{fp['rss_per_min']:.2f}",
             "MB/min",
             f"{span}: peak RSS {fp['rss_short']:.1f} / {fp['rss_long']:.1f} MB; "
-            f"{fp['rss_growth']:.1f} MB more at 30 min than at 2 min if it kept growing so "
-            "(aim: < 20 MB)",
+            f"{fp['rss_growth']:.1f} MB more at 30 min than at 2 min ({how}) (aim: < 20 MB)",
         )
     )
     rows.append(
@@ -1002,8 +1003,7 @@ def scale_rows(
             "sim log size, 30 min",
             f"{fp['log_at']:.0f}",
             "MB",
-            f"{span}: {fp['log_short']:.1f} / {fp['log_long']:.1f} MB, extended linearly "
-            "to 1800 s (aim: < 200 MB)",
+            f"{span}: {fp['log_short']:.1f} / {fp['log_long']:.1f} MB ({how}) (aim: < 200 MB)",
         )
     )
     return rows
