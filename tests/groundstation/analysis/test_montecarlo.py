@@ -83,6 +83,9 @@ def test_sweep_is_deterministic_across_workers() -> None:
     one = run_monte_carlo(config, 2, workers=1, progress=False, duration=15.0)
     assert [s.position_error for s in two.samples] == [s.position_error for s in one.samples]
     assert [s.truth for s in two.samples] == [s.truth for s in one.samples]
+    assert two.samples == one.samples  # every field but the timings
+    assert all(s.setup_time > 0 and s.flight_time > 0 for s in two.samples)
+    assert two.startup > 0 and one.startup > 0
     assert two.success_rate == 1.0 and two.certified_rate == 1.0
     assert max(s.position_error for s in two.samples) < 0.05
     text = format_monte_carlo(two)
