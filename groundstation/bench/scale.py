@@ -135,7 +135,7 @@ def sim_footprint(
             pickle.dump((config, mission), f)
         rss, size = [], []
         for d in (short, long):
-            log = os.path.join(tmp, f"sim-{d:g}.mcap")
+            log = os.path.join(tmp, f"footprint-{d:g}s.mcap")
             rss.append(_peak_rss_of([sys.executable, "-c", _SIM_FOOTPRINT, setup, log, str(d)]))
             size.append(os.path.getsize(log) / 1e6)
     minutes = (long - short) / 60.0
