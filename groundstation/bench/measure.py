@@ -820,14 +820,14 @@ def _sim_rows(
     return [
         (
             "fast simulation RTF, no log",
-            f"{m['rtf_nolog']:.0f}",
+            f"{m['rtf_nolog']:.1f}",
             "x real time",
             f"{what}, {ticks} ticks, {1e6 * m['wall_nolog'] / ticks:.1f} us/tick "
             f"({cpu[0]:.0f}x by this process's CPU time) (aim: >= 500x)",
         ),
         (
             "fast simulation RTF, with log",
-            f"{m['rtf_log']:.0f}",
+            f"{m['rtf_log']:.1f}",
             "x real time",
             f"the same, writing the MCAP log, {1e6 * m['wall_log'] / ticks:.1f} us/tick "
             f"({cpu[1]:.0f}x by CPU time); time goes to {split} "

@@ -178,6 +178,8 @@ def measure_sim(
     """
     duration = mission.duration if duration is None else float(duration)
     split_duration = duration if split_duration is None else float(split_duration)
+    # imports and the compiled kernels' loading outside the timings (a fresh process's cost)
+    run_assembled(assemble_simulation(config, mission, None, 0.05), mission, False)
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         cpu0 = time.process_time()
         nolog = run_assembled(assemble_simulation(config, mission, None, duration), mission, False)
