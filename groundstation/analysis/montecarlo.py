@@ -257,10 +257,14 @@ def _progress_bar(n: int, enabled: bool | None):
 
 def _warm_worker(config: Config, mission: Mission) -> None:
     """A worker's start: import the simulation and fly 0.05 s, so numba's cached kernels are
-    loaded before the first sample."""
-    from groundstation.sim.rigid import run_simulation
+    loaded before the first sample. Never raises (a pool would restart a worker whose
+    initializer failed, for ever): a flight that cannot start fails in each sample's row."""
+    try:
+        from groundstation.sim.rigid import run_simulation
 
-    run_simulation(config, mission, duration=0.05)
+        run_simulation(config, mission, duration=0.05)
+    except Exception:
+        return
 
 
 def _local_samples(jobs: Sequence[tuple], workers: int) -> Iterator[McSample]:
@@ -409,6 +413,8 @@ def monte_carlo_json(result: McResult) -> dict:
         "workers": result.workers,
         "wall_time_s": result.wall_time,
         "startup_s": result.startup,
+        "mean_setup_s": result.mean_times()[0],
+        "mean_flight_s": result.mean_times()[1],
         "samples": [
             {k: _finite(v) if isinstance(v, float) else v for k, v in _sample_row(s).items()}
             for s in result.samples

@@ -76,6 +76,21 @@ def test_the_quick_certificate_answers_as_certify() -> None:
     assert max(gaps) < 1e-3 * CERTIFY_SCREEN  # the screen is far wider than the difference
 
 
+def test_a_mission_that_cannot_fly_fails_each_row(tmp_path: Path) -> None:
+    """A flight that cannot start (a tilted n* for the PID law) fails in every sample's row;
+    the workers' warm-up does not take the pool down (which would restart them for ever)."""
+    bad = tmp_path / "tilted.yaml"
+    bad.write_text(
+        "duration: 2.0\n"
+        "targets:\n"
+        "  - {t: 0.0, position: [0.0, 0.0, 0.4], direction: [0.0, 0.7071, 0.7071]}\n"
+    )
+    config = load_config()
+    r = run_monte_carlo(config, 2, workers=2, progress=False, mission=load_mission(bad))
+    assert r.success_rate == 0.0
+    assert all("horizontal n*" in s.error and not s.success for s in r.samples)
+
+
 @pytest.mark.slow
 def test_sweep_is_deterministic_across_workers() -> None:
     config = load_config()
