@@ -8,9 +8,9 @@ of (36), the battery's thrust loss per minute, the mocap position noise (angle n
 alike) and latency; the law keeps its configured model and gains. The draws come from
 `numpy.random.SeedSequence(sim.seed).spawn(N)[i]`, and the sample's simulation seed from
 the same sequence, so a sweep is reproducible and independent of the number of workers.
-Each worker process (local or Dask) imports the simulation and loads its compiled kernels once, when
-it starts (`_warm_worker`), so a sample's times are its own: `setup_time` (the draw, the
-certificate and the assembly) and `flight_time` (the loop).
+Each worker process (local or Dask) imports the simulation and loads its compiled kernels
+once, when it starts (`_warm_worker`), so a sample's times are its own: `setup_time` (the
+draw, the certificate and the assembly) and `flight_time` (the loop).
 
 A sample succeeds when every mission phase ends (1 s before the next event, as
 `groundstation.sim.summary.summarise` samples it) with the bar within position_tolerance of p*, and
