@@ -71,8 +71,9 @@ class McSample:
     mocap_latency s).  position_error m / attitude_error rad: the worst over the phase ends;
     max_cable_angle rad over the flight.  certified: the linear certificate of this truth
     passes.  error: why the simulation did not finish ("" if it did).  setup_time /
-    flight_time: wall s in the worker for the draw, certificate and assembly / the loop
-    (not part of the result: equality and the per-run table ignore them)."""
+    flight_time: wall s in the worker for the draw, certificate and assembly / the loop;
+    cpu_time: the worker's CPU s for the whole sample, which a busy machine inflates less
+    (the times are not part of the result: equality and the per-run table ignore them)."""
 
     index: int
     truth: dict
@@ -84,6 +85,7 @@ class McSample:
     error: str = ""
     setup_time: float = field(default=0.0, compare=False)
     flight_time: float = field(default=0.0, compare=False)
+    cpu_time: float = field(default=0.0, compare=False)
 
 
 @dataclass(frozen=True)
@@ -101,12 +103,13 @@ class McResult:
     attitude_tolerance: float
     startup: float = 0.0
 
-    def mean_times(self) -> tuple[float, float]:
-        """The mean wall s per sample in its worker: (setup, flight)."""
+    def mean_times(self) -> tuple[float, float, float]:
+        """The mean s per sample in its worker: (setup, flight, CPU)."""
         n = max(len(self.samples), 1)
         return (
             sum(s.setup_time for s in self.samples) / n,
             sum(s.flight_time for s in self.samples) / n,
+            sum(s.cpu_time for s in self.samples) / n,
         )
 
     def worst(self, key: str) -> McSample:
@@ -207,7 +210,7 @@ def run_sample(
     """Draw sample `index`'s truth from its seed sequence and fly the mission."""
     from groundstation.sim.rigid import run_simulation
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     config, mission, ranges, index, seq, duration = args
     rng = np.random.default_rng(seq)
     truth = draw_truth(config, ranges, rng)
@@ -217,11 +220,12 @@ def run_sample(
     try:
         result = run_simulation(cfg, mission, log_path=None, duration=duration)
     except Exception as exc:
-        setup = time.perf_counter() - started
+        setup, cpu = time.perf_counter() - started, time.process_time() - cpu
         return McSample(
-            index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc), setup
+            index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc), setup, 0.0, cpu
         )
     setup = time.perf_counter() - started - result.wall_time
+    cpu = time.process_time() - cpu
     pos = max((ph.position_error for ph in result.phases), default=math.nan)
     att = max((ph.attitude_error for ph in result.phases), default=math.nan)
     cable = max((ph.max_cable_angle for ph in result.phases), default=math.nan)
@@ -234,7 +238,7 @@ def run_sample(
             for ph in result.phases
         )
     )
-    return McSample(index, truth, ok, pos, att, cable, certified, "", setup, result.wall_time)
+    return McSample(index, truth, ok, pos, att, cable, certified, "", setup, result.wall_time, cpu)
 
 
 def _progress_bar(n: int, enabled: bool | None):
@@ -415,6 +419,7 @@ def monte_carlo_json(result: McResult) -> dict:
         "startup_s": result.startup,
         "mean_setup_s": result.mean_times()[0],
         "mean_flight_s": result.mean_times()[1],
+        "mean_cpu_s": result.mean_times()[2],
         "samples": [
             {k: _finite(v) if isinstance(v, float) else v for k, v in _sample_row(s).items()}
             for s in result.samples
@@ -456,7 +461,7 @@ def format_monte_carlo(result: McResult) -> str:
         lines.append(
             f"{len(failed)} runs did not finish, e.g. sample {failed[0].index}: {failed[0].error}"
         )
-    setup, flight = result.mean_times()
+    setup, flight, _cpu = result.mean_times()
     lines.append(
         f"wall time {result.wall_time:.1f} s on {result.workers} workers (start-up "
         f"{result.startup:.1f} s; per run {1e3 * setup:.0f} ms setup + {flight:.2f} s flight)"

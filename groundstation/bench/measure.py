@@ -969,7 +969,8 @@ def scale_rows(
             "s",
             f"start-up {mc['startup']:.1f} s + 1000 x {mc['per_run']:.3f} s / "
             f"{mc['workers']:.0f} processes; from {runs} runs of the {mission.duration:g} s "
-            f"mission in {mc['wall']:.1f} s (aim: < 180 s on 2 cores)",
+            f"mission in {mc['wall']:.1f} s; by the runs' CPU time {mc['for_1000_cpu']:.0f} s "
+            "(aim: < 180 s on 2 cores)",
         )
     )
     rows.append(

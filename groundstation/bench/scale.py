@@ -74,11 +74,12 @@ def monte_carlo_cost(config: Config, mission: Mission, runs: int, workers: int) 
     plus 1000 x the mean run (setup: draw, certificate, assembly; flight: the loop) over the
     workers, as if they ran in parallel without slowing each other. Returns wall, workers,
     startup, setup, flight (s), ticks (per run), tick_us (flight per tick), per_run
-    (setup + flight), for_1000 (s) and success_rate."""
+    (setup + flight), for_1000 (s), cpu (a run's CPU s), for_1000_cpu (s, from the CPU time,
+    which a busy machine inflates less) and success_rate."""
     from groundstation.analysis.montecarlo import run_monte_carlo
 
     r = run_monte_carlo(config, runs, workers=workers, progress=False, mission=mission)
-    setup, flight = r.mean_times()
+    setup, flight, cpu = r.mean_times()
     ticks = round(mission.duration * config.mocap.rate) + 1
     return {
         "wall": r.wall_time,
@@ -90,6 +91,8 @@ def monte_carlo_cost(config: Config, mission: Mission, runs: int, workers: int) 
         "tick_us": 1e6 * flight / ticks,
         "per_run": setup + flight,
         "for_1000": r.startup + 1000 * (setup + flight) / r.workers,
+        "cpu": cpu,
+        "for_1000_cpu": r.startup + 1000 * cpu / r.workers,
         "success_rate": r.success_rate,
     }
 

@@ -29,7 +29,9 @@ def report(runs: int = 20, workers: int = 2) -> None:
         f"  setup per run   {1e3 * mc['setup']:7.1f} ms (draw, certificate, assembly)\n"
         f"  flight per run  {mc['flight']:7.3f} s  ({mc['ticks']:.0f} ticks x "
         f"{mc['tick_us']:.1f} us)\n"
-        f"  1000 runs       {mc['for_1000']:7.0f} s  (aim: < 180 s on 2 cores)"
+        f"  CPU per run     {mc['cpu']:7.3f} s\n"
+        f"  1000 runs       {mc['for_1000']:7.0f} s  (by CPU time {mc['for_1000_cpu']:.0f} s; "
+        "aim: < 180 s on 2 cores)"
     )
 
 

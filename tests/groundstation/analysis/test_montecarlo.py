@@ -99,7 +99,7 @@ def test_sweep_is_deterministic_across_workers() -> None:
     assert [s.position_error for s in two.samples] == [s.position_error for s in one.samples]
     assert [s.truth for s in two.samples] == [s.truth for s in one.samples]
     assert two.samples == one.samples  # every field but the timings
-    assert all(s.setup_time > 0 and s.flight_time > 0 for s in two.samples)
+    assert all(s.setup_time > 0 and s.flight_time > 0 and s.cpu_time > 0 for s in two.samples)
     assert two.startup > 0 and one.startup > 0
     assert two.success_rate == 1.0 and two.certified_rate == 1.0
     assert max(s.position_error for s in two.samples) < 0.05
