@@ -590,21 +590,24 @@ def _machine() -> str:
 
 QUICK_SIZES: Mapping[str, float] = MappingProxyType(
     {"loop": 1.5, "sim": 20.0, "sim_rtf": 0.0, "replay": 20.0, "link_ticks": 200,
-     "decode": 5000, "rec": 3.0, "tognon": 5.0, "mc_runs": 2, "mem": 120.0, "mem_long": 240.0}
+     "decode": 5000, "rec": 3.0, "tognon": 5.0, "mc_runs": 2, "mem": 120.0, "mem_long": 240.0,
+     "compile": 0}
 )  # fmt: skip
 """`run_bench(quick=True)`: s of each loop rate, simulated s of the instrumented fast
 simulation and of the estimator's error, simulated s of the fast simulation's real-time
 factors (0: the whole mission), replayed s, link ticks, decoded frames, simulated s of
-recorder input, and the sizes of `scale_rows`."""
+recorder input, and the sizes of `scale_rows` (compile 0: the kernels' cached load alone,
+without a cold compile)."""
 FULL_SIZES: Mapping[str, float] = MappingProxyType(
     {"loop": 5.0, "sim": 120.0, "sim_rtf": 0.0, "replay": 60.0, "link_ticks": 500,
      "decode": 20000, "rec": 10.0, "tognon": 20.0, "mc_runs": 8, "mem": 120.0,
-     "mem_long": 1800.0}
+     "mem_long": 1800.0, "compile": 1}
 )  # fmt: skip
 """`run_bench()`: the same, full length (tognon: simulated s of the elastic plant; mc_runs:
 Monte Carlo runs of the whole mission; mem, mem_long: the simulated s of the two fresh
 processes of the memory and log-size rows: 2 and 30 minutes, issue 14's aim measured as it
-is stated; the quick bench extends 2 and 4 minutes to 30)."""
+is stated; the quick bench extends 2 and 4 minutes to 30; compile 1: the kernels' compile in
+an empty numba cache too)."""
 
 
 @dataclass(frozen=True)
@@ -934,14 +937,16 @@ def scale_rows(
     aims = [] if aims is None else aims
     rows = []
     say("plant kernels: compile time ...")
-    k = scale.kernel_compile_time()
+    k = scale.kernel_compile_time(cold=bool(sizes.get("compile", 1)))
+    cold = "--" if math.isnan(k["cold"]) else f"{k['cold']:.2f}"
     rows.append(
         (
             "plant kernels: first run / cached",
-            f"{k['cold']:.2f} / {k['cached']:.2f}",
+            f"{cold} / {k['cached']:.2f}",
             "s",
             "the first 0.05 s simulation in a new process: numba compiles the kernels and "
-            "caches them on disk / later runs load them",
+            "caches them on disk / later runs load them"
+            + (" (the compile: the full bench)" if cold == "--" else ""),
         )
     )
     say("Tognon simulation ...")

@@ -6,6 +6,7 @@ Reported, never asserted (docs/benchmarks.md).
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import subprocess
@@ -39,14 +40,15 @@ _SIM_ONCE = (
 )
 
 
-def kernel_compile_time() -> dict[str, float]:
+def kernel_compile_time(cold: bool = True) -> dict[str, float]:
     """s for the first 0.05 s fast simulation in a fresh process: with an empty numba cache
-    ("cold": the plant's kernels are compiled and written to the cache) and again with that
-    cache ("cached": loaded). The cache normally lives in the package's __pycache__."""
-    out = {}
+    ("cold": the kernels are compiled and written to the cache) and again with that cache
+    ("cached": loaded). Without `cold`, "cached" alone, from the package's own cache (in its
+    __pycache__, filled by this process's earlier runs), and "cold" NaN."""
+    out = {"cold": math.nan}
     with tempfile.TemporaryDirectory(prefix="gs-bench-numba-") as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for key in ("cold", "cached"):
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache} if cold else None
+        for key in ("cold", "cached") if cold else ("cached",):
             run = subprocess.run(
                 [sys.executable, "-c", _SIM_ONCE], env=env, capture_output=True, text=True
             )

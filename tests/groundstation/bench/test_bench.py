@@ -12,7 +12,7 @@ from groundstation.bench.measure import hold_mission, measure_loop_wire, run_ben
 
 TINY = {
     "loop": 0.4, "sim": 1.0, "sim_rtf": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200,
-    "rec": 0.5, "tognon": 0.2, "mc_runs": 1, "mem": 0.5, "mem_long": 1.5,
+    "rec": 0.5, "tognon": 0.2, "mc_runs": 1, "mem": 0.5, "mem_long": 1.5, "compile": 1,
 }  # fmt: skip
 AIMS = (
     "tick compute p50, 100 Hz",
