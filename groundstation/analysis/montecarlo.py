@@ -8,6 +8,9 @@ of (36), the battery's thrust loss per minute, the mocap position noise (angle n
 alike) and latency; the law keeps its configured model and gains. The draws come from
 `numpy.random.SeedSequence(sim.seed).spawn(N)[i]`, and the sample's simulation seed from
 the same sequence, so a sweep is reproducible and independent of the number of workers.
+Each worker process (local or Dask) imports the simulation and loads its compiled kernels
+once, when it starts (`_warm_worker`), so a sample's times are its own: `setup_time` (the
+draw, the certificate and the assembly) and `flight_time` (the loop).
 
 A sample succeeds when every mission phase ends (1 s before the next event, as
 `groundstation.sim.summary.summarise` samples it) with the bar within position_tolerance of p*, and
@@ -29,12 +32,20 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from groundstation.analysis.stability import certify, inputs_from_config
+from groundstation.analysis.stability import (
+    HURWITZ_BOUND,
+    CertInputs,
+    ClosedLoop,
+    assumption2_holds,
+    certify,
+    inputs_from_config,
+    jacobian,
+)
 from groundstation.config import Config, ConfigError, Mission, load_mission
 from sitl.config import UncertaintyConfig
 
@@ -47,6 +58,8 @@ __all__ = [
     "monte_carlo_json",
     "run_monte_carlo",
     "run_sample",
+    "truth_certified",
+    "truth_inputs",
     "write_samples_csv",
 ]
 
@@ -57,7 +70,10 @@ class McSample:
     vehicle_masses kg, attitude_gain 1/s, thrust_loss_per_minute, mocap_noise m,
     mocap_latency s).  position_error m / attitude_error rad: the worst over the phase ends;
     max_cable_angle rad over the flight.  certified: the linear certificate of this truth
-    passes.  error: why the simulation did not finish ("" if it did)."""
+    passes.  error: why the simulation did not finish ("" if it did).  setup_time /
+    flight_time: wall s in the worker for the draw, certificate and assembly / the loop;
+    cpu_time: the worker's CPU s for the whole sample, which a busy machine inflates less
+    (the times are not part of the result: equality and the per-run table ignore them)."""
 
     index: int
     truth: dict
@@ -67,11 +83,16 @@ class McSample:
     max_cable_angle: float
     certified: bool
     error: str = ""
+    setup_time: float = field(default=0.0, compare=False)
+    flight_time: float = field(default=0.0, compare=False)
+    cpu_time: float = field(default=0.0, compare=False)
 
 
 @dataclass(frozen=True)
 class McResult:
-    """samples in index order; success_rate in [0, 1]; wall_time s; workers used."""
+    """samples in index order; success_rate in [0, 1]; wall_time s; workers used; startup:
+    s until the workers could fly (spawning, imports, loading the compiled kernels), taken
+    as the first sample's arrival less its own setup and flight time."""
 
     samples: tuple[McSample, ...]
     success_rate: float
@@ -80,6 +101,16 @@ class McResult:
     workers: int
     position_tolerance: float
     attitude_tolerance: float
+    startup: float = 0.0
+
+    def mean_times(self) -> tuple[float, float, float]:
+        """The mean s per sample in its worker: (setup, flight, CPU)."""
+        n = max(len(self.samples), 1)
+        return (
+            sum(s.setup_time for s in self.samples) / n,
+            sum(s.flight_time for s in self.samples) / n,
+            sum(s.cpu_time for s in self.samples) / n,
+        )
 
     def worst(self, key: str) -> McSample:
         """The sample with the largest `key` ("position_error", "attitude_error",
@@ -131,11 +162,18 @@ def truth_config(config: Config, truth: dict, seed: int) -> Config:
     return replace(config, sim=new_sim)
 
 
-def _truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
-    """The linear certificate of the drawn plant (the law as configured)."""
+CERTIFY_SCREEN = 1e-4
+"""1/s: `truth_certified` answers from the quick spectrum (central differences alone, half
+the certificate's evaluations) only when its slowest real part is this far from
+`HURWITZ_BOUND`; the two spectra differ by about 1e-7 1/s on the drawn truths (a test
+compares them), so the answer is the full certificate's."""
+
+
+def truth_inputs(config: Config, mission: Mission, truth: dict) -> CertInputs:
+    """The certificate's inputs for the drawn plant (the law as configured)."""
     inp = inputs_from_config(config, mission)
     bar_length = config.system.bar_length
-    inp = replace(
+    return replace(
         inp,
         true_bar_mass=truth["bar_mass"],
         bar_inertia=max(truth["bar_mass"], 1e-6) * bar_length**2 / 12.0,
@@ -143,6 +181,23 @@ def _truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
         vehicle_masses=truth["vehicle_masses"],
         cable_lengths=truth["cable_lengths"],
     )
+
+
+def truth_certified(config: Config, mission: Mission, truth: dict) -> bool:
+    """Whether the linear certificate (`certify`) of the drawn plant passes. Outside
+    Assumption 2 (unequal drawn masses or cables) that is the numerical condition alone,
+    decided here from the quick spectrum unless it lies within `CERTIFY_SCREEN` of the bound;
+    otherwise, and whenever the quick spectrum is not finite, from `certify` itself."""
+    inp = truth_inputs(config, mission, truth)
+    if not assumption2_holds(inp):
+        try:
+            loop = ClosedLoop(inp)
+            a = jacobian(loop.rate, loop.equilibrium(), richardson=False)
+            slowest = float(np.max(np.linalg.eigvals(a).real))
+        except ValueError:  # no equilibrium, or a spectrum that did not converge
+            slowest = math.nan
+        if math.isfinite(slowest) and abs(slowest - HURWITZ_BOUND) > CERTIFY_SCREEN:
+            return slowest < HURWITZ_BOUND
     try:
         return certify(inp).passed
     except ValueError:
@@ -155,16 +210,22 @@ def run_sample(
     """Draw sample `index`'s truth from its seed sequence and fly the mission."""
     from groundstation.sim.rigid import run_simulation
 
+    started, cpu = time.perf_counter(), time.process_time()
     config, mission, ranges, index, seq, duration = args
     rng = np.random.default_rng(seq)
     truth = draw_truth(config, ranges, rng)
     seed = int(seq.generate_state(1)[0])
     cfg = truth_config(config, truth, seed)
-    certified = _truth_certified(config, mission, truth)
+    certified = truth_certified(config, mission, truth)
     try:
         result = run_simulation(cfg, mission, log_path=None, duration=duration)
     except Exception as exc:
-        return McSample(index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc))
+        setup, cpu = time.perf_counter() - started, time.process_time() - cpu
+        return McSample(
+            index, truth, False, math.nan, math.nan, math.nan, certified, repr(exc), setup, 0.0, cpu
+        )
+    setup = time.perf_counter() - started - result.wall_time
+    cpu = time.process_time() - cpu
     pos = max((ph.position_error for ph in result.phases), default=math.nan)
     att = max((ph.attitude_error for ph in result.phases), default=math.nan)
     cable = max((ph.max_cable_angle for ph in result.phases), default=math.nan)
@@ -177,7 +238,7 @@ def run_sample(
             for ph in result.phases
         )
     )
-    return McSample(index, truth, ok, pos, att, cable, certified)
+    return McSample(index, truth, ok, pos, att, cable, certified, "", setup, result.wall_time, cpu)
 
 
 def _progress_bar(n: int, enabled: bool | None):
@@ -198,20 +259,37 @@ def _progress_bar(n: int, enabled: bool | None):
     )
 
 
+def _warm_worker(config: Config, mission: Mission) -> None:
+    """A worker's start: import the simulation and fly 0.05 s, so numba's cached kernels are
+    loaded before the first sample. Never raises (a pool would restart a worker whose
+    initializer failed, for ever): a flight that cannot start fails in each sample's row."""
+    try:
+        from groundstation.sim.rigid import run_simulation
+
+        run_simulation(config, mission, duration=0.05)
+    except Exception:
+        return
+
+
 def _local_samples(jobs: Sequence[tuple], workers: int) -> Iterator[McSample]:
-    """The samples in completion order from `workers` spawned processes (1: this process)."""
+    """The samples in completion order from `workers` spawned processes (1: this process).
+    One job per task: a run takes far longer than its dispatch (about 0.2 ms for the pickled
+    job and sample), and single jobs keep the workers' ends level."""
+    config, mission = jobs[0][0], jobs[0][1]
     if workers == 1:
+        _warm_worker(config, mission)
         for job in jobs:
             yield run_sample(job)
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers) as pool:
+    with ctx.Pool(workers, initializer=_warm_worker, initargs=(config, mission)) as pool:
         yield from pool.imap_unordered(run_sample, jobs, chunksize=1)
 
 
 def _dask_samples(jobs: Sequence[tuple], scheduler: str) -> tuple[Iterator[McSample], int]:
     """The samples in completion order from the Dask cluster at `scheduler` (its workers need
-    this package importable), and the cluster's thread count."""
+    this package importable; each is warmed once, `_warm_worker`), and the cluster's thread
+    count."""
     from distributed import Client, as_completed
 
     client = Client(scheduler)
@@ -219,6 +297,7 @@ def _dask_samples(jobs: Sequence[tuple], scheduler: str) -> tuple[Iterator[McSam
 
     def gen() -> Iterator[McSample]:
         try:
+            client.run(_warm_worker, jobs[0][0], jobs[0][1])  # once on every worker
             futures = client.map(run_sample, jobs, pure=False)
             for fut in as_completed(futures):
                 yield fut.result()
@@ -258,8 +337,11 @@ def run_monte_carlo(
         workers = max(1, min(int(workers or 1), n))
         stream = _local_samples(jobs, workers)
     samples: list[McSample] = []
+    startup = 0.0
     with _progress_bar(n, progress) as bar:
         for s in stream:
+            if not samples:
+                startup = time.perf_counter() - started - s.setup_time - s.flight_time
             samples.append(s)
             if on_sample is not None:
                 on_sample(s)
@@ -274,6 +356,7 @@ def run_monte_carlo(
         workers=workers,
         position_tolerance=ranges.position_tolerance,
         attitude_tolerance=ranges.attitude_tolerance,
+        startup=max(startup, 0.0),
     )
 
 
@@ -333,6 +416,10 @@ def monte_carlo_json(result: McResult) -> dict:
         "attitude_tolerance_rad": result.attitude_tolerance,
         "workers": result.workers,
         "wall_time_s": result.wall_time,
+        "startup_s": result.startup,
+        "mean_setup_s": result.mean_times()[0],
+        "mean_flight_s": result.mean_times()[1],
+        "mean_cpu_s": result.mean_times()[2],
         "samples": [
             {k: _finite(v) if isinstance(v, float) else v for k, v in _sample_row(s).items()}
             for s in result.samples
@@ -374,7 +461,11 @@ def format_monte_carlo(result: McResult) -> str:
         lines.append(
             f"{len(failed)} runs did not finish, e.g. sample {failed[0].index}: {failed[0].error}"
         )
-    lines.append(f"wall time {result.wall_time:.1f} s on {result.workers} workers")
+    setup, flight, _cpu = result.mean_times()
+    lines.append(
+        f"wall time {result.wall_time:.1f} s on {result.workers} workers (start-up "
+        f"{result.startup:.1f} s; per run {1e3 * setup:.0f} ms setup + {flight:.2f} s flight)"
+    )
     return "\n".join(lines)
 
 
