@@ -769,7 +769,8 @@ def run_bench(
             aims.append(Aim("recorder per tick, in the caller", rc["hot_us"], "us", "<", 50.0))
         rows.append(
             (
-                f"recorder per tick, {writer}" + (", threaded (flight)" if threaded else ""),
+                f"recorder per tick, {writer}"
+                + (", threaded (flight)" if threaded and writer == "process" else ""),
                 f"{rc['hot_us']:.0f} (+{rc['close_us']:.0f})",
                 "us",
                 "the loop's writes per tick (+ close() per tick); "
