@@ -21,6 +21,7 @@ import contextlib
 import logging
 import math
 import queue
+import struct
 import threading
 import time
 import xml.etree.ElementTree as ET
@@ -30,9 +31,14 @@ from typing import Any
 
 import numpy as np
 import qtm_rt
+from qtm_rt.packet import (
+    QRTComponentType,
+    RT6DBodyPosition,
+    RT6DBodyRotation,
+    RT6DComponent,
+)
 
 from mocap.frames import BodyPose, PoseFrame
-from mocap.geometry import matrix_to_quat
 from mocap.udp import DEFAULT_BODY_NAMES, CaptureClockMap
 
 __all__ = [
@@ -101,24 +107,73 @@ def frame_from_6d(
 
     index: config name -> position of its body in the 6D component (None: QTM lacks it).
     Positions mm -> m; a NaN body (QTM lost it) is a BodyPose with valid=False.
+
+    Only the 6D component is read, through the SDK's own layout (`packet.components`, the
+    ``RT6DComponent`` header, then per body ``RT6DBodyPosition`` + ``RT6DBodyRotation``), and
+    only the configured bodies are unpacked; a component shorter than its body count raises
+    ``struct.error`` as `packet.get_6d()` does. The quaternion is `matrix_to_quat` of
+    `rotation_from_qtm` in the same arithmetic on floats (`_quat_from_qtm`), bit for bit.
     """
-    got = packet.get_6d()
-    if got is None:
+    start = packet.components.get(_COMPONENT_6D)
+    if start is None:
         return None
-    _, bodies = got
+    data = packet.data
+    body_count = _6D_HEADER.unpack_from(data, start)[0]
+    first = start + _6D_HEADER.size
+    if body_count > 0 and len(data) < first + body_count * _6D_BODY.size:
+        raise struct.error(f"6D component of {body_count} bodies is {len(data) - first} bytes")
+    unpack = _6D_BODY.unpack_from
     poses = []
     for name, i in index.items():
-        if i is None or i >= len(bodies):
+        if i is None or i >= body_count:
             poses.append(BodyPose(name, np.full(3, np.nan), np.full(4, np.nan), False))
             continue
-        pos, rot = bodies[i]
-        p = np.array(pos, dtype=float) / 1000.0
-        m = rot.matrix
-        if not (np.all(np.isfinite(p)) and all(math.isfinite(v) for v in m)):
+        v = unpack(data, first + i * _6D_BODY.size)
+        # 12 float32 values summed in float64 cannot overflow: finite sum = all finite
+        if not math.isfinite(
+            v[0] + v[1] + v[2] + v[3] + v[4] + v[5] + v[6] + v[7] + v[8] + v[9] + v[10] + v[11]
+        ):
             poses.append(BodyPose(name, np.full(3, np.nan), np.full(4, np.nan), False))
             continue
-        poses.append(BodyPose(name, p, matrix_to_quat(rotation_from_qtm(m)), True))
+        p = np.array((v[0] / 1000.0, v[1] / 1000.0, v[2] / 1000.0))
+        poses.append(BodyPose(name, p, _quat_from_qtm(v), True))
     return PoseFrame(packet.framenumber, capture_time, receive_time, tuple(poses))
+
+
+_COMPONENT_6D = QRTComponentType.Component6d
+_6D_HEADER = RT6DComponent.format
+# one body: RT6DBodyPosition (3 float32, mm) then RT6DBodyRotation (9 float32), as get_6d reads
+_6D_BODY = struct.Struct(
+    "<" + RT6DBodyPosition.format.format[1:] + RT6DBodyRotation.format.format[1:]
+)
+
+
+def _quat_from_qtm(v: Sequence[float]) -> np.ndarray:
+    """`matrix_to_quat(rotation_from_qtm(v[3:12]))` on floats (Shepperd's method), bit for bit.
+
+    The wire's column-major entries v[3 + 3c + r] are R[r][c]; the normalisation divides by
+    ``sqrt(q . q)`` with numpy's dot, as `np.linalg.norm` computes it.
+    """
+    m00, m10, m20, m01, m11, m21, m02, m12, m22 = v[3:12]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+    a = np.array(q)
+    n = math.sqrt(a.dot(a))
+    x, y, z, w = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+    if w < 0.0:
+        return np.array((-x, -y, -z, -w))
+    return np.array((x, y, z, w))
 
 
 class QualisysSource:
