@@ -205,7 +205,7 @@ def encode_frame(
     for body, t in zip(bodies, times, strict=True):
         p = np.asarray(body.position, dtype=float)
         q = np.asarray(body.orientation, dtype=float)
-        if body.valid and not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        if body.valid and not all(map(math.isfinite, (*p, *q))):
             raise ValueError(f"tracked body {body.name!r} has a non-finite pose")
         parts.append(BODY.pack(_pack_name(body.name), int(body.valid), t, *p, *q))
     return b"".join(parts)
@@ -264,15 +264,19 @@ def decode_frame(data: bytes) -> DecodedFrame:
         if name in names:
             raise DatagramError("malformed", f"body {name!r} twice")
         names.add(name)
-        p = np.array(vals[:3])
-        q = np.array(vals[3:])
         if valid:
-            if not (math.isfinite(t) and np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            x, y, z, qx, qy, qz, qw = vals
+            # a finite sum means every term is finite (a NaN or an inf makes it NaN or inf);
+            # an overflowing sum of finite terms is checked term by term
+            if not math.isfinite(t + x + y + z + qx + qy + qz + qw) and not all(
+                map(math.isfinite, (t, *vals))
+            ):
                 raise DatagramError("nan", f"body {name!r}")
-            norm = math.hypot(*q)
+            norm = math.hypot(qx, qy, qz, qw)
             if abs(norm - 1.0) > QUAT_NORM_TOL:
                 raise DatagramError("malformed", f"body {name!r} quaternion norm {norm}")
-            q = q / norm
+            p = np.array((x, y, z))
+            q = np.array((qx / norm, qy / norm, qz / norm, qw / norm))
         else:
             p = np.full(3, np.nan)
             q = np.full(4, np.nan)
