@@ -363,10 +363,13 @@ def _loop_rows(results: Sequence[LoopWireResult]) -> list[tuple[str, str, str, s
 def link_tick_cost(
     config: Config, ticks: int = 1000, rate_hz: float | None = 100.0, signed: bool = False
 ) -> dict[str, float]:
-    """us per tick of the link work for both vehicles (2 x send_rc + 2 x poll) against two
-    simulated ArduCopters in a child process streaming what the links request, over `ticks`
-    ticks at `rate_hz` (None: back to back). Returns p50_us, p90_us, p99_us, max_us and
-    messages_received."""
+    """us per tick of the link work for both vehicles (`LinkSink.send`: 2 x send_rc of the
+    flight's 18 channels + 2 x poll, heartbeats when due) against two simulated ArduCopters in
+    a child process streaming what the links request, over `ticks` ticks at `rate_hz` (None:
+    back to back). Returns p50_us, p90_us, p99_us, max_us and messages_received."""
+    from groundstation.flight.ends import LinkSink
+    from groundstation.signals import RcCommand
+
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
         key_file = None
         if signed:
@@ -378,19 +381,16 @@ def link_tick_cost(
         with SitlProcess(config, args) as sitl:
             links = _links(config, sitl.ports, key_file)
             try:
-                channels = (1500, 1500, 1400, 1500, 65535, 65535, 65535, 65535)
+                channels = (1500, 1500, 1400, 1500) + (65535,) * 4 + (0,) * 10
+                commands = [RcCommand(0.0, link.name, channels) for link in links]
+                sink = LinkSink(links)
                 costs = np.empty(ticks)
                 clock = time.perf_counter
                 next_t = clock()
                 for k in range(ticks):
                     t0 = clock()
-                    for link in links:
-                        link.send_rc(channels)
-                    for link in links:
-                        link.poll()
+                    sink.send(commands)
                     costs[k] = clock() - t0
-                    for link in links:
-                        link.send_heartbeat_if_due()
                     if rate_hz is not None:
                         next_t += 1.0 / rate_hz
                         time.sleep(max(next_t - clock(), 0.0))

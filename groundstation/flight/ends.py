@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import select
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
@@ -232,13 +233,28 @@ def open_links(config: Config, clock: Callable[[], float]) -> list[MavlinkVehicl
 
 
 class LinkSink:
-    """Sends each tick's overrides on both links, drains their telemetry, keeps heartbeats."""
+    """Sends each tick's overrides on both links, drains their telemetry, keeps heartbeats.
+
+    One poll(2) over every link's transport tells which links have telemetry queued; only
+    those are drained (a link without a file descriptor is always drained).
+    """
 
     def __init__(self, links: Sequence[MavlinkVehicleLink]) -> None:
         self.links = list(links)
+        self._release = release_channels()
+        self._poller = select.poll()
+        self._by_fd: dict[int, MavlinkVehicleLink] = {}
+        self._no_fd: list[MavlinkVehicleLink] = []
+        for link in self.links:
+            fd = link.fileno()
+            if fd is None:
+                self._no_fd.append(link)
+            else:
+                self._poller.register(fd, select.POLLIN)
+                self._by_fd[fd] = link
 
     def send(self, commands: Sequence[RcCommand]) -> None:
-        release = tuple(release_channels())
+        release = self._release
         for link, cmd in zip(self.links, commands, strict=True):
             if cmd.channels == release:
                 link.release_rc()  # on purpose: the supervisor landed or killed
@@ -247,8 +263,11 @@ class LinkSink:
         self.service()
 
     def service(self) -> None:
-        for link in self.links:
+        for fd, _ in self._poller.poll(0):
+            self._by_fd[fd].poll()
+        for link in self._no_fd:
             link.poll()
+        for link in self.links:
             link.send_heartbeat_if_due()
 
 

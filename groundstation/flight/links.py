@@ -44,6 +44,13 @@ __all__ = [
 RC_CHANNEL_COUNT = 18
 _UINT16_MAX = 65535
 _RELEASE_AUX = 65534
+# RC_CHANNELS_OVERRIDE's channel fields, and what pads n given channels to all 18 (missing
+# 1-8: 65535 = leave alone, missing 9-18: 0 = ignore), by n.
+_RC_FIELDS = tuple(f"chan{i}_raw" for i in range(1, RC_CHANNEL_COUNT + 1))
+_RC_PAD = tuple(
+    (_UINT16_MAX,) * max(8 - n, 0) + (0,) * (RC_CHANNEL_COUNT - max(n, 8))
+    for n in range(RC_CHANNEL_COUNT + 1)
+)
 _GCS_COMPONENT = mavlink2.MAV_COMP_ID_MISSIONPLANNER
 _DISARM_FORCE = 21196
 # ArduCopter custom_mode numbers (pymavlink's table), name -> number.
@@ -92,6 +99,9 @@ class LinkHealth:
     io_errors: int = 0
     foreign_datagrams: int = 0
     other_sysid: int = 0
+
+
+_new_health = object.__new__
 
 
 def read_signing_key(path: Path) -> bytes:
@@ -165,6 +175,18 @@ class MavlinkVehicleLink:
             key = read_signing_key(signing_key_file)
             self._conn.setup_signing(key, sign_outgoing=True, link_id=target_sysid & 0xFF)
         self._fd = getattr(self._conn, "fd", None)
+        # `poll` asks the kernel first (one poll(2), no exception) whether anything arrived
+        self._readable: Callable[[int], list[tuple[int, int]]] | None = None
+        if self._fd is not None:
+            poller = select.poll()
+            poller.register(self._fd, select.POLLIN)
+            self._readable = poller.poll
+        # One RC_CHANNELS_OVERRIDE message object, its channels set per `send_rc`; pymavlink
+        # packs it (framing, sequence, CRC, signature) on every send.
+        self._rc_msg = self._mav.rc_channels_override_encode(
+            target_sysid, 1, *_RC_PAD[0][:8], *_RC_PAD[0][8:]
+        )
+        self._rc_last: tuple[int, ...] | None = None
         self._peer: tuple[str, int] | None = None
         if isinstance(self._conn, mavutil.mavudp) and not (
             self._conn.udp_server or self._conn.broadcast
@@ -195,8 +217,16 @@ class MavlinkVehicleLink:
         self._param_count: int | None = None
 
     # --- receive ----------------------------------------------------------------------------
+    def fileno(self) -> int | None:
+        """The transport's file descriptor (None when it has none): readable when `poll` has
+        something to read."""
+        return self._fd
+
     def poll(self, max_reads: int = 32) -> None:
         """Drain what has arrived (non-blocking, at most `max_reads` reads) and update health."""
+        readable = self._readable
+        if readable is not None and not readable(0):
+            return  # nothing queued (the common tick): one system call
         udp = isinstance(self._conn, mavutil.mavudp)
         for _ in range(max_reads):
             try:
@@ -348,16 +378,27 @@ class MavlinkVehicleLink:
         Missing channels 1-8 are sent as 65535 (leave alone), missing 9-18 as 0 (ignore).
         Release values (0 on channels 1-8, 65534 on 9-18) raise ValueError: use `release_rc`.
         """
-        n = len(channels)
-        if n > RC_CHANNEL_COUNT:
-            raise ValueError(f"{self.name}: {n} RC channels, at most {RC_CHANNEL_COUNT}")
-        ch = [int(v) for v in channels]
-        for i, v in enumerate(ch):
-            if not 0 <= v <= _UINT16_MAX or (v == 0 if i < 8 else v == _RELEASE_AUX):
-                raise ValueError(f"{self.name}: RC channel {i + 1} value {v} (use release_rc)")
-        if n < 8:
-            ch += [_UINT16_MAX] * (8 - n)
-        self._send(self._mav.rc_channels_override_send, self.target_sysid, 1, *ch)
+        ch = tuple(map(int, channels))
+        msg = self._rc_msg
+        if ch != self._rc_last:  # a new override: check it, then set the message's channels
+            n = len(ch)
+            if n > RC_CHANNEL_COUNT:
+                raise ValueError(f"{self.name}: {n} RC channels, at most {RC_CHANNEL_COUNT}")
+            if n and (
+                min(ch) < 0 or max(ch) > _UINT16_MAX or 0 in ch[:8] or _RELEASE_AUX in ch[8:]
+            ):
+                i = next(
+                    i
+                    for i, v in enumerate(ch)
+                    if not 0 <= v <= _UINT16_MAX or (v == 0 if i < 8 else v == _RELEASE_AUX)
+                )
+                raise ValueError(f"{self.name}: RC channel {i + 1} value {ch[i]} (use release_rc)")
+            vars(msg).update(zip(_RC_FIELDS, ch + _RC_PAD[n], strict=True))
+            self._rc_last = ch
+        try:
+            self._mav.send(msg)
+        except OSError:
+            self._io_errors += 1
 
     def release_rc(self) -> None:
         """Hand every channel back to the vehicle's receiver: 1-8 = 0, 9-18 = 65534."""
@@ -486,15 +527,22 @@ class MavlinkVehicleLink:
         return self._texts_received, tuple(self._texts[-8:])
 
     def health(self) -> LinkHealth:
-        """The link's health now (ages on our clock)."""
+        """The link's health now (ages on our clock).
+
+        Read every tick (the supervisor), so the frozen LinkHealth is filled in one dict
+        update instead of its generated ``__init__`` (15 ``object.__setattr__``, 4x dearer);
+        tests/groundstation/flight/test_links_fast.py checks it equals ``LinkHealth(...)``.
+        """
         now = self._clock()
-        total = self._received + self._lost
-        return LinkHealth(
+        lost = self._lost
+        total = self._received + lost
+        h = _new_health(LinkHealth)
+        vars(h).update(
             heartbeat_age=now - self._last_heartbeat,
             last_message_age=now - self._last_message,
             packets_received=self._received,
-            packets_lost=self._lost,
-            loss_ratio=self._lost / total if total else 0.0,
+            packets_lost=lost,
+            loss_ratio=lost / total if total else 0.0,
             armed=self._armed,
             mode=self._mode,
             battery_voltage=self._voltage,
@@ -505,6 +553,7 @@ class MavlinkVehicleLink:
             foreign_datagrams=self._foreign,
             other_sysid=self._other_sysid,
         )
+        return h
 
     def close(self) -> None:
         """Close the transport (does not release the RC channels: call `release_rc` first)."""

@@ -341,6 +341,8 @@ def test_garbage_and_a_dead_transport_are_counted_not_raised() -> None:
             def write(self, buf: bytes) -> None:
                 raise OSError("device unplugged")
 
+        peer.sendto(b"x", addr)  # the radio goes while a byte is queued: poll reads
+        time.sleep(0.05)
         link._conn = Unplugged()
         link._mav.file = link._conn
         link.poll()
