@@ -11,7 +11,7 @@ from groundstation.config import Config, Mission
 from groundstation.console.panel import format_event
 from groundstation.console.style import styled_printer
 from groundstation.flight.ends import call_quietly
-from groundstation.flight.sequence import FlightHistory, fly
+from groundstation.flight.sequence import fly
 from groundstation.flight.setpoints import liftoff_mission
 from groundstation.logs.live import start_live
 from groundstation.logs.names import new_log_path
@@ -31,7 +31,7 @@ def run_fly_command(
     on a failsafe is a failed run, exit 1 with the reason on one line; `observers` such as
     its `MissionKicks`)."""
 
-    from groundstation.sim.summary import format_phases, summarise
+    from groundstation.sim.summary import format_phases
 
     log = new_log_path(args.log, config.recorder.directory, "fly")
     console = None
@@ -39,7 +39,6 @@ def run_fly_command(
         from groundstation.console.terminal import Console
 
         console = Console()
-    history = FlightHistory()
     echo = styled_printer(sys.stdout)
     result = None
     live = None
@@ -55,7 +54,7 @@ def run_fly_command(
             console=console,
             echo=echo,
             max_duration=args.duration,
-            observers=(history, *observers),
+            observers=observers,
             live=live,
         )
     finally:
@@ -68,15 +67,8 @@ def run_fly_command(
     if console is not None:  # the panel showed them; without it they were echoed as they came
         for e in result.events:
             echo(format_event(e))
-    if result.mission is not None and result.ticks:
-        h = history.arrays()
-        landing = [e.t for e in result.events if e.state in ("descend", "land", "killed")]
-        end = min(landing) if landing else float(h["t"][-1]) if len(h["t"]) else 0.0
-        keep: Any = h["t"] <= end if len(h["t"]) else []
-        h = {k: v[keep] for k, v in h.items()}
-        if len(h["t"]):
-            phases = summarise(h, result.mission, end)
-            print(format_phases(phases, note="estimated bar pose (mocap)" + wire_note))
+    if result.mission is not None and result.ticks and result.phases is not None:
+        print(format_phases(result.phases, note="estimated bar pose (mocap)" + wire_note))
     print(
         f"{result.ticks} ticks, tick latency p50 {result.latency_p50 * 1e3:.2f} ms, "
         f"p99 {result.latency_p99 * 1e3:.2f} ms, {result.deadline_misses} deadline misses"

@@ -36,6 +36,7 @@ from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.loop import Tick, WallClock
 from groundstation.pipeline import arducopter_params, build_pipeline, record_setup, recorder_for
+from groundstation.sim.summary import PhaseSummary, phase_bounds, summarise
 from mocap.frames import PoseFrame
 
 
@@ -176,6 +177,7 @@ class FlightResult:
     latency_p99: float = math.nan
     log_path: Path | None = None
     mission: Mission | None = None
+    phases: list[PhaseSummary] | None = None  # the summary (None: no valid tick to sum up)
 
 
 def fly(
@@ -331,6 +333,7 @@ def _run_flight(
     )
     source = flight_source(config, raw_source, clock.now)
     health = MocapHealthRecorder(source, recorder)
+    history = FlightHistory(flight_mission, sup.events)
     status = None
     if console is not None:
         console.commands()  # keys typed during the checks are not flight commands
@@ -341,7 +344,7 @@ def _run_flight(
         setpoints=setpoints,
         recorder=recorder,
         supervisor=sup,
-        observers=tuple(o for o in (status, health, *observers) if o is not None),
+        observers=tuple(o for o in (status, health, history, *observers) if o is not None),
         deadline=config.supervisor.deadline,
         scene_period=1.0 / config.recorder.scene_rate,
         latency_clock=clock.now,
@@ -379,6 +382,7 @@ def _run_flight(
         latency_p99=float(np.percentile(lat, 99)),
         log_path=log_path,
         mission=flight_mission,
+        phases=history.phases(),
     )
 
 
@@ -467,30 +471,108 @@ def _with(config: Config, key: str, value: Any) -> Config:
     return with_overrides(config, [f"{key}={'null' if value is None else value}"])
 
 
-class FlightHistory:
-    """The estimated bar pose, set-points, commands and integrals per tick (the summary)."""
+#: The supervisor states whose first event ends the flight's summary (the landing begins).
+LANDING_STATES = ("descend", "land", "killed")
+_T, _CABLE, _PWM_MIN, _PWM_MAX = 0, 5, 6, 7  # fields of a FlightHistory row
+_ROW_KEYS = ("t", "p", "n", "sp_p", "sp_n", "cable_angle", "pwm_min", "pwm_max", "xi")
 
-    def __init__(self) -> None:
-        self.rows: dict[str, list] = {
-            k: []
-            for k in ("t", "p", "n", "sp_p", "sp_n", "cable_angle", "pwm_min", "pwm_max", "xi")
-        }
+
+class FlightHistory:
+    """The end-of-flight summary of `summarise` in constant memory (issue 14, item 5).
+
+    A tick observer of the estimated bar pose, set-points, commands and integrals that keeps,
+    of its per-tick rows, only those `summarise` reads: per mission phase the rows of its
+    peaks (cable angle, PWM range, over every row but the newest) and the row sampled 1 s
+    before its end, and the rows of the last 1 s. The summary ends at the flight's first
+    landing event in `events` (the supervisor's, appended during the flight; rows after it
+    are dropped) or at its last row, known only at the end: these rows hold the last phase's
+    sample and peaks whatever that end, so `summarise` over them is `summarise` over every
+    row (tests/groundstation/flight/test_flight_history.py).
+    """
+
+    def __init__(self, mission: Mission, events: Sequence[Event]) -> None:
+        self.mission = mission
+        self.events = events
+        self.end = math.inf  # the first landing event's time
+        self._events_read = 0
+        self._bounds = phase_bounds(mission, math.inf)
+        self._at = [max(a, b - 1.0) for a, b in self._bounds]
+        self._next_sample = 0
+        self._samples: list[tuple] = []
+        self._peaks: list[list[tuple | None]] = [[None, None, None] for _ in self._bounds]
+        self._phase = 0
+        self._newest: tuple | None = None
+        self._newest_phase: int | None = None
+        self._recent: deque[tuple] = deque()
+
+    def _read_events(self) -> None:
+        events = self.events
+        for e in events[self._events_read :]:
+            if e.state in LANDING_STATES and e.t < self.end:
+                self.end = e.t
+        self._events_read = len(events)
 
     def __call__(self, tick: Tick) -> None:
         x = tick.state
         if not x.valid:
             return
-        r = self.rows
-        r["t"].append(tick.t)
-        r["p"].append(x.p)
-        r["n"].append(x.n)
-        r["sp_p"].append(tick.setpoint.p)
-        r["sp_n"].append(tick.setpoint.n)
-        r["cable_angle"].append(float(np.max(np.arccos(np.clip(x.cable_dirs[:, 2], -1, 1)))))
+        self._read_events()
+        t = tick.t
+        if t > self.end:
+            return
         vals = [c for cmd in tick.commands for c in cmd.channels[:4] if 800 <= c <= 2200]
-        r["pwm_min"].append(min(vals) if vals else 0)
-        r["pwm_max"].append(max(vals) if vals else 0)
-        r["xi"].append(tick.output.integral)
+        row = (
+            t,
+            x.p,
+            x.n,
+            tick.setpoint.p,
+            tick.setpoint.n,
+            float(np.max(np.arccos(np.clip(x.cable_dirs[:, 2], -1, 1)))),
+            min(vals) if vals else 0,
+            max(vals) if vals else 0,
+            tick.output.integral,
+        )
+        bounds = self._bounds
+        k = self._phase
+        while k < len(bounds) and t >= bounds[k][1]:
+            k += 1
+        self._phase = k
+        if self._newest is not None and self._newest_phase is not None:
+            self._fold(self._newest, self._peaks[self._newest_phase])
+        self._newest = row
+        self._newest_phase = k if k < len(bounds) and t >= bounds[k][0] else None
+        while self._next_sample < len(self._at) and t >= self._at[self._next_sample]:
+            self._samples.append(row)
+            self._next_sample += 1
+        recent = self._recent
+        recent.append(row)
+        while recent[0][_T] < t - 1.0:
+            recent.popleft()
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.array(v) for k, v in self.rows.items()}
+    @staticmethod
+    def _fold(row: tuple, peaks: list[tuple | None]) -> None:
+        """`row` into its phase's peak rows: largest cable angle (NaN wins, as `np.max`),
+        smallest low PWM, largest high PWM (the first such row)."""
+        cable, top = row[_CABLE], peaks[0]
+        if top is None or cable > top[_CABLE] or (cable != cable and top[_CABLE] == top[_CABLE]):
+            peaks[0] = row
+        low = peaks[1]
+        if low is None or row[_PWM_MIN] < low[_PWM_MIN]:
+            peaks[1] = row
+        high = peaks[2]
+        if high is None or row[_PWM_MAX] > high[_PWM_MAX]:
+            peaks[2] = row
+
+    def phases(self) -> list[PhaseSummary] | None:
+        """The flight's per-phase summary up to its end (None: no valid tick before it)."""
+        self._read_events()
+        newest = self._newest
+        if newest is None:
+            return None
+        end = self.end if self.end < math.inf else float(newest[_T])
+        kept = {id(r): r for peaks in self._peaks for r in peaks if r is not None}
+        kept.update((id(r), r) for r in self._samples)
+        kept.update((id(r), r) for r in self._recent)
+        rows = sorted((r for r in kept.values() if r[_T] <= end), key=lambda r: r[_T])
+        h = {key: np.array([r[i] for r in rows]) for i, key in enumerate(_ROW_KEYS)}
+        return summarise(h, self.mission, end)
