@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +19,6 @@ from groundstation.control.estimator import Estimator, EstimatorParams
 from groundstation.control.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
 from groundstation.control.setpoints import (
     PlannedSetpoints,
-    SetpointRate,
     Target,
     TransitionLimits,
     plan,
@@ -120,8 +119,7 @@ class PidController:
     def step(
         self, state: PidState, x: SystemState, sp: Setpoint, dt: float, integrate: bool = True
     ) -> tuple[PidState, ControlOutput]:
-        rate = None if sp.v is None else SetpointRate(sp.t, sp.v, cast(np.ndarray, sp.n_dot))
-        return self.law.step(state, x, sp, dt, integrate, rate=rate)
+        return self.law.step_rates(state, x, sp, dt, integrate, sp.v, sp.n_dot)
 
 
 @dataclass(frozen=True)

@@ -16,14 +16,16 @@ Saturation (documented in docs/actuation.md):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
-from functools import partial
+from typing import Any
 
 import numpy as np
 
 from groundstation.signals import RC_CHANNEL_COUNT, RcCommand
 from sitl.model.arducopter import (
+    ANGLE_MAX_CAP,
     PWM_IGNORE,
     PWM_RELEASE,
     PWM_RELEASE_HIGH,
@@ -36,22 +38,54 @@ from sitl.model.arducopter import (
     throttle_control_in,
     throttle_control_mid,
 )
+from sitl.model.compiled import compiled
 
 __all__ = [
     "Actuation",
+    "actuation_kernel",
+    "compiled_actuation_kernel",
     "force_to_channels",
     "level_channels",
     "release_channels",
     "stick_to_pwm",
     "throttle_to_pwm",
+    "vehicle_constants",
+    "vehicle_pwms",
+    "vehicle_tables",
 ]
 
 _THROTTLE_RANGE = 1000
+
+# One vehicle's constants, packed once (`vehicle_constants`); each channel is 5 entries.
+_ROLL, _PITCH, _THROTTLE = 0, 5, 10  # + _MIN, _TRIM, _MAX, _REVERSED, _DEAD_ZONE
+_MIN, _TRIM, _MAX, _REVERSED, _DEAD_ZONE = 0, 1, 2, 3, 4
+_ANGLE_MAX, _TAN_ANGLE_MAX, _THRUST_MAX, _BOOST, _EXPO, _MID = 15, 16, 17, 18, 19, 20
+_LEAN_ANGLE, _CH_ROLL, _CH_PITCH, _CH_THROTTLE, _CH_YAW, _YAW_TRIM = 21, 22, 23, 24, 25, 26
+# rows of a vehicle's table (`vehicle_tables`), indexed by PWM - RCx_MIN
+_FORWARD, _ROLL_IN, _PITCH_IN = 0, 1, 2
+# below this fraction of a tilt limit squared, the limit's math.hypot test cannot go either
+# way by round-off (numba's hypot and CPython's differ in the last bit in 0.4 % of cases)
+_HYPOT_MARGIN = 1.0 - 1e-9
 
 
 def _round(x: float) -> int:
     """Round half away from zero (not to even), so PWM offsets are symmetric about trim."""
     return int(math.copysign(math.floor(abs(x) + 0.5), x))
+
+
+def _stick_pwm(v: float, c: Sequence[float], base: int) -> int:
+    """`stick_to_pwm` of the channel at c[base:base + 5] (`vehicle_constants`)."""
+    lo_pwm, trim, hi_pwm = int(c[base + _MIN]), int(c[base + _TRIM]), int(c[base + _MAX])
+    dz = int(c[base + _DEAD_ZONE])
+    v = -1.0 if v < -1.0 else 1.0 if v > 1.0 else v  # = min(max(v, -1), 1)
+    if c[base + _REVERSED] != 0.0:
+        v = -v
+    lo, hi = trim - dz, trim + dz
+    k = v * ((hi_pwm - hi) if v > 0.0 else (lo - lo_pwm))  # us beyond the dead zone's edge
+    if abs(k) < 0.5:
+        return trim  # rounds to the edge, which reads as 0 too: send trim
+    r = (hi if v > 0.0 else lo) + _round(k)
+    return lo_pwm if r < lo_pwm else hi_pwm if r > hi_pwm else r
 
 
 def stick_to_pwm(v: float, ch: RcChannelMap) -> int:
@@ -61,16 +95,7 @@ def stick_to_pwm(v: float, ch: RcChannelMap) -> int:
     the dead zone to trim; reversed channels mirror. Rounded to the nearest us, so
     |norm_input_dz(pwm) - v| <= 0.5 / (max - trim - dz) (and likewise below trim).
     """
-    v = float(v)
-    v = -1.0 if v < -1.0 else 1.0 if v > 1.0 else v  # = min(max(v, -1), 1)
-    if ch.reversed:
-        v = -v
-    lo, hi = ch.trim - ch.dead_zone, ch.trim + ch.dead_zone
-    k = v * ((ch.max - hi) if v > 0.0 else (lo - ch.min))  # us beyond the dead zone's edge
-    if abs(k) < 0.5:
-        return ch.trim  # rounds to the edge, which reads as 0 too: send trim
-    r = (hi if v > 0.0 else lo) + _round(k)
-    return ch.min if r < ch.min else ch.max if r > ch.max else r
+    return _stick_pwm(float(v), _channel_constants(ch), 0)
 
 
 def _inverse_expo(p: float, e: float) -> float:
@@ -97,41 +122,33 @@ def _bisect_expo(p: float, e: float) -> float:
     lo, hi = 0.0, 1.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if (1.0 - e) * mid + e * mid**3 < p:
+        if (1.0 - e) * mid + e * math.pow(mid, 3.0) < p:  # = mid**3, and so in numba too
             lo = mid
         else:
             hi = mid
     return 0.5 * (lo + hi)
 
 
-def _wire(r: int, ch: RcChannelMap) -> int:
-    return ch.min + ch.max - r if ch.reversed else r
-
-
-def _throttle_pwm(
-    throttle: float,
-    params: ArduCopterParams,
-    expo: float,
-    mid: int,
-    forward: Callable[[int], float],
-) -> int:
-    """throttle_to_pwm with the hover expo, mid-stick control_in and the forward map
-    (wire-side PWM r -> pilot throttle) given."""
-    ch = params.throttle
-    p = float(throttle)
+def _throttle_pwm(throttle: float, c: Sequence[float], forward: Sequence[float]) -> int:
+    """`throttle_to_pwm` with the vehicle's constants and its forward map tabulated
+    (forward[r - RCx_MIN]: the pilot throttle of wire-side PWM r)."""
+    lo_pwm, hi_pwm = int(c[_THROTTLE + _MIN]), int(c[_THROTTLE + _MAX])
+    reversed_ = c[_THROTTLE + _REVERSED] != 0.0
+    p = throttle
     p = 0.0 if p < 0.0 else 1.0 if p > 1.0 else p
     if p <= 0.0:
-        return _wire(ch.min, ch)
-    x = _inverse_expo(p, expo)
+        return hi_pwm if reversed_ else lo_pwm  # RCx_MIN on the wire
+    x = _inverse_expo(p, c[_EXPO])
+    mid = int(c[_MID])
     tc = 2.0 * x * mid if x < 0.5 else mid + (x - 0.5) * 2.0 * (_THROTTLE_RANGE - mid)
-    low = ch.min + ch.dead_zone
-    r0 = low + tc * (ch.max - low) / _THROTTLE_RANGE
-    best, err = ch.min, math.inf
-    for r in range(max(math.floor(r0) - 1, ch.min), min(math.ceil(r0) + 1, ch.max) + 1):
-        e = abs(forward(r) - p)
+    low = lo_pwm + int(c[_THROTTLE + _DEAD_ZONE])
+    r0 = low + tc * (hi_pwm - low) / _THROTTLE_RANGE
+    best, err = lo_pwm, math.inf
+    for r in range(max(math.floor(r0) - 1, lo_pwm), min(math.ceil(r0) + 1, hi_pwm) + 1):
+        e = abs(forward[r - lo_pwm] - p)
         if e < err:  # the first of equals, as min()
             best, err = r, e
-    return _wire(best, ch)
+    return lo_pwm + hi_pwm - best if reversed_ else best
 
 
 def throttle_to_pwm(throttle: float, params: ArduCopterParams) -> int:
@@ -142,33 +159,178 @@ def throttle_to_pwm(throttle: float, params: ArduCopterParams) -> int:
     picks the best of the neighbouring integer PWMs with the forward map (the integer
     control_in truncation makes a plain rounding off by up to one step).
     """
-    ch = params.throttle
+    c, tables = _plain_constants(params)
+    return _throttle_pwm(float(throttle), c, tables[_FORWARD])
 
-    def forward(r: int) -> float:
-        return pilot_desired_throttle(throttle_control_in(_wire(r, ch), ch), params)
 
-    return _throttle_pwm(
-        throttle, params, hover_expo(params.hover_throttle), throttle_control_mid(ch), forward
+def vehicle_pwms(
+    c: Sequence[float],
+    tables: Sequence[Sequence[float]],
+    u0: float,
+    u1: float,
+    up: float,
+    heading: float,
+    k: float,
+    strict: bool,
+) -> tuple[int, int, int]:
+    """(roll, pitch, throttle) PWM (us) of the force (u0, u1, up) at `heading` with thrust
+    factor estimate k: `force_to_channels` on one vehicle's `vehicle_constants` and
+    `vehicle_tables`. `strict` (the compiled path): (-1, -1, -1) instead where the plain
+    path must decide: a force, heading or k that is not finite or k <= 0 (the plain path
+    raises), or a tilt at (or within round-off of) a tilt limit, where the result depends
+    on math.hypot's last bit."""
+    if strict and not (
+        math.isfinite(u0)
+        and math.isfinite(u1)
+        and math.isfinite(up)
+        and math.isfinite(heading)
+        and math.isfinite(k)
+        and k > 0.0
+    ):
+        return -1, -1, -1
+    cs, sn = math.cos(heading), math.sin(heading)
+    fwd = cs * u0 + sn * u1
+    right = sn * u0 - cs * u1
+
+    if up > 0.0:
+        tx, ty = fwd / up, right / up
+        limit = c[_TAN_ANGLE_MAX]
+        if strict and not tx * tx + ty * ty < limit * limit * _HYPOT_MARGIN:
+            return -1, -1, -1
+        n = math.hypot(tx, ty)
+        if n > limit:
+            tx, ty = tx * limit / n, ty * limit / n
+        thrust = up * math.sqrt(1.0 + tx * tx + ty * ty)
+    else:
+        tx = ty = thrust = 0.0
+
+    a = c[_ANGLE_MAX]
+    pwm_roll = _stick_pwm(math.atan(ty) / a, c, _ROLL)
+    pwm_pitch = _stick_pwm(-math.atan(tx) / a, c, _PITCH)
+
+    # The tilt the vehicle will actually target (after quantisation) sets the boost.
+    roll_in = tables[_ROLL_IN][pwm_roll - int(c[_ROLL + _MIN])]  # norm_input_dz
+    pitch_in = tables[_PITCH_IN][pwm_pitch - int(c[_PITCH + _MIN])]
+    if strict:  # lean_angles limits |(tan(a' pitch_in), tan(a' roll_in))| to tan(a') by hypot
+        lean = c[_LEAN_ANGLE]
+        t0, t1, t2 = math.tan(lean * pitch_in), math.tan(lean * roll_in), math.tan(lean)
+        if not t0 * t0 + t1 * t1 < t2 * t2 * _HYPOT_MARGIN:
+            return -1, -1, -1
+    roll, pitch = lean_angles(roll_in, pitch_in, a)
+    motor = thrust / (c[_THRUST_MAX] * k)
+    motor = 1.0 if motor > 1.0 else motor  # = min(motor, 1)
+    pilot = motor * math.cos(roll) * math.cos(pitch) if c[_BOOST] != 0.0 else motor
+    return pwm_roll, pwm_pitch, _throttle_pwm(pilot, c, tables[_FORWARD])
+
+
+def _fill_override(row: np.ndarray, c: Sequence[float], pwms: tuple[int, int, int]) -> None:
+    """The 18 override values into row: the roll, pitch, throttle PWMs per the channel map,
+    yaw at trim; other channels 1-8 are 65535 ("leave alone"), 9-18 are 0 ("ignore")."""
+    for j in range(RC_CHANNEL_COUNT):
+        row[j] = PWM_IGNORE if j < 8 else PWM_RELEASE
+    row[int(c[_CH_ROLL])] = pwms[0]
+    row[int(c[_CH_PITCH])] = pwms[1]
+    row[int(c[_CH_THROTTLE])] = pwms[2]
+    row[int(c[_CH_YAW])] = int(c[_YAW_TRIM])
+
+
+def actuation_kernel(
+    out: np.ndarray, c: np.ndarray, tables: np.ndarray, force: np.ndarray, headings: np.ndarray,
+    k: np.ndarray,
+) -> int:  # fmt: skip
+    """out[i] = vehicle i's 18 override values (`vehicle_pwms` strict, `_fill_override`);
+    out[i, 0] = -1 where the plain path must decide; returns how many those are.
+    c: (n, 27), tables: (n, 3, L), force: (n, 3), headings, k: (n,)."""
+    handed_back = 0
+    for i in range(out.shape[0]):
+        pwms = vehicle_pwms(
+            c[i], tables[i], force[i, 0], force[i, 1], force[i, 2], headings[i], k[i], True
+        )
+        if pwms[0] < 0:
+            out[i, 0] = -1
+            handed_back += 1
+        else:
+            _fill_override(out[i], c[i], pwms)
+    return handed_back
+
+
+@functools.cache
+def compiled_actuation_kernel() -> Callable[..., Any]:
+    """`actuation_kernel` compiled by numba (once per process; cached on disk across runs)."""
+    expo = compiled(_inverse_expo, _bisect_expo=compiled(_bisect_expo))
+    stick = compiled(_stick_pwm, _round=compiled(_round))
+    pwms = compiled(
+        vehicle_pwms,
+        _stick_pwm=stick,
+        _throttle_pwm=compiled(_throttle_pwm, _inverse_expo=expo),
+        lean_angles=compiled(lean_angles),
     )
+    return compiled(actuation_kernel, vehicle_pwms=pwms, _fill_override=compiled(_fill_override))
 
 
-class _ThrottleMap:
-    """`throttle_to_pwm` of one vehicle with its forward map tabulated (the same numbers)."""
+def _channel_constants(ch: RcChannelMap) -> list[float]:
+    return [ch.min, ch.trim, ch.max, float(ch.reversed), ch.dead_zone]
 
-    def __init__(self, params: ArduCopterParams) -> None:
-        ch = params.throttle
-        self.params = params
-        self.expo = hover_expo(params.hover_throttle)
-        self.mid = throttle_control_mid(ch)
-        table = [
-            pilot_desired_throttle(throttle_control_in(_wire(r, ch), ch), params)
-            for r in range(ch.min, ch.max + 1)
-        ]
-        lo = ch.min
-        self.forward: Callable[[int], float] = lambda r: table[r - lo]
 
-    def __call__(self, throttle: float) -> int:
-        return _throttle_pwm(throttle, self.params, self.expo, self.mid, self.forward)
+def vehicle_constants(params: ArduCopterParams) -> list[float]:
+    """The numbers `vehicle_pwms` needs of one vehicle, as floats (the _ROLL ... _YAW_TRIM
+    layout)."""
+    return [
+        *_channel_constants(params.roll),
+        *_channel_constants(params.pitch),
+        *_channel_constants(params.throttle),
+        params.angle_max,
+        math.tan(params.angle_max),
+        params.thrust_max,
+        float(params.angle_boost),
+        hover_expo(params.hover_throttle),
+        throttle_control_mid(params.throttle),
+        min(params.angle_max, ANGLE_MAX_CAP),  # the angle lean_angles limits the tilt to
+        params.roll.channel - 1,
+        params.pitch.channel - 1,
+        params.throttle.channel - 1,
+        params.yaw.channel - 1,
+        params.yaw.trim,
+    ]
+
+
+def vehicle_tables(params: ArduCopterParams) -> np.ndarray:
+    """(3, L): by PWM - RCx_MIN, the pilot throttle of each wire-side throttle PWM (the
+    forward map of `throttle_to_pwm`) and norm_input_dz of each roll and pitch PWM; NaN
+    past a channel's RCx_MAX."""
+    th, ro, pi = params.throttle, params.roll, params.pitch
+    wire = [th.min + th.max - r if th.reversed else r for r in range(th.min, th.max + 1)]
+    rows = [
+        [pilot_desired_throttle(throttle_control_in(r, th), params) for r in wire],
+        [norm_input_dz(r, ro) for r in range(ro.min, ro.max + 1)],
+        [norm_input_dz(r, pi) for r in range(pi.min, pi.max + 1)],
+    ]
+    out = np.full((3, max(len(r) for r in rows)), np.nan)
+    for j, r in enumerate(rows):
+        out[j, : len(r)] = r
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _plain_constants(params: ArduCopterParams) -> tuple[list[float], list[list[float]]]:
+    """`vehicle_constants` and `vehicle_tables` of a vehicle as lists (the plain path)."""
+    return vehicle_constants(params), vehicle_tables(params).tolist()
+
+
+def _plain_channels(
+    u: Sequence[float], heading: float, params: ArduCopterParams, thrust_factor_estimate: float
+) -> tuple[int, ...]:
+    """force_to_channels of a plain-float force (`vehicle_pwms` in Python)."""
+    u0, u1, up = u
+    if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(up)):
+        raise ValueError(f"force must be finite, got {list(u)}")
+    if thrust_factor_estimate <= 0.0:
+        raise ValueError(f"thrust_factor_estimate must be positive, got {thrust_factor_estimate}")
+    c, tables = _plain_constants(params)
+    pwms = vehicle_pwms(c, tables, u0, u1, up, heading, thrust_factor_estimate, False)
+    row = [0] * RC_CHANNEL_COUNT
+    _fill_override(row, c, pwms)  # type: ignore[arg-type]
+    return tuple(row)
 
 
 def force_to_channels(
@@ -194,57 +356,7 @@ def force_to_channels(
     [0, 1], times cos(tilt) when ANGLE_BOOST is on, then through throttle_to_pwm.
     """
     u = np.asarray(force, dtype=float).reshape(3).tolist()
-    return _channels(
-        u, heading, params, thrust_factor_estimate, partial(throttle_to_pwm, params=params)
-    )
-
-
-def _channels(
-    u: Sequence[float],
-    heading: float,
-    params: ArduCopterParams,
-    thrust_factor_estimate: float,
-    throttle_pwm: Callable[[float], int],
-) -> tuple[int, ...]:
-    """force_to_channels of a plain-float force, with the throttle map given."""
-    u0, u1, up = u
-    if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(up)):
-        raise ValueError(f"force must be finite, got {list(u)}")
-    if thrust_factor_estimate <= 0.0:
-        raise ValueError(f"thrust_factor_estimate must be positive, got {thrust_factor_estimate}")
-    c, s = math.cos(heading), math.sin(heading)
-    fwd = c * u0 + s * u1
-    right = s * u0 - c * u1
-
-    if up > 0.0:
-        tx, ty = fwd / up, right / up
-        limit = math.tan(params.angle_max)
-        n = math.hypot(tx, ty)
-        if n > limit:
-            tx, ty = tx * limit / n, ty * limit / n
-        thrust = up * math.sqrt(1.0 + tx * tx + ty * ty)
-    else:
-        tx = ty = thrust = 0.0
-
-    a = params.angle_max
-    pwm_roll = stick_to_pwm(math.atan(ty) / a, params.roll)
-    pwm_pitch = stick_to_pwm(-math.atan(tx) / a, params.pitch)
-
-    # The tilt the vehicle will actually target (after quantisation) sets the boost.
-    roll, pitch = lean_angles(
-        norm_input_dz(pwm_roll, params.roll), norm_input_dz(pwm_pitch, params.pitch), a
-    )
-    motor = thrust / (params.thrust_max * thrust_factor_estimate)
-    motor = 1.0 if motor > 1.0 else motor  # = min(motor, 1)
-    pilot = motor * math.cos(roll) * math.cos(pitch) if params.angle_boost else motor
-    pwm_thr = throttle_pwm(pilot)
-
-    out = [PWM_IGNORE] * 8 + [PWM_RELEASE] * (RC_CHANNEL_COUNT - 8)
-    out[params.roll.channel - 1] = pwm_roll
-    out[params.pitch.channel - 1] = pwm_pitch
-    out[params.throttle.channel - 1] = pwm_thr
-    out[params.yaw.channel - 1] = params.yaw.trim
-    return tuple(out)
+    return _plain_channels(u, heading, params, thrust_factor_estimate)
 
 
 def level_channels(params: ArduCopterParams, pilot_throttle: float = 0.0) -> tuple[int, ...]:
@@ -271,6 +383,10 @@ class Actuation:
 
     vehicles: each vehicle's ArduCopterParams, in vehicle order (0 = uav1).
     names: the vehicles' names, as the links know them.
+
+    `command` is `actuation_kernel` compiled (numba): every vehicle in one call on constants
+    and tables packed at construction; a vehicle the kernel hands back (a force at a tilt
+    limit, or not finite) takes `force_to_channels`, the same function in plain Python.
     """
 
     def __init__(
@@ -280,7 +396,17 @@ class Actuation:
             raise ValueError(f"{len(vehicles)} vehicle params for {len(names)} names")
         self._vehicles = tuple(vehicles)
         self._names = tuple(names)
-        self._throttle = tuple(_ThrottleMap(v) for v in self._vehicles)
+        n = len(self._vehicles)
+        self._consts = np.array([vehicle_constants(v) for v in self._vehicles], dtype=float)
+        tables = [vehicle_tables(v) for v in self._vehicles]
+        width = max((t.shape[1] for t in tables), default=1)
+        self._tables = np.full((n, 3, width), np.nan)
+        for i, t in enumerate(tables):
+            self._tables[i, :, : t.shape[1]] = t
+        self._ones = np.ones(n)
+        self._shape = (n, 3)
+        self._out_shape = (n, RC_CHANNEL_COUNT)
+        self._kernel = compiled_actuation_kernel()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -299,19 +425,25 @@ class Actuation:
         force: (n, 3) N, world frame.  headings: (n,) rad (SystemState.yaw_uav).
         thrust_factor_estimate: (n,) optional battery estimates (default 1.0 each).
         """
-        n = len(self._vehicles)
-        f = np.asarray(force, dtype=float).reshape(n, 3).tolist()
-        h = np.asarray(headings, dtype=float).reshape(n).tolist()
-        k = (
-            [1.0] * n
-            if thrust_factor_estimate is None
-            else list(map(float, thrust_factor_estimate))
-        )
-        return tuple(
-            RcCommand(
-                t=t,
-                vehicle=self._names[i],
-                channels=_channels(f[i], h[i], self._vehicles[i], k[i], self._throttle[i]),
-            )
-            for i in range(n)
-        )
+        f = np.asarray(force, dtype=float)
+        if f.shape != self._shape:
+            f = f.reshape(self._shape)
+        h = np.asarray(headings, dtype=float)
+        if h.shape != self._shape[:1]:
+            h = h.reshape(self._shape[:1])
+        if thrust_factor_estimate is None:
+            k = self._ones
+        else:
+            k = np.array(list(map(float, thrust_factor_estimate)), dtype=float)[: len(h)]
+            if k.shape != h.shape:
+                raise IndexError(f"{len(k)} thrust factor estimates for {len(h)} vehicles")
+        out = np.empty(self._out_shape, dtype=np.int64)
+        handed_back = self._kernel(out, self._consts, self._tables, f, h, k)
+        rows: list[Any] = out.tolist()
+        if handed_back:
+            for i, row in enumerate(rows):
+                if row[0] < 0:
+                    u = f[i].tolist()
+                    rows[i] = _plain_channels(u, float(h[i]), self._vehicles[i], float(k[i]))
+        names = self._names
+        return tuple([RcCommand(t, names[i], tuple(row)) for i, row in enumerate(rows)])

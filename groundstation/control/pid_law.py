@@ -22,13 +22,17 @@ set-point). Beyond P&D, `gains.k_psi` > 0 adds the bar-yaw damping of `PidLaw.ya
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from groundstation.control.setpoints import SetpointRate
 from groundstation.signals import ControlOutput, Setpoint, SystemState
+from sitl.model.compiled import compiled
 
 __all__ = [
     "EXPERIMENT_GAINS",
@@ -39,6 +43,8 @@ __all__ = [
     "PidSaturation",
     "PidState",
     "bar_shares",
+    "compiled_pid_kernel",
+    "pid_kernel",
     "sat",
     "sat_inv",
     "sat_slope",
@@ -61,11 +67,6 @@ def _sat(x: float, bound: float) -> float:
 def _floats(a: np.ndarray) -> list:
     """An array (or sequence) as nested lists of plain floats (cheap for float arrays)."""
     return np.asarray(a, dtype=float).tolist()
-
-
-def _add3(a: tuple, b: tuple) -> tuple[float, float, float]:
-    """a + b for 3-tuples of floats."""
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
 def sat_inv(y: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
@@ -201,6 +202,14 @@ class PidLaw:
             )
         else:
             self.xi_max = 0.0
+        bound = 0.0 if integrand_bound is None else float(integrand_bound)
+        self._consts = np.array(
+            [*self._m_f, *self._mz_f, *self._d_f, *self._l_f, *self._kp_f, *self._kd_f,
+             *self._sp_f, *self._sd_f, model.gravity, gains.ki_z, saturation.i_z, gains.k_psi,
+             float(integrand_bound is not None), bound, self.xi_max],
+            dtype=float,
+        )  # fmt: skip
+        self._kernel = compiled_pid_kernel()
 
     # -- set-points ---------------------------------------------------------------------
     def vehicle_setpoints(self, sp: Setpoint) -> np.ndarray:
@@ -268,64 +277,37 @@ class PidLaw:
         `rate` (optional) gives v_i* for a moving set-point. With `integrand_bound` the
         increment is dt sigma(e3^T(p_i* - p_i), integrand_bound).
         """
+        if rate is None:
+            return self.step_rates(state, x, sp, dt, integrate, None, None)
+        return self.step_rates(state, x, sp, dt, integrate, rate.v, rate.n_dot)
+
+    def step_rates(
+        self,
+        state: PidState,
+        x: SystemState,
+        sp: Setpoint,
+        dt: float,
+        integrate: bool,
+        v: np.ndarray | None,
+        n_dot: np.ndarray | None,
+    ) -> tuple[PidState, ControlOutput]:
+        """`step` with the set-point's rate as its two arrays v = dp*/dt, n_dot = dn*/dt
+        (both None: a still set-point), so a caller holding them needs no `SetpointRate`.
+
+        The force is `pid_kernel` compiled (numba): one call, all arrays as they are, one
+        (4, 2, 3) result whose views are the outputs; 2.5 us a call where the plain-float
+        Python of `pid_kernel` costs 13 us (tests/benchmarks/bench_law.py)."""
         if dt < 0.0:
             raise ValueError("dt must be >= 0")
-        # Plain float arithmetic on 3-vectors (the same operations as vehicle_setpoints,
-        # setpoint_frame and the matrix products R^T e, R u; numpy costs ~us per 3-vector).
-        n0, n1, _ = _floats(sp.n)
-        nn = math.sqrt(n0 * n0 + n1 * n1)
-        nx, ny = n0 / nn, n1 / nn  # R = [n, e3 x n, e3], e3 x n = (-ny, nx, 0)
-        px, py, pz = _floats(sp.p)
-        if rate is None:
-            vx = vy = vz = ndx = ndy = ndz = 0.0
-            moving = False
-        else:
-            vx, vy, vz = _floats(rate.v)
-            ndx, ndy, ndz = _floats(rate.n_dot)
-            moving = True
-        p_uav = _floats(x.p_uav)
-        v_uav = _floats(x.v_uav)
-        xi = _floats(state.xi)
-        kpx, kpy, kpz = self._kp_f
-        kdx, kdy, kdz = self._kd_f
-        spx, spy, spz = self._sp_f
-        sdx, sdy, sdz = self._sd_f
-        g = self.model.gravity
-        ki, iz = self.gains.ki_z, self.saturation.i_z
-        force, e_pos, e_vel, rate_xi = [], [], [], []
-        for i in (0, 1):
-            d, l_i, m, mz = self._d_f[i], self._l_f[i], self._m_f[i], self._mz_f[i]
-            pi, vi = p_uav[i], v_uav[i]
-            ex, ey, ez = pi[0] - (px + d * nx), pi[1] - (py + d * ny), pi[2] - (pz + l_i)
-            if moving:
-                fx, fy, fz = vi[0] - (vx + d * ndx), vi[1] - (vy + d * ndy), vi[2] - (vz + d * ndz)
-            else:
-                fx, fy, fz = vi
-            # R^T (p_i - p_i*) and R^T (v_i - v_i*), then u_i^pd of (10) in the set-point frame
-            ea, eb = ex * nx + ey * ny, ey * nx - ex * ny
-            fa, fb = fx * nx + fy * ny, fy * nx - fx * ny
-            a = -m * (kpx * _sat(ea, spx) + kdx * _sat(fa, sdx))
-            b = -m * (kpy * _sat(eb, spy) + kdy * _sat(fb, sdy))
-            c = -mz * (kpz * _sat(ez, spz) + kdz * _sat(fz, sdz))
-            lift = mz * _sat(ki * xi[i], iz)
-            force.append((a * nx - b * ny, a * ny + b * nx, (mz * g + c) + lift))  # R u^pd + ...
-            e_pos.append((ex, ey, ez))
-            e_vel.append((fx, fy, fz))
-            rate_xi.append(-ez if self.integrand_bound is None else _sat(-ez, self.integrand_bound))
-        if self.gains.k_psi != 0.0:  # beyond P&D: damp the bar's yaw swing (docs/control.md)
-            force = [_add3(f, u) for f, u in zip(force, self.yaw_damping(x, sp, rate), strict=True)]
-        xi_next = state.xi
-        if integrate and x.valid and all(math.isfinite(r) for r in rate_xi):
-            lim = self.xi_max
-            xi_next = np.array([min(max(xi[i] + dt * rate_xi[i], -lim), lim) for i in (0, 1)])
-        out = ControlOutput(
-            t=x.t,
-            force=np.array(force),
-            integral=np.array(xi),
-            position_error=np.array(e_pos),
-            velocity_error=np.array(e_vel),
-        )
-        return PidState(xi=xi_next), out
+        moving = v is not None
+        if not moving:
+            v = n_dot = _NO_RATE
+        out = np.empty((4, 2, 3))
+        self._kernel(
+            out, self._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n, x.omega,
+            dt, moving, integrate and x.valid,
+        )  # fmt: skip
+        return PidState(xi=out[3, 1, :2]), ControlOutput(x.t, out[0], out[3, 0, :2], out[1], out[2])
 
     def yaw_damping(
         self, x: SystemState, sp: Setpoint, rate: SetpointRate | None = None
@@ -341,14 +323,120 @@ class PidLaw:
         the vehicle responds as a free mass, moves against that velocity, and its cable's
         tension brakes the bar (docs/control.md). Zero for k_psi = 0."""
         n0, n1, _ = _floats(x.n)
-        w = float(x.omega[2])
-        if rate is not None:
-            s0, s1, _ = _floats(sp.n)
-            r0, r1, _ = _floats(rate.n_dot)
-            w -= (s0 * r1 - s1 * r0) / math.sqrt(s0 * s0 + s1 * s1)  # e3^T (n* x dn*/dt)
-        k, sdy = self.gains.k_psi, self._sd_f[1]
+        moving = rate is not None
+        n_dot = rate.n_dot if rate is not None else _NO_RATE
+        w = _yaw_rate_error(float(x.omega[2]), _floats(sp.n), _floats(n_dot), moving)
         out = []
-        for d, m in zip(self._d_f, self._m_f, strict=True):
-            push = k * m * _sat(d * w, sdy)
+        for i in (0, 1):
+            push = _yaw_push(self._consts.tolist(), i, w)
             out.append((-push * n1, push * n0, 0.0))  # e3 x n = (-n1, n0, 0)
         return out
+
+
+# PidLaw._consts: the law's constants, packed once (indices; (2,) per vehicle, (3,) per axis)
+_M, _MZ, _D, _L = 0, 2, 4, 6  # m_i, m_i + s_i m^, d_i, l_i
+_KP, _KD, _SP, _SD = 8, 11, 14, 17  # k_p, k_d, sigma_p, sigma_d of (10)
+_G, _KI, _IZ, _KPSI, _BOUNDED, _BOUND, _XI_MAX, _N_CONSTS = 20, 21, 22, 23, 24, 25, 26, 27
+_Floats = Sequence[float] | np.ndarray
+_NO_RATE = np.zeros(3)  # v and n_dot of a still set-point (never written)
+
+
+def _yaw_rate_error(w: float, sp_n: _Floats, n_dot: _Floats, moving: bool) -> float:
+    """e3^T (omega - omega*) of `PidLaw.yaw_damping`: w = e3^T omega, omega* = n* x dn*/dt
+    (e3^T of it over |n*|; none for a still set-point)."""
+    if moving:
+        s0, s1, r0, r1 = sp_n[0], sp_n[1], n_dot[0], n_dot[1]
+        w -= (s0 * r1 - s1 * r0) / math.sqrt(s0 * s0 + s1 * s1)  # e3^T (n* x dn*/dt)
+    return w
+
+
+def _yaw_push(c: _Floats, i: int, w: float) -> float:
+    """k_psi m_i sigma(d_i w, sigma_dy): vehicle i's push along e3 x n (`yaw_damping`)."""
+    return c[_KPSI] * c[_M + i] * _sat(c[_D + i] * w, c[_SD + 1])
+
+
+def pid_kernel(
+    out: np.ndarray,
+    c: np.ndarray,
+    xi: np.ndarray,
+    p_uav: np.ndarray,
+    v_uav: np.ndarray,
+    sp_p: np.ndarray,
+    sp_n: np.ndarray,
+    v: np.ndarray,
+    n_dot: np.ndarray,
+    n: np.ndarray,
+    omega: np.ndarray,
+    dt: float,
+    moving: bool,
+    integrate: bool,
+) -> None:
+    """`PidLaw.step`'s numbers into out (4, 2, 3): [0] force u_i of (43) (plus
+    `yaw_damping` when k_psi != 0), [1] p_i - p_i*, [2] v_i - v_i*, [3, 0, :2] the xi used,
+    [3, 1, :2] the next xi (the same xi when not integrating). Plain float arithmetic on
+    3-vectors, the operations of vehicle_setpoints, setpoint_frame and the products R^T e,
+    R u^pd in a fixed order (the reference numbers). c: `PidLaw._consts`; v, n_dot: the
+    set-point's rate when `moving`; `integrate`: the caller's flag and x.valid."""
+    n0, n1 = sp_n[0], sp_n[1]
+    nn = math.sqrt(n0 * n0 + n1 * n1)
+    nx, ny = n0 / nn, n1 / nn  # R = [n, e3 x n, e3], e3 x n = (-ny, nx, 0)
+    px, py, pz = sp_p[0], sp_p[1], sp_p[2]
+    kpx, kpy, kpz = c[_KP], c[_KP + 1], c[_KP + 2]
+    kdx, kdy, kdz = c[_KD], c[_KD + 1], c[_KD + 2]
+    spx, spy, spz = c[_SP], c[_SP + 1], c[_SP + 2]
+    sdx, sdy, sdz = c[_SD], c[_SD + 1], c[_SD + 2]
+    g, ki, iz = c[_G], c[_KI], c[_IZ]
+    damped = c[_KPSI] != 0.0
+    w = _yaw_rate_error(omega[2], sp_n, n_dot, moving) if damped else 0.0
+    finite = True
+    for i in range(2):
+        d, l_i, m, mz = c[_D + i], c[_L + i], c[_M + i], c[_MZ + i]
+        ex = p_uav[i, 0] - (px + d * nx)
+        ey = p_uav[i, 1] - (py + d * ny)
+        ez = p_uav[i, 2] - (pz + l_i)
+        if moving:
+            fx = v_uav[i, 0] - (v[0] + d * n_dot[0])
+            fy = v_uav[i, 1] - (v[1] + d * n_dot[1])
+            fz = v_uav[i, 2] - (v[2] + d * n_dot[2])
+        else:
+            fx, fy, fz = v_uav[i, 0], v_uav[i, 1], v_uav[i, 2]
+        # R^T (p_i - p_i*) and R^T (v_i - v_i*), then u_i^pd of (10) in the set-point frame
+        ea, eb = ex * nx + ey * ny, ey * nx - ex * ny
+        fa, fb = fx * nx + fy * ny, fy * nx - fx * ny
+        a = -m * (kpx * _sat(ea, spx) + kdx * _sat(fa, sdx))
+        b = -m * (kpy * _sat(eb, spy) + kdy * _sat(fb, sdy))
+        cz = -mz * (kpz * _sat(ez, spz) + kdz * _sat(fz, sdz))
+        xi_i = xi[i]
+        lift = mz * _sat(ki * xi_i, iz)
+        u0, u1, u2 = a * nx - b * ny, a * ny + b * nx, (mz * g + cz) + lift  # R u^pd + ...
+        if damped:  # beyond P&D: damp the bar's yaw swing (docs/control.md)
+            push = _yaw_push(c, i, w)
+            u0, u1, u2 = u0 + -push * n[1], u1 + push * n[0], u2 + 0.0  # e3 x n
+        out[0, i, 0], out[0, i, 1], out[0, i, 2] = u0, u1, u2
+        out[1, i, 0], out[1, i, 1], out[1, i, 2] = ex, ey, ez
+        out[2, i, 0], out[2, i, 1], out[2, i, 2] = fx, fy, fz
+        r = -ez if c[_BOUNDED] == 0.0 else _sat(-ez, c[_BOUND])
+        finite = finite and math.isfinite(r)
+        out[3, 0, i] = xi_i
+        out[3, 1, i] = dt * r  # the increment, for now
+    lim = c[_XI_MAX]
+    for i in range(2):
+        if integrate and finite:
+            z = out[3, 0, i] + out[3, 1, i]
+            z = -lim if -lim > z else z  # = max(z, -lim)
+            out[3, 1, i] = lim if lim < z else z  # = min(z, lim)
+        else:
+            out[3, 1, i] = out[3, 0, i]
+    out[3, 0, 2] = out[3, 1, 2] = 0.0
+
+
+@functools.cache
+def compiled_pid_kernel() -> Callable[..., Any]:
+    """`pid_kernel` compiled by numba (once per process; cached on disk across runs)."""
+    sat_c = compiled(_sat)
+    return compiled(
+        pid_kernel,
+        _sat=sat_c,
+        _yaw_rate_error=compiled(_yaw_rate_error),
+        _yaw_push=compiled(_yaw_push, _sat=sat_c),
+    )
