@@ -1,0 +1,263 @@
+"""The law's and the actuation's compiled kernels give the plain-Python numbers bit for bit.
+
+Three checks each: the numba kernel against the same function run as plain Python, element
+by element over thousands of random states; the public API (`PidLaw.step`,
+`Actuation.command`) against a digest of the outputs the code before the kernels (commit
+a50fcee) gave for the same seeded states (`_law_digest`, `_actuation_digest`; run this
+module as a script to print them); and the actuation's hand-back to plain Python at the tilt
+limits, where numba's math.hypot and CPython's may differ in the last bit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.control import actuation as act_mod
+from groundstation.control import pid_law as law_mod
+from groundstation.control.actuation import Actuation, force_to_channels
+from groundstation.control.pid_law import (
+    EXPERIMENT_GAINS,
+    EXPERIMENT_SATURATION,
+    LawModel,
+    PidGains,
+    PidLaw,
+    PidSaturation,
+    PidState,
+)
+from groundstation.control.setpoints import SetpointRate
+from groundstation.signals import Setpoint, SystemState
+from sitl.model.arducopter import ArduCopterParams, RcChannelMap, default_arducopter_params
+
+# digests of the outputs of the code before the kernels (commit a50fcee) for these cases
+LAW_DIGEST = "dad68016dd15706c7b8f85932f87a06df62f430c4f8a4f646ca7a2e5987bf73b"
+ACTUATION_DIGEST = "784443361fa056ac63887889f169de5cab01e2448acb2f9f9df55d3915e10615"
+
+
+def _laws() -> list[PidLaw]:
+    paper = LawModel(9.81, (1.442, 1.442), (1.4, 1.4), (1.0, -1.0), 0.0)
+    uneven = LawModel(9.81, (1.3, 1.6), (1.2, 1.5), (1.2, -0.8), 0.3)
+    damped = PidGains(EXPERIMENT_GAINS.kp, EXPERIMENT_GAINS.kd, EXPERIMENT_GAINS.ki_z, k_psi=0.8)
+    return [
+        PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, paper),
+        PidLaw(damped, EXPERIMENT_SATURATION, uneven, integrand_bound=0.3),
+        PidLaw(
+            PidGains((1.5, 2.5, 0.7), (1.9, 1.1, 2.0), 0.0, k_psi=2.5),
+            PidSaturation((0.4, 2.0, 0.3), (0.7, 0.2, 1.5), 3.0),
+            uneven,
+            windup_fraction=0.5,
+        ),
+    ]
+
+
+def _law_cases(n: int, seed: int = 11) -> list[tuple]:
+    """(law index, state, x, sp, dt, integrate, rate): uniform draws only (their stream is
+    stable across numpy versions); now and then a NaN, a frozen integral, an invalid x."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform
+    cases = []
+    for k in range(n):
+        yaw = u(-math.pi, math.pi)
+        n_star = u(0.2, 2.0) * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        sp = Setpoint(u(0, 1), u(-2, 2, 3), n_star)
+        n_bar = u(-1, 1, 3)
+        p_uav = u(-3, 3, (2, 3))
+        if k % 53 == 7:
+            p_uav[k % 2, 2] = math.nan
+        x = SystemState(
+            u(0, 100), u(0, 100), u(-2, 2, 3), u(-2, 2, 3), n_bar / np.linalg.norm(n_bar),
+            u(-3, 3, 3), p_uav, u(-3, 3, (2, 3)), u(-4, 4, 2), u(-1, 1, (2, 3)),
+            valid=k % 17 != 3,
+        )  # fmt: skip
+        rate = SetpointRate(sp.t, u(-1, 1, 3), u(-1, 1, 3)) if k % 3 else None
+        state = PidState(xi=u(-6, 6, 2))
+        cases.append((k % 3, state, x, sp, u(0.0, 0.03), k % 5 != 0, rate))
+    return cases
+
+
+def _canonical(a: np.ndarray) -> bytes:
+    a = np.asarray(a, dtype=float)
+    return np.where(np.isnan(a), np.nan, a).tobytes()  # one NaN pattern
+
+
+def _law_digest(n: int = 3000) -> str:
+    laws, h = _laws(), hashlib.sha256()
+    for i, state, x, sp, dt, integrate, rate in _law_cases(n):
+        new, out = laws[i].step(state, x, sp, dt, integrate, rate=rate)
+        for a in (out.force, out.integral, out.position_error, out.velocity_error, new.xi):
+            h.update(_canonical(a))
+    return h.hexdigest()
+
+
+MAPPED = ArduCopterParams(  # RCMAP moved, reversed roll and throttle, uneven ranges
+    roll=RcChannelMap(3, min=1050, trim=1480, max=1950, dead_zone=15, reversed=True),
+    pitch=RcChannelMap(4, min=1000, trim=1500, max=2000, dead_zone=0),
+    throttle=RcChannelMap(1, min=1000, trim=1500, max=1900, dead_zone=25, reversed=True),
+    yaw=RcChannelMap(7, trim=1490),
+    angle_max=math.radians(45.0),
+    hover_throttle=0.45,
+    thrust_max=35.0,
+    pilot_yaw_rate=math.radians(90.0),
+)
+VEHICLES = (
+    default_arducopter_params(32.0, 0.5),
+    default_arducopter_params(20.0, 0.35, angle_boost=False),
+    MAPPED,
+    default_arducopter_params(15.0, 0.6, angle_max=math.radians(70.0)),
+)
+
+
+def _actuation_cases(n: int, seed: int = 23) -> list[tuple]:
+    """(force (2, 3), headings (2,), thrust factors or None): hover-sized forces, tilts out
+    past ANGLE_MAX, a thrust beyond the motors, a force pointing down."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform
+    cases = []
+    for k in range(n):
+        up = u(-2.0, 40.0, 2)
+        side = u(-1, 1, (2, 2)) * up[:, None] * (2.5 if k % 4 == 0 else 0.6)
+        force = np.column_stack((side, up))
+        k_est = None if k % 2 else u(0.6, 1.2, 2).tolist()
+        cases.append((force, u(-4, 4, 2), k_est))
+    return cases
+
+
+def _actuation_digest(n: int = 3000) -> str:
+    acts = [Actuation([v, w]) for v, w in zip(VEHICLES, VEHICLES[1:] + VEHICLES[:1], strict=True)]
+    h = hashlib.sha256()
+    for k, (force, headings, k_est) in enumerate(_actuation_cases(n)):
+        for c in acts[k % len(acts)].command(0.0, force, headings, k_est):
+            h.update(repr(c.channels).encode())
+    return h.hexdigest()
+
+
+# -- the law --------------------------------------------------------------------------------
+
+
+def test_pid_kernel_compiled_equals_plain() -> None:
+    laws = _laws()
+    kernel = law_mod.compiled_pid_kernel()
+    assert kernel is not law_mod.pid_kernel  # numba is installed: this compares two codes
+    for i, state, x, sp, dt, integrate, rate in _law_cases(1500, seed=5):
+        law = laws[i]
+        v, n_dot = (law_mod._NO_RATE, law_mod._NO_RATE) if rate is None else (rate.v, rate.n_dot)
+        args = (
+            law._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n, x.omega, dt,
+            rate is not None, integrate and x.valid,
+        )  # fmt: skip
+        got, want = np.empty((4, 2, 3)), np.empty((4, 2, 3))
+        kernel(got, *args)
+        law_mod.pid_kernel(want, *args)
+        assert _canonical(got) == _canonical(want)
+
+
+def test_pid_step_gives_the_numbers_before_the_kernel() -> None:
+    assert _law_digest() == LAW_DIGEST
+
+
+def test_pid_step_keeps_its_contract() -> None:
+    """Outputs are fresh arrays of the documented shapes; a still set-point, a frozen or an
+    invalid x leave xi; dt < 0 is refused; `PidController`'s route gives the same."""
+    law = _laws()[1]
+    _, state, x, sp, dt, _, rate = _law_cases(1)[0]
+    new, out = law.step(state, x, sp, dt, True)
+    assert out.force.shape == out.position_error.shape == out.velocity_error.shape == (2, 3)
+    assert out.integral.shape == new.xi.shape == (2,) and out.t == x.t
+    assert np.array_equal(out.integral, state.xi)  # the xi used, as given
+    assert not np.shares_memory(out.force, law.step(state, x, sp, dt)[1].force)
+    held, _ = law.step(state, x, sp, dt, integrate=False)
+    assert np.array_equal(held.xi, state.xi)
+    a = law.step(state, x, sp, dt, True, rate=SetpointRate(0.0, sp.p * 0.0, sp.p * 0.0))[1]
+    b = law.step(state, x, sp, dt, True)[1]  # a zero rate moves nothing
+    assert np.array_equal(a.force, b.force)
+    with pytest.raises(ValueError, match="dt must be >= 0"):
+        law.step(state, x, sp, -1.0)
+    damping = law.yaw_damping(x, sp, rate)
+    paper = PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, law.model, integrand_bound=0.3)
+    plain = paper.step(state, x, sp, dt, True, rate=rate)[1].force
+    total = law.step(state, x, sp, dt, True, rate=rate)[1].force
+    assert total.tolist() == [[f + d for f, d in zip(fr, dr, strict=True)] for fr, dr in zip(
+        plain.tolist(), damping, strict=True)]  # fmt: skip
+
+
+# -- the actuation -----------------------------------------------------------------------
+
+
+def test_actuation_kernel_compiled_equals_plain() -> None:
+    kernel = act_mod.compiled_actuation_kernel()
+    assert kernel is not act_mod.actuation_kernel
+    for k, (force, headings, k_est) in enumerate(_actuation_cases(1500, seed=3)):
+        act = Actuation([VEHICLES[k % 4], VEHICLES[(k + 1) % 4]])
+        ks = act._ones if k_est is None else np.array(k_est)
+        args = (act._consts, act._tables, force, headings, ks)
+        got, want = np.zeros((2, 18), dtype=np.int64), np.zeros((2, 18), dtype=np.int64)
+        assert kernel(got, *args) == act_mod.actuation_kernel(want, *args)
+        assert got.tolist() == want.tolist()
+
+
+def test_actuation_gives_the_numbers_before_the_kernel() -> None:
+    assert _actuation_digest() == ACTUATION_DIGEST
+
+
+@pytest.mark.parametrize("params", VEHICLES)
+def test_tilt_limits_are_handed_to_plain_python(params: ArduCopterParams) -> None:
+    """At, near and past ANGLE_MAX (where only hypot's last bit decides) the command is the
+    plain path's; away from it the kernel decides alone."""
+    act = Actuation([params, params])
+    limit = math.tan(params.angle_max)
+    rng = np.random.default_rng(8)
+    handed = 0
+    for k in range(400):
+        az, up = rng.uniform(-math.pi, math.pi), rng.uniform(5.0, 30.0)
+        tilt = limit * (1.0 + rng.choice([-1e-15, -1e-12, 0.0, 1e-15, 1e-9, 1e-3, 0.3]))
+        horiz = up * tilt * np.array([math.cos(az), math.sin(az)])
+        force = np.array([[*horiz, up], [*(0.1 * horiz), up]])
+        headings = rng.uniform(-math.pi, math.pi, 2)
+        out = np.empty((2, 18), dtype=np.int64)
+        handed += act._kernel(out, act._consts, act._tables, force, headings, act._ones)
+        cmds = act.command(float(k), force, headings)
+        for i in (0, 1):
+            assert cmds[i].channels == force_to_channels(force[i], headings[i], params)
+    assert 300 <= handed <= 500  # the tilted vehicle, about every time
+
+
+def test_actuation_errors_are_the_plain_paths() -> None:
+    act = Actuation([VEHICLES[0], VEHICLES[2]])
+    good = np.array([[0.0, 0.0, 15.0], [0.5, -0.5, 15.0]])
+    bad = good.copy()
+    bad[1, 2] = math.nan
+    with pytest.raises(ValueError, match=r"force must be finite, got \[0\.5, -0\.5, nan\]"):
+        act.command(0.0, bad, np.zeros(2))
+    with pytest.raises(ValueError, match=r"thrust_factor_estimate must be positive, got 0\.0"):
+        act.command(0.0, good, np.zeros(2), [1.0, 0.0])
+    with pytest.raises(ValueError):  # as math.cos(inf) in the plain path
+        act.command(0.0, good, np.array([0.0, math.inf]))
+    with pytest.raises(IndexError):
+        act.command(0.0, good, np.zeros(2), [1.0])
+    cmds = act.command(0.5, good.tolist(), [0.1, 0.2], (1.0, 0.9))  # sequences: as arrays
+    assert [c.channels for c in cmds] == [
+        force_to_channels(good[0], 0.1, VEHICLES[0]),
+        force_to_channels(good[1], 0.2, VEHICLES[2], 0.9),
+    ]
+    assert [(c.t, c.vehicle) for c in cmds] == [(0.5, "uav1"), (0.5, "uav2")]
+
+
+def test_expo_bisection_compiled_equals_plain() -> None:
+    """The rarely taken bisection of the hover expo (math.pow(mid, 3.0) is mid**3 in
+    CPython, and numba calls the same pow)."""
+    from sitl.model.compiled import compiled
+
+    bisect = compiled(act_mod._bisect_expo)
+    rng = np.random.default_rng(4)
+    for p, e in zip(rng.uniform(0, 1, 300), rng.uniform(-0.5, 1.0, 300), strict=True):
+        assert bisect(p, e) == act_mod._bisect_expo(float(p), float(e))
+        mid = float(p)
+        assert math.pow(mid, 3.0) == mid**3
+
+
+if __name__ == "__main__":
+    print(f'LAW_DIGEST = "{_law_digest()}"')
+    print(f'ACTUATION_DIGEST = "{_actuation_digest()}"')
