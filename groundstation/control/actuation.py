@@ -31,6 +31,7 @@ from sitl.model.arducopter import (
     PWM_RELEASE_HIGH,
     ArduCopterParams,
     RcChannelMap,
+    default_arducopter_params,
     hover_expo,
     lean_angles,
     norm_input_dz,
@@ -66,6 +67,7 @@ _FORWARD, _ROLL_IN, _PITCH_IN = 0, 1, 2
 # below this fraction of a tilt limit squared, the limit's math.hypot test cannot go either
 # way by round-off (numba's hypot and CPython's differ in the last bit in 0.4 % of cases)
 _HYPOT_MARGIN = 1.0 - 1e-9
+_WARM_UP = default_arducopter_params(30.0, 0.5)  # a vehicle to call the compiled kernel on
 
 
 def _round(x: float) -> int:
@@ -256,7 +258,7 @@ def actuation_kernel(
 
 @functools.cache
 def compiled_actuation_kernel() -> Callable[..., Any]:
-    """`actuation_kernel` compiled by numba (once per process; cached on disk across runs)."""
+    """`actuation_kernel` compiled by numba (cached on disk across runs)."""
     expo = compiled(_inverse_expo, _bisect_expo=compiled(_bisect_expo))
     stick = compiled(_stick_pwm, _round=compiled(_round))
     pwms = compiled(
@@ -265,7 +267,14 @@ def compiled_actuation_kernel() -> Callable[..., Any]:
         _throttle_pwm=compiled(_throttle_pwm, _inverse_expo=expo),
         lean_angles=compiled(lean_angles),
     )
-    return compiled(actuation_kernel, vehicle_pwms=pwms, _fill_override=compiled(_fill_override))
+    kernel = compiled(actuation_kernel, vehicle_pwms=pwms, _fill_override=compiled(_fill_override))
+    # called once on the loop's argument types, so a process compiles or loads it when it
+    # builds its first `Actuation`, not at its first tick
+    c = np.array([vehicle_constants(_WARM_UP)])
+    tables = vehicle_tables(_WARM_UP)[None, :, :]
+    force, ones = np.array([[0.0, 0.0, 10.0]]), np.ones(1)
+    kernel(np.empty((1, RC_CHANNEL_COUNT), dtype=np.int64), c, tables, force, ones, ones)
+    return kernel
 
 
 def _channel_constants(ch: RcChannelMap) -> list[float]:

@@ -432,11 +432,17 @@ def pid_kernel(
 
 @functools.cache
 def compiled_pid_kernel() -> Callable[..., Any]:
-    """`pid_kernel` compiled by numba (once per process; cached on disk across runs)."""
+    """`pid_kernel` compiled by numba (cached on disk across runs) and called once on the
+    loop's argument types, so a process compiles or loads it when it builds its first
+    `PidLaw`, not at its first tick (a fresh machine's first compile takes seconds)."""
     sat_c = compiled(_sat)
-    return compiled(
+    kernel = compiled(
         pid_kernel,
         _sat=sat_c,
         _yaw_rate_error=compiled(_yaw_rate_error),
         _yaw_push=compiled(_yaw_push, _sat=sat_c),
     )
+    v3, v23 = np.ones(3), np.ones((2, 3))
+    kernel(np.empty((4, 2, 3)), np.ones(_N_CONSTS), np.ones(2), v23, v23, v3, v3, v3, v3, v3, v3,
+           0.01, True, True)  # fmt: skip
+    return kernel

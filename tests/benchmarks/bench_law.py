@@ -9,8 +9,9 @@ Run: ``python tests/benchmarks/bench_law.py`` or ``pytest tests/benchmarks/bench
   `actuation_kernel` run as plain Python (the choice between numba and Python);
 - in the loop: wall time per tick of the controller and the actuation stages in a 120 s
   fast simulation without a log;
-- compile time: the first call of each kernel in a fresh process with an empty
-  NUMBA_CACHE_DIR, and with the cache that run left.
+- compile time: the first `PidLaw` (with numba's import) and the first `Actuation`, built
+  and called once, in a fresh process with an empty NUMBA_CACHE_DIR, and with the cache that
+  run left.
 
 Measured on the 2-core development machine (shared, so min of N), before the kernels
 (commit a50fcee) and after: PidLaw.step 13.6 -> 3.3 us, PidController.step 14.5 -> 3.3 us,
@@ -39,25 +40,23 @@ from groundstation.sim.rigid import assemble_simulation, run_assembled
 _COMPILE = """
 import time
 import numpy as np
-t0 = time.perf_counter()
 from groundstation.control.actuation import Actuation
 from groundstation.control.pid_law import EXPERIMENT_GAINS, EXPERIMENT_SATURATION, LawModel
 from groundstation.control.pid_law import PidLaw
 from groundstation.signals import Setpoint, SystemState
 from sitl.model.arducopter import default_arducopter_params
-law = PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, LawModel(9.81, (1.4, 1.4), (1.4, 1.4),
-             (1.0, -1.0), 0.0))
 z3, z23 = np.zeros(3), np.zeros((2, 3))
 x = SystemState(0.0, 0.0, z3, z3, np.array([1.0, 0, 0]), z3, z23, z23, np.zeros(2), z23)
-t1 = time.perf_counter()
-law.step(law.initial_state(), x, Setpoint(0.0, z3, np.array([1.0, 0, 0]), z3, z3), 0.01)
-t2 = time.perf_counter()
 p = default_arducopter_params(32.0, 0.5)
+t0 = time.perf_counter()
+law = PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, LawModel(9.81, (1.4, 1.4), (1.4, 1.4),
+             (1.0, -1.0), 0.0))
+law.step(law.initial_state(), x, Setpoint(0.0, z3, np.array([1.0, 0, 0]), z3, z3), 0.01)
+t1 = time.perf_counter()
 act = Actuation([p, p])
-t3 = time.perf_counter()
 act.command(0.0, np.array([[0.0, 0.0, 15.0]] * 2), np.zeros(2))
-t4 = time.perf_counter()
-print(t2 - t1, t4 - t3)
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
 """
 
 
@@ -171,7 +170,7 @@ def in_the_loop(duration: float = 120.0) -> dict[str, float]:
 
 
 def compile_times() -> tuple[tuple[float, float], tuple[float, float]]:
-    """((law, actuation) s of the first call with an empty cache, the same with the cache)."""
+    """((law, actuation) s to the first call with an empty cache, the same with the cache)."""
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
 
