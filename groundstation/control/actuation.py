@@ -12,6 +12,9 @@ Saturation (documented in docs/actuation.md):
 - vertical component <= 0 (the thrust cannot point down): level sticks, zero throttle.
 - throttle: the motor throttle is clamped to [0, 1] (thrust magnitude reduced along the
   already chosen direction).
+
+The numbers are one plain-float function, `vehicle_pwms`, that `force_to_channels` runs as
+Python and `Actuation.command` runs compiled (numba; `actuation_kernel`), bit for bit alike.
 """
 
 from __future__ import annotations
@@ -393,9 +396,12 @@ class Actuation:
     vehicles: each vehicle's ArduCopterParams, in vehicle order (0 = uav1).
     names: the vehicles' names, as the links know them.
 
-    `command` is `actuation_kernel` compiled (numba): every vehicle in one call on constants
-    and tables packed at construction; a vehicle the kernel hands back (a force at a tilt
-    limit, or not finite) takes `force_to_channels`, the same function in plain Python.
+    `command` is `actuation_kernel` compiled by numba: every vehicle in one call, on
+    constants and tables packed at construction. A vehicle the kernel hands back (a force
+    at a tilt limit, or one that is not finite) takes `force_to_channels`, the same
+    `vehicle_pwms` in plain Python. Numba, not Python: a command for two vehicles costs
+    3.7 us, the kernel as plain Python 22 us on its own and the former plain-float command
+    14.7 us (tests/benchmarks/bench_law.py).
     """
 
     def __init__(

@@ -18,6 +18,9 @@ acts along n* and the y row along e3 x n*. The vehicle set-points are
 p_i* = p* + d_i n* + l_i e3 (Remark 1, (8)) and v_i* = v* + d_i dn*/dt (zero for a still
 set-point). Beyond P&D, `gains.k_psi` > 0 adds the bar-yaw damping of `PidLaw.yaw_damping`
 (docs/control.md); 0, the default, is the paper's law.
+
+`PidLaw.step` computes with `pid_kernel`, plain-float Python compiled by numba (the same
+numbers as the plain Python, bit for bit).
 """
 
 from __future__ import annotations
@@ -190,11 +193,6 @@ class PidLaw:
         self._kd = np.asarray(gains.kd, dtype=float)
         self._sp = np.asarray(saturation.p, dtype=float)
         self._sd = np.asarray(saturation.d, dtype=float)
-        # the same as plain floats for `step`
-        self._m_f, self._mz_f = self._m.tolist(), self._mz.tolist()
-        self._d_f, self._l_f = self._d.tolist(), self._l.tolist()
-        self._kp_f, self._kd_f = self._kp.tolist(), self._kd.tolist()
-        self._sp_f, self._sd_f = self._sp.tolist(), self._sd.tolist()
         # |xi| <= xi_max  <=>  |sigma(k_iz xi)| <= windup_fraction sigma_iz
         if gains.ki_z > 0.0:
             self.xi_max = float(sat_inv(windup_fraction * saturation.i_z, saturation.i_z)) / (
@@ -202,13 +200,15 @@ class PidLaw:
             )
         else:
             self.xi_max = 0.0
-        bound = 0.0 if integrand_bound is None else float(integrand_bound)
-        self._consts = np.array(
-            [*self._m_f, *self._mz_f, *self._d_f, *self._l_f, *self._kp_f, *self._kd_f,
-             *self._sp_f, *self._sd_f, model.gravity, gains.ki_z, saturation.i_z, gains.k_psi,
-             float(integrand_bound is not None), bound, self.xi_max],
-            dtype=float,
-        )  # fmt: skip
+        bound = 0.0 if integrand_bound is None else integrand_bound
+        scalars = (model.gravity, gains.ki_z, saturation.i_z, gains.k_psi)
+        # `pid_kernel`'s constants, in the _M ... _XI_MAX layout
+        self._consts = np.concatenate((
+            self._m, self._mz, self._d, self._l, self._kp, self._kd, self._sp, self._sd,
+            np.array([*scalars, integrand_bound is not None, bound, self.xi_max], dtype=float),
+        ))  # fmt: skip
+        if self._consts.shape != (_N_CONSTS,):
+            raise ValueError("kp, kd and the p, d saturations need 3 entries each")
         self._kernel = compiled_pid_kernel()
 
     # -- set-points ---------------------------------------------------------------------
@@ -294,9 +294,11 @@ class PidLaw:
         """`step` with the set-point's rate as its two arrays v = dp*/dt, n_dot = dn*/dt
         (both None: a still set-point), so a caller holding them needs no `SetpointRate`.
 
-        The force is `pid_kernel` compiled (numba): one call, all arrays as they are, one
-        (4, 2, 3) result whose views are the outputs; 2.5 us a call where the plain-float
-        Python of `pid_kernel` costs 13 us (tests/benchmarks/bench_law.py)."""
+        The numbers are `pid_kernel`'s, compiled by numba: one call on the arrays as they
+        are, into one (4, 2, 3) array whose views are the outputs. Numba, not Python: a step
+        costs 3.3 us, `pid_kernel` as plain Python 13 us on its own and the former plain-float
+        step 13.6 us (tests/benchmarks/bench_law.py). The arrays are float64, shaped as
+        `SystemState` and `Setpoint` say."""
         if dt < 0.0:
             raise ValueError("dt must be >= 0")
         moving = v is not None

@@ -7,8 +7,8 @@ Run: ``python tests/benchmarks/bench_law.py`` or ``pytest tests/benchmarks/bench
   simulation (the states the loop really sees): `PidLaw.step`, `PidController.step` (the
   loop's route), `Actuation.command`; and the same numbers from `pid_kernel` and
   `actuation_kernel` run as plain Python (the choice between numba and Python);
-- in the loop: wall time per tick of the controller and the actuation stages in a 120 s
-  fast simulation without a log;
+- in the loop: CPU time per tick of the controller and the actuation stages in a 120 s
+  fast simulation without a log, by difference (`in_the_loop`), and of the whole tick;
 - compile time: the first `PidLaw` (with numba's import) and the first `Actuation`, built
   and called once, in a fresh process with an empty NUMBA_CACHE_DIR, and with the cache that
   run left.
@@ -142,31 +142,53 @@ def per_call() -> dict[str, float]:
     }
 
 
-def in_the_loop(duration: float = 120.0) -> dict[str, float]:
-    """Wall us per tick of the controller and actuation stages in a fast simulation."""
+def _recording(fn: Callable[..., Any], outputs: list) -> Callable[..., Any]:
+    def call(*args: Any) -> Any:
+        out = fn(*args)
+        outputs.append(out)
+        return out
+
+    return call
+
+
+def _run_cpu(
+    duration: float, repeat: int, stage: str | None = None, outputs: dict | None = None
+) -> tuple[float, int]:
+    """Best CPU s of `repeat` fast simulations without a log, and their ticks; `stage`
+    ("controller" or "actuation") answered from `outputs`, tick by tick; `outputs` (without
+    a stage) collects each stage's outputs instead."""
     config = load_config()
     mission = load_mission(config.mission_path())
-    a = assemble_simulation(config, mission, None, duration)
-    totals = {"controller": 0.0, "actuation": 0.0}
-    clock = time.perf_counter
-    step, command = a.loop.controller.step, a.loop.actuation.command
+    best, ticks = float("inf"), 0
+    for _ in range(repeat):
+        a = assemble_simulation(config, mission, None, duration)
+        loop = a.loop
+        stages = {"controller": (loop.controller, "step"), "actuation": (loop.actuation, "command")}
+        if stage is None and outputs is not None:
+            for name, (obj, method) in stages.items():
+                setattr(obj, method, _recording(getattr(obj, method), outputs.setdefault(name, [])))
+        elif stage is not None and outputs is not None:
+            obj, method = stages[stage]
+            answer = iter(outputs[stage]).__next__
+            setattr(obj, method, lambda *args, answer=answer: answer())
+        t0 = time.process_time()
+        ticks = run_assembled(a, mission, False).ticks
+        best = min(best, time.process_time() - t0)
+    return best, ticks
 
-    def control(*args: Any) -> Any:
-        t0 = clock()
-        out = step(*args)
-        totals["controller"] += clock() - t0
-        return out
 
-    def actuate(*args: Any) -> Any:
-        t0 = clock()
-        out = command(*args)
-        totals["actuation"] += clock() - t0
-        return out
-
-    a.loop.controller.step = control
-    a.loop.actuation.command = actuate
-    result = run_assembled(a, mission, False)
-    return {k: 1e6 * v / result.ticks for k, v in totals.items()}
+def in_the_loop(duration: float = 120.0, repeat: int = 3) -> dict[str, float]:
+    """CPU us per tick of the controller and the actuation stages inside a fast simulation
+    without a log (no timer in the tick): the best CPU time of whole runs minus the same with
+    that stage answered from its recorded outputs (the run is the same, tick for tick; the
+    lookup's own ~0.1 us is not taken off). Also the whole tick."""
+    outputs: dict = {}
+    _run_cpu(duration, 1, outputs=outputs)
+    full, ticks = _run_cpu(duration, repeat)
+    result = {"whole tick": 1e6 * full / ticks}
+    for stage in ("controller", "actuation"):
+        result[stage] = 1e6 * (full - _run_cpu(duration, repeat, stage, outputs)[0]) / ticks
+    return result
 
 
 def compile_times() -> tuple[tuple[float, float], tuple[float, float]]:
@@ -192,7 +214,7 @@ def report() -> None:
     for name, us in per_call().items():
         print(f"{name:<48s} {us:7.2f} us per call")
     for stage, us in in_the_loop().items():
-        print(f"in a 120 s fast simulation, {stage:<10s} {us:7.2f} us per tick (wall)")
+        print(f"in a 120 s fast simulation (no log), {stage:<10s} {us:7.2f} us per tick (CPU)")
     (law_cold, act_cold), (law_warm, act_warm) = compile_times()
     print(f"first call, empty numba cache: law {law_cold:5.2f} s, actuation {act_cold:5.2f} s")
     print(f"first call, cached:            law {law_warm:5.2f} s, actuation {act_warm:5.2f} s")
