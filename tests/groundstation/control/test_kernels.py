@@ -29,6 +29,7 @@ from groundstation.control.pid_law import (
     PidState,
 )
 from groundstation.control.setpoints import SetpointRate
+from groundstation.pipeline import PidController
 from groundstation.signals import Setpoint, SystemState
 from sitl.model.arducopter import ArduCopterParams, RcChannelMap, default_arducopter_params
 
@@ -162,7 +163,7 @@ def test_pid_step_keeps_its_contract() -> None:
     """Outputs are fresh arrays of the documented shapes; a still set-point, a frozen or an
     invalid x leave xi; dt < 0 is refused; `PidController`'s route gives the same."""
     law = _laws()[1]
-    _, state, x, sp, dt, _, rate = _law_cases(1)[0]
+    _, state, x, sp, dt, _, rate = _law_cases(2)[1]  # a moving set-point
     new, out = law.step(state, x, sp, dt, True)
     assert out.force.shape == out.position_error.shape == out.velocity_error.shape == (2, 3)
     assert out.integral.shape == new.xi.shape == (2,) and out.t == x.t
@@ -175,6 +176,12 @@ def test_pid_step_keeps_its_contract() -> None:
     assert np.array_equal(a.force, b.force)
     with pytest.raises(ValueError, match="dt must be >= 0"):
         law.step(state, x, sp, -1.0)
+    moving = Setpoint(sp.t, sp.p, sp.n, rate.v, rate.n_dot)
+    for s, r in ((sp, None), (moving, rate)):  # the loop's route: the set-point's own rate
+        got = PidController(law, None).step(state, x, s, dt, True)
+        want = law.step(state, x, s, dt, True, rate=r)
+        assert _canonical(got[0].xi) == _canonical(want[0].xi)
+        assert _canonical(got[1].force) == _canonical(want[1].force)
     damping = law.yaw_damping(x, sp, rate)
     paper = PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, law.model, integrand_bound=0.3)
     plain = paper.step(state, x, sp, dt, True, rate=rate)[1].force
