@@ -401,7 +401,7 @@ class Actuation:
     at a tilt limit, or one that is not finite) takes `force_to_channels`, the same
     `vehicle_pwms` in plain Python. Numba, not Python: a command for two vehicles costs
     3.7 us, the kernel as plain Python 22 us on its own and the former plain-float command
-    14.7 us (tests/benchmarks/bench_law.py).
+    14.2 us (tests/benchmarks/bench_law.py).
     """
 
     def __init__(

@@ -296,8 +296,8 @@ class PidLaw:
 
         The numbers are `pid_kernel`'s, compiled by numba: one call on the arrays as they
         are, into one (4, 2, 3) array whose views are the outputs. Numba, not Python: a step
-        costs 3.3 us, `pid_kernel` as plain Python 13 us on its own and the former plain-float
-        step 13.6 us (tests/benchmarks/bench_law.py). The arrays are float64, shaped as
+        costs 3.4 us, `pid_kernel` as plain Python 13 us on its own and the former plain-float
+        step 10.8 us (tests/benchmarks/bench_law.py). The arrays are float64, shaped as
         `SystemState` and `Setpoint` say."""
         if dt < 0.0:
             raise ValueError("dt must be >= 0")

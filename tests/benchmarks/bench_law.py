@@ -13,9 +13,19 @@ Run: ``python tests/benchmarks/bench_law.py`` or ``pytest tests/benchmarks/bench
   and called once, in a fresh process with an empty NUMBA_CACHE_DIR, and with the cache that
   run left.
 
-Measured on the 2-core development machine (shared, so min of N), before the kernels
-(commit a50fcee) and after: PidLaw.step 13.6 -> 3.3 us, PidController.step 14.5 -> 3.3 us,
-Actuation.command 14.7 -> 3.7 us per call (both vehicles).
+Measured on the 2-core development machine, shared (load average 6 to 12), before the
+kernels (commit a50fcee) and after:
+
+- per call, one recorded state again and again: PidLaw.step 10.8 -> 3.4 us,
+  PidController.step 11.9 -> 3.5 us, Actuation.command (two vehicles) 14.2 -> 3.7 to 4.0 us;
+  over 3000 recorded states in turn 13.7 -> 5.9, 14.5 -> 5.6, 15.2 -> 4.2 us. What is left is
+  mostly numba's dispatch (about 1.4 and 0.9 us) and building the frozen dataclasses of
+  signals.py (ControlOutput and PidState 1.1 us, two RcCommand 1.0 us);
+- in the loop (CPU, by difference): controller 17 to 24 -> 2 to 6 us per tick, actuation
+  24 to 34 -> 3 to 8 us per tick; the whole tick without a log 130 to 147 -> 103 to 105 us;
+- compile time with an empty cache: 2.5 to 3.7 s to the first `PidLaw` step (with numba's
+  import, 0.6 s), 3.2 to 4.9 s to the first `Actuation` command; cached, 0.6 to 1.0 s
+  (numba's import, which the plant's kernels share) and 0.03 s.
 """
 
 from __future__ import annotations
