@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, MutableSequence, Sequence
 from typing import Any
 
 import numpy as np
@@ -228,7 +228,9 @@ def vehicle_pwms(
     return pwm_roll, pwm_pitch, _throttle_pwm(pilot, c, tables[_FORWARD])
 
 
-def _fill_override(row: np.ndarray, c: Sequence[float], pwms: tuple[int, int, int]) -> None:
+def _fill_override(
+    row: MutableSequence[int] | np.ndarray, c: Sequence[float], pwms: tuple[int, int, int]
+) -> None:
     """The 18 override values into row: the roll, pitch, throttle PWMs per the channel map,
     yaw at trim; other channels 1-8 are 65535 ("leave alone"), 9-18 are 0 ("ignore")."""
     for j in range(RC_CHANNEL_COUNT):
@@ -341,7 +343,7 @@ def _plain_channels(
     c, tables = _plain_constants(params)
     pwms = vehicle_pwms(c, tables, u0, u1, up, heading, thrust_factor_estimate, False)
     row = [0] * RC_CHANNEL_COUNT
-    _fill_override(row, c, pwms)  # type: ignore[arg-type]
+    _fill_override(row, c, pwms)
     return tuple(row)
 
 
