@@ -196,8 +196,9 @@ def test_pid_step_keeps_its_contract() -> None:
 def test_actuation_kernel_compiled_equals_plain() -> None:
     kernel = act_mod.compiled_actuation_kernel()
     assert kernel is not act_mod.actuation_kernel
+    acts = [Actuation([VEHICLES[k], VEHICLES[(k + 1) % 4]]) for k in range(4)]
     for k, (force, headings, k_est) in enumerate(_actuation_cases(1500, seed=3)):
-        act = Actuation([VEHICLES[k % 4], VEHICLES[(k + 1) % 4]])
+        act = acts[k % 4]
         ks = act._ones if k_est is None else np.array(k_est)
         args = (act._consts, act._tables, force, headings, ks)
         got, want = np.zeros((2, 18), dtype=np.int64), np.zeros((2, 18), dtype=np.int64)
