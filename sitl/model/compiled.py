@@ -40,6 +40,7 @@ def _fingerprint(fn: Callable[..., Any]) -> bytes:
     dependencies' fingerprint), its code (nested code included) and the plain constants among
     the globals it reads (numba freezes them into the kernel)."""
     py = getattr(fn, "py_func", fn)
+    py = getattr(py, "_defn", py)  # a numba intrinsic: the function that generates it
     code = py.__code__
     consts = [
         repr((name, value))
