@@ -140,12 +140,15 @@ def quat_from_axes_xz(x: Sequence[float], z: Sequence[float]) -> tuple[float, fl
     return (q[0] * k, q[1] * k, q[2] * k, q[3] * k)
 
 
+_hypot = math.hypot  # a compiled caller swaps in sitl.model.floats.hypot (the same bits)
+
+
 def quat_of_axis(n: Sequence[float]) -> tuple[float, float, float, float]:
     """Quaternion whose body x-axis is the unit vector n and whose body y-axis is horizontal
     (no roll about n), in plain floats: the pose of a bar whose attitude is only n."""
     nx, ny, nz = n
     yx, yy = -ny, nx  # e3 × n
-    r = math.hypot(yx, yy)
+    r = _hypot(yx, yy)
     if r < 1e-9:
         yx, yy = 0.0, 1.0
     else:

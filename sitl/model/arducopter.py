@@ -32,11 +32,15 @@ The world frame is z up with headings about +z from +x (ENU-like), as everywhere
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from sitl.model.compiled import compiled
+from sitl.model.floats import compiled_hypot
 
 __all__ = [
     "PWM_IGNORE",
@@ -46,23 +50,34 @@ __all__ = [
     "BatteryParams",
     "RcChannelMap",
     "StabilizeTargets",
+    "actuator_root",
     "actuator_thrust",
     "angle_boost",
     "battery_voltage",
+    "compiled_stabilize",
     "default_arducopter_params",
     "delivered_thrust",
     "hover_expo",
     "is_overridden",
     "lean_angles",
     "norm_input_dz",
+    "override_value",
     "pilot_desired_throttle",
+    "pilot_throttle",
+    "stabilize_constants",
+    "stabilize_floats",
     "stabilize_targets",
     "steady_state_force",
+    "stick_norm",
     "throttle_control_in",
     "throttle_control_mid",
+    "throttle_in",
     "thrust_actuator",
+    "thrust_constants",
     "thrust_direction",
     "thrust_factor",
+    "thrust_floats",
+    "thrust_fraction",
 ]
 
 PWM_IGNORE = 65535
@@ -75,6 +90,7 @@ PWM_RELEASE_HIGH = 65534
 THROTTLE_RANGE = 1000  # ArduCopter/radio.cpp: channel_throttle->set_range(1000)
 ANGLE_MAX_CAP = math.radians(85.0)  # AP_Math/control.cpp rc_input_to_roll_pitch_rad
 _TEN_DEG = math.radians(10.0)
+_hypot = math.hypot  # compiled kernels call sitl.model.floats.hypot: the same bits
 # Clamps below are written `lo if x < lo else hi if x > hi else x`: the same value as
 # min(max(x, lo), hi) (NaN and -0.0 included) without two builtin calls (the fast simulation
 # decodes every RC override).
@@ -214,32 +230,27 @@ def is_overridden(value: int, channel: int) -> bool:
     return not (channel > 8 and value == PWM_RELEASE_HIGH)
 
 
-def _pwm(channels: Sequence[int], ch: RcChannelMap) -> int | None:
-    """The clamped PWM of `ch` in an override, or None when the field carries none."""
-    if ch.channel > len(channels):
-        return None
-    value = int(channels[ch.channel - 1])
-    if not is_overridden(value, ch.channel):
-        return None
-    return ch.min if value < ch.min else ch.max if value > ch.max else value
-
-
 def norm_input_dz(pwm: int, ch: RcChannelMap) -> float:
     """Stick position -1..1 of an angle channel (RC_Channel::norm_input_dz).
 
     Zero within trim +- dead_zone; linear from the dead zone's edge to min / max; negated
     when reversed. The PWM is clamped to [min, max] first.
     """
-    r = int(pwm)
-    r = ch.min if r < ch.min else ch.max if r > ch.max else r
-    lo, hi = ch.trim - ch.dead_zone, ch.trim + ch.dead_zone
+    return stick_norm(int(pwm), ch.min, ch.trim, ch.max, ch.dead_zone, ch.reversed)
+
+
+def stick_norm(r: int, lo_pwm: int, trim: int, hi_pwm: int, dead_zone: int, rev: bool) -> float:
+    """`norm_input_dz` of PWM r on a channel given by its numbers (min, trim, max, dead
+    zone, reversed): the kernels' form."""
+    r = lo_pwm if r < lo_pwm else hi_pwm if r > hi_pwm else r
+    lo, hi = trim - dead_zone, trim + dead_zone
     if r < lo:
-        v = (r - lo) / (lo - ch.min)
+        v = (r - lo) / (lo - lo_pwm)
     elif r > hi:
-        v = (r - hi) / (ch.max - hi)
+        v = (r - hi) / (hi_pwm - hi)
     else:
         v = 0.0
-    v = -v if ch.reversed else v
+    v = -v if rev else v
     return -1.0 if v < -1.0 else 1.0 if v > 1.0 else v
 
 
@@ -249,14 +260,18 @@ def throttle_control_in(pwm: int, ch: RcChannelMap) -> int:
     The clamped PWM is mirrored when reversed; zero up to min + dead_zone, then
     1000 (r - min - dz) / (max - min - dz) truncated (C integer division).
     """
-    r = int(pwm)
-    r = ch.min if r < ch.min else ch.max if r > ch.max else r
-    if ch.reversed:
-        r = ch.max - (r - ch.min)
-    low = ch.min + ch.dead_zone
+    return throttle_in(int(pwm), ch.min, ch.max, ch.dead_zone, ch.reversed)
+
+
+def throttle_in(r: int, lo_pwm: int, hi_pwm: int, dead_zone: int, rev: bool) -> int:
+    """`throttle_control_in` of PWM r on a channel given by its numbers (the kernels' form)."""
+    r = lo_pwm if r < lo_pwm else hi_pwm if r > hi_pwm else r
+    if rev:
+        r = hi_pwm - (r - lo_pwm)
+    low = lo_pwm + dead_zone
     if r <= low:
         return 0
-    return THROTTLE_RANGE * (r - low) // (ch.max - low)
+    return THROTTLE_RANGE * (r - low) // (hi_pwm - low)
 
 
 def throttle_control_mid(ch: RcChannelMap) -> int:
@@ -280,12 +295,18 @@ def pilot_desired_throttle(control_in: int, params: ArduCopterParams) -> float:
     e = hover_expo(MOT_THST_HOVER), so mid-stick gives exactly MOT_THST_HOVER (when the expo
     is not clamped).
     """
-    mid = throttle_control_mid(params.throttle)
-    tc = int(control_in)
+    return pilot_throttle(
+        int(control_in), throttle_control_mid(params.throttle), params.hover_throttle
+    )
+
+
+def pilot_throttle(tc: int, mid: int, hover_throttle: float) -> float:
+    """`pilot_desired_throttle` of control_in tc with mid-stick control_in `mid` (the
+    kernels' form; ``x**3.0``, CPython's pow, which numba also calls)."""
     tc = 0 if tc < 0 else THROTTLE_RANGE if tc > THROTTLE_RANGE else tc
     x = tc * 0.5 / mid if tc < mid else 0.5 + (tc - mid) * 0.5 / (THROTTLE_RANGE - mid)
-    e = hover_expo(params.hover_throttle)
-    return x * (1.0 - e) + e * x**3
+    e = hover_expo(hover_throttle)
+    return x * (1.0 - e) + e * x**3.0
 
 
 def lean_angles(roll_in: float, pitch_in: float, angle_max: float) -> tuple[float, float]:
@@ -300,7 +321,7 @@ def lean_angles(roll_in: float, pitch_in: float, angle_max: float) -> tuple[floa
     ty = math.tan(a * roll_in)
     b = _TEN_DEG if angle_max < _TEN_DEG else angle_max
     limit = math.tan(a if b > a else b)
-    norm = math.hypot(tx, ty)
+    norm = _hypot(tx, ty)
     if norm > limit:
         tx, ty = tx * limit / norm, ty * limit / norm
     pitch = -math.atan(tx)
@@ -348,6 +369,86 @@ def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> Stab
     )
 
 
+def _pwm(channels: Sequence[int], ch: RcChannelMap) -> int | None:
+    """The clamped PWM of `ch` in an override, or None when the field carries none."""
+    value = override_value(channels, ch)
+    if not is_overridden(value, ch.channel):
+        return None
+    return ch.min if value < ch.min else ch.max if value > ch.max else value
+
+
+def override_value(channels: Sequence[int], ch: RcChannelMap) -> int:
+    """The override's raw field of `ch` (µs), 0 (no value) for a channel beyond it."""
+    return int(channels[ch.channel - 1]) if ch.channel <= len(channels) else PWM_RELEASE
+
+
+def stabilize_constants(params: ArduCopterParams) -> tuple[float, ...]:
+    """`params` as the flat float array `stabilize_floats` reads: per channel (roll, pitch,
+    throttle, yaw) its number, min, trim, max, dead zone and reversed (6 each), then
+    ANGLE_MAX, MOT_THST_HOVER, the throttle's mid-stick control_in, angle boost (0/1),
+    the compensation gain and the pilot yaw rate."""
+    out: list[float] = []
+    for ch in (params.roll, params.pitch, params.throttle, params.yaw):
+        out += [ch.channel, ch.min, ch.trim, ch.max, ch.dead_zone, float(ch.reversed)]
+    out += [params.angle_max, params.hover_throttle, throttle_control_mid(params.throttle)]
+    out += [float(params.angle_boost), params.compensation, params.pilot_yaw_rate]
+    return tuple(float(v) for v in out)
+
+
+def _clamped_pwm(raw: int, c: Sequence[float] | np.ndarray, k: int) -> int:
+    """The clamped PWM of a raw override field on the channel at c[k:k+6], -1 for none."""
+    if not is_overridden(raw, int(c[k])):
+        return -1
+    lo, hi = int(c[k + 1]), int(c[k + 3])
+    return lo if raw < lo else hi if raw > hi else raw
+
+
+def _stick(raw: int, c: Sequence[float] | np.ndarray, k: int) -> float:
+    r = _clamped_pwm(raw, c, k)
+    if r < 0:
+        return 0.0
+    return stick_norm(r, int(c[k + 1]), int(c[k + 2]), int(c[k + 3]), int(c[k + 4]), c[k + 5] != 0)
+
+
+def stabilize_floats(
+    roll_raw: int, pitch_raw: int, throttle_raw: int, yaw_raw: int, c: Sequence[float] | np.ndarray
+) -> tuple[float, float, float, float]:
+    """`stabilize_targets` on the four channels' raw override fields (`override_value`) and
+    `stabilize_constants` c: (roll, pitch, throttle, yaw_rate), on the same float cores
+    (plain floats; compiled as `compiled_stabilize` for the fast simulation; tests compare
+    the three)."""
+    roll_in = _stick(roll_raw, c, 0)
+    pitch_in = _stick(pitch_raw, c, 6)
+    yaw_in = _stick(yaw_raw, c, 18)
+    r = _clamped_pwm(throttle_raw, c, 12)
+    control = 0 if r < 0 else throttle_in(r, int(c[13]), int(c[15]), int(c[16]), c[17] != 0)
+
+    roll, pitch = lean_angles(roll_in, pitch_in, c[24])
+    throttle = pilot_throttle(control, int(c[26]), c[25])
+    if c[27] != 0.0:
+        throttle = angle_boost(throttle, roll, pitch)
+    if c[28] != 1.0:
+        throttle *= c[28]  # AP_MotorsMatrix::output_armed_stabilizing
+    throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
+    return roll, pitch, throttle, c[29] * yaw_in
+
+
+@functools.cache
+def compiled_stabilize() -> Callable[..., tuple[float, float, float, float]]:
+    """`stabilize_floats` compiled (sitl.model.compiled), for the fast simulation."""
+    overridden = compiled(is_overridden)
+    clamped = compiled(_clamped_pwm, is_overridden=overridden)
+    return compiled(
+        stabilize_floats,
+        _stick=compiled(_stick, _clamped_pwm=clamped, stick_norm=compiled(stick_norm)),
+        _clamped_pwm=clamped,
+        throttle_in=compiled(throttle_in),
+        lean_angles=compiled(lean_angles, _hypot=compiled_hypot()),
+        pilot_throttle=compiled(pilot_throttle, hover_expo=compiled(hover_expo)),
+        angle_boost=compiled(angle_boost),
+    )
+
+
 def thrust_direction(roll: float, pitch: float, heading: float) -> np.ndarray:
     """Unit thrust vector in the world frame (z up) of NED body Euler roll and pitch.
 
@@ -367,7 +468,12 @@ def thrust_direction(roll: float, pitch: float, heading: float) -> np.ndarray:
 def thrust_factor(t: float, battery: BatteryParams) -> float:
     """Thrust at fixed throttle relative to a full battery after t s of flight:
     1 - thrust_loss_per_minute * t / 60, never below 0."""
-    f = 1.0 - battery.thrust_loss_per_minute * (0.0 if t < 0.0 else t) / 60.0
+    return thrust_fraction(t, battery.thrust_loss_per_minute)
+
+
+def thrust_fraction(t: float, loss_per_minute: float) -> float:
+    """`thrust_factor` with the battery given by its thrust loss per minute."""
+    f = 1.0 - loss_per_minute * (0.0 if t < 0.0 else t) / 60.0
     return 0.0 if f < 0.0 else f
 
 
@@ -384,22 +490,55 @@ def delivered_thrust(
     """Total thrust (N) of a motor throttle at time t: throttle * thrust_max * thrust_factor(t)
     (with a true_thrust_expo, the propulsion's curve of the linearised actuator instead of
     the throttle)."""
+    loss = battery.thrust_loss_per_minute
+    if params.true_thrust_expo is None:
+        return thrust_floats(throttle, t, params.thrust_max, loss, 0.0, 1.0, math.nan)
+    return thrust_floats(throttle, t, *thrust_constants(params, battery))
+
+
+def thrust_constants(params: ArduCopterParams, battery: BatteryParams) -> tuple[float, ...]:
+    """The arguments of `thrust_floats` after the time: (thrust_max, the thrust loss per
+    minute, e = MOT_THST_EXPO clamped to [-1, 1], (1 - e)^2, true_thrust_expo (NaN: None))."""
+    e = _clamp_expo(params.thrust_expo)
+    true = math.nan if params.true_thrust_expo is None else float(params.true_thrust_expo)
+    return (params.thrust_max, battery.thrust_loss_per_minute, e, (1.0 - e) ** 2, true)
+
+
+def thrust_floats(
+    throttle: float,
+    t: float,
+    thrust_max: float,
+    loss_per_minute: float,
+    e: float,
+    e1sq: float,
+    true_expo: float,
+) -> float:
+    """`delivered_thrust` with the vehicle and battery given by `thrust_constants` (the
+    kernels' form; true_expo NaN: none)."""
     throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
-    if params.true_thrust_expo is not None:
-        throttle = actuator_thrust(
-            thrust_actuator(throttle, params.thrust_expo), params.true_thrust_expo
-        )
-    return throttle * params.thrust_max * thrust_factor(t, battery)
+    if true_expo == true_expo:
+        throttle = actuator_thrust(actuator_root(throttle, e, e1sq), true_expo)
+    return throttle * thrust_max * thrust_fraction(t, loss_per_minute)
+
+
+def _clamp_expo(expo: float) -> float:
+    return -1.0 if expo < -1.0 else 1.0 if expo > 1.0 else expo
 
 
 def thrust_actuator(thrust: float, expo: float) -> float:
     """The actuator fraction (0..1 of MOT_SPIN_MIN..MAX) the firmware outputs for a thrust
     fraction (AP_Motors_Thrust_Linearization::apply_thrust_curve_and_volt_scaling, no
     battery scaling): the root of (1 - e) a + e a^2 = thrust, e = clamp(expo, -1, 1)."""
-    e = -1.0 if expo < -1.0 else 1.0 if expo > 1.0 else expo
+    e = _clamp_expo(expo)
+    return actuator_root(thrust, e, (1.0 - e) ** 2)
+
+
+def actuator_root(thrust: float, e: float, e1sq: float) -> float:
+    """`thrust_actuator` with e clamped and e1sq = (1 - e) ** 2 given (CPython's pow: a
+    kernel computing it would multiply instead, which differs in the last bit)."""
     if e == 0.0:
         return thrust
-    a = ((e - 1.0) + math.sqrt(max((1.0 - e) ** 2 + 4.0 * e * thrust, 0.0))) / (2.0 * e)
+    a = ((e - 1.0) + math.sqrt(max(e1sq + 4.0 * e * thrust, 0.0))) / (2.0 * e)
     return 0.0 if a < 0.0 else 1.0 if a > 1.0 else a
 
 

@@ -19,14 +19,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap.geometry import quat_from_z_heading, quat_of_axis
+from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, quat_of_axis
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
+    actuator_root,
+    actuator_thrust,
+    compiled_stabilize,
     delivered_thrust,
-    stabilize_targets,
+    stabilize_constants,
+    stabilize_floats,
+    thrust_constants,
+    thrust_floats,
+    thrust_fraction,
 )
 from sitl.model.compiled import compiled
+from sitl.model.floats import compiled_hypot
 from sitl.model.rigid import (
     RigidParams,
     RigidState,
@@ -74,6 +82,16 @@ class WorldParams:
     impulses: tuple[Impulse, ...] = ()
 
 
+# The world's state, one float array (kernels read and write it in place): the plant's 24
+# floats (`sitl.model.rigid.to_flat` order) and the thrust directions r_1, r_2, then per vehicle
+# its heading (rad, ENU), motor throttle, heading rate (rad/s, ENU), roll/pitch targets (rad,
+# ArduPilot NED) and target direction r_d.
+_HEAD, _THR, _YAW, _TILT, _RD, _SIZE = 30, 32, 34, 36, 40, 46
+# The advance kernel's constants: `plant_constants` (9), k_θ, the largest step, t0, then per
+# vehicle `arducopter.thrust_constants` (5 each).
+_GAIN, _STEP, _T0, _THRUST = 9, 10, 11, 12
+
+
 class World:
     """The plant, the vehicles and the disturbances, advanced only by `advance` (lockstep).
 
@@ -93,18 +111,24 @@ class World:
         self.t = float(t0)
         self.t0 = float(t0)
         self._c = plant_constants(params.rigid)
-        self._k = float(params.attitude_gain)
         dirs = np.array([[0.0, 0.0, 1.0]] * 2) if thrust_dirs is None else thrust_dirs
         dirs = np.asarray(dirs, dtype=float).reshape(2, 3)
         dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        self._x = project_flat(to_flat(initial), self._c) + [float(a) for a in dirs.ravel()]
-        self._heading = [float(h) for h in params.headings]
-        self._throttle = [0.0, 0.0]
-        self._yaw_rate = [0.0, 0.0]
-        self._tilt = [(0.0, 0.0), (0.0, 0.0)]  # roll, pitch targets (rad, ArduPilot NED)
-        self._rd: list[tuple[float, ...]] = [(0.0, 0.0, 1.0), (0.0, 0.0, 1.0)]
-        self._rc_memo: dict[tuple, tuple] = {}
-        self._thrust_cache: tuple[float, tuple[float, float], tuple[float, float]] | None = None
+        s = np.zeros(_SIZE)
+        s[:30] = project_flat(to_flat(initial), self._c) + [float(a) for a in dirs.ravel()]
+        s[_HEAD : _HEAD + 2] = params.headings
+        s[_RD : _RD + 6] = (0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+        self._s = s
+        consts = [*self._c, float(params.attitude_gain), float(params.step), self.t0]
+        for vp in params.vehicles:
+            consts += thrust_constants(vp, params.battery)
+        self._k = np.array(consts, dtype=float)
+        self._vc = tuple(np.array(stabilize_constants(vp)) for vp in params.vehicles)
+        self._channels = tuple(
+            tuple(ch.channel - 1 for ch in (vp.roll, vp.pitch, vp.throttle, vp.yaw))
+            for vp in params.vehicles
+        )
+        self._advance, self._set_rc, self._truth = _kernels()
         self._impulses = sorted((i for i in params.impulses if i.t >= self.t), key=lambda i: i.t)
         for b in self._impulses:
             if b.body not in BODIES:
@@ -122,11 +146,11 @@ class World:
         state, forces = equilibrium(params.rigid, p_star, n_star)
         mags = np.linalg.norm(forces, axis=1)
         world = cls(params, state, t0=t0, thrust_dirs=forces / mags[:, None])
+        s = world._s
         for i in (0, 1):
-            world._throttle[i] = _throttle_for(float(mags[i]), 0.0, params, i)
-            world._rd[i] = tuple(float(a) for a in forces[i] / mags[i])
-            world._tilt[i] = (math.nan, math.nan)  # the first set_rc recomputes r_d
-        world._thrust_cache = None
+            s[_THR + i] = _throttle_for(float(mags[i]), 0.0, params, i)
+            s[_RD + 3 * i : _RD + 3 * i + 3] = [float(a) for a in forces[i] / mags[i]]
+            s[_TILT + 2 * i : _TILT + 2 * i + 2] = math.nan  # the first set_rc recomputes r_d
         return world
 
     # --- inputs -----------------------------------------------------------------------------
@@ -137,73 +161,22 @@ class World:
         A channel that carries no PWM (0 or 65535, 65534 on 9-18, or missing) means no input
         on it, as in `arducopter.stabilize_targets` (the wire-level simulator's rule too):
         roll, pitch and yaw read trim, throttle reads its minimum (zero thrust) -- the
-        simulated vehicle has no radio to fall back on.
+        simulated vehicle has no radio to fall back on. (`arducopter.stabilize_floats`,
+        compiled, on the channels' raw values: no memory of past overrides.)
         """
-        key = (index, tuple(channels[:18]))
-        hit = self._rc_memo.get(key)
-        if hit is None:
-            tg = stabilize_targets(channels, self.params.vehicles[index])
-            # StabilizeTargets.yaw_rate is NED (clockwise from above): ENU heading rate is -it
-            hit = ((float(tg.roll), float(tg.pitch)), float(tg.throttle), -float(tg.yaw_rate))
-            if len(self._rc_memo) > 4096:
-                self._rc_memo.clear()
-            self._rc_memo[key] = hit
-        if hit[1] != self._throttle[index]:
-            self._thrust_cache = None
-        tilt_changed = hit[0] != self._tilt[index]
-        self._tilt[index], self._throttle[index], self._yaw_rate[index] = hit
-        if tilt_changed:
-            self._update_target_direction(index)
-
-    def _update_target_direction(self, index: int) -> None:
-        """r_d = arducopter.thrust_direction(roll, pitch, heading), in floats (tested equal)."""
-        roll, pitch = self._tilt[index]
-        h = self._heading[index]
-        ch, sh = math.cos(h), math.sin(h)
-        cr, sr = math.cos(roll), math.sin(roll)
-        a = -math.sin(pitch) * cr
-        self._rd[index] = (a * ch + sr * sh, a * sh - sr * ch, math.cos(pitch) * cr)
-
-    def _thrusts(self, t: float) -> tuple[float, float]:
-        ft = t - self.t0
-        p = self.params
-        return (
-            float(delivered_thrust(self._throttle[0], ft, p.vehicles[0], p.battery)),
-            float(delivered_thrust(self._throttle[1], ft, p.vehicles[1], p.battery)),
+        r, p, t, y = self._channels[index]
+        n = len(channels)
+        self._set_rc(
+            self._s,
+            self._vc[index],
+            index,
+            int(channels[r]) if r < n else 0,
+            int(channels[p]) if p < n else 0,
+            int(channels[t]) if t < n else 0,
+            int(channels[y]) if y < n else 0,
         )
 
     # --- integration ------------------------------------------------------------------------
-    def _step(self, t_next: float) -> None:
-        """One step to t_next: the attitude loop (36) in closed form (`_turn`), the plant by
-        RK4 with u_i = T_i r_i at the stage times, thrust linear over the step (battery)."""
-        t = self.t
-        h = t_next - t
-        cache = self._thrust_cache
-        Ta = cache[2] if cache is not None and cache[0] == t else self._thrusts(t)
-        Tb = self._thrusts(t_next)
-        self._thrust_cache = (t_next, Ta, Tb)
-        rd0, rd1 = self._rd
-        self._x = _compiled_world_step()(
-            np.array(self._x), rd0, rd1, Ta[0], Ta[1], Tb[0], Tb[1], self._k, h, self._c
-        ).tolist()
-        self.t = t_next
-        for i in (0, 1):
-            if self._yaw_rate[i] != 0.0:
-                self._heading[i] += self._yaw_rate[i] * h
-                self._update_target_direction(i)
-
-    def _integrate_to(self, t_end: float) -> None:
-        step = self.params.step
-        span = t_end - self.t
-        if span <= 1e-12:  # already there (up to rounding of the callers' event times)
-            self.t = max(self.t, t_end)
-            return
-        n = max(1, math.ceil(span / step - 1e-9))
-        t = self.t
-        for k in range(1, n):
-            self._step(t + k * step)
-        self._step(t_end)
-
     def advance(self, t_end: float) -> None:
         """Integrate to t_end (s): fixed RK4 steps <= params.step, the last one shortened to
         land exactly on t_end, projection onto (1) after each step; impulses at their time as
@@ -212,9 +185,9 @@ class World:
         tensions), which keeps the total momentum change equal to the impulse."""
         while self._impulses and self._impulses[0].t <= t_end:
             imp = self._impulses.pop(0)
-            self._integrate_to(imp.t)
+            self.t = self._advance(self._s, self._k, self.t, imp.t)
             self._apply_impulse(imp)
-        self._integrate_to(t_end)
+        self.t = self._advance(self._s, self._k, self.t, t_end)
 
     def _apply_impulse(self, imp: Impulse) -> None:
         rp = self.params.rigid
@@ -223,56 +196,193 @@ class World:
         else:
             i = BODIES.index(imp.body) - 1
             base, mass = 18 + 3 * i, rp.vehicle_masses[i]
-        x = self._x
+        x = self._s[:24].tolist()
         for k in range(3):
             x[base + k] += float(imp.impulse[k]) / mass
-        self._x = project_flat(x, self._c) + x[24:30]
+        self._s[:24] = project_flat(x, self._c)
 
     # --- outputs ----------------------------------------------------------------------------
     @property
     def state(self) -> RigidState:
         """The plant state z (a fresh RigidState of arrays)."""
-        return from_flat(self._x)
+        return from_flat(self._s[:24].tolist())
 
     @property
     def thrust_dirs(self) -> np.ndarray:
         """(2, 3) the thrust directions r_i of (35), unit, world frame."""
-        return np.array(self._x[24:30]).reshape(2, 3)
+        return self._s[24:30].reshape(2, 3).copy()
 
     @property
     def headings(self) -> tuple[float, float]:
         """Each vehicle's current heading, rad (ENU yaw)."""
-        return (self._heading[0], self._heading[1])
+        return (float(self._s[_HEAD]), float(self._s[_HEAD + 1]))
+
+    @property
+    def throttles(self) -> tuple[float, float]:
+        """Each vehicle's motor throttle now (0..1, STABILIZE's output)."""
+        return (float(self._s[_THR]), float(self._s[_THR + 1]))
+
+    @property
+    def target_directions(self) -> np.ndarray:
+        """(2, 3) each vehicle's target thrust direction r_d of (36), unit, world frame."""
+        return self._s[_RD : _RD + 6].reshape(2, 3).copy()
+
+    def _thrusts(self, t: float) -> tuple[float, float]:
+        ft = t - self.t0
+        p = self.params
+        return (
+            float(delivered_thrust(float(self._s[_THR]), ft, p.vehicles[0], p.battery)),
+            float(delivered_thrust(float(self._s[_THR + 1]), ft, p.vehicles[1], p.battery)),
+        )
 
     def forces(self) -> np.ndarray:
         """(2, 3) the forces u_i = T_i r_i (N) on the vehicles now."""
         T = self._thrusts(self.t)
-        return np.array(self._x[24:30]).reshape(2, 3) * np.array(T)[:, None]
+        return self._s[24:30].reshape(2, 3) * np.array(T)[:, None]
 
     def tensions(self) -> np.ndarray:
         """(2,) the cable tensions T1, T2 (N) of (7) now."""
         u = [float(a) for a in self.forces().ravel()]
-        return np.array(tensions_flat(self._x, u, self._c))
+        return np.array(tensions_flat(self._s[:30].tolist(), u, self._c))
 
     def state_floats(self) -> tuple[float, ...]:
         """The plant state z as 24 plain floats in `sitl.model.rigid.to_flat` order (p, v, n, omega,
         p_uav, v_uav): `state` without building arrays."""
-        return tuple(self._x[:24])
+        return tuple(self._s[:24].tolist())
+
+    def truth_array(self) -> np.ndarray:
+        """A new (3, 7) array of the true poses, rows bar, uav1, uav2: position (m) then
+        quaternion (x, y, z, w, body to world), as `truth` (the mocap source's fast path)."""
+        out = np.empty((3, 7))
+        self._truth(self._s, out)
+        return out
 
     def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
-        """As `truth`, in plain floats (the mocap source's fast path)."""
-        x = self._x
-        return {
-            "bar": (tuple(x[0:3]), quat_of_axis(x[6:9])),
-            "uav1": (tuple(x[12:15]), quat_from_z_heading(x[24:27], self._heading[0])),
-            "uav2": (tuple(x[15:18]), quat_from_z_heading(x[27:30], self._heading[1])),
-        }
+        """As `truth`, in plain floats."""
+        a = self.truth_array().tolist()
+        return {k: (tuple(row[:3]), tuple(row[3:])) for k, row in zip(BODIES, a, strict=True)}
 
     def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """ "bar", "uav1", "uav2" -> (position (3,) m, quaternion (4,) x, y, z, w body to
         world). The bar's body x is n with no roll (mocap.geometry.quat_from_axis_yaw); a
         vehicle's body z is its thrust direction r_i and its yaw its heading."""
-        return {k: (np.array(p), np.array(q)) for k, (p, q) in self.truth_floats().items()}
+        a = self.truth_array()
+        return {
+            "bar": (a[0, :3], a[0, 3:]),
+            "uav1": (a[1, :3], a[1, 3:]),
+            "uav2": (a[2, :3], a[2, 3:]),
+        }
+
+
+def _target_direction(s: np.ndarray, i: int) -> None:
+    """r_d of vehicle i = arducopter.thrust_direction(roll, pitch, heading), in floats
+    (tested equal), into s."""
+    roll, pitch = s[_TILT + 2 * i], s[_TILT + 2 * i + 1]
+    h = s[_HEAD + i]
+    ch, sh = math.cos(h), math.sin(h)
+    cr, sr = math.cos(roll), math.sin(roll)
+    a = -math.sin(pitch) * cr
+    k = _RD + 3 * i
+    s[k] = a * ch + sr * sh
+    s[k + 1] = a * sh - sr * ch
+    s[k + 2] = math.cos(pitch) * cr
+
+
+def _set_rc(s: np.ndarray, vc: np.ndarray, i: int, r: int, p: int, t: int, y: int) -> None:
+    """`World.set_rc`'s arithmetic: STABILIZE's targets of the raw roll, pitch, throttle and
+    yaw fields (`arducopter.stabilize_floats` with vehicle i's constants vc) into s; r_d
+    recomputed when the tilt targets changed (compiled in `_kernels`)."""
+    roll, pitch, throttle, yaw_rate = stabilize_floats(r, p, t, y, vc)
+    s[_THR + i] = throttle
+    s[_YAW + i] = -yaw_rate  # StabilizeTargets.yaw_rate is NED (clockwise from above)
+    k = _TILT + 2 * i
+    if roll != s[k] or pitch != s[k + 1]:
+        s[k] = roll
+        s[k + 1] = pitch
+        _target_direction(s, i)
+
+
+def _thrust(s: np.ndarray, kc: np.ndarray, i: int, t: float) -> float:
+    """Vehicle i's delivered thrust (N) at time t (`arducopter.delivered_thrust`)."""
+    k = _THRUST + 5 * i
+    ft = t - kc[_T0]
+    return thrust_floats(s[_THR + i], ft, kc[k], kc[k + 1], kc[k + 2], kc[k + 3], kc[k + 4])
+
+
+def _step(s: np.ndarray, kc: np.ndarray, t: float, t_next: float) -> float:
+    """One step from t to t_next: the attitude loop (36) in closed form (`_turn`), the plant
+    by RK4 with u_i = T_i r_i at the stage times, thrust linear over the step (battery);
+    then each heading at its RC rate (r_d follows). Returns t_next."""
+    h = t_next - t
+    c = (kc[0], kc[1], kc[2], kc[3], kc[4], kc[5], kc[6], kc[7], kc[8])
+    rd0 = (s[_RD], s[_RD + 1], s[_RD + 2])
+    rd1 = (s[_RD + 3], s[_RD + 4], s[_RD + 5])
+    Ta0, Ta1 = _thrust(s, kc, 0, t), _thrust(s, kc, 1, t)
+    Tb0, Tb1 = _thrust(s, kc, 0, t_next), _thrust(s, kc, 1, t_next)
+    x = _world_step(s[:30], rd0, rd1, Ta0, Ta1, Tb0, Tb1, kc[_GAIN], h, c)
+    for j in range(30):
+        s[j] = x[j]
+    for i in range(2):
+        if s[_YAW + i] != 0.0:
+            s[_HEAD + i] += s[_YAW + i] * h
+            _target_direction(s, i)
+    return t_next
+
+
+def _advance(s: np.ndarray, kc: np.ndarray, t: float, t_end: float) -> float:
+    """`World.advance` between impulses: from t to t_end in steps <= the largest step, the
+    last one shortened to land on t_end; returns the new time (t when already there, up to
+    rounding of the callers' event times)."""
+    step = kc[_STEP]
+    span = t_end - t
+    if span <= 1e-12:
+        return t_end if t_end > t else t
+    n = max(1, math.ceil(span / step - 1e-9))
+    t_start = t
+    for k in range(1, n):
+        t = _step(s, kc, t, t_start + k * step)
+    return _step(s, kc, t, t_end)
+
+
+def _truth_poses(s: np.ndarray, out: np.ndarray) -> None:
+    """`World.truth_array` into out (3, 7): the bar's pose of n (`quat_of_axis`), each
+    vehicle's of its thrust direction and heading (`quat_from_z_heading`)."""
+    q = quat_of_axis((s[6], s[7], s[8]))
+    q1 = quat_from_z_heading((s[24], s[25], s[26]), s[_HEAD])
+    q2 = quat_from_z_heading((s[27], s[28], s[29]), s[_HEAD + 1])
+    for j in range(3):
+        out[0, j] = s[j]
+        out[1, j] = s[12 + j]
+        out[2, j] = s[15 + j]
+    for j in range(4):
+        out[0, 3 + j] = q[j]
+        out[1, 3 + j] = q1[j]
+        out[2, 3 + j] = q2[j]
+
+
+@functools.cache
+def _kernels() -> tuple[Callable[..., float], Callable[..., None], Callable[..., None]]:
+    """The compiled `_advance`, `_set_rc` and `_truth_poses` (built on first use)."""
+    direction = compiled(_target_direction)
+    world_step = compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
+    thrust = compiled(
+        _thrust,
+        thrust_floats=compiled(
+            thrust_floats,
+            actuator_thrust=compiled(actuator_thrust),
+            actuator_root=compiled(actuator_root),
+            thrust_fraction=compiled(thrust_fraction),
+        ),
+    )
+    step = compiled(_step, _thrust=thrust, _world_step=world_step, _target_direction=direction)
+    axes = compiled(quat_from_axes_xz)
+    truth = compiled(
+        _truth_poses,
+        quat_of_axis=compiled(quat_of_axis, quat_from_axes_xz=axes, _hypot=compiled_hypot()),
+        quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
+    )
+    set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _target_direction=direction)
+    return compiled(_advance, _step=step), set_rc, truth
 
 
 def _world_step(
@@ -312,11 +422,6 @@ def _world_step(
     out[24], out[25], out[26] = r10
     out[27], out[28], out[29] = r11
     return out
-
-
-@functools.cache
-def _compiled_world_step() -> Callable[..., np.ndarray]:
-    return compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
 
 
 def _turn(r: Sequence[float], rd: Sequence[float], kt: float) -> tuple[float, float, float]:

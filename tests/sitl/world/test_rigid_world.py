@@ -82,7 +82,7 @@ def test_battery_drain_lowers_thrust_and_momentum_follows():
     world.advance(4.0)
     F4 = world.forces()[:, 2].sum()
     np.testing.assert_allclose(F4, F0 * (1.0 - 0.05 * 4.0 / 60.0), rtol=1e-12)
-    thr = world._throttle[0]
+    thr = world.throttles[0]
     assert delivered_thrust(thr, 4.0, VEHICLE, DRAIN) < delivered_thrust(thr, 0.0, VEHICLE, DRAIN)
     np.testing.assert_allclose(_momentum(world), [0.0, 0.0, -F0 * 0.05 * 16.0 / 120.0], atol=1e-10)
     assert world.state.p[2] < P_STAR[2] - 1e-3  # the bar sinks
@@ -163,12 +163,15 @@ def test_headings_respected(headings):
 
 def test_target_direction_is_vehicle_thrust_direction():
     rng = np.random.default_rng(2)
-    world = World(PARAMS, equilibrium(RIGID, P_STAR, N_STAR)[0])
+    state = equilibrium(RIGID, P_STAR, N_STAR)[0]
     for _ in range(20):
-        roll, pitch, h = rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-4, 4)
-        world._tilt[0], world._heading[0] = (roll, pitch), h
-        world._update_target_direction(0)
-        np.testing.assert_allclose(world._rd[0], thrust_direction(roll, pitch, h), atol=1e-15)
+        h = float(rng.uniform(-4, 4))
+        world = World(replace(PARAMS, headings=(h, 0.0)), state)
+        chans = _sticks(*(int(v) for v in rng.integers(1100, 1901, 2)))
+        world.set_rc(0, chans)
+        tg = stabilize_targets(chans, VEHICLE)
+        rd = thrust_direction(tg.roll, tg.pitch, h)
+        np.testing.assert_allclose(world.target_directions[0], rd, atol=1e-15)
 
 
 def test_yaw_stick_turns_the_heading():
