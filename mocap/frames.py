@@ -5,13 +5,15 @@ Positions in metres, world frame z up; quaternions (x, y, z, w) body to world.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 __all__ = ["BodyPose", "MocapSource", "PoseFrame"]
+
+_new = object.__new__
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,37 @@ class PoseFrame:
     capture_time: float
     receive_time: float
     bodies: tuple[BodyPose, ...]
+
+    @classmethod
+    def of_poses(
+        cls,
+        frame_number: int,
+        capture_time: float,
+        receive_time: float,
+        names: Sequence[str],
+        poses: np.ndarray,
+    ) -> PoseFrame:
+        """A frame of valid bodies: body j is names[j] with row j of poses (n, 7), position
+        then quaternion x, y, z, w (views of `poses`, which the frame then owns). Equal to
+        calling the constructors; it fills the frozen fields directly, 3x faster (the fast
+        simulation builds one frame per tick)."""
+        positions, orientations = poses[:, :3], poses[:, 3:]
+        bodies = []
+        for j, name in enumerate(names):
+            b = _new(BodyPose)
+            d = b.__dict__
+            d["name"] = name
+            d["position"] = positions[j]
+            d["orientation"] = orientations[j]
+            d["valid"] = True
+            bodies.append(b)
+        frame = _new(cls)
+        d = frame.__dict__
+        d["frame_number"] = frame_number
+        d["capture_time"] = capture_time
+        d["receive_time"] = receive_time
+        d["bodies"] = tuple(bodies)
+        return frame
 
     def body(self, name: str) -> BodyPose:
         """The body called `name`; KeyError if the frame does not carry it."""

@@ -123,16 +123,18 @@ class World:
         for vp in params.vehicles:
             consts += thrust_constants(vp, params.battery)
         self._k = np.array(consts, dtype=float)
-        self._vc = tuple(np.array(stabilize_constants(vp)) for vp in params.vehicles)
+        self._vc = np.array([stabilize_constants(vp) for vp in params.vehicles])
         self._channels = tuple(
             tuple(ch.channel - 1 for ch in (vp.roll, vp.pitch, vp.throttle, vp.yaw))
             for vp in params.vehicles
         )
-        self._advance, self._set_rc, self._truth = _kernels()
+        self._top = max(max(c) for c in self._channels)  # the highest channel index read
+        self._advance, self._set_rc, self._set_rc_pair, self._truth = _kernels()
         self._impulses = sorted((i for i in params.impulses if i.t >= self.t), key=lambda i: i.t)
         for b in self._impulses:
             if b.body not in BODIES:
                 raise ValueError(f"impulse body {b.body!r} is not one of {BODIES}")
+        self._next_impulse = self._impulses[0].t if self._impulses else math.inf
         for i in (0, 1):
             self.set_rc(i, ())
 
@@ -168,12 +170,34 @@ class World:
         n = len(channels)
         self._set_rc(
             self._s,
-            self._vc[index],
+            self._vc,
             index,
             int(channels[r]) if r < n else 0,
             int(channels[p]) if p < n else 0,
             int(channels[t]) if t < n else 0,
             int(channels[y]) if y < n else 0,
+        )
+
+    def set_rc_pair(self, first: Sequence[int], second: Sequence[int]) -> None:
+        """`set_rc(0, first)` then `set_rc(1, second)`, in one compiled call when both carry
+        every channel the vehicles read (the fast simulation's links)."""
+        top = self._top
+        if len(first) <= top or len(second) <= top:
+            self.set_rc(0, first)
+            self.set_rc(1, second)
+            return
+        (r0, p0, t0, y0), (r1, p1, t1, y1) = self._channels
+        self._set_rc_pair(
+            self._s,
+            self._vc,
+            int(first[r0]),
+            int(first[p0]),
+            int(first[t0]),
+            int(first[y0]),
+            int(second[r1]),
+            int(second[p1]),
+            int(second[t1]),
+            int(second[y1]),
         )
 
     # --- integration ------------------------------------------------------------------------
@@ -183,10 +207,12 @@ class World:
         velocity jumps (bar: Δv = J/m at the centre of mass; vehicle i: Δv_i = J/m_i), then
         the velocities projected in the kinetic-energy metric (the cables' impulsive
         tensions), which keeps the total momentum change equal to the impulse."""
-        while self._impulses and self._impulses[0].t <= t_end:
-            imp = self._impulses.pop(0)
-            self.t = self._advance(self._s, self._k, self.t, imp.t)
-            self._apply_impulse(imp)
+        if t_end >= self._next_impulse:
+            while self._impulses and self._impulses[0].t <= t_end:
+                imp = self._impulses.pop(0)
+                self.t = self._advance(self._s, self._k, self.t, imp.t)
+                self._apply_impulse(imp)
+            self._next_impulse = self._impulses[0].t if self._impulses else math.inf
         self.t = self._advance(self._s, self._k, self.t, t_end)
 
     def _apply_impulse(self, imp: Impulse) -> None:
@@ -290,9 +316,9 @@ def _target_direction(s: np.ndarray, i: int) -> None:
 
 def _set_rc(s: np.ndarray, vc: np.ndarray, i: int, r: int, p: int, t: int, y: int) -> None:
     """`World.set_rc`'s arithmetic: STABILIZE's targets of the raw roll, pitch, throttle and
-    yaw fields (`arducopter.stabilize_floats` with vehicle i's constants vc) into s; r_d
+    yaw fields (`arducopter.stabilize_floats` with vehicle i's constants vc[i]) into s; r_d
     recomputed when the tilt targets changed (compiled in `_kernels`)."""
-    roll, pitch, throttle, yaw_rate = stabilize_floats(r, p, t, y, vc)
+    roll, pitch, throttle, yaw_rate = stabilize_floats(r, p, t, y, vc[i])
     s[_THR + i] = throttle
     s[_YAW + i] = -yaw_rate  # StabilizeTargets.yaw_rate is NED (clockwise from above)
     k = _TILT + 2 * i
@@ -300,6 +326,23 @@ def _set_rc(s: np.ndarray, vc: np.ndarray, i: int, r: int, p: int, t: int, y: in
         s[k] = roll
         s[k + 1] = pitch
         _target_direction(s, i)
+
+
+def _set_rc_pair(
+    s: np.ndarray,
+    vc: np.ndarray,
+    r0: int,
+    p0: int,
+    t0: int,
+    y0: int,
+    r1: int,
+    p1: int,
+    t1: int,
+    y1: int,
+) -> None:
+    """`_set_rc` of vehicle 0, then of vehicle 1."""
+    _set_rc(s, vc, 0, r0, p0, t0, y0)
+    _set_rc(s, vc, 1, r1, p1, t1, y1)
 
 
 def _thrust(s: np.ndarray, kc: np.ndarray, i: int, t: float) -> float:
@@ -361,8 +404,11 @@ def _truth_poses(s: np.ndarray, out: np.ndarray) -> None:
 
 
 @functools.cache
-def _kernels() -> tuple[Callable[..., float], Callable[..., None], Callable[..., None]]:
-    """The compiled `_advance`, `_set_rc` and `_truth_poses` (built on first use)."""
+def _kernels() -> tuple[
+    Callable[..., float], Callable[..., None], Callable[..., None], Callable[..., None]
+]:
+    """The compiled `_advance`, `_set_rc`, `_set_rc_pair` and `_truth_poses` (built on
+    first use)."""
     direction = compiled(_target_direction)
     world_step = compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
     thrust = compiled(
@@ -382,7 +428,8 @@ def _kernels() -> tuple[Callable[..., float], Callable[..., None], Callable[...,
         quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
     )
     set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _target_direction=direction)
-    return compiled(_advance, _step=step), set_rc, truth
+    pair = compiled(_set_rc_pair, _set_rc=set_rc)
+    return compiled(_advance, _step=step), set_rc, pair, truth
 
 
 def _world_step(
