@@ -119,6 +119,8 @@ class World:
         s[_HEAD : _HEAD + 2] = params.headings
         s[_RD : _RD + 6] = (0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
         self._s = s
+        self._view = s[:24]
+        self._view.flags.writeable = False
         consts = [*self._c, float(params.attitude_gain), float(params.step), self.t0]
         for vp in params.vehicles:
             consts += thrust_constants(vp, params.battery)
@@ -270,6 +272,12 @@ class World:
         """(2,) the cable tensions T1, T2 (N) of (7) now."""
         u = [float(a) for a in self.forces().ravel()]
         return np.array(tensions_flat(self._s[:30].tolist(), u, self._c))
+
+    @property
+    def state_view(self) -> np.ndarray:
+        """(24,) the plant state z in `sitl.model.rigid.to_flat` order, a read-only view of
+        the live state (it changes as the world advances; copy to keep)."""
+        return self._view
 
     def state_floats(self) -> tuple[float, ...]:
         """The plant state z as 24 plain floats in `sitl.model.rigid.to_flat` order (p, v, n, omega,
