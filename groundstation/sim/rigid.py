@@ -29,6 +29,7 @@ __all__ = [
     "SimAssembly",
     "SimResult",
     "assemble_simulation",
+    "bar_and_cable_angle",
     "build_world",
     "format_summary",
     "run_assembled",
@@ -181,7 +182,7 @@ class PhaseStats:
         return out
 
 
-def _bar_and_cables(x: np.ndarray, d: np.ndarray, p_n: np.ndarray) -> float:
+def bar_and_cable_angle(x: np.ndarray, d: np.ndarray, p_n: np.ndarray) -> float:
     """The larger angle from vertical (rad) of the two cables of the plant state x (24
     floats, `sitl.model.rigid.to_flat` order; attachments d), the true positions' q_i =
     p_i - (p + d_i n); the bar's p then n into p_n (compiled in `_tick_kernel`)."""
@@ -205,7 +206,7 @@ def _bar_and_cables(x: np.ndarray, d: np.ndarray, p_n: np.ndarray) -> float:
 
 @functools.cache
 def _tick_kernel() -> Callable[[np.ndarray, np.ndarray, np.ndarray], float]:
-    return compiled(_bar_and_cables)
+    return compiled(bar_and_cable_angle)
 
 
 class _History:

@@ -20,7 +20,7 @@ from mocap.geometry import quat_from_rotvec, quat_multiply
 from sitl.model.compiled import compiled
 from sitl.world.rigid_world import BODIES, World
 
-__all__ = ["SimMocapSource", "SimVehicleLinks"]
+__all__ = ["SimMocapSource", "SimVehicleLinks", "compiled_pose_noise", "pose_noise"]
 
 _DEFAULT_NAMES = {"bar": "bar", "uav1": "uav1", "uav2": "uav2"}
 _EPS = 1e-9  # s: event times this close count as simultaneous
@@ -75,7 +75,9 @@ class SimMocapSource:
         self._closed = False
         self._noise = np.empty(0)
         self._noise_at = 0
-        self._add_noise = _noise_kernel() if position_noise > 0.0 or angle_noise > 0.0 else None
+        self._add_noise = (
+            compiled_pose_noise() if position_noise > 0.0 or angle_noise > 0.0 else None
+        )
 
         fast = getattr(world, "truth_array", None)  # rigid_world.World's: rows in BODIES order
         self._truth: Callable[[], np.ndarray] = (
@@ -131,12 +133,12 @@ class SimMocapSource:
         self._closed = True
 
 
-def _pose_noise(
+def pose_noise(
     poses: np.ndarray, noise: np.ndarray, at: int, position_noise: float, angle_noise: float
 ) -> None:
     """Mocap noise on poses (n, 7) in place: body j's position plus position_noise times
     noise[at + 6 j : at + 6 j + 3], its quaternion turned (in the world frame) by the rotation
-    vector angle_noise times the next three, w kept >= 0 (compiled in `_noise_kernel`)."""
+    vector angle_noise times the next three, w kept >= 0 (compiled in `compiled_pose_noise`)."""
     sp, sa = position_noise, angle_noise
     for j in range(poses.shape[0]):
         e = at + 6 * j
@@ -156,10 +158,10 @@ def _pose_noise(
 
 
 @functools.cache
-def _noise_kernel() -> Callable[..., None]:
-    """`_pose_noise` compiled (mocap's quaternion helpers compiled with it)."""
+def compiled_pose_noise() -> Callable[..., None]:
+    """`pose_noise` compiled (with mocap's quaternion helpers), the mocap source's."""
     return compiled(
-        _pose_noise,
+        pose_noise,
         quat_from_rotvec=compiled(quat_from_rotvec),
         quat_multiply=compiled(quat_multiply),
     )

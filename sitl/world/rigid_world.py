@@ -48,7 +48,7 @@ from sitl.model.rigid import (
     to_flat,
 )
 
-__all__ = ["Impulse", "World", "WorldParams"]
+__all__ = ["Impulse", "Kernels", "World", "WorldParams", "world_kernels"]
 
 BODIES = ("bar", "uav1", "uav2")
 
@@ -98,6 +98,7 @@ class World:
     t: simulated time, s.  The RC override of each vehicle is held from `set_rc` until the
     next. Before any `set_rc` the vehicles see no input (angles at trim, zero throttle); an
     `airborne` world instead holds the equilibrium throttle and thrust direction until then.
+    plain: run the kernels' plain Python (`world_kernels`; the same numbers, for tests).
     """
 
     def __init__(
@@ -106,6 +107,7 @@ class World:
         initial: RigidState,
         t0: float = 0.0,
         thrust_dirs: np.ndarray | None = None,
+        plain: bool = False,
     ) -> None:
         self.params = params
         self.t = float(t0)
@@ -131,7 +133,7 @@ class World:
             for vp in params.vehicles
         )
         self._top = max(max(c) for c in self._channels)  # the highest channel index read
-        self._advance, self._set_rc, self._set_rc_pair, self._truth = _kernels()
+        self._advance, self._set_rc, self._set_rc_pair, self._truth = world_kernels(plain)
         self._impulses = sorted((i for i in params.impulses if i.t >= self.t), key=lambda i: i.t)
         for b in self._impulses:
             if b.body not in BODIES:
@@ -142,14 +144,19 @@ class World:
 
     @classmethod
     def airborne(
-        cls, params: WorldParams, p_star: np.ndarray, n_star: np.ndarray, t0: float = 0.0
+        cls,
+        params: WorldParams,
+        p_star: np.ndarray,
+        n_star: np.ndarray,
+        t0: float = 0.0,
+        plain: bool = False,
     ) -> World:
         """A world at the equilibrium (8)-(9) (moved by Remark 1) of the TRUE bar mass, each
         r_i along its equilibrium force and each throttle set so the delivered thrust matches
         (until the first `set_rc`)."""
         state, forces = equilibrium(params.rigid, p_star, n_star)
         mags = np.linalg.norm(forces, axis=1)
-        world = cls(params, state, t0=t0, thrust_dirs=forces / mags[:, None])
+        world = cls(params, state, t0=t0, thrust_dirs=forces / mags[:, None], plain=plain)
         s = world._s
         for i in (0, 1):
             s[_THR + i] = _throttle_for(float(mags[i]), 0.0, params, i)
@@ -411,12 +418,20 @@ def _truth_poses(s: np.ndarray, out: np.ndarray) -> None:
         out[2, 3 + j] = q2[j]
 
 
+Kernels = tuple[Callable[..., float], Callable[..., None], Callable[..., None], Callable[..., None]]
+
+
+def world_kernels(plain: bool = False) -> Kernels:
+    """The world's kernels: advance (state, constants, t, t_end) -> t, set_rc (state,
+    stabilize constants, i, raw roll, pitch, throttle, yaw), set_rc_pair (both vehicles' raw
+    fields) and truth (state, out (3, 7)): compiled (built on first use), or plain Python."""
+    if plain:
+        return _advance, _set_rc, _set_rc_pair, _truth_poses
+    return _compiled_kernels()
+
+
 @functools.cache
-def _kernels() -> tuple[
-    Callable[..., float], Callable[..., None], Callable[..., None], Callable[..., None]
-]:
-    """The compiled `_advance`, `_set_rc`, `_set_rc_pair` and `_truth_poses` (built on
-    first use)."""
+def _compiled_kernels() -> Kernels:
     direction = compiled(_target_direction)
     world_step = compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
     thrust = compiled(

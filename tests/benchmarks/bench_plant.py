@@ -2,8 +2,10 @@
 
 Run: ``python tests/benchmarks/bench_plant.py`` or ``pytest tests/benchmarks/bench_plant.py -s``.
 Reports 120 s of `World.advance` with hover commands at 100 Hz (step 10 ms and 5 ms), the same
-through `SimMocapSource` (truth + noise + PoseFrame, latency on and off the frame grid), and
-the step-size error against a 0.25 ms reference.
+through `SimMocapSource` (truth + noise + PoseFrame, latency on and off the frame grid), the
+world's side of the fast simulation's tick (the paper experiment's ticks replayed: CPU µs per
+tick of `SimMocapSource.frames` + `SimVehicleLinks.send`, and of the sim's history observer),
+and the step-size error against a 0.25 ms reference.
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ import time
 import numpy as np
 import pytest
 
+from groundstation.config import load_config, load_mission
+from groundstation.sim.rigid import assemble_simulation, run_assembled
 from sitl.model.arducopter import BatteryParams, default_arducopter_params
 from sitl.model.rigid import RigidParams
-from sitl.world.lockstep import SimMocapSource
+from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import World, WorldParams
 
 HOVER = (1500, 1500, 1500, 1500) + (65535,) * 14
@@ -66,6 +70,37 @@ def bench_mocap(step: float, latency: float, duration: float = 120.0) -> float:
     return duration / (time.perf_counter() - t0)
 
 
+def record_ticks(duration: float = 120.0) -> list:
+    """The ticks of one fast simulation of the paper experiment (no log)."""
+    config = load_config(None, [])
+    mission = load_mission(config.mission_path())
+    a = assemble_simulation(config, mission, None, duration)
+    ticks: list = []
+    a.loop.observers = (*a.loop.observers, ticks.append)
+    run_assembled(a, mission, False)
+    return ticks
+
+
+def bench_world_side(ticks: list, history: bool, duration: float = 120.0) -> float:
+    """CPU µs per tick of the world's side of the fast simulation: the recorded ticks'
+    commands replayed through `SimMocapSource.frames` and `SimVehicleLinks.send` (the same
+    world, frames and noise as the closed loop), plus the sim's history observer on each
+    recorded tick if `history`."""
+    config = load_config(None, [])
+    mission = load_mission(config.mission_path())
+    a = assemble_simulation(config, mission, None, duration)
+    send = SimVehicleLinks(a.world).send
+    observe = a.history if history else None
+    it = iter(ticks)
+    t0 = time.process_time()
+    for _frame in a.source.frames():
+        tick = next(it)
+        send(tick.commands)
+        if observe is not None:
+            observe(tick)
+    return 1e6 * (time.process_time() - t0) / len(ticks)
+
+
 def step_errors(duration: float = 10.0) -> dict[float, float]:
     """Max position error (m) after `duration` s of open-loop varying sticks, per step."""
 
@@ -101,6 +136,11 @@ def report(repeat: int = 3) -> None:
             f"SimMocapSource, step {step * 1e3:.0f} ms, latency {lat * 1e3:.0f} ms: "
             f"{r:7.0f} x real time"
         )
+    ticks = record_ticks()
+    world = min(bench_world_side(ticks, False) for _ in range(repeat))
+    both = min(bench_world_side(ticks, True) for _ in range(repeat))
+    print(f"fast sim, world side (frames + send), CPU: {world:6.2f} us/tick")
+    print(f"fast sim, history observer, CPU:          {both - world:6.2f} us/tick")
     for h, e in step_errors().items():
         print(f"step {h * 1e3:5.2f} ms: max position error after 10 s {e:.2e} m")
 

@@ -104,3 +104,22 @@ def test_running_phase_statistics_equal_the_summary_of_the_whole_history() -> No
         res = run_simulation(config, mission, duration=duration, keep_history=True)
         assert list(res.phases) == summarise(res.history, mission, duration)
         assert res.final_integral == tuple(float(v) for v in res.history["xi"][-1])
+
+
+def test_cable_angle_kernel_equals_its_plain_python() -> None:
+    """The history's compiled per-tick kernel (cable angles from vertical, bar p and n)."""
+    from groundstation.sim.rigid import bar_and_cable_angle
+    from sitl.model.compiled import compiled
+
+    kernel = compiled(bar_and_cable_angle)
+    rng = np.random.default_rng(8)
+    d = np.array([1.0, -1.0])
+    for _ in range(2000):
+        x = rng.standard_normal(24)
+        a, b = np.zeros(6), np.zeros(6)
+        assert kernel(x, d, a) == bar_and_cable_angle(x, d, b)
+        assert a.tolist() == b.tolist() == x[0:3].tolist() + x[6:9].tolist()
+    x = np.zeros(24)
+    x[12:18] = [1.0, 0.0, 1.0, -1.0, 0.0, 1.0]  # both cables vertical above p +- n
+    x[6] = 1.0
+    assert kernel(x, d, np.zeros(6)) == 0.0

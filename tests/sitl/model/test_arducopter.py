@@ -259,3 +259,97 @@ def test_params_validation() -> None:
             thrust_max=20.0,
             pilot_yaw_rate=1.0,
         )
+
+
+# --- the float cores and their compiled kernel ------------------------------------------------
+def _variants() -> list[ArduCopterParams]:
+    """Default sticks, and maps with reversed channels, odd dead zones and channel numbers, a
+    large ANGLE_MAX (the lean limit binds), no boost, a density gain."""
+    from dataclasses import replace
+
+    odd = replace(
+        P,
+        roll=RcChannelMap(7, 1000, 1480, 2000, reversed=True, dead_zone=35),
+        pitch=RcChannelMap(2, 1050, 1500, 1950, dead_zone=0),
+        throttle=RcChannelMap(12, 990, 1500, 2010, reversed=True, dead_zone=45),
+        yaw=RcChannelMap(4, 1100, 1520, 1900, reversed=True),
+        angle_max=math.radians(70.0),
+        compensation=1.13,
+    )
+    return [P, P_NOBOOST, odd, replace(P, hover_throttle=0.6, angle_max=math.radians(12.0))]
+
+
+def _overrides(params: ArduCopterParams, rng: np.random.Generator) -> list[list[int]]:
+    """Random and swept sticks, with the no-value fields (0, 65535, 65534) and short ones."""
+    chans = [params.roll.channel, params.pitch.channel, params.throttle.channel]
+    chans.append(params.yaw.channel)
+    out = []
+    for _ in range(3000):
+        v = [int(a) for a in rng.integers(800, 2200, 18)]
+        for c in chans:
+            if rng.random() < 0.08:
+                v[c - 1] = int(rng.choice([0, 65535, 65534]))
+        out.append(v)
+    for c in chans:  # every PWM of one channel, the others at their trim
+        for pwm in range(850, 2150):
+            v = [1500] * 18
+            v[c - 1] = pwm
+            out.append(v)
+    out += [[], [1500] * 3, [1600] * 12]
+    return out
+
+
+def test_stabilize_floats_and_its_kernel_equal_stabilize_targets_exactly():
+    from sitl.model.arducopter import (
+        compiled_stabilize,
+        override_value,
+        stabilize_constants,
+        stabilize_floats,
+    )
+
+    kernel = compiled_stabilize()
+    rng = np.random.default_rng(4)
+    for params in _variants():
+        c = stabilize_constants(params)
+        ca = np.array(c)
+        for ch in _overrides(params, rng):
+            tg = stabilize_targets(ch, params)
+            want = (tg.roll, tg.pitch, tg.throttle, tg.yaw_rate)
+            raw = [override_value(ch, m) for m in (params.roll, params.pitch)]
+            raw += [override_value(ch, m) for m in (params.throttle, params.yaw)]
+            assert stabilize_floats(*raw, c) == want, ch
+            assert kernel(*raw, ca) == want, ch
+
+
+def test_thrust_floats_compiled_equal_delivered_thrust_exactly():
+    """With and without a true thrust curve (whose (1 - e)^2 is CPython's pow, not x*x)."""
+    from dataclasses import replace
+
+    from sitl.model.arducopter import (
+        actuator_root,
+        actuator_thrust,
+        thrust_constants,
+        thrust_floats,
+        thrust_fraction,
+    )
+    from sitl.model.compiled import compiled
+
+    kernel = compiled(
+        thrust_floats,
+        actuator_thrust=compiled(actuator_thrust),
+        actuator_root=compiled(actuator_root),
+        thrust_fraction=compiled(thrust_fraction),
+    )
+    battery = BatteryParams(0.03, 12.6, 10.5, 15.0)
+    rng = np.random.default_rng(5)
+    for vp in (
+        P,
+        replace(P, true_thrust_expo=0.4),
+        replace(P, thrust_expo=0.55, true_thrust_expo=0.8),
+    ):
+        c = thrust_constants(vp, battery)
+        for throttle, t in zip(
+            rng.uniform(-0.1, 1.1, 5000), rng.uniform(-5, 3000, 5000), strict=True
+        ):
+            want = delivered_thrust(float(throttle), float(t), vp, battery)
+            assert kernel(float(throttle), float(t), *c) == want

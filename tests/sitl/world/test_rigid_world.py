@@ -296,3 +296,73 @@ def test_mocap_noise_statistics_and_close():
     np.testing.assert_allclose(std, 0.002, rtol=0.1)
     # |rotation vector| of 3 iid N(0, s²) is Maxwell: mean 2 s sqrt(2/pi)
     assert np.mean(ang) == pytest.approx(0.01 * 2 * math.sqrt(2 / math.pi), rel=0.1)
+
+
+def _frames_and_states(plain: bool, batch: int | None = None) -> tuple[list, list]:
+    """4 s through SimMocapSource with noise: changing sticks (yaw too), an impulse, drain
+    and a true thrust curve, the world compiled or its kernels' plain Python."""
+    vehicle = replace(VEHICLE, true_thrust_expo=0.5)
+    imps = (Impulse(t=1.234, body="bar", impulse=(0.0, 0.2, 0.0)),)
+    params = replace(PARAMS, vehicles=(vehicle, VEHICLE), battery=DRAIN, impulses=imps)
+    world = World.airborne(params, P_STAR, N_STAR, plain=plain)
+    src = SimMocapSource(world, 100.0, 4.0, 0.007, 0.001, 0.01, np.random.default_rng(9))
+    if batch is not None:
+        src.NOISE_BATCH = batch
+    links = SimVehicleLinks(world)
+
+    @dataclass(frozen=True)
+    class Cmd:
+        channels: tuple[int, ...]
+
+    frames, states = [], []
+    for frame in src.frames():
+        k = frame.frame_number
+        c1 = _sticks(
+            1500 + 40 * (k % 5), 1480 + k % 50, 1490 + (k * 7) % 40, 1500 + 60 * (k // 100)
+        )
+        c2 = _sticks(1520 - k % 30, 1500, 1505, 1450 if k % 200 < 100 else 1500)
+        links.send([Cmd(c1), Cmd(c2)])
+        frames.append([(b.position.tolist(), b.orientation.tolist()) for b in frame.bodies])
+        states.append((world.t, world.state_floats(), world.headings, world.throttles))
+        states.append(world.target_directions.tolist() + world.thrust_dirs.tolist())
+        states.append({k: (p.tolist(), q.tolist()) for k, (p, q) in world.truth().items()})
+    return frames, states
+
+
+def test_compiled_world_equals_its_plain_kernels_exactly():
+    """The compiled kernels (advance, set_rc_pair, truth) and the mocap noise give the same
+    floats as their plain Python, with the noise drawn one frame at a time."""
+    frames, states = _frames_and_states(plain=False)
+    plain_frames, plain_states = _frames_and_states(plain=True, batch=1)
+    assert len(frames) == 401
+    assert frames == plain_frames
+    assert states == plain_states
+
+
+def test_set_rc_pair_is_set_rc_twice_and_short_overrides_read_nothing():
+    a = World.airborne(PARAMS, P_STAR, N_STAR)
+    b = World.airborne(PARAMS, P_STAR, N_STAR)
+    for c1, c2 in [(_sticks(1600, 1450, 1550, 1700), _sticks(1400)), ((1600, 1450), TRIM)]:
+        a.set_rc_pair(c1, c2)
+        b.set_rc(0, c1)
+        b.set_rc(1, c2)
+        a.advance(a.t + 0.05)
+        b.advance(b.t + 0.05)
+        assert a.state_floats() == b.state_floats()
+        assert a.target_directions.tolist() == b.target_directions.tolist()
+    assert a.throttles[0] == 0.0  # channel 3 missing: throttle at its minimum
+
+
+def test_pose_noise_kernel_equals_its_plain_python():
+    from sitl.world.lockstep import compiled_pose_noise, pose_noise
+
+    rng = np.random.default_rng(3)
+    for sp, sa in ((0.001, 0.01), (0.0, 0.02), (0.002, 0.0), (0.0, 0.0)):
+        poses = rng.standard_normal((3, 7))
+        poses[:, 3:] /= np.linalg.norm(poses[:, 3:], axis=1, keepdims=True)
+        noise = rng.standard_normal(40)
+        a, b = poses.copy(), poses.copy()
+        pose_noise(a, noise, 3, sp, sa)
+        compiled_pose_noise()(b, noise, 3, sp, sa)
+        assert a.tolist() == b.tolist()
+        assert (a[:, 6] >= 0.0).all() or sa == 0.0
