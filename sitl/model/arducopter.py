@@ -383,7 +383,7 @@ def override_value(channels: Sequence[int], ch: RcChannelMap) -> int:
 
 
 def stabilize_constants(params: ArduCopterParams) -> tuple[float, ...]:
-    """`params` as the flat float array `stabilize_floats` reads: per channel (roll, pitch,
+    """`params` as the flat floats `stabilize_floats` reads: per channel (roll, pitch,
     throttle, yaw) its number, min, trim, max, dead zone and reversed (6 each), then
     ANGLE_MAX, MOT_THST_HOVER, the throttle's mid-stick control_in, angle boost (0/1),
     the compensation gain and the pilot yaw rate."""
