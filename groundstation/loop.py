@@ -99,6 +99,19 @@ class Decision:
     commands: tuple[RcCommand, ...] | None = None
     stop: bool = False
 
+    def __init__(
+        self,
+        integrate: bool = True,
+        setpoint: Setpoint | None = None,
+        commands: tuple[RcCommand, ...] | None = None,
+        stop: bool = False,
+    ) -> None:  # written out as groundstation/signals.py's: half the generated one's cost
+        d = self.__dict__
+        d["integrate"] = integrate
+        d["setpoint"] = setpoint
+        d["commands"] = commands
+        d["stop"] = stop
+
 
 class Supervisor(Protocol):
     """The loop's supervisor: per tick, may replace the set-point and the commands, or stop
@@ -119,6 +132,27 @@ class Tick:
     commands: tuple[RcCommand, ...]
     decision: Decision
     latency: float  # s of wall time from frame receipt to commands sent
+
+    def __init__(
+        self,
+        t: float,
+        frame: PoseFrame,
+        state: SystemState,
+        setpoint: Setpoint,
+        output: ControlOutput,
+        commands: tuple[RcCommand, ...],
+        decision: Decision,
+        latency: float,
+    ) -> None:  # written out as groundstation/signals.py's
+        d = self.__dict__
+        d["t"] = t
+        d["frame"] = frame
+        d["state"] = state
+        d["setpoint"] = setpoint
+        d["output"] = output
+        d["commands"] = commands
+        d["decision"] = decision
+        d["latency"] = latency
 
 
 class TickObserver(Protocol):

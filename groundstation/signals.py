@@ -2,6 +2,10 @@
 
 World frame z up (the papers' e3), SI units; vehicle arrays are indexed 0 for uav1, 1 for
 uav2. Every record carries `t`, the loop clock's time in seconds.
+
+Their `__init__`s are written out: the generated one of a frozen dataclass sets each field
+through `object.__setattr__`, twice as slow, and these are built several times a tick
+(tests/groundstation/test_signals.py checks that each matches its fields).
 """
 
 from __future__ import annotations
@@ -40,6 +44,33 @@ class SystemState:
     cable_dirs: np.ndarray
     valid: bool = True
 
+    def __init__(
+        self,
+        t: float,
+        capture_time: float,
+        p: np.ndarray,
+        v: np.ndarray,
+        n: np.ndarray,
+        omega: np.ndarray,
+        p_uav: np.ndarray,
+        v_uav: np.ndarray,
+        yaw_uav: np.ndarray,
+        cable_dirs: np.ndarray,
+        valid: bool = True,
+    ) -> None:
+        d = self.__dict__
+        d["t"] = t
+        d["capture_time"] = capture_time
+        d["p"] = p
+        d["v"] = v
+        d["n"] = n
+        d["omega"] = omega
+        d["p_uav"] = p_uav
+        d["v_uav"] = v_uav
+        d["yaw_uav"] = yaw_uav
+        d["cable_dirs"] = cable_dirs
+        d["valid"] = valid
+
 
 @dataclass(frozen=True)
 class Setpoint:
@@ -52,6 +83,21 @@ class Setpoint:
     n: np.ndarray
     v: np.ndarray | None = None  # dp*/dt, m/s (None: a still set-point)
     n_dot: np.ndarray | None = None  # dn*/dt, 1/s
+
+    def __init__(
+        self,
+        t: float,
+        p: np.ndarray,
+        n: np.ndarray,
+        v: np.ndarray | None = None,
+        n_dot: np.ndarray | None = None,
+    ) -> None:
+        d = self.__dict__
+        d["t"] = t
+        d["p"] = p
+        d["n"] = n
+        d["v"] = v
+        d["n_dot"] = n_dot
 
 
 @dataclass(frozen=True)
@@ -69,6 +115,21 @@ class ControlOutput:
     position_error: np.ndarray
     velocity_error: np.ndarray
 
+    def __init__(
+        self,
+        t: float,
+        force: np.ndarray,
+        integral: np.ndarray,
+        position_error: np.ndarray,
+        velocity_error: np.ndarray,
+    ) -> None:
+        d = self.__dict__
+        d["t"] = t
+        d["force"] = force
+        d["integral"] = integral
+        d["position_error"] = position_error
+        d["velocity_error"] = velocity_error
+
 
 @dataclass(frozen=True)
 class RcCommand:
@@ -78,3 +139,9 @@ class RcCommand:
     t: float
     vehicle: str
     channels: tuple[int, ...]
+
+    def __init__(self, t: float, vehicle: str, channels: tuple[int, ...]) -> None:
+        d = self.__dict__
+        d["t"] = t
+        d["vehicle"] = vehicle
+        d["channels"] = channels

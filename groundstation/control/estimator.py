@@ -22,24 +22,46 @@ filtered rates (age = t - capture_time). A body the frame lacks (or marks invali
 last estimate; when it returns after a gap the filter's gains approach alpha = beta = 1, so
 it restarts at the measurement with the gap's mean velocity. The state is invalid until every
 body has been seen and while any is older than max_gap (capture time). Deterministic.
+
+The arithmetic is one plain-float kernel, `estimate`, on one array that holds the state and
+the estimate (layout below); `Estimator.step` calls its compiled version (numba, the same
+numbers bit for bit) and hands out views of the array's rows as the `SystemState`.
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
 
 import numpy as np
 
 from groundstation.signals import SystemState
-from mocap.frames import PoseFrame
+from mocap.frames import BodyPose, PoseFrame
 from mocap.geometry import quat_axis, yaw_of_quat
+from sitl.model.compiled import compiled
 
-__all__ = ["Estimator", "EstimatorParams", "EstimatorState", "Track", "alpha_beta_gains"]
+__all__ = [
+    "STATE_ROWS",
+    "Estimator",
+    "EstimatorParams",
+    "alpha_beta_gains",
+    "estimate",
+    "estimator_constants",
+]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
+
+# The estimator's array, (STATE_ROWS, 3) float64. Rows 0-10, the estimate (SystemState):
+# p, v, n, omega, p_uav (2 rows), v_uav (2), cable_dirs (2), (yaw_uav1, yaw_uav2, valid).
+# Rows 11-22, the filter: per track (bar, uav1, uav2 positions, then the bar's n) its value,
+# its rate, and (seen, time, yaw); seen 0.0 means never seen.
+STATE_ROWS = 23
+_TRACKS = 11  # the first track's row
+
+# estimator_constants' layout
+_CUTOFF, _LATENCY, _MAX_GAP, _D1, _D2, _AXIS, _SIGN, _SQUARE = range(8)
 
 
 @dataclass(frozen=True)
@@ -56,175 +78,258 @@ class EstimatorParams:
     max_gap: float = 0.5
 
 
-@dataclass(frozen=True)
-class Track:
-    """One body's filter. value: position (m) or, for the bar's attitude, n, as 3 plain
-    floats.  rate: its derivative (3 floats).  time: s, capture time of the last accepted
-    sample.  yaw: rad, heading from the last quaternion."""
-
-    value: tuple[float, float, float]
-    rate: tuple[float, float, float]
-    time: float
-    yaw: float
-
-
-@dataclass(frozen=True)
-class EstimatorState:
-    """positions: one Track (or None, never seen) per body, in body_names order.
-    attitude: the bar's n Track (or None)."""
-
-    positions: tuple[Track | None, ...]
-    attitude: Track | None
-
-
-def alpha_beta_gains(dt: float, cutoff_hz: float) -> tuple[float, float]:
-    """(alpha, beta) placing both error poles at exp(-2 pi cutoff dt)."""
+def alpha_beta_gains(dt: float, cutoff_hz: float, square: float = 2.0) -> tuple[float, float]:
+    """(alpha, beta) placing both error poles at exp(-2 pi cutoff dt). `square` is beta's
+    exponent, 2: an argument so that the compiled kernel computes (1 - rho)^2 with pow as
+    Python does (numba turns a literal 2 into x * x, which rounds differently about once in
+    a thousand)."""
     rho = math.exp(-2.0 * math.pi * cutoff_hz * dt)
-    return 1.0 - rho * rho, (1.0 - rho) ** 2
+    return 1.0 - rho * rho, (1.0 - rho) ** square
 
 
-def _update(track: Track | None, z: Sequence[float], t: float, yaw: float, cutoff: float) -> Track:
-    """The filter step of the module docstring, in plain floats."""
-    if track is None:
-        return Track(
-            value=cast("tuple[float, float, float]", tuple(z)),
-            rate=(0.0, 0.0, 0.0),
-            time=t,
-            yaw=yaw,
-        )
-    dt = t - track.time
-    if dt <= 0.0:  # a repeated or out-of-order frame: keep the estimate
-        return track
-    alpha, beta = alpha_beta_gains(dt, cutoff)
-    k = beta / dt
-    (x0, x1, x2), (v0, v1, v2) = track.value, track.rate
-    q0, q1, q2 = x0 + dt * v0, x1 + dt * v1, x2 + dt * v2  # prediction
-    r0, r1, r2 = z[0] - q0, z[1] - q1, z[2] - q2
-    return Track(
-        value=(q0 + alpha * r0, q1 + alpha * r1, q2 + alpha * r2),
-        rate=(v0 + k * r0, v1 + k * r1, v2 + k * r2),
-        time=t,
-        yaw=yaw,
+def estimator_constants(params: EstimatorParams) -> np.ndarray:
+    """The kernel's constants, packed once: cutoff (Hz), latency compensation (1/0), max_gap
+    (s), d_1, d_2 (m), the bar axis' index and sign, beta's exponent (2)."""
+    axis = params.bar_axis.strip().lower()
+    key = axis.lstrip("+-")
+    if key not in _AXES:
+        raise ValueError(f"bar_axis {params.bar_axis!r} is not one of x, y, z, -x, -y, -z")
+    if params.velocity_cutoff_hz <= 0.0 or params.max_gap <= 0.0:
+        raise ValueError("velocity_cutoff_hz and max_gap must be positive")
+    d1, d2 = (float(d) for d in params.attachments)
+    return np.array(
+        [
+            params.velocity_cutoff_hz,
+            1.0 if params.latency_compensation else 0.0,
+            params.max_gap,
+            d1,
+            d2,
+            float(_AXES[key]),
+            -1.0 if axis.startswith("-") else 1.0,
+            2.0,
+        ]
     )
 
 
-def _predicted(track: Track, tc: float, age: float) -> tuple[float, float, float]:
-    """The track's value moved on by `age` s, if it is as of this frame (tc), else held."""
-    x0, x1, x2 = track.value
-    if track.time != tc:
+def _update(
+    a: np.ndarray, k: int, z0: float, z1: float, z2: float, t: float, yaw: float, c: np.ndarray
+) -> None:
+    """The filter step of the module docstring on track k of `a`, in place."""
+    r = _TRACKS + 3 * k
+    if a[r + 2, 0] == 0.0:  # first sight
+        a[r, 0], a[r, 1], a[r, 2] = z0, z1, z2
+        a[r + 1, 0], a[r + 1, 1], a[r + 1, 2] = 0.0, 0.0, 0.0
+        a[r + 2, 0], a[r + 2, 1], a[r + 2, 2] = 1.0, t, yaw
+        return
+    dt = t - a[r + 2, 1]
+    if dt <= 0.0:  # a repeated or out-of-order frame: keep the estimate
+        return
+    alpha, beta = alpha_beta_gains(dt, c[_CUTOFF], c[_SQUARE])
+    kk = beta / dt
+    x0, x1, x2 = a[r, 0], a[r, 1], a[r, 2]
+    v0, v1, v2 = a[r + 1, 0], a[r + 1, 1], a[r + 1, 2]
+    q0, q1, q2 = x0 + dt * v0, x1 + dt * v1, x2 + dt * v2  # prediction
+    r0, r1, r2 = z0 - q0, z1 - q1, z2 - q2
+    a[r, 0], a[r, 1], a[r, 2] = q0 + alpha * r0, q1 + alpha * r1, q2 + alpha * r2
+    a[r + 1, 0], a[r + 1, 1], a[r + 1, 2] = v0 + kk * r0, v1 + kk * r1, v2 + kk * r2
+    a[r + 2, 1], a[r + 2, 2] = t, yaw
+
+
+def _fold(
+    a: np.ndarray, k: int, pos: np.ndarray, quat: np.ndarray, tc: float, c: np.ndarray
+) -> None:
+    """Body k's pose (position (3,), quaternion (4,) x, y, z, w) into its track, and for the
+    bar its n into the attitude track; a pose with a non-finite value or a zero quaternion is
+    skipped."""
+    z0, z1, z2 = pos[0], pos[1], pos[2]
+    qx, qy, qz, qw = quat[0], quat[1], quat[2], quat[3]
+    for v in (z0, z1, z2, qx, qy, qz, qw):
+        if not math.isfinite(v):
+            return
+    qq = qx * qx + qy * qy + qz * qz + qw * qw
+    if qq == 0.0:
+        return
+    nq = math.sqrt(qq)
+    q = (qx / nq, qy / nq, qz / nq, qw / nq)
+    yaw = yaw_of_quat(q)
+    _update(a, k, z0, z1, z2, tc, yaw, c)
+    if k == 0:
+        n0, n1, n2 = quat_axis(q, int(c[_AXIS]), c[_SIGN])
+        _update(a, 3, n0, n1, n2, tc, yaw, c)
+
+
+def _predicted(a: np.ndarray, k: int, tc: float, age: float) -> tuple[float, float, float]:
+    """Track k's value moved on by `age` s, if it is as of this frame (tc), else held."""
+    r = _TRACKS + 3 * k
+    x0, x1, x2 = a[r, 0], a[r, 1], a[r, 2]
+    if a[r + 2, 1] != tc:
         return (x0, x1, x2)
-    v0, v1, v2 = track.rate
-    return (x0 + age * v0, x1 + age * v1, x2 + age * v2)
+    return (x0 + age * a[r + 1, 0], x1 + age * a[r + 1, 1], x2 + age * a[r + 1, 2])
+
+
+def _output(a: np.ndarray, tc: float, t: float, c: np.ndarray) -> None:
+    """Rows 0-10 of `a`: the estimate at loop time t from the tracks (NaN and invalid until
+    every track has been seen)."""
+    for k in range(4):
+        if a[_TRACKS + 3 * k + 2, 0] == 0.0:
+            for i in range(_TRACKS):
+                a[i, 0], a[i, 1], a[i, 2] = math.nan, math.nan, math.nan
+            a[10, 2] = 0.0
+            return
+    age = 0.0
+    if c[_LATENCY] != 0.0:
+        age = t - tc
+        if age < 0.0:  # max(t - tc, 0.0)
+            age = 0.0
+    # only estimates as of this frame are predicted; a held (lost) body is not extrapolated
+    p0, p1, p2 = _predicted(a, 0, tc, age)
+    a0, a1, a2 = _predicted(a, 3, tc, age)
+    na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    n0, n1, n2 = a0 / na, a1 / na, a2 / na
+    ra = _TRACKS + 10  # the attitude track's rate row
+    r0, r1, r2 = a[ra, 0], a[ra, 1], a[ra, 2]
+    cc = n0 * r0 + n1 * r1 + n2 * r2
+    d0, d1, d2 = r0 - n0 * cc, r1 - n1 * cc, r2 - n2 * cc  # tangent part of dn/dt
+    a[0, 0], a[0, 1], a[0, 2] = p0, p1, p2
+    a[1, 0], a[1, 1], a[1, 2] = a[_TRACKS + 1, 0], a[_TRACKS + 1, 1], a[_TRACKS + 1, 2]
+    a[2, 0], a[2, 1], a[2, 2] = n0, n1, n2
+    a[3, 0], a[3, 1], a[3, 2] = n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0
+    for i in range(2):
+        u0, u1, u2 = _predicted(a, 1 + i, tc, age)
+        d = c[_D1 + i]
+        e0, e1, e2 = u0 - (p0 + d * n0), u1 - (p1 + d * n1), u2 - (p2 + d * n2)
+        ne = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        rv = _TRACKS + 3 * (1 + i) + 1
+        a[4 + i, 0], a[4 + i, 1], a[4 + i, 2] = u0, u1, u2
+        a[6 + i, 0], a[6 + i, 1], a[6 + i, 2] = a[rv, 0], a[rv, 1], a[rv, 2]
+        a[8 + i, 0], a[8 + i, 1], a[8 + i, 2] = e0 / ne, e1 / ne, e2 / ne
+    max_gap = c[_MAX_GAP]
+    valid = True
+    for k in range(3):
+        if not (tc - a[_TRACKS + 3 * k + 2, 1] <= max_gap):
+            valid = False
+    a[10, 0], a[10, 1] = a[_TRACKS + 5, 2], a[_TRACKS + 8, 2]
+    a[10, 2] = 1.0 if valid else 0.0
+
+
+def estimate(
+    state: np.ndarray,
+    c: np.ndarray,
+    p0: np.ndarray,
+    q0: np.ndarray,
+    p1: np.ndarray,
+    q1: np.ndarray,
+    p2: np.ndarray,
+    q2: np.ndarray,
+    seen: int,
+    tc: float,
+    t: float,
+) -> np.ndarray:
+    """One frame into a copy of `state` (the array of the module's layout): the poses of
+    the bar, uav1 and uav2 (position (3,), quaternion (4,)), `seen` a bit per body the frame
+    carries valid (1 bar, 2 uav1, 4 uav2), captured at tc, estimated at loop time t (s);
+    `c` from `estimator_constants`. Returns the new array."""
+    a = state.copy()
+    if seen & 1:
+        _fold(a, 0, p0, q0, tc, c)
+    if seen & 2:
+        _fold(a, 1, p1, q1, tc, c)
+    if seen & 4:
+        _fold(a, 2, p2, q2, tc, c)
+    _output(a, tc, t, c)
+    return a
+
+
+@functools.cache
+def _compiled_estimate() -> Callable[..., np.ndarray]:
+    """`estimate` compiled, for float64 arrays only (any other input raises TypeError at
+    once instead of compiling mid-flight); built on first use."""
+    kernel = compiled(
+        estimate,
+        _fold=compiled(
+            _fold,
+            yaw_of_quat=compiled(yaw_of_quat),
+            quat_axis=compiled(quat_axis),
+            _update=compiled(_update, alpha_beta_gains=compiled(alpha_beta_gains)),
+        ),
+        _output=compiled(_output, _predicted=compiled(_predicted)),
+    )
+    if hasattr(kernel, "disable_compile"):
+        p, q = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+        kernel(np.zeros((STATE_ROWS, 3)), np.ones(8), p, q, p, q, p, q, 7, 0.0, 0.0)
+        kernel.disable_compile()
+    return kernel
+
+
+_MISSING = BodyPose("", np.full(3, np.nan), np.full(4, np.nan), False)
 
 
 class Estimator:
-    """Turns mocap frames into `SystemState`s; `step` is pure."""
+    """Turns mocap frames into `SystemState`s; `step` is pure (its state is the array of the
+    module's layout, a new one each step)."""
 
     def __init__(
         self, params: EstimatorParams, body_names: Sequence[str] = ("bar", "uav1", "uav2")
     ):
         if len(body_names) != 3:
             raise ValueError("body_names must be (bar, uav1, uav2)")
-        axis = params.bar_axis.strip().lower()
-        sign = -1.0 if axis.startswith("-") else 1.0
-        key = axis.lstrip("+-")
-        if key not in _AXES:
-            raise ValueError(f"bar_axis {params.bar_axis!r} is not one of x, y, z, -x, -y, -z")
-        if params.velocity_cutoff_hz <= 0.0 or params.max_gap <= 0.0:
-            raise ValueError("velocity_cutoff_hz and max_gap must be positive")
         self.params = params
         self.body_names = tuple(body_names)
-        self._axis_index = _AXES[key]
-        self._axis_sign = sign
-        self._d = tuple(float(d) for d in params.attachments)
+        self._constants = estimator_constants(params)
+        self._estimate = _compiled_estimate()
 
-    def initial_state(self) -> EstimatorState:
+    def initial_state(self) -> np.ndarray:
         """Nothing seen yet."""
-        return EstimatorState(positions=(None, None, None), attitude=None)
+        return np.zeros((STATE_ROWS, 3))
 
-    def step(
-        self, state: EstimatorState, frame: PoseFrame, t: float
-    ) -> tuple[EstimatorState, SystemState]:
-        """Fold one frame in and return the estimate at loop time t (s)."""
-        cutoff = self.params.velocity_cutoff_hz
-        tc = frame.capture_time
-        tracks = list(state.positions)
-        attitude = state.attitude
+    def _poses(self, frame: PoseFrame) -> tuple[BodyPose, BodyPose, BodyPose]:
+        """The frame's poses in body_names order (`_MISSING` for one it lacks)."""
         bodies = frame.bodies
+        out = []
         for k, name in enumerate(self.body_names):
             if k < len(bodies) and bodies[k].name == name:
-                pose = bodies[k]  # the usual case: the frame carries the bodies in our order
+                out.append(bodies[k])
             else:
                 try:
-                    pose = frame.body(name)
+                    out.append(frame.body(name))
                 except KeyError:
-                    continue
-            if not pose.valid:
-                continue
-            pos = np.asarray(pose.position, dtype=float).tolist()
-            quat = np.asarray(pose.orientation, dtype=float).tolist()
-            if not all(map(math.isfinite, pos)) or not all(map(math.isfinite, quat)):
-                continue
-            qx, qy, qz, qw = quat
-            qq = qx * qx + qy * qy + qz * qz + qw * qw
-            if qq == 0.0:
-                continue
-            nq = math.sqrt(qq)
-            quat = (qx / nq, qy / nq, qz / nq, qw / nq)
-            yaw = yaw_of_quat(quat)
-            tracks[k] = _update(tracks[k], pos, tc, yaw, cutoff)
-            if k == 0:
-                n_meas = quat_axis(quat, self._axis_index, self._axis_sign)
-                attitude = _update(attitude, n_meas, tc, yaw, cutoff)
-        new_state = EstimatorState(positions=tuple(tracks), attitude=attitude)
-        return new_state, self._output(new_state, frame, t)
+                    out.append(_MISSING)
+        b0, b1, b2 = out
+        return b0, b1, b2
 
-    def _output(self, state: EstimatorState, frame: PoseFrame, t: float) -> SystemState:
-        tracks: tuple[Any, ...] = state.positions  # Track, once none is None (below)
-        if any(tr is None for tr in tracks) or state.attitude is None:
-            nan3 = np.full(3, np.nan)
-            return SystemState(
-                t=t,
-                capture_time=frame.capture_time,
-                p=nan3,
-                v=nan3,
-                n=nan3,
-                omega=nan3,
-                p_uav=np.full((2, 3), np.nan),
-                v_uav=np.full((2, 3), np.nan),
-                yaw_uav=np.full(2, np.nan),
-                cable_dirs=np.full((2, 3), np.nan),
-                valid=False,
-            )
-        age = max(t - frame.capture_time, 0.0) if self.params.latency_compensation else 0.0
+    def step(self, state: np.ndarray, frame: PoseFrame, t: float) -> tuple[np.ndarray, SystemState]:
+        """Fold one frame in and return the estimate at loop time t (s)."""
+        bodies = frame.bodies
+        n0, n1, n2 = self.body_names
+        if (
+            len(bodies) >= 3
+            and bodies[0].name == n0
+            and bodies[1].name == n1
+            and bodies[2].name == n2
+        ):
+            b0, b1, b2 = bodies[0], bodies[1], bodies[2]  # the usual case: our order
+        else:
+            b0, b1, b2 = self._poses(frame)
+        seen = (1 if b0.valid else 0) | (2 if b1.valid else 0) | (4 if b2.valid else 0)
         tc = frame.capture_time
-        # only estimates as of this frame are predicted; a held (lost) body is not extrapolated
-        p, p1, p2 = (_predicted(tr, tc, age) for tr in tracks)
-        att: Any = state.attitude
-        a0, a1, a2 = _predicted(att, tc, age)
-        na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        n0, n1, n2 = a0 / na, a1 / na, a2 / na
-        r0, r1, r2 = att.rate
-        c = n0 * r0 + n1 * r1 + n2 * r2
-        d0, d1, d2 = r0 - n0 * c, r1 - n1 * c, r2 - n2 * c  # tangent part of dn/dt
-        omega = (n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0)  # n x dn/dt
-        cables = []
-        for pv, d in ((p1, self._d[0]), (p2, self._d[1])):
-            e0, e1, e2 = pv[0] - (p[0] + d * n0), pv[1] - (p[1] + d * n1), pv[2] - (p[2] + d * n2)
-            ne = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            cables.append((e0 / ne, e1 / ne, e2 / ne))
-        max_gap = self.params.max_gap
-        valid = all(tc - tr.time <= max_gap for tr in tracks)
-        return SystemState(
-            t=t,
-            capture_time=tc,
-            p=np.array(p),
-            v=np.array(tracks[0].rate),
-            n=np.array((n0, n1, n2)),
-            omega=np.array(omega),
-            p_uav=np.array((p1, p2)),
-            v_uav=np.array((tracks[1].rate, tracks[2].rate)),
-            yaw_uav=np.array((tracks[1].yaw, tracks[2].yaw)),
-            cable_dirs=np.array(cables),
-            valid=valid,
+        try:
+            a = self._estimate(
+                state,
+                self._constants,
+                b0.position,
+                b0.orientation,
+                b1.position,
+                b1.orientation,
+                b2.position,
+                b2.orientation,
+                seen,
+                tc,
+                t,
+            )
+        except TypeError:  # not float64 arrays (lists, float32, read-only): the same numbers
+            poses = (b0.position, b0.orientation, b1.position, b1.orientation)
+            arrays = [np.array(v, dtype=float) for v in (*poses, b2.position, b2.orientation)]
+            a = self._estimate(state, self._constants, *arrays, seen, float(tc), float(t))
+        return a, SystemState(
+            t, tc, a[0], a[1], a[2], a[3], a[4:6], a[6:8], a[10, 0:2], a[8:10], a.item(10, 2) != 0.0
         )
