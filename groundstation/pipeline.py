@@ -65,9 +65,7 @@ class MissionSetpoints:
         self._planned = PlannedSetpoints(plan(self.targets, self.limits))
 
     def __call__(self, t: float) -> Setpoint:
-        sp = self._planned.at(t)
-        rate = self._planned.rate_at(t)
-        return Setpoint(sp.t, sp.p, sp.n, rate.v, rate.n_dot)
+        return self._planned.setpoint(t)
 
     def rate(self, t: float) -> Any:
         return self._planned.rate_at(t)

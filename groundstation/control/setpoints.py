@@ -162,7 +162,8 @@ def plan(targets: Sequence[Target], limits: TransitionLimits) -> tuple[Transitio
 
 class PlannedSetpoints:
     """The set-point of planned transitions as a function of time: plan once, evaluate every
-    tick (what `setpoint_at` and `setpoint_rate_at` do after planning)."""
+    tick (what `setpoint_at` and `setpoint_rate_at` do after planning). A finished
+    transition's arrays are built once and shared, read-only, by every tick after its end."""
 
     def __init__(self, transitions: Sequence[Transition]) -> None:
         if not transitions:
@@ -181,31 +182,56 @@ class PlannedSetpoints:
             )
             for tr in self.transitions
         ]
+        self._settled = [_arrays(1.0, 0.0, *f[2:]) for f in self._floats]
+        for arrays in self._settled:
+            for a in arrays:
+                a.flags.writeable = False
 
-    def _active(self, t: float) -> tuple:
-        """The last transition that has started by t (the first one before that)."""
-        return self._floats[max(bisect_right(self._t0, t, 1) - 1, 0)]
+    def _values(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """p*, n*, dp*/dt, dn*/dt at t, from the last transition that has started by t (the
+        first one before that)."""
+        k = max(bisect_right(self._t0, t, 1) - 1, 0)
+        t0, duration, p0, p1, n0, n1, dyaw = self._floats[k]
+        s, s_dot = _blend(t, t0, duration)
+        if s_dot == 0.0 and s >= 1.0:
+            return self._settled[k]
+        return _arrays(s, s_dot, p0, p1, n0, n1, dyaw)
 
     def at(self, t: float) -> Setpoint:
         """As `setpoint_at`."""
-        t0, duration, p0, p1, n0, n1, dyaw = self._active(t)
-        s, _ = _blend(t, t0, duration)
-        if s >= 1.0:
-            return Setpoint(t=t, p=np.array(p1), n=np.array(n1))
-        p = (p0[0] + s * (p1[0] - p0[0]), p0[1] + s * (p1[1] - p0[1]), p0[2] + s * (p1[2] - p0[2]))
-        return Setpoint(t=t, p=np.array(p), n=np.array(rotate_z(n0, s * dyaw)))
+        p, n, _, _ = self._values(t)
+        return Setpoint(t, p, n)
 
     def rate_at(self, t: float) -> SetpointRate:
         """As `setpoint_rate_at`."""
-        t0, duration, p0, p1, n0, _, dyaw = self._active(t)
-        s, s_dot = _blend(t, t0, duration)
-        n = rotate_z(n0, s * dyaw)
-        k = s_dot * dyaw
-        return SetpointRate(
-            t=t,
-            v=np.array((s_dot * (p1[0] - p0[0]), s_dot * (p1[1] - p0[1]), s_dot * (p1[2] - p0[2]))),
-            n_dot=np.array((k * -n[1], k * n[0], k * 0.0)),
-        )
+        _, _, v, n_dot = self._values(t)
+        return SetpointRate(t, v, n_dot)
+
+    def setpoint(self, t: float) -> Setpoint:
+        """The set-point at t with its rate (`at` and `rate_at` in one)."""
+        p, n, v, n_dot = self._values(t)
+        return Setpoint(t, p, n, v, n_dot)
+
+
+def _arrays(
+    s: float,
+    s_dot: float,
+    p0: tuple[float, float, float],
+    p1: tuple[float, float, float],
+    n0: tuple[float, float, float],
+    n1: tuple[float, float, float],
+    dyaw: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """p*, n*, dp*/dt, dn*/dt of a transition at blend s, ds/dt = s_dot (1/s); at s >= 1 its
+    target's values exactly. dn*/dt = (dyaw ds/dt) e3 x n*."""
+    n = rotate_z(n0, s * dyaw)
+    k = s_dot * dyaw
+    v = (s_dot * (p1[0] - p0[0]), s_dot * (p1[1] - p0[1]), s_dot * (p1[2] - p0[2]))
+    n_dot = (k * -n[1], k * n[0], k * 0.0)
+    if s >= 1.0:
+        return np.array(p1), np.array(n1), np.array(v), np.array(n_dot)
+    p = (p0[0] + s * (p1[0] - p0[0]), p0[1] + s * (p1[1] - p0[1]), p0[2] + s * (p1[2] - p0[2]))
+    return np.array(p), np.array(n), np.array(v), np.array(n_dot)
 
 
 def _blend(t: float, t0: float, duration: float) -> tuple[float, float]:

@@ -31,6 +31,7 @@ from mocap.frames import PoseFrame
 __all__ = ["STATES", "Event", "FailsafeMachine", "LinkStatus", "Verdict"]
 
 STATES = ("fly", "hold", "descend", "land", "killed")
+_NEVER = -math.inf  # the last sight of a body never seen
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,11 @@ class LinkStatus:
     heartbeat_age: float
     battery_voltage: float | None = None
 
+    def __init__(self, heartbeat_age: float, battery_voltage: float | None = None) -> None:
+        d = self.__dict__  # written out as groundstation/signals.py's: built every tick
+        d["heartbeat_age"] = heartbeat_age
+        d["battery_voltage"] = battery_voltage
+
 
 @dataclass(frozen=True)
 class Verdict:
@@ -66,6 +72,23 @@ class Verdict:
     land: bool
     disarm: bool
     events: tuple[Event, ...]
+
+    def __init__(
+        self,
+        state: str,
+        integrate: bool,
+        setpoint: Setpoint | None,
+        land: bool,
+        disarm: bool,
+        events: tuple[Event, ...],
+    ) -> None:
+        d = self.__dict__  # written out as groundstation/signals.py's: built every tick
+        d["state"] = state
+        d["integrate"] = integrate
+        d["setpoint"] = setpoint
+        d["land"] = land
+        d["disarm"] = disarm
+        d["events"] = events
 
 
 class FailsafeMachine:
@@ -149,9 +172,10 @@ class FailsafeMachine:
         links: Mapping[str, LinkStatus] | None = None,
     ) -> Verdict:
         events: list[Event] = []
+        last_seen, tc = self._last_seen, frame.capture_time
         for b in frame.bodies:
             if b.valid:
-                self._last_seen[b.name] = frame.capture_time
+                last_seen[b.name] = tc
         if self.state not in ("land", "killed"):
             self._check_land(t, x, links or {}, events)
         if self.state in ("fly", "hold"):
@@ -173,13 +197,9 @@ class FailsafeMachine:
         elif self.state == "descend":
             setpoint = self._descent_setpoint(t)
             integrate = False
+        state = self.state
         return Verdict(
-            state=self.state,
-            integrate=integrate,
-            setpoint=setpoint,
-            land=self.state == "land",
-            disarm=self.state == "killed",
-            events=tuple(events),
+            state, integrate, setpoint, state == "land", state == "killed", tuple(events)
         )
 
     def body_ages(self, t: float) -> dict[str, float]:
@@ -187,7 +207,8 @@ class FailsafeMachine:
         return {n: t - self._last_seen.get(n, -math.inf) for n in self.body_names}
 
     def _stale_bodies(self, t: float, limit: float) -> list[str]:
-        return [n for n in self.body_names if t - self._last_seen.get(n, -math.inf) > limit]
+        seen = self._last_seen.get
+        return [n for n in self.body_names if t - seen(n, _NEVER) > limit]
 
     def _check_land(
         self, t: float, x: SystemState, links: Mapping[str, LinkStatus], events: list[Event]
@@ -202,19 +223,24 @@ class FailsafeMachine:
                 reasons.append(f"{name} link lost ({st.heartbeat_age:.1f} s without heartbeat)")
             if st.battery_voltage is not None and st.battery_voltage < lim.min_battery_voltage:
                 reasons.append(f"{name} battery low ({st.battery_voltage:.2f} V)")
-        if x.valid:
-            airborne = float(x.p[2]) > self.airborne_height  # cables are slack on the floor
-            lo, hi = np.asarray(lim.geofence_min), np.asarray(lim.geofence_max)
-            for name, p in (("bar", x.p), ("uav1", x.p_uav[0]), ("uav2", x.p_uav[1])):
-                if np.any(p < lo) or np.any(p > hi):
-                    reasons.append(f"geofence: {name} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})")
-            for i, c in enumerate(x.cable_dirs if airborne else ()):
-                angle = math.acos(max(-1.0, min(1.0, float(c[2]))))
-                if angle > lim.max_cable_angle:
-                    reasons.append(f"cable {i + 1} angle {math.degrees(angle):.0f} deg")
-            pitch = math.asin(max(-1.0, min(1.0, float(x.n[2]))))
-            if airborne and abs(pitch) > lim.max_bar_pitch:
-                reasons.append(f"bar pitch {math.degrees(pitch):.0f} deg")
+        if x.valid:  # plain floats: numpy's per-call cost on 3-vectors is most of a tick's
+            p = x.p.tolist()
+            airborne = p[2] > self.airborne_height  # cables are slack on the floor
+            lo0, lo1, lo2 = lim.geofence_min
+            hi0, hi1, hi2 = lim.geofence_max
+            p_uav = x.p_uav.tolist()
+            for name, q in (("bar", p), ("uav1", p_uav[0]), ("uav2", p_uav[1])):
+                q0, q1, q2 = q
+                if q0 < lo0 or q1 < lo1 or q2 < lo2 or q0 > hi0 or q1 > hi1 or q2 > hi2:
+                    reasons.append(f"geofence: {name} at ({q0:.2f}, {q1:.2f}, {q2:.2f})")
+            if airborne:
+                for i, c in enumerate(x.cable_dirs.tolist()):
+                    angle = math.acos(max(-1.0, min(1.0, c[2])))
+                    if angle > lim.max_cable_angle:
+                        reasons.append(f"cable {i + 1} angle {math.degrees(angle):.0f} deg")
+                pitch = math.asin(max(-1.0, min(1.0, x.n.item(2))))
+                if abs(pitch) > lim.max_bar_pitch:
+                    reasons.append(f"bar pitch {math.degrees(pitch):.0f} deg")
         if reasons:
             self._to(t, "land", "error", "; ".join(reasons), events)
 

@@ -123,11 +123,14 @@ class FlightSupervisor:
         """Each vehicle's tilt from its ATTITUDE telemetry (0 before the first)."""
         out = []
         for h in healths:
-            attitude = h.attitude
-            if attitude is None or not all(math.isfinite(a) for a in attitude):
-                out.append(0.0)
-            else:
-                out.append(_tilt(attitude))
+            attitude, tilt = h.attitude, 0.0
+            if attitude is not None:
+                for a in attitude:
+                    if not math.isfinite(a):
+                        break
+                else:
+                    tilt = _tilt(attitude)
+            out.append(tilt)
         return out
 
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
@@ -135,9 +138,12 @@ class FlightSupervisor:
         if t >= self.end_time and self.sup.state in ("fly", "hold"):
             self._log(self.sup.command(t, "land", sp))
         healths = [link.health() for link in self.links]
-        self._log(self.sup.check_tilt(t, self._tilts(healths)))
+        tilted = self.sup.check_tilt(t, self._tilts(healths))
+        if tilted:
+            self._log(tilted)
         verdict = self.sup.step(t, frame, x, sp, self.link_status(t, healths=healths))
-        self._log(verdict.events)
+        if verdict.events:
+            self._log(verdict.events)
         if verdict.disarm:
             if not self._ordered_disarm:
                 for link in self.links:
@@ -166,8 +172,7 @@ class FlightSupervisor:
             if done:
                 self.link_status(t, force=True)  # the log ends with the disarmed vehicles
             return Decision(integrate=False, commands=self._level(t, self._landing), stop=done)
-        integrate = verdict.integrate and t >= self.spool_until
-        return Decision(integrate=integrate, setpoint=verdict.setpoint)
+        return Decision(verdict.integrate and t >= self.spool_until, verdict.setpoint)
 
 
 def _tilt(attitude: Sequence[float]) -> float:
