@@ -216,10 +216,10 @@ class PlannedSetpoints:
 def _arrays(
     s: float,
     s_dot: float,
-    p0: tuple[float, float, float],
-    p1: tuple[float, float, float],
-    n0: tuple[float, float, float],
-    n1: tuple[float, float, float],
+    p0: Sequence[float],
+    p1: Sequence[float],
+    n0: Sequence[float],
+    n1: Sequence[float],
     dyaw: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """p*, n*, dp*/dt, dn*/dt of a transition at blend s, ds/dt = s_dot (1/s); at s >= 1 its
