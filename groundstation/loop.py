@@ -234,9 +234,11 @@ class Loop:
         truth = self.truth
         observers = tuple(self.observers)
         deadline, rc_prefix, scene_period = self.deadline, self.rc_prefix, self.scene_period
-        latencies = result.latencies
+        record_latency = result.latencies.append
         frames: Iterator[PoseFrame] = self.source.frames()
         from_receipt = self.latency_from_receipt
+        no_capture = -_INF
+        ticks = misses = invalid = 0  # counted here, stored in `result` at the end
         for frame in frames:
             t = frame.receive_time  # the tick's time: replays reproduce it exactly
             started = t if from_receipt else clock()
@@ -248,7 +250,7 @@ class Loop:
                 if decision.setpoint is not None:
                     sp = decision.setpoint
             capture = frame.capture_time
-            if capture > -_INF:  # a frame with every body lost may carry no capture time
+            if capture > no_capture:  # a frame with every body lost may carry no capture time
                 dt = 0.0 if prev_capture is None else capture - prev_capture
                 prev_capture = capture
             else:
@@ -257,7 +259,7 @@ class Loop:
                 ctl_state, out = control(ctl_state, x, sp, dt, decision.integrate)
                 commands = command(t, out.force, x.yaw_uav)
             else:
-                result.invalid_ticks += 1
+                invalid += 1
                 out = _zero_output(t)
                 commands = None
             if decision.commands is not None:
@@ -265,10 +267,10 @@ class Loop:
             if commands is not None:
                 send(commands)
             latency = clock() - started
-            result.ticks += 1
-            latencies.append(latency)
+            ticks += 1
+            record_latency(latency)
             missed = latency > deadline
-            result.deadline_misses += missed
+            misses += missed
             sent = commands if commands is not None else ()
             if rec is not None:
                 rec.write_frame(t, frame)
@@ -302,6 +304,7 @@ class Loop:
                     obs(tick)
             if decision.stop or (until is not None and t >= until):
                 break
+        result.ticks, result.deadline_misses, result.invalid_ticks = ticks, misses, invalid
         return result
 
 
