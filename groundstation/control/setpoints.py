@@ -192,9 +192,9 @@ class PlannedSetpoints:
         first one before that)."""
         k = max(bisect_right(self._t0, t, 1) - 1, 0)
         t0, duration, p0, p1, n0, n1, dyaw = self._floats[k]
-        s, s_dot = _blend(t, t0, duration)
-        if s_dot == 0.0 and s >= 1.0:
+        if duration <= 0.0 or t >= t0 + duration:  # _blend's (1, 0): the arrays built once
             return self._settled[k]
+        s, s_dot = _blend(t, t0, duration)
         return _arrays(s, s_dot, p0, p1, n0, n1, dyaw)
 
     def at(self, t: float) -> Setpoint:

@@ -9,6 +9,7 @@ import pytest
 
 from groundstation.control.setpoints import (
     PEAK_RATE_FACTOR,
+    PlannedSetpoints,
     Target,
     TransitionLimits,
     minimum_jerk,
@@ -138,3 +139,48 @@ def test_rejects_bad_missions():
         plan((Target(0.0, (0, 0, 1), (1.0, 0.0, 0.5)),), LIM)  # not horizontal
     with pytest.raises(ValueError):
         plan((Target(0.0, (0, 0, 1), (1, 0, 0)), Target(5, None, None), Target(4, None, None)), LIM)
+
+
+def _reference(t: float, trs) -> tuple:
+    """The set-point and its rate as the planner's formulas give them, in plain floats."""
+    k = max(i for i, tr in enumerate(trs) if i == 0 or tr.t0 <= t)
+    tr = trs[k]
+    if tr.duration <= 0.0 or t >= tr.t0 + tr.duration:
+        s, s_dot = 1.0, 0.0
+    else:
+        s, ds = minimum_jerk((t - tr.t0) / tr.duration)
+        s_dot = ds / tr.duration
+    p0, p1, n0 = (tuple(float(a) for a in v) for v in (tr.p0, tr.p1, tr.n0))
+    c, sn = math.cos(s * tr.dyaw), math.sin(s * tr.dyaw)
+    n = (c * n0[0] - sn * n0[1], sn * n0[0] + c * n0[1], 0.0)
+    if s >= 1.0:
+        p_out, n_out = p1, tuple(float(a) for a in tr.n1)
+    else:
+        p_out, n_out = tuple(a + s * (b - a) for a, b in zip(p0, p1, strict=True)), n
+    v = tuple(s_dot * (b - a) for a, b in zip(p0, p1, strict=True))
+    w = s_dot * tr.dyaw
+    return p_out, n_out, v, (w * -n[1], w * n[0], w * 0.0)
+
+
+def test_planned_setpoints_equal_the_formulas_bit_for_bit_and_share_finished_arrays():
+    """Every 4 ms through the paper mission (transition edges included): `setpoint` (one
+    evaluation a tick) is `at` and `rate_at` together and the formulas' floats exactly, signs
+    of zero included; after a transition's end the same read-only arrays come back."""
+    trs = plan(PAPER, LIM)
+    planned = PlannedSetpoints(trs)
+    edges = [tr.t0 + tr.duration for tr in trs] + [tr.t0 for tr in trs]
+    times = [k * 4e-3 for k in range(22_500)] + [
+        e + d * 1e-10 for e in edges for d in range(-20, 21)
+    ]
+    for t in times:
+        sp, at, rate = planned.setpoint(t), planned.at(t), planned.rate_at(t)
+        want = _reference(t, trs)
+        for got, (a, b) in zip(
+            want, ((sp.p, at.p), (sp.n, at.n), (sp.v, rate.v), (sp.n_dot, rate.n_dot)), strict=True
+        ):
+            assert a.tobytes() == b.tobytes() == np.array(got).tobytes(), t
+        assert sp.t == at.t == rate.t == t
+    late = planned.setpoint(200.0)
+    assert late.p is planned.setpoint(300.0).p and not late.p.flags.writeable
+    with pytest.raises(ValueError):
+        late.v[0] = 1.0
