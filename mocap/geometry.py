@@ -58,7 +58,7 @@ def quat_axis(q: Sequence[float], axis: int, sign: float = 1.0) -> tuple[float, 
     elif axis == 2:
         col = (2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y))
     else:
-        raise ValueError(f"axis must be 0, 1 or 2, got {axis}")
+        raise ValueError("axis must be 0 (x), 1 (y) or 2 (z)")  # constant: cheap in numba
     if sign == 1.0:
         return col
     return (sign * col[0], sign * col[1], sign * col[2])

@@ -158,13 +158,7 @@ def _fold(
         _update(a, 3, n0, n1, n2, tc, yaw, c)
 
 
-def _predicted(a: np.ndarray, k: int, tc: float, age: float) -> tuple[float, float, float]:
-    """Track k's value moved on by `age` s, if it is as of this frame (tc), else held."""
-    r = _TRACKS + 3 * k
-    x0, x1, x2 = a[r, 0], a[r, 1], a[r, 2]
-    if a[r + 2, 1] != tc:
-        return (x0, x1, x2)
-    return (x0 + age * a[r + 1, 0], x1 + age * a[r + 1, 1], x2 + age * a[r + 1, 2])
+_PREDICTED_ROWS = (0, 4, 5, 2)  # where _output puts each track's predicted value
 
 
 def _output(a: np.ndarray, tc: float, t: float, c: np.ndarray) -> None:
@@ -181,26 +175,30 @@ def _output(a: np.ndarray, tc: float, t: float, c: np.ndarray) -> None:
         age = t - tc
         if age < 0.0:  # max(t - tc, 0.0)
             age = 0.0
-    # only estimates as of this frame are predicted; a held (lost) body is not extrapolated
-    p0, p1, p2 = _predicted(a, 0, tc, age)
-    a0, a1, a2 = _predicted(a, 3, tc, age)
+    # each track's value moved on by `age`, if it is as of this frame (a held, lost body is
+    # not extrapolated), into rows p, p_uav and (before normalising) n
+    for k in range(4):
+        row, r = _PREDICTED_ROWS[k], _TRACKS + 3 * k
+        held = a[r + 2, 1] != tc
+        for i in range(3):
+            a[row, i] = a[r, i] if held else a[r, i] + age * a[r + 1, i]
+    p0, p1, p2 = a[0, 0], a[0, 1], a[0, 2]
+    a0, a1, a2 = a[2, 0], a[2, 1], a[2, 2]
     na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     n0, n1, n2 = a0 / na, a1 / na, a2 / na
     ra = _TRACKS + 10  # the attitude track's rate row
     r0, r1, r2 = a[ra, 0], a[ra, 1], a[ra, 2]
     cc = n0 * r0 + n1 * r1 + n2 * r2
     d0, d1, d2 = r0 - n0 * cc, r1 - n1 * cc, r2 - n2 * cc  # tangent part of dn/dt
-    a[0, 0], a[0, 1], a[0, 2] = p0, p1, p2
     a[1, 0], a[1, 1], a[1, 2] = a[_TRACKS + 1, 0], a[_TRACKS + 1, 1], a[_TRACKS + 1, 2]
     a[2, 0], a[2, 1], a[2, 2] = n0, n1, n2
     a[3, 0], a[3, 1], a[3, 2] = n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0
     for i in range(2):
-        u0, u1, u2 = _predicted(a, 1 + i, tc, age)
+        u0, u1, u2 = a[4 + i, 0], a[4 + i, 1], a[4 + i, 2]
         d = c[_D1 + i]
         e0, e1, e2 = u0 - (p0 + d * n0), u1 - (p1 + d * n1), u2 - (p2 + d * n2)
         ne = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         rv = _TRACKS + 3 * (1 + i) + 1
-        a[4 + i, 0], a[4 + i, 1], a[4 + i, 2] = u0, u1, u2
         a[6 + i, 0], a[6 + i, 1], a[6 + i, 2] = a[rv, 0], a[rv, 1], a[rv, 2]
         a[8 + i, 0], a[8 + i, 1], a[8 + i, 2] = e0 / ne, e1 / ne, e2 / ne
     max_gap = c[_MAX_GAP]
@@ -230,12 +228,15 @@ def estimate(
     carries valid (1 bar, 2 uav1, 4 uav2), captured at tc, estimated at loop time t (s);
     `c` from `estimator_constants`. Returns the new array."""
     a = state.copy()
-    if seen & 1:
-        _fold(a, 0, p0, q0, tc, c)
-    if seen & 2:
-        _fold(a, 1, p1, q1, tc, c)
-    if seen & 4:
-        _fold(a, 2, p2, q2, tc, c)
+    for k in range(3):  # one call site of _fold: a third of the compile time of three
+        if seen & (1 << k):
+            if k == 0:
+                pos, quat = p0, q0
+            elif k == 1:
+                pos, quat = p1, q1
+            else:
+                pos, quat = p2, q2
+            _fold(a, k, pos, quat, tc, c)
     _output(a, tc, t, c)
     return a
 
@@ -252,7 +253,7 @@ def _compiled_estimate() -> Callable[..., np.ndarray]:
             quat_axis=compiled(quat_axis),
             _update=compiled(_update, alpha_beta_gains=compiled(alpha_beta_gains)),
         ),
-        _output=compiled(_output, _predicted=compiled(_predicted)),
+        _output=compiled(_output),
     )
     if hasattr(kernel, "disable_compile"):
         p, q = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
