@@ -278,6 +278,7 @@ class Estimator:
         self.body_names = tuple(body_names)
         self._constants = estimator_constants(params)
         self._estimate = _compiled_estimate()
+        self._convert = False  # set once a frame's poses were not float64 arrays
 
     def initial_state(self) -> np.ndarray:
         """Nothing seen yet."""
@@ -313,6 +314,8 @@ class Estimator:
             b0, b1, b2 = self._poses(frame)
         seen = (1 if b0.valid else 0) | (2 if b1.valid else 0) | (4 if b2.valid else 0)
         tc = frame.capture_time
+        if self._convert:
+            return self._converted(state, (b0, b1, b2), seen, tc, t)
         try:
             a = self._estimate(
                 state,
@@ -327,10 +330,27 @@ class Estimator:
                 tc,
                 t,
             )
-        except TypeError:  # not float64 arrays (lists, float32, read-only): the same numbers
-            poses = (b0.position, b0.orientation, b1.position, b1.orientation)
-            arrays = [np.array(v, dtype=float) for v in (*poses, b2.position, b2.orientation)]
-            a = self._estimate(state, self._constants, *arrays, seen, float(tc), float(t))
-        return a, SystemState(
-            t, tc, a[0], a[1], a[2], a[3], a[4:6], a[6:8], a[10, 0:2], a[8:10], a.item(10, 2) != 0.0
+        except TypeError:  # not float64 arrays: converted from now on (a failed dispatch
+            self._convert = True  # costs half a millisecond)
+            return self._converted(state, (b0, b1, b2), seen, tc, t)
+        return a, _system_state(a, tc, t)
+
+    def _converted(
+        self, state: np.ndarray, poses: Sequence[BodyPose], seen: int, tc: float, t: float
+    ) -> tuple[np.ndarray, SystemState]:
+        """`step` for poses that are not float64 arrays (lists, float32, read-only): the
+        same numbers as the poses converted to float64 first."""
+        p0, q0, p1, q1, p2, q2 = (
+            np.array(v, dtype=float) for b in poses for v in (b.position, b.orientation)
         )
+        a = self._estimate(
+            state, self._constants, p0, q0, p1, q1, p2, q2, seen, float(tc), float(t)
+        )
+        return a, _system_state(a, tc, t)
+
+
+def _system_state(a: np.ndarray, tc: float, t: float) -> SystemState:
+    """The estimate in the estimator's array `a` as a SystemState of views of its rows."""
+    return SystemState(
+        t, tc, a[0], a[1], a[2], a[3], a[4:6], a[6:8], a[10, 0:2], a[8:10], a.item(10, 2) != 0.0
+    )
