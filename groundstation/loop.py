@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
+from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState, direct_init
 from mocap.frames import MocapSource, PoseFrame
 
 __all__ = [
@@ -85,6 +85,7 @@ class Controller(Protocol):
     ) -> tuple[Any, ControlOutput]: ...
 
 
+@direct_init
 @dataclass(frozen=True)
 class Decision:
     """The supervisor's word for one tick.
@@ -99,19 +100,6 @@ class Decision:
     commands: tuple[RcCommand, ...] | None = None
     stop: bool = False
 
-    def __init__(
-        self,
-        integrate: bool = True,
-        setpoint: Setpoint | None = None,
-        commands: tuple[RcCommand, ...] | None = None,
-        stop: bool = False,
-    ) -> None:  # written out as groundstation/signals.py's: half the generated one's cost
-        d = self.__dict__
-        d["integrate"] = integrate
-        d["setpoint"] = setpoint
-        d["commands"] = commands
-        d["stop"] = stop
-
 
 class Supervisor(Protocol):
     """The loop's supervisor: per tick, may replace the set-point and the commands, or stop
@@ -120,6 +108,7 @@ class Supervisor(Protocol):
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision: ...
 
 
+@direct_init
 @dataclass(frozen=True)
 class Tick:
     """Everything one tick saw and did (what observers and the recorder get)."""
@@ -132,27 +121,6 @@ class Tick:
     commands: tuple[RcCommand, ...]
     decision: Decision
     latency: float  # s of wall time from frame receipt to commands sent
-
-    def __init__(
-        self,
-        t: float,
-        frame: PoseFrame,
-        state: SystemState,
-        setpoint: Setpoint,
-        output: ControlOutput,
-        commands: tuple[RcCommand, ...],
-        decision: Decision,
-        latency: float,
-    ) -> None:  # written out as groundstation/signals.py's
-        d = self.__dict__
-        d["t"] = t
-        d["frame"] = frame
-        d["state"] = state
-        d["setpoint"] = setpoint
-        d["output"] = output
-        d["commands"] = commands
-        d["decision"] = decision
-        d["latency"] = latency
 
 
 class TickObserver(Protocol):

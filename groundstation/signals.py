@@ -3,22 +3,60 @@
 World frame z up (the papers' e3), SI units; vehicle arrays are indexed 0 for uav1, 1 for
 uav2. Every record carries `t`, the loop clock's time in seconds.
 
-Their `__init__`s are written out: the generated one of a frozen dataclass sets each field
-through `object.__setattr__`, twice as slow, and these are built several times a tick
-(tests/groundstation/test_signals.py checks that each matches its fields).
+They are built several times a tick, so `direct_init` gives each an `__init__` that stores
+its fields straight into the instance (the generated one of a frozen dataclass goes through
+`object.__setattr__` per field, twice as slow).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
-__all__ = ["RC_CHANNEL_COUNT", "ControlOutput", "RcCommand", "Setpoint", "SystemState"]
+__all__ = [
+    "RC_CHANNEL_COUNT",
+    "ControlOutput",
+    "RcCommand",
+    "Setpoint",
+    "SystemState",
+    "direct_init",
+]
 
 RC_CHANNEL_COUNT = 18
 
+_Record = TypeVar("_Record", bound=type)
 
+
+def direct_init(cls: _Record) -> _Record:
+    """A frozen dataclass with the same `__init__` (its fields in order, their defaults) that
+    writes the fields into the instance's `__dict__` directly; generated as `dataclasses`
+    generates its own. Frozen stays frozen: only assignment after `__init__` is refused."""
+    fields = dataclasses.fields(cls)
+    defaults = {}
+    params = []
+    for f in fields:
+        if f.default_factory is not dataclasses.MISSING:
+            raise TypeError(f"{cls.__name__}.{f.name}: direct_init takes no default_factory")
+        if f.default is dataclasses.MISSING:
+            params.append(f.name)
+        else:
+            defaults[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+    lines = [f"def __init__(self, {', '.join(params)}):", "    d = self.__dict__"]
+    lines += [f"    d[{f.name!r}] = {f.name}" for f in fields]
+    namespace: dict = {}
+    exec("\n".join(lines), defaults, namespace)
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = f"The {cls.__name__} of these fields."
+    cls.__init__ = init  # type: ignore[misc]
+    return cls
+
+
+@direct_init
 @dataclass(frozen=True)
 class SystemState:
     """The estimator's view of the quadrotors-bar system (the state z of (1)).
@@ -44,34 +82,8 @@ class SystemState:
     cable_dirs: np.ndarray
     valid: bool = True
 
-    def __init__(
-        self,
-        t: float,
-        capture_time: float,
-        p: np.ndarray,
-        v: np.ndarray,
-        n: np.ndarray,
-        omega: np.ndarray,
-        p_uav: np.ndarray,
-        v_uav: np.ndarray,
-        yaw_uav: np.ndarray,
-        cable_dirs: np.ndarray,
-        valid: bool = True,
-    ) -> None:
-        d = self.__dict__
-        d["t"] = t
-        d["capture_time"] = capture_time
-        d["p"] = p
-        d["v"] = v
-        d["n"] = n
-        d["omega"] = omega
-        d["p_uav"] = p_uav
-        d["v_uav"] = v_uav
-        d["yaw_uav"] = yaw_uav
-        d["cable_dirs"] = cable_dirs
-        d["valid"] = valid
 
-
+@direct_init
 @dataclass(frozen=True)
 class Setpoint:
     """The desired bar pose: position p* (m) and unit attitude n*: horizontal for the PID law
@@ -84,22 +96,8 @@ class Setpoint:
     v: np.ndarray | None = None  # dp*/dt, m/s (None: a still set-point)
     n_dot: np.ndarray | None = None  # dn*/dt, 1/s
 
-    def __init__(
-        self,
-        t: float,
-        p: np.ndarray,
-        n: np.ndarray,
-        v: np.ndarray | None = None,
-        n_dot: np.ndarray | None = None,
-    ) -> None:
-        d = self.__dict__
-        d["t"] = t
-        d["p"] = p
-        d["n"] = n
-        d["v"] = v
-        d["n_dot"] = n_dot
 
-
+@direct_init
 @dataclass(frozen=True)
 class ControlOutput:
     """What a controller commands: each vehicle's 3-D force (N, world frame), plus the
@@ -115,22 +113,8 @@ class ControlOutput:
     position_error: np.ndarray
     velocity_error: np.ndarray
 
-    def __init__(
-        self,
-        t: float,
-        force: np.ndarray,
-        integral: np.ndarray,
-        position_error: np.ndarray,
-        velocity_error: np.ndarray,
-    ) -> None:
-        d = self.__dict__
-        d["t"] = t
-        d["force"] = force
-        d["integral"] = integral
-        d["position_error"] = position_error
-        d["velocity_error"] = velocity_error
 
-
+@direct_init
 @dataclass(frozen=True)
 class RcCommand:
     """One RC_CHANNELS_OVERRIDE for one vehicle: the 18 channel values (us PWM; ArduPilot's
@@ -139,9 +123,3 @@ class RcCommand:
     t: float
     vehicle: str
     channels: tuple[int, ...]
-
-    def __init__(self, t: float, vehicle: str, channels: tuple[int, ...]) -> None:
-        d = self.__dict__
-        d["t"] = t
-        d["vehicle"] = vehicle
-        d["channels"] = channels

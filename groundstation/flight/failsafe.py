@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from groundstation.config import SupervisorConfig
-from groundstation.signals import Setpoint, SystemState
+from groundstation.signals import Setpoint, SystemState, direct_init
 from mocap.frames import PoseFrame
 
 __all__ = ["STATES", "Event", "FailsafeMachine", "LinkStatus", "Verdict"]
@@ -44,6 +44,7 @@ class Event:
     reason: str
 
 
+@direct_init
 @dataclass(frozen=True)
 class LinkStatus:
     """What the supervisor needs of a vehicle link (`LinkHealth` of the links has it)."""
@@ -51,12 +52,8 @@ class LinkStatus:
     heartbeat_age: float
     battery_voltage: float | None = None
 
-    def __init__(self, heartbeat_age: float, battery_voltage: float | None = None) -> None:
-        d = self.__dict__  # written out as groundstation/signals.py's: built every tick
-        d["heartbeat_age"] = heartbeat_age
-        d["battery_voltage"] = battery_voltage
 
-
+@direct_init
 @dataclass(frozen=True)
 class Verdict:
     """The supervisor's word for one tick.
@@ -72,23 +69,6 @@ class Verdict:
     land: bool
     disarm: bool
     events: tuple[Event, ...]
-
-    def __init__(
-        self,
-        state: str,
-        integrate: bool,
-        setpoint: Setpoint | None,
-        land: bool,
-        disarm: bool,
-        events: tuple[Event, ...],
-    ) -> None:
-        d = self.__dict__  # written out as groundstation/signals.py's: built every tick
-        d["state"] = state
-        d["integrate"] = integrate
-        d["setpoint"] = setpoint
-        d["land"] = land
-        d["disarm"] = disarm
-        d["events"] = events
 
 
 class FailsafeMachine:

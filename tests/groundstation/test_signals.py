@@ -1,5 +1,5 @@
-"""The signal records' hand-written `__init__`s (groundstation/signals.py) against their
-dataclass fields, and the dataclass behaviour they keep."""
+"""`direct_init` (groundstation/signals.py): the records' `__init__`s against their dataclass
+fields, and the dataclass behaviour they keep."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import pickle
 import numpy as np
 import pytest
 
+from groundstation.flight.failsafe import LinkStatus, Verdict
 from groundstation.loop import Decision, Tick
-from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
+from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState, direct_init
 
-RECORDS = (SystemState, Setpoint, ControlOutput, RcCommand, Tick, Decision)
+RECORDS = (SystemState, Setpoint, ControlOutput, RcCommand, Tick, Decision, LinkStatus, Verdict)
 
 
 @pytest.mark.parametrize("cls", RECORDS, ids=lambda c: c.__name__)
@@ -55,3 +56,12 @@ def test_defaults_apply() -> None:
     nan3 = np.full(3, np.nan)
     assert SystemState(0.0, 0.0, nan3, nan3, nan3, nan3, nan3, nan3, nan3, nan3).valid is True
     assert Decision() == Decision(True, None, None, False)
+
+
+def test_direct_init_refuses_a_default_factory() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class WithList:
+        items: list = dataclasses.field(default_factory=list)
+
+    with pytest.raises(TypeError, match=r"WithList\.items: direct_init takes no default_factory"):
+        direct_init(WithList)
