@@ -30,6 +30,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from groundstation.signals import direct_init
 from sitl.protocol.signing import SignedMAVLink
 
 __all__ = [
@@ -61,6 +62,7 @@ class LinkError(RuntimeError):
     """A vehicle refused a command or did not answer; the message names the vehicle."""
 
 
+@direct_init  # built for each link every tick (the supervisor reads it)
 @dataclass(frozen=True)
 class LinkHealth:
     """One vehicle link's health, on our clock.

@@ -11,10 +11,21 @@ import numpy as np
 import pytest
 
 from groundstation.flight.failsafe import LinkStatus, Verdict
+from groundstation.flight.links import LinkHealth
 from groundstation.loop import Decision, Tick
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState, direct_init
 
-RECORDS = (SystemState, Setpoint, ControlOutput, RcCommand, Tick, Decision, LinkStatus, Verdict)
+RECORDS = (
+    SystemState,
+    Setpoint,
+    ControlOutput,
+    RcCommand,
+    Tick,
+    Decision,
+    LinkStatus,
+    Verdict,
+    LinkHealth,
+)
 
 
 @pytest.mark.parametrize("cls", RECORDS, ids=lambda c: c.__name__)
