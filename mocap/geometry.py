@@ -1,7 +1,9 @@
 """Rotation helpers shared by every package.
 
 Quaternions are (x, y, z, w), scalar last, as Foxglove uses; rotation matrices map body
-coordinates to world coordinates (world frame z up, the papers' e3).
+coordinates to world coordinates (world frame z up, the papers' e3). The helpers on plain
+floats (those that build no numpy array) also compile with numba: a kernel elsewhere passes
+them to `sitl.model.compiled.compiled` as deps (mocap itself imports neither sitl nor numba).
 """
 
 from __future__ import annotations
@@ -195,7 +197,7 @@ def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:
     (FRD -> FLU); then the ZYX Euler angles of R_ned. Heading h (about +z from +x) gives
     yaw = pi/2 - h (wrapped to (-pi, pi]); roll is unchanged and pitch changes sign.
     """
-    x, y, z, w = (float(v) for v in q)
+    x, y, z, w = map(float, q)
     # the entries of R (body FLU -> world ENU) that R_ned = A R B needs: rows (r1, r0, -r2),
     # columns 1 and 2 negated
     n00 = 2 * (x * y + z * w)  # r10
