@@ -244,7 +244,7 @@ def estimate(
 @functools.cache
 def _compiled_estimate() -> Callable[..., np.ndarray]:
     """`estimate` compiled, for float64 arrays only (any other input raises TypeError at
-    once instead of compiling mid-flight); built on first use."""
+    once instead of compiling mid-flight)."""
     kernel = compiled(
         estimate,
         _fold=compiled(
@@ -261,6 +261,11 @@ def _compiled_estimate() -> Callable[..., np.ndarray]:
         kernel.disable_compile()
     return kernel
 
+
+# Compiled (or loaded from numba's cache) when this module is imported, not when an Estimator
+# is built: a flight builds its pipeline after arming, where the 0.5 s of a cache load (or
+# the seconds of a first compile) without polling the links would fire the link failsafe.
+_compiled_estimate()
 
 _MISSING = BodyPose("", np.full(3, np.nan), np.full(4, np.nan), False)
 
