@@ -280,7 +280,7 @@ _INF = float("inf")
 
 
 def _floats(a: np.ndarray | None) -> list[float] | None:
-    return None if a is None else [float(v) for v in a]
+    return None if a is None else np.asarray(a, dtype=float).tolist()  # floats, as float(v)
 
 
 def _commands_record(commands: Sequence[RcCommand] | None) -> dict:
