@@ -13,8 +13,17 @@ fast simulation has (its summary bookkeeping).
 Run: ``python tests/benchmarks/bench_estimator.py [seconds]`` or
 ``pytest tests/benchmarks/bench_estimator.py -s -m benchmark``.
 
-Numbers on this 2-core machine, shared by other jobs (us per tick, before -> after issue 14):
-estimator 20.3 -> 3.6, set-point 4.4 -> 1.2 (settled) and 5.3 -> 3.6 (during a move).
+Issue 14, on this 2-core machine shared with other jobs (load 2 to 7), CPU us per tick, best
+of 5, the same session before -> after:
+
+    estimator (Estimator.step)             22.3 -> 4.9   one compiled kernel, views as SystemState
+    set-point, all ticks                    5.1 -> 0.95  settled 5.1 -> 0.83, moving 5.9 -> 2.8
+    loop glue (Loop.run, trivial ends)      3.2 -> 2.5
+    supervisor (FlightSupervisor.decide)   34.4 -> 12.0  of which both links' health 5.2 -> 2.5
+
+The estimator's kernel compiles in about 2 s of CPU on a fresh numba cache (0.2 s to load it
+from the cache after, plus 0.3 s for importing numba), when groundstation.control.estimator
+is imported.
 """
 
 from __future__ import annotations
