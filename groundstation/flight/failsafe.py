@@ -215,10 +215,10 @@ class FailsafeMachine:
                     reasons.append(f"geofence: {name} at ({q0:.2f}, {q1:.2f}, {q2:.2f})")
             if airborne:
                 for i, c in enumerate(x.cable_dirs.tolist()):
-                    angle = math.acos(max(-1.0, min(1.0, c[2])))
+                    angle = math.acos(_unit_clamp(c[2]))
                     if angle > lim.max_cable_angle:
                         reasons.append(f"cable {i + 1} angle {math.degrees(angle):.0f} deg")
-                pitch = math.asin(max(-1.0, min(1.0, x.n.item(2))))
+                pitch = math.asin(_unit_clamp(x.n.item(2)))
                 if abs(pitch) > lim.max_bar_pitch:
                     reasons.append(f"bar pitch {math.degrees(pitch):.0f} deg")
         if reasons:
@@ -245,3 +245,9 @@ class FailsafeMachine:
         return self._descend_from is not None and float(self._descent_setpoint(t).p[2]) <= (
             self.floor_height + 1e-9
         )
+
+
+def _unit_clamp(v: float) -> float:
+    """max(-1.0, min(1.0, v)) without the builtins' cost, NaN -> 1.0 as theirs."""
+    m = v if v < 1.0 else 1.0
+    return m if m > -1.0 else -1.0
