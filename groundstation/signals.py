@@ -2,19 +2,61 @@
 
 World frame z up (the papers' e3), SI units; vehicle arrays are indexed 0 for uav1, 1 for
 uav2. Every record carries `t`, the loop clock's time in seconds.
+
+They are built several times a tick, so `direct_init` gives each an `__init__` that stores
+its fields straight into the instance (the generated one of a frozen dataclass goes through
+`object.__setattr__` per field, twice as slow).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
-__all__ = ["RC_CHANNEL_COUNT", "ControlOutput", "RcCommand", "Setpoint", "SystemState"]
+__all__ = [
+    "RC_CHANNEL_COUNT",
+    "ControlOutput",
+    "RcCommand",
+    "Setpoint",
+    "SystemState",
+    "direct_init",
+]
 
 RC_CHANNEL_COUNT = 18
 
+_Record = TypeVar("_Record", bound=type)
 
+
+def direct_init(cls: _Record) -> _Record:
+    """A frozen dataclass with the same `__init__` (its fields in order, their defaults) that
+    writes the fields into the instance's `__dict__` directly; generated as `dataclasses`
+    generates its own. Frozen stays frozen: only assignment after `__init__` is refused."""
+    fields = dataclasses.fields(cls)
+    defaults = {}
+    params = []
+    for f in fields:
+        if f.default_factory is not dataclasses.MISSING:
+            raise TypeError(f"{cls.__name__}.{f.name}: direct_init takes no default_factory")
+        if f.default is dataclasses.MISSING:
+            params.append(f.name)
+        else:
+            defaults[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+    lines = [f"def __init__(self, {', '.join(params)}):", "    d = self.__dict__"]
+    lines += [f"    d[{f.name!r}] = {f.name}" for f in fields]
+    namespace: dict = {}
+    exec("\n".join(lines), defaults, namespace)
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = f"The {cls.__name__} of these fields."
+    cls.__init__ = init  # type: ignore[misc]
+    return cls
+
+
+@direct_init
 @dataclass(frozen=True)
 class SystemState:
     """The estimator's view of the quadrotors-bar system (the state z of (1)).
@@ -41,6 +83,7 @@ class SystemState:
     valid: bool = True
 
 
+@direct_init
 @dataclass(frozen=True)
 class Setpoint:
     """The desired bar pose: position p* (m) and unit attitude n*: horizontal for the PID law
@@ -54,6 +97,7 @@ class Setpoint:
     n_dot: np.ndarray | None = None  # dn*/dt, 1/s
 
 
+@direct_init
 @dataclass(frozen=True)
 class ControlOutput:
     """What a controller commands: each vehicle's 3-D force (N, world frame), plus the
@@ -70,6 +114,7 @@ class ControlOutput:
     velocity_error: np.ndarray
 
 
+@direct_init
 @dataclass(frozen=True)
 class RcCommand:
     """One RC_CHANNELS_OVERRIDE for one vehicle: the 18 channel values (us PWM; ArduPilot's
