@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.analysis.identify import previous_integral_warning
-from groundstation.config import Config, Mission, with_overrides
+from groundstation.config import Config, ConfigError, Mission, with_overrides
 from groundstation.console.panel import EVENT_LINES, ConsoleStatus, VehicleEvents, format_event
 from groundstation.control.actuation import level_channels
 from groundstation.flight.arming import ArmTiming, RcStreamer, arm_all, disarm_all
@@ -199,6 +199,14 @@ def fly(
             "refused: fly has a lift-off and landing sequence for the PID law (43) only; "
             "the admittance law is simulation-only for now (docs/tognon.md)"
         )
+        return FlightResult(1, [])
+    # Built once here, before any link is open, for its compiled kernels: the flight builds
+    # its pipeline again after arming, where loading them (0.5 s from numba's cache, seconds
+    # on a first compile) would stall the links' heartbeats and fire the link failsafe.
+    try:
+        build_pipeline(config, mission)
+    except ConfigError as exc:
+        echo(f"refused: {exc}")
         return FlightResult(1, [])
 
     clock = WallClock()
