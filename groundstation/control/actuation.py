@@ -42,7 +42,7 @@ from sitl.model.arducopter import (
     throttle_control_in,
     throttle_control_mid,
 )
-from sitl.model.compiled import compiled
+from sitl.model.compiled import compiled, freeze
 
 __all__ = [
     "Actuation",
@@ -278,8 +278,8 @@ def compiled_actuation_kernel() -> Callable[..., Any]:
     c = np.array([vehicle_constants(_WARM_UP)])
     tables = vehicle_tables(_WARM_UP)[None, :, :]
     force, ones = np.array([[0.0, 0.0, 10.0]]), np.ones(1)
-    kernel(np.empty((1, RC_CHANNEL_COUNT), dtype=np.int64), c, tables, force, ones, ones)
-    return kernel
+    out = np.empty((1, RC_CHANNEL_COUNT), dtype=np.int64)
+    return freeze(kernel, out, c, tables, force, ones, ones)
 
 
 def _channel_constants(ch: RcChannelMap) -> list[float]:
@@ -455,7 +455,10 @@ class Actuation:
             if k.shape != h.shape:
                 raise IndexError(f"{len(k)} thrust factor estimates for {len(h)} vehicles")
         out = np.empty(self._out_shape, dtype=np.int64)
-        handed_back = self._kernel(out, self._consts, self._tables, f, h, k)
+        try:
+            handed_back = self._kernel(out, self._consts, self._tables, f, h, k)
+        except TypeError:  # arrays of another kind than the kernel's (`freeze`): same numbers
+            handed_back = actuation_kernel(out, self._consts, self._tables, f, h, k)
         rows: list[Any] = out.tolist()
         if handed_back:
             for i, row in enumerate(rows):

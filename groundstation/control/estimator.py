@@ -40,7 +40,7 @@ import numpy as np
 from groundstation.signals import SystemState
 from mocap.frames import BodyPose, PoseFrame
 from mocap.geometry import quat_axis, yaw_of_quat
-from sitl.model.compiled import compiled
+from sitl.model.compiled import compiled, freeze
 
 __all__ = [
     "STATE_ROWS",
@@ -255,11 +255,8 @@ def _compiled_estimate() -> Callable[..., np.ndarray]:
         ),
         _output=compiled(_output),
     )
-    if hasattr(kernel, "disable_compile"):
-        p, q = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
-        kernel(np.zeros((STATE_ROWS, 3)), np.ones(8), p, q, p, q, p, q, 7, 0.0, 0.0)
-        kernel.disable_compile()
-    return kernel
+    p, q = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+    return freeze(kernel, np.zeros((STATE_ROWS, 3)), np.ones(8), p, q, p, q, p, q, 7, 0.0, 0.0)
 
 
 # Compiled (or loaded from numba's cache) when this module is imported, not when an Estimator

@@ -35,7 +35,7 @@ import numpy as np
 
 from groundstation.control.setpoints import SetpointRate
 from groundstation.signals import ControlOutput, Setpoint, SystemState
-from sitl.model.compiled import compiled
+from sitl.model.compiled import compiled, freeze
 
 __all__ = [
     "EXPERIMENT_GAINS",
@@ -305,10 +305,12 @@ class PidLaw:
         if not moving:
             v = n_dot = _NO_RATE
         out = np.empty((4, 2, 3))
-        self._kernel(
-            out, self._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n, x.omega,
-            dt, moving, integrate and x.valid,
-        )  # fmt: skip
+        args = (out, self._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n,
+                x.omega, dt, moving, integrate and x.valid)  # fmt: skip
+        try:
+            self._kernel(*args)
+        except TypeError:  # arrays of another kind than the kernel's (`freeze`): same numbers
+            pid_kernel(*args)
         return PidState(xi=out[3, 1, :2]), ControlOutput(x.t, out[0], out[3, 0, :2], out[1], out[2])
 
     def yaw_damping(
@@ -445,6 +447,5 @@ def compiled_pid_kernel() -> Callable[..., Any]:
         _yaw_push=compiled(_yaw_push, _sat=sat_c),
     )
     v3, v23 = np.ones(3), np.ones((2, 3))
-    kernel(np.empty((4, 2, 3)), np.ones(_N_CONSTS), np.ones(2), v23, v23, v3, v3, v3, v3, v3, v3,
-           0.01, True, True)  # fmt: skip
-    return kernel
+    return freeze(kernel, np.empty((4, 2, 3)), np.ones(_N_CONSTS), np.ones(2), v23, v23, v3, v3,
+                  v3, v3, v3, v3, 0.01, True, True)  # fmt: skip

@@ -17,7 +17,9 @@ import types
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["compiled"]
+import numpy as np
+
+__all__ = ["compiled", "freeze"]
 
 
 def compiled(f: Callable[..., Any], **deps: Callable[..., Any]) -> Callable[..., Any]:
@@ -59,3 +61,26 @@ def _code_bytes(code: types.CodeType) -> bytes:
         for c in code.co_consts
     ]
     return b"\1".join([code.co_code, repr(code.co_names).encode(), *consts])
+
+
+def freeze(kernel: Callable[..., Any], *args: Any, outputs: int = 1) -> Callable[..., Any]:
+    """`kernel` called on `args` (its first `outputs` are the arrays it writes) and on the
+    same with every other array read-only, then kept from compiling again, so no tick ever
+    compiles (seconds on a fresh machine: in flight, a stall that fires the failsafes).
+    Calls whose arrays differ from `args` only in being read-only or writable use these two
+    versions (numba converts writable to read-only); any other type raises TypeError at
+    once. A plain function (numba missing) is returned as it is."""
+    if not hasattr(kernel, "disable_compile"):
+        return kernel
+    kernel(*args)
+    kernel(*(_readonly(a) if k >= outputs else a for k, a in enumerate(args)))
+    kernel.disable_compile()
+    return kernel
+
+
+def _readonly(a: Any) -> Any:
+    if not isinstance(a, np.ndarray):
+        return a
+    b = a.copy()
+    b.flags.writeable = False
+    return b

@@ -269,3 +269,40 @@ def test_expo_bisection_compiled_equals_plain() -> None:
 if __name__ == "__main__":
     print(f'LAW_DIGEST = "{_law_digest()}"')
     print(f'ACTUATION_DIGEST = "{_actuation_digest()}"')
+
+
+def _variants(a: np.ndarray) -> list[np.ndarray]:
+    """a as read-only, as a non-contiguous view and as itself."""
+    ro = a.copy()
+    ro.flags.writeable = False
+    strided = np.repeat(a[..., None], 2, axis=-1)[..., 0]
+    return [a, ro, strided]
+
+
+def test_no_tick_compiles_and_any_array_kind_gives_the_same_numbers() -> None:
+    """The per-tick kernels never compile after warm-up (`freeze`: in flight a compile is a
+    stall of seconds that fires the failsafes): read-only set-points (a finished transition
+    shares them) use the read-only version, other kinds of arrays fall back to plain Python
+    with the same bits."""
+    from groundstation.control.estimator import _compiled_estimate
+
+    kernels = (law_mod.compiled_pid_kernel(), act_mod.compiled_actuation_kernel())
+    for kernel in (*kernels, _compiled_estimate()):
+        assert not kernel._can_compile, kernel
+    counts = [len(k.signatures) for k in kernels]
+    law = _laws()[1]
+    act = Actuation([default_arducopter_params(32.0, 0.5)] * 2)
+    for _, state, x, sp, dt, integrate, rate in _law_cases(60):
+        ref_state, ref = law.step(state, x, sp, dt, integrate, rate)
+        for p in _variants(sp.p):
+            for n in _variants(sp.n):
+                new_state, out = law.step(state, x, Setpoint(sp.t, p, n), dt, integrate, rate)
+                assert _canonical(out.force) == _canonical(ref.force)
+                assert _canonical(new_state.xi) == _canonical(ref_state.xi)
+        if not np.isfinite(ref.force).all():
+            continue
+        ref_cmd = act.command(0.0, ref.force, x.yaw_uav)
+        for f in _variants(ref.force):
+            for h in _variants(np.asarray(x.yaw_uav)):
+                assert act.command(0.0, f, h) == ref_cmd
+    assert [len(k.signatures) for k in kernels] == counts
