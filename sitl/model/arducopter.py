@@ -55,6 +55,7 @@ __all__ = [
     "angle_boost",
     "battery_voltage",
     "compiled_stabilize",
+    "compiled_thrust",
     "default_arducopter_params",
     "delivered_thrust",
     "hover_expo",
@@ -519,6 +520,17 @@ def thrust_floats(
     if true_expo == true_expo:
         throttle = actuator_thrust(actuator_root(throttle, e, e1sq), true_expo)
     return throttle * thrust_max * thrust_fraction(t, loss_per_minute)
+
+
+@functools.cache
+def compiled_thrust() -> Callable[..., float]:
+    """`thrust_floats` compiled (sitl.model.compiled), for the fast simulation's kernels."""
+    return compiled(
+        thrust_floats,
+        actuator_thrust=compiled(actuator_thrust),
+        actuator_root=compiled(actuator_root),
+        thrust_fraction=compiled(thrust_fraction),
+    )
 
 
 def _clamp_expo(expo: float) -> float:

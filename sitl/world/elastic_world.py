@@ -21,14 +21,18 @@ Per vehicle, the RC override goes through sitl/model/arducopter.py exactly as in
 
 Inputs are held over each RK4 step (thrust at the step's start time: the battery drains by
 ~3e-6 per step). The plant's state is kept as its 36 flat floats and stepped by the compiled
-`elastic.step_flat` (the same numbers as `elastic.step`). World frame z up, SI units;
-headings are ENU yaw (about +z from +x).
+`elastic.rk4_step_flat` then numpy's `elastic.project_rotation` (together `elastic.step_flat`,
+the same numbers as `elastic.step`). The RC handling, the thrust model, the headings and the
+mocap truth run as small compiled kernels on plain floats (`world_kernels`; their plain
+Python is the same arithmetic, tests compare the two and the numpy functions). World frame
+z up, SI units; headings are ENU yaw (about +z from +x).
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,16 +42,31 @@ from sitl.model import elastic
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
+    compiled_stabilize,
+    compiled_thrust,
     delivered_thrust,
-    stabilize_targets,
-    thrust_direction,
+    stabilize_constants,
+    stabilize_floats,
+    thrust_constants,
+    thrust_floats,
 )
+from sitl.model.compiled import compiled
+from sitl.model.elastic import rk4_step_flat
 from sitl.model.rigid import RigidParams
 from sitl.world.rigid_world import BODIES, Impulse
 
-__all__ = ["ElasticWorld", "ElasticWorldParams", "ElasticWorldState"]
+__all__ = ["ElasticWorld", "ElasticWorldParams", "ElasticWorldState", "world_kernels"]
 
 ROBOT_MODELS = ("attitude_loop", "double_integrator")
+
+# The world's own floats (`ElasticWorld._s`): headings (rad, ENU), motor throttles, heading
+# rates (rad/s, ENU), the (roll, pitch) targets (rad, ArduPilot NED) of each vehicle, and 1.0
+# for double-integrator robots (r_i = r_d at once) else 0.0.
+_HEAD, _THR, _YAW, _TILT, _DI, _S_SIZE = 0, 2, 4, 6, 10, 11
+# The kernels' constants (`ElasticWorld._c`): `elastic.plant_constants` (32), t0, then per
+# vehicle `arducopter.thrust_constants` (5 each).
+_T0 = 32
+_THRUST = 33
 
 
 @dataclass(frozen=True)
@@ -120,24 +139,38 @@ class ElasticWorld:
 
     t: simulated time, s. Each vehicle's RC override holds from `set_rc` until the next;
     before the first one a vehicle holds the force given to `hold` (or no thrust).
+    plain: run the kernels' plain Python (`world_kernels`; the same numbers, for tests).
     """
 
     def __init__(
-        self, params: ElasticWorldParams, initial: elastic.ElasticState, t0: float = 0.0
+        self,
+        params: ElasticWorldParams,
+        initial: elastic.ElasticState,
+        t0: float = 0.0,
+        plain: bool = False,
     ) -> None:
         self.params = params
         self.t = float(t0)
         self.t0 = float(t0)
         self._x = elastic.to_flat(initial)  # the plant's state, `elastic.to_flat` order
-        self._c = elastic.plant_constants(params.elastic)
+        consts = [*elastic.plant_constants(params.elastic), self.t0]
+        for vp in params.vehicles:
+            consts += thrust_constants(vp, params.battery)
+        self._c = np.array(consts, dtype=float)
         self._u = np.zeros(14)  # the step's inputs, `elastic.inputs_flat` order
-        self._step_flat = elastic.step_flat
-        self._heading = [float(h) for h in params.headings]
-        self._throttle = [0.0, 0.0]
-        self._yaw_rate = [0.0, 0.0]
         self._rd = self._u[2:8].reshape(2, 3)  # the target directions r_di, in the inputs
         self._rd[:] = (0.0, 0.0, 1.0)
-        self._tilt = [(0.0, 0.0), (0.0, 0.0)]  # roll, pitch targets (rad, ArduPilot NED)
+        self._s = np.zeros(_S_SIZE)
+        self._s[_HEAD : _HEAD + 2] = params.headings
+        self._s[_DI] = 1.0 if params.robot_model == "double_integrator" else 0.0
+        self._vc = np.array([stabilize_constants(vp) for vp in params.vehicles])
+        self._channels = tuple(
+            tuple(ch.channel - 1 for ch in (vp.roll, vp.pitch, vp.throttle, vp.yaw))
+            for vp in params.vehicles
+        )
+        self._kernels = world_kernels(plain)
+        self._rk4_step, self._set_rc, self._truth = self._kernels
+        self._project = elastic.project_rotation
         self._rc: list[tuple[int, ...] | None] = [None, None]
         self._impulses = sorted((i for i in params.impulses if i.t >= self.t), key=lambda i: i.t)
 
@@ -150,6 +183,7 @@ class ElasticWorld:
         forces: np.ndarray,
         robot_offsets: np.ndarray | None = None,
         t0: float = 0.0,
+        plain: bool = False,
     ) -> ElasticWorld:
         """The load at rest at (`position`, `rotation`), the robots where cables carrying
         `forces` ((2, 3) N on the load, T (7)) put them, moved by `robot_offsets` (2, 3) m;
@@ -159,7 +193,7 @@ class ElasticWorld:
         state = elastic.hover_state(params.elastic, position, rotation, f)
         if robot_offsets is not None:
             state = replace(state, p_robots=state.p_robots + np.asarray(robot_offsets))
-        world = cls(params, state, t0=t0)
+        world = cls(params, state, t0=t0, plain=plain)
         need = f + np.asarray(params.elastic.robot_masses)[:, None] * params.elastic.gravity * (
             np.array([0.0, 0.0, 1.0])
         )
@@ -181,8 +215,8 @@ class ElasticWorld:
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if delivered_thrust(mid, ft, vp, bat) < mag else (lo, mid)
-        self._throttle[index] = 0.5 * (lo + hi)
-        self._yaw_rate[index] = 0.0
+        self._s[_THR + index] = 0.5 * (lo + hi)
+        self._s[_YAW + index] = 0.0
         self._rd[index] = u / mag if mag > 0.0 else (0.0, 0.0, 1.0)
         self._x[30 + 3 * index : 33 + 3 * index] = self._rd[index]
         self._rc[index] = None
@@ -190,40 +224,39 @@ class ElasticWorld:
     def set_rc(self, index: int, channels: Sequence[int]) -> None:
         """Latest RC override of vehicle `index` (0 = uav1): channel values (µs), index 0 =
         channel 1, read as `arducopter.stabilize_targets` does (no PWM on a channel: trim,
-        throttle minimum)."""
+        throttle minimum); `arducopter.stabilize_floats` on the four channels' raw fields,
+        then r_d (and with double-integrator robots r_i) of the new tilt and the heading."""
         ch = tuple(map(int, channels[:18]))
         if ch == self._rc[index]:
             return
         self._rc[index] = ch
-        tg = stabilize_targets(ch, self.params.vehicles[index])
-        self._throttle[index] = float(tg.throttle)
-        self._yaw_rate[index] = -float(tg.yaw_rate)  # NED clockwise -> ENU heading rate
-        self._tilt_to_direction(index, float(tg.roll), float(tg.pitch))
-
-    def _tilt_to_direction(self, index: int, roll: float, pitch: float) -> None:
-        self._tilt[index] = (roll, pitch)
-        self._rd[index] = thrust_direction(roll, pitch, self._heading[index])
-        if self.params.robot_model == "double_integrator":
-            self._x[30 + 3 * index : 33 + 3 * index] = self._rd[index]
+        r, p, t, y = self._channels[index]
+        n = len(ch)
+        self._set_rc(
+            self._s,
+            self._u,
+            self._x,
+            self._vc,
+            index,
+            ch[r] if r < n else 0,
+            ch[p] if p < n else 0,
+            ch[t] if t < n else 0,
+            ch[y] if y < n else 0,
+        )
 
     def _thrusts(self) -> np.ndarray:
         ft = self.t - self.t0
-        p = self.params
+        p, s = self.params, self._s
         return np.array(
-            [delivered_thrust(self._throttle[i], ft, p.vehicles[i], p.battery) for i in (0, 1)]
+            [delivered_thrust(float(s[_THR + i]), ft, p.vehicles[i], p.battery) for i in (0, 1)]
         )
 
     # --- integration ------------------------------------------------------------------------
     def _step(self, h: float) -> None:
-        u, ft, p = self._u, self.t - self.t0, self.params
-        u[0] = delivered_thrust(self._throttle[0], ft, p.vehicles[0], p.battery)
-        u[1] = delivered_thrust(self._throttle[1], ft, p.vehicles[1], p.battery)
-        self._x = self._step_flat(self._x, u, h, self._c)
+        x = self._rk4_step(self._x, self._u, self._s, self._c, self.t, h)
+        self._project(x)
+        self._x = x
         self.t += h
-        for i in (0, 1):
-            if self._yaw_rate[i] != 0.0:
-                self._heading[i] += self._yaw_rate[i] * h
-                self._tilt_to_direction(i, *self._tilt[i])
 
     def _integrate_to(self, t_end: float) -> None:
         span = t_end - self.t
@@ -281,7 +314,7 @@ class ElasticWorld:
     @property
     def headings(self) -> tuple[float, float]:
         """Each vehicle's current heading, rad (ENU yaw)."""
-        return (self._heading[0], self._heading[1])
+        return (float(self._s[_HEAD]), float(self._s[_HEAD + 1]))
 
     def forces(self) -> np.ndarray:
         """(2, 3) the forces T_i r_i (N) on the vehicles now."""
@@ -292,20 +325,133 @@ class ElasticWorld:
         `elastic.cable_forces_flat`, the numbers of `elastic.cable_forces`)."""
         return elastic.compiled_cable_forces()(self._x, self._c).reshape(2, 3)
 
+    def truth_array(self) -> np.ndarray:
+        """A new (3, 7) array of the true poses, rows bar, uav1, uav2: position (m) then
+        quaternion (x, y, z, w, body to world), as `truth` (the mocap source's fast path)."""
+        out = np.empty((3, 7))
+        self._truth(self._x, self._s, out)
+        return out
+
     def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
-        """As `truth`, in plain floats (the mocap source's path). A vehicle's body z is along
-        r_i, its body x in the vertical plane of its heading."""
-        a = self._x.tolist()
-        bar_q = quat_from_axes_xz((a[6], a[9], a[12]), (a[8], a[11], a[14]))
-        h = self._heading
-        return {
-            "bar": ((a[0], a[1], a[2]), bar_q),
-            BODIES[1]: ((a[18], a[19], a[20]), quat_from_z_heading(a[30:33], h[0])),
-            BODIES[2]: ((a[21], a[22], a[23]), quat_from_z_heading(a[33:36], h[1])),
-        }
+        """As `truth`, in plain floats. A vehicle's body z is along r_i, its body x in the
+        vertical plane of its heading."""
+        a = self.truth_array().tolist()
+        return {k: (tuple(row[:3]), tuple(row[3:])) for k, row in zip(BODIES, a, strict=True)}
 
     def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """ "bar", "uav1", "uav2" -> (position (3,) m, quaternion (4,) x, y, z, w body to
         world). The bar's quaternion is R_L (body x = the load axis, roll included); a
         vehicle's body z is its thrust direction r_i and its yaw its heading."""
         return {k: (np.array(p), np.array(q)) for k, (p, q) in self.truth_floats().items()}
+
+
+# --- the world's kernels ---------------------------------------------------------------------
+# Plain Python on the world's arrays (x the plant's 36 floats, u its 14 inputs, s `_s`, c `_c`,
+# vc the vehicles' `arducopter.stabilize_constants`), compiled in `_compiled_kernels`.
+
+
+def _direction(s: np.ndarray, u: np.ndarray, x: np.ndarray, i: int) -> None:
+    """r_d of vehicle i = `arducopter.thrust_direction(roll, pitch, heading)` in floats, its
+    numpy arithmetic term for term (the same bits), into u; with double-integrator robots
+    also r_i = r_d in x."""
+    roll, pitch = s[_TILT + 2 * i], s[_TILT + 2 * i + 1]
+    h = s[_HEAD + i]
+    ch, sh = math.cos(h), math.sin(h)
+    cr, sr = math.cos(roll), math.sin(roll)
+    a = -math.sin(pitch) * cr
+    k = 2 + 3 * i
+    u[k] = (a * ch + sr * sh) + 0.0
+    u[k + 1] = (a * sh + sr * -ch) + 0.0
+    u[k + 2] = (a * 0.0 + sr * 0.0) + math.cos(pitch) * cr
+    if s[_DI] != 0.0:
+        x[30 + 3 * i] = u[k]
+        x[31 + 3 * i] = u[k + 1]
+        x[32 + 3 * i] = u[k + 2]
+
+
+def _set_rc(
+    s: np.ndarray,
+    u: np.ndarray,
+    x: np.ndarray,
+    vc: np.ndarray,
+    i: int,
+    r: int,
+    p: int,
+    t: int,
+    y: int,
+) -> None:
+    """`ElasticWorld.set_rc`'s arithmetic: STABILIZE's targets of the raw roll, pitch,
+    throttle and yaw fields (`arducopter.stabilize_floats`, vehicle i's constants vc[i]) into
+    s, then r_d (`_direction`)."""
+    roll, pitch, throttle, yaw_rate = stabilize_floats(r, p, t, y, vc[i])
+    s[_THR + i] = throttle
+    s[_YAW + i] = -yaw_rate  # NED clockwise -> ENU heading rate
+    s[_TILT + 2 * i] = roll
+    s[_TILT + 2 * i + 1] = pitch
+    _direction(s, u, x, i)
+
+
+def _rk4_step(
+    x: np.ndarray, u: np.ndarray, s: np.ndarray, c: np.ndarray, t: float, h: float
+) -> np.ndarray:
+    """One step from t of length h before the projection of R_L: the thrusts T_i at t
+    (`arducopter.thrust_floats`, held over the step) into u, the plant's RK4
+    (`elastic.rk4_step_flat`), then each heading at its RC rate (r_d follows). Returns the
+    new (36,) state (R_L still to project: `elastic.project_rotation`)."""
+    ft = t - c[_T0]
+    for i in range(2):
+        k = _THRUST + 5 * i
+        u[i] = thrust_floats(s[_THR + i], ft, c[k], c[k + 1], c[k + 2], c[k + 3], c[k + 4])
+    out = rk4_step_flat(x, u, h, c)
+    for i in range(2):
+        if s[_YAW + i] != 0.0:
+            s[_HEAD + i] += s[_YAW + i] * h
+            _direction(s, u, out, i)
+    return out
+
+
+def _truth_poses(x: np.ndarray, s: np.ndarray, out: np.ndarray) -> None:
+    """`ElasticWorld.truth_array` into out (3, 7): the bar's pose of R_L (body x = R_L e1,
+    body z = R_L e3), each vehicle's of its thrust direction r_i and heading."""
+    q = quat_from_axes_xz((x[6], x[9], x[12]), (x[8], x[11], x[14]))
+    q1 = quat_from_z_heading((x[30], x[31], x[32]), s[_HEAD])
+    q2 = quat_from_z_heading((x[33], x[34], x[35]), s[_HEAD + 1])
+    for j in range(3):
+        out[0, j] = x[j]
+        out[1, j] = x[18 + j]
+        out[2, j] = x[21 + j]
+    for j in range(4):
+        out[0, 3 + j] = q[j]
+        out[1, 3 + j] = q1[j]
+        out[2, 3 + j] = q2[j]
+
+
+Kernels = tuple[Callable[..., np.ndarray], Callable[..., None], Callable[..., None]]
+
+
+def world_kernels(plain: bool = False) -> Kernels:
+    """The world's kernels: rk4_step (x, u, s, c, t, h) -> the new x before the projection,
+    set_rc (s, u, x, vc, i, raw roll, pitch, throttle, yaw) and truth (x, s, out (3, 7)):
+    compiled (built on first use), or plain Python."""
+    if plain:
+        return _rk4_step, _set_rc, _truth_poses
+    return _compiled_kernels()
+
+
+@functools.cache
+def _compiled_kernels() -> Kernels:
+    direction = compiled(_direction)
+    step = compiled(
+        _rk4_step,
+        thrust_floats=compiled_thrust(),
+        rk4_step_flat=elastic.compiled_rk4(),
+        _direction=direction,
+    )
+    set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _direction=direction)
+    axes = compiled(quat_from_axes_xz)
+    truth = compiled(
+        _truth_poses,
+        quat_from_axes_xz=axes,
+        quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
+    )
+    return step, set_rc, truth

@@ -8,9 +8,10 @@ Reports, on configs/tognon_table1.yaml (elastic plant, admittance law, no log):
 - one tick of the admittance law: the array functions against `AdmittanceLaw.step`
   (the compiled `admittance_tick`);
 - the whole simulation's real-time factor (min-of-3 wall and process CPU);
-- the per-stage split of a tick (µs of CPU time, no log): plant step, thrust model, RC model
-  (`set_rc`), truth read-out, the rest of the mocap source, estimator, law, actuation, the
-  summary's bookkeeping and the loop's glue;
+- the per-stage split of a tick (µs of CPU time, no log): plant step (`ElasticWorld.advance`:
+  the compiled thrust model, RK4 and headings, numpy's SVD projection), RC model (`set_rc`),
+  truth read-out (the mocap source's `truth_array`), the rest of the mocap source, estimator,
+  law, actuation, the summary's bookkeeping and the loop's glue;
 - the first-run compile time of the kernels (a fresh numba cache) and the cached load.
 
 Times are min-of-N wall or process CPU time (which a shared, busy machine inflates less).
@@ -121,7 +122,6 @@ def bench_rtf(duration: float = 20.0, repeat: int = 3) -> dict[str, float]:
 
 STAGES = (
     "plant step",
-    "thrust model",
     "RC model",
     "truth read-out",
     "mocap rest",
@@ -179,20 +179,19 @@ def _instrumented(
     config: Any, mission: Any, duration: float, clock: Callable[[], float]
 ) -> dict[str, float]:
     timers = _Timers(clock)
-    saved = el.step_flat, elastic_world.delivered_thrust
-    el.step_flat = timers.wrap("plant step", el.step_flat)  # bound by ElasticWorld.__init__
-    elastic_world.delivered_thrust = timers.wrap("thrust model", elastic_world.delivered_thrust)
+    saved = elastic_world.ElasticWorld.truth_array  # bound by the mocap source when built
+    elastic_world.ElasticWorld.truth_array = timers.wrap("truth read-out", saved)  # type: ignore[method-assign]
     try:
         return _run_stages(assemble_simulation(config, mission, None, duration), timers)
     finally:
-        el.step_flat, elastic_world.delivered_thrust = saved
+        elastic_world.ElasticWorld.truth_array = saved  # type: ignore[method-assign]
 
 
 def _run_stages(a: Any, timers: _Timers) -> dict[str, float]:
     world, loop = a.world, a.loop
     world.set_rc = timers.wrap("RC model", world.set_rc)
-    world.truth_floats = timers.wrap("truth read-out", world.truth_floats)
     inner = loop.source
+    world.advance = timers.wrap("plant step", world.advance)  # bound when frames() starts
 
     class Source:
         def frames(self) -> Iterator[Any]:
@@ -219,7 +218,7 @@ def _run_stages(a: Any, timers: _Timers) -> dict[str, float]:
     result = loop.run()
     spent = timers.clock() - t0
     tt = timers.total
-    in_source = ("plant step", "thrust model", "truth read-out")  # inside the source's next()
+    in_source = ("plant step", "truth read-out")  # inside the source's next()
     outside = ("RC model", "estimator", "law", "actuation", "summary")
     tt["mocap rest"] = tt["source"] - sum(tt[k] for k in in_source)
     tt["loop glue"] = spent - tt["source"] - sum(tt[k] for k in outside)
