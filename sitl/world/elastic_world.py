@@ -3,8 +3,8 @@ sitl/model/elastic.py) with ArduCopter-like vehicles driven by RC overrides, adv
 
 It has the interface `sitl.world.lockstep.SimMocapSource` / `SimVehicleLinks` and
 groundstation/sim/rigid.py use of `rigid_world.World`: ``t``, ``advance(t)``, ``set_rc(i, ch)``,
-``truth()`` / ``truth_floats()``, ``state`` (``p``, ``n``, ``p_uav``), ``state_floats()``
-and ``params.rigid.attachments``.
+``truth()`` / ``truth_floats()`` / ``truth_array()`` (the mocap source's fast path), ``state``
+(``p``, ``n``, ``p_uav``), ``state_floats()`` and ``params.rigid.attachments``.
 
 Per vehicle, the RC override goes through sitl/model/arducopter.py exactly as in `World`:
 `stabilize_targets` -> lean angles, motor throttle (with angle boost), NED yaw rate;

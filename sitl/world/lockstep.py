@@ -79,7 +79,7 @@ class SimMocapSource:
             compiled_pose_noise() if position_noise > 0.0 or angle_noise > 0.0 else None
         )
 
-        fast = getattr(world, "truth_array", None)  # rigid_world.World's: rows in BODIES order
+        fast = getattr(world, "truth_array", None)  # World's, ElasticWorld's: rows in BODIES order
         self._truth: Callable[[], np.ndarray] = (
             fast if fast is not None and self._keys == list(BODIES) else self._truth_rows
         )
