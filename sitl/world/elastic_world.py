@@ -188,7 +188,7 @@ class ElasticWorld:
         """The load at rest at (`position`, `rotation`), the robots where cables carrying
         `forces` ((2, 3) N on the load, T (7)) put them, moved by `robot_offsets` (2, 3) m;
         each vehicle holds the thrust that balances that cable force (until its first
-        `set_rc`)."""
+        `set_rc`). plain: as in `ElasticWorld`."""
         f = np.asarray(forces, dtype=float).reshape(2, 3)
         state = elastic.hover_state(params.elastic, position, rotation, f)
         if robot_offsets is not None:
