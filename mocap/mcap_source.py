@@ -14,7 +14,7 @@ Files whose writer was killed (no footer) are read up to their last whole chunk.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Literal, NamedTuple, Protocol
 
@@ -157,7 +157,11 @@ class McapPoseSource:
     body_names: the configured bodies, in config order; each yielded frame carries exactly
     these (a body the log does not have in a frame comes back lost). pace: ``"fast"`` yields
     as fast as the consumer takes frames; ``"recorded"`` sleeps on `clock` so frames come out
-    with their recorded receive-time spacing (the first frame at once).
+    with their recorded receive-time spacing (the first frame at once). side_topics: other
+    channels read in the same pass, each message handed to `on_side` as read; a frame is then
+    yielded once the next frame's first message (or the end) is read, so every side message
+    written after a frame and before the next one (e.g. the loop's own records of that tick)
+    has been handed over when it comes out.
     """
 
     def __init__(
@@ -167,6 +171,8 @@ class McapPoseSource:
         pace: Literal["recorded", "fast"] = "fast",
         clock: PacingClock | None = None,
         prefix: str = "/mocap",
+        side_topics: Iterable[str] = (),
+        on_side: Callable[[RawMessage], None] | None = None,
     ) -> None:
         if pace not in ("recorded", "fast"):
             raise ValueError(f"McapPoseSource: pace must be 'recorded' or 'fast', got {pace!r}")
@@ -179,6 +185,8 @@ class McapPoseSource:
         self.pace = pace
         self.clock = clock
         self.prefix = prefix
+        self.side_topics = frozenset(side_topics)
+        self.on_side = on_side
         self._closed = False
 
     def frames(self) -> Iterator[PoseFrame]:
@@ -188,14 +196,29 @@ class McapPoseSource:
         pending: dict[str, tuple[RawMessage, np.ndarray, np.ndarray]] = {}
         origin: tuple[float, float] | None = None
         has_side = False
-        for message in iter_raw(self.path, {frame_topic, *body_topics}):
+        side = self.side_topics - body_topics.keys() - {frame_topic}
+        on_side = self.on_side if side else None
+        held: PoseFrame | None = None  # with `on_side`: the frame read, yielded at the next
+        loads = orjson.loads
+        for message in iter_raw(self.path, {frame_topic, *body_topics, *side}):
             topic = message.topic
             if self._closed:
                 return
+            if on_side is not None:
+                if topic in side:
+                    on_side(message)
+                    continue
+                if held is not None:
+                    if self.pace == "recorded":
+                        origin = self._wait(held.receive_time, origin)
+                    yield held
+                    held = None
+                    if self._closed:
+                        return
             frame = None
             if topic == frame_topic:
                 has_side = True
-                frame = self._frame(orjson.loads(message.data), message.publish_time, pending)
+                frame = self._frame(loads(message.data), message.publish_time, pending)
                 pending = {}
             else:
                 if not has_side and pending:
@@ -203,12 +226,19 @@ class McapPoseSource:
                     if first.publish_time != message.publish_time:
                         frame = self._grouped(pending)
                         pending = {}
-                pending[body_topics[topic]] = (message, *_pose(orjson.loads(message.data)))
+                pending[body_topics[topic]] = (message, *_pose(loads(message.data)))
             if frame is None:
+                continue
+            if on_side is not None:
+                held = frame
                 continue
             if self.pace == "recorded":
                 origin = self._wait(frame.receive_time, origin)
             yield frame
+        if held is not None:
+            if self.pace == "recorded":
+                origin = self._wait(held.receive_time, origin)
+            yield held
         if pending and not has_side:
             yield self._grouped(pending)
 

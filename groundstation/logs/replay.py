@@ -44,7 +44,7 @@ from groundstation.loop import Decision, Tick, setpoint_from_record
 from groundstation.pipeline import build_pipeline, recorder_for
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
-from mocap.mcap_source import McapPoseSource, iter_raw
+from mocap.mcap_source import McapPoseSource, RawMessage, iter_raw
 from sitl.config import apply_overrides, from_mapping
 
 __all__ = [
@@ -188,21 +188,34 @@ def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int
     return out, None
 
 
-def _recorded(
-    log: Path, vehicles: Sequence[str]
-) -> tuple[dict[int, dict], dict[str, dict[int, tuple[int, ...]]]]:
-    """In one pass over the log: the ``/loop/tick`` records that carry the set-point, by log
-    time (ns), and per vehicle the 18 channels recorded on ``/rc/<vehicle>``, by log time."""
-    ticks: dict[int, dict] = {}
-    commands: dict[str, dict[int, tuple[int, ...]]] = {}
-    for m in iter_raw(log, ["/loop/tick", *(f"{_RC_PREFIX}{v}" for v in vehicles)]):
+class _Recorded:
+    """What the flight recorded, gathered message by message (`add`): the ``/loop/tick``
+    records that carry the set-point, by log time (ns), and per vehicle the 18 channels
+    recorded on ``/rc/<vehicle>``, by log time."""
+
+    def __init__(self, vehicles: Sequence[str]) -> None:
+        self.topics = ("/loop/tick", *(f"{_RC_PREFIX}{v}" for v in vehicles))
+        self.ticks: dict[int, dict] = {}
+        self.commands: dict[str, dict[int, tuple[int, ...]]] = {}
+        self._rc = {t: self.commands.setdefault(t[len(_RC_PREFIX) :], {}) for t in self.topics[1:]}
+
+    def add(self, m: RawMessage) -> None:
         rec = orjson.loads(m.data)
         if m.topic == "/loop/tick":
             if "setpoint" in rec:
-                ticks[m.log_time] = rec
+                self.ticks[m.log_time] = rec
         else:
-            commands.setdefault(m.topic[len(_RC_PREFIX) :], {})[m.log_time] = tuple(rec["channels"])
-    return ticks, commands
+            self._rc[m.topic][m.log_time] = tuple(rec["channels"])
+
+
+def _recorded(
+    log: Path, vehicles: Sequence[str]
+) -> tuple[dict[int, dict], dict[str, dict[int, tuple[int, ...]]]]:
+    """In one pass over the log: `_Recorded`'s ticks and commands."""
+    got = _Recorded(vehicles)
+    for m in iter_raw(log, got.topics):
+        got.add(m)
+    return got.ticks, got.commands
 
 
 class _ReplayTap:
@@ -446,7 +459,8 @@ def replay_log(
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
     rec = recorder_for(config, out, live=live)
-    source = McapPoseSource(log, body_names, pace="fast")
+    got = _Recorded([v.name for v in config.vehicles])  # filled as the source reads the log
+    source = McapPoseSource(log, body_names, pace="fast", side_topics=got.topics, on_side=got.add)
     bar = None
     if progress:
         bar = _Progress(
@@ -466,8 +480,7 @@ def replay_log(
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
         tap = _ReplayTap(rec, control=not commands_only)
-        ticks, recorded = _recorded(log, [v.name for v in config.vehicles])
-        decisions = RecordedDecisions(ticks, pipe.setpoints, config)
+        decisions = RecordedDecisions(got.ticks, pipe.setpoints, config)
         loop = pipe.loop(
             source,
             _NoSink(),
@@ -492,7 +505,7 @@ def replay_log(
         vehicles.append(
             _compare(
                 v.name,
-                recorded.get(v.name, {}),
+                got.commands.get(v.name, {}),
                 tap.replayed.get(v.name, {}),
                 names[i],
             )
