@@ -26,7 +26,15 @@ from mcap.writer import MCAP0_MAGIC
 
 from mocap.frames import BodyPose, PoseFrame
 
-__all__ = ["McapPoseSource", "PacingClock", "RawMessage", "iter_raw", "read_json_messages"]
+__all__ = [
+    "McapPoseSource",
+    "PacingClock",
+    "RawMessage",
+    "chunk_records",
+    "iter_raw",
+    "iter_records",
+    "read_json_messages",
+]
 
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
@@ -101,17 +109,32 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
                 topic = data[off + 8 : off + 8 + size].decode()
                 names[cid] = topic if wanted is None or topic in wanted else None
             elif opcode == _CHUNK_OPCODE:
-                _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
-                at = off + _CHUNK.size
-                compression = data[at : at + clen].decode()
-                (rlen,) = struct.unpack_from("<Q", data, at + clen)
-                body = data[at + clen + 8 : at + clen + 8 + rlen]
-                records = _decompress(compression, body, usize)
+                records = chunk_records(data, off)
                 yield from scan(records, 0, len(records))
             elif opcode == _DATA_END_OPCODE:
                 return
             off += length
 
+    for _, record in iter_records(path, _WANTED):
+        yield from scan(record, 0, len(record))
+
+
+def chunk_records(data: bytes, off: int = 9) -> bytes:
+    """The records a Chunk holds, decompressed (`off`: where the chunk's body starts in
+    `data`, after its opcode and length)."""
+    _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
+    at = off + _CHUNK.size
+    compression = data[at : at + clen].decode()
+    (rlen,) = struct.unpack_from("<Q", data, at + clen)
+    return _decompress(compression, data[at + clen + 8 : at + clen + 8 + rlen], usize)
+
+
+def iter_records(path: Path | str, opcodes: Iterable[int]) -> Iterator[tuple[int, bytes]]:
+    """The top-level records of `path` whose opcode is in `opcodes`, in file order, as (opcode,
+    the whole record: opcode u8, length u64, body); the others are skipped unread. It stops
+    at DataEnd, or quietly at a torn last record (a killed writer). A file that is not MCAP
+    raises `mcap.exceptions.InvalidMagic`."""
+    wanted = frozenset(opcodes)
     with open(path, "rb") as f:
         magic = f.read(8)
         if len(magic) < 8:
@@ -120,11 +143,13 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
             raise InvalidMagic(magic)
         while len(head := f.read(9)) == 9:
             opcode, length = _RECORD.unpack(head)
-            if opcode == Opcode.DATA_END:
+            if opcode == _DATA_END_OPCODE:
                 return
-            if opcode in _WANTED:
+            if opcode in wanted:
                 body = f.read(length)
-                yield from scan(head + body, 0, 9 + len(body))
+                if len(body) < length:
+                    return  # torn record
+                yield opcode, head + body
             else:
                 f.seek(length, 1)
 

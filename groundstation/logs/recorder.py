@@ -34,7 +34,7 @@ import struct
 import threading
 import traceback
 import zlib
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,10 +48,10 @@ from mcap.records import Chunk, ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from groundstation.logs import scene
+from groundstation.logs.copy import LogCopy
 from groundstation.logs.encode import Template, V, dumps, xyz, xyzw
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
-from mocap.mcap_source import RawMessage, iter_raw
 
 if TYPE_CHECKING:
     from groundstation.logs.live import LiveServer
@@ -433,9 +433,7 @@ class _LogWriter:
         self._next_flush = 0
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._copy: Iterator[RawMessage] = iter(())
-        self._copy_next: RawMessage | None = None
-        self._copy_schemas: dict[str, tuple[str, bytes]] = {}
+        self._copy: LogCopy | None = None
         for topic, schema_name in REQUIRED_TOPICS.items():
             self._channel(topic, schema_name)
 
@@ -542,28 +540,15 @@ class _LogWriter:
     def copy_from(
         self, ns: int, path: str, topics: list[str] | None, schemas: dict[str, tuple[str, bytes]]
     ) -> None:
-        self._copy = iter_raw(path, topics)
-        self._copy_next = next(self._copy, None)
-        self._copy_schemas = schemas
+        self._copy = LogCopy(path, topics, self._writer, self._channel, schemas)
 
     def copy_until(self, ns: float) -> None:
-        """`raw` of each message up to `ns`, in one loop (a replay copies every message)."""
-        m = self._copy_next
-        if m is None or m.log_time > ns:
-            return
-        source, channels, add = self._copy, self._channels, self._writer.add_message
-        while m is not None and m.log_time <= ns:
-            cid = channels.get(m.topic)
-            if cid is None:
-                name, schema = self._copy_schemas.get(m.topic, ("", b""))
-                cid = self._channel(m.topic, name or "unknown", schema or None)
-            log_ns = m.log_time
-            add(cid, log_ns, m.data, m.publish_time, m.sequence)
-            if log_ns >= self._next_flush:
-                self.flush()
-                self._next_flush = log_ns + self._flush_ns
-            m = next(source, None)
-        self._copy_next = m
+        """The `copy_from` log up to `ns` (groundstation/logs/copy.py: chunk by chunk, or
+        message by message), then a flush when `flush_period` of log time has passed."""
+        last = None if self._copy is None else self._copy.until(ns)
+        if last is not None and last >= self._next_flush:
+            self.flush()
+            self._next_flush = last + self._flush_ns
 
     def event(self, ns: int, msg: dict) -> None:
         self._write(self._channels["/events"], ns, ns, _dumps(msg))

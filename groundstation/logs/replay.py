@@ -15,7 +15,6 @@ import argparse
 import copy
 import json
 import math
-import struct
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -25,10 +24,6 @@ from typing import Any, TextIO
 
 import numpy as np
 import orjson
-import zstandard
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 
 from groundstation.config import (
     Config,
@@ -38,6 +33,7 @@ from groundstation.config import (
     load_mission,
     to_plain,
 )
+from groundstation.logs.copy import log_channels
 from groundstation.logs.read import LogError
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Decision, Tick, setpoint_from_record
@@ -63,8 +59,6 @@ REPLAY_RC_PREFIX = "/replay/rc"
 #: Where the recomputed control state goes (same message type as ``/control/state``).
 REPLAY_CONTROL_TOPIC = "/replay/control/state"
 _RC_PREFIX = "/rc/"
-# what mcap, lz4 and zstd raise at a torn end
-_TORN = (McapError, ValueError, RuntimeError, struct.error, zstandard.ZstdError)
 
 
 @dataclass(frozen=True)
@@ -154,38 +148,6 @@ def _header(log: Path) -> tuple[dict | None, dict | None]:
         elif m.topic.startswith("/mocap/") or len(found) == 2:
             break
     return found.get("/config"), found.get("/mission")
-
-
-def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int, int] | None]:
-    """topic -> (schema name, schema data), and (first, last) message log time in ns if the
-    log has a summary. A killed log (no summary) is scanned for its Schema/Channel records."""
-    with open(log, "rb") as f:
-        try:
-            summary = make_reader(f).get_summary()
-        except _TORN:  # a killed log has no usable summary
-            summary = None
-        if summary is not None:
-            out = {}
-            for ch in summary.channels.values():
-                sc = summary.schemas.get(ch.schema_id)
-                out[ch.topic] = (sc.name, sc.data) if sc is not None else ("", b"")
-            st = summary.statistics
-            span = (st.message_start_time, st.message_end_time) if st is not None else None
-            return out, span
-    schemas: dict[int, tuple[str, bytes]] = {}
-    out = {}
-    with open(log, "rb") as f:
-        try:
-            record: Any
-            for record in StreamReader(f, skip_magic=False).records:
-                kind = type(record).__name__
-                if kind == "Schema":
-                    schemas[record.id] = (record.name, record.data)
-                elif kind == "Channel":
-                    out[record.topic] = schemas.get(record.schema_id, ("", b""))
-        except _TORN:  # stop quietly at the torn end
-            pass
-    return out, None
 
 
 class _Recorded:
@@ -455,7 +417,7 @@ def replay_log(
         raise LogError(f"{out}: the replay log must not overwrite the original")
     config, mission = _load(log, config_overrides, config_path)
     pipe = build_pipeline(config, mission)
-    schemas, span = _channel_schemas(log)
+    span = log_channels(log)[2]
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
     rec = recorder_for(config, out, live=live)
@@ -475,7 +437,7 @@ def replay_log(
         if commands_only:
             rc = (f"{_RC_PREFIX}{v.name}" for v in config.vehicles)
             topics = frozenset(("/config", "/mission", *rc))
-        rec.copy_from(log, topics, schemas)  # the writer copies the original itself
+        rec.copy_from(log, topics)  # the writer copies the original itself
         rec.copy_until(0)  # /config (and /mission) first
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
