@@ -13,7 +13,7 @@ from mcap.writer import CompressionType, Writer
 
 from groundstation.logs.recorder import Recorder, load_schema
 from mocap.frames import MocapSource, PoseFrame
-from mocap.mcap_source import McapPoseSource
+from mocap.mcap_source import McapPoseSource, RawMessage
 from tests.support import recorder_synth as syn
 from tests.support.recorder_synth import kill_child
 
@@ -155,3 +155,21 @@ def test_bad_arguments(tmp_path: Path, log: Path) -> None:
         McapPoseSource(log, syn.BODIES, pace="recorded")
     with pytest.raises(ValueError, match="pace"):
         McapPoseSource(log, syn.BODIES, pace="slow")  # type: ignore[arg-type]
+
+
+def test_side_topics_come_in_the_same_pass_before_their_frame(log: Path) -> None:
+    """With side topics, the frames are the same, and when frame k comes out the side
+    messages of tick k (written after its frame) have been handed over, none of tick k + 1."""
+    seen: list[RawMessage] = []
+    src = McapPoseSource(
+        log, syn.BODIES, side_topics=["/loop/tick", "/rc/uav1"], on_side=seen.append
+    )
+    frames = []
+    for f in src.frames():
+        k = len(frames)
+        frames.append(f)
+        ns = round(syn.loop_time(k) * 1e9)
+        assert [m.log_time for m in seen if m.topic == "/loop/tick"][-1] == ns
+        assert max(m.log_time for m in seen) == ns
+    assert len(frames) == TICKS and all(_same(f, syn.frame(k)) for k, f in enumerate(frames))
+    assert len([m for m in seen if m.topic == "/loop/tick"]) == TICKS
