@@ -192,8 +192,13 @@ class _ReplayTap:
         self._copy_until = rec.copy_until
         self._control = control
         self.replayed: dict[str, dict[int, tuple[int, ...]]] = {}
+        self.first: float | None = None  # s, the first and the last frame's time
+        self.last: float | None = None
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
+        if self.first is None:
+            self.first = t
+        self.last = t
         self._copy_until(_ns(t))
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
@@ -344,6 +349,10 @@ def _compare(
     )
 
 
+_CONTINUE = Decision()
+_HOLD = Decision(integrate=False)
+
+
 class RecordedDecisions:
     """What the flight's supervisor and operator did, tick by tick, from the log's
     ``/loop/tick``: the set-point the law used (mission, operator steps, hold, descent), whether
@@ -373,7 +382,7 @@ class RecordedDecisions:
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
         rec = self.ticks.get(_ns(t))
         if rec is None:
-            return Decision()
+            return _CONTINUE
         commands = None
         if rec.get("released"):
             sent = rec.get("commands")  # absent in logs written before it: the RC released
@@ -381,7 +390,10 @@ class RecordedDecisions:
                 commands = tuple(RcCommand(t, n, tuple(c)) for n, c in sent.items())
             else:
                 commands = tuple(RcCommand(t, n, self._release) for n in self._names)
-        return Decision(integrate=bool(rec.get("integrate", True)), commands=commands)
+        integrate = bool(rec.get("integrate", True))
+        if commands is None:
+            return _CONTINUE if integrate else _HOLD
+        return Decision(integrate=integrate, commands=commands)
 
 
 def replay_log(
@@ -430,7 +442,6 @@ def replay_log(
             None if span is None else (span[0] * 1e-9, span[1] * 1e-9),
             clock,
         )
-    times: list[float] = []
     started = clock()
     try:
         topics = None
@@ -449,7 +460,7 @@ def replay_log(
             setpoints=decisions.setpoint,
             supervisor=decisions,
             recorder=tap,
-            observers=(lambda tick: times.append(tick.t),) + ((bar,) if bar else ()),
+            observers=(bar,) if bar else (),
             rc_prefix=REPLAY_RC_PREFIX,
             scene_period=1.0 / r.scene_rate,
         )
@@ -459,8 +470,9 @@ def replay_log(
         source.close()
         rec.close()
     wall = clock() - started
+    first, last = tap.first, tap.last
     if bar is not None:
-        bar.finish(times[-1] if times else 0.0)
+        bar.finish(0.0 if last is None else last)
     names = _channel_names(config)
     vehicles = []
     for i, v in enumerate(config.vehicles):
@@ -476,7 +488,7 @@ def replay_log(
         log=log,
         out=out,
         ticks=result.ticks,
-        duration=times[-1] - times[0] if len(times) > 1 else 0.0,
+        duration=last - first if first is not None and last is not None else 0.0,
         wall_time=wall,
         vehicles=tuple(vehicles),
     )
