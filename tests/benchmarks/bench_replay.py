@@ -1,18 +1,22 @@
 """Replay speed (`groundstation replay`) as a multiple of real time (reported, never asserted).
 
-Run: ``python tests/benchmarks/bench_replay.py [seconds]`` or
+Run: ``python tests/benchmarks/bench_replay.py [seconds] [repeat]`` or
 ``pytest tests/benchmarks/bench_replay.py -s``. Simulates the paper experiment (120 s by
-default) to a log, then reports the best of 3 of: reading the frames alone
+default) to a log, then reports the best of `repeat` (3) of: reading the frames alone
 (`McapPoseSource`), the loop without a log (estimator, law, actuation), and the whole replay
 (`replay_log`: the loop, the copy of the original and the new log), and the replay without
-the copy and the control state (`commands_only=True`), with us per tick.
+the copy and the control state (`commands_only=True`), with us per tick of wall time and of
+CPU time (this process's `process_time`; the writer process's from `getrusage` of the
+children), as the machine may be shared.
 """
 
 from __future__ import annotations
 
+import resource
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -30,14 +34,24 @@ class _NoSink:
         pass
 
 
-def _read(log: Path) -> float:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed(run: Callable[[], object]) -> tuple[float, float, float]:
+    """(wall, own CPU, children's CPU) s of `run()`."""
+    w0, c0, k0 = time.perf_counter(), time.process_time(), _children_cpu()
+    run()
+    return time.perf_counter() - w0, time.process_time() - c0, _children_cpu() - k0
+
+
+def _read(log: Path) -> None:
     for _ in McapPoseSource(log, ("bar", "uav1", "uav2")).frames():
         pass
-    return time.perf_counter() - t0
 
 
-def _loop(log: Path, config, mission) -> float:
+def _loop(log: Path, config, mission) -> Callable[[], object]:
     pipe = build_pipeline(config, mission)
     loop = Loop(
         source=McapPoseSource(log, pipe.estimator.body_names),
@@ -47,9 +61,7 @@ def _loop(log: Path, config, mission) -> float:
         sink=_NoSink(),
         setpoints=pipe.setpoints,
     )
-    t0 = time.perf_counter()
-    loop.run()
-    return time.perf_counter() - t0
+    return loop.run
 
 
 def report(duration: float = 120.0, repeat: int = 3) -> None:
@@ -61,23 +73,30 @@ def report(duration: float = 120.0, repeat: int = 3) -> None:
         sim = run_simulation(config, mission, log, duration=duration)
         ticks = sim.ticks
         print(f"log: {duration:.0f} s, {ticks} ticks, {log.stat().st_size / 1e6:.1f} MB")
-        rows = [
-            ("read frames (McapPoseSource)", min(_read(log) for _ in range(repeat))),
-            ("loop, no log", min(_loop(log, config, mission) for _ in range(repeat))),
+        out = Path(tmp) / "r.mcap"
+        # (name, what builds the run timed: the loop's pipeline is built untimed)
+        parts: list[tuple[str, Callable[[], Callable[[], object]]]] = [
+            ("read frames (McapPoseSource)", lambda: lambda: _read(log)),
+            ("loop, no log", lambda: _loop(log, config, mission)),
+            (
+                "replay_log (loop, copy, new log)",
+                lambda: lambda: replay_log(log, out=out, progress=False),
+            ),
+            (
+                "replay_log, commands_only=True",
+                lambda: lambda: replay_log(log, out=out, progress=False, commands_only=True),
+            ),
         ]
-        results = [replay_log(log, out=Path(tmp) / "r.mcap", progress=False) for _ in range(repeat)]
-        best = min(results, key=lambda r: r.wall_time)
-        rows.append(("replay_log (loop, copy, new log)", best.wall_time))
-        lean = [
-            replay_log(log, out=Path(tmp) / "r.mcap", progress=False, commands_only=True)
-            for _ in range(repeat)
-        ]
-        rows.append(("replay_log, commands_only=True", min(r.wall_time for r in lean)))
-        for name, wall in rows:
+        print(f"{'':36s} {'x real time':>11s}  {'wall':>6s}  {'CPU':>6s}  {'writer':>6s} us/tick")
+        for name, make in parts:
+            times = [_timed(make()) for _ in range(repeat)]
+            wall, cpu, child = (min(t[i] for t in times) for i in range(3))
             print(
-                f"{name:36s} {duration / wall:7.1f} x real time  {1e6 * wall / ticks:7.0f} us/tick"
+                f"{name:36s} {duration / wall:11.1f}  {1e6 * wall / ticks:6.0f}  "
+                f"{1e6 * cpu / ticks:6.0f}  {1e6 * child / ticks:6.0f}"
             )
-        print(f"replay identical to the recording: {best.identical}")
+        result = replay_log(log, out=out, progress=False)
+        print(f"replay identical to the recording: {result.identical}")
 
 
 @pytest.mark.benchmark
@@ -86,4 +105,7 @@ def test_report_replay_speed():
 
 
 if __name__ == "__main__":
-    report(float(sys.argv[1]) if len(sys.argv) > 1 else 120.0)
+    report(
+        float(sys.argv[1]) if len(sys.argv) > 1 else 120.0,
+        int(sys.argv[2]) if len(sys.argv) > 2 else 3,
+    )
