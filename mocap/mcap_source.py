@@ -51,7 +51,8 @@ class RawMessage(NamedTuple):
 
 
 _RECORD = struct.Struct("<BQ")  # opcode, length
-_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_CHANNEL = struct.Struct("<BQH")  # opcode, length, a Message's channel id
+_MESSAGE_TIMES = struct.Struct("<IQQ")  # a Message's sequence, log time, publish time
 _CHANNEL = struct.Struct("<HHI")  # channel id, schema id, topic length
 _CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _WANTED = frozenset((Opcode.MESSAGE, Opcode.CHANNEL, Opcode.CHUNK))
@@ -88,22 +89,23 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
     names: dict[int, str | None] = {}  # channel id -> topic, None if not wanted
 
     def scan(data: bytes, off: int, end: int) -> Iterator[RawMessage]:
-        record, message, topic_of, message_op = (
-            _RECORD.unpack_from,
-            _MESSAGE.unpack_from,
+        head, message, topic_of, message_op, new = (
+            _RECORD_CHANNEL.unpack_from,
+            _MESSAGE_TIMES.unpack_from,
             names.get,
             _MESSAGE_OPCODE,
+            RawMessage._make,
         )
-        while off + 9 <= end:
-            opcode, length = record(data, off)
+        while off + 11 <= end:  # any record in a chunk is longer than 2 bytes
+            opcode, length, cid = head(data, off)  # cid: a Message's channel id
             off += 9
             if off + length > end:
                 return  # torn record
             if opcode == message_op:
-                topic = topic_of(data[off] | data[off + 1] << 8)  # the channel id, u16 LE
+                topic = topic_of(cid)
                 if topic is not None:
-                    _, seq, log, pub = message(data, off)
-                    yield RawMessage(topic, log, pub, seq, data[off + 22 : off + length])
+                    seq, log, pub = message(data, off + 2)
+                    yield new((topic, log, pub, seq, data[off + 22 : off + length]))
             elif opcode == _CHANNEL_OPCODE:
                 cid, _, size = _CHANNEL.unpack_from(data, off)
                 topic = data[off + 8 : off + 8 + size].decode()

@@ -205,7 +205,10 @@ class _ReplayTap:
         pass
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
-        self.replayed.setdefault(cmd.vehicle, {})[_ns(cmd.t)] = tuple(map(int, cmd.channels))
+        ch = cmd.channels  # the actuation's: a tuple of ints already
+        self.replayed.setdefault(cmd.vehicle, {})[_ns(cmd.t)] = (
+            ch if type(ch) is tuple else tuple(map(int, ch))
+        )
         self._rec.write_rc(cmd, topic_prefix)
 
     def write_control(
