@@ -1,12 +1,13 @@
 """`groundstation replay`: a log's mocap frames, with their recorded timing, through the same
 `Loop` as in flight, open loop (docs/replay.md).
 
-The source is `McapPoseSource(log, pace="fast")`; the sink is nowhere. The new log holds every
-message of the original (copied in log-time order) plus the recomputed commands on
-``/replay/rc/<vehicle>``, the recomputed control state on ``/replay/control/state`` and the
-config they were computed with on ``/replay/config``. The recomputed commands are compared
-with the recorded ``/rc/<vehicle>`` tick by tick: with the flight's config they are equal,
-channel for channel.
+The source is `McapPoseSource(log, pace="fast")`, which also reads the recorded ticks and
+commands in its pass; the sink is nowhere. The new log holds every message of the original
+(copied chunk by chunk, or message by message: groundstation/logs/copy.py) plus the
+recomputed commands on ``/replay/rc/<vehicle>``, the recomputed control state on
+``/replay/control/state`` and the config they were computed with on ``/replay/config``. The
+recomputed commands are compared with the recorded ``/rc/<vehicle>`` tick by tick: with the
+flight's config they are equal, channel for channel.
 """
 
 from __future__ import annotations
