@@ -14,7 +14,7 @@ Files whose writer was killed (no footer) are read up to their last whole chunk.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Literal, NamedTuple, Protocol
 
@@ -26,7 +26,15 @@ from mcap.writer import MCAP0_MAGIC
 
 from mocap.frames import BodyPose, PoseFrame
 
-__all__ = ["McapPoseSource", "PacingClock", "RawMessage", "iter_raw", "read_json_messages"]
+__all__ = [
+    "McapPoseSource",
+    "PacingClock",
+    "RawMessage",
+    "chunk_records",
+    "iter_raw",
+    "iter_records",
+    "read_json_messages",
+]
 
 _NAN3 = np.full(3, np.nan)
 _NAN4 = np.full(4, np.nan)
@@ -43,7 +51,8 @@ class RawMessage(NamedTuple):
 
 
 _RECORD = struct.Struct("<BQ")  # opcode, length
-_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_CHANNEL = struct.Struct("<BQH")  # opcode, length, a Message's channel id
+_MESSAGE_TIMES = struct.Struct("<IQQ")  # a Message's sequence, log time, publish time
 _CHANNEL = struct.Struct("<HHI")  # channel id, schema id, topic length
 _CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _WANTED = frozenset((Opcode.MESSAGE, Opcode.CHANNEL, Opcode.CHUNK))
@@ -80,38 +89,54 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
     names: dict[int, str | None] = {}  # channel id -> topic, None if not wanted
 
     def scan(data: bytes, off: int, end: int) -> Iterator[RawMessage]:
-        record, message, topic_of, message_op = (
-            _RECORD.unpack_from,
-            _MESSAGE.unpack_from,
+        head, message, topic_of, message_op, new = (
+            _RECORD_CHANNEL.unpack_from,
+            _MESSAGE_TIMES.unpack_from,
             names.get,
             _MESSAGE_OPCODE,
+            RawMessage._make,
         )
-        while off + 9 <= end:
-            opcode, length = record(data, off)
+        while off + 11 <= end:  # any record in a chunk is longer than 2 bytes
+            opcode, length, cid = head(data, off)  # cid: a Message's channel id
             off += 9
             if off + length > end:
                 return  # torn record
             if opcode == message_op:
-                topic = topic_of(data[off] | data[off + 1] << 8)  # the channel id, u16 LE
+                topic = topic_of(cid)
                 if topic is not None:
-                    _, seq, log, pub = message(data, off)
-                    yield RawMessage(topic, log, pub, seq, data[off + 22 : off + length])
+                    seq, log, pub = message(data, off + 2)
+                    yield new((topic, log, pub, seq, data[off + 22 : off + length]))
             elif opcode == _CHANNEL_OPCODE:
                 cid, _, size = _CHANNEL.unpack_from(data, off)
                 topic = data[off + 8 : off + 8 + size].decode()
                 names[cid] = topic if wanted is None or topic in wanted else None
             elif opcode == _CHUNK_OPCODE:
-                _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
-                at = off + _CHUNK.size
-                compression = data[at : at + clen].decode()
-                (rlen,) = struct.unpack_from("<Q", data, at + clen)
-                body = data[at + clen + 8 : at + clen + 8 + rlen]
-                records = _decompress(compression, body, usize)
+                records = chunk_records(data, off)
                 yield from scan(records, 0, len(records))
             elif opcode == _DATA_END_OPCODE:
                 return
             off += length
 
+    for _, record in iter_records(path, _WANTED):
+        yield from scan(record, 0, len(record))
+
+
+def chunk_records(data: bytes, off: int = 9) -> bytes:
+    """The records a Chunk holds, decompressed (`off`: where the chunk's body starts in
+    `data`, after its opcode and length)."""
+    _, _, usize, _, clen = _CHUNK.unpack_from(data, off)
+    at = off + _CHUNK.size
+    compression = data[at : at + clen].decode()
+    (rlen,) = struct.unpack_from("<Q", data, at + clen)
+    return _decompress(compression, data[at + clen + 8 : at + clen + 8 + rlen], usize)
+
+
+def iter_records(path: Path | str, opcodes: Iterable[int]) -> Iterator[tuple[int, bytes]]:
+    """The top-level records of `path` whose opcode is in `opcodes`, in file order, as (opcode,
+    the whole record: opcode u8, length u64, body); the others are skipped unread. It stops
+    at DataEnd, or quietly at a torn last record (a killed writer). A file that is not MCAP
+    raises `mcap.exceptions.InvalidMagic`."""
+    wanted = frozenset(opcodes)
     with open(path, "rb") as f:
         magic = f.read(8)
         if len(magic) < 8:
@@ -120,11 +145,13 @@ def iter_raw(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
             raise InvalidMagic(magic)
         while len(head := f.read(9)) == 9:
             opcode, length = _RECORD.unpack(head)
-            if opcode == Opcode.DATA_END:
+            if opcode == _DATA_END_OPCODE:
                 return
-            if opcode in _WANTED:
+            if opcode in wanted:
                 body = f.read(length)
-                yield from scan(head + body, 0, 9 + len(body))
+                if len(body) < length:
+                    return  # torn record
+                yield opcode, head + body
             else:
                 f.seek(length, 1)
 
@@ -157,7 +184,11 @@ class McapPoseSource:
     body_names: the configured bodies, in config order; each yielded frame carries exactly
     these (a body the log does not have in a frame comes back lost). pace: ``"fast"`` yields
     as fast as the consumer takes frames; ``"recorded"`` sleeps on `clock` so frames come out
-    with their recorded receive-time spacing (the first frame at once).
+    with their recorded receive-time spacing (the first frame at once). side_topics: other
+    channels read in the same pass, each message handed to `on_side` as read; a frame is then
+    yielded once the next frame's first message (or the end) is read, so every side message
+    written after a frame and before the next one (e.g. the loop's own records of that tick)
+    has been handed over when it comes out.
     """
 
     def __init__(
@@ -167,6 +198,8 @@ class McapPoseSource:
         pace: Literal["recorded", "fast"] = "fast",
         clock: PacingClock | None = None,
         prefix: str = "/mocap",
+        side_topics: Iterable[str] = (),
+        on_side: Callable[[RawMessage], None] | None = None,
     ) -> None:
         if pace not in ("recorded", "fast"):
             raise ValueError(f"McapPoseSource: pace must be 'recorded' or 'fast', got {pace!r}")
@@ -179,6 +212,8 @@ class McapPoseSource:
         self.pace = pace
         self.clock = clock
         self.prefix = prefix
+        self.side_topics = frozenset(side_topics)
+        self.on_side = on_side
         self._closed = False
 
     def frames(self) -> Iterator[PoseFrame]:
@@ -188,14 +223,29 @@ class McapPoseSource:
         pending: dict[str, tuple[RawMessage, np.ndarray, np.ndarray]] = {}
         origin: tuple[float, float] | None = None
         has_side = False
-        for message in iter_raw(self.path, {frame_topic, *body_topics}):
+        side = self.side_topics - body_topics.keys() - {frame_topic}
+        on_side = self.on_side if side else None
+        held: PoseFrame | None = None  # with `on_side`: the frame read, yielded at the next
+        loads = orjson.loads
+        for message in iter_raw(self.path, {frame_topic, *body_topics, *side}):
             topic = message.topic
             if self._closed:
                 return
+            if on_side is not None:
+                if topic in side:
+                    on_side(message)
+                    continue
+                if held is not None:
+                    if self.pace == "recorded":
+                        origin = self._wait(held.receive_time, origin)
+                    yield held
+                    held = None
+                    if self._closed:
+                        return
             frame = None
             if topic == frame_topic:
                 has_side = True
-                frame = self._frame(orjson.loads(message.data), message.publish_time, pending)
+                frame = self._frame(loads(message.data), message.publish_time, pending)
                 pending = {}
             else:
                 if not has_side and pending:
@@ -203,12 +253,19 @@ class McapPoseSource:
                     if first.publish_time != message.publish_time:
                         frame = self._grouped(pending)
                         pending = {}
-                pending[body_topics[topic]] = (message, *_pose(orjson.loads(message.data)))
+                pending[body_topics[topic]] = (message, *_pose(loads(message.data)))
             if frame is None:
+                continue
+            if on_side is not None:
+                held = frame
                 continue
             if self.pace == "recorded":
                 origin = self._wait(frame.receive_time, origin)
             yield frame
+        if held is not None:
+            if self.pace == "recorded":
+                origin = self._wait(held.receive_time, origin)
+            yield held
         if pending and not has_side:
             yield self._grouped(pending)
 

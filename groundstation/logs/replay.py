@@ -1,12 +1,13 @@
 """`groundstation replay`: a log's mocap frames, with their recorded timing, through the same
 `Loop` as in flight, open loop (docs/replay.md).
 
-The source is `McapPoseSource(log, pace="fast")`; the sink is nowhere. The new log holds every
-message of the original (copied in log-time order) plus the recomputed commands on
-``/replay/rc/<vehicle>``, the recomputed control state on ``/replay/control/state`` and the
-config they were computed with on ``/replay/config``. The recomputed commands are compared
-with the recorded ``/rc/<vehicle>`` tick by tick: with the flight's config they are equal,
-channel for channel.
+The source is `McapPoseSource(log, pace="fast")`, which also reads the recorded ticks and
+commands in its pass; the sink is nowhere. The new log holds every message of the original
+(copied chunk by chunk, or message by message: groundstation/logs/copy.py) plus the
+recomputed commands on ``/replay/rc/<vehicle>``, the recomputed control state on
+``/replay/control/state`` and the config they were computed with on ``/replay/config``. The
+recomputed commands are compared with the recorded ``/rc/<vehicle>`` tick by tick: with the
+flight's config they are equal, channel for channel.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import argparse
 import copy
 import json
 import math
-import struct
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -25,10 +25,6 @@ from typing import Any, TextIO
 
 import numpy as np
 import orjson
-import zstandard
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 
 from groundstation.config import (
     Config,
@@ -38,13 +34,14 @@ from groundstation.config import (
     load_mission,
     to_plain,
 )
+from groundstation.logs.copy import log_channels
 from groundstation.logs.read import LogError
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Decision, Tick, setpoint_from_record
 from groundstation.pipeline import build_pipeline, recorder_for
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
-from mocap.mcap_source import McapPoseSource, iter_raw
+from mocap.mcap_source import McapPoseSource, RawMessage, iter_raw
 from sitl.config import apply_overrides, from_mapping
 
 __all__ = [
@@ -63,8 +60,6 @@ REPLAY_RC_PREFIX = "/replay/rc"
 #: Where the recomputed control state goes (same message type as ``/control/state``).
 REPLAY_CONTROL_TOPIC = "/replay/control/state"
 _RC_PREFIX = "/rc/"
-# what mcap, lz4 and zstd raise at a torn end
-_TORN = (McapError, ValueError, RuntimeError, struct.error, zstandard.ZstdError)
 
 
 @dataclass(frozen=True)
@@ -156,53 +151,34 @@ def _header(log: Path) -> tuple[dict | None, dict | None]:
     return found.get("/config"), found.get("/mission")
 
 
-def _channel_schemas(log: Path) -> tuple[dict[str, tuple[str, bytes]], tuple[int, int] | None]:
-    """topic -> (schema name, schema data), and (first, last) message log time in ns if the
-    log has a summary. A killed log (no summary) is scanned for its Schema/Channel records."""
-    with open(log, "rb") as f:
-        try:
-            summary = make_reader(f).get_summary()
-        except _TORN:  # a killed log has no usable summary
-            summary = None
-        if summary is not None:
-            out = {}
-            for ch in summary.channels.values():
-                sc = summary.schemas.get(ch.schema_id)
-                out[ch.topic] = (sc.name, sc.data) if sc is not None else ("", b"")
-            st = summary.statistics
-            span = (st.message_start_time, st.message_end_time) if st is not None else None
-            return out, span
-    schemas: dict[int, tuple[str, bytes]] = {}
-    out = {}
-    with open(log, "rb") as f:
-        try:
-            record: Any
-            for record in StreamReader(f, skip_magic=False).records:
-                kind = type(record).__name__
-                if kind == "Schema":
-                    schemas[record.id] = (record.name, record.data)
-                elif kind == "Channel":
-                    out[record.topic] = schemas.get(record.schema_id, ("", b""))
-        except _TORN:  # stop quietly at the torn end
-            pass
-    return out, None
+class _Recorded:
+    """What the flight recorded, gathered message by message (`add`): the ``/loop/tick``
+    records that carry the set-point, by log time (ns), and per vehicle the 18 channels
+    recorded on ``/rc/<vehicle>``, by log time."""
+
+    def __init__(self, vehicles: Sequence[str]) -> None:
+        self.topics = ("/loop/tick", *(f"{_RC_PREFIX}{v}" for v in vehicles))
+        self.ticks: dict[int, dict] = {}
+        self.commands: dict[str, dict[int, tuple[int, ...]]] = {}
+        self._rc = {t: self.commands.setdefault(t[len(_RC_PREFIX) :], {}) for t in self.topics[1:]}
+
+    def add(self, m: RawMessage) -> None:
+        rec = orjson.loads(m.data)
+        if m.topic == "/loop/tick":
+            if "setpoint" in rec:
+                self.ticks[m.log_time] = rec
+        else:
+            self._rc[m.topic][m.log_time] = tuple(rec["channels"])
 
 
 def _recorded(
     log: Path, vehicles: Sequence[str]
 ) -> tuple[dict[int, dict], dict[str, dict[int, tuple[int, ...]]]]:
-    """In one pass over the log: the ``/loop/tick`` records that carry the set-point, by log
-    time (ns), and per vehicle the 18 channels recorded on ``/rc/<vehicle>``, by log time."""
-    ticks: dict[int, dict] = {}
-    commands: dict[str, dict[int, tuple[int, ...]]] = {}
-    for m in iter_raw(log, ["/loop/tick", *(f"{_RC_PREFIX}{v}" for v in vehicles)]):
-        rec = orjson.loads(m.data)
-        if m.topic == "/loop/tick":
-            if "setpoint" in rec:
-                ticks[m.log_time] = rec
-        else:
-            commands.setdefault(m.topic[len(_RC_PREFIX) :], {})[m.log_time] = tuple(rec["channels"])
-    return ticks, commands
+    """In one pass over the log: `_Recorded`'s ticks and commands."""
+    got = _Recorded(vehicles)
+    for m in iter_raw(log, got.topics):
+        got.add(m)
+    return got.ticks, got.commands
 
 
 class _ReplayTap:
@@ -217,15 +193,23 @@ class _ReplayTap:
         self._copy_until = rec.copy_until
         self._control = control
         self.replayed: dict[str, dict[int, tuple[int, ...]]] = {}
+        self.first: float | None = None  # s, the first and the last frame's time
+        self.last: float | None = None
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
+        if self.first is None:
+            self.first = t
+        self.last = t
         self._copy_until(_ns(t))
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         pass
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
-        self.replayed.setdefault(cmd.vehicle, {})[_ns(cmd.t)] = tuple(map(int, cmd.channels))
+        ch = cmd.channels  # the actuation's: a tuple of ints already
+        self.replayed.setdefault(cmd.vehicle, {})[_ns(cmd.t)] = (
+            ch if type(ch) is tuple else tuple(map(int, ch))
+        )
         self._rec.write_rc(cmd, topic_prefix)
 
     def write_control(
@@ -369,6 +353,10 @@ def _compare(
     )
 
 
+_CONTINUE = Decision()
+_HOLD = Decision(integrate=False)
+
+
 class RecordedDecisions:
     """What the flight's supervisor and operator did, tick by tick, from the log's
     ``/loop/tick``: the set-point the law used (mission, operator steps, hold, descent), whether
@@ -398,7 +386,7 @@ class RecordedDecisions:
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
         rec = self.ticks.get(_ns(t))
         if rec is None:
-            return Decision()
+            return _CONTINUE
         commands = None
         if rec.get("released"):
             sent = rec.get("commands")  # absent in logs written before it: the RC released
@@ -406,7 +394,10 @@ class RecordedDecisions:
                 commands = tuple(RcCommand(t, n, tuple(c)) for n, c in sent.items())
             else:
                 commands = tuple(RcCommand(t, n, self._release) for n in self._names)
-        return Decision(integrate=bool(rec.get("integrate", True)), commands=commands)
+        integrate = bool(rec.get("integrate", True))
+        if commands is None:
+            return _CONTINUE if integrate else _HOLD
+        return Decision(integrate=integrate, commands=commands)
 
 
 def replay_log(
@@ -442,11 +433,12 @@ def replay_log(
         raise LogError(f"{out}: the replay log must not overwrite the original")
     config, mission = _load(log, config_overrides, config_path)
     pipe = build_pipeline(config, mission)
-    schemas, span = _channel_schemas(log)
+    span = log_channels(log)[2]
     body_names = tuple(pipe.estimator.body_names)
     r = config.recorder
     rec = recorder_for(config, out, live=live)
-    source = McapPoseSource(log, body_names, pace="fast")
+    got = _Recorded([v.name for v in config.vehicles])  # filled as the source reads the log
+    source = McapPoseSource(log, body_names, pace="fast", side_topics=got.topics, on_side=got.add)
     bar = None
     if progress:
         bar = _Progress(
@@ -454,27 +446,25 @@ def replay_log(
             None if span is None else (span[0] * 1e-9, span[1] * 1e-9),
             clock,
         )
-    times: list[float] = []
     started = clock()
     try:
         topics = None
         if commands_only:
             rc = (f"{_RC_PREFIX}{v.name}" for v in config.vehicles)
             topics = frozenset(("/config", "/mission", *rc))
-        rec.copy_from(log, topics, schemas)  # the writer copies the original itself
+        rec.copy_from(log, topics)  # the writer copies the original itself
         rec.copy_until(0)  # /config (and /mission) first
         plain = json.dumps(to_plain(config), separators=(",", ":")).encode()
         rec.write_raw("/replay/config", "groundstation.Config", b"", 0, 0, 0, plain)
         tap = _ReplayTap(rec, control=not commands_only)
-        ticks, recorded = _recorded(log, [v.name for v in config.vehicles])
-        decisions = RecordedDecisions(ticks, pipe.setpoints, config)
+        decisions = RecordedDecisions(got.ticks, pipe.setpoints, config)
         loop = pipe.loop(
             source,
             _NoSink(),
             setpoints=decisions.setpoint,
             supervisor=decisions,
             recorder=tap,
-            observers=(lambda tick: times.append(tick.t),) + ((bar,) if bar else ()),
+            observers=(bar,) if bar else (),
             rc_prefix=REPLAY_RC_PREFIX,
             scene_period=1.0 / r.scene_rate,
         )
@@ -484,15 +474,16 @@ def replay_log(
         source.close()
         rec.close()
     wall = clock() - started
+    first, last = tap.first, tap.last
     if bar is not None:
-        bar.finish(times[-1] if times else 0.0)
+        bar.finish(0.0 if last is None else last)
     names = _channel_names(config)
     vehicles = []
     for i, v in enumerate(config.vehicles):
         vehicles.append(
             _compare(
                 v.name,
-                recorded.get(v.name, {}),
+                got.commands.get(v.name, {}),
                 tap.replayed.get(v.name, {}),
                 names[i],
             )
@@ -501,7 +492,7 @@ def replay_log(
         log=log,
         out=out,
         ticks=result.ticks,
-        duration=times[-1] - times[0] if len(times) > 1 else 0.0,
+        duration=last - first if first is not None and last is not None else 0.0,
         wall_time=wall,
         vehicles=tuple(vehicles),
     )
