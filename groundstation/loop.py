@@ -190,6 +190,9 @@ class Loop:
         prev_capture: float | None = None
         next_scene = 0.0
         rec = self.recorder
+        # a `Recorder` takes the whole tick in one `write_tick` (others, e.g. the replay's
+        # tap, get the per-record calls)
+        write_tick = getattr(rec, "write_tick", None)
         # bound methods and settings as locals: this runs at the mocap rate, as fast as the
         # CPU allows in simulation
         clock = self.latency_clock
@@ -240,7 +243,12 @@ class Loop:
             missed = latency > deadline
             misses += missed
             sent = commands if commands is not None else ()
-            if rec is not None:
+            if write_tick is not None:  # a Recorder: the whole tick in one call
+                write_tick(
+                    t, frame, x, sp, out, sent, latency, missed, integrate=decision.integrate,
+                    own_commands=decision.commands, truth=truth, rc_prefix=rc_prefix,
+                )  # fmt: skip
+            elif rec is not None:
                 rec.write_frame(t, frame)
                 if truth is not None:
                     rec.write_truth(t, truth())
@@ -263,9 +271,9 @@ class Loop:
                     },
                     "groundstation.Tick",
                 )
-                if t >= next_scene and x.valid:
-                    rec.write_scene(t, x, sp)
-                    next_scene = t + scene_period
+            if rec is not None and t >= next_scene and x.valid:
+                rec.write_scene(t, x, sp)
+                next_scene = t + scene_period
             if observers:
                 tick = Tick(t, frame, x, sp, out, tuple(sent), decision, latency)
                 for obs in observers:

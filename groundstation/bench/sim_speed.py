@@ -40,6 +40,7 @@ STAGES = (
 
 
 _RECORDER_METHODS = (
+    "write_tick",
     "write_frame",
     "write_truth",
     "write_rc",

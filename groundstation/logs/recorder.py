@@ -75,6 +75,7 @@ RC = "groundstation.RcCommand"
 CONTROL = "groundstation.ControlState"
 MOCAP_FRAME = "groundstation.MocapFrame"
 CONFIG = "groundstation.Config"
+TICK = "groundstation.Tick"
 
 #: Foxglove log levels by name (foxglove.Log ``level``).
 LOG_LEVELS = {"unknown": 0, "debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
@@ -328,54 +329,66 @@ def pose_message(ts: dict, position: np.ndarray, orientation: np.ndarray) -> dic
     return POSE_TEMPLATE.fill(values)
 
 
-def control_values(state: SystemState, setpoint: Setpoint, out: ControlOutput) -> list:
-    """The ``/control/state`` leaves in order, ``extra`` excepted (`CONTROL_TEMPLATE`)."""
-    sec, nsec = divmod(_ns(out.t), _E9)
-    nx, ny, nz = state.n.tolist()
-    sx, sy, sz = setpoint.n.tolist()
+def control_arrays(state: SystemState, setpoint: Setpoint, out: ControlOutput) -> tuple:
+    """The float64 arrays of a ``/control/state`` record in the order `control_leaves` reads
+    their numbers (`CONTROL_FLOATS` in all)."""
+    return (
+        state.p, state.v, state.n, state.omega, setpoint.p, setpoint.n, state.p_uav,
+        state.v_uav, state.cable_dirs, state.yaw_uav, out.force, out.position_error,
+        out.velocity_error, out.integral,
+    )  # fmt: skip
+
+
+CONTROL_FLOATS = 58
+
+
+def control_leaves(out_t: float, capture: float, valid: bool, f: Sequence[float], k: int) -> list:
+    """The ``/control/state`` leaves in order, ``extra`` excepted (`CONTROL_TEMPLATE`), from the
+    numbers of `control_arrays` at f[k:k + CONTROL_FLOATS]. Bar pitch and yaw follow
+    n = (cos(theta) cos(psi), cos(theta) sin(psi), sin(theta)); cable angles from vertical."""
+    sec, nsec = divmod(_ns(out_t), _E9)
+    nx, ny, nz = f[k + 6 : k + 9]
+    sx, sy, sz = f[k + 15 : k + 18]
     values = [
         sec,
         nsec,
-        float(out.t),
-        float(state.capture_time),
-        bool(state.valid),
-        *state.p.tolist(),
-        *state.v.tolist(),
+        out_t,
+        capture,
+        valid,
+        *f[k : k + 6],
         nx,
         ny,
         nz,
-        *state.omega.tolist(),
+        *f[k + 9 : k + 12],
         math.asin(max(-1.0, min(1.0, nz))) if math.isfinite(nz) else None,
         math.atan2(ny, nx),
-        *setpoint.p.tolist(),
+        *f[k + 12 : k + 15],
         sx,
         sy,
         sz,
         math.atan2(sy, sx),
     ]
-    p_uav = state.p_uav.tolist()
-    v_uav = state.v_uav.tolist()
-    dirs = state.cable_dirs.tolist()
-    force = out.force.tolist()
-    e_p = out.position_error.tolist()
-    e_v = out.velocity_error.tolist()
-    xi = out.integral.tolist()
-    yaw = state.yaw_uav.tolist()
     for i in (0, 1):
-        d = dirs[i]
-        cz = d[2]
+        j = k + 3 * i
+        cz = f[j + 32]
         values += (
-            *p_uav[i],
-            *v_uav[i],
-            yaw[i],
-            *d,
+            *f[j + 18 : j + 21],
+            *f[j + 24 : j + 27],
+            f[k + 36 + i],
+            *f[j + 30 : j + 33],
             math.acos(max(-1.0, min(1.0, cz))) if math.isfinite(cz) else None,
-            *force[i],
-            *e_p[i],
-            *e_v[i],
-            xi[i],
+            *f[j + 38 : j + 41],
+            *f[j + 44 : j + 47],
+            *f[j + 50 : j + 53],
+            f[k + 56 + i],
         )
     return values
+
+
+def control_values(state: SystemState, setpoint: Setpoint, out: ControlOutput) -> list:
+    """The ``/control/state`` leaves in order, ``extra`` excepted (`CONTROL_TEMPLATE`)."""
+    f = np.concatenate(control_arrays(state, setpoint, out), axis=None).tolist()
+    return control_leaves(float(out.t), float(state.capture_time), bool(state.valid), f, 0)
 
 
 def control_message(
@@ -565,6 +578,55 @@ class _LogWriter:
             m = next(source, None)
         self._copy_next = m
 
+    def tick(
+        self,
+        ns: int,
+        frame: tuple,
+        numbers: bytes,
+        setpoint_rates: tuple[bool, bool],
+        scalars: tuple[float, float, float],
+        flags: tuple[bool, bool, bool, bool],
+        rcs: list[tuple[int, str, Sequence[int]]],
+        rc_prefix: str,
+        own_commands: dict | None,
+        truth_names: list[str] | None,
+    ) -> None:
+        """One loop tick (`Recorder.write_tick`): the records of write_frame, write_truth,
+        write_rc, write_control and the /loop/tick write_json, in that order, from the
+        float64 `numbers` (the frame's valid poses, `control_arrays`, the set-point's rates,
+        the truth poses)."""
+        f = _floats(numbers)
+        number, capture, receive, names, valid = frame
+        k = 7 * valid.count(True)
+        self.frame(
+            ns, _ns(capture), number & 0xFFFFFFFF, "/mocap", names, valid, f[:k],
+            [number, capture, receive],
+        )  # fmt: skip
+        c = k + CONTROL_FLOATS
+        has_v, has_n_dot = setpoint_rates
+        end = c + 3 * has_v + 3 * has_n_dot
+        if truth_names is not None:
+            self.truth(ns, truth_names, f[end:])
+        for cmd_ns, vehicle, channels in rcs:
+            self.rc(cmd_ns, rc_prefix, vehicle, channels)
+        out_t, state_capture, latency = scalars
+        missed, state_valid, integrate, released = flags
+        values = control_leaves(out_t, state_capture, state_valid, f, k)
+        self.control(ns, _ns(out_t), "/control/state", values, None)
+        v = f[c : c + 3] if has_v else None
+        n_dot = f[end - 3 : end] if has_n_dot else None
+        msg = {
+            "latency": latency,
+            "deadline_miss": missed,
+            "valid": state_valid,
+            "integrate": integrate,
+            "released": released,
+            **({} if own_commands is None else {"commands": own_commands}),
+            "setpoint": {"p": f[k + 12 : k + 15], "n": f[k + 15 : k + 18], "v": v, "n_dot": n_dot},
+            "timestamp": _stamp(ns),
+        }
+        self._write(self._channel("/loop/tick", TICK), ns, ns, _dumps(msg))
+
     def event(self, ns: int, msg: dict) -> None:
         self._write(self._channels["/events"], ns, ns, _dumps(msg))
 
@@ -581,6 +643,16 @@ class _LogWriter:
 
 
 _WRITERS = ("inline", "thread", "process")
+_F64 = {n: struct.Struct(f"={n}d") for n in range(0, 160)}
+
+
+def _floats(numbers: bytes) -> list[float]:
+    """The float64 numbers packed by `Recorder.write_tick`, as Python floats."""
+    n = len(numbers) >> 3
+    unpack = _F64.get(n)
+    return list(unpack.unpack(numbers)) if unpack is not None else np.frombuffer(numbers).tolist()
+
+
 _BATCH = 64  # records a writer process gets at once (the caller sends no later than that)
 
 
@@ -731,6 +803,7 @@ class Recorder:
             self._submit = self._submit_thread  # type: ignore[method-assign]
             for name in _QUEUED:
                 setattr(self, name, functools.partial(self._queue_call, name))
+            self.write_tick = self._queue_tick  # type: ignore[method-assign]
             return
         sink = _LogWriter(self.path, chunk_size, compression, flush_ns, live)
         self._sink = sink
@@ -755,6 +828,15 @@ class Recorder:
             raise RuntimeError("recorder thread failed") from self._error
         assert self._queue is not None
         self._queue.put((name, None, args, kwargs))
+
+    def _queue_tick(
+        self, *args: Any, truth: Callable[[], Mapping] | None = None, **kw: Any
+    ) -> None:
+        """`write_tick`, queued: the truth is read now, not when the thread gets to it."""
+        if truth is not None:
+            poses = truth()
+            truth = lambda: poses  # noqa: E731
+        self._queue_call("write_tick", *args, truth=truth, **kw)
 
     def _submit_process(self, name: str, *args: Any) -> None:
         batch = self._batch
@@ -839,16 +921,86 @@ class Recorder:
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         """``/sim/truth/<name>`` (foxglove.PoseInFrame): the plant's (position, quaternion
         x y z w) per body, world frame; the bar's body x along its n. At `truth_rate`."""
-        if self._truth_rate > 0.0:
-            tick = math.floor(t * self._truth_rate + 1e-6)
-            if tick <= self._truth_tick:
-                return
-            self._truth_tick = tick
+        if not self._truth_due(t):
+            return
         numbers: list[float] = []
         for position, orientation in poses.values():
             numbers += np.asarray(position).tolist()
             numbers += np.asarray(orientation).tolist()
         self._submit("truth", _ns(t), list(poses), numbers)
+
+    def write_tick(
+        self,
+        t: float,
+        frame: PoseFrame,
+        state: SystemState,
+        setpoint: Setpoint,
+        out: ControlOutput,
+        commands: Sequence[RcCommand],
+        latency: float,
+        missed: bool,
+        *,
+        integrate: bool = True,
+        own_commands: Sequence[RcCommand] | None = None,
+        truth: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
+        rc_prefix: str = "/rc",
+    ) -> None:
+        """Everything the loop records of one tick, in one call: the messages of
+        `write_frame`, `write_truth` (of `truth()`, called only when `truth_rate` keeps
+        it), `write_rc` per sent command (on `rc_prefix`), `write_control` and the
+        ``/loop/tick`` record (groundstation.Tick: latency s, deadline miss, valid, the
+        supervisor's integrate flag and its `own_commands` (a release), the set-point the law
+        used: what a replay re-applies), in that order. The numbers of the state, set-point
+        and output (float64 arrays) travel as one packed buffer."""
+        names = []
+        valid = []
+        arrays: list = []
+        for body in frame.bodies:
+            names.append(body.name)
+            ok = bool(body.valid)
+            valid.append(ok)
+            if ok:
+                arrays.append(np.asarray(body.position, dtype=float))
+                arrays.append(np.asarray(body.orientation, dtype=float))
+        arrays += control_arrays(state, setpoint, out)
+        v, n_dot = setpoint.v, setpoint.n_dot
+        if v is not None:
+            arrays.append(v)
+        if n_dot is not None:
+            arrays.append(n_dot)
+        truth_names = None
+        if truth is not None and self._truth_due(t):
+            poses = truth()
+            truth_names = list(poses)
+            for position, orientation in poses.values():
+                arrays.append(np.asarray(position, dtype=float))
+                arrays.append(np.asarray(orientation, dtype=float))
+        own = None
+        if own_commands is not None:
+            own = {c.vehicle: list(c.channels) for c in own_commands}
+        self._submit(
+            "tick",
+            _ns(t),
+            (int(frame.frame_number), float(frame.capture_time), float(frame.receive_time),
+             names, valid),
+            b"".join([a.tobytes() for a in arrays]),
+            (v is not None, n_dot is not None),
+            (float(out.t), float(state.capture_time), float(latency)),
+            (bool(missed), bool(state.valid), bool(integrate), own_commands is not None),
+            [(_ns(c.t), c.vehicle, tuple(c.channels)) for c in commands],
+            rc_prefix,
+            own,
+            truth_names,
+        )  # fmt: skip
+
+    def _truth_due(self, t: float) -> bool:
+        """Whether `truth_rate` keeps a truth record at t (and count it as kept)."""
+        if self._truth_rate > 0.0:
+            tick = math.floor(t * self._truth_rate + 1e-6)
+            if tick <= self._truth_tick:
+                return False
+            self._truth_tick = tick
+        return True
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         """``<topic_prefix>/<vehicle>`` (groundstation.RcCommand): the 18 channel values sent."""
@@ -1006,6 +1158,7 @@ class Recorder:
 #: What a threaded recorder queues as called (`write_event` checks its level in the call).
 _QUEUED = (
     "write_config",
+    "write_tick",
     "write_frame",
     "write_truth",
     "write_rc",
@@ -1028,4 +1181,5 @@ _RECORDS = (
     "json",
     "copy_from",
     "copy_until",
+    "tick",
 )

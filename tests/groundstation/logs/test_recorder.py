@@ -595,3 +595,74 @@ def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None
             w.finish()
         files.append(path.read_bytes())
     assert files[0] == files[1] and files[2] == files[3] and files[0] != files[2]
+
+
+def _tick_inputs(k: int) -> tuple:
+    """Tick k as the loop records it: a set-point with rates on some ticks, a supervisor's own
+    commands (a release) on others, an invalid state now and then."""
+    sp = syn.setpoint(k)
+    if k % 3 == 1:
+        sp = dataclasses.replace(
+            sp, v=np.array([0.1, -0.2, 0.3 * k]), n_dot=np.array([0.0, 1e-3, 0.0])
+        )
+    elif k % 3 == 2:
+        sp = dataclasses.replace(sp, v=np.array([0.5, 0.0, -1.5]))
+    x = syn.state(k)
+    if k % 37 == 36:
+        x = dataclasses.replace(x, valid=False)
+    own = syn.rc(k) if k % 11 == 10 else None
+    return syn.loop_time(k), syn.frame(k), x, sp, syn.output(k), syn.rc(k), own
+
+
+def test_write_tick_writes_what_the_per_record_calls_write(tmp_path: Path) -> None:
+    """`write_tick` (the loop's one call per tick to a Recorder) writes the very messages of
+    the per-record calls (what the loop makes of a recorder without it, e.g. the replay's tap),
+    with every writer, the truth read only when `truth_rate` keeps it."""
+    ref = tmp_path / "calls.mcap"
+    with Recorder(ref, truth_rate=20.0) as rec:
+        for k in range(250):
+            t, frame, x, sp, out, sent, own = _tick_inputs(k)
+            rec.write_frame(t, frame)
+            rec.write_truth(t, syn.truth(k))
+            for cmd in sent:
+                rec.write_rc(cmd, "/replay/rc")
+            rec.write_control(t, x, sp, out)
+            floats = lambda a: None if a is None else a.tolist()  # noqa: E731
+            rec.write_json(
+                "/loop/tick",
+                t,
+                {
+                    "latency": syn.latency(k),
+                    "deadline_miss": syn.latency(k) > 0.005,
+                    "valid": x.valid,
+                    "integrate": k % 5 != 0,
+                    "released": own is not None,
+                    **(
+                        {}
+                        if own is None
+                        else {"commands": {c.vehicle: list(c.channels) for c in own}}
+                    ),
+                    "setpoint": {
+                        "p": floats(sp.p),
+                        "n": floats(sp.n),
+                        "v": floats(sp.v),
+                        "n_dot": floats(sp.n_dot),
+                    },
+                },
+                "groundstation.Tick",
+            )
+    want = _messages(ref)
+    assert len([m for m in want if m[0] == "/sim/truth/bar"]) == 51
+    for writer, threaded in (("inline", False), ("process", False), ("process", True)):
+        path = tmp_path / f"tick_{writer}_{threaded}.mcap"
+        reads = []
+        with Recorder(path, truth_rate=20.0, writer=writer, threaded=threaded) as rec:
+            for k in range(250):
+                t, frame, x, sp, out, sent, own = _tick_inputs(k)
+                rec.write_tick(
+                    t, frame, x, sp, out, sent, syn.latency(k), syn.latency(k) > 0.005,
+                    integrate=k % 5 != 0, own_commands=own,
+                    truth=lambda k=k, r=reads: r.append(k) or syn.truth(k), rc_prefix="/replay/rc",
+                )  # fmt: skip
+        assert _messages(path) == want, (writer, threaded)
+        assert len(reads) == (51 if not threaded else 250)
