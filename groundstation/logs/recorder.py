@@ -597,22 +597,49 @@ class _LogWriter:
         the truth poses)."""
         f = _floats(numbers)
         number, capture, receive, names, valid = frame
-        k = 7 * valid.count(True)
-        self.frame(
-            ns, _ns(capture), number & 0xFFFFFFFF, "/mocap", names, valid, f[:k],
-            [number, capture, receive],
-        )  # fmt: skip
+        pub_ns = _ns(capture)
+        seq = number & 0xFFFFFFFF
+        sec, nsec = divmod(pub_ns, _E9)
+        # the numeric leaves of the frame's, the commands' and the control state's messages
+        # in one orjson dump, split at its commas (what each `Template.json` does alone)
+        leaves: list = []
+        poses = []
+        k = 0
+        for name, ok in zip(names, valid, strict=True):
+            if ok:
+                poses.append(self._channel(f"/mocap/{name}", POSE))
+                leaves += (sec, nsec, *f[k : k + 7])
+                k += 7
+        leaves += (sec, nsec, number, capture, receive)
+        for cmd_ns, _, _ in rcs:
+            leaves += divmod(cmd_ns, _E9)
+        out_t, state_capture, latency = scalars
+        missed, state_valid, integrate, released = flags
+        leaves += control_leaves(out_t, state_capture, state_valid, f, k)
+        parts = dumps(leaves)[1:-1].split(b",")
+        pose = POSE_TEMPLATE.format
+        out = []  # (channel, log time, publish time, data, sequence) in the writing order
+        j = 0
+        for cid in poses:
+            out.append((cid, ns, pub_ns, pose % tuple(parts[j : j + 9]), seq))
+            j += 9
+        data = FRAME_TEMPLATE.format % (*parts[j : j + 5], dumps(names), dumps(valid))
+        out.append((self._channel("/mocap/frame", MOCAP_FRAME), ns, pub_ns, data, seq))
+        j += 5
         c = k + CONTROL_FLOATS
         has_v, has_n_dot = setpoint_rates
         end = c + 3 * has_v + 3 * has_n_dot
         if truth_names is not None:
+            self._write_all(out)
+            out = []
             self.truth(ns, truth_names, f[end:])
+        rc = RC_TEMPLATE.format
         for cmd_ns, vehicle, channels in rcs:
-            self.rc(cmd_ns, rc_prefix, vehicle, channels)
-        out_t, state_capture, latency = scalars
-        missed, state_valid, integrate, released = flags
-        values = control_leaves(out_t, state_capture, state_valid, f, k)
-        self.control(ns, _ns(out_t), "/control/state", values, None)
+            data = rc % (parts[j], parts[j + 1], dumps(vehicle), dumps(channels))
+            out.append((self._channel(f"{rc_prefix}/{vehicle}", RC), cmd_ns, cmd_ns, data, 0))
+            j += 2
+        data = CONTROL_TEMPLATE.format % (*parts[j:], _EMPTY)
+        out.append((self._channel("/control/state", CONTROL), ns, _ns(out_t), data, 0))
         v = f[c : c + 3] if has_v else None
         n_dot = f[end - 3 : end] if has_n_dot else None
         msg = {
@@ -625,7 +652,17 @@ class _LogWriter:
             "setpoint": {"p": f[k + 12 : k + 15], "n": f[k + 15 : k + 18], "v": v, "n_dot": n_dot},
             "timestamp": _stamp(ns),
         }
-        self._write(self._channel("/loop/tick", TICK), ns, ns, _dumps(msg))
+        out.append((self._channel("/loop/tick", TICK), ns, ns, _dumps(msg), 0))
+        self._write_all(out)
+
+    def _write_all(self, messages: list[tuple[int, int, int, bytes, int]]) -> None:
+        """`_write` of each (channel, log ns, publish ns, data, sequence), in order."""
+        add = self._writer.add_message
+        for cid, log_ns, pub_ns, data, seq in messages:
+            add(cid, log_ns, data, pub_ns, seq)
+            if log_ns >= self._next_flush:
+                self.flush()
+                self._next_flush = log_ns + self._flush_ns
 
     def event(self, ns: int, msg: dict) -> None:
         self._write(self._channels["/events"], ns, ns, _dumps(msg))
