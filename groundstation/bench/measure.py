@@ -527,12 +527,14 @@ def recorder_cost(
     threaded: bool = False,
     writer: str | None = None,
 ) -> dict[str, float]:
-    """us per tick in the `Recorder` calls the loop makes (frame, truth, 2 RC, control state,
-    /loop/tick, /scene + /tf at the scene rate), on the ticks of a `duration` s fast
-    simulation (prebuilt), and of `close()` spread over the ticks. `writer`: the recorder's
-    (inline, thread, process; default: thread if `threaded` else inline). Returns hot_us,
-    close_us, cpu_us (this process's CPU, close included), writer_us (a writer process's
-    CPU), bytes_per_tick and ticks."""
+    """us per tick in the `Recorder` calls the loop makes (`write_tick`: frame, truth at its
+    rate, 2 RC, control state, /loop/tick; `write_scene` at the scene rate), on the ticks of a
+    `duration` s fast simulation (prebuilt), and of `close()` spread over the ticks. `writer`:
+    the recorder's (inline, thread, process; default: thread if `threaded` else inline).
+    Returns hot_us (wall), hot_cpu_us (this process's CPU in those calls), close_us, cpu_us
+    (this process's CPU, close included), writer_us (a writer process's CPU per tick, its
+    start and finish taken out), writer_start_ms (that fixed cost), bytes_per_tick and
+    ticks."""
     import resource
 
     from groundstation.pipeline import recorder_for
@@ -540,41 +542,47 @@ def recorder_cost(
     writer = writer or ("thread" if threaded else "inline")  # threaded + process: flight
     config = with_overrides(config, [f"recorder.writer={writer}"])
     ticks = _sim_ticks(config, mission, duration)
+
+    def child_cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
     with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        # a writer process's fixed cost (fork, open, finish): taken out of its per-tick CPU
+        start = child_cpu()
+        recorder_for(config, Path(tmp) / "empty.mcap").close()
+        start = child_cpu() - start
         path = Path(tmp) / "rec.mcap"
         rec = recorder_for(config, path, threaded=threaded and writer == "process")
         rec.write_config(0.0, to_plain(config))
         clock = time.perf_counter
-        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        children = child_cpu()
         cpu0 = time.process_time()
         t0 = clock()
-        for tick, truth in ticks:
+        for tick, truth in ticks:  # what the loop records of a tick (groundstation/loop.py)
             t = tick.t
-            rec.write_frame(t, tick.frame)
-            rec.write_truth(t, truth)
-            for cmd in tick.commands:
-                rec.write_rc(cmd)
-            rec.write_control(t, tick.state, tick.setpoint, tick.output)
-            rec.write_json(
-                "/loop/tick",
-                t,
-                {"latency": tick.latency, "deadline_miss": False, "valid": tick.state.valid},
-                "groundstation.Tick",
-            )
+            decision = tick.decision
+            rec.write_tick(
+                t, tick.frame, tick.state, tick.setpoint, tick.output, tick.commands,
+                tick.latency, False, integrate=decision.integrate,
+                own_commands=decision.commands, truth=lambda truth=truth: truth,
+            )  # fmt: skip
             rec.write_scene(t, tick.state, tick.setpoint)
+        hot_cpu = time.process_time() - cpu0
         t1 = clock()
         rec.close()
         t2 = clock()
         cpu = time.process_time() - cpu0
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        child = after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime
+        child = max(child_cpu() - children - start, 0.0)
         size = path.stat().st_size
     n = max(len(ticks), 1)
     return {
         "hot_us": 1e6 * (t1 - t0) / n,
         "close_us": 1e6 * (t2 - t1) / n,
         "cpu_us": 1e6 * cpu / n,
+        "hot_cpu_us": 1e6 * hot_cpu / n,
         "writer_us": 1e6 * child / n,
+        "writer_start_ms": 1e3 * start,
         "bytes_per_tick": size / n,
         "ticks": float(len(ticks)),
     }
@@ -766,14 +774,18 @@ def run_bench(
     for writer, threaded in (("inline", 0), ("thread", 1), ("process", 0), ("process", 1)):
         rc = recorder_cost(config, mission, sizes["rec"], bool(threaded), writer)
         if writer == "process" and not threaded:  # the default writer of sim and replay
-            aims.append(Aim("recorder per tick, in the caller", rc["hot_us"], "us", "<", 50.0))
+            # judged on the caller's CPU time (wall time on a shared machine is mostly others')
+            aims.append(
+                Aim("recorder per tick, in the caller (CPU)", rc["hot_cpu_us"], "us", "<", 50.0)
+            )
         rows.append(
             (
                 f"recorder per tick, {writer}"
                 + (", threaded (flight)" if threaded and writer == "process" else ""),
-                f"{rc['hot_us']:.0f} (+{rc['close_us']:.0f})",
+                f"{rc['hot_cpu_us']:.0f} CPU, {rc['hot_us']:.0f} wall (+{rc['close_us']:.0f})",
                 "us",
-                "the loop's writes per tick (+ close() per tick); "
+                "the loop's writes per tick, the caller's CPU time and wall time (+ close() per "
+                "tick); "
                 + {
                     "inline": "encoding and writing in the call",
                     "thread": "the caller's share, encoding on a thread (holding the GIL)",
@@ -783,11 +795,16 @@ def run_bench(
                         else "the caller's share (it takes the numbers out)"
                     )
                     + f", encoding in a writer process ({rc['writer_us']:.0f} us/tick of CPU "
-                    "there)",
+                    f"there, its throughput beside the caller's; + {rc['writer_start_ms']:.0f} "
+                    "ms to start and finish it)",
                 }[writer]
                 + f"; this process's CPU {rc['cpu_us']:.0f} us/tick; "
                 + f"{rc['bytes_per_tick']:.0f} B/tick"
-                + (" (aim: < 50 us)" if writer == "process" and not threaded else ""),
+                + (
+                    " (aim: < 50 us of the caller's CPU)"
+                    if writer == "process" and not threaded
+                    else ""
+                ),
             )
         )
     mb_30 = rc["bytes_per_tick"] * config.mocap.rate * 1800.0 / 1e6

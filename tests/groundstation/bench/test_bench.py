@@ -21,7 +21,7 @@ AIMS = (
     "link work per tick p50, both vehicles",
     "QTM frame decode",
     "replay speed, 1 s log",
-    "recorder per tick, in the caller",
+    "recorder per tick, in the caller (CPU)",
     "Tognon simulation, 0.2 s",
     "Monte Carlo, 1000 runs (from a sample)",
     "30-min sim peak RSS over a 2-min one",
