@@ -30,6 +30,7 @@ A closing table sets each of issue 14's aims beside its measured number (`format
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import socket
@@ -565,7 +566,7 @@ def recorder_cost(
             rec.write_tick(
                 t, tick.frame, tick.state, tick.setpoint, tick.output, tick.commands,
                 tick.latency, False, integrate=decision.integrate,
-                own_commands=decision.commands, truth=lambda truth=truth: truth,
+                own_commands=decision.commands, truth=functools.partial(dict, truth),
             )  # fmt: skip
             rec.write_scene(t, tick.state, tick.setpoint)
         hot_cpu = time.process_time() - cpu0

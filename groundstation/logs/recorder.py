@@ -171,6 +171,29 @@ class FastWriter(Writer):
         if buf.tell() > self._limit:
             self._Writer__finalize_chunk()
 
+    def add_messages(self, messages: Sequence[tuple[int, int, int, bytes, int]]) -> None:
+        """`add_message` of each (channel id, log time, publish time, data, sequence), in
+        order, in one loop."""
+        cb = self._chunk
+        if cb is None:
+            for cid, log_time, publish_time, data, seq in messages:
+                super().add_message(cid, log_time, data, publish_time, seq)
+            return
+        indices = cb.message_indices
+        buf = cb.record_writer._buffer
+        write, tell, head, limit = buf.write, buf.tell, _MESSAGE_HEAD.pack, self._limit
+        for cid, log_time, publish_time, data, seq in messages:
+            index = indices.get(cid)
+            if index is None:
+                index = indices[cid] = _MessageIndex(cid, [])
+            index.records.append((log_time, tell()))
+            write(head(_MESSAGE_OPCODE, 22 + len(data), cid, seq, log_time, publish_time))
+            write(data)
+            if tell() > limit:
+                self._Writer__finalize_chunk()
+                buf = cb.record_writer._buffer  # a new buffer for the next chunk
+                write, tell = buf.write, buf.tell
+
     def _Writer__finalize_chunk(self) -> None:
         """The stock writer's chunk end (the same records), after folding in the chunk's
         counts, and with zstd at `zstd_level` through one reused compressor."""
@@ -441,6 +464,8 @@ class _LogWriter:
             zstd_level=ZSTD_LEVEL,
         )
         self._writer = writer if live is None else live.tee(writer)  # the live view's hook
+        # a batch of messages in one call (not through a live tee: it publishes each one)
+        self._add_all = writer.add_messages if live is None else None
         self._writer.start(profile="", library="groundstation.logs.recorder")
         self._flush_ns = flush_ns
         self._next_flush = 0
@@ -520,7 +545,7 @@ class _LogWriter:
         msg = FRAME_TEMPLATE.json([sec, nsec, *side], dumps(names), dumps(valid))
         self._write(self._channel(f"{prefix}/frame", MOCAP_FRAME), log_ns, pub_ns, msg, seq)
 
-    def truth(self, ns: int, names: list[str], poses: list[float]) -> None:
+    def truth(self, ns: int, names: list[str], poses: Sequence[float]) -> None:
         sec, nsec = divmod(ns, _E9)
         pose = POSE_TEMPLATE.json
         for k, name in enumerate(names):
@@ -657,6 +682,10 @@ class _LogWriter:
 
     def _write_all(self, messages: list[tuple[int, int, int, bytes, int]]) -> None:
         """`_write` of each (channel, log ns, publish ns, data, sequence), in order."""
+        add_all = self._add_all
+        if add_all is not None and max(m[1] for m in messages) < self._next_flush:
+            add_all(messages)  # no flush due among them: one loop in the writer
+            return
         add = self._writer.add_message
         for cid, log_ns, pub_ns, data, seq in messages:
             add(cid, log_ns, data, pub_ns, seq)
@@ -683,11 +712,11 @@ _WRITERS = ("inline", "thread", "process")
 _F64 = {n: struct.Struct(f"={n}d") for n in range(0, 160)}
 
 
-def _floats(numbers: bytes) -> list[float]:
+def _floats(numbers: bytes) -> tuple[float, ...]:
     """The float64 numbers packed by `Recorder.write_tick`, as Python floats."""
     n = len(numbers) >> 3
     unpack = _F64.get(n)
-    return list(unpack.unpack(numbers)) if unpack is not None else np.frombuffer(numbers).tolist()
+    return unpack.unpack(numbers) if unpack is not None else tuple(np.frombuffer(numbers).tolist())
 
 
 _BATCH = 64  # records a writer process gets at once (the caller sends no later than that)
