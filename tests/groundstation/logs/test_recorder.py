@@ -579,22 +579,34 @@ def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None
         (FastWriter, CompressionType.LZ4, {}),
         (Writer, CompressionType.ZSTD, {}),
         (FastWriter, CompressionType.ZSTD, {"zstd_level": 3}),
+        (FastWriter, CompressionType.ZSTD, {"zstd_level": 3, "batch": 7}),  # add_messages
     ]
     for n, (cls, compression, kw) in enumerate(writers):
+        batch = kw.pop("batch", 0)
         path = tmp_path / f"{cls.__name__}{n}.mcap"
         with path.open("wb") as f:
             w = cls(f, chunk_size=4096, compression=compression, **kw)
             w.start(profile="", library="test")
             sid = w.register_schema("s", "jsonschema", b"{}")
             cids = [w.register_channel(f"/c{i}", "json", sid) for i in range(3)]
+            pending: list = []  # batches of 7 (chunks end inside some), cut at the flushes
             for k in range(2000):
                 cid = cids[k % 3]
-                w.add_message(cid, 1000 * k + (7 if k % 5 == 0 else 0), b'{"k":%d}' % k, k, k)
+                message = (cid, 1000 * k + (7 if k % 5 == 0 else 0), k, b'{"k":%d}' % k, k)
+                if batch:
+                    pending.append(message)
+                    if len(pending) == batch or k % 500 == 0:
+                        w.add_messages(pending)
+                        pending = []
+                else:
+                    w.add_message(message[0], message[1], message[3], message[2], message[4])
                 if k % 500 == 0:
                     w.flush()
+            if pending:
+                w.add_messages(pending)
             w.finish()
         files.append(path.read_bytes())
-    assert files[0] == files[1] and files[2] == files[3] and files[0] != files[2]
+    assert files[0] == files[1] and files[2] == files[3] == files[4] and files[0] != files[2]
 
 
 def _tick_inputs(k: int) -> tuple:
