@@ -466,6 +466,7 @@ class _LogWriter:
         self._writer = writer if live is None else live.tee(writer)  # the live view's hook
         # a batch of messages in one call (not through a live tee: it publishes each one)
         self._add_all = writer.add_messages if live is None else None
+        self._mocap: dict[str, int] = {}  # the /mocap/<body> channels by body name
         self._writer.start(profile="", library="groundstation.logs.recorder")
         self._flush_ns = flush_ns
         self._next_flush = 0
@@ -621,6 +622,7 @@ class _LogWriter:
         float64 `numbers` (the frame's valid poses, `control_arrays`, the set-point's rates,
         the truth poses)."""
         f = _floats(numbers)
+        mocap = self._mocap
         number, capture, receive, names, valid = frame
         pub_ns = _ns(capture)
         seq = number & 0xFFFFFFFF
@@ -632,12 +634,17 @@ class _LogWriter:
         k = 0
         for name, ok in zip(names, valid, strict=True):
             if ok:
-                poses.append(self._channel(f"/mocap/{name}", POSE))
+                cid = mocap.get(name)
+                if cid is None:
+                    cid = mocap[name] = self._channel(f"/mocap/{name}", POSE)
+                poses.append(cid)
                 leaves += (sec, nsec, *f[k : k + 7])
                 k += 7
         leaves += (sec, nsec, number, capture, receive)
+        latest = ns  # the newest log time of the tick's messages
         for cmd_ns, _, _ in rcs:
             leaves += divmod(cmd_ns, _E9)
+            latest = cmd_ns if cmd_ns > latest else latest
         out_t, state_capture, latency = scalars
         missed, state_valid, integrate, released = flags
         leaves += control_leaves(out_t, state_capture, state_valid, f, k)
@@ -655,7 +662,7 @@ class _LogWriter:
         has_v, has_n_dot = setpoint_rates
         end = c + 3 * has_v + 3 * has_n_dot
         if truth_names is not None:
-            self._write_all(out)
+            self._write_all(out, ns)
             out = []
             self.truth(ns, truth_names, f[end:])
         rc = RC_TEMPLATE.format
@@ -678,12 +685,13 @@ class _LogWriter:
             "timestamp": _stamp(ns),
         }
         out.append((self._channel("/loop/tick", TICK), ns, ns, _dumps(msg), 0))
-        self._write_all(out)
+        self._write_all(out, latest)
 
-    def _write_all(self, messages: list[tuple[int, int, int, bytes, int]]) -> None:
-        """`_write` of each (channel, log ns, publish ns, data, sequence), in order."""
+    def _write_all(self, messages: list[tuple[int, int, int, bytes, int]], latest: int) -> None:
+        """`_write` of each (channel, log ns, publish ns, data, sequence), in order; `latest`:
+        the newest log time among them."""
         add_all = self._add_all
-        if add_all is not None and max(m[1] for m in messages) < self._next_flush:
+        if add_all is not None and latest < self._next_flush:
             add_all(messages)  # no flush due among them: one loop in the writer
             return
         add = self._writer.add_message
