@@ -180,19 +180,23 @@ class FastWriter(Writer):
                 super().add_message(cid, log_time, data, publish_time, seq)
             return
         indices = cb.message_indices
-        buf = cb.record_writer._buffer
-        write, tell, head, limit = buf.write, buf.tell, _MESSAGE_HEAD.pack, self._limit
+        head, limit = _MESSAGE_HEAD.pack, self._limit
+        pos = cb.record_writer._buffer.tell()  # where the next message starts in the chunk
+        parts: list[bytes] = []
         for cid, log_time, publish_time, data, seq in messages:
             index = indices.get(cid)
             if index is None:
                 index = indices[cid] = _MessageIndex(cid, [])
-            index.records.append((log_time, tell()))
-            write(head(_MESSAGE_OPCODE, 22 + len(data), cid, seq, log_time, publish_time))
-            write(data)
-            if tell() > limit:
+            index.records.append((log_time, pos))
+            size = len(data)
+            parts += (head(_MESSAGE_OPCODE, 22 + size, cid, seq, log_time, publish_time), data)
+            pos += _MESSAGE_HEAD.size + size
+            if pos > limit:
+                cb.record_writer._buffer.write(b"".join(parts))
+                parts = []
                 self._Writer__finalize_chunk()
-                buf = cb.record_writer._buffer  # a new buffer for the next chunk
-                write, tell = buf.write, buf.tell
+                pos = cb.record_writer._buffer.tell()  # a new buffer for the next chunk
+        cb.record_writer._buffer.write(b"".join(parts))
 
     def _Writer__finalize_chunk(self) -> None:
         """The stock writer's chunk end (the same records), after folding in the chunk's
