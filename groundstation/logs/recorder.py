@@ -809,7 +809,9 @@ class Recorder:
         `_BATCH`, at least every tenth of `flush_period` of log time; the writer process
         flushes that much earlier, so a SIGKILL of either process still loses at most
         `flush_period`; killing the caller alone loses only the last batch, the writer
-        process then finishes the file). The file's content is the same in all three.
+        process then finishes the file). The file's content is the same in all three. The
+        loop records a whole tick with one `write_tick`: the caller packs the tick's numbers
+        (float64 arrays) into one buffer, the writer builds every record from it.
     """
 
     def __init__(
