@@ -305,8 +305,11 @@ class PidLaw:
         if not moving:
             v = n_dot = _NO_RATE
         out = np.empty((4, 2, 3))
-        args = (out, self._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n,
-                x.omega, dt, moving, integrate and x.valid)  # fmt: skip
+        ok = integrate and x.valid
+        args: tuple[Any, ...] = (
+            out, self._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n, x.omega,
+            dt, moving, ok,
+        )  # fmt: skip
         try:
             self._kernel(*args)
         except TypeError:  # arrays of another kind than the kernel's (`freeze`): same numbers
