@@ -28,7 +28,7 @@ from groundstation.config import SupervisorConfig
 from groundstation.signals import Setpoint, SystemState, direct_init
 from mocap.frames import PoseFrame
 
-__all__ = ["STATES", "Event", "FailsafeMachine", "LinkStatus", "Verdict"]
+__all__ = ["FLYING", "STATES", "Event", "FailsafeMachine", "LinkStatus", "Verdict"]
 
 STATES = ("fly", "hold", "descend", "land", "killed")
 _NEVER = -math.inf  # the last sight of a body never seen
@@ -157,27 +157,30 @@ class FailsafeMachine:
             if b.valid:
                 last_seen[b.name] = tc
         if self.state not in ("land", "killed"):
-            self._check_land(t, x, links or {}, events)
-        if self.state in ("fly", "hold"):
+            self._check_land(t, x, links or _NO_LINKS, events)
+        state = self.state
+        if state in ("fly", "hold"):
             stale = self._stale_bodies(t, self.limits.stale_hold)
             if stale or self._operator_hold:
-                if self.state == "fly":
+                if state == "fly":
                     self._held = replace(sp, v=None, n_dot=None)  # held still
                     why = f"mocap stale: {', '.join(stale)}" if stale else "operator: hold"
                     self._to(t, "hold", "warning" if stale else "info", why, events)
-            elif self.state == "hold":
+            elif state == "hold":
                 self._held = None
                 why = "operator: resume" if self._operator_said == "fly" else "mocap fresh again"
                 self._to(t, "fly", "info", why, events)
+            elif not events:
+                return FLYING  # the usual tick: nothing new
+            state = self.state
         setpoint = None
         integrate = True
-        if self.state == "hold":
+        if state == "hold":
             setpoint = self._held
             integrate = False
-        elif self.state == "descend":
+        elif state == "descend":
             setpoint = self._descent_setpoint(t)
             integrate = False
-        state = self.state
         return Verdict(
             state, integrate, setpoint, state == "land", state == "killed", tuple(events)
         )
@@ -188,7 +191,10 @@ class FailsafeMachine:
 
     def _stale_bodies(self, t: float, limit: float) -> list[str]:
         seen = self._last_seen.get
-        return [n for n in self.body_names if t - seen(n, _NEVER) > limit]
+        for n in self.body_names:  # every tick, twice: the list only when one is stale
+            if t - seen(n, _NEVER) > limit:
+                return [n for n in self.body_names if t - seen(n, _NEVER) > limit]
+        return _NONE_STALE
 
     def _check_land(
         self, t: float, x: SystemState, links: Mapping[str, LinkStatus], events: list[Event]
@@ -245,6 +251,12 @@ class FailsafeMachine:
         return self._descend_from is not None and float(self._descent_setpoint(t).p[2]) <= (
             self.floor_height + 1e-9
         )
+
+
+FLYING = Verdict("fly", True, None, False, False, ())
+"""The usual tick's verdict (fly, nothing new): `step` returns this one instance."""
+_NO_LINKS: Mapping[str, LinkStatus] = {}
+_NONE_STALE: list[str] = []  # never appended to
 
 
 def _unit_clamp(v: float) -> float:

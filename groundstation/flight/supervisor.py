@@ -18,7 +18,7 @@ from groundstation.config import Config
 from groundstation.console.keys import OperatorCommand, apply_command
 from groundstation.console.panel import format_event
 from groundstation.control.actuation import level_channels
-from groundstation.flight.failsafe import Event, FailsafeMachine, LinkStatus
+from groundstation.flight.failsafe import FLYING, Event, FailsafeMachine, LinkStatus
 from groundstation.flight.links import LinkHealth, MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
 from groundstation.logs.recorder import finite_or_none
@@ -59,6 +59,8 @@ class FlightSupervisor:
         self._next_link_record = -math.inf
         self._next_land_request = -math.inf
         self.spool_until = spool_until  # the integral waits for the motors' spool-up
+        self._attitudes: list[Any] = []  # the links' last ATTITUDE and its tilts (`decide`)
+        self._tilt_values: list[float] = []
         params = [arducopter_params(v) for v in config.vehicles]
         self._landing = tuple(
             RcCommand(0.0, v.name, level_channels(p, p.hover_throttle))
@@ -89,9 +91,16 @@ class FlightSupervisor:
     ) -> dict[str, LinkStatus]:
         """Each link's status for the failsafe machine (`healths`: this tick's, if fetched);
         recorded on ``/link/<name>`` at its period (or now with `force`)."""
-        out = {}
         record = self.recorder is not None and (force or t >= self._next_link_record)
-        for link, h in zip(self.links, healths or [k.health() for k in self.links], strict=True):
+        if healths is None:
+            healths = [k.health() for k in self.links]
+        if not record:  # every tick
+            return {
+                link.name: LinkStatus(h.heartbeat_age, h.battery_voltage)
+                for link, h in zip(self.links, healths, strict=True)
+            }
+        out = {}
+        for link, h in zip(self.links, healths, strict=True):
             out[link.name] = LinkStatus(h.heartbeat_age, h.battery_voltage)
             if record:
                 self.recorder.write_json(
@@ -134,16 +143,30 @@ class FlightSupervisor:
         return out
 
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
-        self._operator(t, sp)
-        if t >= self.end_time and self.sup.state in ("fly", "hold"):
-            self._log(self.sup.command(t, "land", sp))
+        # every tick at the mocap rate: one pass over the links, the tilts only recomputed
+        # when an ATTITUDE arrived, the usual word a shared constant (a cold tick costs
+        # about 4x a warm one: fewer calls, objects and attribute chases is what pays)
+        for cmd in self.commands():
+            self._log(apply_command(cmd, t, sp, self.sup, self.setpoints))
+        sup = self.sup
+        if t >= self.end_time and sup.state in ("fly", "hold"):
+            self._log(sup.command(t, "land", sp))
         healths = [link.health() for link in self.links]
-        tilted = self.sup.check_tilt(t, self._tilts(healths))
-        if tilted:
-            self._log(tilted)
-        verdict = self.sup.step(t, frame, x, sp, self.link_status(t, healths=healths))
+        attitudes = [h.attitude for h in healths]
+        if attitudes != self._attitudes:  # equal attitudes, equal tilts
+            self._attitudes, self._tilt_values = attitudes, self._tilts(healths)
+        tilts, max_tilt = self._tilt_values, sup.limits.max_tilt
+        for a in tilts:
+            if a > max_tilt:  # else check_tilt has nothing to say
+                tilted = sup.check_tilt(t, tilts)
+                if tilted:
+                    self._log(tilted)
+                break
+        verdict = sup.step(t, frame, x, sp, self.link_status(t, healths=healths))
         if verdict.events:
             self._log(verdict.events)
+        if verdict is FLYING:
+            return _INTEGRATE if t >= self.spool_until else _FREEZE
         if verdict.disarm:
             if not self._ordered_disarm:
                 for link in self.links:
@@ -173,6 +196,10 @@ class FlightSupervisor:
                 self.link_status(t, force=True)  # the log ends with the disarmed vehicles
             return Decision(integrate=False, commands=self._level(t, self._landing), stop=done)
         return Decision(verdict.integrate and t >= self.spool_until, verdict.setpoint)
+
+
+_INTEGRATE = Decision(True, None)  # the usual words (Decision is frozen: shared)
+_FREEZE = Decision(False, None)
 
 
 def _tilt(attitude: Sequence[float]) -> float:
