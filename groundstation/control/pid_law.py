@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.control.setpoints import SetpointRate
-from groundstation.signals import ControlOutput, Setpoint, SystemState
+from groundstation.signals import ControlOutput, Setpoint, SystemState, direct_init
 from sitl.model.compiled import compiled
 
 __all__ = [
@@ -119,6 +119,7 @@ class LawModel:
     bar_mass: float
 
 
+@direct_init
 @dataclass(frozen=True)
 class PidState:
     """xi: (2,) the integral states xi_i of (42), m s."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from groundstation.config import SupervisorConfig
 from groundstation.signals import Setpoint, SystemState, direct_init
 from mocap.frames import PoseFrame
 
-__all__ = ["FLYING", "STATES", "Event", "FailsafeMachine", "LinkStatus", "Verdict"]
+__all__ = ["FLYING", "STATES", "Event", "FailsafeMachine", "LinkReading", "LinkStatus", "Verdict"]
 
 STATES = ("fly", "hold", "descend", "land", "killed")
 _NEVER = -math.inf  # the last sight of a body never seen
@@ -51,6 +52,17 @@ class LinkStatus:
 
     heartbeat_age: float
     battery_voltage: float | None = None
+
+
+class LinkReading(Protocol):
+    """What `FailsafeMachine.step` reads of a link: a `LinkStatus`, or the links' own
+    `LinkHealth` (the flight passes those as they are, one object fewer per link and tick)."""
+
+    @property
+    def heartbeat_age(self) -> float: ...
+
+    @property
+    def battery_voltage(self) -> float | None: ...
 
 
 @direct_init
@@ -149,7 +161,7 @@ class FailsafeMachine:
         frame: PoseFrame,
         x: SystemState,
         sp: Setpoint,
-        links: Mapping[str, LinkStatus] | None = None,
+        links: Mapping[str, LinkReading] | None = None,
     ) -> Verdict:
         events: list[Event] = []
         last_seen, tc = self._last_seen, frame.capture_time
@@ -197,7 +209,7 @@ class FailsafeMachine:
         return _NONE_STALE
 
     def _check_land(
-        self, t: float, x: SystemState, links: Mapping[str, LinkStatus], events: list[Event]
+        self, t: float, x: SystemState, links: Mapping[str, LinkReading], events: list[Event]
     ) -> None:
         lim = self.limits
         reasons: list[str] = []
@@ -255,7 +267,7 @@ class FailsafeMachine:
 
 FLYING = Verdict("fly", True, None, False, False, ())
 """The usual tick's verdict (fly, nothing new): `step` returns this one instance."""
-_NO_LINKS: Mapping[str, LinkStatus] = {}
+_NO_LINKS: Mapping[str, LinkReading] = {}
 _NONE_STALE: list[str] = []  # never appended to
 
 

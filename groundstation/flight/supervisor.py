@@ -59,6 +59,7 @@ class FlightSupervisor:
         self._next_link_record = -math.inf
         self._next_land_request = -math.inf
         self.spool_until = spool_until  # the integral waits for the motors' spool-up
+        self._names = [link.name for link in self.links]
         self._attitudes: list[Any] = []  # the links' last ATTITUDE and its tilts (`decide`)
         self._tilt_values: list[float] = []
         params = [arducopter_params(v) for v in config.vehicles]
@@ -162,7 +163,9 @@ class FlightSupervisor:
                 if tilted:
                     self._log(tilted)
                 break
-        verdict = sup.step(t, frame, x, sp, self.link_status(t, healths=healths))
+        if self.recorder is not None and t >= self._next_link_record:
+            self.link_status(t, healths=healths)  # recorded at its period
+        verdict = sup.step(t, frame, x, sp, dict(zip(self._names, healths, strict=True)))
         if verdict.events:
             self._log(verdict.events)
         if verdict is FLYING:
