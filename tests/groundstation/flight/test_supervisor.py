@@ -10,7 +10,7 @@ import pytest
 
 from groundstation.config import load_config, load_mission
 from groundstation.console.keys import OperatorCommand
-from groundstation.flight.failsafe import FailsafeMachine, LinkStatus
+from groundstation.flight.failsafe import FLYING, FailsafeMachine, LinkStatus
 from groundstation.flight.links import LinkHealth
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.flight.supervisor import FlightSupervisor
@@ -325,3 +325,43 @@ def test_a_vehicle_tilted_past_max_tilt_lands_both() -> None:
     assert sup.sup.state == "land" and not d.integrate
     assert any(e.reason == "uav2 tilt 44 deg" for e in sup.events), sup.events
     assert all(k.sent == [("mode", "LAND")] for k in links)
+
+
+def test_the_links_health_trips_as_their_status_and_the_usual_tick_is_flying() -> None:
+    """`step` reads a link's LinkHealth as it reads its LinkStatus (the flight passes its
+    links' LinkHealth as they are): a heartbeat just past the timeout lands both, in the
+    same tick; a tick with nothing new returns the shared FLYING verdict."""
+
+    def health(age: float, volts: float = 12.4) -> LinkHealth:
+        return LinkHealth(age, 0.01, 10, 0, 0.0, True, "STABILIZE", volts, None)
+
+    timeout = LIMITS.heartbeat_timeout
+    for lost in (LinkStatus(timeout + 1e-9, 12.4), health(timeout + 1e-9)):
+        sup = FailsafeMachine(LIMITS)
+        assert sup.step(1.0, _frame(1.0), _state(1.0), SP, {"uav1": health(0.2)}) is FLYING
+        v = sup.step(1.01, _frame(1.01), _state(1.01), SP, {"uav1": health(0.2), "uav2": lost})
+        assert v.land and [e.reason for e in v.events] == [
+            f"uav2 link lost ({timeout + 1e-9:.1f} s without heartbeat)"
+        ]
+    sup = FailsafeMachine(LIMITS)
+    v = sup.step(1.0, _frame(1.0), _state(1.0), SP, {"uav1": health(0.2, volts=9.0)})
+    assert v.land and v.events[0].reason == "uav1 battery low (9.00 V)"
+
+
+def test_the_tilt_is_checked_on_every_new_attitude() -> None:
+    """The supervisor recomputes a vehicle's tilt only when its ATTITUDE changes: level,
+    level again, then tilted past max_tilt lands both on that tick."""
+    sup, links = _flight_supervisor()
+    attitude: list = [(0.0, 0.0, 0.0)]
+
+    def reported() -> LinkHealth:
+        return LinkHealth(0.1, 0.01, 10, 0, 0.0, True, "STABILIZE", 12.4, attitude[0])
+
+    links[0].health = reported  # type: ignore[method-assign]
+    for t in (1.0, 1.01):
+        assert sup.decide(t, _frame(t), _state(t), SP) is sup.decide(t, _frame(t), _state(t), SP)
+        assert sup.sup.state == "fly"
+    attitude[0] = (0.75, 0.0, 0.0)
+    sup.decide(1.02, _frame(1.02), _state(1.02), SP)
+    assert sup.sup.state == "land"
+    assert [e.reason for e in sup.events] == ["uav1 tilt 43 deg"]
