@@ -261,6 +261,9 @@ def actuation_kernel(
     return handed_back
 
 
+_NDARRAY, _FLOAT64 = np.ndarray, np.dtype(np.float64)
+
+
 @functools.cache
 def compiled_actuation_kernel() -> Callable[..., Any]:
     """`actuation_kernel` compiled by numba (cached on disk across runs)."""
@@ -442,12 +445,15 @@ class Actuation:
         force: (n, 3) N, world frame.  headings: (n,) rad (SystemState.yaw_uav).
         thrust_factor_estimate: (n,) optional battery estimates (default 1.0 each).
         """
-        f = np.asarray(force, dtype=float)
-        if f.shape != self._shape:
-            f = f.reshape(self._shape)
-        h = np.asarray(headings, dtype=float)
-        if h.shape != self._shape[:1]:
-            h = h.reshape(self._shape[:1])
+        f, h = force, headings  # the law's float64 arrays as they are (the usual tick)
+        if type(f) is not _NDARRAY or f.dtype is not _FLOAT64 or f.shape != self._shape:
+            f = np.asarray(force, dtype=float)
+            if f.shape != self._shape:
+                f = f.reshape(self._shape)
+        if type(h) is not _NDARRAY or h.dtype is not _FLOAT64 or h.shape != self._shape[:1]:
+            h = np.asarray(headings, dtype=float)
+            if h.shape != self._shape[:1]:
+                h = h.reshape(self._shape[:1])
         if thrust_factor_estimate is None:
             k = self._ones
         else:
