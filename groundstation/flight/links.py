@@ -31,6 +31,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from groundstation.signals import direct_init
+from sitl.protocol.frames import MessageFrames
 from sitl.protocol.signing import SignedMAVLink
 
 __all__ = [
@@ -45,9 +46,8 @@ __all__ = [
 RC_CHANNEL_COUNT = 18
 _UINT16_MAX = 65535
 _RELEASE_AUX = 65534
-# RC_CHANNELS_OVERRIDE's channel fields, and what pads n given channels to all 18 (missing
-# 1-8: 65535 = leave alone, missing 9-18: 0 = ignore), by n.
-_RC_FIELDS = tuple(f"chan{i}_raw" for i in range(1, RC_CHANNEL_COUNT + 1))
+# What pads n given channels to all 18 (missing 1-8: 65535 = leave alone, missing 9-18: 0 =
+# ignore), by n.
 _RC_PAD = tuple(
     (_UINT16_MAX,) * max(8 - n, 0) + (0,) * (RC_CHANNEL_COUNT - max(n, 8))
     for n in range(RC_CHANNEL_COUNT + 1)
@@ -183,11 +183,12 @@ class MavlinkVehicleLink:
             poller = select.poll()
             poller.register(self._fd, select.POLLIN)
             self._readable = poller.poll
-        # One RC_CHANNELS_OVERRIDE message object, its channels set per `send_rc`; pymavlink
-        # packs it (framing, sequence, CRC, signature) on every send.
-        self._rc_msg = self._mav.rc_channels_override_encode(
-            target_sysid, 1, *_RC_PAD[0][:8], *_RC_PAD[0][8:]
-        )
+        # RC_CHANNELS_OVERRIDE frames packed from pymavlink's definitions on this link's
+        # sequence numbers and signing state (`sitl.protocol.frames`: pymavlink's bytes at a
+        # fraction of its per-message cost); every other message goes through pymavlink.
+        self._rc_frames = MessageFrames(self._mav, mavlink2.MAVLink_rc_channels_override_message)
+        self._rc_frames.set(target_sysid, 1, *_RC_PAD[0])
+        self._rc_send = self._rc_frames.send
         self._rc_last: tuple[int, ...] | None = None
         self._peer: tuple[str, int] | None = None
         if isinstance(self._conn, mavutil.mavudp) and not (
@@ -380,9 +381,9 @@ class MavlinkVehicleLink:
         Missing channels 1-8 are sent as 65535 (leave alone), missing 9-18 as 0 (ignore).
         Release values (0 on channels 1-8, 65534 on 9-18) raise ValueError: use `release_rc`.
         """
-        ch = tuple(map(int, channels))
-        msg = self._rc_msg
-        if ch != self._rc_last:  # a new override: check it, then set the message's channels
+        if type(channels) is not tuple or channels != self._rc_last:
+            # a new override (equal values give the same frame): check it, set the frame's
+            ch = tuple(map(int, channels))
             n = len(ch)
             if n > RC_CHANNEL_COUNT:
                 raise ValueError(f"{self.name}: {n} RC channels, at most {RC_CHANNEL_COUNT}")
@@ -395,10 +396,10 @@ class MavlinkVehicleLink:
                     if not 0 <= v <= _UINT16_MAX or (v == 0 if i < 8 else v == _RELEASE_AUX)
                 )
                 raise ValueError(f"{self.name}: RC channel {i + 1} value {ch[i]} (use release_rc)")
-            vars(msg).update(zip(_RC_FIELDS, ch + _RC_PAD[n], strict=True))
+            self._rc_frames.set(self.target_sysid, 1, *ch, *_RC_PAD[n])
             self._rc_last = ch
         try:
-            self._mav.send(msg)
+            self._rc_send()
         except OSError:
             self._io_errors += 1
 
