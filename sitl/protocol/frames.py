@@ -26,9 +26,10 @@ override, sent to each vehicle every tick, that machinery is most of the link wo
 The sequence number and the signing timestamp are the link's own (``mav.seq``,
 ``mav.signing``), so these frames interleave with the messages pymavlink sends on the link
 (heartbeats, commands, parameters) exactly as pymavlink's own would. ``mav.srcSystem`` and
-``mav.srcComponent`` are read once per payload length (a link's ids do not change); the send callback of ``MAVLink.send``
-(``set_send_callback``) is not called. tests/sitl/protocol/test_frames.py compares the bytes
-with pymavlink's for every sequence number, plain and signed.
+``mav.srcComponent`` are read once per payload length (a link's ids do not change); the send
+callback of ``MAVLink.send`` (``set_send_callback``) is not called.
+tests/sitl/protocol/test_frames.py compares the bytes with pymavlink's for every sequence
+number, plain and signed.
 """
 
 from __future__ import annotations
