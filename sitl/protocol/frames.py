@@ -19,7 +19,8 @@ override, sent to each vehicle every tick, that machinery is most of the link wo
   ``fastcrc.crc16.mcrf4xx``, which pymavlink's ``x25crc`` calls;
 - ``sign_packet``: the link id and the low 6 bytes of ``mav.signing.timestamp`` (``struct``
   ``<BQ`` cut to 7 bytes) appended, SHA-256 of the secret key then the whole frame so far, its
-  first 6 bytes appended, and the timestamp advanced by one;
+  first 6 bytes appended, and the timestamp advanced by one (the same SHA-256, from CPython's
+  own module rather than OpenSSL's: half the cost on a cold cache, the loop's case);
 - ``MAVLink.send``: written with the connection's ``write`` (the same socket or serial port
   pymavlink uses), then ``mav.seq = (seq + 1) % 256`` and the sent counters.
 
@@ -34,7 +35,6 @@ number, plain and signed.
 
 from __future__ import annotations
 
-import hashlib
 import struct
 from collections.abc import Callable
 from operator import itemgetter
@@ -43,12 +43,19 @@ from typing import Any
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+try:  # CPython's own SHA-256: hashlib's (OpenSSL's) digest at half its cost on a cold cache
+    from _sha256 import sha256 as _sha256  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - Python 3.12+ names it _sha2; else OpenSSL's
+    try:
+        from _sha2 import sha256 as _sha256  # type: ignore[import-not-found,no-redef]
+    except ImportError:
+        from hashlib import sha256 as _sha256  # type: ignore[assignment]
+
 __all__ = ["MessageFrames"]
 
 _SEQ = tuple(bytes((s,)) for s in range(256))
 _CRC = struct.Struct("<H")
 _LINK_STAMP = struct.Struct("<BQ")  # sign_packet: link id, timestamp (first 7 bytes kept)
-_sha256 = hashlib.sha256
 
 
 class MessageFrames:
