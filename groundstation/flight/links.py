@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import functools
 import math
 import select
 import socket
@@ -106,6 +107,12 @@ class LinkHealth:
 _new_health = object.__new__
 
 
+def _sendto(
+    sendto: Callable[[bytes, tuple[str, int]], int], peer: tuple[str, int], frame: bytes
+) -> None:
+    sendto(frame, peer)
+
+
 def read_signing_key(path: Path) -> bytes:
     """The 32-byte MAVLink 2 secret key in `path`.
 
@@ -183,19 +190,25 @@ class MavlinkVehicleLink:
             poller = select.poll()
             poller.register(self._fd, select.POLLIN)
             self._readable = poller.poll
-        # RC_CHANNELS_OVERRIDE frames packed from pymavlink's definitions on this link's
-        # sequence numbers and signing state (`sitl.protocol.frames`: pymavlink's bytes at a
-        # fraction of its per-message cost); every other message goes through pymavlink.
-        self._rc_frames = MessageFrames(self._mav, mavlink2.MAVLink_rc_channels_override_message)
-        self._rc_frames.set(target_sysid, 1, *_RC_PAD[0])
-        self._rc_send = self._rc_frames.send
         self._rc_last: tuple[int, ...] | None = None
         self._peer: tuple[str, int] | None = None
+        write: Callable[[bytes], object] = self._conn.write
         if isinstance(self._conn, mavutil.mavudp) and not (
             self._conn.udp_server or self._conn.broadcast
         ):
             host, port = self._conn.destination_addr
             self._peer = (socket.gethostbyname(host), int(port))
+            # udpout: what mavudp.write does for it (sendto the resolved address on the same
+            # socket) without its per-call checks; an error is counted, not dropped unseen
+            write = functools.partial(_sendto, self._conn.port.sendto, self._peer)
+        # RC_CHANNELS_OVERRIDE frames packed from pymavlink's definitions on this link's
+        # sequence numbers and signing state (`sitl.protocol.frames`: pymavlink's bytes at a
+        # fraction of its per-message cost); every other message goes through pymavlink.
+        self._rc_frames = MessageFrames(
+            self._mav, mavlink2.MAVLink_rc_channels_override_message, write
+        )
+        self._rc_frames.set(target_sysid, 1, *_RC_PAD[0])
+        self._rc_send = self._rc_frames.send
         self._foreign = 0
         self._other_sysid = 0
         self._last_seq: dict[int, int] = {}

@@ -64,15 +64,21 @@ class MessageFrames:
     `set` takes the values in the order of the message's ``*_encode`` arguments and keeps the
     payload; `pack` makes the next frame as ``MAVLink_message.pack(mav)`` would (the signing
     timestamp advances, the sequence number does not); `send` packs, writes it on the link's
-    connection and moves the sequence number, as ``MAVLink.send`` does.
+    connection and moves the sequence number, as ``MAVLink.send`` does. `write`: where `send`
+    writes the frames (default: the connection's ``mav.file.write``).
     """
 
-    def __init__(self, mav: mavlink2.MAVLink, message: type[mavlink2.MAVLink_message]) -> None:
+    def __init__(
+        self,
+        mav: mavlink2.MAVLink,
+        message: type[mavlink2.MAVLink_message],
+        write: Callable[[bytes], object] | None = None,
+    ) -> None:
         if any(message.array_lengths) or "char" in message.fieldtypes:
             raise ValueError(f"{message.msgname}: only messages of scalar numeric fields")
         self._mav = mav
         self._signing = mav.signing
-        self._write: Callable[[bytes], Any] = mav.file.write
+        self._write = mav.file.write if write is None else write
         self._msg_id = message.id
         self._crc_extra = bytes((message.crc_extra,))
         self._pack_payload = message.unpacker.pack

@@ -334,17 +334,9 @@ def test_garbage_and_a_dead_transport_are_counted_not_raised() -> None:
         h = link.health()
         assert h.bad_data >= 1 and h.packets_received == 0
 
-        class Unplugged:
-            def recv(self, n: int) -> bytes:
-                raise OSError("device unplugged")
-
-            def write(self, buf: bytes) -> None:
-                raise OSError("device unplugged")
-
-        peer.sendto(b"x", addr)  # the radio goes while a byte is queued: poll reads
+        peer.sendto(b"x", addr)  # the transport dies while a byte is queued: poll reads
         time.sleep(0.05)
-        link._conn = Unplugged()
-        link._mav.file = link._conn
+        link._conn.port.close()
         link.poll()
         link.send_rc([1500] * 8)
         assert link.health().io_errors == 2
