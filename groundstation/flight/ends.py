@@ -264,7 +264,7 @@ class LinkSink:
 
     def service(self) -> None:
         for fd, _ in self._poller.poll(0):
-            self._by_fd[fd].poll()
+            self._by_fd[fd].drain()
         for link in self._no_fd:
             link.poll()
         for link in self.links:

@@ -243,6 +243,10 @@ class MavlinkVehicleLink:
         readable = self._readable
         if readable is not None and not readable(0):
             return  # nothing queued (the common tick): one system call
+        self.drain(max_reads)
+
+    def drain(self, max_reads: int = 32) -> None:
+        """`poll` without asking the kernel first (for a caller whose poll(2) saw data)."""
         udp = isinstance(self._conn, mavutil.mavudp)
         for _ in range(max_reads):
             try:

@@ -65,7 +65,7 @@ def syscall_floor(config: Config, ticks: int = 1000, rate_hz: float | None = 100
 def report() -> str:
     config = load_config(None, [])
     lines = ["link work per tick, both vehicles (2 x send_rc + 2 x poll), 1000 ticks:"]
-    for signed, rate in ((False, 100.0), (True, 100.0), (False, None)):
+    for signed, rate in ((False, 100.0), (True, 100.0), (False, None), (True, None)):
         r = link_tick_cost(config, 1000, rate_hz=rate, signed=signed)
         how = "100 Hz" if rate else "back to back"
         lines.append(
