@@ -6,7 +6,10 @@ not suit a control loop (see docs/mavlink.md): the dialect is fixed here once (a
 MAVLink 2) on a parser this link owns, instead of pymavlink's environment-driven globals;
 messages are drained with non-blocking reads in a bounded loop (never ``recv_match``, which
 blocks and drops other types), stamped with our clock, and the link health is computed from
-our clock and the sequence numbers.
+our clock and the sequence numbers. The RC override sent every tick is packed by
+`sitl.protocol.frames.MessageFrames` (pymavlink's bytes from pymavlink's definitions, on this
+link's sequence numbers and signing state, tests/sitl/protocol/test_frames.py); every other
+message is pymavlink's own.
 
 RC overrides follow ArduPilot's semantics (GCS_Common.cpp handle_rc_channels_override):
 channels 1-8: 65535 = leave alone, 0 = release to the receiver; channels 9-18: 0 or 65535 =
