@@ -1,7 +1,7 @@
-"""The link's fast paths (issue 14) over real loopback sockets: `send_rc` on its reused
-RC_CHANNELS_OVERRIDE message sends the bytes pymavlink's own encoder makes (plain and
-signed), refuses what it refused before, `health()` is the LinkHealth dataclass, and
-`LinkSink` drains exactly the links with telemetry queued."""
+"""The link's fast paths (issue 14) over real loopback sockets: `send_rc` through its
+RC_CHANNELS_OVERRIDE frames (sitl.protocol.frames) sends the bytes pymavlink's own encoder
+makes (plain and signed), refuses what it refused before, `health()` is the LinkHealth
+dataclass, and `LinkSink` drains exactly the links with telemetry queued."""
 
 from __future__ import annotations
 
