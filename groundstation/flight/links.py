@@ -6,7 +6,10 @@ not suit a control loop (see docs/mavlink.md): the dialect is fixed here once (a
 MAVLink 2) on a parser this link owns, instead of pymavlink's environment-driven globals;
 messages are drained with non-blocking reads in a bounded loop (never ``recv_match``, which
 blocks and drops other types), stamped with our clock, and the link health is computed from
-our clock and the sequence numbers.
+our clock and the sequence numbers. The RC override sent every tick is packed by
+`sitl.protocol.frames.MessageFrames` (pymavlink's bytes from pymavlink's definitions, on this
+link's sequence numbers and signing state, tests/sitl/protocol/test_frames.py); every other
+message is pymavlink's own.
 
 RC overrides follow ArduPilot's semantics (GCS_Common.cpp handle_rc_channels_override):
 channels 1-8: 65535 = leave alone, 0 = release to the receiver; channels 9-18: 0 or 65535 =
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import functools
 import math
 import select
 import socket
@@ -31,6 +35,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from groundstation.signals import direct_init
+from sitl.protocol.frames import MessageFrames
 from sitl.protocol.signing import SignedMAVLink
 
 __all__ = [
@@ -45,9 +50,8 @@ __all__ = [
 RC_CHANNEL_COUNT = 18
 _UINT16_MAX = 65535
 _RELEASE_AUX = 65534
-# RC_CHANNELS_OVERRIDE's channel fields, and what pads n given channels to all 18 (missing
-# 1-8: 65535 = leave alone, missing 9-18: 0 = ignore), by n.
-_RC_FIELDS = tuple(f"chan{i}_raw" for i in range(1, RC_CHANNEL_COUNT + 1))
+# What pads n given channels to all 18 (missing 1-8: 65535 = leave alone, missing 9-18: 0 =
+# ignore), by n.
 _RC_PAD = tuple(
     (_UINT16_MAX,) * max(8 - n, 0) + (0,) * (RC_CHANNEL_COUNT - max(n, 8))
     for n in range(RC_CHANNEL_COUNT + 1)
@@ -104,6 +108,12 @@ class LinkHealth:
 
 
 _new_health = object.__new__
+
+
+def _sendto(
+    sendto: Callable[[bytes, tuple[str, int]], int], peer: tuple[str, int], frame: bytes
+) -> None:
+    sendto(frame, peer)
 
 
 def read_signing_key(path: Path) -> bytes:
@@ -183,18 +193,25 @@ class MavlinkVehicleLink:
             poller = select.poll()
             poller.register(self._fd, select.POLLIN)
             self._readable = poller.poll
-        # One RC_CHANNELS_OVERRIDE message object, its channels set per `send_rc`; pymavlink
-        # packs it (framing, sequence, CRC, signature) on every send.
-        self._rc_msg = self._mav.rc_channels_override_encode(
-            target_sysid, 1, *_RC_PAD[0][:8], *_RC_PAD[0][8:]
-        )
         self._rc_last: tuple[int, ...] | None = None
         self._peer: tuple[str, int] | None = None
+        write: Callable[[bytes], object] = self._conn.write
         if isinstance(self._conn, mavutil.mavudp) and not (
             self._conn.udp_server or self._conn.broadcast
         ):
             host, port = self._conn.destination_addr
             self._peer = (socket.gethostbyname(host), int(port))
+            # udpout: what mavudp.write does for it (sendto the resolved address on the same
+            # socket) without its per-call checks; an error is counted, not dropped unseen
+            write = functools.partial(_sendto, self._conn.port.sendto, self._peer)
+        # RC_CHANNELS_OVERRIDE frames packed from pymavlink's definitions on this link's
+        # sequence numbers and signing state (`sitl.protocol.frames`: pymavlink's bytes at a
+        # fraction of its per-message cost); every other message goes through pymavlink.
+        self._rc_frames = MessageFrames(
+            self._mav, mavlink2.MAVLink_rc_channels_override_message, write
+        )
+        self._rc_frames.set(target_sysid, 1, *_RC_PAD[0])
+        self._rc_send = self._rc_frames.send
         self._foreign = 0
         self._other_sysid = 0
         self._last_seq: dict[int, int] = {}
@@ -229,6 +246,10 @@ class MavlinkVehicleLink:
         readable = self._readable
         if readable is not None and not readable(0):
             return  # nothing queued (the common tick): one system call
+        self.drain(max_reads)
+
+    def drain(self, max_reads: int = 32) -> None:
+        """`poll` without asking the kernel first (for a caller whose poll(2) saw data)."""
         udp = isinstance(self._conn, mavutil.mavudp)
         for _ in range(max_reads):
             try:
@@ -380,9 +401,9 @@ class MavlinkVehicleLink:
         Missing channels 1-8 are sent as 65535 (leave alone), missing 9-18 as 0 (ignore).
         Release values (0 on channels 1-8, 65534 on 9-18) raise ValueError: use `release_rc`.
         """
-        ch = tuple(map(int, channels))
-        msg = self._rc_msg
-        if ch != self._rc_last:  # a new override: check it, then set the message's channels
+        if type(channels) is not tuple or channels != self._rc_last:
+            # a new override (equal values give the same frame): check it, set the frame's
+            ch = tuple(map(int, channels))
             n = len(ch)
             if n > RC_CHANNEL_COUNT:
                 raise ValueError(f"{self.name}: {n} RC channels, at most {RC_CHANNEL_COUNT}")
@@ -395,10 +416,10 @@ class MavlinkVehicleLink:
                     if not 0 <= v <= _UINT16_MAX or (v == 0 if i < 8 else v == _RELEASE_AUX)
                 )
                 raise ValueError(f"{self.name}: RC channel {i + 1} value {ch[i]} (use release_rc)")
-            vars(msg).update(zip(_RC_FIELDS, ch + _RC_PAD[n], strict=True))
+            self._rc_frames.set(self.target_sysid, 1, *ch, *_RC_PAD[n])
             self._rc_last = ch
         try:
-            self._mav.send(msg)
+            self._rc_send()
         except OSError:
             self._io_errors += 1
 
