@@ -47,6 +47,7 @@ __all__ = [
     "Estimator",
     "EstimatorParams",
     "alpha_beta_gains",
+    "compiled_estimate",
     "estimate",
     "estimator_constants",
 ]
@@ -242,7 +243,7 @@ def estimate(
 
 
 @functools.cache
-def _compiled_estimate() -> Callable[..., np.ndarray]:
+def compiled_estimate() -> Callable[..., np.ndarray]:
     """`estimate` compiled, for float64 arrays only (any other input raises TypeError at
     once instead of compiling mid-flight)."""
     kernel = compiled(
@@ -262,7 +263,7 @@ def _compiled_estimate() -> Callable[..., np.ndarray]:
 # Compiled (or loaded from numba's cache) when this module is imported, not when an Estimator
 # is built: a flight builds its pipeline after arming, where the 0.5 s of a cache load (or
 # the seconds of a first compile) without polling the links would fire the link failsafe.
-_compiled_estimate()
+compiled_estimate()
 
 _MISSING = BodyPose("", np.full(3, np.nan), np.full(4, np.nan), False)
 
@@ -279,7 +280,7 @@ class Estimator:
         self.params = params
         self.body_names = tuple(body_names)
         self._constants = estimator_constants(params)
-        self._estimate = _compiled_estimate()
+        self._estimate = compiled_estimate()
         self._convert = False  # set once a frame's poses were not float64 arrays
 
     def initial_state(self) -> np.ndarray:

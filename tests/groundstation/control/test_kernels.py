@@ -19,6 +19,7 @@ import pytest
 from groundstation.control import actuation as act_mod
 from groundstation.control import pid_law as law_mod
 from groundstation.control.actuation import Actuation, force_to_channels
+from groundstation.control.estimator import compiled_estimate
 from groundstation.control.pid_law import (
     EXPERIMENT_GAINS,
     EXPERIMENT_SATURATION,
@@ -284,10 +285,8 @@ def test_no_tick_compiles_and_any_array_kind_gives_the_same_numbers() -> None:
     stall of seconds that fires the failsafes): read-only set-points (a finished transition
     shares them) use the read-only version, other kinds of arrays fall back to plain Python
     with the same bits."""
-    from groundstation.control.estimator import _compiled_estimate
-
     kernels = (law_mod.compiled_pid_kernel(), act_mod.compiled_actuation_kernel())
-    for kernel in (*kernels, _compiled_estimate()):
+    for kernel in (*kernels, compiled_estimate()):
         assert not kernel._can_compile, kernel
     counts = [len(k.signatures) for k in kernels]
     law = _laws()[1]
