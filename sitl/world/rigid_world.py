@@ -23,15 +23,13 @@ from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, quat_of_axis
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
-    actuator_root,
-    actuator_thrust,
     compiled_stabilize,
+    compiled_thrust,
     delivered_thrust,
     stabilize_constants,
     stabilize_floats,
     thrust_constants,
     thrust_floats,
-    thrust_fraction,
 )
 from sitl.model.compiled import compiled
 from sitl.model.floats import compiled_hypot
@@ -434,15 +432,7 @@ def world_kernels(plain: bool = False) -> Kernels:
 def _compiled_kernels() -> Kernels:
     direction = compiled(_target_direction)
     world_step = compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
-    thrust = compiled(
-        _thrust,
-        thrust_floats=compiled(
-            thrust_floats,
-            actuator_thrust=compiled(actuator_thrust),
-            actuator_root=compiled(actuator_root),
-            thrust_fraction=compiled(thrust_fraction),
-        ),
-    )
+    thrust = compiled(_thrust, thrust_floats=compiled_thrust())
     step = compiled(_step, _thrust=thrust, _world_step=world_step, _target_direction=direction)
     axes = compiled(quat_from_axes_xz)
     truth = compiled(
