@@ -759,7 +759,10 @@ def _theorem5(d: FlightData, fit: _Fit) -> tuple[float, float, float] | str:
     ]
 
     def mass(th: _Theta) -> np.ndarray:
-        return sum(_actuation_ratio(d, th, sel, i) * cmd[i] - s.vehicle_masses[i] for i in (0, 1))
+        first, second = (
+            _actuation_ratio(d, th, sel, i) * cmd[i] - s.vehicle_masses[i] for i in (0, 1)
+        )
+        return first + second
 
     m = mass(fit.theta)
     se_noise = float(np.std(m)) * math.sqrt(_inflation(m, 200) / len(m))
