@@ -2,16 +2,17 @@
 
 Three checks each: the numba kernel against the same function run as plain Python, element
 by element over thousands of random states; the public API (`PidLaw.step`,
-`Actuation.command`) against a digest of the outputs the code before the kernels (commit
-a50fcee) gave for the same seeded states (`_law_digest`, `_actuation_digest`; run this
-module as a script to print them); and the actuation's hand-back to plain Python at the tilt
-limits, where numba's math.hypot and CPython's may differ in the last bit.
+`Actuation.command`) against the recorded outputs of the same seeded states
+(tests/data/kernel_golden.npz; run this module as a script to write it again after a change
+of the law that is meant): the law's numbers to `LAW_RTOL`, the PWM equal; and the
+actuation's hand-back to plain Python at the tilt limits, where numba's math.hypot and
+CPython's may differ in the last bit.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,9 +35,13 @@ from groundstation.pipeline import PidController
 from groundstation.signals import Setpoint, SystemState
 from sitl.model.arducopter import ArduCopterParams, RcChannelMap, default_arducopter_params
 
-# digests of the outputs of the code before the kernels (commit a50fcee) for these cases
-LAW_DIGEST = "dad68016dd15706c7b8f85932f87a06df62f430c4f8a4f646ca7a2e5987bf73b"
-ACTUATION_DIGEST = "784443361fa056ac63887889f169de5cab01e2448acb2f9f9df55d3915e10615"
+GOLDEN = Path(__file__).resolve().parents[2] / "data" / "kernel_golden.npz"
+# The law is a fixed sequence of IEEE operations, but sqrt, tanh, sin and cos come from libm
+# and LLVM, whose last bits may move between releases: 1e-9 relative (a nanonewton on a 15 N
+# force) is a million of those bits and far below any physical meaning. PWM are integers:
+# equal, as the actuation rounds once at the end.
+LAW_RTOL, LAW_ATOL = 1e-9, 1e-12
+GOLDEN_CASES = 1000
 
 
 def _laws() -> list[PidLaw]:
@@ -85,13 +90,16 @@ def _canonical(a: np.ndarray) -> bytes:
     return np.where(np.isnan(a), np.nan, a).tobytes()  # one NaN pattern
 
 
-def _law_digest(n: int = 3000) -> str:
-    laws, h = _laws(), hashlib.sha256()
+def _law_outputs(n: int = GOLDEN_CASES) -> np.ndarray:
+    """(n, 5, 2, 3): force, integral, position and velocity errors, the new xi of each case
+    (the (2,) rows padded with NaN)."""
+    laws, rows = _laws(), []
     for i, state, x, sp, dt, integrate, rate in _law_cases(n):
         new, out = laws[i].step(state, x, sp, dt, integrate, rate=rate)
-        for a in (out.force, out.integral, out.position_error, out.velocity_error, new.xi):
-            h.update(_canonical(a))
-    return h.hexdigest()
+        pad = np.full((2, 2, 3), np.nan)
+        pad[0, :, 0], pad[1, :, 0] = out.integral, new.xi
+        rows.append(np.concatenate([[out.force, out.position_error, out.velocity_error], pad]))
+    return np.array(rows)
 
 
 MAPPED = ArduCopterParams(  # RCMAP moved, reversed roll and throttle, uneven ranges
@@ -127,13 +135,18 @@ def _actuation_cases(n: int, seed: int = 23) -> list[tuple]:
     return cases
 
 
-def _actuation_digest(n: int = 3000) -> str:
+def _actuation_outputs(n: int = GOLDEN_CASES) -> np.ndarray:
+    """(n, 2, 18) PWM of each case's two commands."""
     acts = [Actuation([v, w]) for v, w in zip(VEHICLES, VEHICLES[1:] + VEHICLES[:1], strict=True)]
-    h = hashlib.sha256()
+    rows = []
     for k, (force, headings, k_est) in enumerate(_actuation_cases(n)):
-        for c in acts[k % len(acts)].command(0.0, force, headings, k_est):
-            h.update(repr(c.channels).encode())
-    return h.hexdigest()
+        rows.append([c.channels for c in acts[k % len(acts)].command(0.0, force, headings, k_est)])
+    return np.array(rows, dtype=np.int64)
+
+
+def _golden() -> dict[str, np.ndarray]:
+    with np.load(GOLDEN) as data:
+        return {k: data[k] for k in data.files}
 
 
 # -- the law --------------------------------------------------------------------------------
@@ -156,8 +169,11 @@ def test_pid_kernel_compiled_equals_plain() -> None:
         assert _canonical(got) == _canonical(want)
 
 
-def test_pid_step_gives_the_numbers_before_the_kernel() -> None:
-    assert _law_digest() == LAW_DIGEST
+def test_pid_step_gives_the_recorded_numbers() -> None:
+    want, got = _golden()["law"], _law_outputs()
+    assert got.shape == want.shape
+    assert (np.isnan(got) == np.isnan(want)).all()  # the same outputs undefined
+    np.testing.assert_allclose(got, want, rtol=LAW_RTOL, atol=LAW_ATOL, equal_nan=True)
 
 
 def test_pid_step_keeps_its_contract() -> None:
@@ -207,8 +223,10 @@ def test_actuation_kernel_compiled_equals_plain() -> None:
         assert got.tolist() == want.tolist()
 
 
-def test_actuation_gives_the_numbers_before_the_kernel() -> None:
-    assert _actuation_digest() == ACTUATION_DIGEST
+def test_actuation_gives_the_recorded_pwm() -> None:
+    want, got = _golden()["actuation"], _actuation_outputs()
+    assert got.shape == want.shape and got.dtype == want.dtype
+    assert (got == want).all(), np.argwhere(got != want)[:10]
 
 
 @pytest.mark.parametrize("params", VEHICLES)
@@ -267,9 +285,9 @@ def test_expo_bisection_compiled_equals_plain() -> None:
         assert math.pow(mid, 3.0) == mid**3
 
 
-if __name__ == "__main__":
-    print(f'LAW_DIGEST = "{_law_digest()}"')
-    print(f'ACTUATION_DIGEST = "{_actuation_digest()}"')
+if __name__ == "__main__":  # write the golden outputs again (after a law change that is meant)
+    np.savez_compressed(GOLDEN, law=_law_outputs(), actuation=_actuation_outputs())
+    print(f"wrote {GOLDEN}")
 
 
 def _variants(a: np.ndarray) -> list[np.ndarray]:

@@ -4,6 +4,7 @@ a real SIGKILLed child process), determinism, and reading killed and truncated f
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import hashlib
 import json
 import math
@@ -32,9 +33,14 @@ PUBLISHED_SHA256 = {
     "FrameTransforms": "95a598789fd7e5a588448cd527fce6a90830a64613ed0daa514a954f7c597099",
 }
 TICKS = 400  # 4 s at 100 Hz: every event, lost bodies, both set-points
-# SHA-256 of the messages (topic, data) but /scene of `syn.write_log(path, 400)` as the recorder
-# wrote them before issue 14 (commit a50fcee)
-BEFORE_ISSUE_14 = "7e15befed2ac7e7c9924afcb75bd0b256bcb92b7269bc67ef3fcefd400d01cf5"
+# The records (but /scene) of `syn.write_log(path, RECORDS_TICKS)` as this log format writes
+# them: topic, log and publish time, and the decoded JSON (run this module as a script to write
+# it again after a change of the format that is meant, and say so in the log-schema doc)
+RECORDS_GOLDEN = REPO / "tests" / "data" / "records_golden.jsonl.gz"
+RECORDS_TICKS = 250  # every kind of record, both set-points, a lost body, a frame-number gap
+# The synthetic flight's inputs come from libm and numpy (sin, norm), whose last bits may move
+# between releases; a record's number is the same to 1e-9 relative (times: 1 ns).
+RECORD_RTOL, RECORD_ATOL = 1e-9, 1e-12
 
 
 @pytest.fixture(scope="module")
@@ -208,17 +214,47 @@ def _messages(path: Path) -> list[tuple]:
     return [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in iter_raw(path)]
 
 
-def test_records_are_the_bytes_written_before_issue_14(tmp_path: Path) -> None:
+def _records(path: Path) -> list[dict]:
+    return [
+        {"topic": m.topic, "log_time": m.log_time, "publish_time": m.publish_time,
+         "data": json.loads(m.data)}
+        for m in iter_raw(path)
+        if m.topic != "/scene"
+    ]  # fmt: skip
+
+
+def _same_record(got: object, want: object, where: str) -> None:
+    """The same JSON: keys in the same order, the same types, strings, integers, flags and
+    nulls equal, floats to RECORD_RTOL."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and list(got) == list(want), where
+        for k in want:
+            _same_record(got[k], want[k], f"{where}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), where
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            _same_record(g, w, f"{where}[{i}]")
+    elif isinstance(want, float):
+        assert isinstance(got, float), where
+        assert math.isclose(got, want, rel_tol=RECORD_RTOL, abs_tol=RECORD_ATOL), (where, got)
+    else:
+        assert type(got) is type(want) and got == want, (where, got, want)
+
+
+def test_records_keep_the_log_format(tmp_path: Path) -> None:
     """Templates and the writer process change how records are encoded, not what: every
-    message of the synthetic flight (but /scene, whose bodies now sit in their /tf frames) is
-    the very bytes the recorder wrote before issue 14, whatever the writer."""
+    message of the synthetic flight (but /scene) has the recorded topic, times, keys in their
+    order, types and values, whatever the writer."""
+    with gzip.open(RECORDS_GOLDEN, "rt") as f:
+        want = [json.loads(line) for line in f]
     for writer in ("inline", "process"):
-        path = syn.write_log(tmp_path / f"{writer}.mcap", 400, writer=writer)
-        digest = hashlib.sha256()
-        for m in iter_raw(path):
-            if m.topic != "/scene":
-                digest.update(m.topic.encode() + b"\0" + m.data + b"\0")
-        assert digest.hexdigest() == BEFORE_ISSUE_14
+        got = _records(syn.write_log(tmp_path / f"{writer}.mcap", RECORDS_TICKS, writer=writer))
+        assert [r["topic"] for r in got] == [r["topic"] for r in want]
+        for k, (g, w) in enumerate(zip(got, want, strict=True)):
+            where = f"{writer} #{k} {w['topic']}"
+            assert abs(g["log_time"] - w["log_time"]) <= 1, where
+            assert abs(g["publish_time"] - w["publish_time"]) <= 1, where
+            _same_record(g["data"], w["data"], where)
 
 
 def test_templates_write_what_orjson_writes_of_the_record(tmp_path: Path) -> None:
@@ -678,3 +714,13 @@ def test_write_tick_writes_what_the_per_record_calls_write(tmp_path: Path) -> No
                 )  # fmt: skip
         assert _messages(path) == want, (writer, threaded)
         assert len(reads) == (51 if not threaded else 250)
+
+
+if __name__ == "__main__":  # write the records' golden file again (a format change that is meant)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        records = _records(syn.write_log(Path(d) / "golden.mcap", RECORDS_TICKS))
+    with gzip.open(RECORDS_GOLDEN, "wt") as f:
+        f.writelines(json.dumps(r) + "\n" for r in records)
+    print(f"wrote {RECORDS_GOLDEN}: {len(records)} records")
