@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from mocap.geometry import axis_zyx
 from sitl.config import (
     ConfigError,
     MocapConfig,
@@ -373,12 +374,7 @@ class MissionTarget:
     def __post_init__(self) -> None:
         if self.euler_zyx is not None and self.direction is None:
             _, pitch, yaw = self.euler_zyx
-            axis = (
-                math.cos(yaw) * math.cos(pitch),
-                math.sin(yaw) * math.cos(pitch),
-                -math.sin(pitch),
-            )
-            object.__setattr__(self, "direction", axis)
+            object.__setattr__(self, "direction", axis_zyx(pitch, yaw))
 
     def validate(self, path: str) -> None:
         if self.direction is not None:
@@ -387,8 +383,7 @@ class MissionTarget:
                 raise ConfigError(f"{path}.direction: must be non-zero")
         if self.euler_zyx is not None:
             _, pitch, yaw = self.euler_zyx
-            c = math.cos(pitch)
-            axis = (math.cos(yaw) * c, math.sin(yaw) * c, -math.sin(pitch))
+            axis = axis_zyx(pitch, yaw)
             direction = self.direction or axis  # __post_init__ set it from euler_zyx
             norm = math.sqrt(sum(a * a for a in direction))
             if any(abs(a - b / norm) > 1e-6 for a, b in zip(axis, direction, strict=True)):

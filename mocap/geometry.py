@@ -1,9 +1,11 @@
-"""Rotation helpers shared by every package.
+"""The geometry every package shares: rotations, body axes, Euler angles, cable angles.
 
 Quaternions are (x, y, z, w), scalar last, as Foxglove uses; rotation matrices map body
-coordinates to world coordinates (world frame z up, the papers' e3). The helpers on plain
-floats (those that build no numpy array) also compile with numba: a kernel elsewhere passes
-them to `sitl.model.compiled.compiled` as deps (mocap itself imports neither sitl nor numba).
+coordinates to world coordinates (world frame z up, the papers' e3). Euler angles are ZYX,
+R = Rz(yaw) Ry(pitch) Rx(roll) (T Table I, errata), except `ned_euler`'s, which are
+ArduPilot's (NED world, FRD body). The helpers on plain floats (those that build no numpy
+array) also compile with numba: a kernel elsewhere passes them to
+`sitl.model.compiled.compiled` as deps (mocap itself imports neither sitl nor numba).
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
+    "axis_zyx",
+    "body_axis",
+    "cable_angle",
     "heading",
     "matrix_to_quat",
     "ned_euler",
@@ -27,8 +32,10 @@ __all__ = [
     "quat_of_axis",
     "quat_to_matrix",
     "rotate_z",
+    "rotation_zyx",
     "skew",
     "yaw_of_quat",
+    "zyx_pitch_yaw",
 ]
 
 
@@ -37,19 +44,35 @@ def skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (body to world) of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = map(float, q)
-    return np.array(
+def quat_to_matrix(q: np.ndarray | Sequence[float]) -> np.ndarray:
+    """Rotation matrix (3, 3) (body to world) of a unit quaternion (x, y, z, w); of an
+    (..., 4) array of them, the (..., 3, 3) matrices."""
+    a = np.asarray(q, dtype=float)
+    one = a.ndim == 1
+    x, y, z, w = map(float, a) if one else np.moveaxis(a, -1, 0)
+    m = np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+    return m if one else np.moveaxis(m, (0, 1), (-2, -1))
 
 
-def quat_axis(q: Sequence[float], axis: int, sign: float = 1.0) -> tuple[float, float, float]:
+def body_axis(name: str) -> tuple[int, float]:
+    """The body axis a name such as ``"x"`` or ``"-y"`` means (the config's
+    `mocap.bar_axis`): its index (0 x, 1 y, 2 z) and sign, for `quat_axis`."""
+    axis = name.strip().lower()
+    key = axis.lstrip("+-")
+    if key not in ("x", "y", "z"):
+        raise ValueError(f"bar_axis {name!r} is not one of x, y, z, -x, -y, -z")
+    return "xyz".index(key), -1.0 if axis.startswith("-") else 1.0
+
+
+def quat_axis(
+    q: Sequence[float] | np.ndarray, axis: int, sign: float = 1.0
+) -> tuple[float, float, float]:
     """Column `axis` (0 = x, 1 = y, 2 = z) of `quat_to_matrix(q)` times `sign`, in plain
     floats: the world direction of a body axis (unit quaternion (x, y, z, w))."""
     x, y, z, w = q
@@ -190,6 +213,38 @@ def quat_from_rotvec(x: float, y: float, z: float) -> tuple[float, float, float,
         return (0.5 * x, 0.5 * y, 0.5 * z, 1.0)
     s = math.sin(0.5 * a) / a
     return (x * s, y * s, z * s, math.cos(0.5 * a))
+
+
+def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (rad), the Euler angles of T Table I (errata: ZYX)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def axis_zyx(pitch: float, yaw: float) -> tuple[float, float, float]:
+    """R e1 of `rotation_zyx(roll, pitch, yaw)` (roll does not enter), plain floats: the
+    body x-axis (a load's axis n) of ZYX Euler angles (rad)."""
+    c = math.cos(pitch)
+    return (math.cos(yaw) * c, math.sin(yaw) * c, -math.sin(pitch))
+
+
+def zyx_pitch_yaw(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ZYX pitch and yaw (rad) of the rotations whose unit body x-axes (R e1) are `axis`
+    (..., 3); the inverse of `axis_zyx` (both angles depend on R e1 alone)."""
+    a = np.asarray(axis, dtype=float)
+    return -np.arcsin(np.clip(a[..., 2], -1.0, 1.0)), np.arctan2(a[..., 1], a[..., 0])
+
+
+def cable_angle(cz: float) -> float:
+    """Angle from vertical (rad) of a unit cable direction whose world z component is cz:
+    acos of cz clamped to [-1, 1], NaN (an unknown direction) kept. Plain floats."""
+    cz = -1.0 if cz < -1.0 else cz
+    return math.acos(1.0 if cz > 1.0 else cz)
 
 
 def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:

@@ -43,6 +43,7 @@ from groundstation.control.pid_law import (
 )
 from groundstation.logs.read import LogError, read_config, read_messages
 from groundstation.pipeline import arducopter_params, law_model
+from mocap.geometry import body_axis, quat_to_matrix
 from sitl.model.arducopter import (
     ArduCopterParams,
     angle_boost,
@@ -141,25 +142,6 @@ class FlightData:
 
 
 # --- reading ---------------------------------------------------------------------------------
-
-
-def _rotations(quat: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) body-to-world matrices of (N, 4) quaternions (x, y, z, w)."""
-    q = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-    x, y, z, w = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
-
-
-def _bar_axis(name: str) -> np.ndarray:
-    sign = -1.0 if name.startswith("-") else 1.0
-    return sign * np.eye(3)["xyz".index(name[-1])]
 
 
 def _pose(msg: dict) -> tuple[list[float], list[float]]:
@@ -262,12 +244,16 @@ def _load_flight(path: Path | str) -> FlightData:
             np.stack([np.interp(cap, tk, pos[:, a]) for a in range(3)], axis=1),
             np.stack([np.interp(cap, tk, quat[:, a]) for a in range(4)], axis=1),
         )
-    rb = _rotations(arr["bar"][1])
-    n = rb @ _bar_axis(config.mocap.bar_axis)
+    # body-to-world matrices of the normalised quaternions, (N, 3, 3) per body
+    rot = {
+        b: quat_to_matrix(q / np.linalg.norm(q, axis=1, keepdims=True)) for b, (_, q) in arr.items()
+    }
+    axis, sign = body_axis(config.mocap.bar_axis)
+    n = sign * rot["bar"][:, :, axis]
     q = np.stack([arr["uav1"][0], arr["uav2"][0]])
-    rot = [_rotations(arr[b][1]) for b in ("uav1", "uav2")]
-    r = np.stack([m[:, :, 2] for m in rot])
-    heading = np.stack([np.arctan2(m[:, 1, 0], m[:, 0, 0]) for m in rot])
+    uavs = [rot["uav1"], rot["uav2"]]
+    r = np.stack([m[:, :, 2] for m in uavs])
+    heading = np.stack([np.arctan2(m[:, 1, 0], m[:, 0, 0]) for m in uavs])
     rc_grid = np.zeros((2, len(cap), 18), dtype=int)
     for i in (0, 1):
         if not rc[i]:

@@ -29,6 +29,7 @@ from groundstation.control.admittance import (
     forcing_input,
     transport_profile,
 )
+from mocap.geometry import rotation_zyx, zyx_pitch_yaw
 from sitl.model.elastic import (
     ElasticInputs,
     ElasticParams,
@@ -36,7 +37,6 @@ from sitl.model.elastic import (
     attachment_points,
     cable_forces,
     derivative,
-    rotation_zyx,
     step,
 )
 from sitl.model.params import elastic_params
@@ -51,7 +51,6 @@ __all__ = [
     "equilibria",
     "equilibrium_state",
     "linearised_eigenvalues",
-    "pitch_yaw",
     "pose_of_axis",
     "simulate_closed_loop",
     "storage_function",
@@ -226,19 +225,11 @@ def storage_function(
     return v + terms.v0
 
 
-def pitch_yaw(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """ZYX pitch and yaw (rad) of R (..., 3, 3); both depend on the axis R e1 alone."""
-    a = R[..., :, 0]
-    return -np.arcsin(np.clip(a[..., 2], -1.0, 1.0)), np.arctan2(a[..., 1], a[..., 0])
-
-
 def pose_of_axis(position: Any, axis: Any) -> LoadPose:
     """The load pose with axis R e1 = `axis` and roll 0 (ZYX: R = Rz(yaw) Ry(pitch))."""
     n = np.asarray(axis, dtype=float)
-    n = n / np.linalg.norm(n)
-    pitch = -math.asin(max(-1.0, min(1.0, float(n[2]))))
-    yaw = math.atan2(float(n[1]), float(n[0]))
-    return LoadPose(np.asarray(position, dtype=float), rotation_zyx(0.0, pitch, yaw))
+    pitch, yaw = zyx_pitch_yaw(n / np.linalg.norm(n))
+    return LoadPose(np.asarray(position, dtype=float), rotation_zyx(0.0, float(pitch), float(yaw)))
 
 
 @dataclass(frozen=True)
@@ -380,7 +371,7 @@ def admittance_check_report(
             rest_lengths=law.rest_lengths,
         )
     plant = replace(plant, robot_model="double_integrator", ground=False)
-    pitch, yaw = (math.degrees(float(a)) for a in pitch_yaw(desired.rotation))
+    pitch, yaw = (math.degrees(float(a)) for a in zyx_pitch_yaw(desired.axis))
     lines = [
         "Admittance law (Tognon et al., Theorems 2-3, with errata): "
         f"t_L = {t_L:g} N, m_L = {law.load_mass:g} kg, |^L b_1| = {law.half_length:g} m, "

@@ -57,7 +57,6 @@ __all__ = [
     "admittance_acceleration",
     "admittance_params",
     "admittance_tick",
-    "axis_zyx",
     "build_admittance_controller",
     "compiled_tick",
     "equilibrium_forces",
@@ -120,15 +119,6 @@ class AdmittanceParams:
 def table1_law(**changes: Any) -> AdmittanceParams:
     """The controller gains of T Table I (the defaults), with `changes` applied."""
     return replace(AdmittanceParams(), **changes)
-
-
-def axis_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R e1 for R = Rz(yaw) Ry(pitch) Rx(roll): the load axis n̄ of a Table I pose (roll
-    does not enter)."""
-    del roll
-    return np.array(
-        [math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)]
-    )
 
 
 def _signs() -> np.ndarray:

@@ -28,6 +28,7 @@ import numpy as np
 from groundstation.config import SupervisorConfig
 from groundstation.signals import Setpoint, SystemState, direct_init
 from mocap.frames import PoseFrame
+from mocap.geometry import cable_angle
 
 __all__ = ["FLYING", "STATES", "Event", "FailsafeMachine", "LinkReading", "LinkStatus", "Verdict"]
 
@@ -233,7 +234,7 @@ class FailsafeMachine:
                     reasons.append(f"geofence: {name} at ({q0:.2f}, {q1:.2f}, {q2:.2f})")
             if airborne:
                 for i, c in enumerate(x.cable_dirs.tolist()):
-                    angle = math.acos(_unit_clamp(c[2]))
+                    angle = cable_angle(c[2])  # NaN (unknown) is not beyond the limit
                     if angle > lim.max_cable_angle:
                         reasons.append(f"cable {i + 1} angle {math.degrees(angle):.0f} deg")
                 pitch = math.asin(_unit_clamp(x.n.item(2)))

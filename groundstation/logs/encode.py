@@ -1,4 +1,5 @@
-"""JSON of fixed-shape records from templates: the recorder's hot path (issue 14, item 2).
+"""The log's encodings on the recorder's hot path: JSON of fixed-shape records from
+templates, and times as the log's integer nanoseconds (`log_ns`).
 
 A record of fixed shape (its keys, their order and its constants never change; only numbers
 do) is described once as a *shape*: the record's dict with `V` at every leaf that varies.
@@ -16,7 +17,7 @@ from typing import Any
 
 import orjson
 
-__all__ = ["Template", "V", "dumps", "xyz", "xyzw"]
+__all__ = ["Template", "V", "dumps", "log_ns", "xyz", "xyzw"]
 
 _OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
@@ -35,6 +36,11 @@ _MARK = "\x00"  # a varying leaf while the format is made: orjson writes it "\u0
 def dumps(value: Any) -> bytes:
     """Compact JSON (orjson, numpy values allowed, NaN and infinities as null)."""
     return orjson.dumps(value, option=_OPTIONS)
+
+
+def log_ns(t: float) -> int:
+    """A time (s) as the log stamps it: non-negative integer nanoseconds."""
+    return round(t * 1e9) if t > 0.0 else 0
 
 
 def xyz() -> dict:

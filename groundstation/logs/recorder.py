@@ -49,9 +49,10 @@ from mcap.writer import CompressionType, Writer
 
 from groundstation.logs import scene
 from groundstation.logs.copy import LogCopy
-from groundstation.logs.encode import Template, V, dumps, xyz, xyzw
+from groundstation.logs.encode import Template, V, dumps, log_ns, xyz, xyzw
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
+from mocap.geometry import cable_angle
 
 if TYPE_CHECKING:
     from groundstation.logs.live import LiveServer
@@ -278,11 +279,6 @@ def _dumps(msg: Any) -> bytes:
     return orjson.dumps(msg, default=_plain, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
-def _ns(t: float) -> int:
-    """Seconds (float) -> non-negative integer nanoseconds."""
-    return round(t * 1e9) if t > 0.0 else 0
-
-
 _stamp = scene.stamp
 
 
@@ -373,7 +369,7 @@ def control_leaves(out_t: float, capture: float, valid: bool, f: Sequence[float]
     """The ``/control/state`` leaves in order, ``extra`` excepted (`CONTROL_TEMPLATE`), from the
     numbers of `control_arrays` at f[k:k + CONTROL_FLOATS]. Bar pitch and yaw follow
     n = (cos(theta) cos(psi), cos(theta) sin(psi), sin(theta)); cable angles from vertical."""
-    sec, nsec = divmod(_ns(out_t), _E9)
+    sec, nsec = divmod(log_ns(out_t), _E9)
     nx, ny, nz = f[k + 6 : k + 9]
     sx, sy, sz = f[k + 15 : k + 18]
     values = [
@@ -403,7 +399,7 @@ def control_leaves(out_t: float, capture: float, valid: bool, f: Sequence[float]
             *f[j + 24 : j + 27],
             f[k + 36 + i],
             *f[j + 30 : j + 33],
-            math.acos(max(-1.0, min(1.0, cz))) if math.isfinite(cz) else None,
+            cable_angle(cz) if math.isfinite(cz) else None,
             *f[j + 38 : j + 41],
             *f[j + 44 : j + 47],
             *f[j + 50 : j + 53],
@@ -613,7 +609,7 @@ class _LogWriter:
         f = _floats(numbers)
         mocap = self._mocap
         number, capture, receive, names, valid = frame
-        pub_ns = _ns(capture)
+        pub_ns = log_ns(capture)
         seq = number & 0xFFFFFFFF
         sec, nsec = divmod(pub_ns, _E9)
         # the numeric leaves of the frame's, the commands' and the control state's messages
@@ -660,7 +656,7 @@ class _LogWriter:
             out.append((self._channel(f"{rc_prefix}/{vehicle}", RC), cmd_ns, cmd_ns, data, 0))
             j += 2
         data = CONTROL_TEMPLATE.format % (*parts[j:], _EMPTY)
-        out.append((self._channel("/control/state", CONTROL), ns, _ns(out_t), data, 0))
+        out.append((self._channel("/control/state", CONTROL), ns, log_ns(out_t), data, 0))
         v = f[c : c + 3] if has_v else None
         n_dot = f[end - 3 : end] if has_n_dot else None
         msg = {
@@ -684,11 +680,11 @@ class _LogWriter:
             add_all(messages)  # no flush due among them: one loop in the writer
             return
         add = self._writer.add_message
-        for cid, log_ns, pub_ns, data, seq in messages:
-            add(cid, log_ns, data, pub_ns, seq)
-            if log_ns >= self._next_flush:
+        for cid, at_ns, pub_ns, data, seq in messages:
+            add(cid, at_ns, data, pub_ns, seq)
+            if at_ns >= self._next_flush:
                 self.flush()
-                self._next_flush = log_ns + self._flush_ns
+                self._next_flush = at_ns + self._flush_ns
 
     def event(self, ns: int, msg: dict) -> None:
         self._write(self._channels["/events"], ns, ns, _dumps(msg))
@@ -833,7 +829,7 @@ class Recorder:
         self._truth_tick = -1
         self._closed = False
         self._error: BaseException | None = None
-        flush_ns = _ns(flush_period)
+        flush_ns = log_ns(flush_period)
         self._send_ns = flush_ns // 10
         self._next_send = 0
         self._batch: list = []
@@ -958,7 +954,7 @@ class Recorder:
         """``/config``: the full resolved config (plain mapping, e.g. `to_plain(config)`), once
         at start, flushed at once so even a killed log can be replayed."""
         msg = json.loads(json.dumps(config, default=_plain))
-        self._submit("config", _ns(t), msg)
+        self._submit("config", log_ns(t), msg)
 
     def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
         """``<prefix>/<body>`` (foxglove.PoseInFrame) per tracked body, then
@@ -980,8 +976,8 @@ class Recorder:
         number = int(frame.frame_number)
         capture = float(frame.capture_time)
         side = [number, capture, float(frame.receive_time)]
-        args = (_ns(capture), number & 0xFFFFFFFF, prefix, names, valid, poses, side)
-        self._submit("frame", _ns(t), *args)
+        args = (log_ns(capture), number & 0xFFFFFFFF, prefix, names, valid, poses, side)
+        self._submit("frame", log_ns(t), *args)
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         """``/sim/truth/<name>`` (foxglove.PoseInFrame): the plant's (position, quaternion
@@ -992,7 +988,7 @@ class Recorder:
         for position, orientation in poses.values():
             numbers += np.asarray(position).tolist()
             numbers += np.asarray(orientation).tolist()
-        self._submit("truth", _ns(t), list(poses), numbers)
+        self._submit("truth", log_ns(t), list(poses), numbers)
 
     def write_tick(
         self,
@@ -1045,14 +1041,14 @@ class Recorder:
             own = {c.vehicle: list(c.channels) for c in own_commands}
         self._submit(
             "tick",
-            _ns(t),
+            log_ns(t),
             (int(frame.frame_number), float(frame.capture_time), float(frame.receive_time),
              names, valid),
             b"".join([a.tobytes() for a in arrays]),
             (v is not None, n_dot is not None),
             (float(out.t), float(state.capture_time), float(latency)),
             (bool(missed), bool(state.valid), bool(integrate), own_commands is not None),
-            [(_ns(c.t), c.vehicle, tuple(c.channels)) for c in commands],
+            [(log_ns(c.t), c.vehicle, tuple(c.channels)) for c in commands],
             rc_prefix,
             own,
             truth_names,
@@ -1069,7 +1065,7 @@ class Recorder:
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         """``<topic_prefix>/<vehicle>`` (groundstation.RcCommand): the 18 channel values sent."""
-        self._submit("rc", _ns(cmd.t), topic_prefix, cmd.vehicle, tuple(cmd.channels))
+        self._submit("rc", log_ns(cmd.t), topic_prefix, cmd.vehicle, tuple(cmd.channels))
 
     def write_control(
         self,
@@ -1088,7 +1084,7 @@ class Recorder:
         """
         extra = {k: float(v) for k, v in extra.items()} if extra else None
         values = control_values(state, setpoint, out)
-        self._submit("control", _ns(t), _ns(out.t), topic, values, extra)
+        self._submit("control", log_ns(t), log_ns(out.t), topic, values, extra)
 
     def write_raw(
         self,
@@ -1135,7 +1131,7 @@ class Recorder:
             raise ValueError(
                 f"write_event: unknown level {level!r} ({', '.join(LOG_LEVELS)})"
             ) from None
-        ns = _ns(t)
+        ns = log_ns(t)
         msg = {
             "timestamp": _stamp(ns),
             "level": code,
@@ -1164,7 +1160,7 @@ class Recorder:
         if tick <= self._scene_tick or not state.valid:
             return
         self._scene_tick = tick
-        ns = _ns(t)
+        ns = log_ns(t)
         poses = scene.scene_poses(state, setpoint)
         attachments = self._attachments if attachments is None else attachments
         p_uav = [poses["uav1"][0], poses["uav2"][0]]
@@ -1185,7 +1181,7 @@ class Recorder:
         The schema is `schema` if given, else the shipped one of `schema_name`, else a bare
         ``{"type": "object"}`` titled `schema_name`. A ``timestamp`` (t) is added if absent.
         """
-        ns = _ns(t)
+        ns = log_ns(t)
         msg = dict(message)
         msg.setdefault("timestamp", _stamp(ns))
         self._submit("json", ns, topic, msg, schema_name, None if schema is None else dict(schema))

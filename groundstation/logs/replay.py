@@ -35,6 +35,7 @@ from groundstation.config import (
     to_plain,
 )
 from groundstation.logs.copy import log_channels
+from groundstation.logs.encode import log_ns
 from groundstation.logs.read import LogError
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Decision, Tick, setpoint_from_record
@@ -133,11 +134,6 @@ class ReplayResult:
 # --- reading the log ----------------------------------------------------------------------
 
 
-def _ns(t: float) -> int:
-    """As the recorder stamps: s -> non-negative integer ns."""
-    return round(t * 1e9) if t > 0.0 else 0
-
-
 def _header(log: Path) -> tuple[dict | None, dict | None]:
     """The log's /config and /mission messages (written before the first mocap frame), without
     the ``timestamp`` a `Recorder.write_json` adds."""
@@ -200,14 +196,14 @@ class _ReplayTap:
         if self.first is None:
             self.first = t
         self.last = t
-        self._copy_until(_ns(t))
+        self._copy_until(log_ns(t))
 
     def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
         pass
 
     def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
         ch = cmd.channels  # the actuation's: a tuple of ints already
-        self.replayed.setdefault(cmd.vehicle, {})[_ns(cmd.t)] = (
+        self.replayed.setdefault(cmd.vehicle, {})[log_ns(cmd.t)] = (
             ch if type(ch) is tuple else tuple(map(int, ch))
         )
         self._rec.write_rc(cmd, topic_prefix)
@@ -378,13 +374,13 @@ class RecordedDecisions:
         return cls(_recorded(log, ())[0], mission_setpoints, config)
 
     def setpoint(self, t: float) -> Setpoint:
-        rec = self.ticks.get(_ns(t))
+        rec = self.ticks.get(log_ns(t))
         if rec is None:
             return self.mission_setpoints(t)
         return setpoint_from_record(t, rec["setpoint"])
 
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
-        rec = self.ticks.get(_ns(t))
+        rec = self.ticks.get(log_ns(t))
         if rec is None:
             return _CONTINUE
         commands = None

@@ -13,7 +13,6 @@ import numpy as np
 from groundstation.analysis.tognon import (
     LoadPose,
     StorageTerms,
-    pitch_yaw,
     pose_of_axis,
     storage_function,
     storage_terms,
@@ -22,6 +21,7 @@ from groundstation.config import Config, Mission
 from groundstation.control.admittance import AdmittanceParams, admittance_params, equilibrium_forces
 from groundstation.loop import Tick
 from groundstation.signals import Setpoint
+from mocap.geometry import zyx_pitch_yaw
 from sitl.model import elastic
 from sitl.model.params import battery_params, elastic_params, elastic_step, vehicle_params
 from sitl.world.elastic_world import ElasticWorld, ElasticWorldParams
@@ -93,7 +93,7 @@ def tognon_target(
 ) -> TognonTarget:
     """The `TognonTarget` of `setpoint` (the law's internal force t_L)."""
     desired = pose_of_axis(setpoint.p, setpoint.n)
-    pitch_d, yaw_d = (float(a) for a in pitch_yaw(desired.rotation))
+    pitch_d, yaw_d = (float(a) for a in zyx_pitch_yaw(desired.axis))
     if law is None:
         return TognonTarget(desired, pitch_d, yaw_d, None, None)
     t_L = law.internal_force
@@ -119,7 +119,7 @@ def tognon_record(
         target = tognon_target(setpoint, plant, law)
     f = world.cable_forces()
     axis = x.rot_load[:, 0]
-    pitch, yaw = (float(a) for a in pitch_yaw(x.rot_load))
+    pitch, yaw = (float(a) for a in zyx_pitch_yaw(axis))
     desired, pitch_d, yaw_d = target.desired, target.pitch, target.yaw
     dyaw = math.remainder(yaw - yaw_d, 2.0 * math.pi)
     msg: dict[str, Any] = {

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from mocap.geometry import rotation_zyx
 from sitl.model.compiled import compiled
 
 __all__ = [
@@ -70,7 +71,6 @@ __all__ = [
     "plant_constants",
     "project_rotation",
     "rk4_step_flat",
-    "rotation_zyx",
     "stack_states",
     "step",
     "step_flat",
@@ -184,17 +184,6 @@ class ElasticInputs:
 
 
 InputsLike = ElasticInputs | Callable[[float, ElasticState], ElasticInputs]
-
-
-def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), the Euler angles of T Table I (errata: ZYX)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return rz @ ry @ rx
 
 
 def attachment_points(state: ElasticState, params: ElasticParams) -> np.ndarray:

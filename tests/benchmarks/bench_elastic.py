@@ -35,6 +35,7 @@ from groundstation.config import load_config, load_mission
 from groundstation.control import admittance as adm
 from groundstation.signals import Setpoint, SystemState
 from groundstation.sim.rigid import assemble_simulation, run_assembled
+from mocap.geometry import rotation_zyx
 from sitl.model import elastic as el
 from sitl.paths import configs_dir
 from sitl.world import elastic_world
@@ -56,7 +57,7 @@ def _best(fn: Callable[[], Any], n: int, repeat: int = 5) -> float:
 def bench_plant_step(n: int = 2000) -> dict[str, float]:
     """µs per RK4 step of the Table I plant, attitude-loop robots, off equilibrium."""
     p = el.table1_params(robot_model="attitude_loop")
-    x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), el.rotation_zyx(0.0, 0.6, 0.85))
+    x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), rotation_zyx(0.0, 0.6, 0.85))
     u = el.ElasticInputs(thrust=np.array([15.0, 14.0]), direction=np.array([[0.1, 0, 1.0]] * 2))
     xf, uf, c = el.to_flat(x), el.inputs_flat(u), el.plant_constants(p)
     rk4 = el.compiled_rk4()

@@ -12,6 +12,7 @@ import pytest
 from groundstation.analysis import tognon as ana
 from groundstation.control import admittance as adm
 from groundstation.signals import Setpoint, SystemState
+from mocap.geometry import axis_zyx, rotation_zyx, zyx_pitch_yaw
 from sitl.model import elastic as el
 
 G = 9.81
@@ -44,7 +45,7 @@ def _initial_conditions(t_L: float) -> list[el.ElasticState]:
     ]
     out = []
     for dp, (dy, dpitch, droll), dr in offsets:
-        R = el.rotation_zyx(0.0, 0.0, dy) @ DESIRED.rotation @ el.rotation_zyx(droll, dpitch, 0.0)
+        R = rotation_zyx(0.0, 0.0, dy) @ DESIRED.rotation @ rotation_zyx(droll, dpitch, 0.0)
         out.append(replace(x, p_load=x.p_load + dp, rot_load=R, p_robots=x.p_robots + np.array(dr)))
     return out
 
@@ -55,7 +56,7 @@ def _initial_conditions(t_L: float) -> list[el.ElasticState]:
 def test_forcing_input_table1_numbers() -> None:
     """(8): f̄_i = m_L g e3 / 2 ± t_L R̄_L e1; (5): ½ f̄ᵀ r_L = t_L; (7), (6)."""
     assert np.allclose(DESIRED.axis, AXIS, atol=1e-15)
-    np.testing.assert_allclose(adm.axis_zyx(0.0, math.pi / 8, math.pi / 7), AXIS, atol=1e-15)
+    np.testing.assert_allclose(axis_zyx(math.pi / 8, math.pi / 7), AXIS, atol=1e-15)
     f = adm.equilibrium_forces(LAW, AXIS, 1.5)
     np.testing.assert_allclose(f[0], [1.24858, 0.60128, 3.84048], atol=5e-5)
     np.testing.assert_allclose(f[1], [-1.24858, -0.60128, 4.98853], atol=5e-5)
@@ -144,7 +145,7 @@ def test_positive_internal_force_converges() -> None:
     run = ana.simulate_closed_loop(PLANT, LAW, x0, DESIRED, 40.0, t_L=1.5)
     x = run.final
     assert np.linalg.norm(x.p_load - DESIRED.position, axis=-1).max() < 1e-4
-    pitch, yaw = ana.pitch_yaw(x.rot_load)
+    pitch, yaw = zyx_pitch_yaw(x.rot_load[..., :, 0])
     np.testing.assert_allclose(np.degrees(pitch), 180 / 8, atol=0.01)
     np.testing.assert_allclose(np.degrees(yaw), 180 / 7, atol=0.01)
     assert np.abs(x.v_robots).max() < 1e-4 and np.abs(x.w_load).max() < 1e-4
@@ -183,7 +184,7 @@ def test_negative_internal_force_turns_the_load_over() -> None:
     near = replace(
         near,
         p_load=near.p_load + np.array([1e-3, 0.0, 0.0]),
-        rot_load=el.rotation_zyx(0.0, 0.0, 1e-3) @ near.rot_load,
+        rot_load=rotation_zyx(0.0, 0.0, 1e-3) @ near.rot_load,
     )
     x0 = el.stack_states([*_initial_conditions(-1.0), near])
     run = ana.simulate_closed_loop(PLANT, LAW, x0, DESIRED, 70.0, t_L=-1.0)
@@ -234,7 +235,7 @@ def test_transport_with_smooth_master_input(t_L: float) -> None:
     rest in another attitude (> 10° off)."""
     target = ana.LoadPose(np.array([4.5, 4.5, 5.0]), DESIRED.rotation)
     x0 = ana.equilibrium_state(ana.equilibria(LAW, DESIRED, t_L)[0])
-    x0 = replace(x0, rot_load=el.rotation_zyx(0.0, 0.0, 0.01) @ x0.rot_load)
+    x0 = replace(x0, rot_load=rotation_zyx(0.0, 0.0, 0.01) @ x0.rot_load)
     run = ana.simulate_closed_loop(
         PLANT, LAW, x0, target, 50.0, t_L=t_L, start=DESIRED, record_every=1
     )
@@ -318,7 +319,7 @@ def test_attitude_loop_vehicles_follow_the_filter() -> None:
     x = ana.equilibrium_state(eq)
     x = replace(
         x,
-        rot_load=el.rotation_zyx(0.0, 0.0, 0.4) @ DESIRED.rotation,
+        rot_load=rotation_zyx(0.0, 0.0, 0.4) @ DESIRED.rotation,
         p_load=x.p_load + np.array([0.2, -0.2, 0.1]),
         p_robots=x.p_robots + np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]]),
     )

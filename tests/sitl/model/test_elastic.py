@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mocap.geometry import rotation_zyx
 from sitl.model import elastic as el
 from sitl.model.compiled import compiled
 from sitl.model.elastic import fma
@@ -28,17 +29,6 @@ def test_table1_defaults() -> None:
     assert p.attachments == ((0.433, 0.0, 0.0), (-0.433, 0.0, 0.0))
     with pytest.raises(ValueError, match="robot_model"):
         el.table1_params(robot_model="rotor")
-
-
-def test_rotation_zyx_axis() -> None:
-    R = el.rotation_zyx(0.0, math.pi / 8, math.pi / 7)
-    expected = [
-        math.cos(math.pi / 7) * math.cos(math.pi / 8),
-        math.sin(math.pi / 7) * math.cos(math.pi / 8),
-        -math.sin(math.pi / 8),
-    ]
-    np.testing.assert_allclose(R[:, 0], expected, atol=1e-15)
-    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-15)
 
 
 def test_cable_force_is_unilateral_and_on_the_load() -> None:
@@ -60,7 +50,7 @@ def test_cable_force_is_unilateral_and_on_the_load() -> None:
 
 def test_hover_is_an_equilibrium_of_both_robot_models() -> None:
     """A tilted load held by cables carrying f̄ of (8) with t_L = 1.5 N is at rest."""
-    R = el.rotation_zyx(0.3, math.pi / 8, math.pi / 7)
+    R = rotation_zyx(0.3, math.pi / 8, math.pi / 7)
     n = R[:, 0]
     f = 0.9 * G / 2 * np.array([0, 0, 1.0]) + 1.5 * np.array([n, -n])
     for model in ("double_integrator", "attitude_loop"):
@@ -84,7 +74,7 @@ def _swinging(batch: int = 3) -> tuple[el.ElasticParams, el.ElasticState]:
                 x,
                 p_load=x.p_load + np.array([0.2 * k, -0.1, 0.05]),
                 w_load=np.array([0.5, 0.3 * k, -0.2]),
-                rot_load=el.rotation_zyx(0.1 * k, 0.2, -0.3),
+                rot_load=rotation_zyx(0.1 * k, 0.2, -0.3),
             )
         )
     return p, el.stack_states(xs)
@@ -200,7 +190,7 @@ def _random_case(rng: np.random.Generator, trial: int) -> tuple:
         cable_damping=(0.3, 0.5) if trial % 3 == 0 else (0.0, 0.0),
         robot_drag=0.1 if trial % 4 == 0 else 0.0,
     )
-    R = el.rotation_zyx(*rng.normal(size=3))
+    R = rotation_zyx(*rng.normal(size=3))
     x = el.hover_state(p, rng.normal(size=3) * 0.3, R)
     p_L, p_R = x.p_load, x.p_robots + rng.normal(size=(2, 3)) * 0.2
     if ground:  # the load's ends and the robots' feet near or in the floor
@@ -242,7 +232,7 @@ def test_flat_step_is_step_bit_for_bit() -> None:
         np.testing.assert_array_equal(plain, expected)
         np.testing.assert_array_equal(el.step_flat(xf, uf, 0.01, c), expected)
     p = el.table1_params(robot_model="attitude_loop")
-    x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), el.rotation_zyx(0.0, 0.0, 0.3))
+    x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), rotation_zyx(0.0, 0.0, 0.3))
     u = el.ElasticInputs(thrust=np.array([15.0, 14.0]), direction=np.array([[0, 0, 1.0]] * 2))
     xf, uf, c = el.to_flat(x), el.inputs_flat(u), el.plant_constants(p)
     for _ in range(3):

@@ -16,9 +16,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from mocap.geometry import ned_euler, quat_from_axes_xz
+from mocap.geometry import ned_euler, quat_from_axes_xz, rotation_zyx
 from sitl.model.arducopter import thrust_direction
-from sitl.model.elastic import rotation_zyx
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from tests.support import REPO
 

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mocap.geometry import quat_from_axes_xz, quat_from_z_heading
+from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, rotation_zyx
 from sitl.model import elastic
 from sitl.model.arducopter import (
     BatteryParams,
@@ -39,7 +39,7 @@ def _params(model: str) -> ElasticWorldParams:
 
 def _world(model: str, plain: bool) -> ElasticWorld:
     p = _params(model)
-    rot = elastic.rotation_zyx(0.0, 0.3, 0.5)
+    rot = rotation_zyx(0.0, 0.3, 0.5)
     axis = rot[:, 0]
     forces = 0.5 * p.elastic.load_mass * p.elastic.gravity * E3 + 2.0 * np.outer([1.0, -1.0], axis)
     return ElasticWorld.at_rest(p, np.array([0.2, 0.1, 0.5]), rot, forces, t0=0.5, plain=plain)
