@@ -1,7 +1,8 @@
 """The loop's middle, built from a config: estimator, controller, actuation, set-points.
 
 Flight, dry run, simulation and replay all build these the same way, so a replay with the
-flight's config recomputes the flight's commands exactly.
+flight's config recomputes the flight's commands exactly; building them loads the compiled
+kernels they run (`load_kernels`), so no tick waits for one.
 """
 
 from __future__ import annotations
@@ -13,10 +14,17 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, ConfigError, Mission, to_plain
-from groundstation.control.actuation import Actuation
-from groundstation.control.admittance import build_admittance_controller
-from groundstation.control.estimator import Estimator, EstimatorParams
-from groundstation.control.pid_law import LawModel, PidGains, PidLaw, PidSaturation, PidState
+from groundstation.control.actuation import Actuation, compiled_actuation_kernel
+from groundstation.control.admittance import build_admittance_controller, compiled_tick
+from groundstation.control.estimator import Estimator, EstimatorParams, compiled_estimate
+from groundstation.control.pid_law import (
+    LawModel,
+    PidGains,
+    PidLaw,
+    PidSaturation,
+    PidState,
+    compiled_pid_kernel,
+)
 from groundstation.control.setpoints import (
     PlannedSetpoints,
     Target,
@@ -35,7 +43,9 @@ __all__ = [
     "Pipeline",
     "TargetSetpoints",
     "build_pipeline",
+    "check_mission",
     "law_model",
+    "load_kernels",
     "record_setup",
     "recorder_for",
 ]
@@ -122,17 +132,21 @@ class PidController:
 
 @dataclass(frozen=True)
 class Pipeline:
-    """The loop's middle; `loop` joins it to a run's ends (sim, fly, replay, bench)."""
+    """The loop's middle; `loop` joins it to a run's ends (sim, fly, replay, bench).
+    `setpoints`: the mission's, or None (a flight's come with its lift-off, `loop`'s)."""
 
     estimator: Estimator
     controller: Any
     actuation: Actuation
-    setpoints: MissionSetpoints
+    setpoints: Any
 
     def loop(self, source: Any, sink: Any, **ends: Any) -> Loop:
         """A `Loop` with this pipeline in the middle; `ends` are Loop's other fields
         (recorder, supervisor, observers, setpoints to replace the mission's, ...)."""
-        ends.setdefault("setpoints", self.setpoints)
+        if ends.get("setpoints") is None:
+            if self.setpoints is None:
+                raise ValueError("a pipeline built without a mission needs the loop's setpoints")
+            ends["setpoints"] = self.setpoints
         return Loop(
             source=source,
             estimator=self.estimator,
@@ -170,9 +184,38 @@ def record_setup(recorder: Recorder, t: float, config: Config, mission: Mission)
     recorder.write_json("/mission", t, to_plain(mission), "groundstation.Mission")
 
 
-def build_pipeline(config: Config, mission: Mission) -> Pipeline:
-    """Estimator, controller, actuation and set-points exactly as the config says."""
+def load_kernels(config: Config) -> None:
+    """Compile (a machine's first run) or load from numba's disk cache every kernel the
+    loop's middle runs for `config`, each called once on the loop's argument types: the one
+    warm-up, which `build_pipeline` does first (a flight before any link opens: a load, 0.5 s,
+    or a first compile, seconds, without polling the links would fire the link failsafe)."""
+    compiled_estimate()
+    compiled_actuation_kernel()
+    if config.controller.type == "pid":
+        compiled_pid_kernel()
+    else:
+        compiled_tick()
+
+
+def check_mission(config: Config, mission: Mission) -> None:
+    """ConfigError if the config's law cannot fly the mission: the PID law needs every n*
+    horizontal (P&D Remark 1)."""
+    if config.controller.type != "pid":
+        return
+    for k, tg in enumerate(mission.targets):
+        if tg.direction is not None and abs(tg.direction[2]) > 1e-9:
+            raise ConfigError(
+                f"targets.{k}.direction: the PID law needs a horizontal n* (Remark 1)"
+            )
+
+
+def build_pipeline(config: Config, mission: Mission | None) -> Pipeline:
+    """Estimator, controller, actuation and set-points exactly as the config says, their
+    kernels loaded (`load_kernels`). Without a mission (a flight: its set-points start where
+    the bar rests, `groundstation.flight.assemble`) the PID law's pipeline has no set-points;
+    the admittance law's controller needs its mission."""
     c = config.controller
+    load_kernels(config)
     estimator = Estimator(
         EstimatorParams(
             attachments=config.system.attachments,
@@ -183,12 +226,10 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
         )
     )
     if c.type == "pid":
-        for k, tg in enumerate(mission.targets):
-            if tg.direction is not None and abs(tg.direction[2]) > 1e-9:
-                raise ConfigError(
-                    f"targets.{k}.direction: the PID law needs a horizontal n* (Remark 1)"
-                )
-        setpoints: Any = MissionSetpoints(mission, config)
+        setpoints: Any = None
+        if mission is not None:
+            check_mission(config, mission)
+            setpoints = MissionSetpoints(mission, config)
         law = PidLaw(
             PidGains(c.gains.kp, c.gains.kd, c.gains.ki_z, c.gains.k_psi),
             PidSaturation(c.saturation.p, c.saturation.d, c.saturation.i_z),
@@ -201,6 +242,8 @@ def build_pipeline(config: Config, mission: Mission) -> Pipeline:
             xi0 = law.steady_integral(c.integral_init_bar_mass)
         controller: Any = PidController(law, xi0)
     else:
+        if mission is None:
+            raise ValueError("the admittance law is built with its mission's set-points")
         setpoints = TargetSetpoints(mission)  # held targets: the law's (19) moves pi_A
         controller = build_admittance_controller(config, setpoints)
     actuation = Actuation([arducopter_params(v) for v in config.vehicles])

@@ -13,7 +13,7 @@ once, when it starts (`_warm_worker`), so a sample's times are its own: `setup_t
 draw, the certificate and the assembly) and `flight_time` (the loop).
 
 A sample succeeds when every mission phase ends (1 s before the next event, as
-`groundstation.sim.summary.summarise` samples it) with the bar within position_tolerance of p*, and
+`groundstation.summary.PhaseStats` samples it) with the bar within position_tolerance of p*, and
 every set-point phase (one that ends at a target change or the mission's end without a
 disturbance inside it) also within attitude_tolerance of n*. A phase that starts with an
 impulse is judged on position only: the bar-yaw mode is lightly damped (errata,

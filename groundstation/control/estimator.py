@@ -39,7 +39,7 @@ import numpy as np
 
 from groundstation.signals import SystemState
 from mocap.frames import BodyPose, PoseFrame
-from mocap.geometry import quat_axis, yaw_of_quat
+from mocap.geometry import body_axis, quat_axis, yaw_of_quat
 from sitl.model.compiled import compiled, freeze
 
 __all__ = [
@@ -52,7 +52,6 @@ __all__ = [
     "estimator_constants",
 ]
 
-_AXES = {"x": 0, "y": 1, "z": 2}
 
 # The estimator's array, (STATE_ROWS, 3) float64. Rows 0-10, the estimate (SystemState):
 # p, v, n, omega, p_uav (2 rows), v_uav (2), cable_dirs (2), (yaw_uav1, yaw_uav2, valid).
@@ -91,10 +90,7 @@ def alpha_beta_gains(dt: float, cutoff_hz: float, square: float = 2.0) -> tuple[
 def estimator_constants(params: EstimatorParams) -> np.ndarray:
     """The kernel's constants, packed once: cutoff (Hz), latency compensation (1/0), max_gap
     (s), d_1, d_2 (m), the bar axis' index and sign, beta's exponent (2)."""
-    axis = params.bar_axis.strip().lower()
-    key = axis.lstrip("+-")
-    if key not in _AXES:
-        raise ValueError(f"bar_axis {params.bar_axis!r} is not one of x, y, z, -x, -y, -z")
+    axis, sign = body_axis(params.bar_axis)
     if params.velocity_cutoff_hz <= 0.0 or params.max_gap <= 0.0:
         raise ValueError("velocity_cutoff_hz and max_gap must be positive")
     d1, d2 = (float(d) for d in params.attachments)
@@ -105,8 +101,8 @@ def estimator_constants(params: EstimatorParams) -> np.ndarray:
             params.max_gap,
             d1,
             d2,
-            float(_AXES[key]),
-            -1.0 if axis.startswith("-") else 1.0,
+            float(axis),
+            sign,
             2.0,
         ]
     )
@@ -259,11 +255,6 @@ def compiled_estimate() -> Callable[..., np.ndarray]:
     p, q = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
     return freeze(kernel, np.zeros((STATE_ROWS, 3)), np.ones(8), p, q, p, q, p, q, 7, 0.0, 0.0)
 
-
-# Compiled (or loaded from numba's cache) when this module is imported, not when an Estimator
-# is built: a flight builds its pipeline after arming, where the 0.5 s of a cache load (or
-# the seconds of a first compile) without polling the links would fire the link failsafe.
-compiled_estimate()
 
 _MISSING = BodyPose("", np.full(3, np.nan), np.full(4, np.nan), False)
 

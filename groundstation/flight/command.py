@@ -31,7 +31,7 @@ def run_fly_command(
     on a failsafe is a failed run, exit 1 with the reason on one line; `observers` such as
     its `MissionKicks`)."""
 
-    from groundstation.sim.summary import format_phases
+    from groundstation.summary import format_phases
 
     log = new_log_path(args.log, config.recorder.directory, "fly")
     console = None

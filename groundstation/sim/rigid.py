@@ -19,7 +19,8 @@ from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from groundstation.sim.elastic import TognonRecorder, build_elastic_world
-from groundstation.sim.summary import PhaseSummary, format_phases, phase_bounds
+from groundstation.summary import PhaseStats, PhaseSummary, format_phases
+from mocap.geometry import cable_angle
 from sitl.model.compiled import compiled
 from sitl.model.params import battery_params, rigid_params, vehicle_params
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
@@ -78,141 +79,34 @@ class SimResult:
         return self.duration / self.wall_time if self.wall_time > 0 else math.inf
 
 
-class PhaseStats:
-    """The per-phase summary of `summarise` as running statistics (constant memory): for
-    each phase the peaks over its ticks and the tick sampled 1 s before its end (the first
-    at or after max(start, end - 1 s), else the last tick of the run). A tick costs a few
-    comparisons: the current phase's peaks are kept apart until the phase ends."""
-
-    def __init__(self, bounds: list[tuple[float, float]]) -> None:
-        self.bounds = bounds
-        self._at = [max(a, b - 1.0) for a, b in bounds]
-        n = len(bounds)
-        self._sample: list[tuple | None] = [None] * n
-        self._cable = [-math.inf] * n
-        self._lo = [math.inf] * n
-        self._hi = [-math.inf] * n
-        self._seen = [False] * n
-        self._phase = -1
-        self._pending = 0  # the first phase whose sample is not yet taken
-        self._next_at = self._at[0] if n else math.inf
-        self._start = self._end = -math.inf
-        self._now_seen, self._now_cable, self._now_lo, self._now_hi = False, -math.inf, 0, 0
-        self._enter(-math.inf)
-        self.last: tuple | None = None
-
-    def add(
-        self,
-        t: float,
-        p_n: np.ndarray,
-        sp_p: np.ndarray,
-        sp_n: np.ndarray,
-        cable: float,
-        pwm_lo: int,
-        pwm_hi: int,
-        xi: np.ndarray,
-    ) -> None:
-        """One tick (times increasing): bar p then n (truth, 6 floats: read now, a sample
-        keeps a copy, `last` refers to it), set-point p*, n*, the larger cable angle from
-        vertical (rad), the PWM range, the integral xi."""
-        self.last = (t, p_n, sp_p, sp_n, xi)
-        if t >= self._next_at:
-            row = (t, np.array(p_n), np.array(sp_p), np.array(sp_n), np.array(xi))
-            at = self._at
-            while self._pending < len(at) and t >= at[self._pending]:
-                self._sample[self._pending] = row
-                self._pending += 1
-            self._next_at = at[self._pending] if self._pending < len(at) else math.inf
-        if t >= self._end:
-            self._enter(t)
-        if t >= self._start:  # max() and min() of the running peaks, in comparisons
-            self._now_seen = True
-            if cable > self._now_cable:
-                self._now_cable = cable
-            if pwm_lo < self._now_lo:
-                self._now_lo = pwm_lo
-            if pwm_hi > self._now_hi:
-                self._now_hi = pwm_hi
-
-    def _enter(self, t: float) -> None:
-        """Close the current phase and make the one holding t (or the next) current."""
-        k = self._phase
-        if k >= 0:
-            self._store(k)
-        bounds = self.bounds
-        k = max(k, 0)
-        while k < len(bounds) and t >= bounds[k][1]:
-            k += 1
-        self._phase = k
-        if k < len(bounds):
-            self._start, self._end = bounds[k]
-            self._now_seen, self._now_cable = self._seen[k], self._cable[k]
-            self._now_lo, self._now_hi = self._lo[k], self._hi[k]  # type: ignore[assignment]
-        else:
-            self._start = self._end = math.inf
-
-    def _store(self, k: int) -> None:
-        if k < len(self.bounds):
-            self._seen[k], self._cable[k] = self._now_seen, self._now_cable
-            self._lo[k], self._hi[k] = self._now_lo, self._now_hi
-
-    def phases(self) -> list[PhaseSummary]:
-        """The PhaseSummary of every phase that had a tick (as `summarise`)."""
-        self._store(self._phase)
-        out = []
-        for i, (a, b) in enumerate(self.bounds):
-            if not self._seen[i]:
-                continue
-            t, p_n, sp_p, sp_n, xi = self._sample[i] or self.last  # type: ignore[misc]
-            pe = float(np.linalg.norm(np.asarray(p_n[:3]) - sp_p))
-            ae = float(np.arccos(np.clip(np.dot(np.asarray(p_n[3:6]), sp_n), -1.0, 1.0)))
-            out.append(
-                PhaseSummary(
-                    start=a,
-                    end=b,
-                    sampled_at=float(t),
-                    position_error=pe,
-                    attitude_error=ae,
-                    max_cable_angle=float(self._cable[i]),
-                    pwm_min=int(self._lo[i]),
-                    pwm_max=int(self._hi[i]),
-                    integral=(float(xi[0]), float(xi[1])),
-                )
-            )
-        return out
-
-
-def bar_and_cable_angle(x: np.ndarray, d: np.ndarray, p_n: np.ndarray) -> float:
-    """The larger angle from vertical (rad) of the two cables of the plant state x (24
-    floats, `sitl.model.rigid.to_flat` order; attachments d), the true positions' q_i =
-    p_i - (p + d_i n); the bar's p then n into p_n (compiled in `_tick_kernel`)."""
+def bar_and_cable_angle(x: np.ndarray, d: np.ndarray, p: np.ndarray, n: np.ndarray) -> float:
+    """The larger `cable_angle` (rad from vertical) of the two cables of the plant state x
+    (24 floats, `sitl.model.rigid.to_flat` order; attachments d), the true positions' q_i =
+    p_i - (p + d_i n); the bar's p and n into `p` and `n` (compiled in `_tick_kernel`)."""
     angle = -math.inf
     for i in range(2):
         di = d[i]
         r0 = x[12 + 3 * i] - (x[0] + di * x[6])
         r1 = x[13 + 3 * i] - (x[1] + di * x[7])
         r2 = x[14 + 3 * i] - (x[2] + di * x[8])
-        cz = r2 / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-        cz = -1.0 if cz < -1.0 else cz  # min(max(cz, -1.0), 1.0), NaN kept
-        cz = 1.0 if cz > 1.0 else cz
-        a = math.acos(cz)
+        a = cable_angle(r2 / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
         if a > angle:  # max(angle, a)
             angle = a
     for j in range(3):
-        p_n[j] = x[j]
-        p_n[3 + j] = x[6 + j]
+        p[j] = x[j]
+        n[j] = x[6 + j]
     return angle
 
 
 @functools.cache
-def _tick_kernel() -> Callable[[np.ndarray, np.ndarray, np.ndarray], float]:
-    return compiled(bar_and_cable_angle)
+def _tick_kernel() -> Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], float]:
+    return compiled(bar_and_cable_angle, cable_angle=compiled(cable_angle))
 
 
 class _History:
-    """Per-tick truth and commands, kept in lists (of plain floats) for tests
-    (`keep_history`); the summary itself comes from `PhaseStats`, whose memory does not grow
-    with the flight's length."""
+    """The summary's tick observer: per tick the plant's truth (bar pose, cable angles) and
+    the commands into `PhaseStats` (whose memory does not grow with the flight's length);
+    with `keep` also kept in lists (of plain floats) for tests (`keep_history`)."""
 
     def __init__(self, world: World, stats: PhaseStats) -> None:
         self.world = world
@@ -220,7 +114,7 @@ class _History:
         self.keep = False
         self._d = np.array([float(d) for d in world.params.rigid.attachments])
         self._view: np.ndarray | None = getattr(world, "state_view", None)  # rigid World's
-        self._p_n = np.zeros(6)
+        self._p, self._n = np.zeros(3), np.zeros(3)
         self._cables = _tick_kernel()
         self._add = stats.add
         self.t: list[float] = []
@@ -237,8 +131,8 @@ class _History:
         x = self._view
         if x is None:
             x = np.array(self.world.state_floats())
-        p_n = self._p_n
-        angle = self._cables(x, self._d, p_n)
+        p, n = self._p, self._n
+        angle = self._cables(x, self._d, p, n)
         cmds = tick.commands
         if len(cmds) == 2 and len(a := cmds[0].channels) >= 4 and len(b := cmds[1].channels) >= 4:
             lo = min(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
@@ -247,13 +141,12 @@ class _History:
             vals = [c for cmd in cmds for c in cmd.channels[:4]]
             lo, hi = (min(vals), max(vals)) if vals else (0, 0)
         sp = tick.setpoint
-        self._add(tick.t, p_n, sp.p, sp.n, angle, lo, hi, tick.output.integral)
+        self._add(tick.t, p, n, sp.p, sp.n, angle, lo, hi, tick.output.integral)
         if not self.keep:
             return
-        pn = p_n.tolist()
         self.t.append(tick.t)
-        self.p.append(tuple(pn[:3]))
-        self.n.append(tuple(pn[3:]))
+        self.p.append(tuple(p.tolist()))
+        self.n.append(tuple(n.tolist()))
         self.sp_p.append(sp.p)
         self.sp_n.append(sp.n)
         self.cable.append(angle)
@@ -320,7 +213,7 @@ def assemble_simulation(
         angle_noise=m.angle_noise,
         rng=rng,
     )
-    history = _History(world, PhaseStats(phase_bounds(mission, duration)))
+    history = _History(world, PhaseStats(mission, duration))
     recorder = None
     if log_path is not None:
         log_path = Path(log_path)
@@ -360,8 +253,8 @@ def run_assembled(a: SimAssembly, mission: Mission, keep_history: bool) -> SimRe
         if a.recorder is not None:
             a.recorder.close()
     wall = time.perf_counter() - started
-    last = a.history.stats.last
-    xi = last[4] if last is not None else np.zeros(2)
+    last = a.history.stats.last  # (t, p, n, sp_p, sp_n, xi)
+    xi = last[5] if last is not None else np.zeros(2)
     return SimResult(
         phases=tuple(a.history.stats.phases()),
         duration=a.duration,

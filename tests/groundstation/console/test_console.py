@@ -375,7 +375,7 @@ def test_vehicle_mode_changes_and_statustext_become_events_once() -> None:
 def test_phase_table_header_fits_its_rows() -> None:
     from types import SimpleNamespace
 
-    from groundstation.sim.summary import format_phases
+    from groundstation.summary import format_phases
 
     ph = SimpleNamespace(
         start=100.0, end=120.0, sampled_at=119.01, position_error=0.0085,

@@ -1,7 +1,7 @@
-"""`FlightHistory` (the fly summary in constant memory, issue 14 item 5) against the summary
-`fly` printed before it: every tick kept in lists, cut at the first landing event (or the
-last tick), `summarise` over them. Real ticks of a short fast simulation, with landing
-events, lost-mocap gaps and ends placed where the bookkeeping could go wrong."""
+"""`FlightSummary` (the fly summary, running statistics in constant memory) against the
+summary of every tick at once: every valid tick kept in lists, cut at the first landing event
+(or the last tick), `summarise` over them. Real ticks of a short fast simulation, with
+landing events, lost-mocap gaps and ends placed where the bookkeeping could go wrong."""
 
 from __future__ import annotations
 
@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 
 from groundstation.config import Disturbance, Mission, MissionTarget, load_config
+from groundstation.flight.assemble import FlightSummary
 from groundstation.flight.failsafe import Event
-from groundstation.flight.sequence import FlightHistory
 from groundstation.sim.rigid import assemble_simulation
-from groundstation.sim.summary import format_phases, summarise
+from groundstation.summary import format_phases
+from mocap.geometry import cable_angle
+from tests.support.summary import summarise
 
 # phases cut at 0, 3, 5 (targets), 6 (a disturbance) and 7.5 (a target) s
 MISSION = Mission(
@@ -46,7 +48,7 @@ def ticks():
 
 
 def reference_summary(ticks, events, mission):
-    """The summary as `run_fly_command` computed it before issue 14 (None: not printed)."""
+    """The summary of every valid tick's row up to the flight's end (None: not printed)."""
     rows = {k: [] for k in ("t", "p", "n", "sp_p", "sp_n", "cable_angle", "pwm_min", "pwm_max")}
     rows["xi"] = []
     for tick in ticks:
@@ -58,7 +60,7 @@ def reference_summary(ticks, events, mission):
         rows["n"].append(x.n)
         rows["sp_p"].append(tick.setpoint.p)
         rows["sp_n"].append(tick.setpoint.n)
-        rows["cable_angle"].append(float(np.max(np.arccos(np.clip(x.cable_dirs[:, 2], -1, 1)))))
+        rows["cable_angle"].append(max(cable_angle(c[2]) for c in x.cable_dirs.tolist()))
         vals = [c for cmd in tick.commands for c in cmd.channels[:4] if 800 <= c <= 2200]
         rows["pwm_min"].append(min(vals) if vals else 0)
         rows["pwm_max"].append(max(vals) if vals else 0)
@@ -76,10 +78,10 @@ def _lost(tick):
 
 
 def _fly(ticks, timeline):
-    """Feed `ticks` to a FlightHistory while the supervisor's events appear at their times
+    """Feed `ticks` to a FlightSummary while the supervisor's events appear at their times
     (each before the first tick at or after it, as the loop's supervisor decides first)."""
     events: list[Event] = []
-    history = FlightHistory(MISSION, events)
+    history = FlightSummary(MISSION, events)
     pending = sorted(timeline, key=lambda e: e.t)
     for tick in ticks:
         while pending and pending[0].t <= tick.t:
@@ -135,7 +137,7 @@ def _scenarios(ticks):
     }
 
 
-def test_flight_history_prints_the_summary_of_every_tick(ticks) -> None:
+def test_flight_summary_prints_the_summary_of_every_tick(ticks) -> None:
     printed = 0
     for name, (feed, timeline) in _scenarios(ticks).items():
         history, events = _fly(feed, timeline)
@@ -147,16 +149,14 @@ def test_flight_history_prints_the_summary_of_every_tick(ticks) -> None:
     assert printed == 11
 
 
-def test_flight_history_keeps_a_bounded_number_of_rows(ticks) -> None:
-    """Rows kept: a few per phase and the last second's, however long the flight."""
+def test_flight_summary_keeps_a_bounded_number_of_rows(ticks) -> None:
+    """Rows kept: one sample per phase and the last second's, however long the flight."""
     history, _ = _fly(ticks, [])
-    long = FlightHistory(MISSION, [])
+    long = FlightSummary(MISSION, [])
     for _ in range(5):  # five times the ticks, later and later (a five times longer flight)
         for k in ticks:
             long(k)
         ticks = [dataclasses.replace(k, t=k.t + 9.0) for k in ticks]
-    peaks = [r for phase in long._peaks for r in phase if r is not None]
-    kept = {id(r) for r in (*long._recent, *long._samples, *peaks)}
-    assert len(long._recent) <= 102 and len(kept) <= 102 + 4 * 5  # 5 phases
+    assert long.stats.rows_kept <= 102 + 5  # 100 Hz for 1 s (and its ends), 5 phases
     assert math.isfinite(long.phases()[0].position_error)
     assert history.phases()[0] == long.phases()[0]

@@ -85,7 +85,7 @@ def test_lift_off_hold_and_mocap_faults(tmp_path: Path) -> None:
         assert any(mode == "LAND" for t, mode, _ in modes if t > stamp_seconds(lands[0]))
         assert modes[-1][2] is False
     assert result.exit_code == 0
-    # the summary (FlightHistory) ends where the landing began
+    # the summary (FlightSummary) ends where the landing began
     landing = min(e.t for e in result.events if e.state in ("descend", "land", "killed"))
     assert abs(landing - stamp_seconds(lands[0])) < 1e-6
     assert result.phases and result.phases[-1].end == landing

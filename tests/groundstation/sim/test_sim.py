@@ -96,7 +96,7 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
 def test_running_phase_statistics_equal_the_summary_of_the_whole_history() -> None:
     """The summary kept as running statistics (constant memory) is `summarise` of the
     per-tick history, phase for phase, also for a run cut inside a phase."""
-    from groundstation.sim.summary import summarise
+    from tests.support.summary import summarise
 
     for duration in (21.0, 65.5):
         config = load_config(None)
@@ -109,17 +109,19 @@ def test_running_phase_statistics_equal_the_summary_of_the_whole_history() -> No
 def test_cable_angle_kernel_equals_its_plain_python() -> None:
     """The history's compiled per-tick kernel (cable angles from vertical, bar p and n)."""
     from groundstation.sim.rigid import bar_and_cable_angle
+    from mocap.geometry import cable_angle
     from sitl.model.compiled import compiled
 
-    kernel = compiled(bar_and_cable_angle)
+    kernel = compiled(bar_and_cable_angle, cable_angle=compiled(cable_angle))
     rng = np.random.default_rng(8)
     d = np.array([1.0, -1.0])
     for _ in range(2000):
         x = rng.standard_normal(24)
-        a, b = np.zeros(6), np.zeros(6)
-        assert kernel(x, d, a) == bar_and_cable_angle(x, d, b)
-        assert a.tolist() == b.tolist() == x[0:3].tolist() + x[6:9].tolist()
+        p, n, p2, n2 = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+        assert kernel(x, d, p, n) == bar_and_cable_angle(x, d, p2, n2)
+        assert np.array_equal(p, x[:3]) and np.array_equal(n, x[6:9])
+        assert np.array_equal(p, p2) and np.array_equal(n, n2)
     x = np.zeros(24)
     x[12:18] = [1.0, 0.0, 1.0, -1.0, 0.0, 1.0]  # both cables vertical above p +- n
     x[6] = 1.0
-    assert kernel(x, d, np.zeros(6)) == 0.0
+    assert kernel(x, d, np.zeros(3), np.zeros(3)) == 0.0
