@@ -1,7 +1,7 @@
-"""`groundstation bench`'s rows for issue 14's aims: the compiled plant (first-run compile
-time and the cached load), the elastic (Tognon) simulation's speed, the Monte Carlo sweep's
-cost per run, and the peak memory and log size of a simulated flight as it gets longer.
-Reported, never asserted (docs/benchmarks.md).
+"""`groundstation bench`'s rows for the project's scale aims: the compiled plant (first-run
+compile time and the cached load), the elastic (Tognon) simulation's speed, the Monte Carlo
+sweep's cost per run, and the peak memory and log size of a simulated flight as it gets
+longer. Reported, never asserted (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -13,7 +13,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Mapping
 
+from groundstation.bench.table import Aim, Row
 from groundstation.config import Config, Mission, load_config, load_mission
 from sitl.paths import configs_dir
 
@@ -21,6 +23,7 @@ __all__ = [
     "TOGNON_CONFIG",
     "kernel_compile_time",
     "monte_carlo_cost",
+    "scale_rows",
     "sim_footprint",
     "tognon_speed",
 ]
@@ -157,3 +160,94 @@ def sim_footprint(
         "log_long": size[1],
         "log_at": size[1] + log_rate * (at - long),
     }
+
+
+def scale_rows(
+    config: Config,
+    mission: Mission,
+    sizes: Mapping[str, float],
+    say: Callable[[str], None],
+    aims: list[Aim] | None = None,
+) -> list[Row]:
+    """The compiled plant's compile time, the Tognon simulation, the Monte Carlo sweep and
+    the peak memory and log size of longer simulations, with their aims (appended to
+    `aims`)."""
+    aims = [] if aims is None else aims
+    rows = []
+    say("plant kernels: compile time ...")
+    k = kernel_compile_time(cold=bool(sizes.get("compile", 1)))
+    cold = "--" if math.isnan(k["cold"]) else f"{k['cold']:.2f}"
+    rows.append(
+        (
+            "plant kernels: first run / cached",
+            f"{cold} / {k['cached']:.2f}",
+            "s",
+            "the first 0.05 s simulation in a new process: numba compiles the kernels and "
+            "caches them on disk / later runs load them"
+            + (" (the compile: the full bench)" if cold == "--" else ""),
+        )
+    )
+    say("Tognon simulation ...")
+    tognon_s = float(sizes.get("tognon", 5.0))
+    tg = tognon_speed(tognon_s)
+    aims.append(Aim(f"Tognon simulation, {tognon_s:g} s", tg["rtf"], "x", ">=", 100.0))
+    rows.append(
+        (
+            "Tognon simulation RTF",
+            f"{tg['rtf']:.0f}",
+            "x real time",
+            f"elastic plant (configs/{TOGNON_CONFIG}), no log, {tognon_s:g} s "
+            f"({tg['rtf_cpu']:.0f}x by this process's CPU time) (aim: >= 100x)",
+        )
+    )
+    runs = int(sizes.get("mc_runs", 2))
+    workers = min(2, os.cpu_count() or 1, runs)
+    say("Monte Carlo ...")
+    mc = monte_carlo_cost(config, mission, runs, workers)
+    aims.append(Aim("Monte Carlo, 1000 runs (from a sample)", mc["for_1000"], "s", "<", 180.0))
+    rows.append(
+        (
+            "Monte Carlo, 1000 runs (from a sample)",
+            f"{mc['for_1000']:.0f}",
+            "s",
+            f"start-up {mc['startup']:.1f} s + 1000 x {mc['per_run']:.3f} s / "
+            f"{mc['workers']:.0f} processes; from {runs} runs of the {mission.duration:g} s "
+            f"mission in {mc['wall']:.1f} s; by the runs' CPU time {mc['for_1000_cpu']:.0f} s "
+            "(aim: < 180 s on 2 cores)",
+        )
+    )
+    rows.append(
+        (
+            "  Monte Carlo per run: setup + flight",
+            f"{1e3 * mc['setup']:.0f} + {1e3 * mc['flight']:.0f}",
+            "ms",
+            f"setup: draw, linear certificate, assembly; flight: {mc['ticks']:.0f} ticks x "
+            f"{mc['tick_us']:.1f} us (1000 runs in 180 s on 2 cores: setup + flight "
+            "< 0.35 s per run)",
+        )
+    )
+    say("memory and log size of longer simulations ...")
+    short, long = float(sizes.get("mem", 120.0)), float(sizes.get("mem_long", 240.0))
+    fp = sim_footprint(config, mission, (short, long))
+    how = "measured" if long == 1800.0 else "extended linearly to 1800 s"
+    aims.append(Aim("30-min sim peak RSS over a 2-min one", fp["rss_growth"], "MB", "<", 20.0))
+    aims.append(Aim("30-min sim log", fp["log_at"], "MB", "<", 200.0))
+    span = f"fresh processes flying {short:g} s and {long:g} s with the log"
+    rows.append(
+        (
+            "sim peak RSS growth",
+            f"{fp['rss_per_min']:.2f}",
+            "MB/min",
+            f"{span}: peak RSS {fp['rss_short']:.1f} / {fp['rss_long']:.1f} MB; "
+            f"{fp['rss_growth']:.1f} MB more at 30 min than at 2 min ({how}) (aim: < 20 MB)",
+        )
+    )
+    rows.append(
+        (
+            "sim log size, 30 min",
+            f"{fp['log_at']:.0f}",
+            "MB",
+            f"{span}: {fp['log_short']:.1f} / {fp['log_long']:.1f} MB ({how}) (aim: < 200 MB)",
+        )
+    )
+    return rows

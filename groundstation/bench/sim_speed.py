@@ -22,10 +22,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from groundstation.bench.table import Aim, Row
 from groundstation.config import Config, Mission
 from groundstation.sim.rigid import assemble_simulation, run_assembled
 
-__all__ = ["STAGES", "format_measurement", "measure_sim"]
+__all__ = ["STAGES", "format_measurement", "measure_sim", "sim_rows"]
 
 STAGES = (
     "world",
@@ -223,3 +224,41 @@ def format_measurement(m: dict) -> str:
         lines.append(f"    {stage:<11s} {us[stage]:8.1f}  {share:5.1f} %")
     lines.append(f"    {'total':<11s} {total:8.1f}")
     return "\n".join(lines)
+
+
+def sim_rows(
+    config: Config,
+    mission: Mission,
+    duration: float | None,
+    split_duration: float,
+    aims: list[Aim],
+) -> list[Row]:
+    """The fast simulation's real-time factors over `duration` s (None: the whole mission,
+    as the aims mean) and the per-stage split over `split_duration` s."""
+    m = measure_sim(config, mission, duration, split_duration)
+    ticks = max(m["ticks"], 1)
+    cpu = (m["duration"] / m["cpu_nolog"], m["duration"] / m["cpu_log"])
+    us = m["us_per_tick"]
+    total = sum(us.values())
+    top = sorted(us.items(), key=lambda kv: -kv[1])[:3]
+    split = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in top) if total > 0 else ""
+    what = f"{m['duration']:g} s experiment"
+    aims.append(Aim(f"fast simulation, {what}, with log", m["rtf_log"], "x", ">=", 200.0))
+    aims.append(Aim(f"fast simulation, {what}, no log", m["rtf_nolog"], "x", ">=", 500.0))
+    return [
+        (
+            "fast simulation RTF, no log",
+            f"{m['rtf_nolog']:.1f}",
+            "x real time",
+            f"{what}, {ticks} ticks, {1e6 * m['wall_nolog'] / ticks:.1f} us/tick "
+            f"({cpu[0]:.0f}x by this process's CPU time) (aim: >= 500x)",
+        ),
+        (
+            "fast simulation RTF, with log",
+            f"{m['rtf_log']:.1f}",
+            "x real time",
+            f"the same, writing the MCAP log, {1e6 * m['wall_log'] / ticks:.1f} us/tick "
+            f"({cpu[1]:.0f}x by CPU time); time goes to {split} "
+            f"(instrumented {m['split_duration']:g} s) (aim: >= 200x)",
+        ),
+    ]

@@ -2,7 +2,7 @@
 
 Two simulated ArduCopters run in a child process (streaming HEARTBEAT 1 Hz, SYS_STATUS 1 Hz,
 ATTITUDE 5 Hz, RC_CHANNELS 2 Hz as the links request), so the measured thread does only the
-ground station's work; the measurement is `groundstation.bench.measure.link_tick_cost` (the one
+ground station's work; the measurement is `groundstation.bench.link_cost.link_tick_cost` (the one
 `groundstation bench` prints: `LinkSink.send` of the flight's 18 channels). Reported: median,
 90th and 99th percentile and max of the tick cost, plain and with MAVLink 2 signing.
 
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from groundstation.bench.measure import link_tick_cost
+from groundstation.bench.link_cost import link_tick_cost
 from groundstation.config import Config, load_config
 from groundstation.sim.sitl_process import LOOPBACK, SitlProcess
 

@@ -1,5 +1,5 @@
 """The flight loop over loopback: tick latency p50 / p99 / max and deadline misses at 100, 200
-and 500 Hz mocap (groundstation/bench/measure.py, `measure_loop_wire`; reported, never asserted).
+and 500 Hz mocap (groundstation/bench/loop_wire.py, `measure_loop_wire`; reported, never asserted).
 
 An emulated QTM and two simulated ArduCopters run in a child process; this process runs the
 flight's parts: QualisysSource, FlightSource, the Loop with the config's pipeline and the
@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from groundstation.bench.measure import format_loop_wire, measure_loop_wire
+from groundstation.bench.loop_wire import format_loop_wire, measure_loop_wire
 from groundstation.config import load_config, load_mission
 
 

@@ -1,6 +1,6 @@
 """Mocap sources: per-frame cost (receive + decode + assemble) and loopback latency.
 
-Reports numbers only. The decode costs are `groundstation.bench.measure.qtm_decode_cost` and
+Reports numbers only. The decode costs are `groundstation.bench.mocap_cost.qtm_decode_cost` and
 `udp_receive_cost` (what `groundstation bench` prints).
 Run: ``pytest tests/benchmarks/bench_mocap.py -s -m benchmark``
 (or ``python tests/benchmarks/bench_mocap.py``).
@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.bench.measure import qtm_decode_cost, udp_receive_cost
+from groundstation.bench.mocap_cost import qtm_decode_cost, udp_receive_cost
 from mocap.qualisys import QualisysSource
 from mocap.udp import UdpPoseSource
 from sitl.wire.qtm_server import QtmServer

@@ -15,13 +15,13 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pytest
 
-import groundstation.pipeline as pipeline
-from groundstation.bench.measure import measure_loop_wire
+from groundstation.bench.loop_wire import measure_loop_wire
 from groundstation.config import Config, Mission, load_config, load_mission
 from groundstation.loop import Loop
 
@@ -56,37 +56,26 @@ class _Stage:
         return self.inner.initial_state()
 
 
-class _TimedPipeline:
-    """`Pipeline` whose `loop` times each stage of the tick."""
-
-    def __init__(self, pipe: Any, timer: _Timed) -> None:
-        self.pipe, self.timer = pipe, timer
-        self.setpoints = pipe.setpoints
-
-    def loop(self, source: Any, sink: Any, **ends: Any) -> Loop:
-        t, p = self.timer, self.pipe
-        ends.setdefault("setpoints", t.wrap("setpoint", p.setpoints))
-        sup = ends["supervisor"]
-        sup.decide = t.wrap("supervisor", sup.decide)
-        return Loop(
-            source=source,
-            estimator=_Stage(p.estimator, "step", t.wrap("estimator", p.estimator.step)),
-            controller=_Stage(p.controller, "step", t.wrap("law", p.controller.step)),
-            actuation=_Stage(p.actuation, "command", t.wrap("actuation", p.actuation.command)),
-            sink=sink,
-            **ends,
-        )
+def _timed_stages(loop: Loop, timer: _Timed) -> Loop:
+    """`loop` (the flight's, as it will run) with each stage of its tick timed."""
+    loop.supervisor.decide = timer.wrap("supervisor", loop.supervisor.decide)  # type: ignore[union-attr]
+    return replace(
+        loop,
+        setpoints=timer.wrap("setpoint", loop.setpoints),
+        estimator=_Stage(loop.estimator, "step", timer.wrap("estimator", loop.estimator.step)),
+        controller=_Stage(loop.controller, "step", timer.wrap("law", loop.controller.step)),
+        actuation=_Stage(
+            loop.actuation, "command", timer.wrap("actuation", loop.actuation.command)
+        ),
+    )
 
 
 def stage_row(config: Config, mission: Mission, rate: float, duration: float) -> str:
     """One rate: item 1's compute p50 and each stage's p50 (us; the first fifth not counted)."""
     timer = _Timed()
-    build = pipeline.build_pipeline
-    pipeline.build_pipeline = lambda c, m: _TimedPipeline(build(c, m), timer)  # type: ignore[assignment]
-    try:
-        r = measure_loop_wire(config, mission, rate, duration)
-    finally:
-        pipeline.build_pipeline = build
+    r = measure_loop_wire(
+        config, mission, rate, duration, instrument=lambda loop: _timed_stages(loop, timer)
+    )
     p50 = {k: float(np.median(v[len(v) // 5 :])) * 1e6 for k, v in timer.times.items() if v}
     stages = ", ".join(f"{k} {v:.1f}" for k, v in p50.items())
     return (

@@ -8,7 +8,8 @@ import re
 
 import pytest
 
-from groundstation.bench.measure import hold_mission, measure_loop_wire, run_bench
+from groundstation.bench.loop_wire import hold_mission, measure_loop_wire
+from groundstation.bench.measure import run_bench
 
 TINY = {
     "loop": 0.4, "sim": 1.0, "sim_rtf": 1.0, "replay": 1.0, "link_ticks": 30, "decode": 200,
@@ -119,7 +120,7 @@ def test_bench_table(paper) -> None:
     assert "commands identical: yes" in replay
     # the aims: each one measured, its aim beside it, and whether it is met
     head, rule, *table = aims.splitlines()
-    assert head.split()[:3] == ["issue", "14", "aim"] and head.endswith("met")
+    assert head.split()[:3] == ["aim", "measured", "target"] and head.endswith("met")
     assert set(rule) == {"-"}
     assert [r[: head.index("measured")].strip() for r in table] == list(AIMS)
     for r in table:
