@@ -1,10 +1,8 @@
 """`groundstation`: sim, fly, params, check, replay, plot, info, identify, bench, configs,
 config show.
 
-One function per command: ``_add_<name>`` registers its options (each with help text, and
-an example at the end of its ``--help``) and points `handler` at ``cmd_<name>``; adding a
-command is a local edit. Every command that loads a config takes ``--config F`` (a path; the
-packaged ones are listed by ``groundstation configs``) and ``--set dotted.key=value``.
+One function per command: ``cmd_<name>`` runs it, its options are
+`groundstation.cli_parser`'s ``_add_<name>``; adding a command is an edit in each.
 
 Exit codes: 0 done, 1 refused or failed (check fails, pre-flight fails), 2 bad input (config,
 log, a missing optional dependency: one line on stderr), 130 interrupted.
@@ -22,7 +20,7 @@ from typing import Any
 
 import yaml
 
-import groundstation
+from groundstation.cli_parser import build_parser
 from groundstation.config import (
     Config,
     ConfigError,
@@ -34,333 +32,14 @@ from groundstation.config import (
 )
 from groundstation.console.style import colour_enabled, paint
 from groundstation.extras import MissingExtraError
-from groundstation.logs.live import LiveEndpoint, parse_live, start_live
+from groundstation.logs.live import start_live
 from groundstation.logs.names import new_log_path, unused_path
 from groundstation.logs.read import LogError
 from sitl.paths import configs_dir
 
-__all__ = ["build_parser", "config_yaml_lines", "main"]
+__all__ = ["HANDLERS", "build_parser", "config_yaml_lines", "main"]
 
 Handler = Callable[[argparse.Namespace], int]
-
-
-def _command(
-    sub: Any, name: str, help: str, example: str, handler: Handler
-) -> argparse.ArgumentParser:
-    """A subcommand whose --help ends with `example` (lines of shell)."""
-    p: argparse.ArgumentParser = sub.add_parser(
-        name,
-        help=help,
-        description=help,
-        epilog="example:\n" + "\n".join(f"  {line}" for line in example.splitlines()),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.set_defaults(handler=handler)
-    return p
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        metavar="F",
-        help="setup file (YAML); default: the packaged paper_experiment.yaml "
-        "(list the packaged ones with `groundstation configs`)",
-    )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. controller.gains.ki_z=0.3 (repeatable)",
-    )
-
-
-def _mission(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--mission",
-        type=Path,
-        default=None,
-        metavar="F",
-        help="mission file (YAML); default: the config's `mission`",
-    )
-
-
-def _live_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--live",
-        type=_live_arg,
-        default=None,
-        metavar="[HOST:]PORT",
-        help="serve the log's channels live to Foxglove over WebSocket on PORT (0: a free "
-        "one), on 127.0.0.1 unless HOST is given (docs/live.md); needs the [live] extra",
-    )
-
-
-def _live_arg(text: str) -> LiveEndpoint:
-    try:
-        return parse_live(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _add_sim(sub: Any) -> None:
-    p = _command(
-        sub,
-        "sim",
-        "dry-run a mission in simulation (fast, or over the wire with --wire)",
-        "groundstation sim --duration 30 --seed 1\n"
-        "groundstation sim --wire --yes --duration 20 --live 8765",
-        cmd_sim,
-    )
-    _common(p)
-    _mission(p)
-    p.add_argument("--duration", type=float, default=None, help="s (default: the mission's)")
-    p.add_argument(
-        "--log", type=Path, default=None, metavar="F", help="MCAP log path (never overwritten)"
-    )
-    p.add_argument("--seed", type=int, default=None, help="random seed (sets sim.seed)")
-    p.add_argument("--allow-unstable", action="store_true", help="fly gains that fail check")
-    p.add_argument("--wire", action="store_true", help="over loopback against python -m sitl")
-    p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
-    p.add_argument(
-        "--no-console", action="store_true", help="with --wire: plain text, no key console"
-    )
-    p.add_argument(
-        "--realtime",
-        action="store_true",
-        help="pace the fast simulation to wall-clock time (for watching it live)",
-    )
-    _live_option(p)
-
-
-def _add_fly(sub: Any) -> None:
-    p = _command(
-        sub,
-        "fly",
-        "fly: pre-flight checks, arm, lift off, mission, land",
-        "groundstation configs copy paper_experiment.yaml arena/\n"
-        "groundstation fly --config arena/paper_experiment.yaml --live 8765",
-        cmd_fly,
-    )
-    _common(p)
-    _mission(p)
-    p.add_argument(
-        "--log", type=Path, default=None, metavar="F", help="MCAP log path (never overwritten)"
-    )
-    p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
-    p.add_argument("--duration", type=float, default=None, help="land after this many s")
-    p.add_argument("--no-console", action="store_true", help="plain text, no key console")
-    _live_option(p)
-
-
-def _add_params(sub: Any) -> None:
-    p = _command(
-        sub,
-        "params",
-        "pull the vehicles' ArduCopter parameters, diff them with the config, save .param",
-        "groundstation params --config arena/paper_experiment.yaml --vehicle uav1 --write params/",
-        cmd_params,
-    )
-    _common(p)
-    p.add_argument("--vehicle", action="append", default=[], help="only this one (repeatable)")
-    p.add_argument("--all", action="store_true", help="every parameter, not just the checked")
-    p.add_argument("--write", type=Path, default=None, metavar="DIR", help="write DIR/NAME.param")
-    p.add_argument("--timeout", type=float, default=None, help="s (default preflight's)")
-
-
-def _add_check(sub: Any) -> None:
-    p = _command(
-        sub,
-        "check",
-        "certify the gains (Pereira & Dimarogonas; Tognon et al. for the admittance law)",
-        "groundstation check --config configs/paper_experiment.yaml --json",
-        cmd_check,
-    )
-    _common(p)
-    p.add_argument("--json", action="store_true", help="print the report as JSON only")
-    p.add_argument(
-        "--monte-carlo",
-        type=int,
-        default=0,
-        metavar="N",
-        help="also fly N randomised simulations and report their success",
-    )
-    p.add_argument(
-        "--seed", type=int, default=None, help="Monte Carlo seed (default: the config's sim.seed)"
-    )
-    p.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="run the Monte Carlo on this Dask scheduler (default: local processes)",
-    )
-    p.add_argument(
-        "--workers", type=int, default=None, help="local Monte Carlo processes (default: CPUs)"
-    )
-    p.add_argument(
-        "--mc-out", type=Path, default=None, metavar="F", help="write the per-run table (CSV)"
-    )
-    p.add_argument(
-        "--min-success",
-        type=float,
-        default=0.95,
-        metavar="R",
-        help="exit 1 when the Monte Carlo success rate is below R (default 0.95)",
-    )
-    p.add_argument(
-        "--suggest",
-        choices=("k_psi",),
-        help="sweep the bar-yaw damping gain on the linearisation and suggest a value",
-    )
-    _mission(p)
-
-
-def _add_replay(sub: Any) -> None:
-    p = _command(
-        sub,
-        "replay",
-        "recompute a log's commands and compare them with the recorded ones",
-        "groundstation replay logs/sim-20261213-154049.mcap --set controller.gains.ki_z=0.3",
-        cmd_replay,
-    )
-    p.add_argument("log", type=Path, help="the MCAP log to replay")
-    _common(p)
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        metavar="F",
-        help="the replay's log (default: LOG with suffix .replay.mcap; never overwritten)",
-    )
-    _live_option(p)
-
-
-def _add_plot(sub: Any) -> None:
-    p = _command(
-        sub,
-        "plot",
-        "plot logs: P&D Fig. 2 style, or Tognon Fig. 6 style (overlaid) for /tognon logs",
-        "groundstation plot logs/sim-20261213-154049.mcap --out fig2.png",
-        cmd_plot,
-    )
-    p.add_argument("log", type=Path, nargs="+", help="one or more MCAP logs")
-    p.add_argument("--out", type=Path, default=None, metavar="F", help="figure file (PNG, PDF)")
-
-
-def _add_info(sub: Any) -> None:
-    p = _command(
-        sub,
-        "info",
-        "summarise a log: channels, config, events, tick latency",
-        "groundstation info logs/sim-20261213-154049.mcap | head",
-        cmd_info,
-    )
-    p.add_argument("log", type=Path, help="the MCAP log")
-
-
-def _add_identify(sub: Any) -> None:
-    p = _command(
-        sub,
-        "identify",
-        "estimate thrust maps, bar mass, battery drain and mocap from flight logs "
-        "(docs/identify.md): config value, estimate, 95%% interval, change",
-        "groundstation identify logs/fly-20261215-101500.mcap --out patch.yaml\n"
-        "groundstation sim --set vehicles.0.hover_throttle=0.5  # the keys of patch.yaml",
-        cmd_identify,
-    )
-    p.add_argument("log", type=Path, nargs="+", help="flight, sim or sim --wire MCAP logs")
-    p.add_argument(
-        "--config", type=Path, default=None, metavar="F", help="compare with and patch this"
-    )
-    p.add_argument(
-        "--out", type=Path, default=None, metavar="F", help="write the patch (YAML, --set keys)"
-    )
-
-
-def _add_bench(sub: Any) -> None:
-    p = _command(
-        sub,
-        "bench",
-        "measure the loop's speed on this machine",
-        "groundstation bench --quick",
-        cmd_bench,
-    )
-    _common(p)
-    p.add_argument("--quick", action="store_true", help="fewer and shorter measurements")
-
-
-def _add_configs(sub: Any) -> None:
-    p = _command(
-        sub,
-        "configs",
-        "list the packaged configs and missions, or copy one out to a file you own",
-        "groundstation configs\ngroundstation configs copy paper_experiment.yaml arena/",
-        cmd_configs,
-    )
-    actions = p.add_subparsers(dest="configs_action", metavar="{copy}")
-    c = actions.add_parser(
-        "copy",
-        help="copy a packaged config (and the mission it names) to DEST",
-        description="copy a packaged config (and the mission it names) to DEST",
-        epilog="example:\n  groundstation configs copy tognon_table1.yaml arena/tognon.yaml",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    c.add_argument("name", help="a name `groundstation configs` lists")
-    c.add_argument(
-        "dest",
-        help="a folder (existing, or ending in /), or the new file's path (never overwritten)",
-    )
-
-
-def _add_config(sub: Any) -> None:
-    p = _command(
-        sub,
-        "config",
-        "show the resolved config",
-        "groundstation config show --config arena/paper_experiment.yaml "
-        "--set controller.gains.ki_z=0.3",
-        cmd_config,
-    )
-    actions = p.add_subparsers(dest="config_action", metavar="{show}", required=True)
-    s = actions.add_parser(
-        "show",
-        help="print the resolved config as YAML, marking the values --set changed",
-        description="print the resolved config as YAML, marking the values --set changed",
-        epilog="example:\n  groundstation config show --set vehicles.1.sysid=3",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    _common(s)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="groundstation",
-        description="Ground station for two quadrotors carrying a bar on cables.",
-        epilog="example:\n  groundstation sim --duration 30\n  groundstation sim --help",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument(
-        "--version", action="version", version=f"%(prog)s {groundstation.__version__}"
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (
-        _add_sim,
-        _add_fly,
-        _add_params,
-        _add_check,
-        _add_replay,
-        _add_plot,
-        _add_info,
-        _add_identify,
-        _add_bench,
-        _add_configs,
-        _add_config,
-    ):
-        add(sub)
-    return parser
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -608,6 +287,22 @@ def _flat(value: dict | list) -> bool:
     return isinstance(value, list) and not any(isinstance(v, dict | list) for v in value)
 
 
+HANDLERS: dict[str, Handler] = {
+    "sim": cmd_sim,
+    "fly": cmd_fly,
+    "params": cmd_params,
+    "check": cmd_check,
+    "replay": cmd_replay,
+    "plot": cmd_plot,
+    "info": cmd_info,
+    "identify": cmd_identify,
+    "bench": cmd_bench,
+    "configs": cmd_configs,
+    "config": cmd_config,
+}
+"""Each command's function, by the name `groundstation.cli_parser.COMMANDS` gives it."""
+
+
 # --- entry ----------------------------------------------------------------------------------
 
 
@@ -615,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        code: int = args.handler(args)
+        code: int = HANDLERS[args.command](args)
         sys.stdout.flush()
         return code
     except ConfigError as exc:

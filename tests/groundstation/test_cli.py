@@ -16,7 +16,8 @@ import pytest
 import yaml
 
 import groundstation
-from groundstation.cli import build_parser, config_yaml_lines, main
+from groundstation.cli import HANDLERS, build_parser, config_yaml_lines, main
+from groundstation.cli_parser import COMMANDS
 from groundstation.config import load_config, to_plain
 from groundstation.console.style import colour_enabled, paint, styled_printer
 from groundstation.logs.names import default_log_path, new_log_path, unused_path
@@ -61,6 +62,17 @@ def _subcommands(parser: argparse.ArgumentParser):
             for name, sub in action.choices.items():
                 yield name, sub
                 yield from ((f"{name} {n}", s) for n, s in _subcommands(sub))
+
+
+def test_every_command_has_options_and_a_function() -> None:
+    """The parser's commands (`cli_parser`) and the CLI's functions (`cli.HANDLERS`) match,
+    and each command parses to its own name."""
+    assert set(HANDLERS) == set(COMMANDS) and len(COMMANDS) == 11
+    parser = build_parser()
+    for name in COMMANDS:
+        argv = {"replay": ["x.mcap"], "plot": ["x.mcap"], "info": ["x.mcap"],
+                "identify": ["x.mcap"], "config": ["show"]}.get(name, [])  # fmt: skip
+        assert parser.parse_args([name, *argv]).command == name
 
 
 def test_python_m_groundstation_and_version() -> None:
