@@ -34,20 +34,23 @@ TOGNON_CONFIG = "tognon_table1.yaml"
 _SIM_ONCE = (
     "import time\n"
     "from groundstation.config import load_config, load_mission\n"
-    "from groundstation.sim.rigid import run_simulation\n"
     "c = load_config(None)\n"
     "m = load_mission(c.mission_path())\n"
     "t = time.perf_counter()\n"
+    "from groundstation.sim.rigid import run_simulation\n"
     "run_simulation(c, m, duration=0.05)\n"
     "print(time.perf_counter() - t)\n"
 )
+"""A new process's first 0.05 s simulation, the simulation's import included (numba's import
+and start-up and the kernels' compile or load happen there or in building the pipeline)."""
 
 
 def kernel_compile_time(cold: bool = True) -> dict[str, float]:
-    """s for the first 0.05 s fast simulation in a fresh process: with an empty numba cache
-    ("cold": the kernels are compiled and written to the cache) and again with that cache
-    ("cached": loaded). Without `cold`, "cached" alone, from the package's own cache (in its
-    __pycache__, filled by this process's earlier runs), and "cold" NaN."""
+    """s for the first 0.05 s fast simulation in a fresh process, importing the simulation
+    included (`_SIM_ONCE`): with an empty numba cache ("cold": the kernels are compiled and
+    written to the cache) and again with that cache ("cached": loaded). Without `cold`,
+    "cached" alone, from the package's own cache (in its __pycache__, filled by this
+    process's earlier runs), and "cold" NaN."""
     out = {"cold": math.nan}
     with tempfile.TemporaryDirectory(prefix="gs-bench-numba-") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache} if cold else None
@@ -182,8 +185,8 @@ def scale_rows(
             "plant kernels: first run / cached",
             f"{cold} / {k['cached']:.2f}",
             "s",
-            "the first 0.05 s simulation in a new process: numba compiles the kernels and "
-            "caches them on disk / later runs load them"
+            "the first 0.05 s simulation in a new process, its imports included: numba "
+            "compiles the kernels and caches them on disk / later runs load them"
             + (" (the compile: the full bench)" if cold == "--" else ""),
         )
     )
