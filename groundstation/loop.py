@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from array import array
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -30,6 +30,7 @@ __all__ = [
     "Supervisor",
     "Tick",
     "TickObserver",
+    "TickRecorder",
     "WallClock",
 ]
 
@@ -127,20 +128,29 @@ class TickObserver(Protocol):
     def __call__(self, tick: Tick) -> None: ...
 
 
-class _Recorder(Protocol):
-    def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None: ...
-    def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None: ...
-    def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None: ...
-    def write_control(
+class TickRecorder(Protocol):
+    """Where the loop records each tick, in one call (`Recorder.write_tick`, a replay's tap):
+    its frame, state, set-point, output, the commands sent, the tick's latency (s) and
+    deadline miss, the supervisor's word, the world's truth (simulation) and whether the
+    scene is due (every `Loop.scene_period` of loop time, valid states only)."""
+
+    def write_tick(
         self,
         t: float,
+        frame: PoseFrame,
         state: SystemState,
         setpoint: Setpoint,
         out: ControlOutput,
-        extra: Mapping[str, float] | None = None,
+        commands: Sequence[RcCommand],
+        latency: float,
+        missed: bool,
+        *,
+        integrate: bool = True,
+        own_commands: Sequence[RcCommand] | None = None,
+        truth: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
+        rc_prefix: str = "/rc",
+        scene: bool = False,
     ) -> None: ...
-    def write_json(self, topic: str, t: float, message: Mapping, schema_name: str) -> None: ...
-    def write_scene(self, t: float, state: SystemState, setpoint: Setpoint) -> None: ...
 
 
 @dataclass
@@ -157,8 +167,9 @@ _CONTINUE = Decision()
 
 @dataclass
 class Loop:
-    """The loop's parts. `truth` (simulation only) taps the world's true poses for the log;
-    `rc_prefix` is where commands are recorded (``/rc`` in flight, ``/replay/rc`` in replay).
+    """The loop's parts. `recorder` gets each tick in one `write_tick` call; `truth`
+    (simulation only) taps the world's true poses for the log; `rc_prefix` is where commands
+    are recorded (``/rc`` in flight, ``/replay/rc`` in replay).
     """
 
     source: MocapSource
@@ -167,7 +178,7 @@ class Loop:
     actuation: Actuator
     sink: CommandSink
     setpoints: Callable[[float], Setpoint]
-    recorder: _Recorder | None = None
+    recorder: TickRecorder | None = None
     supervisor: Supervisor | None = None
     truth: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None
     observers: Sequence[TickObserver] = ()
@@ -182,35 +193,21 @@ class Loop:
         """Run until the source ends, the supervisor stops, or the clock passes `until`."""
         result = LoopResult()
         est_state = self.estimator.initial_state()
-        ctl_state = (
-            self.controller.initial_state()
-            if self.controller_state is None
-            else self.controller_state
-        )
+        ctl_state = self.controller_state
+        if ctl_state is None:
+            ctl_state = self.controller.initial_state()
         prev_capture: float | None = None
-        next_scene = 0.0
-        rec = self.recorder
-        # a `Recorder` takes the whole tick in one `write_tick` (others, e.g. the replay's
-        # tap, get the per-record calls)
-        write_tick = getattr(rec, "write_tick", None)
         # bound methods and settings as locals: this runs at the mocap rate, as fast as the
         # CPU allows in simulation
-        clock = self.latency_clock
-        estimate = self.estimator.step
-        setpoints = self.setpoints
+        clock, estimate, setpoints = self.latency_clock, self.estimator.step, self.setpoints
         decide = self.supervisor.decide if self.supervisor is not None else None
-        control = self.controller.step
-        command = self.actuation.command
-        send = self.sink.send
-        truth = self.truth
+        control, command, send = self.controller.step, self.actuation.command, self.sink.send
+        record = self._tick_recording()
         observers = tuple(self.observers)
-        deadline, rc_prefix, scene_period = self.deadline, self.rc_prefix, self.scene_period
+        deadline, from_receipt = self.deadline, self.latency_from_receipt
         record_latency = result.latencies.append
-        frames: Iterator[PoseFrame] = self.source.frames()
-        from_receipt = self.latency_from_receipt
-        no_capture = -_INF
         ticks = misses = invalid = 0  # counted here, stored in `result` at the end
-        for frame in frames:
+        for frame in self.source.frames():
             t = frame.receive_time  # the tick's time: replays reproduce it exactly
             started = t if from_receipt else clock()
             est_state, x = estimate(est_state, frame, t)
@@ -221,18 +218,17 @@ class Loop:
                 if decision.setpoint is not None:
                     sp = decision.setpoint
             capture = frame.capture_time
-            if capture > no_capture:  # a frame with every body lost may carry no capture time
+            dt = 0.0
+            if capture > _NO_CAPTURE:  # a frame with every body lost may carry no capture time
                 dt = 0.0 if prev_capture is None else capture - prev_capture
                 prev_capture = capture
-            else:
-                dt = 0.0
+            commands = None
             if x.valid:
                 ctl_state, out = control(ctl_state, x, sp, dt, decision.integrate)
                 commands = command(t, out.force, x.yaw_uav)
             else:
                 invalid += 1
                 out = _zero_output(t)
-                commands = None
             if decision.commands is not None:
                 commands = decision.commands
             if commands is not None:
@@ -243,37 +239,8 @@ class Loop:
             missed = latency > deadline
             misses += missed
             sent = commands if commands is not None else ()
-            if write_tick is not None:  # a Recorder: the whole tick in one call
-                write_tick(
-                    t, frame, x, sp, out, sent, latency, missed, integrate=decision.integrate,
-                    own_commands=decision.commands, truth=truth, rc_prefix=rc_prefix,
-                )  # fmt: skip
-            elif rec is not None:
-                rec.write_frame(t, frame)
-                if truth is not None:
-                    rec.write_truth(t, truth())
-                for cmd in sent:
-                    rec.write_rc(cmd, rc_prefix)
-                rec.write_control(t, x, sp, out)
-                rec.write_json(
-                    "/loop/tick",
-                    t,
-                    {
-                        "latency": latency,
-                        "deadline_miss": missed,
-                        "valid": x.valid,
-                        # the supervisor's word and the set-point the law used: a replay
-                        # re-applies them (groundstation/logs/replay.py)
-                        "integrate": decision.integrate,
-                        "released": decision.commands is not None,
-                        **_commands_record(decision.commands),
-                        "setpoint": _setpoint_record(sp),
-                    },
-                    "groundstation.Tick",
-                )
-            if rec is not None and t >= next_scene and x.valid:
-                rec.write_scene(t, x, sp)
-                next_scene = t + scene_period
+            if record is not None:
+                record(t, frame, x, sp, out, sent, latency, missed, decision)
             if observers:
                 tick = Tick(t, frame, x, sp, out, tuple(sent), decision, latency)
                 for obs in observers:
@@ -283,33 +250,40 @@ class Loop:
         result.ticks, result.deadline_misses, result.invalid_ticks = ticks, misses, invalid
         return result
 
+    def _tick_recording(self) -> Callable[..., None] | None:
+        """The loop's one recording call per tick (None without a recorder): the recorder's
+        `write_tick`, with the scene due every `scene_period` of loop time (valid states)."""
+        rec = self.recorder
+        if rec is None:
+            return None
+        write_tick, truth = rec.write_tick, self.truth
+        rc_prefix, period = self.rc_prefix, self.scene_period
+        next_scene = 0.0
 
-_INF = float("inf")
+        def record(
+            t: float,
+            frame: PoseFrame,
+            x: SystemState,
+            sp: Setpoint,
+            out: ControlOutput,
+            sent: Sequence[RcCommand],
+            latency: float,
+            missed: bool,
+            decision: Decision,
+        ) -> None:
+            nonlocal next_scene
+            scene = t >= next_scene and x.valid
+            if scene:
+                next_scene = t + period
+            write_tick(
+                t, frame, x, sp, out, sent, latency, missed, integrate=decision.integrate,
+                own_commands=decision.commands, truth=truth, rc_prefix=rc_prefix, scene=scene,
+            )  # fmt: skip
+
+        return record
 
 
-def _floats(a: np.ndarray | None) -> list[float] | None:
-    return None if a is None else np.asarray(a, dtype=float).tolist()  # floats, as float(v)
-
-
-def _commands_record(commands: Sequence[RcCommand] | None) -> dict:
-    """The supervisor's own commands of a tick, by vehicle, for the replay (none: {})."""
-    if commands is None:
-        return {}
-    return {"commands": {c.vehicle: list(c.channels) for c in commands}}
-
-
-def _setpoint_record(sp: Setpoint) -> dict:
-    return {"p": _floats(sp.p), "n": _floats(sp.n), "v": _floats(sp.v), "n_dot": _floats(sp.n_dot)}
-
-
-def setpoint_from_record(t: float, rec: Mapping) -> Setpoint:
-    """The Setpoint a /loop/tick record carries (inverse of what the loop writes)."""
-
-    def arr(v: list[float] | None) -> np.ndarray | None:
-        return None if v is None else np.array(v, dtype=float)
-
-    p, n = np.array(rec["p"], dtype=float), np.array(rec["n"], dtype=float)
-    return Setpoint(t, p, n, arr(rec.get("v")), arr(rec.get("n_dot")))
+_NO_CAPTURE = -float("inf")
 
 
 def _zero_output(t: float) -> ControlOutput:

@@ -1,13 +1,12 @@
 """Copying another log's messages into a log being written (a replay's new log holds every
 message of the original, docs/replay.md).
 
-When the whole log is copied into a `mcap.writer.Writer` whose channel and schema ids
-match the original's (a log written by this recorder: the same channels registered in the
-same order), each chunk compressed as the new log's is copied as it is: its compressed
-bytes and its message indexes, with a chunk index and the statistics folded in (the MCAP
-spec lets chunks overlap in time; indexed readers order by log time). Otherwise (some
-topics, an older log with other ids, a live tee, a chunk compressed otherwise) every message
-is copied one by one in log-time order, as `Writer.add_message`.
+When the whole log is copied into a `McapWriter` whose channel and schema ids match the
+original's (a log written by this recorder: the same channels registered in the same
+order), each chunk compressed as the new log's is copied as it is: its compressed bytes and
+its message indexes (`McapWriter.add_chunk`). Otherwise (some topics, an older log with
+other ids, a live tee, a chunk compressed otherwise) every message is copied one by one in
+log-time order, as `add_message`.
 """
 
 from __future__ import annotations
@@ -21,10 +20,10 @@ import zstandard
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, ChunkIndex, Schema
+from mcap.records import Channel, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
+from groundstation.logs.mcap_writer import McapWriter
 from mocap.mcap_source import RawMessage, chunk_records, iter_raw, iter_records
 
 __all__ = ["TORN", "LogCopy", "log_channels"]
@@ -33,11 +32,9 @@ __all__ = ["TORN", "LogCopy", "log_channels"]
 TORN = (McapError, ValueError, RuntimeError, struct.error, zstandard.ZstdError)
 
 _CHUNK = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
-_INDEX_HEAD = struct.Struct("<HI")  # a MessageIndex body: channel id, records length
 _CHUNK_OP = int(Opcode.CHUNK)
 _INDEX_OP = int(Opcode.MESSAGE_INDEX)
 _MESSAGE_OP = int(Opcode.MESSAGE)
-_COMPRESSION = {CompressionType.NONE: "", CompressionType.LZ4: "lz4", CompressionType.ZSTD: "zstd"}
 
 #: schema id -> (name, encoding, data); channel id -> (topic, schema id, encoding, metadata)
 Schemas = dict[int, tuple[str, str, bytes]]
@@ -108,8 +105,7 @@ class LogCopy:
         }
         self._schemas_by_topic.update(schemas_by_topic or {})
         self._chunks = topics is None and self._same_ids(writer, schemas, channels)
-        kind = getattr(writer, "_Writer__compression", None)
-        self._compression = _COMPRESSION.get(kind) if isinstance(kind, CompressionType) else None
+        self._compression = writer.compression if isinstance(writer, McapWriter) else None
         self._records: Iterator[tuple[int, bytes]] = iter(())
         self._messages: Iterator[RawMessage] = iter(())
         self._next_message: RawMessage | None = None
@@ -122,18 +118,15 @@ class LogCopy:
             self._next_message = next(self._messages, None)
 
     def _same_ids(self, writer: Any, schemas: Schemas, channels: Channels) -> bool:
-        """Register the original's channels in id order; True if `writer` (a stock-state mcap
-        Writer) then has every one under the same channel and schema ids, alike."""
-        if not isinstance(writer, Writer):
+        """Register the original's channels in id order; True if `writer` (a `McapWriter`)
+        then has every one under the same channel and schema ids, alike."""
+        if not isinstance(writer, McapWriter):
             return False
         for cid in sorted(channels):
             topic, sid, _, _ = channels[cid]
             name, _, data = schemas.get(sid, ("", "", b""))
             self._ids[topic] = self._channel(topic, name or "unknown", data or None)
-        mine_channels = getattr(writer, "_Writer__channels", None)
-        mine_schemas = getattr(writer, "_Writer__schemas", None)
-        if mine_channels is None or mine_schemas is None:
-            return False
+        mine_channels, mine_schemas = writer.channels, writer.schemas
         for cid, (topic, sid, encoding, metadata) in channels.items():
             ch = mine_channels.get(cid)
             if ch is None or (ch.topic, ch.schema_id, ch.message_encoding) != (
@@ -190,7 +183,7 @@ class LogCopy:
             if opcode != _CHUNK_OP:  # a message index of a chunk copied message by message
                 self._next_record = next(self._records, None)
                 continue
-            start, end, usize, _, clen = _CHUNK.unpack_from(record, 9)
+            _, end, _, _, clen = _CHUNK.unpack_from(record, 9)
             if end > ns:
                 break
             indexes = []
@@ -205,7 +198,7 @@ class LogCopy:
             if not indexes or compression != self._compression:
                 self._chunk_by_message(record)
             else:
-                self._write_chunk(record, indexes, start, end, usize, compression)
+                self._writer.add_chunk(record, indexes)
             last = end
         return last
 
@@ -219,57 +212,3 @@ class LogCopy:
                 cid, seq, log, pub = struct.unpack_from("<HIQQ", data, off)
                 add(cid, log, data[off + 22 : off + length], pub, seq)
             off += length
-
-    def _write_chunk(
-        self,
-        record: bytes,
-        indexes: list[bytes],
-        start: int,
-        end: int,
-        usize: int,
-        compression: str,
-    ) -> None:
-        """The chunk record and its message indexes written as they are, then the chunk index
-        and the statistics the stock writer keeps (`Writer._Writer__finalize_chunk`)."""
-        w = self._writer
-        w._Writer__flush()
-        stream = w._Writer__stream
-        chunk_start = stream.tell()
-        stream.write(record)
-        index_start = chunk_start + len(record)
-        offsets: dict[int, int] = {}
-        counts: dict[int, int] = {}
-        at = index_start
-        for rec in indexes:
-            stream.write(rec)
-            cid, size = _INDEX_HEAD.unpack_from(rec, 9)
-            offsets[cid] = at
-            counts[cid] = counts.get(cid, 0) + size // 16
-            at += len(rec)
-        n = sum(counts.values())
-        (size,) = struct.unpack_from("<Q", record, 9 + _CHUNK.size + len(compression))
-        st = w._Writer__statistics
-        st.chunk_count += 1
-        for cid, k in counts.items():
-            st.channel_message_counts[cid] += k
-        if n:
-            st.message_start_time = (
-                start if st.message_count == 0 else min(start, st.message_start_time)
-            )
-            st.message_end_time = max(end, st.message_end_time)
-            st.message_count += n
-        w._Writer__chunk_indices.append(
-            ChunkIndex(
-                message_start_time=start,
-                message_end_time=end,
-                chunk_start_offset=chunk_start,
-                chunk_length=len(record),
-                message_index_offsets=offsets,
-                message_index_length=at - index_start,
-                compression=compression,
-                compressed_size=struct.unpack_from(
-                    "<Q", record, 9 + _CHUNK.size + len(compression)
-                )[0],
-                uncompressed_size=usize,
-            )
-        )

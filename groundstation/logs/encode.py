@@ -1,4 +1,5 @@
-"""JSON of fixed-shape records from templates: the recorder's hot path (issue 14, item 2).
+"""The log's encodings: JSON of fixed-shape records from templates (the recorder's hot path),
+JSON of any other record, and the log's times in nanoseconds.
 
 A record of fixed shape (its keys, their order and its constants never change; only numbers
 do) is described once as a *shape*: the record's dict with `V` at every leaf that varies.
@@ -7,16 +8,23 @@ fills it from the flat list of values in leaf order (one `orjson.dumps` of the l
 at its commas), and `Template.fill` gives the same record as a dict. The bytes are exactly
 ``orjson.dumps(template.fill(values))``: the same shortest round-trip floats, NaN and
 infinities as null (tests/groundstation/logs/test_recorder.py checks it record by record).
+
+Any other record is JSON through `dumps_record` (config objects, paths, enums and numpy values
+through `plain`). Times: s -> the log's non-negative integer ns through `ns`.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import orjson
 
-__all__ = ["Template", "V", "dumps", "xyz", "xyzw"]
+__all__ = ["Template", "V", "dumps", "dumps_record", "ns", "plain", "xyz", "xyzw"]
 
 _OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
@@ -35,6 +43,32 @@ _MARK = "\x00"  # a varying leaf while the format is made: orjson writes it "\u0
 def dumps(value: Any) -> bytes:
     """Compact JSON (orjson, numpy values allowed, NaN and infinities as null)."""
     return orjson.dumps(value, option=_OPTIONS)
+
+
+def plain(obj: Any) -> Any:
+    """JSON fallback for config values and records: dataclasses, paths, enums, numpy."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    if isinstance(obj, np.ndarray | np.generic):
+        return obj.tolist()
+    if isinstance(obj, tuple):
+        return list(obj)
+    if isinstance(obj, enum.Enum):
+        return obj.value
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to the log")
+
+
+def dumps_record(msg: Any) -> bytes:
+    """Compact JSON of a record (orjson: shortest round-trip floats, NaN and infinities as
+    null, since JSON has neither; numpy values and config objects through `plain`)."""
+    return orjson.dumps(msg, default=plain, option=_OPTIONS)
+
+
+def ns(t: float) -> int:
+    """Seconds (float) -> the log's non-negative integer nanoseconds."""
+    return round(t * 1e9) if t > 0.0 else 0
 
 
 def xyz() -> dict:

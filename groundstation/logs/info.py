@@ -15,14 +15,16 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.logs.channels import LOG_LEVELS
 from groundstation.logs.read import LogError, is_complete
-from groundstation.logs.recorder import LOG_LEVELS
+from groundstation.logs.tick_record import TOPIC as TICK_TOPIC
+from groundstation.logs.tick_record import tick_latency
 from mocap.mcap_source import iter_raw
 
 __all__ = ["log_info"]
 
 _LEVEL_NAMES = {v: k.upper() for k, v in LOG_LEVELS.items()}
-_DECODED = ("/config", "/events", "/loop/tick", "/mocap/health")
+_DECODED = ("/config", "/events", TICK_TOPIC, "/mocap/health")
 _LINK_COUNTERS = (
     "packets_received",
     "packets_lost",
@@ -88,9 +90,10 @@ def log_info(path: Path | str) -> str:
                 events.append((m.log_time, msg))
             elif topic == "/mocap/health":
                 health = msg
-            elif topic == "/loop/tick":
-                latency.append(float(msg.get("latency", float("nan"))))
-                misses += bool(msg.get("deadline_miss", False))
+            elif topic == TICK_TOPIC:
+                seconds, missed = tick_latency(msg)
+                latency.append(seconds)
+                misses += missed
     lines = [
         f"log: {path} ({'complete' if is_complete(path) else 'recovered: writer did not finish'})"
     ]
@@ -137,7 +140,7 @@ def log_info(path: Path | str) -> str:
 
 
 def _counter_lines(health: Mapping | None, links: Mapping[str, Mapping]) -> list[str]:
-    """The last /mocap/health and /link/* counters (logs before issue 12 have none)."""
+    """The last /mocap/health and /link/* counters (logs of earlier versions may have none)."""
     out = []
     if health is not None:
         src = health.get("source", {})

@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from groundstation.extras import import_extra
+from groundstation.logs.channels import LOG_LEVELS, PHASE_EVENT_NAME
 from groundstation.logs.read import LogError, read_config
-from groundstation.logs.recorder import LOG_LEVELS, PHASE_EVENT_NAME
 from mocap.mcap_source import iter_raw
 
 __all__ = [

@@ -35,9 +35,12 @@ from groundstation.config import (
     to_plain,
 )
 from groundstation.logs.copy import log_channels
+from groundstation.logs.encode import ns
 from groundstation.logs.read import LogError
 from groundstation.logs.recorder import Recorder
-from groundstation.loop import Decision, Tick, setpoint_from_record
+from groundstation.logs.tick_record import TOPIC as TICK_TOPIC
+from groundstation.logs.tick_record import recorded_decision, recorded_setpoint, replayable
+from groundstation.loop import Decision, Tick
 from groundstation.pipeline import build_pipeline, recorder_for
 from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
@@ -133,11 +136,6 @@ class ReplayResult:
 # --- reading the log ----------------------------------------------------------------------
 
 
-def _ns(t: float) -> int:
-    """As the recorder stamps: s -> non-negative integer ns."""
-    return round(t * 1e9) if t > 0.0 else 0
-
-
 def _header(log: Path) -> tuple[dict | None, dict | None]:
     """The log's /config and /mission messages (written before the first mocap frame), without
     the ``timestamp`` a `Recorder.write_json` adds."""
@@ -157,15 +155,15 @@ class _Recorded:
     recorded on ``/rc/<vehicle>``, by log time."""
 
     def __init__(self, vehicles: Sequence[str]) -> None:
-        self.topics = ("/loop/tick", *(f"{_RC_PREFIX}{v}" for v in vehicles))
+        self.topics = (TICK_TOPIC, *(f"{_RC_PREFIX}{v}" for v in vehicles))
         self.ticks: dict[int, dict] = {}
         self.commands: dict[str, dict[int, tuple[int, ...]]] = {}
         self._rc = {t: self.commands.setdefault(t[len(_RC_PREFIX) :], {}) for t in self.topics[1:]}
 
     def add(self, m: RawMessage) -> None:
         rec = orjson.loads(m.data)
-        if m.topic == "/loop/tick":
-            if "setpoint" in rec:
+        if m.topic == TICK_TOPIC:
+            if replayable(rec):
                 self.ticks[m.log_time] = rec
         else:
             self._rc[m.topic][m.log_time] = tuple(rec["channels"])
@@ -182,11 +180,12 @@ def _recorded(
 
 
 class _ReplayTap:
-    """The loop's recorder in replay: at each frame, the original's messages up to its time
-    are copied (mocap, truth, recorded commands, control state, scene, tick latency); the
-    recomputed commands and control state go to ``/replay/rc/<vehicle>`` and
-    ``/replay/control/state``; the loop's other records are dropped (the mocap and scene
-    would be the original's again, the tick latency is the replay's, not the flight's)."""
+    """The loop's recorder in replay (its `write_tick`): at each frame, the original's
+    messages up to its time are copied (mocap, truth, recorded commands, control state,
+    scene, tick latency); the recomputed commands and control state go to
+    ``/replay/rc/<vehicle>`` and ``/replay/control/state``; the loop's other records are
+    dropped (the mocap and scene would be the original's again, the tick latency is the
+    replay's, not the flight's)."""
 
     def __init__(self, rec: Recorder, control: bool = True) -> None:
         self._rec = rec
@@ -196,38 +195,32 @@ class _ReplayTap:
         self.first: float | None = None  # s, the first and the last frame's time
         self.last: float | None = None
 
-    def write_frame(self, t: float, frame: PoseFrame, prefix: str = "/mocap") -> None:
-        if self.first is None:
-            self.first = t
-        self.last = t
-        self._copy_until(_ns(t))
-
-    def write_truth(self, t: float, poses: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
-        pass
-
-    def write_rc(self, cmd: RcCommand, topic_prefix: str = "/rc") -> None:
-        ch = cmd.channels  # the actuation's: a tuple of ints already
-        self.replayed.setdefault(cmd.vehicle, {})[_ns(cmd.t)] = (
-            ch if type(ch) is tuple else tuple(map(int, ch))
-        )
-        self._rec.write_rc(cmd, topic_prefix)
-
-    def write_control(
+    def write_tick(
         self,
         t: float,
+        frame: PoseFrame,
         state: SystemState,
         setpoint: Setpoint,
         out: ControlOutput,
-        extra: Mapping[str, float] | None = None,
+        commands: Sequence[RcCommand],
+        *_: Any,
+        rc_prefix: str = "/rc",
+        **__: Any,
     ) -> None:
+        """`TickRecorder.write_tick`: the tick's latency, the supervisor's word, the truth
+        and the scene are the original's, copied."""
+        if self.first is None:
+            self.first = t
+        self.last = t
+        self._copy_until(ns(t))
+        for cmd in commands:
+            ch = cmd.channels  # the actuation's: a tuple of ints already
+            self.replayed.setdefault(cmd.vehicle, {})[ns(cmd.t)] = (
+                ch if type(ch) is tuple else tuple(map(int, ch))
+            )
+            self._rec.write_rc(cmd, rc_prefix)
         if self._control:
-            self._rec.write_control(t, state, setpoint, out, extra, topic=REPLAY_CONTROL_TOPIC)
-
-    def write_json(self, topic: str, t: float, message: Mapping, schema_name: str) -> None:
-        pass
-
-    def write_scene(self, t: float, state: SystemState, setpoint: Setpoint) -> None:
-        pass
+            self._rec.write_control(t, state, setpoint, out, topic=REPLAY_CONTROL_TOPIC)
 
 
 class _NoSink:
@@ -354,7 +347,6 @@ def _compare(
 
 
 _CONTINUE = Decision()
-_HOLD = Decision(integrate=False)
 
 
 class RecordedDecisions:
@@ -378,26 +370,16 @@ class RecordedDecisions:
         return cls(_recorded(log, ())[0], mission_setpoints, config)
 
     def setpoint(self, t: float) -> Setpoint:
-        rec = self.ticks.get(_ns(t))
+        rec = self.ticks.get(ns(t))
         if rec is None:
             return self.mission_setpoints(t)
-        return setpoint_from_record(t, rec["setpoint"])
+        return recorded_setpoint(t, rec)
 
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
-        rec = self.ticks.get(_ns(t))
+        rec = self.ticks.get(ns(t))
         if rec is None:
             return _CONTINUE
-        commands = None
-        if rec.get("released"):
-            sent = rec.get("commands")  # absent in logs written before it: the RC released
-            if isinstance(sent, dict):
-                commands = tuple(RcCommand(t, n, tuple(c)) for n, c in sent.items())
-            else:
-                commands = tuple(RcCommand(t, n, self._release) for n in self._names)
-        integrate = bool(rec.get("integrate", True))
-        if commands is None:
-            return _CONTINUE if integrate else _HOLD
-        return Decision(integrate=integrate, commands=commands)
+        return recorded_decision(t, rec, self._release, self._names)
 
 
 def replay_log(

@@ -77,9 +77,7 @@ def recorder_cost(path: Path, writer: str, ticks: int = TICKS) -> dict[str, floa
 def sizes(log: Path, flush_period: float = 1.0) -> list[tuple[int, int, float, float]]:
     """(chunk size, zstd level, B/tick, us/tick of writing) of `log`'s messages re-written
     with each chunk size and level (chunks also end every `flush_period` of log time)."""
-    from mcap.writer import CompressionType
-
-    from groundstation.logs.recorder import FastWriter
+    from groundstation.logs.mcap_writer import McapWriter
 
     messages = list(iter_raw(log))
     ticks = sum(1 for m in messages if m.topic == "/mocap/frame")
@@ -87,8 +85,7 @@ def sizes(log: Path, flush_period: float = 1.0) -> list[tuple[int, int, float, f
     for chunk in (65536, 262144, 1 << 20):
         for level in (1, 2, 3):
             with tempfile.TemporaryFile() as f:
-                w = FastWriter(f, chunk_size=chunk, compression=CompressionType.ZSTD,
-                               zstd_level=level)  # fmt: skip
+                w = McapWriter(f, chunk_size=chunk, compression="zstd", zstd_level=level)
                 w.start("", "bench")
                 sid = w.register_schema("s", "jsonschema", b"{}")
                 cids: dict[str, int] = {}

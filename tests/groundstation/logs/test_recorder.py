@@ -17,8 +17,10 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
 from groundstation.logs import scene
+from groundstation.logs.channels import REQUIRED_TOPICS, load_schema
 from groundstation.logs.read import is_complete, read_config, read_messages
-from groundstation.logs.recorder import REQUIRED_TOPICS, Recorder, finite_or_none, load_schema
+from groundstation.logs.recorder import Recorder
+from groundstation.logs.templates import finite_or_none
 from groundstation.signals import Setpoint, SystemState
 from mocap.mcap_source import iter_raw
 from tests.support import REPO
@@ -262,7 +264,7 @@ def test_templates_write_what_orjson_writes_of_the_record(tmp_path: Path) -> Non
     every hot record and the inputs a fast path could get wrong (NaN, inf, integers, clamps)."""
     import orjson
 
-    from groundstation.logs.recorder import CONTROL_TEMPLATE, control_values
+    from groundstation.logs.templates import CONTROL_TEMPLATE, control_values
 
     for x, sp, u, extra in _variants():
         values = control_values(x, sp, u)
@@ -552,7 +554,7 @@ def test_records_hold_the_reference_values(tmp_path: Path) -> None:
     as the standard library's JSON wrote it before, non-finite numbers as null."""
     import dataclasses as dc
 
-    from groundstation.logs.recorder import control_message, pose_message
+    from groundstation.logs.templates import control_message, pose_message
 
     cases = _variants()
     path = tmp_path / "fast.mcap"
@@ -601,27 +603,35 @@ def test_records_hold_the_reference_values(tmp_path: Path) -> None:
     ]  # fmt: skip
 
 
-def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None:
-    """The recorder's `FastWriter.add_message` (one struct pack per message) produces the very
-    file `mcap.writer.Writer.add_message` does: records, chunk indexes and statistics."""
+def test_the_recorders_mcap_writer_writes_the_library_writers_bytes(tmp_path: Path) -> None:
+    """The recorder's `McapWriter` (mcap's public records, one struct pack per message)
+    produces the very file `mcap.writer.Writer` does of the same calls: records, chunk
+    indexes, message indexes and statistics, whatever the compression, one message a call or
+    in batches."""
     from mcap.writer import CompressionType, Writer
 
-    from groundstation.logs.recorder import FastWriter
+    from groundstation.logs.mcap_writer import McapWriter
+
+    def stock(f: object, compression: str) -> Writer:
+        kind = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}[compression]
+        return Writer(f, chunk_size=4096, compression=kind)  # type: ignore[arg-type]
+
+    def ours(f: object, compression: str) -> McapWriter:
+        return McapWriter(f, chunk_size=4096, compression=compression)  # type: ignore[arg-type]
 
     files = []
-    # lz4 through the stock chunk end, zstd at the stock level 3 through the reused compressor
+    # lz4, then zstd at the library's level 3 through the reused compressor
     writers = [
-        (Writer, CompressionType.LZ4, {}),
-        (FastWriter, CompressionType.LZ4, {}),
-        (Writer, CompressionType.ZSTD, {}),
-        (FastWriter, CompressionType.ZSTD, {"zstd_level": 3}),
-        (FastWriter, CompressionType.ZSTD, {"zstd_level": 3, "batch": 7}),  # add_messages
+        (stock, "lz4", 0),
+        (ours, "lz4", 0),
+        (stock, "zstd", 0),
+        (ours, "zstd", 0),
+        (ours, "zstd", 7),  # add_messages, in batches of 7
     ]
-    for n, (cls, compression, kw) in enumerate(writers):
-        batch = kw.pop("batch", 0)
-        path = tmp_path / f"{cls.__name__}{n}.mcap"
+    for n, (make, compression, batch) in enumerate(writers):
+        path = tmp_path / f"{n}.mcap"
         with path.open("wb") as f:
-            w = cls(f, chunk_size=4096, compression=compression, **kw)
+            w = make(f, compression)
             w.start(profile="", library="test")
             sid = w.register_schema("s", "jsonschema", b"{}")
             cids = [w.register_channel(f"/c{i}", "json", sid) for i in range(3)]
@@ -632,14 +642,17 @@ def test_fast_add_message_writes_the_stock_writers_bytes(tmp_path: Path) -> None
                 if batch:
                     pending.append(message)
                     if len(pending) == batch or k % 500 == 0:
-                        w.add_messages(pending)
+                        w.add_messages(pending)  # type: ignore[union-attr]
                         pending = []
                 else:
                     w.add_message(message[0], message[1], message[3], message[2], message[4])
                 if k % 500 == 0:
                     w.flush()
+                if k == 1500:  # a schema and a channel registered in the middle of a chunk
+                    cids[0] = w.register_channel("/late", "json", w.register_schema(
+                        "late", "jsonschema", b'{"type":"object"}'))  # fmt: skip
             if pending:
-                w.add_messages(pending)
+                w.add_messages(pending)  # type: ignore[union-attr]
             w.finish()
         files.append(path.read_bytes())
     assert files[0] == files[1] and files[2] == files[3] == files[4] and files[0] != files[2]
