@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,18 +27,16 @@ from typing import Any
 import numpy as np
 
 from groundstation.extras import import_extra
-from groundstation.logs.channels import LOG_LEVELS, PHASE_EVENT_NAME
+from groundstation.logs.marks import Mark, draw_marks, format_vector, log_marks
 from groundstation.logs.read import LogError, read_config
 from mocap.mcap_source import iter_raw
 
 __all__ = [
     "LogSeries",
-    "Mark",
     "TognonSeries",
     "has_tognon",
     "load_series",
     "load_tognon",
-    "log_marks",
     "pd_figure",
     "pd_overlay_figure",
     "plot_log",
@@ -50,31 +48,7 @@ _VEHICLES = ("uav1", "uav2")
 _FIGSIZE = (13, 10)  # in, at 100 dpi: 1300 x 1000 px
 _DPI = 100
 
-#: Line colour of each mark kind: mission phases, disturbances, supervisor states.
-_MARK_COLORS = {
-    "phase": "0.45",
-    "disturbance": "tab:purple",
-    "fly": "tab:blue",
-    "hold": "tab:orange",
-    "descend": "tab:cyan",
-    "land": "tab:brown",
-    "killed": "tab:red",
-    "error": "tab:red",
-    "event": "tab:pink",
-}
-_MARK_STYLES = {"phase": ":", "disturbance": "-."}
-_LABEL_BOX = {"fc": "white", "ec": "none", "alpha": 0.75, "pad": 0.5}
 _PWM_MEAN = 0.5  # s: the window of the RC panel's running mean
-
-
-@dataclass(frozen=True)
-class Mark:
-    """A vertical line on every panel: t (s, log time), kind (a `_MARK_COLORS` key: "phase",
-    "disturbance", a supervisor state, "error" or "event") and a short label."""
-
-    t: float
-    kind: str
-    label: str
 
 
 @dataclass(frozen=True)
@@ -135,88 +109,6 @@ def _xyz(v: dict) -> tuple:
 
 def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
-
-
-def _fmt_vec(v: Sequence[float]) -> str:
-    return "(" + ", ".join(f"{a:.3g}" for a in v) + ")"
-
-
-def _target_label(target: Mapping) -> str:
-    parts = []
-    if target.get("position") is not None:
-        parts.append(f"p*={_fmt_vec(target['position'])}")
-    if target.get("euler_zyx") is not None:
-        _, pitch, yaw = target["euler_zyx"]
-        parts.append(f"θ*={math.degrees(pitch):.0f}° ψ*={math.degrees(yaw):.0f}°")
-    elif target.get("direction") is not None:
-        x, y, _ = target["direction"]
-        parts.append(f"ψ*={math.degrees(math.atan2(y, x)):.0f}°")
-    return " ".join(parts) or "target"
-
-
-def _mission_marks(mission: Mapping, disturbances: bool) -> list[Mark]:
-    """Phase marks of a plain mission (`to_plain(Mission)`): every target after the first,
-    and, if `disturbances`, every disturbance."""
-    marks = []
-    for target in list(mission.get("targets") or ())[1:]:
-        marks.append(Mark(float(target["t"]), "phase", _target_label(target)))
-    for d in mission.get("disturbances") or () if disturbances else ():
-        marks.append(
-            Mark(float(d["t"]), "disturbance", f"impulse {d['body']} {_fmt_vec(d['impulse'])} N s")
-        )
-    return marks
-
-
-def _config_mission(config: Mapping | None) -> dict | None:
-    """The config's mission file as a plain mission, or None (absent, moved, invalid)."""
-    if not config or not config.get("mission"):
-        return None
-    from groundstation.config import (
-        ConfigError,
-        config_from_plain,
-        load_mission,
-        to_plain,
-    )
-
-    try:
-        return to_plain(load_mission(config_from_plain(dict(config)).mission_path()))
-    except (ConfigError, OSError, KeyError, TypeError, ValueError):
-        return None
-
-
-def log_marks(
-    events: Iterable[tuple[float, int, str, str]],
-    mission: Mapping | None = None,
-    config: Mapping | None = None,
-) -> tuple[Mark, ...]:
-    """The vertical marks of a log, in time order.
-
-    events: (t s, level, name, message) of ``/events``. Phases are the "mission" events (those
-    whose message starts "impulse" are disturbances); a log without any gets them from
-    `mission` (its ``/mission``: the targets only, as the disturbances are simulation-only
-    and the simulation writes its own events), else from the mission file `config` (its
-    ``/config``) names (targets and disturbances: an older simulation log). Events named
-    after a supervisor state (fly, hold, descend, land, killed) are marked as that state;
-    other events at level error or fatal as "error", the rest as "event".
-    """
-    marks: list[Mark] = []
-    phases = False
-    for t, level, name, message in events:
-        if name == PHASE_EVENT_NAME:
-            kind = "disturbance" if message.startswith("impulse") else "phase"
-            marks.append(Mark(t, kind, message))
-            phases = True
-        elif name in _MARK_COLORS and name not in ("phase", "disturbance", "error", "event"):
-            marks.append(Mark(t, name, f"{name}: {message}"))
-        else:
-            kind = "error" if level >= LOG_LEVELS["error"] else "event"
-            marks.append(Mark(t, kind, f"{name}: {message}"))
-    if not phases:
-        if mission is not None:
-            marks.extend(_mission_marks(mission, disturbances=False))
-        elif (plain := _config_mission(config)) is not None:
-            marks.extend(_mission_marks(plain, disturbances=True))
-    return tuple(sorted(marks, key=lambda m: m.t))
 
 
 def load_series(path: Path | str) -> LogSeries:
@@ -283,7 +175,7 @@ def _initial_label(config: Mapping | None) -> str:
     parts = []
     initial = (config.get("sim", {}).get("elastic") or {}).get("initial") or {}
     if initial.get("position") is not None:
-        parts.append(f"p0={_fmt_vec(initial['position'])} m")
+        parts.append(f"p0={format_vector(initial['position'])} m")
     if initial.get("euler_zyx") is not None:
         _, pitch, yaw = initial["euler_zyx"]
         parts.append(f"θ0={math.degrees(pitch):.0f}° ψ0={math.degrees(yaw):.0f}°")
@@ -381,48 +273,6 @@ def _pyplot() -> Any:
     return plt
 
 
-def _draw_marks(
-    fig: Any, axes: Sequence[Any], top: Sequence[Any], marks: Sequence[Mark], span: tuple
-) -> None:
-    """Every mark within `span` (t0, t1 s: the data's; 2 % of it either side, so an event
-    just before the first record shows) as a vertical line on `axes`, labelled on the `top`
-    panels (a label closer than 2 % of the span to the previous one is left out, so close
-    events stay legible), and one figure legend entry per mark kind drawn."""
-    from matplotlib.lines import Line2D
-
-    t0, t1 = span
-    slack = 0.02 * max(t1 - t0, 1e-3)
-    marks = [mk for mk in marks if t0 - slack <= mk.t <= t1 + slack]
-    for ax in axes:
-        for mk in marks:
-            ax.axvline(mk.t, color=_MARK_COLORS[mk.kind], ls=_MARK_STYLES.get(mk.kind, "--"),
-                       lw=0.9, alpha=0.8, zorder=0)  # fmt: skip
-    labelled, last = [], -math.inf
-    for mk in marks:
-        if mk.t - last >= 0.02 * (t1 - t0):
-            labelled.append(mk)
-            last = mk.t
-    for ax in top:
-        lo, hi = ax.get_xlim()
-        for mk in labelled:
-            # left of its line, or right of it where the line is at the left edge
-            ha = "left" if mk.t < lo + 0.05 * (hi - lo) else "right"
-            ax.annotate(mk.label[:40], (mk.t, 0.98), xycoords=("data", "axes fraction"),
-                        rotation=90, va="top", ha=ha, fontsize=7,
-                        color=_MARK_COLORS[mk.kind], bbox=_LABEL_BOX)  # fmt: skip
-    kinds = dict.fromkeys(mk.kind for mk in marks)
-    names = {"phase": "mission phase", "disturbance": "disturbance", "error": "error event",
-             "event": "other event"}  # fmt: skip
-    if kinds:
-        handles = [
-            Line2D([], [], color=_MARK_COLORS[k], ls=_MARK_STYLES.get(k, "--"),
-                   label=names.get(k, f"supervisor: {k}"))
-            for k in kinds
-        ]  # fmt: skip
-        fig.legend(handles=handles, loc="outside lower center", ncols=len(handles),
-                   fontsize=8, frameon=False)  # fmt: skip
-
-
 def _save(fig: Any, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -475,7 +325,7 @@ def pd_figure(path: Path | str) -> Any:
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=7, ncols=2 if ax in (ax_uav, ax_pwm) else 1)
-    _draw_marks(fig, axes.flat, axes[0], s.marks, (s.t[0], s.t[-1]))
+    draw_marks(fig, axes.flat, axes[0], s.marks, (s.t[0], s.t[-1]))
     for ax in axes[-1]:
         ax.set_xlabel("t (s, log time)")
     fig.suptitle(f"{Path(path).name}: P&D Fig. 2 style")
@@ -525,7 +375,7 @@ def tognon_figure(paths: Sequence[Path | str]) -> Any:
                   title_fontsize=7)  # fmt: skip
     marks = sorted({mk for s in series for mk in s.marks}, key=lambda m: m.t)
     span = (min(s.t[0] for s in series), max(s.t[-1] for s in series))
-    _draw_marks(fig, axes.flat, axes[0], marks, span)
+    draw_marks(fig, axes.flat, axes[0], marks, span)
     for ax in axes[-1]:
         ax.set_xlabel("t (s, log time)")
     laws = sorted({s.internal_force_law for s in series if s.internal_force_law is not None})
@@ -603,7 +453,7 @@ def pd_overlay_figure(paths: Sequence[Path | str]) -> Any:
     ax_yaw.legend(loc="best", fontsize=7)
     ax_pwm.legend(loc="best", fontsize=7, ncols=2)
     span = (min(s.t[0] for s in series), max(s.t[-1] for s in series))
-    _draw_marks(fig, axes.flat, axes[0], series[0].marks, span)
+    draw_marks(fig, axes.flat, axes[0], series[0].marks, span)
     for ax in axes[-1]:
         ax.set_xlabel("t (s, log time)")
     fig.suptitle(f"{len(paths)} logs overlaid: P&D law")

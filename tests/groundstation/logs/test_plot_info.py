@@ -19,11 +19,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from groundstation.logs.info import log_info
+from groundstation.logs.marks import Mark, log_marks
 from groundstation.logs.plot import (
-    Mark,
     load_series,
     load_tognon,
-    log_marks,
     pd_figure,
     plot_log,
     plot_logs,

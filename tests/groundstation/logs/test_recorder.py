@@ -676,9 +676,10 @@ def _tick_inputs(k: int) -> tuple:
 
 
 def test_write_tick_writes_what_the_per_record_calls_write(tmp_path: Path) -> None:
-    """`write_tick` (the loop's one call per tick to a Recorder) writes the very messages of
-    the per-record calls (what the loop makes of a recorder without it, e.g. the replay's tap),
-    with every writer, the truth read only when `truth_rate` keeps it."""
+    """`write_tick` (the loop's one recording call per tick) writes the very messages of the
+    per-record calls (`write_frame`, `write_truth`, `write_rc`, `write_control`, the
+    /loop/tick record, `write_scene` when the scene is due), with every writer, the truth
+    read only when `truth_rate` keeps it."""
     ref = tmp_path / "calls.mcap"
     with Recorder(ref, truth_rate=20.0) as rec:
         for k in range(250):
@@ -712,8 +713,11 @@ def test_write_tick_writes_what_the_per_record_calls_write(tmp_path: Path) -> No
                 },
                 "groundstation.Tick",
             )
+            if k % 4 == 0:
+                rec.write_scene(t, x, sp)
     want = _messages(ref)
     assert len([m for m in want if m[0] == "/sim/truth/bar"]) == 51
+    assert len([m for m in want if m[0] == "/scene"]) > 40
     for writer, threaded in (("inline", False), ("process", False), ("process", True)):
         path = tmp_path / f"tick_{writer}_{threaded}.mcap"
         reads = []
@@ -724,6 +728,7 @@ def test_write_tick_writes_what_the_per_record_calls_write(tmp_path: Path) -> No
                     t, frame, x, sp, out, sent, syn.latency(k), syn.latency(k) > 0.005,
                     integrate=k % 5 != 0, own_commands=own,
                     truth=lambda k=k, r=reads: r.append(k) or syn.truth(k), rc_prefix="/replay/rc",
+                    scene=k % 4 == 0,
                 )  # fmt: skip
         assert _messages(path) == want, (writer, threaded)
         assert len(reads) == (51 if not threaded else 250)
