@@ -7,7 +7,7 @@ Transforms (``/tf``): world -> bar (body x along n, no roll: `mocap.geometry.qua
 uav1, uav2 (at the vehicle positions, yawed to their headings), setpoint (p*, along n*).
 
 Entities (``/scene``), each drawn in its own frame of ``/tf`` at its origin (so the poses are
-written once, in ``/tf``; logs before issue 14 drew them in ``world`` with the same poses):
+written once, in ``/tf``; logs of the earlier format drew them in ``world``, poses inline):
 
 - ``bar``: a cube of the bar's length along its x axis, in frame ``bar``;
 - ``cables``: one line per cable in ``world``, attachment point p + d_i n to the vehicle;

@@ -1,4 +1,4 @@
-"""`groundstation identify` on `sim` logs whose truth differs from the config (issue 16):
+"""`groundstation identify` on `sim` logs whose truth differs from the config:
 each estimate against the known truth, the warm start from its patch, the pre-flight
 warning, and the messages for logs that lack a hover or a transition."""
 
@@ -10,16 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.analysis.identify import (
-    Identification,
-    identify,
+from groundstation.analysis.identification.flight_data import load_flight
+from groundstation.analysis.identification.patch import load_patch, patch_overrides, write_patch
+from groundstation.analysis.identification.preflight import (
     integral_settling,
-    load_flight,
-    load_patch,
-    patch_overrides,
     previous_integral_warning,
-    write_patch,
 )
+from groundstation.analysis.identification.results import Identification
+from groundstation.analysis.identify import identify
 from groundstation.cli import main
 from groundstation.config import load_config
 

@@ -1,4 +1,4 @@
-"""`groundstation identify` on a dry run over the wire (issue 16): `python -m sitl` (the
+"""`groundstation identify` on a dry run over the wire: `python -m sitl` (the
 elastic plant on the floor, MAVLink vehicles, the QTM emulator) flown by `fly` through
 lift-off, a hover and a transition. The checks use only the log's data and the truth the
 simulator was given (sim.bar_mass, MOT_THST_HOVER = vehicles[k].hover_throttle), no

@@ -1,4 +1,4 @@
-"""`groundstation replay` (issue 7, item 1): a sim log through the same Loop, open loop.
+"""`groundstation replay`: a sim log through the same Loop, open loop.
 
 A 10 s log of the paper's experiment (100 Hz mocap: 1001 ticks, every one valid, so 1001
 commands per vehicle) is replayed with its own config (every command equal) and with
@@ -232,11 +232,17 @@ def test_commands_only_log_holds_config_recorded_and_replayed_commands(
     assert all(len(topics[f"{p}/{v}"]) == TICKS for p in ("/rc", "/replay/rc") for v in VEHICLES)
 
 
-def test_a_log_written_before_issue_14_still_reads_and_replays_exactly(tmp_path: Path) -> None:
-    """tests/data/sim-before-issue14.mcap: 0.3 s of `groundstation sim` written by the code
-    before issue 14 (lz4 chunks, the standard library's JSON). It reads with today's readers
-    and its replay recomputes every command exactly; today's recorder writes zstd."""
-    old = Path(__file__).resolve().parents[2] / "data" / "sim-before-issue14.mcap"
+OLD_LOG = Path(__file__).resolve().parents[2] / "data" / "sim-lz4-stdlib-json.mcap"
+
+
+def test_a_log_of_the_lz4_stdlib_json_format_still_reads_and_replays_exactly(
+    tmp_path: Path,
+) -> None:
+    """tests/data/sim-lz4-stdlib-json.mcap: 0.3 s of `groundstation sim` in the recorder's
+    earlier log format (lz4 chunks, records encoded by the standard library's JSON, truth at
+    every tick, the scene's bodies drawn in `world`). It reads with today's readers and its
+    replay recomputes every command exactly; today's recorder writes zstd."""
+    old = OLD_LOG
     assert read_config(old)["sim"]["seed"] == 1
     topics = {topic for topic, *_ in read_messages(old)}
     assert {"/mocap/frame", "/control/state", "/rc/uav1", "/rc/uav2"} <= topics
@@ -247,7 +253,7 @@ def test_a_log_written_before_issue_14_still_reads_and_replays_exactly(tmp_path:
     assert chunks == {"zstd"}
 
 
-def test_a_log_written_before_issue_14_reads_in_info_and_plot_and_keeps_its_scene(
+def test_a_log_of_the_lz4_stdlib_json_format_reads_in_info_and_plot_and_keeps_its_scene(
     tmp_path: Path,
 ) -> None:
     """The old log's truth at the tick rate and its scene in `world` (today: truth at
@@ -256,7 +262,7 @@ def test_a_log_written_before_issue_14_reads_in_info_and_plot_and_keeps_its_scen
     from groundstation.logs.info import log_info
     from groundstation.logs.plot import load_series
 
-    old = Path(__file__).resolve().parents[2] / "data" / "sim-before-issue14.mcap"
+    old = OLD_LOG
     assert "/sim/truth/bar" in log_info(old) and len(load_series(old).t) == 31
     assert len(list(iter_raw(old, ["/sim/truth/bar"]))) == 31
     scenes = [json.loads(m.data) for m in iter_raw(old, ["/scene"])]

@@ -1,0 +1,1 @@
+"""`groundstation identify`'s parts (groundstation/analysis/identify.py puts them together)."""
