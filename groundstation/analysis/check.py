@@ -11,16 +11,10 @@ import json as _json
 import math
 from typing import TYPE_CHECKING
 
-from groundstation.analysis.stability import (
-    Certificate,
-    CertInputs,
-    Condition,
-    Mode,
-    YawSuggestion,
-    certify,
-    inputs_from_config,
-    suggest_k_psi,
-)
+from groundstation.analysis.certificate.inputs import CertInputs, inputs_from_config
+from groundstation.analysis.certificate.results import Certificate, Condition, Mode
+from groundstation.analysis.certificate.yaw_damping import YawSuggestion, suggest_k_psi
+from groundstation.analysis.stability import certify
 
 if TYPE_CHECKING:  # pragma: no cover
     from groundstation.config import Config, Mission
@@ -188,7 +182,7 @@ def refusal_for_config(config: Config, mission: Mission | None = None) -> str | 
 def format_suggestion(sug: YawSuggestion) -> str:
     """`check --suggest k_psi`'s lines: the suggested gain, its slowest mode against the
     paper's law, and the margin to the unstable end (numerical and, under Assumption 2,
-    the Routh bound of `stability.yaw_damping_interval`)."""
+    the Routh bound of `yaw_damping_interval`, groundstation/analysis/certificate/analytic.py)."""
     s, p = sug.slowest, sug.paper
     lo, hi = sug.plateau
     lines = [

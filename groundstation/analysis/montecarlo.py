@@ -37,15 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.analysis.stability import (
-    HURWITZ_BOUND,
-    CertInputs,
-    ClosedLoop,
-    assumption2_holds,
-    certify,
-    inputs_from_config,
-    jacobian,
-)
+from groundstation.analysis.certificate.analytic import assumption2_holds
+from groundstation.analysis.certificate.closed_loop import ClosedLoop, jacobian
+from groundstation.analysis.certificate.inputs import CertInputs, inputs_from_config
+from groundstation.analysis.stability import HURWITZ_BOUND, certify
 from groundstation.config import Config, ConfigError, Mission, load_mission
 from sitl.config import UncertaintyConfig
 

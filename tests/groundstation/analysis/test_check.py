@@ -6,8 +6,9 @@ import json
 
 import pytest
 
+from groundstation.analysis.certificate.inputs import inputs_from_config
 from groundstation.analysis.check import refusal_for_config, refusal_message, run_check
-from groundstation.analysis.stability import certify, inputs_from_config
+from groundstation.analysis.stability import certify
 from groundstation.config import load_config
 
 KT_BOUND = 2.9 / 2.4

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from groundstation.analysis.certificate.analytic import assumption2_holds
+from groundstation.analysis.certificate.closed_loop import ClosedLoop, jacobian
 from groundstation.analysis.montecarlo import (
     CERTIFY_SCREEN,
     draw_truth,
@@ -19,12 +21,7 @@ from groundstation.analysis.montecarlo import (
     truth_certified,
     truth_inputs,
 )
-from groundstation.analysis.stability import (
-    ClosedLoop,
-    assumption2_holds,
-    certify,
-    jacobian,
-)
+from groundstation.analysis.stability import certify
 from groundstation.cli import main
 from groundstation.config import load_config, load_mission, with_overrides
 

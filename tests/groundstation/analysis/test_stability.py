@@ -13,23 +13,23 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from groundstation.analysis.stability import (
-    MOTIONS,
-    CertInputs,
+from groundstation.analysis.certificate.analytic import analytic_blocks, analytic_eigenvalues
+from groundstation.analysis.certificate.closed_loop import (
     ClosedLoop,
-    Condition,
-    analytic_blocks,
-    analytic_eigenvalues,
-    certify,
+    jacobian,
+    numerical_modes,
+    simulate,
+)
+from groundstation.analysis.certificate.inputs import CertInputs
+from groundstation.analysis.certificate.results import MOTIONS, Condition
+from groundstation.analysis.certificate.routh import (
     gamma3,
     gamma4,
     gamma5,
     is_hurwitz,
-    jacobian,
-    numerical_modes,
     routh_first_column,
-    simulate,
 )
+from groundstation.analysis.stability import certify
 from groundstation.control.pid_law import sat_inv, sat_slope
 
 PAPER = CertInputs()

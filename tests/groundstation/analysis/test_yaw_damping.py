@@ -8,19 +8,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from groundstation.analysis.check import refusal_for_config, run_check
-from groundstation.analysis.stability import (
-    CertInputs,
-    ClosedLoop,
+from groundstation.analysis.certificate.analytic import (
     analytic_blocks,
     analytic_eigenvalues,
-    certify,
-    companion,
-    is_hurwitz,
-    numerical_modes,
-    suggest_k_psi,
     yaw_damping_interval,
 )
+from groundstation.analysis.certificate.closed_loop import ClosedLoop, numerical_modes
+from groundstation.analysis.certificate.inputs import CertInputs
+from groundstation.analysis.certificate.routh import companion, is_hurwitz
+from groundstation.analysis.certificate.yaw_damping import suggest_k_psi
+from groundstation.analysis.check import refusal_for_config, run_check
+from groundstation.analysis.stability import certify
 from groundstation.cli import main
 from groundstation.config import ConfigError, load_config
 
