@@ -1,10 +1,11 @@
 """Recorder cost per loop tick, and log read / replay speed. Reports numbers only.
 
 Run: ``pytest tests/benchmarks/bench_recorder.py -s -m benchmark`` (or run the file).
-A tick writes what the loop writes: 3 mocap poses + the frame side message, 3 truth poses,
-2 RC commands, /control/state, /loop/tick, and /scene + /tf at 20 Hz (12 messages, 100 Hz),
-with each writer (inline, thread, process: the caller's CPU, this process's, the writer
-process's). Then the log size of a sim log's messages per chunk size and zstd level.
+A tick writes what the loop writes, in its one `write_tick` call: 3 mocap poses + the frame
+side message, 3 truth poses, 2 RC commands, /control/state, /loop/tick, and /scene + /tf at
+20 Hz (12 messages, 100 Hz), with each writer (inline, thread, process: the caller's CPU,
+this process's, the writer process's). Then the log size of a sim log's messages per chunk
+size and zstd level.
 """
 
 from __future__ import annotations
@@ -51,16 +52,14 @@ def recorder_cost(path: Path, writer: str, ticks: int = TICKS) -> dict[str, floa
     rec.write_config(0.0, syn.CONFIG)
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu0, caller0, wall0 = time.process_time(), time.thread_time(), time.perf_counter()
-    for t, frame, truth, rcs, x, sp, out, lat in data:
-        rec.write_frame(t, frame)
-        rec.write_truth(t, truth)
-        for cmd in rcs:
-            rec.write_rc(cmd)
-        rec.write_control(t, x, sp, out)
-        rec.write_json(
-            "/loop/tick", t, {"latency": lat, "deadline_miss": False}, "groundstation.Tick"
+    next_scene = 0.0
+    for t, frame, truth, rcs, x, sp, out, lat in data:  # the loop's one call per tick
+        scene = t >= next_scene
+        if scene:
+            next_scene = t + 0.05
+        rec.write_tick(
+            t, frame, x, sp, out, rcs, lat, lat > 0.005, truth=lambda p=truth: p, scene=scene
         )
-        rec.write_scene(t, x, sp)
     caller = time.thread_time() - caller0
     rec.close()
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0

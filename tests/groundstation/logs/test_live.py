@@ -1,5 +1,5 @@
 """The live view: the log's channels over the Foxglove WebSocket protocol (foxglove-sdk),
-read by a real `websockets` client speaking the protocol (issue: the operator's tool)."""
+read by a real `websockets` client speaking the protocol."""
 
 from __future__ import annotations
 
