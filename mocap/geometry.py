@@ -3,7 +3,7 @@
 Quaternions are (x, y, z, w), scalar last, as Foxglove uses; rotation matrices map body
 coordinates to world coordinates (world frame z up, the papers' e3). The helpers on plain
 floats (those that build no numpy array) also compile with numba: a kernel elsewhere passes
-them to `sitl.model.compiled.compiled` as deps (mocap itself imports neither sitl nor numba).
+them to `sitl.kernels.compiled` as deps (mocap itself imports neither sitl nor numba).
 """
 
 from __future__ import annotations
@@ -142,15 +142,12 @@ def quat_from_axes_xz(x: Sequence[float], z: Sequence[float]) -> tuple[float, fl
     return (q[0] * k, q[1] * k, q[2] * k, q[3] * k)
 
 
-_hypot = math.hypot  # a compiled caller swaps in sitl.model.floats.hypot (the same bits)
-
-
 def quat_of_axis(n: Sequence[float]) -> tuple[float, float, float, float]:
     """Quaternion whose body x-axis is the unit vector n and whose body y-axis is horizontal
     (no roll about n), in plain floats: the pose of a bar whose attitude is only n."""
     nx, ny, nz = n
     yx, yy = -ny, nx  # e3 × n
-    r = _hypot(yx, yy)
+    r = math.hypot(yx, yy)
     if r < 1e-9:
         yx, yy = 0.0, 1.0
     else:

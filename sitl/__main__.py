@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from sitl.config import ConfigError, WorldConfig, apply_overrides, load_world_config, load_yaml
-from sitl.model.arducopter_firmware import simulated_vehicle
+from sitl.model.arducopter_vehicle import simulated_vehicle
 from sitl.paths import default_config_path, resolve_config_path
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from sitl.world.realtime import RealtimeWorld, vehicle_bind

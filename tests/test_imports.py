@@ -3,8 +3,8 @@
 - `sitl` never imports `groundstation`; `mocap` imports neither.
 - The flight path (every `groundstation` module but the simulation commands: groundstation/sim,
   groundstation/bench, the Monte-Carlo sweep, and the CLI's dispatch to them) loads from `sitl`
-  only sitl.model, sitl.config, sitl.paths and sitl.protocol, also through other modules and
-  function-local imports.
+  only sitl.kernels, sitl.model, sitl.config, sitl.paths and sitl.protocol, also through other
+  modules and function-local imports.
 - No module imports another module's private (``_name``) names (tests included).
 - No import cycles, counting function-local imports (so none can hide one).
 """
@@ -18,7 +18,7 @@ from tests.support import REPO
 
 PACKAGES = ("groundstation", "mocap", "sitl")
 SIMULATION = ("groundstation.sim", "groundstation.bench", "groundstation.analysis.montecarlo")
-FLIGHT_MAY_LOAD = ("sitl.model", "sitl.config", "sitl.paths", "sitl.protocol")
+FLIGHT_MAY_LOAD = ("sitl.kernels", "sitl.model", "sitl.config", "sitl.paths", "sitl.protocol")
 
 
 def _module_name(path: Path) -> str:
@@ -90,7 +90,7 @@ def test_sitl_never_imports_groundstation_and_mocap_neither():
     assert bad == [], "\n".join(bad)
 
 
-def test_the_flight_path_loads_from_sitl_only_the_model_config_paths_and_protocol():
+def test_the_flight_path_loads_from_sitl_only_the_kernels_model_config_paths_and_protocol():
     flight = [n for n in MODULES if _within(n, ("groundstation",)) and not _within(n, SIMULATION)]
     bad = []
     for start in flight:

@@ -13,22 +13,23 @@ Saturation (documented in docs/actuation.md):
 - throttle: the motor throttle is clamped to [0, 1] (thrust magnitude reduced along the
   already chosen direction).
 
-The numbers are one plain-float function, `vehicle_pwms`, that `force_to_channels` runs as
-Python and `Actuation.command` runs compiled (numba; `actuation_kernel`), bit for bit alike.
+The numbers are one kernel (sitl/kernels.py), `actuation_kernel` on `vehicle_pwms`, compiled:
+`Actuation.command` calls it for every vehicle at once, `force_to_channels` for one;
+`throttle_to_pwm` and `stick_to_pwm` are its parts, compiled too.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, MutableSequence, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from groundstation.signals import RC_CHANNEL_COUNT, RcCommand
+from sitl.kernels import compiled, freeze
 from sitl.model.arducopter import (
-    ANGLE_MAX_CAP,
     PWM_IGNORE,
     PWM_RELEASE,
     PWM_RELEASE_HIGH,
@@ -42,12 +43,13 @@ from sitl.model.arducopter import (
     throttle_control_in,
     throttle_control_mid,
 )
-from sitl.model.compiled import compiled, freeze
 
 __all__ = [
     "Actuation",
     "actuation_kernel",
     "compiled_actuation_kernel",
+    "compiled_stick_pwm",
+    "compiled_throttle_pwm",
     "force_to_channels",
     "level_channels",
     "release_channels",
@@ -60,16 +62,11 @@ __all__ = [
 
 _THROTTLE_RANGE = 1000
 
-# One vehicle's constants, packed once (`vehicle_constants`); each channel is 5 entries.
-_ROLL, _PITCH, _THROTTLE = 0, 5, 10  # + _MIN, _TRIM, _MAX, _REVERSED, _DEAD_ZONE
-_MIN, _TRIM, _MAX, _REVERSED, _DEAD_ZONE = 0, 1, 2, 3, 4
-_ANGLE_MAX, _TAN_ANGLE_MAX, _THRUST_MAX, _BOOST, _EXPO, _MID = 15, 16, 17, 18, 19, 20
-_LEAN_ANGLE, _CH_ROLL, _CH_PITCH, _CH_THROTTLE, _CH_YAW, _YAW_TRIM = 21, 22, 23, 24, 25, 26
+# One vehicle's constants, packed once (`vehicle_constants`): the roll, pitch and throttle
+# channels at these offsets, 5 entries each (`_channel_constants`), then 12 scalars.
+_ROLL, _PITCH, _THROTTLE = 0, 5, 10
 # rows of a vehicle's table (`vehicle_tables`), indexed by PWM - RCx_MIN
 _FORWARD, _ROLL_IN, _PITCH_IN = 0, 1, 2
-# below this fraction of a tilt limit squared, the limit's math.hypot test cannot go either
-# way by round-off (numba's hypot and CPython's differ in the last bit in 0.4 % of cases)
-_HYPOT_MARGIN = 1.0 - 1e-9
 _WARM_UP = default_arducopter_params(30.0, 0.5)  # a vehicle to call the compiled kernel on
 
 
@@ -78,12 +75,12 @@ def _round(x: float) -> int:
     return int(math.copysign(math.floor(abs(x) + 0.5), x))
 
 
-def _stick_pwm(v: float, c: Sequence[float], base: int) -> int:
+def _stick_pwm(v: float, c: np.ndarray, base: int) -> int:
     """`stick_to_pwm` of the channel at c[base:base + 5] (`vehicle_constants`)."""
-    lo_pwm, trim, hi_pwm = int(c[base + _MIN]), int(c[base + _TRIM]), int(c[base + _MAX])
-    dz = int(c[base + _DEAD_ZONE])
+    lo, trim_, hi, reversed_, dead_zone = c[base : base + 5]
+    lo_pwm, trim, hi_pwm, dz = int(lo), int(trim_), int(hi), int(dead_zone)
     v = -1.0 if v < -1.0 else 1.0 if v > 1.0 else v  # = min(max(v, -1), 1)
-    if c[base + _REVERSED] != 0.0:
+    if reversed_ != 0.0:
         v = -v
     lo, hi = trim - dz, trim + dz
     k = v * ((hi_pwm - hi) if v > 0.0 else (lo - lo_pwm))  # us beyond the dead zone's edge
@@ -100,7 +97,7 @@ def stick_to_pwm(v: float, ch: RcChannelMap) -> int:
     the dead zone to trim; reversed channels mirror. Rounded to the nearest us, so
     |norm_input_dz(pwm) - v| <= 0.5 / (max - trim - dz) (and likewise below trim).
     """
-    return _stick_pwm(float(v), _channel_constants(ch), 0)
+    return int(compiled_stick_pwm()(float(v), np.array(_channel_constants(ch)), 0))
 
 
 def _inverse_expo(p: float, e: float) -> float:
@@ -134,19 +131,20 @@ def _bisect_expo(p: float, e: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def _throttle_pwm(throttle: float, c: Sequence[float], forward: Sequence[float]) -> int:
+def _throttle_pwm(throttle: float, c: np.ndarray, forward: np.ndarray) -> int:
     """`throttle_to_pwm` with the vehicle's constants and its forward map tabulated
     (forward[r - RCx_MIN]: the pilot throttle of wire-side PWM r)."""
-    lo_pwm, hi_pwm = int(c[_THROTTLE + _MIN]), int(c[_THROTTLE + _MAX])
-    reversed_ = c[_THROTTLE + _REVERSED] != 0.0
+    lo, _, hi, rev, dead_zone = c[_THROTTLE : _THROTTLE + 5]
+    _, _, _, _, expo, mid_ = c[15:21]
+    lo_pwm, hi_pwm, reversed_ = int(lo), int(hi), rev != 0.0
     p = throttle
     p = 0.0 if p < 0.0 else 1.0 if p > 1.0 else p
     if p <= 0.0:
         return hi_pwm if reversed_ else lo_pwm  # RCx_MIN on the wire
-    x = _inverse_expo(p, c[_EXPO])
-    mid = int(c[_MID])
+    x = _inverse_expo(p, expo)
+    mid = int(mid_)
     tc = 2.0 * x * mid if x < 0.5 else mid + (x - 0.5) * 2.0 * (_THROTTLE_RANGE - mid)
-    low = lo_pwm + int(c[_THROTTLE + _DEAD_ZONE])
+    low = lo_pwm + int(dead_zone)
     r0 = low + tc * (hi_pwm - low) / _THROTTLE_RANGE
     best, err = lo_pwm, math.inf
     for r in range(max(math.floor(r0) - 1, lo_pwm), min(math.ceil(r0) + 1, hi_pwm) + 1):
@@ -164,44 +162,29 @@ def throttle_to_pwm(throttle: float, params: ArduCopterParams) -> int:
     picks the best of the neighbouring integer PWMs with the forward map (the integer
     control_in truncation makes a plain rounding off by up to one step).
     """
-    c, tables = _plain_constants(params)
-    return _throttle_pwm(float(throttle), c, tables[_FORWARD])
+    c, tables = _vehicle_arrays(params)
+    return int(compiled_throttle_pwm()(float(throttle), c[0], tables[0, _FORWARD]))
 
 
 def vehicle_pwms(
-    c: Sequence[float],
-    tables: Sequence[Sequence[float]],
+    c: np.ndarray,
+    tables: np.ndarray,
     u0: float,
     u1: float,
     up: float,
     heading: float,
     k: float,
-    strict: bool,
 ) -> tuple[int, int, int]:
     """(roll, pitch, throttle) PWM (us) of the force (u0, u1, up) at `heading` with thrust
-    factor estimate k: `force_to_channels` on one vehicle's `vehicle_constants` and
-    `vehicle_tables`. `strict` (the compiled path): (-1, -1, -1) instead where the plain
-    path must decide: a force, heading or k that is not finite or k <= 0 (the plain path
-    raises), or a tilt at (or within round-off of) a tilt limit, where the result depends
-    on math.hypot's last bit."""
-    if strict and not (
-        math.isfinite(u0)
-        and math.isfinite(u1)
-        and math.isfinite(up)
-        and math.isfinite(heading)
-        and math.isfinite(k)
-        and k > 0.0
-    ):
-        return -1, -1, -1
+    factor estimate k > 0 (`force_to_channels`) on one vehicle's `vehicle_constants` and
+    `vehicle_tables`."""
+    a, limit, thrust_max, boost = c[15:19]
     cs, sn = math.cos(heading), math.sin(heading)
     fwd = cs * u0 + sn * u1
     right = sn * u0 - cs * u1
 
     if up > 0.0:
         tx, ty = fwd / up, right / up
-        limit = c[_TAN_ANGLE_MAX]
-        if strict and not tx * tx + ty * ty < limit * limit * _HYPOT_MARGIN:
-            return -1, -1, -1
         n = math.hypot(tx, ty)
         if n > limit:
             tx, ty = tx * limit / n, ty * limit / n
@@ -209,80 +192,96 @@ def vehicle_pwms(
     else:
         tx = ty = thrust = 0.0
 
-    a = c[_ANGLE_MAX]
     pwm_roll = _stick_pwm(math.atan(ty) / a, c, _ROLL)
     pwm_pitch = _stick_pwm(-math.atan(tx) / a, c, _PITCH)
 
     # The tilt the vehicle will actually target (after quantisation) sets the boost.
-    roll_in = tables[_ROLL_IN][pwm_roll - int(c[_ROLL + _MIN])]  # norm_input_dz
-    pitch_in = tables[_PITCH_IN][pwm_pitch - int(c[_PITCH + _MIN])]
-    if strict:  # lean_angles limits |(tan(a' pitch_in), tan(a' roll_in))| to tan(a') by hypot
-        lean = c[_LEAN_ANGLE]
-        t0, t1, t2 = math.tan(lean * pitch_in), math.tan(lean * roll_in), math.tan(lean)
-        if not t0 * t0 + t1 * t1 < t2 * t2 * _HYPOT_MARGIN:
-            return -1, -1, -1
+    roll_in = tables[_ROLL_IN][pwm_roll - int(c[_ROLL])]  # norm_input_dz (c[_ROLL]: RCx_MIN)
+    pitch_in = tables[_PITCH_IN][pwm_pitch - int(c[_PITCH])]
     roll, pitch = lean_angles(roll_in, pitch_in, a)
-    motor = thrust / (c[_THRUST_MAX] * k)
+    motor = thrust / (thrust_max * k)
     motor = 1.0 if motor > 1.0 else motor  # = min(motor, 1)
-    pilot = motor * math.cos(roll) * math.cos(pitch) if c[_BOOST] != 0.0 else motor
+    pilot = motor * math.cos(roll) * math.cos(pitch) if boost != 0.0 else motor
     return pwm_roll, pwm_pitch, _throttle_pwm(pilot, c, tables[_FORWARD])
 
 
-def _fill_override(
-    row: MutableSequence[int] | np.ndarray, c: Sequence[float], pwms: tuple[int, int, int]
-) -> None:
+def _fill_override(row: np.ndarray, c: np.ndarray, pwms: tuple[int, int, int]) -> None:
     """The 18 override values into row: the roll, pitch, throttle PWMs per the channel map,
     yaw at trim; other channels 1-8 are 65535 ("leave alone"), 9-18 are 0 ("ignore")."""
+    ch_roll, ch_pitch, ch_throttle, ch_yaw, yaw_trim = c[21:26]
     for j in range(RC_CHANNEL_COUNT):
         row[j] = PWM_IGNORE if j < 8 else PWM_RELEASE
-    row[int(c[_CH_ROLL])] = pwms[0]
-    row[int(c[_CH_PITCH])] = pwms[1]
-    row[int(c[_CH_THROTTLE])] = pwms[2]
-    row[int(c[_CH_YAW])] = int(c[_YAW_TRIM])
+    row[int(ch_roll)] = pwms[0]
+    row[int(ch_pitch)] = pwms[1]
+    row[int(ch_throttle)] = pwms[2]
+    row[int(ch_yaw)] = int(yaw_trim)
 
 
 def actuation_kernel(
     out: np.ndarray, c: np.ndarray, tables: np.ndarray, force: np.ndarray, headings: np.ndarray,
     k: np.ndarray,
 ) -> int:  # fmt: skip
-    """out[i] = vehicle i's 18 override values (`vehicle_pwms` strict, `_fill_override`);
-    out[i, 0] = -1 where the plain path must decide; returns how many those are.
-    c: (n, 27), tables: (n, 3, L), force: (n, 3), headings, k: (n,)."""
-    handed_back = 0
+    """out[i] = vehicle i's 18 override values (`vehicle_pwms`, `_fill_override`), or
+    out[i, 0] = -1 where its force or heading is not finite or its k not positive; returns
+    how many those are. c: (n, 26), tables: (n, 3, L), force: (n, 3), headings, k: (n,)."""
+    refused = 0
     for i in range(out.shape[0]):
-        pwms = vehicle_pwms(
-            c[i], tables[i], force[i, 0], force[i, 1], force[i, 2], headings[i], k[i], True
-        )
-        if pwms[0] < 0:
+        u0, u1, up, h, ki = force[i, 0], force[i, 1], force[i, 2], headings[i], k[i]
+        ok = math.isfinite(u0) and math.isfinite(u1) and math.isfinite(up)
+        if not (ok and math.isfinite(h) and math.isfinite(ki) and ki > 0.0):
             out[i, 0] = -1
-            handed_back += 1
+            refused += 1
         else:
-            _fill_override(out[i], c[i], pwms)
-    return handed_back
+            _fill_override(out[i], c[i], vehicle_pwms(c[i], tables[i], u0, u1, up, h, ki))
+    return refused
 
 
-_NDARRAY, _FLOAT64 = np.ndarray, np.dtype(np.float64)
+def _refusal(force: Sequence[float], heading: float, k: float) -> ValueError:
+    """The error of an input `actuation_kernel` refuses."""
+    u = [float(a) for a in force]
+    if not all(math.isfinite(a) for a in u):
+        return ValueError(f"force must be finite, got {u}")
+    if not (math.isfinite(k) and k > 0.0):
+        return ValueError(f"thrust_factor_estimate must be positive, got {k}")
+    return ValueError(f"heading must be finite, got {heading}")
+
+
+@functools.cache
+def _compiled_parts() -> tuple[Callable[..., int], Callable[..., int]]:
+    """The compiled `_stick_pwm` and `_throttle_pwm`."""
+    expo = compiled(_inverse_expo, _bisect_expo=compiled(_bisect_expo))
+    stick = compiled(_stick_pwm, _round=compiled(_round))
+    return stick, compiled(_throttle_pwm, _inverse_expo=expo)
 
 
 @functools.cache
 def compiled_actuation_kernel() -> Callable[..., Any]:
-    """`actuation_kernel` compiled by numba (cached on disk across runs)."""
-    expo = compiled(_inverse_expo, _bisect_expo=compiled(_bisect_expo))
-    stick = compiled(_stick_pwm, _round=compiled(_round))
+    """`actuation_kernel` compiled by numba (cached on disk across runs) and frozen on the
+    loop's argument types (`sitl.kernels.freeze`): compiled or loaded when the first
+    `Actuation` is built (or the flight's kernels are warmed), never at a tick."""
+    stick, throttle = _compiled_parts()
     pwms = compiled(
-        vehicle_pwms,
-        _stick_pwm=stick,
-        _throttle_pwm=compiled(_throttle_pwm, _inverse_expo=expo),
-        lean_angles=compiled(lean_angles),
+        vehicle_pwms, _stick_pwm=stick, _throttle_pwm=throttle, lean_angles=compiled(lean_angles)
     )
     kernel = compiled(actuation_kernel, vehicle_pwms=pwms, _fill_override=compiled(_fill_override))
-    # called once on the loop's argument types, so a process compiles or loads it when it
-    # builds its first `Actuation`, not at its first tick
-    c = np.array([vehicle_constants(_WARM_UP)])
-    tables = vehicle_tables(_WARM_UP)[None, :, :]
+    c, tables = _vehicle_arrays(_WARM_UP)
     force, ones = np.array([[0.0, 0.0, 10.0]]), np.ones(1)
     out = np.empty((1, RC_CHANNEL_COUNT), dtype=np.int64)
     return freeze(kernel, out, c, tables, force, ones, ones)
+
+
+@functools.cache
+def compiled_throttle_pwm() -> Callable[..., int]:
+    """`throttle_to_pwm`'s kernel (throttle, vehicle constants (26,), forward table (L,)),
+    compiled and frozen (`level_channels` runs it in flight)."""
+    c, tables = _vehicle_arrays(_WARM_UP)
+    return freeze(_compiled_parts()[1], 0.5, c[0], tables[0, _FORWARD], outputs=0)
+
+
+@functools.cache
+def compiled_stick_pwm() -> Callable[..., int]:
+    """`stick_to_pwm`'s kernel (v, channel constants (5,), 0), compiled."""
+    return _compiled_parts()[0]
 
 
 def _channel_constants(ch: RcChannelMap) -> list[float]:
@@ -290,8 +289,11 @@ def _channel_constants(ch: RcChannelMap) -> list[float]:
 
 
 def vehicle_constants(params: ArduCopterParams) -> list[float]:
-    """The numbers `vehicle_pwms` needs of one vehicle, as floats (the _ROLL ... _YAW_TRIM
-    layout)."""
+    """The numbers `vehicle_pwms` needs of one vehicle, as floats, in the order the kernels
+    unpack them: the roll, pitch and throttle channels (min, trim, max, reversed, dead zone
+    each), ANGLE_MAX, its tangent, thrust_max, angle boost, the hover expo, the throttle's
+    mid-stick control_in, the roll, pitch, throttle and yaw channel indices and the yaw
+    trim."""
     return [
         *_channel_constants(params.roll),
         *_channel_constants(params.pitch),
@@ -302,7 +304,6 @@ def vehicle_constants(params: ArduCopterParams) -> list[float]:
         float(params.angle_boost),
         hover_expo(params.hover_throttle),
         throttle_control_mid(params.throttle),
-        min(params.angle_max, ANGLE_MAX_CAP),  # the angle lean_angles limits the tilt to
         params.roll.channel - 1,
         params.pitch.channel - 1,
         params.throttle.channel - 1,
@@ -329,25 +330,12 @@ def vehicle_tables(params: ArduCopterParams) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _plain_constants(params: ArduCopterParams) -> tuple[list[float], list[list[float]]]:
-    """`vehicle_constants` and `vehicle_tables` of a vehicle as lists (the plain path)."""
-    return vehicle_constants(params), vehicle_tables(params).tolist()
-
-
-def _plain_channels(
-    u: Sequence[float], heading: float, params: ArduCopterParams, thrust_factor_estimate: float
-) -> tuple[int, ...]:
-    """force_to_channels of a plain-float force (`vehicle_pwms` in Python)."""
-    u0, u1, up = u
-    if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(up)):
-        raise ValueError(f"force must be finite, got {list(u)}")
-    if thrust_factor_estimate <= 0.0:
-        raise ValueError(f"thrust_factor_estimate must be positive, got {thrust_factor_estimate}")
-    c, tables = _plain_constants(params)
-    pwms = vehicle_pwms(c, tables, u0, u1, up, heading, thrust_factor_estimate, False)
-    row = [0] * RC_CHANNEL_COUNT
-    _fill_override(row, c, pwms)
-    return tuple(row)
+def _vehicle_arrays(params: ArduCopterParams) -> tuple[np.ndarray, np.ndarray]:
+    """`vehicle_constants` (1, 26) and `vehicle_tables` (1, 3, L) of one vehicle (read-only)."""
+    c = np.array([vehicle_constants(params)], dtype=float)
+    tables = vehicle_tables(params)[None, :, :]
+    c.flags.writeable = tables.flags.writeable = False
+    return c, tables
 
 
 def force_to_channels(
@@ -372,8 +360,13 @@ def force_to_channels(
     The motor throttle is |thrust| / (thrust_max * thrust_factor_estimate), clamped to
     [0, 1], times cos(tilt) when ANGLE_BOOST is on, then through throttle_to_pwm.
     """
-    u = np.asarray(force, dtype=float).reshape(3).tolist()
-    return _plain_channels(u, heading, params, thrust_factor_estimate)
+    f = np.asarray(force, dtype=float).reshape(1, 3)
+    h, k = np.array([float(heading)]), np.array([float(thrust_factor_estimate)])
+    c, tables = _vehicle_arrays(params)
+    out = np.empty((1, RC_CHANNEL_COUNT), dtype=np.int64)
+    if compiled_actuation_kernel()(out, c, tables, f, h, k):
+        raise _refusal(f[0], float(h[0]), float(k[0]))
+    return tuple(out[0].tolist())
 
 
 def level_channels(params: ArduCopterParams, pilot_throttle: float = 0.0) -> tuple[int, ...]:
@@ -402,11 +395,9 @@ class Actuation:
     names: the vehicles' names, as the links know them.
 
     `command` is `actuation_kernel` compiled by numba: every vehicle in one call, on
-    constants and tables packed at construction. A vehicle the kernel hands back (a force
-    at a tilt limit, or one that is not finite) takes `force_to_channels`, the same
-    `vehicle_pwms` in plain Python. Numba, not Python: a command for two vehicles costs
-    3.7 us, the kernel as plain Python 22 us on its own and the former plain-float command
-    14.2 us (tests/benchmarks/bench_law.py).
+    constants and tables packed at construction (3.7 us for two vehicles; as plain Python
+    22 us, tests/benchmarks/bench_law.py). A force or heading that is not finite, or a
+    thrust factor estimate that is not positive, raises ValueError.
     """
 
     def __init__(
@@ -427,6 +418,7 @@ class Actuation:
         self._shape = (n, 3)
         self._out_shape = (n, RC_CHANNEL_COUNT)
         self._kernel = compiled_actuation_kernel()
+        compiled_throttle_pwm()  # `level_channels`' kernel, warmed with this one
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -445,15 +437,11 @@ class Actuation:
         force: (n, 3) N, world frame.  headings: (n,) rad (SystemState.yaw_uav).
         thrust_factor_estimate: (n,) optional battery estimates (default 1.0 each).
         """
-        f, h = force, headings  # the law's float64 arrays as they are (the usual tick)
-        if type(f) is not _NDARRAY or f.dtype is not _FLOAT64 or f.shape != self._shape:
-            f = np.asarray(force, dtype=float)
-            if f.shape != self._shape:
-                f = f.reshape(self._shape)
-        if type(h) is not _NDARRAY or h.dtype is not _FLOAT64 or h.shape != self._shape[:1]:
-            h = np.asarray(headings, dtype=float)
-            if h.shape != self._shape[:1]:
-                h = h.reshape(self._shape[:1])
+        f, h = force, headings  # the law's arrays as they are (other kinds: `FrozenKernel`)
+        if getattr(f, "shape", None) != self._shape:
+            f = np.reshape(force, self._shape)
+        if getattr(h, "shape", None) != self._shape[:1]:
+            h = np.reshape(headings, self._shape[:1])
         if thrust_factor_estimate is None:
             k = self._ones
         else:
@@ -461,15 +449,9 @@ class Actuation:
             if k.shape != h.shape:
                 raise IndexError(f"{len(k)} thrust factor estimates for {len(h)} vehicles")
         out = np.empty(self._out_shape, dtype=np.int64)
-        try:
-            handed_back = self._kernel(out, self._consts, self._tables, f, h, k)
-        except TypeError:  # arrays of another kind than the kernel's (`freeze`): same numbers
-            handed_back = actuation_kernel(out, self._consts, self._tables, f, h, k)
+        if self._kernel(out, self._consts, self._tables, f, h, k):
+            i = int(np.argmax(out[:, 0] < 0))
+            raise _refusal(np.asarray(f[i]).tolist(), float(h[i]), float(k[i]))
         rows: list[Any] = out.tolist()
-        if handed_back:
-            for i, row in enumerate(rows):
-                if row[0] < 0:
-                    u = f[i].tolist()
-                    rows[i] = _plain_channels(u, float(h[i]), self._vehicles[i], float(k[i]))
         names = self._names
         return tuple([RcCommand(t, names[i], tuple(row)) for i, row in enumerate(rows)])

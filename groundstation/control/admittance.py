@@ -31,6 +31,11 @@ measured f_i), and the law returns the world-frame force
 
 the filter acceleration plus weight, the cable's pull cancelled with the measured f_i and a
 tracking PD: with perfect tracking the vehicle is the paper's double integrator.
+
+The equations (1), (3), (19) and the tick are kernels (sitl/kernels.py): `admittance_tick` is
+the law's step, and `measured_cable_forces`, `admittance_acceleration` and
+`AdmittanceLaw.forcing` are thin wrappers over the same compiled scalar code; (6)-(8) are
+numpy (evaluated once per set-point).
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from groundstation.signals import ControlOutput, Setpoint, SystemState
-from sitl.model.compiled import compiled
+from sitl.kernels import compiled, freeze
 
 if TYPE_CHECKING:  # pragma: no cover
     from groundstation.config import Config
@@ -54,15 +59,21 @@ __all__ = [
     "AdmittanceLaw",
     "AdmittanceParams",
     "AdmittanceState",
+    "accelerations_kernel",
     "admittance_acceleration",
     "admittance_params",
     "admittance_tick",
     "axis_zyx",
     "build_admittance_controller",
+    "cable_forces_kernel",
+    "compiled_accelerations",
+    "compiled_cable_forces",
+    "compiled_forcing",
     "compiled_tick",
     "equilibrium_forces",
     "equilibrium_robot_positions",
     "forcing_input",
+    "forcing_kernel",
     "law_constants",
     "measured_cable_forces",
     "table1_law",
@@ -170,24 +181,25 @@ def measured_cable_forces(
 ) -> np.ndarray:
     """f_i of (1) from mocap poses, (..., 2, 3) N: k_i times the measured stretch of
     |p_Ri - b_i| along the cable, b_i = p_L ± |^L b_1| n (0 while slack)."""
-    b = (
-        np.asarray(load_position)[..., None, :]
-        + params.half_length * _signs() * np.asarray(load_axis)[..., None, :]
+    arrays = (
+        np.asarray(load_position, dtype=float)[..., None, :],
+        np.asarray(load_axis, dtype=float)[..., None, :],
+        np.asarray(p_R, dtype=float),
     )
-    ell = np.asarray(p_R) - b
-    length = np.linalg.norm(ell, axis=-1)
-    t = np.asarray(params.stiffness) * np.maximum(length - np.asarray(params.rest_lengths), 0.0)
-    return (t / np.maximum(length, 1e-12))[..., None] * ell
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    p_L, n, p = (np.broadcast_to(a, shape).reshape(-1, 2, 3) for a in arrays)
+    rows = (np.ascontiguousarray(p_L[:, 0]), np.ascontiguousarray(n[:, 0]), np.ascontiguousarray(p))
+    return compiled_cable_forces()(*rows, law_constants(params)).reshape(shape)
 
 
 def admittance_acceleration(
     params: AdmittanceParams, p_R: np.ndarray, v_R: np.ndarray, f: np.ndarray, pi: np.ndarray
 ) -> np.ndarray:
     """u_R of (3), (..., 2, 3) m/s²: M_A⁻¹ (-B_A v_R - K_A p_R - f + π_A)."""
-    M = np.asarray(params.virtual_mass)
-    B = np.asarray(params.virtual_damping)
-    K = np.asarray(params.virtual_stiffness)
-    return (-B * v_R - K * p_R - f + pi) / M
+    arrays = [np.asarray(a, dtype=float) for a in (p_R, v_R, f, pi)]
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    rows = [np.ascontiguousarray(np.broadcast_to(a, shape).reshape(-1, 2, 3)) for a in arrays]
+    return compiled_accelerations()(*rows, law_constants(params)).reshape(shape)
 
 
 def transport_profile(s: float) -> float:
@@ -197,16 +209,47 @@ def transport_profile(s: float) -> float:
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
+@functools.lru_cache(maxsize=32)
 def law_constants(params: AdmittanceParams) -> np.ndarray:
-    """The constants of `admittance_tick`, (29,): g, k_p, k_d, then per robot i: ±|^L b_1|,
-    k_i, l0_i, m_Ri, -B_Ai (3), K_Ai (3), M_Ai (3)."""
+    """The kernels' constants, (29,), in the order they unpack them: g, k_p, k_d, then per
+    robot i: ±|^L b_1|, k_i, l0_i, m_Ri, -B_Ai (3), K_Ai (3), M_Ai (3) (read-only)."""
     p = params
     c = [p.gravity, p.tracking_kp, p.tracking_kd]
     for i, sign in ((0, 1.0), (1, -1.0)):
         c += [p.half_length * sign, p.stiffness[i], p.rest_lengths[i], p.robot_masses[i]]
         c += [-float(b) for b in p.virtual_damping[i]]
         c += [*p.virtual_stiffness[i], *p.virtual_mass[i]]
-    return np.array(c, dtype=float)
+    out = np.array(c, dtype=float)
+    out.flags.writeable = False
+    return out
+
+
+def _cable_force(
+    p_L: np.ndarray, n: np.ndarray, p_Ri: np.ndarray, c: np.ndarray, i: int
+) -> tuple[float, float, float]:
+    """f_i = k_i max(|l_i| - l0_i, 0) l_i/|l_i|, l_i = p_Ri - (p_L ± |^L b_1| n)   (1)"""
+    hs, k, l0, _ = c[3 + 13 * i : 7 + 13 * i]
+    e0 = p_Ri[0] - (p_L[0] + hs * n[0])
+    e1 = p_Ri[1] - (p_L[1] + hs * n[1])
+    e2 = p_Ri[2] - (p_L[2] + hs * n[2])
+    length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    stretch = length - l0
+    q = k * (0.0 if stretch < 0.0 else stretch) / (1e-12 if length < 1e-12 else length)
+    return q * e0, q * e1, q * e2
+
+
+def _filter_acceleration(
+    pr: float, vr: float, f: float, pi: float, c: np.ndarray, i: int, j: int
+) -> float:
+    """Axis j of robot i's u_R of (3): (-B v_R - K p_R - f + π) / M."""
+    o = 3 + 13 * i
+    minus_b, k, m = c[o + 4 + j], c[o + 7 + j], c[o + 10 + j]
+    return (((minus_b * vr - k * pr) - f) + pi) / m
+
+
+def _blend(pi_from: float, pi_to: float, blend: float) -> float:
+    """π_A of (19) at `blend` (`transport_profile`) between the transport's ends."""
+    return pi_from + blend * (pi_to - pi_from)
 
 
 def admittance_tick(
@@ -222,36 +265,24 @@ def admittance_tick(
     blend: float,
     dt: float,
 ) -> np.ndarray:
-    """One step of `AdmittanceLaw` in plain floats (compiled by `compiled_tick`): the cable
-    forces f_i of (1) from the measured poses (`measured_cable_forces`), π_A of (19) at
-    `blend`, the filter (3) (`admittance_acceleration`) advanced by semi-implicit Euler, the
-    vehicles' forces. Operation for operation as the array functions, so the same numbers.
+    """One step of `AdmittanceLaw`: the cable forces f_i of (1) from the measured poses, π_A
+    of (19) at `blend`, the filter (3) advanced by semi-implicit Euler, the vehicles' forces.
     p_L, n: (3,); p_R, v_R, p_ref, v_ref, pi_from, pi_to: (2, 3); c: `law_constants`.
     Returns (30,): force, p_R - p_ref, v_R - v_ref, the next p_ref and v_ref, each (2, 3)
     row-major."""
     out = np.empty(30)
     g, kp, kd = c[0], c[1], c[2]
     for i in range(2):
-        o = 3 + 13 * i
-        hs, k, l0, m = c[o], c[o + 1], c[o + 2], c[o + 3]
-        # f_i = k_i max(|l_i| - l0_i, 0) l_i/|l_i|, l_i = p_Ri - (p_L ± |^L b_1| n)   (1)
-        e0 = p_R[i, 0] - (p_L[0] + hs * n[0])
-        e1 = p_R[i, 1] - (p_L[1] + hs * n[1])
-        e2 = p_R[i, 2] - (p_L[2] + hs * n[2])
-        length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        stretch = length - l0
-        # np.maximum's choices (NaN stays NaN)
-        q = k * (0.0 if stretch < 0.0 else stretch) / (1e-12 if length < 1e-12 else length)
+        m = c[6 + 13 * i]
+        f = _cable_force(p_L, n, p_R[i], c, i)
         for j in range(3):
-            f = q * (e0 if j == 0 else (e1 if j == 1 else e2))
-            pf = pi_from[i, j]
-            pi = pf + blend * (pi_to[i, j] - pf)  # (19)
+            pi = _blend(pi_from[i, j], pi_to[i, j], blend)
             pr, vr = p_ref[i, j], v_ref[i, j]
-            a = (((c[o + 4 + j] * vr - c[o + 7 + j] * pr) - f) + pi) / c[o + 10 + j]  # (3)
+            a = _filter_acceleration(pr, vr, f[j], pi, c, i, j)
             vn = vr + dt * a
             ep, ev = p_R[i, j] - pr, v_R[i, j] - vr
             gz = g * (1.0 if j == 2 else 0.0)  # g e3
-            out[3 * i + j] = (m * (a + gz) + f) - m * (kp * ep + kd * ev)
+            out[3 * i + j] = (m * (a + gz) + f[j]) - m * (kp * ep + kd * ev)
             out[6 + 3 * i + j] = ep
             out[12 + 3 * i + j] = ev
             out[18 + 3 * i + j] = pr + dt * vn
@@ -259,10 +290,71 @@ def admittance_tick(
     return out
 
 
+def cable_forces_kernel(
+    p_L: np.ndarray, n: np.ndarray, p_R: np.ndarray, c: np.ndarray
+) -> np.ndarray:
+    """`_cable_force` of every row: p_L, n (B, 3), p_R (B, 2, 3) -> (B, 2, 3)."""
+    out = np.empty(p_R.shape)
+    for b in range(p_R.shape[0]):
+        for i in range(2):
+            out[b, i, 0], out[b, i, 1], out[b, i, 2] = _cable_force(p_L[b], n[b], p_R[b, i], c, i)
+    return out
+
+
+def accelerations_kernel(
+    p_R: np.ndarray, v_R: np.ndarray, f: np.ndarray, pi: np.ndarray, c: np.ndarray
+) -> np.ndarray:
+    """`_filter_acceleration` of every row: each (B, 2, 3) -> (B, 2, 3)."""
+    out = np.empty(p_R.shape)
+    for b in range(p_R.shape[0]):
+        for i in range(2):
+            for j in range(3):
+                out[b, i, j] = _filter_acceleration(
+                    p_R[b, i, j], v_R[b, i, j], f[b, i, j], pi[b, i, j], c, i, j
+                )
+    return out
+
+
+def forcing_kernel(pi_from: np.ndarray, pi_to: np.ndarray, blend: float) -> np.ndarray:
+    """`_blend` of every entry: (2, 3) -> (2, 3)."""
+    out = np.empty((2, 3))
+    for i in range(2):
+        for j in range(3):
+            out[i, j] = _blend(pi_from[i, j], pi_to[i, j], blend)
+    return out
+
+
+@functools.cache
+def _compiled_parts() -> tuple[Callable[..., Any], ...]:
+    return compiled(_cable_force), compiled(_filter_acceleration), compiled(_blend)
+
+
 @functools.cache
 def compiled_tick() -> Callable[..., np.ndarray]:
-    """The compiled `admittance_tick` (built on first use)."""
-    return compiled(admittance_tick)
+    """The compiled `admittance_tick`, frozen on the loop's argument types."""
+    force, accel, blend = _compiled_parts()
+    kernel = compiled(admittance_tick, _cable_force=force, _filter_acceleration=accel, _blend=blend)
+    v3, v23 = np.ones(3), np.ones((2, 3))
+    return freeze(kernel, v3, v3, v23, v23, v23, v23, v23, v23, np.ones(29), 0.5, 0.01, outputs=0)
+
+
+@functools.cache
+def compiled_cable_forces() -> Callable[..., np.ndarray]:
+    """The compiled `cable_forces_kernel`."""
+    return compiled(cable_forces_kernel, _cable_force=_compiled_parts()[0])
+
+
+@functools.cache
+def compiled_accelerations() -> Callable[..., np.ndarray]:
+    """The compiled `accelerations_kernel`."""
+    return compiled(accelerations_kernel, _filter_acceleration=_compiled_parts()[1])
+
+
+@functools.cache
+def compiled_forcing() -> Callable[..., np.ndarray]:
+    """The compiled `forcing_kernel`, frozen (a new set-point runs it in flight)."""
+    kernel = compiled(forcing_kernel, _blend=_compiled_parts()[2])
+    return freeze(kernel, np.ones((2, 3)), np.ones((2, 3)), 0.5, outputs=0)
 
 
 @dataclass(frozen=True)
@@ -294,11 +386,12 @@ class AdmittanceLaw:
         self.params = params
         self._c = law_constants(params)
         self._tick = compiled_tick()
+        self._forcing = compiled_forcing()
 
     def forcing(self, state: AdmittanceState, t: float) -> np.ndarray:
         """π_A(t) of (19), (2, 3)."""
         s = transport_profile((t - state.blend_start) / self.params.transport_time)
-        return state.pi_from + s * (state.pi_to - state.pi_from)
+        return self._forcing(state.pi_from, state.pi_to, s)
 
     def initial_state(self, x: SystemState, sp: Setpoint) -> AdmittanceState:
         """Filter started at the vehicles' measured state, π_A at the set-point's π̄_A
@@ -335,12 +428,11 @@ class AdmittanceLaw:
             )
         t = x.t
         blend = transport_profile((t - state.blend_start) / prm.transport_time)
-        c_array = np.ascontiguousarray  # one signature, so one compiled version
-        out5 = self._tick(
-            c_array(x.p, dtype=float),
-            c_array(x.n, dtype=float),
-            c_array(x.p_uav, dtype=float),
-            c_array(x.v_uav, dtype=float),
+        out5 = self._tick(  # arrays of another kind: `sitl.kernels.FrozenKernel`'s rule
+            x.p,
+            x.n,
+            x.p_uav,
+            x.v_uav,
             state.p_ref,
             state.v_ref,
             state.pi_from,

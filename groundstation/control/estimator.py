@@ -23,9 +23,9 @@ last estimate; when it returns after a gap the filter's gains approach alpha = b
 it restarts at the measurement with the gap's mean velocity. The state is invalid until every
 body has been seen and while any is older than max_gap (capture time). Deterministic.
 
-The arithmetic is one plain-float kernel, `estimate`, on one array that holds the state and
-the estimate (layout below); `Estimator.step` calls its compiled version (numba, the same
-numbers bit for bit) and hands out views of the array's rows as the `SystemState`.
+The arithmetic is one kernel (sitl/kernels.py), `estimate`, on one array that holds the state
+and the estimate (layout below); `Estimator.step` calls it compiled and hands out views of the
+array's rows as the `SystemState`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import numpy as np
 from groundstation.signals import SystemState
 from mocap.frames import BodyPose, PoseFrame
 from mocap.geometry import quat_axis, yaw_of_quat
-from sitl.model.compiled import compiled, freeze
+from sitl.kernels import compiled, freeze
 
 __all__ = [
     "STATE_ROWS",
@@ -61,8 +61,7 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 STATE_ROWS = 23
 _TRACKS = 11  # the first track's row
 
-# estimator_constants' layout
-_CUTOFF, _LATENCY, _MAX_GAP, _D1, _D2, _AXIS, _SIGN, _SQUARE = range(8)
+_N_CONSTANTS = 7  # `estimator_constants`
 
 
 @dataclass(frozen=True)
@@ -79,18 +78,16 @@ class EstimatorParams:
     max_gap: float = 0.5
 
 
-def alpha_beta_gains(dt: float, cutoff_hz: float, square: float = 2.0) -> tuple[float, float]:
-    """(alpha, beta) placing both error poles at exp(-2 pi cutoff dt). `square` is beta's
-    exponent, 2: an argument so that the compiled kernel computes (1 - rho)^2 with pow as
-    Python does (numba turns a literal 2 into x * x, which rounds differently about once in
-    a thousand)."""
+def alpha_beta_gains(dt: float, cutoff_hz: float) -> tuple[float, float]:
+    """(alpha, beta) = (1 - rho^2, (1 - rho)^2) placing both error poles at
+    rho = exp(-2 pi cutoff dt)."""
     rho = math.exp(-2.0 * math.pi * cutoff_hz * dt)
-    return 1.0 - rho * rho, (1.0 - rho) ** square
+    return 1.0 - rho * rho, (1.0 - rho) * (1.0 - rho)
 
 
 def estimator_constants(params: EstimatorParams) -> np.ndarray:
-    """The kernel's constants, packed once: cutoff (Hz), latency compensation (1/0), max_gap
-    (s), d_1, d_2 (m), the bar axis' index and sign, beta's exponent (2)."""
+    """The kernel's constants, packed once, in the order it unpacks them: cutoff (Hz),
+    latency compensation (1/0), max_gap (s), d_1, d_2 (m), the bar axis' index and sign."""
     axis = params.bar_axis.strip().lower()
     key = axis.lstrip("+-")
     if key not in _AXES:
@@ -107,7 +104,6 @@ def estimator_constants(params: EstimatorParams) -> np.ndarray:
             d2,
             float(_AXES[key]),
             -1.0 if axis.startswith("-") else 1.0,
-            2.0,
         ]
     )
 
@@ -125,7 +121,7 @@ def _update(
     dt = t - a[r + 2, 1]
     if dt <= 0.0:  # a repeated or out-of-order frame: keep the estimate
         return
-    alpha, beta = alpha_beta_gains(dt, c[_CUTOFF], c[_SQUARE])
+    alpha, beta = alpha_beta_gains(dt, c[0])  # c[0]: the cutoff
     kk = beta / dt
     x0, x1, x2 = a[r, 0], a[r, 1], a[r, 2]
     v0, v1, v2 = a[r + 1, 0], a[r + 1, 1], a[r + 1, 2]
@@ -155,7 +151,8 @@ def _fold(
     yaw = yaw_of_quat(q)
     _update(a, k, z0, z1, z2, tc, yaw, c)
     if k == 0:
-        n0, n1, n2 = quat_axis(q, int(c[_AXIS]), c[_SIGN])
+        _, _, _, _, _, axis, sign = c[:_N_CONSTANTS]
+        n0, n1, n2 = quat_axis(q, int(axis), sign)
         _update(a, 3, n0, n1, n2, tc, yaw, c)
 
 
@@ -165,6 +162,7 @@ _PREDICTED_ROWS = (0, 4, 5, 2)  # where _output puts each track's predicted valu
 def _output(a: np.ndarray, tc: float, t: float, c: np.ndarray) -> None:
     """Rows 0-10 of `a`: the estimate at loop time t from the tracks (NaN and invalid until
     every track has been seen)."""
+    _, latency, max_gap, arm1, arm2, _, _ = c[:_N_CONSTANTS]  # arm_i: d_i
     for k in range(4):
         if a[_TRACKS + 3 * k + 2, 0] == 0.0:
             for i in range(_TRACKS):
@@ -172,7 +170,7 @@ def _output(a: np.ndarray, tc: float, t: float, c: np.ndarray) -> None:
             a[10, 2] = 0.0
             return
     age = 0.0
-    if c[_LATENCY] != 0.0:
+    if latency != 0.0:
         age = t - tc
         if age < 0.0:  # max(t - tc, 0.0)
             age = 0.0
@@ -196,13 +194,12 @@ def _output(a: np.ndarray, tc: float, t: float, c: np.ndarray) -> None:
     a[3, 0], a[3, 1], a[3, 2] = n1 * d2 - n2 * d1, n2 * d0 - n0 * d2, n0 * d1 - n1 * d0
     for i in range(2):
         u0, u1, u2 = a[4 + i, 0], a[4 + i, 1], a[4 + i, 2]
-        d = c[_D1 + i]
+        d = arm1 if i == 0 else arm2
         e0, e1, e2 = u0 - (p0 + d * n0), u1 - (p1 + d * n1), u2 - (p2 + d * n2)
         ne = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         rv = _TRACKS + 3 * (1 + i) + 1
         a[6 + i, 0], a[6 + i, 1], a[6 + i, 2] = a[rv, 0], a[rv, 1], a[rv, 2]
         a[8 + i, 0], a[8 + i, 1], a[8 + i, 2] = e0 / ne, e1 / ne, e2 / ne
-    max_gap = c[_MAX_GAP]
     valid = True
     for k in range(3):
         if not (tc - a[_TRACKS + 3 * k + 2, 1] <= max_gap):
@@ -244,8 +241,9 @@ def estimate(
 
 @functools.cache
 def compiled_estimate() -> Callable[..., np.ndarray]:
-    """`estimate` compiled, for float64 arrays only (any other input raises TypeError at
-    once instead of compiling mid-flight)."""
+    """`estimate` compiled and frozen on the loop's argument types (`sitl.kernels.freeze`):
+    compiled or loaded when the first `Estimator` is built (or the flight's kernels are
+    warmed), never at a tick."""
     kernel = compiled(
         estimate,
         _fold=compiled(
@@ -257,13 +255,9 @@ def compiled_estimate() -> Callable[..., np.ndarray]:
         _output=compiled(_output),
     )
     p, q = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
-    return freeze(kernel, np.zeros((STATE_ROWS, 3)), np.ones(8), p, q, p, q, p, q, 7, 0.0, 0.0)
+    state = np.zeros((STATE_ROWS, 3))
+    return freeze(kernel, state, np.ones(_N_CONSTANTS), p, q, p, q, p, q, 7, 0.0, 0.0, outputs=0)
 
-
-# Compiled (or loaded from numba's cache) when this module is imported, not when an Estimator
-# is built: a flight builds its pipeline after arming, where the 0.5 s of a cache load (or
-# the seconds of a first compile) without polling the links would fire the link failsafe.
-compiled_estimate()
 
 _MISSING = BodyPose("", np.full(3, np.nan), np.full(4, np.nan), False)
 
@@ -281,7 +275,6 @@ class Estimator:
         self.body_names = tuple(body_names)
         self._constants = estimator_constants(params)
         self._estimate = compiled_estimate()
-        self._convert = False  # set once a frame's poses were not float64 arrays
 
     def initial_state(self) -> np.ndarray:
         """Nothing seen yet."""
@@ -317,37 +310,18 @@ class Estimator:
             b0, b1, b2 = self._poses(frame)
         seen = (1 if b0.valid else 0) | (2 if b1.valid else 0) | (4 if b2.valid else 0)
         tc = frame.capture_time
-        if self._convert:
-            return self._converted(state, (b0, b1, b2), seen, tc, t)
-        try:
-            a = self._estimate(
-                state,
-                self._constants,
-                b0.position,
-                b0.orientation,
-                b1.position,
-                b1.orientation,
-                b2.position,
-                b2.orientation,
-                seen,
-                tc,
-                t,
-            )
-        except TypeError:  # not float64 arrays: converted from now on (a failed dispatch
-            self._convert = True  # costs half a millisecond)
-            return self._converted(state, (b0, b1, b2), seen, tc, t)
-        return a, _system_state(a, tc, t)
-
-    def _converted(
-        self, state: np.ndarray, poses: Sequence[BodyPose], seen: int, tc: float, t: float
-    ) -> tuple[np.ndarray, SystemState]:
-        """`step` for poses that are not float64 arrays (lists, float32, read-only): the
-        same numbers as the poses converted to float64 first."""
-        p0, q0, p1, q1, p2, q2 = (
-            np.array(v, dtype=float) for b in poses for v in (b.position, b.orientation)
-        )
-        a = self._estimate(
-            state, self._constants, p0, q0, p1, q1, p2, q2, seen, float(tc), float(t)
+        a = self._estimate(  # poses of another kind: `sitl.kernels.FrozenKernel`'s rule
+            state,
+            self._constants,
+            b0.position,
+            b0.orientation,
+            b1.position,
+            b1.orientation,
+            b2.position,
+            b2.orientation,
+            seen,
+            tc,
+            t,
         )
         return a, _system_state(a, tc, t)
 

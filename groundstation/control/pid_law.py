@@ -19,15 +19,15 @@ p_i* = p* + d_i n* + l_i e3 (Remark 1, (8)) and v_i* = v* + d_i dn*/dt (zero for
 set-point). Beyond P&D, `gains.k_psi` > 0 adds the bar-yaw damping of `PidLaw.yaw_damping`
 (docs/control.md); 0, the default, is the paper's law.
 
-`PidLaw.step` computes with `pid_kernel`, plain-float Python compiled by numba (the same
-numbers as the plain Python, bit for bit).
+`pid_kernel` is the law's only code (a kernel, sitl/kernels.py): `PidLaw.step` calls it
+compiled, `PidLaw.vehicle_setpoints` shares its set-point arithmetic.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,7 +35,7 @@ import numpy as np
 
 from groundstation.control.setpoints import SetpointRate
 from groundstation.signals import ControlOutput, Setpoint, SystemState, direct_init
-from sitl.model.compiled import compiled, freeze
+from sitl.kernels import compiled, freeze
 
 __all__ = [
     "EXPERIMENT_GAINS",
@@ -47,29 +47,22 @@ __all__ = [
     "PidState",
     "bar_shares",
     "compiled_pid_kernel",
+    "compiled_setpoints_kernel",
     "pid_kernel",
     "sat",
     "sat_inv",
     "sat_slope",
     "setpoint_frame",
+    "setpoints_kernel",
 ]
 
 E3 = np.array([0.0, 0.0, 1.0])
 
 
-def sat(x: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
-    """sigma(x, b) = b x / sqrt(b^2 + x^2), in (-b, b) (Notation)."""
+def sat(x: Any, bound: Any) -> Any:
+    """sigma(x, b) = b x / sqrt(b^2 + x^2), in (-b, b) (Notation); floats (also compiled, in
+    `pid_kernel`) or arrays."""
     return bound * x / np.sqrt(bound * bound + x * x)
-
-
-def _sat(x: float, bound: float) -> float:
-    """`sat` of plain floats."""
-    return bound * x / math.sqrt(bound * bound + x * x)
-
-
-def _floats(a: np.ndarray) -> list:
-    """An array (or sequence) as nested lists of plain floats (cheap for float arrays)."""
-    return np.asarray(a, dtype=float).tolist()
 
 
 def sat_inv(y: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
@@ -201,36 +194,28 @@ class PidLaw:
             )
         else:
             self.xi_max = 0.0
-        bound = 0.0 if integrand_bound is None else integrand_bound
-        scalars = (model.gravity, gains.ki_z, saturation.i_z, gains.k_psi)
-        # `pid_kernel`'s constants, in the _M ... _XI_MAX layout
-        self._consts = np.concatenate((
-            self._m, self._mz, self._d, self._l, self._kp, self._kd, self._sp, self._sd,
-            np.array([*scalars, integrand_bound is not None, bound, self.xi_max], dtype=float),
-        ))  # fmt: skip
-        if self._consts.shape != (_N_CONSTS,):
+        if not len(gains.kp) == len(gains.kd) == len(saturation.p) == len(saturation.d) == 3:
             raise ValueError("kp, kd and the p, d saturations need 3 entries each")
+        bound = 0.0 if integrand_bound is None else integrand_bound
+        self._consts = np.array(  # `pid_kernel`'s constants, in the order it unpacks them
+            [
+                *(self._m[0], self._mz[0], self._d[0], self._l[0]),
+                *(self._m[1], self._mz[1], self._d[1], self._l[1]),
+                *self._kp, *self._kd, *self._sp, *self._sd,
+                model.gravity, gains.ki_z, saturation.i_z, gains.k_psi,
+                float(integrand_bound is not None), bound, self.xi_max,
+            ],
+            dtype=float,
+        )  # fmt: skip
         self._kernel = compiled_pid_kernel()
+        self._setpoints = compiled_setpoints_kernel()
 
     # -- set-points ---------------------------------------------------------------------
     def vehicle_setpoints(self, sp: Setpoint) -> np.ndarray:
-        """(2, 3) p_i* = p* + d_i n* + l_i e3 (Remark 1 applied to (8))."""
-        n = setpoint_frame(sp.n)[:, 0]
-        p = np.asarray(sp.p, dtype=float)
-        return p[None, :] + self._d[:, None] * n[None, :] + self._l[:, None] * E3[None, :]
-
-    def vehicle_velocity_setpoints(self, rate: SetpointRate | None) -> np.ndarray:
-        """(2, 3) v_i* = v* + d_i dn*/dt; zeros without a rate (a still set-point)."""
-        if rate is None:
-            return np.zeros((2, 3))
-        return (
-            np.asarray(rate.v, dtype=float)[None, :]
-            + self._d[:, None] * np.asarray(rate.n_dot, dtype=float)[None, :]
-        )
-
-    def feedforward(self) -> np.ndarray:
-        """(2, 3) u* of (9): (m_i + s_i m^) g e3, with the law's bar mass m^."""
-        return (self._mz * self.model.gravity)[:, None] * E3[None, :]
+        """(2, 3) p_i* = p* + d_i n* + l_i e3 (Remark 1 applied to (8)), as `pid_kernel`."""
+        out = np.empty((2, 3))
+        self._setpoints(out, self._consts, sp.p, sp.n)
+        return out
 
     # -- integral -----------------------------------------------------------------------
     def steady_integral(self, true_bar_mass: float, thrust_factor: float = 1.0) -> np.ndarray:
@@ -296,10 +281,9 @@ class PidLaw:
         (both None: a still set-point), so a caller holding them needs no `SetpointRate`.
 
         The numbers are `pid_kernel`'s, compiled by numba: one call on the arrays as they
-        are, into one (4, 2, 3) array whose views are the outputs. Numba, not Python: a step
-        costs 3.4 us, `pid_kernel` as plain Python 13 us on its own and the former plain-float
-        step 10.8 us (tests/benchmarks/bench_law.py). The arrays are float64, shaped as
-        `SystemState` and `Setpoint` say."""
+        are, into one (4, 2, 3) array whose views are the outputs (3.4 us a step; as plain
+        Python 13 us, tests/benchmarks/bench_law.py). The arrays are shaped as `SystemState`
+        and `Setpoint` say (another kind: `sitl.kernels.FrozenKernel`'s rule)."""
         if dt < 0.0:
             raise ValueError("dt must be >= 0")
         moving = v is not None
@@ -311,56 +295,42 @@ class PidLaw:
             out, self._consts, state.xi, x.p_uav, x.v_uav, sp.p, sp.n, v, n_dot, x.n, x.omega,
             dt, moving, ok,
         )  # fmt: skip
-        try:
-            self._kernel(*args)
-        except TypeError:  # arrays of another kind than the kernel's (`freeze`): same numbers
-            pid_kernel(*args)
+        self._kernel(*args)
         return PidState(xi=out[3, 1, :2]), ControlOutput(x.t, out[0], out[3, 0, :2], out[1], out[2])
 
-    def yaw_damping(
-        self, x: SystemState, sp: Setpoint, rate: SetpointRate | None = None
-    ) -> list[tuple[float, float, float]]:
-        """Beyond P&D: the force added to vehicle i's u_i of (43) to damp the bar's yaw swing,
 
-            u_i^psi = k_psi m_i sigma(d_i e3^T (omega - omega*), sigma_dy) (e3 x n),
-
-        saturated like the y row of (10): d_i e3^T omega is the tangential speed (m/s) of the
-        bar's attachment point i, with omega and n the estimator's; omega* = n* x dn*/dt is
-        the set-point's (zero for a still set-point, so only the swing is damped, not a
-        commanded turn). Along the attachment point's yaw velocity: at the bar-yaw frequency
-        the vehicle responds as a free mass, moves against that velocity, and its cable's
-        tension brakes the bar (docs/control.md). Zero for k_psi = 0."""
-        n0, n1, _ = _floats(x.n)
-        moving = rate is not None
-        n_dot = rate.n_dot if rate is not None else _NO_RATE
-        w = _yaw_rate_error(float(x.omega[2]), _floats(sp.n), _floats(n_dot), moving)
-        out = []
-        for i in (0, 1):
-            push = _yaw_push(self._consts.tolist(), i, w)
-            out.append((-push * n1, push * n0, 0.0))  # e3 x n = (-n1, n0, 0)
-        return out
-
-
-# PidLaw._consts: the law's constants, packed once (indices; (2,) per vehicle, (3,) per axis)
-_M, _MZ, _D, _L = 0, 2, 4, 6  # m_i, m_i + s_i m^, d_i, l_i
-_KP, _KD, _SP, _SD = 8, 11, 14, 17  # k_p, k_d, sigma_p, sigma_d of (10)
-_G, _KI, _IZ, _KPSI, _BOUNDED, _BOUND, _XI_MAX, _N_CONSTS = 20, 21, 22, 23, 24, 25, 26, 27
-_Floats = Sequence[float] | np.ndarray
 _NO_RATE = np.zeros(3)  # v and n_dot of a still set-point (never written)
 
 
-def _yaw_rate_error(w: float, sp_n: _Floats, n_dot: _Floats, moving: bool) -> float:
-    """e3^T (omega - omega*) of `PidLaw.yaw_damping`: w = e3^T omega, omega* = n* x dn*/dt
+def _setpoint_axis(sp_n: np.ndarray) -> tuple[float, float]:
+    """n* horizontal and normalised: R = [n*, e3 x n*, e3] of Remark 1, e3 x n* = (-ny, nx, 0)."""
+    n0, n1 = sp_n[0], sp_n[1]
+    nn = math.sqrt(n0 * n0 + n1 * n1)
+    return n0 / nn, n1 / nn
+
+
+def _vehicle_setpoint(
+    sp_p: np.ndarray, nx: float, ny: float, d: float, l_i: float
+) -> tuple[float, float, float]:
+    """p_i* = p* + d_i n* + l_i e3 (Remark 1, (8))."""
+    return sp_p[0] + d * nx, sp_p[1] + d * ny, sp_p[2] + l_i
+
+
+def setpoints_kernel(out: np.ndarray, c: np.ndarray, sp_p: np.ndarray, sp_n: np.ndarray) -> None:
+    """`PidLaw.vehicle_setpoints` into out (2, 3); c: `PidLaw._consts`."""
+    nx, ny = _setpoint_axis(sp_n)
+    for i in range(2):
+        _, _, d, l_i = c[4 * i : 4 * i + 4]
+        out[i, 0], out[i, 1], out[i, 2] = _vehicle_setpoint(sp_p, nx, ny, d, l_i)
+
+
+def _yaw_rate_error(w: float, sp_n: np.ndarray, n_dot: np.ndarray, moving: bool) -> float:
+    """e3^T (omega - omega*) of the yaw damping: w = e3^T omega, omega* = n* x dn*/dt
     (e3^T of it over |n*|; none for a still set-point)."""
     if moving:
         s0, s1, r0, r1 = sp_n[0], sp_n[1], n_dot[0], n_dot[1]
         w -= (s0 * r1 - s1 * r0) / math.sqrt(s0 * s0 + s1 * s1)  # e3^T (n* x dn*/dt)
     return w
-
-
-def _yaw_push(c: _Floats, i: int, w: float) -> float:
-    """k_psi m_i sigma(d_i w, sigma_dy): vehicle i's push along e3 x n (`yaw_damping`)."""
-    return c[_KPSI] * c[_M + i] * _sat(c[_D + i] * w, c[_SD + 1])
 
 
 def pid_kernel(
@@ -379,30 +349,31 @@ def pid_kernel(
     moving: bool,
     integrate: bool,
 ) -> None:
-    """`PidLaw.step`'s numbers into out (4, 2, 3): [0] force u_i of (43) (plus
-    `yaw_damping` when k_psi != 0), [1] p_i - p_i*, [2] v_i - v_i*, [3, 0, :2] the xi used,
-    [3, 1, :2] the next xi (the same xi when not integrating). Plain float arithmetic on
-    3-vectors, the operations of vehicle_setpoints, setpoint_frame and the products R^T e,
-    R u^pd in a fixed order (the reference numbers). c: `PidLaw._consts`; v, n_dot: the
-    set-point's rate when `moving`; `integrate`: the caller's flag and x.valid."""
-    n0, n1 = sp_n[0], sp_n[1]
-    nn = math.sqrt(n0 * n0 + n1 * n1)
-    nx, ny = n0 / nn, n1 / nn  # R = [n, e3 x n, e3], e3 x n = (-ny, nx, 0)
-    px, py, pz = sp_p[0], sp_p[1], sp_p[2]
-    kpx, kpy, kpz = c[_KP], c[_KP + 1], c[_KP + 2]
-    kdx, kdy, kdz = c[_KD], c[_KD + 1], c[_KD + 2]
-    spx, spy, spz = c[_SP], c[_SP + 1], c[_SP + 2]
-    sdx, sdy, sdz = c[_SD], c[_SD + 1], c[_SD + 2]
-    g, ki, iz = c[_G], c[_KI], c[_IZ]
-    damped = c[_KPSI] != 0.0
+    """`PidLaw.step`'s numbers into out (4, 2, 3): [0] force u_i of (43) (plus the yaw
+    damping when k_psi != 0), [1] p_i - p_i*, [2] v_i - v_i*, [3, 0, :2] the xi used,
+    [3, 1, :2] the next xi (the same xi when not integrating). c: `PidLaw._consts`; v, n_dot:
+    the set-point's rate when `moving`; `integrate`: the caller's flag and x.valid.
+
+    Beyond P&D, the yaw damping (docs/control.md) adds to u_i
+
+        u_i^psi = k_psi m_i sigma(d_i e3^T (omega - omega*), sigma_dy) (e3 x n),
+
+    saturated like the y row of (10): d_i e3^T omega is the tangential speed (m/s) of the
+    bar's attachment point i, with omega and n the estimator's; omega* = n* x dn*/dt is the
+    set-point's (zero for a still set-point, so only the swing is damped, not a commanded
+    turn). At the bar-yaw frequency the vehicle responds as a free mass, moves against that
+    velocity, and its cable's tension brakes the bar. Zero for k_psi = 0."""
+    kpx, kpy, kpz, kdx, kdy, kdz, spx, spy, spz, sdx, sdy, sdz = c[8:20]
+    g, ki, iz, kpsi, bounded, bound, lim = c[20:27]
+    nx, ny = _setpoint_axis(sp_n)
+    damped = kpsi != 0.0
     w = _yaw_rate_error(omega[2], sp_n, n_dot, moving) if damped else 0.0
     finite = True
     for i in range(2):
-        d, l_i, m, mz = c[_D + i], c[_L + i], c[_M + i], c[_MZ + i]
-        ex = p_uav[i, 0] - (px + d * nx)
-        ey = p_uav[i, 1] - (py + d * ny)
-        ez = p_uav[i, 2] - (pz + l_i)
-        if moving:
+        m, mz, d, l_i = c[4 * i : 4 * i + 4]
+        s0, s1, s2 = _vehicle_setpoint(sp_p, nx, ny, d, l_i)
+        ex, ey, ez = p_uav[i, 0] - s0, p_uav[i, 1] - s1, p_uav[i, 2] - s2
+        if moving:  # v_i* = v* + d_i dn*/dt
             fx = v_uav[i, 0] - (v[0] + d * n_dot[0])
             fy = v_uav[i, 1] - (v[1] + d * n_dot[1])
             fz = v_uav[i, 2] - (v[2] + d * n_dot[2])
@@ -411,23 +382,22 @@ def pid_kernel(
         # R^T (p_i - p_i*) and R^T (v_i - v_i*), then u_i^pd of (10) in the set-point frame
         ea, eb = ex * nx + ey * ny, ey * nx - ex * ny
         fa, fb = fx * nx + fy * ny, fy * nx - fx * ny
-        a = -m * (kpx * _sat(ea, spx) + kdx * _sat(fa, sdx))
-        b = -m * (kpy * _sat(eb, spy) + kdy * _sat(fb, sdy))
-        cz = -mz * (kpz * _sat(ez, spz) + kdz * _sat(fz, sdz))
+        a = -m * (kpx * sat(ea, spx) + kdx * sat(fa, sdx))
+        b = -m * (kpy * sat(eb, spy) + kdy * sat(fb, sdy))
+        cz = -mz * (kpz * sat(ez, spz) + kdz * sat(fz, sdz))
         xi_i = xi[i]
-        lift = mz * _sat(ki * xi_i, iz)
+        lift = mz * sat(ki * xi_i, iz)
         u0, u1, u2 = a * nx - b * ny, a * ny + b * nx, (mz * g + cz) + lift  # R u^pd + ...
-        if damped:  # beyond P&D: damp the bar's yaw swing (docs/control.md)
-            push = _yaw_push(c, i, w)
-            u0, u1, u2 = u0 + -push * n[1], u1 + push * n[0], u2 + 0.0  # e3 x n
+        if damped:  # beyond P&D: damp the bar's yaw swing, along e3 x n
+            push = kpsi * m * sat(d * w, sdy)
+            u0, u1, u2 = u0 + -push * n[1], u1 + push * n[0], u2 + 0.0
         out[0, i, 0], out[0, i, 1], out[0, i, 2] = u0, u1, u2
         out[1, i, 0], out[1, i, 1], out[1, i, 2] = ex, ey, ez
         out[2, i, 0], out[2, i, 1], out[2, i, 2] = fx, fy, fz
-        r = -ez if c[_BOUNDED] == 0.0 else _sat(-ez, c[_BOUND])
+        r = -ez if bounded == 0.0 else sat(-ez, bound)
         finite = finite and math.isfinite(r)
         out[3, 0, i] = xi_i
         out[3, 1, i] = dt * r  # the increment, for now
-    lim = c[_XI_MAX]
     for i in range(2):
         if integrate and finite:
             z = out[3, 0, i] + out[3, 1, i]
@@ -438,18 +408,33 @@ def pid_kernel(
     out[3, 0, 2] = out[3, 1, 2] = 0.0
 
 
+_N_CONSTS = 27
+
+
 @functools.cache
 def compiled_pid_kernel() -> Callable[..., Any]:
-    """`pid_kernel` compiled by numba (cached on disk across runs) and called once on the
-    loop's argument types, so a process compiles or loads it when it builds its first
-    `PidLaw`, not at its first tick (a fresh machine's first compile takes seconds)."""
-    sat_c = compiled(_sat)
+    """`pid_kernel` compiled by numba (cached on disk across runs) and frozen on the loop's
+    argument types (`sitl.kernels.freeze`): a process compiles or loads it when it builds
+    its first `PidLaw` (or warms the flight's kernels), never at a tick."""
+    axis = compiled(_setpoint_axis)
     kernel = compiled(
         pid_kernel,
-        _sat=sat_c,
+        sat=compiled(sat),
+        _setpoint_axis=axis,
+        _vehicle_setpoint=compiled(_vehicle_setpoint),
         _yaw_rate_error=compiled(_yaw_rate_error),
-        _yaw_push=compiled(_yaw_push, _sat=sat_c),
     )
     v3, v23 = np.ones(3), np.ones((2, 3))
     return freeze(kernel, np.empty((4, 2, 3)), np.ones(_N_CONSTS), np.ones(2), v23, v23, v3, v3,
                   v3, v3, v3, v3, 0.01, True, True)  # fmt: skip
+
+
+@functools.cache
+def compiled_setpoints_kernel() -> Callable[..., Any]:
+    """`setpoints_kernel` compiled and frozen (`compiled_pid_kernel`'s set-point code)."""
+    kernel = compiled(
+        setpoints_kernel,
+        _setpoint_axis=compiled(_setpoint_axis),
+        _vehicle_setpoint=compiled(_vehicle_setpoint),
+    )
+    return freeze(kernel, np.empty((2, 3)), np.ones(_N_CONSTS), np.ones(3), np.ones(3))

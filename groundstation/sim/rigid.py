@@ -20,7 +20,7 @@ from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from groundstation.sim.elastic import TognonRecorder, build_elastic_world
 from groundstation.sim.summary import PhaseSummary, format_phases, phase_bounds
-from sitl.model.compiled import compiled
+from sitl.kernels import compiled
 from sitl.model.params import battery_params, rigid_params, vehicle_params
 from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams

@@ -39,8 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.model.compiled import compiled
-from sitl.model.floats import compiled_hypot
+from sitl.kernels import compiled
 
 __all__ = [
     "PWM_IGNORE",
@@ -76,6 +75,7 @@ __all__ = [
     "thrust_actuator",
     "thrust_constants",
     "thrust_direction",
+    "thrust_direction_floats",
     "thrust_factor",
     "thrust_floats",
     "thrust_fraction",
@@ -91,7 +91,6 @@ PWM_RELEASE_HIGH = 65534
 THROTTLE_RANGE = 1000  # ArduCopter/radio.cpp: channel_throttle->set_range(1000)
 ANGLE_MAX_CAP = math.radians(85.0)  # AP_Math/control.cpp rc_input_to_roll_pitch_rad
 _TEN_DEG = math.radians(10.0)
-_hypot = math.hypot  # compiled kernels call sitl.model.floats.hypot: the same bits
 # Clamps below are written `lo if x < lo else hi if x > hi else x`: the same value as
 # min(max(x, lo), hi) (NaN and -0.0 included) without two builtin calls (the fast simulation
 # decodes every RC override).
@@ -322,7 +321,7 @@ def lean_angles(roll_in: float, pitch_in: float, angle_max: float) -> tuple[floa
     ty = math.tan(a * roll_in)
     b = _TEN_DEG if angle_max < _TEN_DEG else angle_max
     limit = math.tan(a if b > a else b)
-    norm = _hypot(tx, ty)
+    norm = math.hypot(tx, ty)
     if norm > limit:
         tx, ty = tx * limit / norm, ty * limit / norm
     pitch = -math.atan(tx)
@@ -341,7 +340,8 @@ def angle_boost(throttle: float, roll: float, pitch: float) -> float:
 
 
 def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> StabilizeTargets:
-    """STABILIZE's attitude and throttle targets for one RC_CHANNELS_OVERRIDE.
+    """STABILIZE's attitude and throttle targets for one RC_CHANNELS_OVERRIDE (the compiled
+    `stabilize_floats`).
 
     channels: the override's values (us), index 0 = channel 1 (usually 18 of them).
     A field that carries no PWM (0 / 65535, or 65534 on 9-18; or a channel beyond the
@@ -349,33 +349,16 @@ def stabilize_targets(channels: Sequence[int], params: ArduCopterParams) -> Stab
     to -- so roll, pitch and yaw sit at trim and throttle at its minimum (zero throttle).
     Other values are clamped to [min, max].
     """
-    pwm_roll = _pwm(channels, params.roll)
-    pwm_pitch = _pwm(channels, params.pitch)
-    pwm_thr = _pwm(channels, params.throttle)
-    pwm_yaw = _pwm(channels, params.yaw)
-    roll_in = 0.0 if pwm_roll is None else norm_input_dz(pwm_roll, params.roll)
-    pitch_in = 0.0 if pwm_pitch is None else norm_input_dz(pwm_pitch, params.pitch)
-    yaw_in = 0.0 if pwm_yaw is None else norm_input_dz(pwm_yaw, params.yaw)
-    control = 0 if pwm_thr is None else throttle_control_in(pwm_thr, params.throttle)
-
-    roll, pitch = lean_angles(roll_in, pitch_in, params.angle_max)
-    throttle = pilot_desired_throttle(control, params)
-    if params.angle_boost:
-        throttle = angle_boost(throttle, roll, pitch)
-    if params.compensation != 1.0:
-        throttle *= params.compensation  # AP_MotorsMatrix::output_armed_stabilizing
-    throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
-    return StabilizeTargets(
-        roll=roll, pitch=pitch, throttle=throttle, yaw_rate=params.pilot_yaw_rate * yaw_in
+    raw = [override_value(channels, ch) for ch in (params.roll, params.pitch, params.throttle)]
+    roll, pitch, throttle, yaw_rate = compiled_stabilize()(
+        *raw, override_value(channels, params.yaw), _stabilize_array(params)
     )
+    return StabilizeTargets(roll=roll, pitch=pitch, throttle=throttle, yaw_rate=yaw_rate)
 
 
-def _pwm(channels: Sequence[int], ch: RcChannelMap) -> int | None:
-    """The clamped PWM of `ch` in an override, or None when the field carries none."""
-    value = override_value(channels, ch)
-    if not is_overridden(value, ch.channel):
-        return None
-    return ch.min if value < ch.min else ch.max if value > ch.max else value
+@functools.lru_cache(maxsize=64)
+def _stabilize_array(params: ArduCopterParams) -> np.ndarray:
+    return np.array(stabilize_constants(params))
 
 
 def override_value(channels: Sequence[int], ch: RcChannelMap) -> int:
@@ -414,10 +397,8 @@ def _stick(raw: int, c: Sequence[float] | np.ndarray, k: int) -> float:
 def stabilize_floats(
     roll_raw: int, pitch_raw: int, throttle_raw: int, yaw_raw: int, c: Sequence[float] | np.ndarray
 ) -> tuple[float, float, float, float]:
-    """`stabilize_targets` on the four channels' raw override fields (`override_value`) and
-    `stabilize_constants` c: (roll, pitch, throttle, yaw_rate), on the same float cores
-    (plain floats; compiled as `compiled_stabilize` for the fast simulation; tests compare
-    the three)."""
+    """STABILIZE's targets (`stabilize_targets`) of the four channels' raw override fields
+    (`override_value`) and `stabilize_constants` c: (roll, pitch, throttle, yaw_rate)."""
     roll_in = _stick(roll_raw, c, 0)
     pitch_in = _stick(pitch_raw, c, 6)
     yaw_in = _stick(yaw_raw, c, 18)
@@ -436,7 +417,7 @@ def stabilize_floats(
 
 @functools.cache
 def compiled_stabilize() -> Callable[..., tuple[float, float, float, float]]:
-    """`stabilize_floats` compiled (sitl.model.compiled), for the fast simulation."""
+    """`stabilize_floats` compiled (sitl.kernels), for the simulators and `stabilize_targets`."""
     overridden = compiled(is_overridden)
     clamped = compiled(_clamped_pwm, is_overridden=overridden)
     return compiled(
@@ -444,13 +425,21 @@ def compiled_stabilize() -> Callable[..., tuple[float, float, float, float]]:
         _stick=compiled(_stick, _clamped_pwm=clamped, stick_norm=compiled(stick_norm)),
         _clamped_pwm=clamped,
         throttle_in=compiled(throttle_in),
-        lean_angles=compiled(lean_angles, _hypot=compiled_hypot()),
+        lean_angles=compiled(lean_angles),
         pilot_throttle=compiled(pilot_throttle, hover_expo=compiled(hover_expo)),
         angle_boost=compiled(angle_boost),
     )
 
 
 def thrust_direction(roll: float, pitch: float, heading: float) -> np.ndarray:
+    """Unit thrust vector in the world frame (z up) of NED body Euler roll and pitch, as an
+    array (`thrust_direction_floats`)."""
+    return np.array(thrust_direction_floats(roll, pitch, heading))
+
+
+def thrust_direction_floats(
+    roll: float, pitch: float, heading: float
+) -> tuple[float, float, float]:
     """Unit thrust vector in the world frame (z up) of NED body Euler roll and pitch.
 
     heading: the vehicle's yaw in the world (rad, about +z from +x).  In the heading frame
@@ -458,12 +447,10 @@ def thrust_direction(roll: float, pitch: float, heading: float) -> np.ndarray:
     axis of R = Rz Ry(pitch) Rx(roll) is (-sin(pitch) cos(roll), sin(roll),
     cos(pitch) cos(roll)): nose down (pitch < 0) tilts it forward, roll right toward r.
     """
-    f = np.array([math.cos(heading), math.sin(heading), 0.0])
-    r = np.array([math.sin(heading), -math.cos(heading), 0.0])
-    cr = math.cos(roll)
-    return (
-        -math.sin(pitch) * cr * f + math.sin(roll) * r + np.array([0.0, 0.0, math.cos(pitch) * cr])
-    )
+    ch, sh = math.cos(heading), math.sin(heading)
+    cr, sr = math.cos(roll), math.sin(roll)
+    a = -math.sin(pitch) * cr
+    return (a * ch + sr * sh, a * sh - sr * ch, math.cos(pitch) * cr)
 
 
 def thrust_factor(t: float, battery: BatteryParams) -> float:
@@ -490,11 +477,8 @@ def delivered_thrust(
 ) -> float:
     """Total thrust (N) of a motor throttle at time t: throttle * thrust_max * thrust_factor(t)
     (with a true_thrust_expo, the propulsion's curve of the linearised actuator instead of
-    the throttle)."""
-    loss = battery.thrust_loss_per_minute
-    if params.true_thrust_expo is None:
-        return thrust_floats(throttle, t, params.thrust_max, loss, 0.0, 1.0, math.nan)
-    return thrust_floats(throttle, t, *thrust_constants(params, battery))
+    the throttle); the compiled `thrust_floats`."""
+    return float(compiled_thrust()(float(throttle), float(t), *thrust_constants(params, battery)))
 
 
 def thrust_constants(params: ArduCopterParams, battery: BatteryParams) -> tuple[float, ...]:
@@ -524,7 +508,7 @@ def thrust_floats(
 
 @functools.cache
 def compiled_thrust() -> Callable[..., float]:
-    """`thrust_floats` compiled (sitl.model.compiled), for the fast simulation's kernels."""
+    """`thrust_floats` compiled (sitl.kernels), for the simulators and `delivered_thrust`."""
     return compiled(
         thrust_floats,
         actuator_thrust=compiled(actuator_thrust),

@@ -22,7 +22,7 @@ sockets (sitl/wire/mavlink_vehicle.py serves it on MAVLink) and no physics
   ("Roll (RC1) is not neutral"); ARMING_DELAY_SEC with the motor interlock off
   (``Copter::motors_output``); GCS disarm only when landed (``AP_Arming_Copter::disarm``).
 - Motors: ``AP_MotorsMulticopter::output_logic`` (SHUT_DOWN, GROUND_IDLE, SPOOLING_UP over
-  MOT_SPOOL_TIME, THROTTLE_UNLIMITED, SPOOLING_DOWN), ``output_armed_stabilizing`` (throttle
+  MOT_SPOOL_TIME, THROTTLEUNLIMITED, SPOOLING_DOWN), ``output_armed_stabilizing`` (throttle
   times ``get_compensation_gain``, capped by the spool's ``_throttle_thrust_max``).
 - Modes: STABILIZE (``ModeStabilize::run``: spool desired from ``throttle_zero``, the
   model's ``stabilize_targets``), LAND without a position source (``ModeLand::nogps_run``:
@@ -31,16 +31,18 @@ sockets (sitl/wire/mavlink_vehicle.py serves it on MAVLink) and no physics
 - ``set_throttle_zero_flag`` (radio.cpp, 400 ms debounce), ``update_land_detector``
   (land_detector.cpp, 1 s at the lower throttle limit at rest), ``auto_disarm_check``
   (motors.cpp, DISARM_DELAY), ``update_auto_armed``.
+
+Beside it: the failsafe events (sitl/model/arducopter_failsafe.py), the motors' spool logic
+(sitl/model/arducopter_motors.py), the parameter table (sitl/model/arducopter_params.py) and
+a simulated vehicle's truth from a config (sitl/model/arducopter_vehicle.py).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
-from typing import Protocol
+from dataclasses import dataclass
 
-from sitl.config import SimConfig, SimVehicleConfig, VehicleConfig
 from sitl.model.arducopter import (
     ArduCopterParams,
     angle_boost,
@@ -50,53 +52,39 @@ from sitl.model.arducopter import (
     pilot_desired_throttle,
     throttle_control_in,
 )
+from sitl.model.arducopter_failsafe import (
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    FailsafeAction,
+    radio_failsafe_event,
+    should_disarm_on_failsafe,
+)
+from sitl.model.arducopter_motors import (
+    GROUND_IDLE,
+    SHUT_DOWN,
+    UNLIMITED,
+    SpoolState,
+    output_logic,
+)
 from sitl.model.arducopter_params import (
-    FIRMWARE_DEFAULTS,
     air_density_ratio,
     density_compensation_gain,
     params_with,
     stored_value,
     vehicle_params,
 )
+from sitl.model.arducopter_vehicle import RC_CHANNEL_COUNT
 
-__all__ = [
-    "ARMING_DELAY_SEC",
-    "LAND_WITH_DELAY",
-    "RC_CHANNEL_COUNT",
-    "CopterFirmware",
-    "FirmwareOutput",
-    "SimulatedVehicle",
-    "receiver_channels",
-    "simulated_vehicle",
-]
+__all__ = ["ARMING_DELAY_SEC", "LAND_WITH_DELAY", "MODES", "CopterFirmware", "FirmwareOutput"]
 
-RC_CHANNEL_COUNT = 18
 ARMING_DELAY_SEC = 2.0  # ArduCopter/config.h ARMING_DELAY_SEC: motors held after arming
 LAND_WITH_DELAY = 4.0  # ArduCopter/config.h LAND_WITH_DELAY_MS: the failsafe LAND's pause
 THROTTLE_ZERO_DEBOUNCE = 0.4  # radio.cpp THROTTLE_ZERO_DEBOUNCE_TIME_MS
 LAND_DETECTOR_TRIGGER = 1.0  # land_detector.cpp LAND_DETECTOR_TRIGGER_SEC
 FS_COUNTER = 3  # radio.cpp: low-throttle frames before the failsafe
 _UINT16_MAX = 65535
-_MAV_SEVERITY_CRITICAL = 2
-_MAV_SEVERITY_WARNING = 4
-_MAV_SEVERITY_INFO = 6
-_SHUT_DOWN, _GROUND_IDLE, _SPOOLING_UP, _UNLIMITED, _SPOOLING_DOWN = (
-    "SHUT_DOWN",
-    "GROUND_IDLE",
-    "SPOOLING_UP",
-    "THROTTLE_UNLIMITED",
-    "SPOOLING_DOWN",
-)
 MODES = {"STABILIZE": 0, "RTL": 6, "LAND": 9}
-
-
-def receiver_channels(params: Mapping[str, float], sticks: Mapping[str, int]) -> tuple[int, ...]:
-    """The 18 PWM values a receiver delivers for transmitter sticks {roll, pitch, throttle,
-    yaw} (each on its RCMAP channel); other channels of its 8 read 1500, 9-18 nothing (0)."""
-    values = [1500] * 8 + [0] * (RC_CHANNEL_COUNT - 8)
-    for stick in ("roll", "pitch", "throttle", "yaw"):
-        values[int(params[f"RCMAP_{stick.upper()}"]) - 1] = int(sticks[stick])
-    return tuple(values)
 
 
 @dataclass(frozen=True)
@@ -174,7 +162,7 @@ class CopterFirmware:
         self.land_complete = True
         self._landed_since: float | None = None
         self._auto_disarm_begin = now
-        self.spool = _SHUT_DOWN
+        self.spool = SHUT_DOWN
         self._spin_up_ratio = 0.0
         self._thrust_max_ramp = 0.0
         self._throttle = 0.0  # the attitude controller's throttle demand (pre-compensation)
@@ -313,27 +301,19 @@ class CopterFirmware:
         if self.failsafe_radio == on:
             return
         self.failsafe_radio = on
-        if not on:
-            self._text(_MAV_SEVERITY_WARNING, "Radio Failsafe Cleared")
-            return
-        if self._should_disarm_on_failsafe():
-            self._text(_MAV_SEVERITY_WARNING, "Radio Failsafe - Disarming")
-            self._disarm()
-            return
-        self._text(_MAV_SEVERITY_WARNING, "Radio Failsafe")
-        if self.params["FS_THR_ENABLE"] == 3:  # FS_THR_ENABLED_ALWAYS_LAND
-            self._set_mode_land_with_pause(now)
-        else:  # RTL, SmartRTL, Brake: each needs a position this vehicle has not
-            self._text(_MAV_SEVERITY_WARNING, "Mode change to RTL failed: requires position")
-            self._set_mode_land_with_pause(now)
+        disarm = on and should_disarm_on_failsafe(
+            self.in_arming_delay, self.mode, self.throttle_zero, self.land_complete
+        )
+        self._apply(radio_failsafe_event(on, self.params["FS_THR_ENABLE"], disarm), now)
 
-    def _should_disarm_on_failsafe(self) -> bool:
-        """Copter::should_disarm_on_failsafe."""
-        if self.in_arming_delay:
-            return True
-        if self.mode == "STABILIZE":
-            return self.throttle_zero or self.land_complete
-        return self.land_complete
+    def _apply(self, action: FailsafeAction, now: float) -> None:
+        """A failsafe event's announcement and action (sitl/model/arducopter_failsafe.py)."""
+        for severity, text in action.texts:
+            self._text(severity, text)
+        if action.disarm:
+            self._disarm()
+        if action.land:
+            self._set_mode_land_with_pause(now)
 
     # --- modes and arming -------------------------------------------------------------------
     def _set_mode_land_with_pause(self, now: float) -> None:
@@ -350,7 +330,7 @@ class CopterFirmware:
     def set_mode(self, name: str, now: float) -> bool:
         """A GCS mode change (Copter::set_mode): STABILIZE and LAND; RTL needs a position."""
         if name == "RTL":
-            self._text(_MAV_SEVERITY_WARNING, "Mode change to RTL failed: requires position")
+            self._text(MAV_SEVERITY_WARNING, "Mode change to RTL failed: requires position")
             return False
         if name not in ("STABILIZE", "LAND"):
             return False
@@ -365,7 +345,7 @@ class CopterFirmware:
         if checks and self.params["ARMING_CHECK"] != 0:
             failures = self._arm_failures()
             for reason in failures:
-                self._text(_MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
+                self._text(MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
             if failures:
                 return False
         self.armed = True
@@ -374,7 +354,7 @@ class CopterFirmware:
         self.auto_armed = False
         self._home_altitude = self._altitude
         self._auto_disarm_begin = now
-        self._text(_MAV_SEVERITY_INFO, "Arming motors")
+        self._text(MAV_SEVERITY_INFO, "Arming motors")
         return True
 
     def _arm_failures(self) -> list[str]:
@@ -419,7 +399,7 @@ class CopterFirmware:
 
     def _disarm(self) -> None:
         if self.armed:
-            self._text(_MAV_SEVERITY_INFO, "Disarming motors")
+            self._text(MAV_SEVERITY_INFO, "Disarming motors")
         self.armed = False
         self.in_arming_delay = False
         self.auto_armed = False
@@ -444,7 +424,7 @@ class CopterFirmware:
         if self.mode == "LAND" and self.land_pause and now - self._land_start >= LAND_WITH_DELAY:
             self.land_pause = False
         self._update_land_detector(now)
-        if self.mode == "LAND" and self.land_complete and self.spool == _GROUND_IDLE:
+        if self.mode == "LAND" and self.land_complete and self.spool == GROUND_IDLE:
             self._disarm()  # ModeLand::nogps_run: disarm once landed and idling
         self._auto_disarm_check(now)
 
@@ -460,65 +440,26 @@ class CopterFirmware:
 
     def _desired_spool(self) -> str:
         if not self.armed:
-            return _SHUT_DOWN
+            return SHUT_DOWN
         if self.mode == "STABILIZE":  # ModeStabilize::run
-            return _GROUND_IDLE if self.throttle_zero else _UNLIMITED
+            return GROUND_IDLE if self.throttle_zero else UNLIMITED
         # ModeLand::nogps_run
         if not self.auto_armed or self.land_complete:
-            return _GROUND_IDLE
-        return _UNLIMITED
+            return GROUND_IDLE
+        return UNLIMITED
 
     def _output_logic(self, desired: str, dt: float) -> None:
-        """AP_MotorsMulticopter::output_logic, integrated over dt (the firmware steps
-        1/(MOT_SPOOL_TIME loop_rate) per loop)."""
+        """The motors' spool logic over dt (`arducopter_motors.output_logic`)."""
         interlock = self.armed and not self.in_arming_delay
-        if not interlock:
-            desired, self.spool = _SHUT_DOWN, _SHUT_DOWN
-        step = dt / max(self.params["MOT_SPOOL_TIME"], 0.05)
-        spin_min = self.params["MOT_SPIN_MIN"]
-        idle_ratio = self.params["MOT_SPIN_ARM"] / spin_min if spin_min > 0 else 0.0
-        if self.spool == _SHUT_DOWN:
-            self._spin_up_ratio = 0.0
-            self._thrust_max_ramp = 0.0
-            if desired != _SHUT_DOWN:
-                self.spool = _GROUND_IDLE
-        elif self.spool == _GROUND_IDLE:
-            if desired == _SHUT_DOWN:
-                self._spin_up_ratio -= step
-                if self._spin_up_ratio <= 0.0:
-                    self._spin_up_ratio, self.spool = 0.0, _SHUT_DOWN
-            elif desired == _UNLIMITED:
-                self._spin_up_ratio += step
-                if self._spin_up_ratio >= 1.0:
-                    self._spin_up_ratio, self.spool = 1.0, _SPOOLING_UP
-            else:
-                delta = idle_ratio - self._spin_up_ratio
-                self._spin_up_ratio += min(max(delta, -step), step)
-            self._thrust_max_ramp = 0.0
-        elif self.spool == _SPOOLING_UP:
-            if desired != _UNLIMITED:
-                self.spool = _SPOOLING_DOWN
-            else:
-                self._thrust_max_ramp += step
-                if self._thrust_max_ramp >= min(self._throttle, 1.0):
-                    self._thrust_max_ramp, self.spool = 1.0, _UNLIMITED
-        elif self.spool == _UNLIMITED:
-            if desired != _UNLIMITED:
-                self.spool = _SPOOLING_DOWN
-            self._thrust_max_ramp = 1.0
-        elif self.spool == _SPOOLING_DOWN:
-            if desired == _UNLIMITED:
-                self.spool = _SPOOLING_UP
-            else:
-                down = self.params["MOT_SPOOL_TIM_DN"] or self.params["MOT_SPOOL_TIME"]
-                self._thrust_max_ramp -= dt / max(down, 0.05)
-                if self._thrust_max_ramp <= 0.0:
-                    self._thrust_max_ramp, self.spool = 0.0, _GROUND_IDLE
+        self.spool, self._spin_up_ratio, self._thrust_max_ramp = output_logic(
+            SpoolState(self.spool, self._spin_up_ratio, self._thrust_max_ramp),
+            desired, dt, interlock, self._throttle, self.params,
+        )  # fmt: skip
 
     def _throttle_lower_limit(self) -> bool:
         """limit.throttle_lower: motors idle or stopped, or no throttle asked for; LAND on
         the ground counts (its altitude controller drives the throttle to its minimum)."""
-        if self.spool in (_SHUT_DOWN, _GROUND_IDLE):
+        if self.spool in (SHUT_DOWN, GROUND_IDLE):
             return True
         if self.mode == "LAND":
             return self._on_ground and not self.land_pause
@@ -527,13 +468,13 @@ class CopterFirmware:
     def _update_land_detector(self, now: float) -> None:
         """Copter::update_land_detector, with the physics' resting flag standing in for the
         accelerometer and vertical speed tests; STABILIZE clears the flag as in
-        ModeStabilize::run (THROTTLE_UNLIMITED and not at the lower limit)."""
+        ModeStabilize::run (THROTTLEUNLIMITED and not at the lower limit)."""
         if not self.armed:
             self.land_complete, self._landed_since = True, None
             return
         lower = self._throttle_lower_limit()
         if self.land_complete:
-            if self.mode == "STABILIZE" and self.spool == _UNLIMITED and not lower:
+            if self.mode == "STABILIZE" and self.spool == UNLIMITED and not lower:
                 self.land_complete = False
             self._landed_since = None
             return
@@ -573,25 +514,25 @@ class CopterFirmware:
             yaw_rate = self._vp.pilot_yaw_rate * self._control_in("yaw")
         if self.mode == "STABILIZE":
             pilot = pilot_desired_throttle(int(self._control_in("throttle")), self._vp)
-            if self.spool in (_SHUT_DOWN, _GROUND_IDLE):
+            if self.spool in (SHUT_DOWN, GROUND_IDLE):
                 pilot = 0.0
             if self._vp.angle_boost:
                 pilot = angle_boost(pilot, roll, pitch)
             self._throttle = min(max(pilot, 0.0), 1.0)
-        elif self._desired_spool() != _UNLIMITED:
+        elif self._desired_spool() != UNLIMITED:
             self._throttle = 0.0
         return roll, pitch, yaw_rate
 
     def output(self) -> FirmwareOutput:
         """The motors' targets after the last `update`."""
-        spool_limit = 0.0 if self.spool in (_SHUT_DOWN, _GROUND_IDLE) else self._thrust_max_ramp
+        spool_limit = 0.0 if self.spool in (SHUT_DOWN, GROUND_IDLE) else self._thrust_max_ramp
         limit = min(spool_limit * self.compensation, 1.0)
         roll, pitch, yaw_rate = self._targets
         climb: float | None = None
         throttle = 0.0
         if self.mode == "STABILIZE":
             throttle = min(self._throttle * self.compensation, limit)
-        elif self.armed and self._desired_spool() == _UNLIMITED:
+        elif self.armed and self._desired_spool() == UNLIMITED:
             climb = 0.0 if self.land_pause else -self._land_descent_speed()
         return FirmwareOutput(
             armed=self.armed,
@@ -635,62 +576,3 @@ class CopterFirmware:
 
     def _text(self, severity: int, text: str) -> None:
         self.texts.append((severity, text))
-
-
-@dataclass(frozen=True)
-class SimulatedVehicle:
-    """One simulated vehicle's truth from a world config (`simulated_vehicle`).
-
-    params: its full parameter table.  receiver: its receiver's 18 channel values, or None.
-    thrust_max: N, the true full-throttle thrust.  model: the STABILIZE model of `params`
-    with the density compensation (what the fast simulation's vehicles fly).
-    compensation: the motors' air-density gain at sim.field_elevation.
-    """
-
-    params: Mapping[str, float]
-    receiver: tuple[int, ...] | None
-    thrust_max: float
-    model: ArduCopterParams
-    compensation: float
-
-
-class _WorldLike(Protocol):
-    """The sections `simulated_vehicle` reads (a WorldConfig or the ground station's Config)."""
-
-    @property
-    def sim(self) -> SimConfig: ...
-
-    @property
-    def vehicles(self) -> Sequence[VehicleConfig]: ...
-
-
-def simulated_vehicle(cfg: _WorldLike, index: int) -> SimulatedVehicle:
-    """Vehicle `index`'s truth: sim.vehicles[index] (missing = an entry with nothing set:
-    firmware defaults, no receiver), SYSID_THISMAV = vehicles[index].sysid, thrust_max from
-    sim.vehicles[index].thrust_max, else sim.thrust_max[index], else vehicles[index]; the
-    propulsion's curve sim.vehicles[index].thrust_expo (default 0.65) against MOT_THST_EXPO."""
-    entry = cfg.sim.vehicles[index] if index < len(cfg.sim.vehicles) else SimVehicleConfig()
-    thrust = entry.thrust_max
-    if thrust is None and cfg.sim.thrust_max is not None:
-        thrust = cfg.sim.thrust_max[index]
-    if thrust is None:
-        thrust = cfg.vehicles[index].thrust_max
-    params = params_with({**entry.params, "SYSID_THISMAV": cfg.vehicles[index].sysid})
-    receiver = None
-    if entry.receiver is not None:
-        r = entry.receiver
-        sticks = {"roll": r.roll, "pitch": r.pitch, "throttle": r.throttle, "yaw": r.yaw}
-        receiver = receiver_channels(params, sticks)
-    gain = density_compensation_gain(air_density_ratio(cfg.sim.field_elevation))
-    true_expo = (
-        FIRMWARE_DEFAULTS["MOT_THST_EXPO"] if entry.thrust_expo is None else entry.thrust_expo
-    )
-    model = vehicle_params(params, thrust)
-    mismatch = None if true_expo == model.thrust_expo else true_expo
-    return SimulatedVehicle(
-        params=params,
-        receiver=receiver,
-        thrust_max=thrust,
-        model=replace(model, compensation=gain, true_thrust_expo=mismatch),
-        compensation=gain,
-    )

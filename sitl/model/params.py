@@ -13,7 +13,7 @@ from typing import Protocol
 
 from sitl.config import RcChannelConfig, SimConfig, SystemConfig, VehicleConfig
 from sitl.model.arducopter import ArduCopterParams, BatteryParams, RcChannelMap
-from sitl.model.arducopter_firmware import simulated_vehicle
+from sitl.model.arducopter_vehicle import simulated_vehicle
 from sitl.model.elastic import ElasticParams
 from sitl.model.rigid import RigidParams
 
@@ -66,7 +66,7 @@ def arducopter_params(v: VehicleConfig, thrust_max: float | None = None) -> Ardu
 
 def vehicle_params(cfg: WorldSections) -> tuple[ArduCopterParams, ArduCopterParams]:
     """The simulated vehicles' truth: each vehicle's firmware model from `sim.vehicles`
-    (`arducopter_firmware.simulated_vehicle`: its parameters, thrust and air density)."""
+    (`arducopter_vehicle.simulated_vehicle`: its parameters, thrust and air density)."""
     return simulated_vehicle(cfg, 0).model, simulated_vehicle(cfg, 1).model
 
 

@@ -10,15 +10,13 @@ J ω' = d1 T1 S(n) n1 + d2 T2 S(n) n2, and (7) reads M_T T = b with
 
 with c = n1ᵀ n2, a = S(n) n1, b = S(n) n2 (gravity cancels).
 
-For speed the vector field works on a flat sequence of 24 floats (hand-written float
-arithmetic, the 2x2 solve of (7) in closed form): the order is that of (2),
-``(p, v, n, ω, p1, p2, v1, v2)`` -- see `to_flat` / `from_flat`. The `RigidState` functions
-are thin wrappers for tests and callers who prefer arrays.
-
-`compiled` makes numba versions (nopython, cached on disk) of these same functions; the
-worlds step with `rk4_project_step`, RK4 and the projection in one compiled call (the same
-arithmetic in the same order, IEEE without fast-math, so the same results as the Python
-functions: tests/sitl/model/test_rigid.py compares them).
+The equations are kernels (sitl/kernels.py) on a flat state of 24 floats (hand-written float
+arithmetic, the 2x2 solve of (7) in closed form), in the order of (2),
+``(p, v, n, ω, p1, p2, v1, v2)`` -- see `to_flat` / `from_flat`: `derivative_flat` (6),
+`tensions_flat` (7), `project_flat` (the projection onto (1)) and `step_flat` (one RK4 step,
+sitl/model/rk4.py, then the projection), each compiled by its ``compiled_*`` builder. The
+`RigidState` functions (`derivative`, `cable_tensions`, `project`) are thin wrappers over the
+compiled kernels for tests and callers who prefer arrays.
 """
 
 from __future__ import annotations
@@ -27,18 +25,21 @@ import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from sitl.model.compiled import compiled
+from sitl.kernels import compiled
+from sitl.model.rk4 import rk4_step
 
 __all__ = [
     "RigidParams",
     "RigidState",
     "cable_directions",
     "cable_tensions",
+    "compiled_derivative",
+    "compiled_project",
     "compiled_step",
+    "compiled_tensions",
     "derivative",
     "derivative_flat",
     "equilibrium",
@@ -46,8 +47,7 @@ __all__ = [
     "plant_constants",
     "project",
     "project_flat",
-    "rk4_project_step",
-    "rk4_step_flat",
+    "step_flat",
     "tensions_flat",
     "to_flat",
 ]
@@ -133,13 +133,33 @@ def from_flat(x: Sequence[float]) -> RigidState:
     )
 
 
+def _tension_matrix(
+    nx: float, ny: float, nz: float, n1x: float, n1y: float, n1z: float,
+    n2x: float, n2y: float, n2z: float, c: Sequence[float],
+) -> tuple[float, float, float]:  # fmt: skip
+    """(A11, A22, A12): M_T / m of (7), corrected, for bar axis n and cable directions n_i."""
+    _g, im, iJ, im1, im2, _l1, _l2, d1, d2 = c
+    # a = S(n) n1, b = S(n) n2
+    ax = ny * n1z - nz * n1y
+    ay = nz * n1x - nx * n1z
+    az = nx * n1y - ny * n1x
+    bx = ny * n2z - nz * n2y
+    by = nz * n2x - nx * n2z
+    bz = nx * n2y - ny * n2x
+    A11 = im1 + im + d1 * d1 * iJ * (ax * ax + ay * ay + az * az)
+    A22 = im2 + im + d2 * d2 * iJ * (bx * bx + by * by + bz * bz)
+    A12 = im * (n1x * n2x + n1y * n2y + n1z * n2z) + d1 * d2 * iJ * (ax * bx + ay * by + az * bz)
+    return A11, A22, A12
+
+
 def _tensions(x: Sequence[float], u: Sequence[float], c: Sequence[float]) -> tuple[float, ...]:
-    """The tensions of (7), corrected: (T1, T2, n1x, n1y, n1z, n2x, n2y, n2z)."""
+    """The tensions of (7), corrected, with what the vector field needs besides: (T1, T2,
+    n1x, n1y, n1z, n2x, n2y, n2z, S(ω) n (3))."""
     (
         px, py, pz, vx, vy, vz, nx, ny, nz, wx, wy, wz,
         p1x, p1y, p1z, p2x, p2y, p2z, v1x, v1y, v1z, v2x, v2y, v2z,
     ) = x[:24]  # fmt: skip
-    _g, im, iJ, im1, im2, l1, l2, d1, d2 = c
+    _g, _im, _iJ, im1, im2, l1, l2, d1, d2 = c
     u1x, u1y, u1z, u2x, u2y, u2z = u
     # cable unit vectors n_i of (3)
     il1 = 1.0 / l1
@@ -161,18 +181,9 @@ def _tensions(x: Sequence[float], u: Sequence[float], c: Sequence[float]) -> tup
     r2x = v2x - vx - d2 * sx
     r2y = v2y - vy - d2 * sy
     r2z = v2z - vz - d2 * sz
-    # a = S(n) n1, b = S(n) n2
-    ax = ny * n1z - nz * n1y
-    ay = nz * n1x - nx * n1z
-    az = nx * n1y - ny * n1x
-    bx = ny * n2z - nz * n2y
-    by = nz * n2x - nx * n2z
-    bz = nx * n2y - ny * n2x
     ww = wx * wx + wy * wy + wz * wz
     # M_T / m and b / m of (7), corrected
-    A11 = im1 + im + d1 * d1 * iJ * (ax * ax + ay * ay + az * az)
-    A22 = im2 + im + d2 * d2 * iJ * (bx * bx + by * by + bz * bz)
-    A12 = im * (n1x * n2x + n1y * n2y + n1z * n2z) + d1 * d2 * iJ * (ax * bx + ay * by + az * bz)
+    A11, A22, A12 = _tension_matrix(nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z, c)
     b1 = (
         im1 * (n1x * u1x + n1y * u1y + n1z * u1z)
         + (r1x * r1x + r1y * r1y + r1z * r1z) * il1
@@ -186,7 +197,7 @@ def _tensions(x: Sequence[float], u: Sequence[float], c: Sequence[float]) -> tup
     idet = 1.0 / (A11 * A22 - A12 * A12)
     T1 = (A22 * b1 - A12 * b2) * idet
     T2 = (A11 * b2 - A12 * b1) * idet
-    return (T1, T2, n1x, n1y, n1z, n2x, n2y, n2z)
+    return (T1, T2, n1x, n1y, n1z, n2x, n2y, n2z, sx, sy, sz)
 
 
 def tensions_flat(
@@ -199,64 +210,19 @@ def tensions_flat(
 
 
 def derivative_flat(
-    t: float, x: Sequence[float], u: Sequence[float], c: Sequence[float]
+    x: Sequence[float], u: Sequence[float], c: Sequence[float]
 ) -> tuple[float, ...]:
     """The vector field Z(z, u) of (6) on the flat state (24 floats, order of `to_flat`).
 
     u: the vehicles' input forces (u1, u2) as 6 floats, N, world frame.  c: `plant_constants`.
-    The tensions of (7) are computed inline (the same arithmetic as `tensions_flat`).
     """
     (
-        px, py, pz, vx, vy, vz, nx, ny, nz, wx, wy, wz,
-        p1x, p1y, p1z, p2x, p2y, p2z, v1x, v1y, v1z, v2x, v2y, v2z,
+        _px, _py, _pz, vx, vy, vz, nx, ny, nz, _wx, _wy, _wz,
+        _p1x, _p1y, _p1z, _p2x, _p2y, _p2z, v1x, v1y, v1z, v2x, v2y, v2z,
     ) = x[:24]  # fmt: skip
-    g, im, iJ, im1, im2, l1, l2, d1, d2 = c
+    g, im, iJ, im1, im2, _l1, _l2, d1, d2 = c
     u1x, u1y, u1z, u2x, u2y, u2z = u
-    # cable unit vectors n_i of (3)
-    il1 = 1.0 / l1
-    il2 = 1.0 / l2
-    n1x = (p1x - px - d1 * nx) * il1
-    n1y = (p1y - py - d1 * ny) * il1
-    n1z = (p1z - pz - d1 * nz) * il1
-    n2x = (p2x - px - d2 * nx) * il2
-    n2y = (p2y - py - d2 * ny) * il2
-    n2z = (p2z - pz - d2 * nz) * il2
-    # S(ω) n
-    sx = wy * nz - wz * ny
-    sy = wz * nx - wx * nz
-    sz = wx * ny - wy * nx
-    # relative velocities v_i - (v + d_i S(ω) n)
-    r1x = v1x - vx - d1 * sx
-    r1y = v1y - vy - d1 * sy
-    r1z = v1z - vz - d1 * sz
-    r2x = v2x - vx - d2 * sx
-    r2y = v2y - vy - d2 * sy
-    r2z = v2z - vz - d2 * sz
-    # a = S(n) n1, b = S(n) n2
-    ax = ny * n1z - nz * n1y
-    ay = nz * n1x - nx * n1z
-    az = nx * n1y - ny * n1x
-    bx = ny * n2z - nz * n2y
-    by = nz * n2x - nx * n2z
-    bz = nx * n2y - ny * n2x
-    ww = wx * wx + wy * wy + wz * wz
-    # M_T / m and b / m of (7), corrected
-    A11 = im1 + im + d1 * d1 * iJ * (ax * ax + ay * ay + az * az)
-    A22 = im2 + im + d2 * d2 * iJ * (bx * bx + by * by + bz * bz)
-    A12 = im * (n1x * n2x + n1y * n2y + n1z * n2z) + d1 * d2 * iJ * (ax * bx + ay * by + az * bz)
-    b1 = (
-        im1 * (n1x * u1x + n1y * u1y + n1z * u1z)
-        + (r1x * r1x + r1y * r1y + r1z * r1z) * il1
-        + d1 * ww * (nx * n1x + ny * n1y + nz * n1z)
-    )
-    b2 = (
-        im2 * (n2x * u2x + n2y * u2y + n2z * u2z)
-        + (r2x * r2x + r2y * r2y + r2z * r2z) * il2
-        + d2 * ww * (nx * n2x + ny * n2y + nz * n2z)
-    )
-    idet = 1.0 / (A11 * A22 - A12 * A12)
-    T1 = (A22 * b1 - A12 * b2) * idet
-    T2 = (A11 * b2 - A12 * b1) * idet
+    T1, T2, n1x, n1y, n1z, n2x, n2y, n2z, sx, sy, sz = _tensions(x, u, c)
     # bar: m v' = T1 n1 + T2 n2 - m g e3
     fx = T1 * n1x + T2 * n2x
     fy = T1 * n1y + T2 * n2y
@@ -277,44 +243,12 @@ def derivative_flat(
     )  # fmt: skip
 
 
-def rk4_step_flat(
-    x: Sequence[float],
-    u0: Sequence[float],
-    u_half: Sequence[float],
-    u1: Sequence[float],
-    h: float,
-    c: Sequence[float],
-) -> list[float]:
-    """One classical RK4 step of (6) of length h (not projected; see `project_flat`).
-
-    u0, u_half, u1: the inputs (6 floats, N) at the step's start, middle and end.
-    """
-    f = derivative_flat
-    hh = 0.5 * h
-    k1 = f(0.0, x, u0, c)
-    k2 = f(0.0, [a + hh * b for a, b in zip(x, k1, strict=True)], u_half, c)
-    k3 = f(0.0, [a + hh * b for a, b in zip(x, k2, strict=True)], u_half, c)
-    k4 = f(0.0, [a + h * b for a, b in zip(x, k3, strict=True)], u1, c)
-    h6 = h / 6.0
-    return [
-        a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
-        for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
-    ]
-
-
-def _impulse_matrix(n, e1, e2, c):
+def _impulse_matrix(
+    n: tuple[float, ...], e1: float, e2: float, c: Sequence[float]
+) -> tuple[float, float]:
     """Solve (M_T/m) Λ = (e1, e2) for the constraint impulses Λ along the cable directions."""
     nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z = n
-    _g, im, iJ, im1, im2, _l1, _l2, d1, d2 = c
-    ax = ny * n1z - nz * n1y
-    ay = nz * n1x - nx * n1z
-    az = nx * n1y - ny * n1x
-    bx = ny * n2z - nz * n2y
-    by = nz * n2x - nx * n2z
-    bz = nx * n2y - ny * n2x
-    A11 = im1 + im + d1 * d1 * iJ * (ax * ax + ay * ay + az * az)
-    A22 = im2 + im + d2 * d2 * iJ * (bx * bx + by * by + bz * bz)
-    A12 = im * (n1x * n2x + n1y * n2y + n1z * n2z) + d1 * d2 * iJ * (ax * bx + ay * by + az * bz)
+    A11, A22, A12 = _tension_matrix(nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z, c)
     idet = 1.0 / (A11 * A22 - A12 * A12)
     return (A22 * e1 - A12 * e2) * idet, (A11 * e2 - A12 * e1) * idet
 
@@ -414,27 +348,28 @@ def project_flat(x: Sequence[float], c: Sequence[float]) -> list[float]:
     ]  # fmt: skip
 
 
-def _forces_flat(forces: np.ndarray) -> list[float]:
-    f = np.asarray(forces, dtype=float).reshape(2, 3)
-    return [float(a) for a in f.ravel()]
+def _forces_flat(forces: np.ndarray) -> tuple[float, ...]:
+    f = np.asarray(forces, dtype=float).reshape(6)
+    return tuple(f.tolist())
 
 
 def cable_tensions(state: RigidState, forces: np.ndarray, params: RigidParams) -> np.ndarray:
     """(2,) cable tensions T1, T2 (N) of (7), corrected; forces (2, 3) N on the vehicles."""
-    return np.array(tensions_flat(to_flat(state), _forces_flat(forces), plant_constants(params)))
+    x = np.array(to_flat(state))
+    return np.array(compiled_tensions()(x, _forces_flat(forces), plant_constants(params)))
 
 
 def derivative(t: float, state: RigidState, forces: np.ndarray, params: RigidParams) -> RigidState:
     """The vector field Z(z, u) of (6) with (7), corrected, as a RigidState of derivatives
-    (p -> p', v -> v', n -> n', omega -> ω', p_uav -> v_i, v_uav -> v_i')."""
-    return from_flat(
-        derivative_flat(t, to_flat(state), _forces_flat(forces), plant_constants(params))
-    )
+    (p -> p', v -> v', n -> n', omega -> ω', p_uav -> v_i, v_uav -> v_i'); t is not used
+    (the field is autonomous)."""
+    x = np.array(to_flat(state))
+    return from_flat(compiled_derivative()(x, _forces_flat(forces), plant_constants(params)))
 
 
 def project(state: RigidState, params: RigidParams) -> RigidState:
     """The state projected onto the constraint set (1) (see `project_flat`)."""
-    return from_flat(project_flat(to_flat(state), plant_constants(params)))
+    return from_flat(compiled_project()(np.array(to_flat(state)), plant_constants(params)))
 
 
 def cable_directions(state: RigidState, params: RigidParams) -> np.ndarray:
@@ -472,57 +407,51 @@ def equilibrium(
     return state, forces
 
 
-def _rk4_project(
-    x: Sequence[float],
+def step_flat(
+    x: np.ndarray,
     u0: Sequence[float],
     u_half: Sequence[float],
     u1: Sequence[float],
     h: float,
     c: Sequence[float],
 ) -> np.ndarray:
-    """`rk4_step_flat` then `project_flat` on 24 floats, as array loops (compiled below)."""
-    f = derivative_flat
-    hh = 0.5 * h
-    y: Any = np.empty(24)  # a float sequence to the flat functions
-    k1 = f(0.0, x, u0, c)
-    for i in range(24):
-        y[i] = x[i] + hh * k1[i]
-    k2 = f(0.0, y, u_half, c)
-    for i in range(24):
-        y[i] = x[i] + hh * k2[i]
-    k3 = f(0.0, y, u_half, c)
-    for i in range(24):
-        y[i] = x[i] + h * k3[i]
-    k4 = f(0.0, y, u1, c)
-    h6 = h / 6.0
-    for i in range(24):
-        y[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    """One RK4 step of (6) (`sitl.model.rk4.rk4_step` with `derivative_flat`) and the
+    projection onto (1) (`project_flat`) of the flat state x (24,); u0, u_half, u1: the
+    inputs (6 floats, N) at the step's start, middle and end. Returns a new (24,) array."""
+    z = project_flat(rk4_step(x, u0, u_half, u1, h, c), c)
     out = np.empty(24)
-    z = project_flat(y, c)
     for i in range(24):
         out[i] = z[i]
     return out
 
 
 @functools.cache
+def compiled_derivative() -> Callable[..., tuple[float, ...]]:
+    """`derivative_flat` compiled (x (24,) array, u 6 floats, c `plant_constants`)."""
+    tensions = compiled(_tensions, _tension_matrix=compiled(_tension_matrix))
+    return compiled(derivative_flat, _tensions=tensions)
+
+
+@functools.cache
+def compiled_tensions() -> Callable[..., tuple[float, float]]:
+    """`tensions_flat` compiled."""
+    tensions = compiled(_tensions, _tension_matrix=compiled(_tension_matrix))
+    return compiled(tensions_flat, _tensions=tensions)
+
+
+@functools.cache
+def compiled_project() -> Callable[..., list[float]]:
+    """`project_flat` compiled (x (24,) array, c `plant_constants`) -> 24 floats."""
+    impulses = compiled(_impulse_matrix, _tension_matrix=compiled(_tension_matrix))
+    return compiled(project_flat, _impulse_matrix=impulses)
+
+
+@functools.cache
 def compiled_step() -> Callable[..., np.ndarray]:
-    """The compiled `_rk4_project`: (x (24,) array, u0, u_half, u1 (6 floats each, N), h s,
+    """The compiled `step_flat`: (x (24,) array, u0, u_half, u1 (6 floats each, N), h s,
     c `plant_constants` tuple) -> (24,) array. Built on first use."""
     return compiled(
-        _rk4_project,
-        derivative_flat=compiled(derivative_flat),
-        project_flat=compiled(project_flat, _impulse_matrix=compiled(_impulse_matrix)),
+        step_flat,
+        rk4_step=compiled(rk4_step, derivative=compiled_derivative()),
+        project_flat=compiled_project(),
     )
-
-
-def rk4_project_step(
-    x: Sequence[float] | np.ndarray,
-    u0: Sequence[float],
-    u_half: Sequence[float],
-    u1: Sequence[float],
-    h: float,
-    c: Sequence[float],
-) -> np.ndarray:
-    """One RK4 step of (6) and the projection onto (1) (`rk4_step_flat` + `project_flat`),
-    compiled: the same numbers. x: (24,) array; returns a new (24,) array."""
-    return compiled_step()(x, u0, u_half, u1, h, c)

@@ -34,13 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl.model.arducopter_firmware import (
-    MODES,
-    CopterFirmware,
-    FirmwareOutput,
-    receiver_channels,
-)
+from sitl.model.arducopter_firmware import MODES, CopterFirmware, FirmwareOutput
 from sitl.model.arducopter_params import PARAM_TYPES, params_with
+from sitl.model.arducopter_vehicle import receiver_channels
 from sitl.protocol.signing import SignedMAVLink
 
 __all__ = [

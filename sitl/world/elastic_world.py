@@ -21,10 +21,9 @@ Per vehicle, the RC override goes through sitl/model/arducopter.py exactly as in
 
 Inputs are held over each RK4 step (thrust at the step's start time: the battery drains by
 ~3e-6 per step). The plant's state is kept as its 36 flat floats and stepped by the compiled
-`elastic.rk4_step_flat` then numpy's `elastic.project_rotation` (together `elastic.step_flat`,
-the same numbers as `elastic.step`). The RC handling, the thrust model, the headings and the
-mocap truth run as small compiled kernels on plain floats (`world_kernels`; their plain
-Python is the same arithmetic, tests compare the two and the numpy functions). World frame
+`elastic_kernels.step_flat` then numpy's `elastic.project_rotation` (together `elastic.step_flat`,
+the numbers of `elastic.step`). The RC handling, the thrust model, the headings and the
+mocap truth run as small compiled kernels on plain floats (`world_kernels`). World frame
 z up, SI units; headings are ENU yaw (about +z from +x).
 """
 
@@ -38,7 +37,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mocap.geometry import quat_from_axes_xz, quat_from_z_heading
-from sitl.model import elastic
+from sitl.kernels import compiled, uncompiled
+from sitl.model import elastic, elastic_kernels
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
@@ -48,10 +48,10 @@ from sitl.model.arducopter import (
     stabilize_constants,
     stabilize_floats,
     thrust_constants,
+    thrust_direction_floats,
     thrust_floats,
 )
-from sitl.model.compiled import compiled
-from sitl.model.elastic import rk4_step_flat
+from sitl.model.elastic_kernels import step_flat
 from sitl.model.rigid import RigidParams
 from sitl.world.rigid_world import BODIES, Impulse
 
@@ -157,7 +157,7 @@ class ElasticWorld:
         for vp in params.vehicles:
             consts += thrust_constants(vp, params.battery)
         self._c = np.array(consts, dtype=float)
-        self._u = np.zeros(14)  # the step's inputs, `elastic.inputs_flat` order
+        self._u = np.zeros(elastic.N_INPUTS)  # the step's inputs, `elastic.inputs_flat` order
         self._rd = self._u[2:8].reshape(2, 3)  # the target directions r_di, in the inputs
         self._rd[:] = (0.0, 0.0, 1.0)
         self._s = np.zeros(_S_SIZE)
@@ -322,8 +322,8 @@ class ElasticWorld:
 
     def cable_forces(self) -> np.ndarray:
         """(2, 3) f_i of T (1), N, world: the force of cable i on the load (compiled
-        `elastic.cable_forces_flat`, the numbers of `elastic.cable_forces`)."""
-        return elastic.compiled_cable_forces()(self._x, self._c).reshape(2, 3)
+        `elastic_kernels.cable_forces_flat`, as `elastic.cable_forces`)."""
+        return elastic_kernels.compiled_cable_forces()(self._x, self._c).reshape(2, 3)
 
     def truth_array(self) -> np.ndarray:
         """A new (3, 7) array of the true poses, rows bar, uav1, uav2: position (m) then
@@ -346,23 +346,17 @@ class ElasticWorld:
 
 
 # --- the world's kernels ---------------------------------------------------------------------
-# Plain Python on the world's arrays (x the plant's 36 floats, u its 14 inputs, s `_s`, c `_c`,
+# Plain Python on the world's arrays (x the plant's 36 floats, u its 20 inputs, s `_s`, c `_c`,
 # vc the vehicles' `arducopter.stabilize_constants`), compiled in `_compiled_kernels`.
 
 
 def _direction(s: np.ndarray, u: np.ndarray, x: np.ndarray, i: int) -> None:
-    """r_d of vehicle i = `arducopter.thrust_direction(roll, pitch, heading)` in floats, its
-    numpy arithmetic term for term (the same bits), into u; with double-integrator robots
-    also r_i = r_d in x."""
-    roll, pitch = s[_TILT + 2 * i], s[_TILT + 2 * i + 1]
-    h = s[_HEAD + i]
-    ch, sh = math.cos(h), math.sin(h)
-    cr, sr = math.cos(roll), math.sin(roll)
-    a = -math.sin(pitch) * cr
+    """r_d of vehicle i (`arducopter.thrust_direction_floats` of its tilt targets and
+    heading) into u; with double-integrator robots also r_i = r_d in x."""
     k = 2 + 3 * i
-    u[k] = (a * ch + sr * sh) + 0.0
-    u[k + 1] = (a * sh + sr * -ch) + 0.0
-    u[k + 2] = (a * 0.0 + sr * 0.0) + math.cos(pitch) * cr
+    u[k], u[k + 1], u[k + 2] = thrust_direction_floats(
+        s[_TILT + 2 * i], s[_TILT + 2 * i + 1], s[_HEAD + i]
+    )
     if s[_DI] != 0.0:
         x[30 + 3 * i] = u[k]
         x[31 + 3 * i] = u[k + 1]
@@ -396,13 +390,13 @@ def _rk4_step(
 ) -> np.ndarray:
     """One step from t of length h before the projection of R_L: the thrusts T_i at t
     (`arducopter.thrust_floats`, held over the step) into u, the plant's RK4
-    (`elastic.rk4_step_flat`), then each heading at its RC rate (r_d follows). Returns the
+    (`elastic_kernels.step_flat`), then each heading at its RC rate (r_d follows). Returns the
     new (36,) state (R_L still to project: `elastic.project_rotation`)."""
     ft = t - c[_T0]
     for i in range(2):
         k = _THRUST + 5 * i
         u[i] = thrust_floats(s[_THR + i], ft, c[k], c[k + 1], c[k + 2], c[k + 3], c[k + 4])
-    out = rk4_step_flat(x, u, h, c)
+    out = step_flat(x, u, u, u, h, c)
     for i in range(2):
         if s[_YAW + i] != 0.0:
             s[_HEAD + i] += s[_YAW + i] * h
@@ -432,19 +426,20 @@ Kernels = tuple[Callable[..., np.ndarray], Callable[..., None], Callable[..., No
 def world_kernels(plain: bool = False) -> Kernels:
     """The world's kernels: rk4_step (x, u, s, c, t, h) -> the new x before the projection,
     set_rc (s, u, x, vc, i, raw roll, pitch, throttle, yaw) and truth (x, s, out (3, 7)):
-    compiled (built on first use), or plain Python."""
+    compiled (built on first use), or their uncompiled selves (`sitl.kernels.uncompiled`)."""
+    kernels = _compiled_kernels()
     if plain:
-        return _rk4_step, _set_rc, _truth_poses
-    return _compiled_kernels()
+        return tuple(uncompiled(k) for k in kernels)  # type: ignore[return-value]
+    return kernels
 
 
 @functools.cache
 def _compiled_kernels() -> Kernels:
-    direction = compiled(_direction)
+    direction = compiled(_direction, thrust_direction_floats=compiled(thrust_direction_floats))
     step = compiled(
         _rk4_step,
         thrust_floats=compiled_thrust(),
-        rk4_step_flat=elastic.compiled_rk4(),
+        step_flat=elastic_kernels.compiled_step(),
         _direction=direction,
     )
     set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _direction=direction)

@@ -17,7 +17,7 @@ import numpy as np
 
 from mocap.frames import PoseFrame
 from mocap.geometry import quat_from_rotvec, quat_multiply
-from sitl.model.compiled import compiled
+from sitl.kernels import compiled
 from sitl.world.rigid_world import BODIES, World
 
 __all__ = ["SimMocapSource", "SimVehicleLinks", "compiled_pose_noise", "pose_noise"]

@@ -6,8 +6,8 @@ Forces on the plant are u_i = T_i r_i: thrust T_i (N, from the throttle, the thr
 the battery) along the thrust direction r_i (unit vector, world frame z up), which turns
 toward the target direction r_d (from the roll/pitch targets and the held heading) as
 r' = k_θ S(S(r) r_d) r = k_θ (r_d − (r_dᵀ r) r), (36). The state is integrated with
-fixed-step RK4 on flat float lists (see sitl/model/rigid.py) and projected onto (1) after every
-step. Battery flight time is the time since the world was created (t − t0).
+fixed-step RK4 on the flat state and projected onto (1) after every step (sitl/model/rigid.py
+`step_flat`). Battery flight time is the time since the world was created (t − t0).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, quat_of_axis
+from sitl.kernels import compiled, uncompiled
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
@@ -29,20 +30,19 @@ from sitl.model.arducopter import (
     stabilize_constants,
     stabilize_floats,
     thrust_constants,
+    thrust_direction_floats,
     thrust_floats,
 )
-from sitl.model.compiled import compiled
-from sitl.model.floats import compiled_hypot
 from sitl.model.rigid import (
     RigidParams,
     RigidState,
+    compiled_project,
     compiled_step,
+    compiled_tensions,
     equilibrium,
     from_flat,
     plant_constants,
-    project_flat,
-    rk4_project_step,
-    tensions_flat,
+    step_flat,
     to_flat,
 )
 
@@ -115,7 +115,8 @@ class World:
         dirs = np.asarray(dirs, dtype=float).reshape(2, 3)
         dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
         s = np.zeros(_SIZE)
-        s[:30] = project_flat(to_flat(initial), self._c) + [float(a) for a in dirs.ravel()]
+        s[:24] = compiled_project()(np.array(to_flat(initial)), self._c)
+        s[24:30] = dirs.ravel()
         s[_HEAD : _HEAD + 2] = params.headings
         s[_RD : _RD + 6] = (0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
         self._s = s
@@ -229,10 +230,10 @@ class World:
         else:
             i = BODIES.index(imp.body) - 1
             base, mass = 18 + 3 * i, rp.vehicle_masses[i]
-        x = self._s[:24].tolist()
+        x = self._s[:24].copy()
         for k in range(3):
             x[base + k] += float(imp.impulse[k]) / mass
-        self._s[:24] = project_flat(x, self._c)
+        self._s[:24] = compiled_project()(x, self._c)
 
     # --- outputs ----------------------------------------------------------------------------
     @property
@@ -275,8 +276,8 @@ class World:
 
     def tensions(self) -> np.ndarray:
         """(2,) the cable tensions T1, T2 (N) of (7) now."""
-        u = [float(a) for a in self.forces().ravel()]
-        return np.array(tensions_flat(self._s[:30].tolist(), u, self._c))
+        u = tuple(self.forces().ravel().tolist())
+        return np.array(compiled_tensions()(self._s[:24].copy(), u, self._c))
 
     @property
     def state_view(self) -> np.ndarray:
@@ -314,17 +315,12 @@ class World:
 
 
 def _target_direction(s: np.ndarray, i: int) -> None:
-    """r_d of vehicle i = arducopter.thrust_direction(roll, pitch, heading), in floats
-    (tested equal), into s."""
-    roll, pitch = s[_TILT + 2 * i], s[_TILT + 2 * i + 1]
-    h = s[_HEAD + i]
-    ch, sh = math.cos(h), math.sin(h)
-    cr, sr = math.cos(roll), math.sin(roll)
-    a = -math.sin(pitch) * cr
+    """r_d of vehicle i (`arducopter.thrust_direction_floats` of its tilt targets and
+    heading) into s."""
     k = _RD + 3 * i
-    s[k] = a * ch + sr * sh
-    s[k + 1] = a * sh - sr * ch
-    s[k + 2] = math.cos(pitch) * cr
+    s[k], s[k + 1], s[k + 2] = thrust_direction_floats(
+        s[_TILT + 2 * i], s[_TILT + 2 * i + 1], s[_HEAD + i]
+    )
 
 
 def _set_rc(s: np.ndarray, vc: np.ndarray, i: int, r: int, p: int, t: int, y: int) -> None:
@@ -422,22 +418,26 @@ Kernels = tuple[Callable[..., float], Callable[..., None], Callable[..., None], 
 def world_kernels(plain: bool = False) -> Kernels:
     """The world's kernels: advance (state, constants, t, t_end) -> t, set_rc (state,
     stabilize constants, i, raw roll, pitch, throttle, yaw), set_rc_pair (both vehicles' raw
-    fields) and truth (state, out (3, 7)): compiled (built on first use), or plain Python."""
+    fields) and truth (state, out (3, 7)): compiled (built on first use), or their uncompiled
+    selves (`sitl.kernels.uncompiled`)."""
+    kernels = _compiled_kernels()
     if plain:
-        return _advance, _set_rc, _set_rc_pair, _truth_poses
-    return _compiled_kernels()
+        return tuple(uncompiled(k) for k in kernels)  # type: ignore[return-value]
+    return kernels
 
 
 @functools.cache
 def _compiled_kernels() -> Kernels:
-    direction = compiled(_target_direction)
-    world_step = compiled(_world_step, _turn=compiled(_turn), rk4_project_step=compiled_step())
+    direction = compiled(
+        _target_direction, thrust_direction_floats=compiled(thrust_direction_floats)
+    )
+    world_step = compiled(_world_step, _turn=compiled(_turn), step_flat=compiled_step())
     thrust = compiled(_thrust, thrust_floats=compiled_thrust())
     step = compiled(_step, _thrust=thrust, _world_step=world_step, _target_direction=direction)
     axes = compiled(quat_from_axes_xz)
     truth = compiled(
         _truth_poses,
-        quat_of_axis=compiled(quat_of_axis, quat_from_axes_xz=axes, _hypot=compiled_hypot()),
+        quat_of_axis=compiled(quat_of_axis, quat_from_axes_xz=axes),
         quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
     )
     set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _target_direction=direction)
@@ -469,7 +469,7 @@ def _world_step(
     r11 = _turn(r01, rd1, k * h)
     T1m = 0.5 * (Ta0 + Tb0)
     T2m = 0.5 * (Ta1 + Tb1)
-    y = rk4_project_step(
+    y = step_flat(
         x[:24],
         (Ta0 * r00[0], Ta0 * r00[1], Ta0 * r00[2], Ta1 * r01[0], Ta1 * r01[1], Ta1 * r01[2]),
         (T1m * rm0[0], T1m * rm0[1], T1m * rm0[2], T2m * rm1[0], T2m * rm1[1], T2m * rm1[2]),

@@ -1,5 +1,7 @@
 """mocap.geometry's plain-float helpers compiled with numba (as the kernels that call them
-compile them, `sitl.model.compiled.compiled`) give the plain-Python results bit for bit."""
+compile them, `sitl.kernels.compiled`) against the same helpers run as Python: the same IEEE
+operations; sin, cos, atan2, asin and the C library's hypot (CPython has its own) may differ
+in the last bit, so 1e-15 absolute on unit quaternions and angles (a few ulps)."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import numpy as np
 import pytest
 
 from mocap import geometry as g
-from sitl.model.compiled import compiled
+from sitl.kernels import compiled
 
 
 def _unit(v: np.ndarray) -> tuple[float, ...]:
@@ -38,10 +40,6 @@ def _cases(rng: np.random.Generator) -> dict[str, tuple]:
     }
 
 
-def _bits(v: object) -> bytes:
-    return np.asarray(v, dtype=float).tobytes()
-
-
 @pytest.mark.parametrize("name", sorted(_cases(np.random.default_rng(0))))
 def test_compiled_helper_equals_plain(name: str) -> None:
     f = getattr(g, name)
@@ -54,5 +52,5 @@ def test_compiled_helper_equals_plain(name: str) -> None:
     rng = np.random.default_rng(1)
     for _ in range(200):
         args = _cases(rng)[name]
-        assert _bits(c(*args)) == _bits(f(*args)), args
+        np.testing.assert_allclose(c(*args), f(*args), rtol=1e-15, atol=2e-15, err_msg=str(args))
     assert math.isfinite(np.sum(f(*_cases(rng)[name])))

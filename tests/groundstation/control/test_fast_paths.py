@@ -14,6 +14,7 @@ from groundstation.control.pid_law import (
     LawModel,
     PidGains,
     PidLaw,
+    bar_shares,
     sat,
     setpoint_frame,
 )
@@ -35,16 +36,19 @@ MODEL = LawModel(9.81, (1.442, 1.442), (1.4, 1.4), (1.0, -1.0), 0.2)
 def _matrix_law(law: PidLaw, xi, x: SystemState, sp: Setpoint, rate: SetpointRate):
     """(10)-(11), (43) in the matrix form of Remark 1: e = R^T (p_i - p_i*), u = R u^pd."""
     R = setpoint_frame(sp.n)
-    p_star = law.vehicle_setpoints(sp)
-    v_star = law.vehicle_velocity_setpoints(rate)
+    d, l_ = np.asarray(MODEL.attachments), np.asarray(MODEL.cable_lengths)
+    e3 = np.array([0.0, 0.0, 1.0])
+    p_star = sp.p + d[:, None] * R[:, 0] + l_[:, None] * e3  # Remark 1, (8)
+    v_star = rate.v + d[:, None] * rate.n_dot
     e, f = (x.p_uav - p_star) @ R, (x.v_uav - v_star) @ R
-    m, mz = np.asarray(MODEL.vehicle_masses), law._mz
+    m = np.asarray(MODEL.vehicle_masses)
+    mz = m + bar_shares(MODEL.attachments) * MODEL.bar_mass  # m_i + s_i m^ of (9)
     scale = np.column_stack((m, m, mz))
     kp, kd = np.asarray(EXPERIMENT_GAINS.kp), np.asarray(EXPERIMENT_GAINS.kd)
     sp_, sd_ = np.asarray(EXPERIMENT_SATURATION.p), np.asarray(EXPERIMENT_SATURATION.d)
     pd = (-scale * (kp * sat(e, sp_) + kd * sat(f, sd_))) @ R.T
     lift = mz * sat(EXPERIMENT_GAINS.ki_z * xi, EXPERIMENT_SATURATION.i_z)
-    return law.feedforward() + pd + lift[:, None] * np.array([0.0, 0.0, 1.0])
+    return (mz * MODEL.gravity)[:, None] * e3 + pd + lift[:, None] * e3  # u* of (9) + ...
 
 
 def test_pid_step_equals_the_matrix_form_of_remark_1() -> None:

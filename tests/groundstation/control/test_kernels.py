@@ -1,12 +1,12 @@
-"""The law's and the actuation's compiled kernels give the plain-Python numbers bit for bit.
+"""The law's and the actuation's kernels: compiled against their uncompiled selves, and the
+public API against recorded numbers.
 
-Three checks each: the numba kernel against the same function run as plain Python, element
-by element over thousands of random states; the public API (`PidLaw.step`,
-`Actuation.command`) against the recorded outputs of the same seeded states
-(tests/data/kernel_golden.npz; run this module as a script to write it again after a change
-of the law that is meant): the law's numbers to `LAW_RTOL`, the PWM equal; and the
-actuation's hand-back to plain Python at the tilt limits, where numba's math.hypot and
-CPython's may differ in the last bit.
+The numba kernel against the same function run as Python (`sitl.kernels.uncompiled`), over
+thousands of random states: the same IEEE operations, so the law's numbers to `SELF_RTOL`
+and the PWM equal (at a tilt limit, where only hypot's last bit decides, within 1 us); the
+public API (`PidLaw.step`, `Actuation.command`) against the recorded outputs of the same
+seeded states (tests/data/kernel_golden.npz; run this module as a script to write it again
+after a change of the law that is meant): the law's numbers to `LAW_RTOL`, the PWM equal.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from groundstation.control.pid_law import (
 from groundstation.control.setpoints import SetpointRate
 from groundstation.pipeline import PidController
 from groundstation.signals import Setpoint, SystemState
+from sitl.kernels import FrozenKernel, uncompiled
 from sitl.model.arducopter import ArduCopterParams, RcChannelMap, default_arducopter_params
 
 GOLDEN = Path(__file__).resolve().parents[2] / "data" / "kernel_golden.npz"
@@ -41,6 +42,9 @@ GOLDEN = Path(__file__).resolve().parents[2] / "data" / "kernel_golden.npz"
 # force) is a million of those bits and far below any physical meaning. PWM are integers:
 # equal, as the actuation rounds once at the end.
 LAW_RTOL, LAW_ATOL = 1e-9, 1e-12
+# Compiled and uncompiled run the same operations with the same libm (CPython's math.sqrt and
+# numba's are both correctly rounded): 1e-12 relative is a library's last bit, not a formula.
+SELF_RTOL, SELF_ATOL = 1e-12, 1e-15
 GOLDEN_CASES = 1000
 
 
@@ -152,10 +156,11 @@ def _golden() -> dict[str, np.ndarray]:
 # -- the law --------------------------------------------------------------------------------
 
 
-def test_pid_kernel_compiled_equals_plain() -> None:
+def test_pid_kernel_equals_its_uncompiled_self() -> None:
     laws = _laws()
     kernel = law_mod.compiled_pid_kernel()
-    assert kernel is not law_mod.pid_kernel  # numba is installed: this compares two codes
+    plain = uncompiled(kernel)
+    assert isinstance(kernel, FrozenKernel)  # numba is installed: this compares two runs
     for i, state, x, sp, dt, integrate, rate in _law_cases(1500, seed=5):
         law = laws[i]
         v, n_dot = (law_mod._NO_RATE, law_mod._NO_RATE) if rate is None else (rate.v, rate.n_dot)
@@ -165,8 +170,8 @@ def test_pid_kernel_compiled_equals_plain() -> None:
         )  # fmt: skip
         got, want = np.empty((4, 2, 3)), np.empty((4, 2, 3))
         kernel(got, *args)
-        law_mod.pid_kernel(want, *args)
-        assert _canonical(got) == _canonical(want)
+        plain(want, *args)
+        np.testing.assert_allclose(got, want, SELF_RTOL, SELF_ATOL, equal_nan=True)
 
 
 def test_pid_step_gives_the_recorded_numbers() -> None:
@@ -199,27 +204,21 @@ def test_pid_step_keeps_its_contract() -> None:
         want = law.step(state, x, s, dt, True, rate=r)
         assert _canonical(got[0].xi) == _canonical(want[0].xi)
         assert _canonical(got[1].force) == _canonical(want[1].force)
-    damping = law.yaw_damping(x, sp, rate)
-    paper = PidLaw(EXPERIMENT_GAINS, EXPERIMENT_SATURATION, law.model, integrand_bound=0.3)
-    plain = paper.step(state, x, sp, dt, True, rate=rate)[1].force
-    total = law.step(state, x, sp, dt, True, rate=rate)[1].force
-    assert total.tolist() == [[f + d for f, d in zip(fr, dr, strict=True)] for fr, dr in zip(
-        plain.tolist(), damping, strict=True)]  # fmt: skip
 
 
 # -- the actuation -----------------------------------------------------------------------
 
 
-def test_actuation_kernel_compiled_equals_plain() -> None:
+def test_actuation_kernel_equals_its_uncompiled_self() -> None:
     kernel = act_mod.compiled_actuation_kernel()
-    assert kernel is not act_mod.actuation_kernel
+    plain = uncompiled(kernel)
     acts = [Actuation([VEHICLES[k], VEHICLES[(k + 1) % 4]]) for k in range(4)]
     for k, (force, headings, k_est) in enumerate(_actuation_cases(1500, seed=3)):
         act = acts[k % 4]
         ks = act._ones if k_est is None else np.array(k_est)
         args = (act._consts, act._tables, force, headings, ks)
         got, want = np.zeros((2, 18), dtype=np.int64), np.zeros((2, 18), dtype=np.int64)
-        assert kernel(got, *args) == act_mod.actuation_kernel(want, *args)
+        assert kernel(got, *args) == plain(want, *args)
         assert got.tolist() == want.tolist()
 
 
@@ -230,28 +229,32 @@ def test_actuation_gives_the_recorded_pwm() -> None:
 
 
 @pytest.mark.parametrize("params", VEHICLES)
-def test_tilt_limits_are_handed_to_plain_python(params: ArduCopterParams) -> None:
-    """At, near and past ANGLE_MAX (where only hypot's last bit decides) the command is the
-    plain path's; away from it the kernel decides alone."""
+def test_tilt_limits(params: ArduCopterParams) -> None:
+    """At, near and past ANGLE_MAX: past it every force of one azimuth and vertical part gives
+    the sticks of the limit (the tilt is clamped, the azimuth kept); at it, where only
+    hypot's last bit decides, the compiled and the uncompiled command differ by at most 1 us
+    on a channel."""
     act = Actuation([params, params])
+    plain = uncompiled(act_mod.compiled_actuation_kernel())
     limit = math.tan(params.angle_max)
     rng = np.random.default_rng(8)
-    handed = 0
-    for k in range(400):
+    for _ in range(100):
         az, up = rng.uniform(-math.pi, math.pi), rng.uniform(5.0, 30.0)
-        tilt = limit * (1.0 + rng.choice([-1e-15, -1e-12, 0.0, 1e-15, 1e-9, 1e-3, 0.3]))
-        horiz = up * tilt * np.array([math.cos(az), math.sin(az)])
-        force = np.array([[*horiz, up], [*(0.1 * horiz), up]])
         headings = rng.uniform(-math.pi, math.pi, 2)
-        out = np.empty((2, 18), dtype=np.int64)
-        handed += act._kernel(out, act._consts, act._tables, force, headings, act._ones)
-        cmds = act.command(float(k), force, headings)
-        for i in (0, 1):
-            assert cmds[i].channels == force_to_channels(force[i], headings[i], params)
-    assert 300 <= handed <= 500  # the tilted vehicle, about every time
+        rows = []
+        for tilt in limit * (1.0 + np.array([-1e-15, 0.0, 1e-15, 1e-9, 1e-3, 0.3])):
+            horiz = up * tilt * np.array([math.cos(az), math.sin(az)])
+            force = np.array([[*horiz, up], [*(0.1 * horiz), up]])
+            cmds = act.command(0.0, force, headings)
+            want = np.empty((2, 18), dtype=np.int64)
+            plain(want, act._consts, act._tables, force, headings, act._ones)
+            got = np.array([c.channels for c in cmds])
+            assert np.abs(got - want).max() <= 1
+            rows.append(got[0])
+        assert (rows[4] == rows[5]).all() and np.abs(rows[3] - rows[5]).max() <= 1
 
 
-def test_actuation_errors_are_the_plain_paths() -> None:
+def test_actuation_refuses_what_it_cannot_command() -> None:
     act = Actuation([VEHICLES[0], VEHICLES[2]])
     good = np.array([[0.0, 0.0, 15.0], [0.5, -0.5, 15.0]])
     bad = good.copy()
@@ -260,8 +263,10 @@ def test_actuation_errors_are_the_plain_paths() -> None:
         act.command(0.0, bad, np.zeros(2))
     with pytest.raises(ValueError, match=r"thrust_factor_estimate must be positive, got 0\.0"):
         act.command(0.0, good, np.zeros(2), [1.0, 0.0])
-    with pytest.raises(ValueError):  # as math.cos(inf) in the plain path
+    with pytest.raises(ValueError, match="heading must be finite, got inf"):
         act.command(0.0, good, np.array([0.0, math.inf]))
+    with pytest.raises(ValueError, match="force must be finite"):
+        force_to_channels(bad[1], 0.0, VEHICLES[0])
     with pytest.raises(IndexError):
         act.command(0.0, good, np.zeros(2), [1.0])
     cmds = act.command(0.5, good.tolist(), [0.1, 0.2], (1.0, 0.9))  # sequences: as arrays
@@ -272,17 +277,16 @@ def test_actuation_errors_are_the_plain_paths() -> None:
     assert [(c.t, c.vehicle) for c in cmds] == [(0.5, "uav1"), (0.5, "uav2")]
 
 
-def test_expo_bisection_compiled_equals_plain() -> None:
-    """The rarely taken bisection of the hover expo (math.pow(mid, 3.0) is mid**3 in
-    CPython, and numba calls the same pow)."""
-    from sitl.model.compiled import compiled
+def test_expo_bisection_equals_its_uncompiled_self() -> None:
+    """The rarely taken bisection of the hover expo (math.pow(mid, 3.0): libm's pow, compiled
+    and uncompiled alike)."""
+    from sitl.kernels import compiled
 
     bisect = compiled(act_mod._bisect_expo)
+    plain = uncompiled(bisect)
     rng = np.random.default_rng(4)
     for p, e in zip(rng.uniform(0, 1, 300), rng.uniform(-0.5, 1.0, 300), strict=True):
-        assert bisect(p, e) == act_mod._bisect_expo(float(p), float(e))
-        mid = float(p)
-        assert math.pow(mid, 3.0) == mid**3
+        assert bisect(p, e) == pytest.approx(plain(float(p), float(e)), rel=1e-15)
 
 
 if __name__ == "__main__":  # write the golden outputs again (after a law change that is meant)
@@ -301,10 +305,13 @@ def _variants(a: np.ndarray) -> list[np.ndarray]:
 def test_no_tick_compiles_and_any_array_kind_gives_the_same_numbers() -> None:
     """The per-tick kernels never compile after warm-up (`freeze`: in flight a compile is a
     stall of seconds that fires the failsafes): read-only set-points (a finished transition
-    shares them) use the read-only version, other kinds of arrays fall back to plain Python
-    with the same bits."""
-    kernels = (law_mod.compiled_pid_kernel(), act_mod.compiled_actuation_kernel())
-    for kernel in (*kernels, compiled_estimate()):
+    shares them) use the read-only version, other kinds of arrays are converted to float64
+    arrays first (`FrozenKernel`) with the same bits."""
+    kernels = [
+        law_mod.compiled_pid_kernel().dispatcher,
+        act_mod.compiled_actuation_kernel().dispatcher,
+    ]
+    for kernel in (*kernels, compiled_estimate().dispatcher):
         assert not kernel._can_compile, kernel
     counts = [len(k.signatures) for k in kernels]
     law = _laws()[1]

@@ -11,11 +11,10 @@ from groundstation.control.setpoints import Target, TransitionLimits, setpoint_a
 from groundstation.signals import SystemState
 from sitl.model.rigid import (
     RigidParams,
-    derivative_flat,
+    compiled_step,
     equilibrium,
     from_flat,
     plant_constants,
-    project_flat,
     to_flat,
 )
 
@@ -26,10 +25,12 @@ LIMITS = TransitionLimits(max_speed=0.25, max_yaw_rate=0.3, min_duration=2.0)
 
 
 def run(law: PidLaw, xi0: np.ndarray, targets, duration: float, dt: float = 0.01):
-    """RK4 on the plant with the law sampled every dt; returns final state, xi, and min z."""
+    """RK4 on the plant (`step_flat`) with the law sampled every dt; returns final state, xi,
+    and min z."""
     c = plant_constants(PLANT)
     s0, _ = equilibrium(PLANT, np.array(targets[0].position), np.array(targets[0].direction))
-    x = to_flat(s0)
+    x = np.array(to_flat(s0))
+    step = compiled_step()
     st = law.initial_state(xi0)
     z_min = np.inf
     for k in range(round(duration / dt)):
@@ -41,22 +42,8 @@ def run(law: PidLaw, xi0: np.ndarray, targets, duration: float, dt: float = 0.01
         )
         sp = setpoint_at(t, targets, LIMITS)
         st, out = law.step(st, state, sp, dt, rate=setpoint_rate_at(t, targets, LIMITS))
-        u = [float(f) for f in out.force.ravel()]
-
-        def f(xx, t=t, u=u):
-            return derivative_flat(t, xx, u, c)
-
-        k1 = f(x)
-        k2 = f([a + dt / 2 * b for a, b in zip(x, k1, strict=True)])
-        k3 = f([a + dt / 2 * b for a, b in zip(x, k2, strict=True)])
-        k4 = f([a + dt * b for a, b in zip(x, k3, strict=True)])
-        x = project_flat(
-            [
-                a + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
-            ],
-            c,
-        )
+        u = tuple(out.force.ravel().tolist())
+        x = step(x, u, u, u, dt, c)  # RK4 with the force held over the tick, then (1)
     return from_flat(x), st.xi, z_min
 
 

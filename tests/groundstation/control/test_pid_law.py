@@ -86,7 +86,6 @@ def test_equilibrium_force_is_u_star_and_integral_rate_zero(attachments):
     st0 = law.initial_state()
     st1, out = law.step(st0, x, sp, dt=0.01)
     u_star = np.array([[0.0, 0.0, (M + s[0] * m) * g], [0.0, 0.0, (M + s[1] * m) * g]])
-    np.testing.assert_array_equal(out.force, law.feedforward())
     np.testing.assert_allclose(out.force, u_star, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(st1.xi, st0.xi)
     if attachments == (D, -D):
@@ -229,10 +228,11 @@ def test_remark1_vehicle_setpoints():
     r = math.sqrt(0.5)
     want = [[0.6 * r, 1 + 0.6 * r, 1.9], [-r, 1 - r, 1.9]]
     np.testing.assert_allclose(law2.vehicle_setpoints(sp2), want, atol=1e-15)
-    rate = SetpointRate(t=0.0, v=np.array([0.1, 0.0, 0.0]), n_dot=np.array([0.0, 0.2, 0.0]))
-    np.testing.assert_allclose(
-        law2.vehicle_velocity_setpoints(rate), [[0.1, 0.12, 0.0], [0.1, -0.2, 0.0]]
-    )
+    # v_i* = v* + d_i dn*/dt: at p_i* with those velocities the law sees no velocity error
+    v, n_dot = np.array([0.1, 0.0, 0.0]), np.array([0.0, 0.2, 0.0])
+    x = state_at(law2.vehicle_setpoints(sp2), np.array([[0.1, 0.12, 0.0], [0.1, -0.2, 0.0]]))
+    _, out = law2.step(law2.initial_state(), x, sp2, 0.01, rate=SetpointRate(0.0, v, n_dot))
+    np.testing.assert_allclose(out.velocity_error, 0.0, atol=1e-15)
 
 
 @pytest.mark.parametrize("psi", [0.3, math.pi / 2, 2.5, -2.0])

@@ -109,7 +109,7 @@ def test_running_phase_statistics_equal_the_summary_of_the_whole_history() -> No
 def test_cable_angle_kernel_equals_its_plain_python() -> None:
     """The history's compiled per-tick kernel (cable angles from vertical, bar p and n)."""
     from groundstation.sim.rigid import bar_and_cable_angle
-    from sitl.model.compiled import compiled
+    from sitl.kernels import compiled
 
     kernel = compiled(bar_and_cable_angle)
     rng = np.random.default_rng(8)

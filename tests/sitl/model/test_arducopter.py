@@ -299,47 +299,35 @@ def _overrides(params: ArduCopterParams, rng: np.random.Generator) -> list[list[
     return out
 
 
-def test_stabilize_floats_and_its_kernel_equal_stabilize_targets_exactly():
-    from sitl.model.arducopter import (
-        compiled_stabilize,
-        override_value,
-        stabilize_constants,
-        stabilize_floats,
-    )
+def test_stabilize_kernel_equals_its_uncompiled_self():
+    """`stabilize_targets` (the compiled `stabilize_floats`) against the same code run as
+    Python: the same IEEE operations and libm's tan / atan / cos / hypot, which numba and
+    CPython both call (asserted to 1e-12 relative: a library's last bit, not a formula)."""
+    from sitl.kernels import uncompiled
+    from sitl.model.arducopter import compiled_stabilize, override_value, stabilize_constants
 
-    kernel = compiled_stabilize()
+    plain = uncompiled(compiled_stabilize())
     rng = np.random.default_rng(4)
     for params in _variants():
-        c = stabilize_constants(params)
-        ca = np.array(c)
+        c = np.array(stabilize_constants(params))
         for ch in _overrides(params, rng):
             tg = stabilize_targets(ch, params)
-            want = (tg.roll, tg.pitch, tg.throttle, tg.yaw_rate)
             raw = [override_value(ch, m) for m in (params.roll, params.pitch)]
             raw += [override_value(ch, m) for m in (params.throttle, params.yaw)]
-            assert stabilize_floats(*raw, c) == want, ch
-            assert kernel(*raw, ca) == want, ch
+            want = plain(*raw, c)
+            got = (tg.roll, tg.pitch, tg.throttle, tg.yaw_rate)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15, err_msg=str(ch))
 
 
-def test_thrust_floats_compiled_equal_delivered_thrust_exactly():
-    """With and without a true thrust curve (whose (1 - e)^2 is CPython's pow, not x*x)."""
+def test_thrust_kernel_equals_its_uncompiled_self():
+    """With and without a true thrust curve: `delivered_thrust` (the compiled `thrust_floats`)
+    against the same code run as Python (only +, *, / and sqrt: equal to 1e-12 relative)."""
     from dataclasses import replace
 
-    from sitl.model.arducopter import (
-        actuator_root,
-        actuator_thrust,
-        thrust_constants,
-        thrust_floats,
-        thrust_fraction,
-    )
-    from sitl.model.compiled import compiled
+    from sitl.kernels import uncompiled
+    from sitl.model.arducopter import compiled_thrust, thrust_constants
 
-    kernel = compiled(
-        thrust_floats,
-        actuator_thrust=compiled(actuator_thrust),
-        actuator_root=compiled(actuator_root),
-        thrust_fraction=compiled(thrust_fraction),
-    )
+    plain = uncompiled(compiled_thrust())
     battery = BatteryParams(0.03, 12.6, 10.5, 15.0)
     rng = np.random.default_rng(5)
     for vp in (
@@ -351,5 +339,5 @@ def test_thrust_floats_compiled_equal_delivered_thrust_exactly():
         for throttle, t in zip(
             rng.uniform(-0.1, 1.1, 5000), rng.uniform(-5, 3000, 5000), strict=True
         ):
-            want = delivered_thrust(float(throttle), float(t), vp, battery)
-            assert kernel(float(throttle), float(t), *c) == want
+            got = delivered_thrust(float(throttle), float(t), vp, battery)
+            assert got == pytest.approx(plain(float(throttle), float(t), *c), rel=1e-12, abs=1e-15)

@@ -9,7 +9,7 @@ import pytest
 
 from sitl.config import ConfigError, load_world_config
 from sitl.model.arducopter import stabilize_targets
-from sitl.model.arducopter_firmware import CopterFirmware, simulated_vehicle
+from sitl.model.arducopter_firmware import CopterFirmware
 from sitl.model.arducopter_params import (
     FIRMWARE_DEFAULTS,
     FORCE_MAP_PARAMS,
@@ -22,6 +22,7 @@ from sitl.model.arducopter_params import (
     stored_value,
     vehicle_params,
 )
+from sitl.model.arducopter_vehicle import simulated_vehicle
 
 
 def test_defaults_are_arducopters():

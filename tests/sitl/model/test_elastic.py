@@ -3,21 +3,16 @@
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from sitl.kernels import uncompiled
 from sitl.model import elastic as el
-from sitl.model.compiled import compiled
-from sitl.model.elastic import fma
+from sitl.model import elastic_kernels as ek
 
 G = 9.81
-ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_table1_defaults() -> None:
@@ -222,73 +217,59 @@ def _random_case(rng: np.random.Generator, trial: int) -> tuple:
     return x, u, p
 
 
-def test_flat_step_is_step_bit_for_bit() -> None:
-    """The flat functions (plain Python) and the compiled kernels give exactly the numbers of
-    the numpy `derivative`, `cable_forces` and `step` (numpy's einsum order, its matmul's fused
-    multiply-adds), over random states with and without ground contact; a state at rest
-    (ω_L = 0, zero entries in R_L) keeps its signs of zero too."""
+# The compiled kernels and their uncompiled selves run the same IEEE operations (no
+# fast-math); sqrt is correctly rounded in both. 1e-12 relative leaves room for a C library's
+# last bit without hiding a wrong term (those are 1e-3 and larger).
+RTOL, ATOL = 1e-12, 1e-14
+
+
+def test_kernels_equal_their_uncompiled_selves() -> None:
+    """The plant's compiled vector field, step and cable forces against the same functions
+    run as Python (`sitl.kernels.uncompiled`), over random states with and without ground
+    contact, slack and taut cables, both robot models."""
     rng = np.random.default_rng(14)
+    derivative = ek.compiled_derivative()
+    step, forces = ek.compiled_step(), ek.compiled_cable_forces()
+    plain_derivative, plain_step = uncompiled(derivative), uncompiled(step)
+    plain_forces = uncompiled(forces)
     for trial in range(60):
         x, u, p = _random_case(rng, trial)
+        if trial % 6 == 5:
+            p = replace(p, robot_model="double_integrator")
+            u = replace(u, acceleration=rng.normal(size=(2, 3)))
         c, xf, uf = el.plant_constants(p), el.to_flat(x), el.inputs_flat(u)
+        np.testing.assert_allclose(derivative(xf, uf, c), plain_derivative(xf, uf, c), RTOL, ATOL)
+        np.testing.assert_allclose(
+            step(xf, uf, uf, uf, 0.01, c), plain_step(xf, uf, uf, uf, 0.01, c), RTOL, ATOL
+        )
+        np.testing.assert_allclose(forces(xf, c), plain_forces(xf, c), RTOL, ATOL)
+
+
+def test_the_structured_api_wraps_the_kernels() -> None:
+    """`derivative`, `cable_forces` and `step` (held inputs, a batch, inputs as a function
+    of the state) are the flat kernels' numbers, state by state."""
+    rng = np.random.default_rng(3)
+    cases = [_random_case(rng, trial) for trial in (1, 2)]
+    p = cases[0][2]
+    states = [x for x, _, _ in cases]
+    u = cases[0][1]
+    c, uf = el.plant_constants(p), el.inputs_flat(u)
+    for x in states:
+        xf = el.to_flat(x)
         d = el.to_flat(el.derivative(0.0, x, u, p))
-        np.testing.assert_array_equal(el.derivative_flat(xf, uf, c), d)
+        np.testing.assert_array_equal(d, ek.batch_kernels().derivatives(xf[None], uf[None], c)[0])
         f = el.cable_forces(x, p).ravel()
-        np.testing.assert_array_equal(el.cable_forces_flat(xf, c), f)
-        np.testing.assert_array_equal(el.compiled_cable_forces()(xf, c), f)
-        expected = el.to_flat(el.step(x, u, 0.01, p))
-        plain = el.rk4_step_flat(xf, uf, 0.01, c)
-        el.project_rotation(plain)
-        np.testing.assert_array_equal(plain, expected)
-        np.testing.assert_array_equal(el.step_flat(xf, uf, 0.01, c), expected)
-    p = el.table1_params(robot_model="attitude_loop")
-    x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), el.rotation_zyx(0.0, 0.0, 0.3))
-    u = el.ElasticInputs(thrust=np.array([15.0, 14.0]), direction=np.array([[0, 0, 1.0]] * 2))
-    xf, uf, c = el.to_flat(x), el.inputs_flat(u), el.plant_constants(p)
-    for _ in range(3):
-        x, xf = el.step(x, u, 0.01, p), el.step_flat(xf, uf, 0.01, c)
-        np.testing.assert_array_equal(xf, el.to_flat(x))
-        np.testing.assert_array_equal(np.signbit(xf), np.signbit(el.to_flat(x)))
-    back = el.from_flat(xf)
+        np.testing.assert_array_equal(f, ek.compiled_cable_forces()(xf, c))
+        np.testing.assert_array_equal(
+            el.to_flat(el.step(x, u, 0.01, p)), el.step_flat(xf, uf, 0.01, c)
+        )
+    batch = el.step(el.stack_states(states), u, 0.01, p)
+    closed = el.step(el.stack_states(states), lambda t, s: u, 0.01, p)
+    for k, x in enumerate(states):
+        one = el.step(x, u, 0.01, p)
+        for name in ("p_load", "rot_load", "v_robots", "thrust_dirs"):
+            np.testing.assert_array_equal(getattr(batch, name)[k], getattr(one, name))
+            np.testing.assert_allclose(getattr(closed, name)[k], getattr(one, name), RTOL, ATOL)
+    back = el.from_flat(el.to_flat(states[0]))
     for name in ("p_load", "v_load", "rot_load", "w_load", "p_robots", "v_robots"):
-        np.testing.assert_array_equal(getattr(back, name), getattr(x, name))
-
-
-def test_fma_rounds_once() -> None:
-    """`fma` and its compiled twin round a b + c once: (1 + 2⁻⁵²)(1 - 2⁻⁵²) - 1 is -2⁻¹⁰⁴,
-    which a b + c (two roundings) loses."""
-    a, b = 1.0 + 2.0**-52, 1.0 - 2.0**-52
-    assert a * b - 1.0 == 0.0
-    assert el.fma(a, b, -1.0) == -(2.0**-104)
-    assert el.fma(2.0, 3.0, 1.0) == 7.0 and math.copysign(1.0, el.fma(-0.0, 1.0, -0.0)) == -1.0
-    twin = compiled(_fma_kernel, fma=el.fused_multiply_add())
-    assert twin(a, b, -1.0) == -(2.0**-104)
-    assert math.copysign(1.0, twin(-0.0, 1.0, -0.0)) == -1.0
-
-
-def _fma_kernel(a: float, b: float, c: float) -> float:
-    return fma(a, b, c)
-
-
-_UNFUSED_CHECK = """
-import numpy as np
-from sitl.model import elastic as el
-from tests.sitl.model.test_elastic import test_flat_step_is_step_bit_for_bit
-assert not el.matmul_fuses()
-test_flat_step_is_step_bit_for_bit()
-print("ok")
-"""
-
-
-def test_flat_step_follows_a_blas_that_does_not_fuse() -> None:
-    """With OpenBLAS's pre-FMA kernels (OPENBLAS_CORETYPE=Prescott) numpy's matmul rounds
-    every product; `matmul_fuses` sees it and the flat step still equals `step` bit for bit."""
-    if not el.matmul_fuses():
-        pytest.skip("numpy's BLAS does not fuse here: the first test covers this machine")
-    env = {**os.environ, "OPENBLAS_CORETYPE": "Prescott", "PYTHONPATH": str(ROOT)}
-    run = subprocess.run(
-        [sys.executable, "-c", _UNFUSED_CHECK], env=env, capture_output=True, text=True, cwd=ROOT
-    )
-    if "AssertionError" in run.stderr and "matmul_fuses" in run.stderr:
-        pytest.skip("numpy's BLAS is not a DYNAMIC_ARCH OpenBLAS (OPENBLAS_CORETYPE ignored)")
-    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]
+        np.testing.assert_array_equal(getattr(back, name), getattr(states[0], name))

@@ -7,11 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from sitl.kernels import uncompiled
 from sitl.model.rigid import (
     RigidParams,
     RigidState,
     cable_directions,
     cable_tensions,
+    compiled_step,
     derivative,
     derivative_flat,
     equilibrium,
@@ -19,8 +21,6 @@ from sitl.model.rigid import (
     plant_constants,
     project,
     project_flat,
-    rk4_project_step,
-    rk4_step_flat,
     to_flat,
 )
 from tests.support import paper_rigid_params
@@ -209,7 +209,7 @@ def test_vector_field_is_tangent_to_constraints(params):
             qdd = dz.v_uav[i] - (dz.v + d * np.cross(dz.omega, s.n) + d * np.cross(s.omega, dz.n))
             assert abs(qdd @ q + qd @ (dz.p_uav[i] - (dz.p + d * dz.n))) < 1e-9
         # the vector field is what derivative_flat returns
-        flat = derivative_flat(0.0, to_flat(s), [float(a) for a in u.ravel()], c)
+        flat = derivative_flat(to_flat(s), tuple(u.ravel().tolist()), c)
         np.testing.assert_allclose(flat, _flat_derivative(s, u, params), atol=1e-14)
 
 
@@ -268,8 +268,10 @@ def test_project_is_mass_weighted_and_idempotent():
         np.testing.assert_allclose(com(s1), com(s0), atol=1e-9)
 
 
-def _rk4(x, u, h, c):
-    return rk4_step_flat(x, u, u, u, h, c)
+def _step(x, u, h, c):
+    """One compiled RK4 step and the projection (`step_flat`), inputs held."""
+    u = tuple(u)
+    return compiled_step()(np.asarray(x, dtype=float), u, u, u, h, c)
 
 
 def test_constraints_hold_over_60_s_with_varying_forces():
@@ -287,7 +289,7 @@ def test_constraints_hold_over_60_s_with_varying_forces():
                 [-1.2 * math.sin(0.9 * t), 1.4 * math.sin(1.7 * t), -0.6 * math.cos(1.1 * t)],
             ]
         )
-        x = project_flat(_rk4(x, [float(a) for a in u.ravel()], h, c), c)
+        x = _step(x, u.ravel().tolist(), h, c)
         if k % 50 == 0:
             worst = max(worst, _residuals(x, params))
     worst = max(worst, _residuals(x, params))
@@ -322,7 +324,7 @@ def _energy_drift(h: float) -> tuple[float, float]:
     h0, _ = H(x)
     drift = 0.0
     for _ in range(round(10.0 / h)):
-        x = project_flat(_rk4(x, u, h, c), c)
+        x = _step(x, u, h, c)
         drift = max(drift, abs(H(x)[0] - h0))
     return drift, H(x)[1]
 
@@ -339,18 +341,21 @@ def test_work_energy_balance_with_constant_forces():
     assert drift10 / drift5 > 2.0**3.5
 
 
-def test_compiled_step_matches_the_python_functions_exactly():
-    """The numba kernel (`rk4_project_step`: RK4 + projection in one compiled call) gives
-    the same floats as `project_flat(rk4_step_flat(...))`, large violations included."""
+def test_compiled_step_equals_its_uncompiled_self():
+    """The world's kernel (`step_flat`: RK4 + projection in one compiled call) against the
+    same code run as Python, large violations included: the same IEEE operations (sqrt
+    correctly rounded in both), so 1e-12 relative leaves room only for a library's last bit."""
     rng = np.random.default_rng(11)
+    kernel = compiled_step()
+    plain = uncompiled(kernel)
     for params in (EXPERIMENT, UNEQUAL):
         c = plant_constants(params)
         for _ in range(50):
-            x = to_flat(_random_state(rng, params))
-            u = [float(a) for a in rng.normal(0.0, 8.0, size=6)]
-            uh = [a + 0.1 for a in u]
-            u1 = [a - 0.2 for a in u]
+            x = np.array(to_flat(_random_state(rng, params)))
+            u = tuple(rng.normal(0.0, 8.0, size=6).tolist())
+            uh = tuple(a + 0.1 for a in u)
+            u1 = tuple(a - 0.2 for a in u)
             h = float(rng.uniform(1e-4, 0.01))
-            ref = project_flat(rk4_step_flat(x, u, uh, u1, h, c), c)
-            got = rk4_project_step(np.array(x), tuple(u), tuple(uh), tuple(u1), h, c)
-            assert got.tolist() == ref
+            np.testing.assert_allclose(
+                kernel(x, u, uh, u1, h, c), plain(x, u, uh, u1, h, c), rtol=1e-12, atol=1e-14
+            )

@@ -329,14 +329,25 @@ def _frames_and_states(plain: bool, batch: int | None = None) -> tuple[list, lis
     return frames, states
 
 
-def test_compiled_world_equals_its_plain_kernels_exactly():
-    """The compiled kernels (advance, set_rc_pair, truth) and the mocap noise give the same
-    floats as their plain Python, with the noise drawn one frame at a time."""
+def _numbers(v: object) -> list[float]:
+    """Every number of a nested structure of lists, tuples and dicts, in order."""
+    if isinstance(v, dict):
+        return [x for k in sorted(v) for x in _numbers(v[k])]
+    if isinstance(v, list | tuple):
+        return [x for a in v for x in _numbers(a)]
+    return [float(v)]  # type: ignore[arg-type]
+
+
+def test_compiled_world_equals_its_uncompiled_kernels():
+    """The compiled kernels (advance, set_rc_pair, truth) and the mocap noise against their
+    uncompiled selves, the noise drawn one frame at a time, over 4 s of flight: the same IEEE
+    operations; libm's hypot (the compiled truth) and CPython's differ in the last bit, which
+    a 4 s closed loop does not amplify beyond 1e-12 relative."""
     frames, states = _frames_and_states(plain=False)
     plain_frames, plain_states = _frames_and_states(plain=True, batch=1)
     assert len(frames) == 401
-    assert frames == plain_frames
-    assert states == plain_states
+    np.testing.assert_allclose(_numbers(frames), _numbers(plain_frames), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(_numbers(states), _numbers(plain_states), rtol=1e-12, atol=1e-12)
 
 
 def test_set_rc_pair_is_set_rc_twice_and_short_overrides_read_nothing():
