@@ -3,8 +3,9 @@
 Run: ``python tests/benchmarks/bench_elastic.py`` (or with ``pytest -s``).
 Reports, on configs/tognon_table1.yaml (elastic plant, admittance law, no log):
 
-- one plant step (T (1)-(2), RK4 at 10 ms): the numpy `elastic.step` against the compiled
-  `elastic.step_flat`, split into its compiled RK4 and numpy's SVD projection of R_L;
+- one plant step (T (1)-(2), RK4 at 10 ms): the structured `elastic.step` (a wrapper over
+  the kernels) against `elastic.step_flat`, split into its compiled RK4 and numpy's SVD
+  projection of R_L;
 - one tick of the admittance law: the array functions against `AdmittanceLaw.step`
   (the compiled `admittance_tick`);
 - the whole simulation's real-time factor (min-of-3 wall and process CPU);
@@ -36,6 +37,7 @@ from groundstation.control import admittance as adm
 from groundstation.signals import Setpoint, SystemState
 from groundstation.sim.rigid import assemble_simulation, run_assembled
 from sitl.model import elastic as el
+from sitl.model import elastic_kernels
 from sitl.paths import configs_dir
 from sitl.world import elastic_world
 
@@ -59,19 +61,19 @@ def bench_plant_step(n: int = 2000) -> dict[str, float]:
     x = el.hover_state(p, np.array([0.5, 0.1, 0.3]), el.rotation_zyx(0.0, 0.6, 0.85))
     u = el.ElasticInputs(thrust=np.array([15.0, 14.0]), direction=np.array([[0.1, 0, 1.0]] * 2))
     xf, uf, c = el.to_flat(x), el.inputs_flat(u), el.plant_constants(p)
-    rk4 = el.compiled_rk4()
-    rk4(xf, uf, 0.01, c)
-    y = rk4(xf, uf, 0.01, c)
+    rk4 = elastic_kernels.compiled_step()
+    rk4(xf, uf, uf, uf, 0.01, c)
+    y = rk4(xf, uf, uf, uf, 0.01, c)
     return {
-        "numpy step": _best(lambda: el.step(x, u, 0.01, p), n // 4),
+        "structured step": _best(lambda: el.step(x, u, 0.01, p), n // 4),
         "step_flat": _best(lambda: el.step_flat(xf, uf, 0.01, c), n),
-        "  compiled RK4": _best(lambda: rk4(xf, uf, 0.01, c), n),
+        "  compiled RK4": _best(lambda: rk4(xf, uf, uf, uf, 0.01, c), n),
         "  SVD projection": _best(lambda: el.project_rotation(y.copy()), n),
     }
 
 
 def _array_law_step(law: adm.AdmittanceLaw, s: adm.AdmittanceState, x: SystemState) -> Any:
-    """The law's tick as the array functions compute it (the pre-kernel code)."""
+    """The law's tick composed of the batched functions (each a kernel call)."""
     prm = law.params
     f = adm.measured_cable_forces(prm, x.p, x.n, x.p_uav)
     a = adm.admittance_acceleration(prm, s.p_ref, s.v_ref, f, law.forcing(s, x.t))

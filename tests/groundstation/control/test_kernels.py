@@ -330,3 +330,16 @@ def test_no_tick_compiles_and_any_array_kind_gives_the_same_numbers() -> None:
             for h in _variants(np.asarray(x.yaw_uav)):
                 assert act.command(0.0, f, h) == ref_cmd
     assert [len(k.signatures) for k in kernels] == counts
+
+
+def test_one_warm_up_builds_and_freezes_every_flight_kernel() -> None:
+    """`warm_flight_kernels` (what the flight calls before any link opens) leaves every kernel
+    the flight runs built and frozen: no tick compiles."""
+    from groundstation.control.warm import FLIGHT_KERNELS, warm_flight_kernels
+
+    warm_flight_kernels()
+    for build in FLIGHT_KERNELS:
+        kernel = build()
+        assert isinstance(kernel, FrozenKernel), build
+        assert not kernel.dispatcher._can_compile, build
+    assert len(FLIGHT_KERNELS) == len(set(FLIGHT_KERNELS)) == 7
