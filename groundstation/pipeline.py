@@ -2,7 +2,8 @@
 
 Flight, dry run, simulation and replay all build these the same way, so a replay with the
 flight's config recomputes the flight's commands exactly; building them loads the compiled
-kernels they run (`load_kernels`), so no tick waits for one.
+kernels they run (`groundstation.control.warm.warm_flight_kernels`), so no tick waits for
+one.
 """
 
 from __future__ import annotations
@@ -14,16 +15,15 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, ConfigError, Mission, to_plain
-from groundstation.control.actuation import Actuation, compiled_actuation_kernel
-from groundstation.control.admittance import build_admittance_controller, compiled_tick
-from groundstation.control.estimator import Estimator, EstimatorParams, compiled_estimate
+from groundstation.control.actuation import Actuation
+from groundstation.control.admittance import build_admittance_controller
+from groundstation.control.estimator import Estimator, EstimatorParams
 from groundstation.control.pid_law import (
     LawModel,
     PidGains,
     PidLaw,
     PidSaturation,
     PidState,
-    compiled_pid_kernel,
 )
 from groundstation.control.setpoints import (
     PlannedSetpoints,
@@ -31,6 +31,7 @@ from groundstation.control.setpoints import (
     TransitionLimits,
     plan,
 )
+from groundstation.control.warm import warm_flight_kernels
 from groundstation.logs.live import LiveServer
 from groundstation.logs.recorder import Recorder
 from groundstation.loop import Loop
@@ -45,7 +46,6 @@ __all__ = [
     "build_pipeline",
     "check_mission",
     "law_model",
-    "load_kernels",
     "record_setup",
     "recorder_for",
 ]
@@ -184,19 +184,6 @@ def record_setup(recorder: Recorder, t: float, config: Config, mission: Mission)
     recorder.write_json("/mission", t, to_plain(mission), "groundstation.Mission")
 
 
-def load_kernels(config: Config) -> None:
-    """Compile (a machine's first run) or load from numba's disk cache every kernel the
-    loop's middle runs for `config`, each called once on the loop's argument types: the one
-    warm-up, which `build_pipeline` does first (a flight before any link opens: a load, 0.5 s,
-    or a first compile, seconds, without polling the links would fire the link failsafe)."""
-    compiled_estimate()
-    compiled_actuation_kernel()
-    if config.controller.type == "pid":
-        compiled_pid_kernel()
-    else:
-        compiled_tick()
-
-
 def check_mission(config: Config, mission: Mission) -> None:
     """ConfigError if the config's law cannot fly the mission: the PID law needs every n*
     horizontal (P&D Remark 1)."""
@@ -211,11 +198,12 @@ def check_mission(config: Config, mission: Mission) -> None:
 
 def build_pipeline(config: Config, mission: Mission | None) -> Pipeline:
     """Estimator, controller, actuation and set-points exactly as the config says, their
-    kernels loaded (`load_kernels`). Without a mission (a flight: its set-points start where
-    the bar rests, `groundstation.flight.assemble`) the PID law's pipeline has no set-points;
+    kernels loaded (`warm_flight_kernels`, the one warm-up). Without a mission (a flight: its
+    set-points start where the bar rests, `groundstation.flight.assemble`) the PID law's
+    pipeline has no set-points;
     the admittance law's controller needs its mission."""
     c = config.controller
-    load_kernels(config)
+    warm_flight_kernels(config.controller.type)
     estimator = Estimator(
         EstimatorParams(
             attachments=config.system.attachments,

@@ -94,7 +94,7 @@ def test_cable_angle_from_vertical() -> None:
 
 def test_compiled_cable_angle_and_zyx_axis_equal_plain() -> None:
     """Compiled as a kernel compiles them (numba, no fast-math), bit for bit."""
-    from sitl.model.compiled import compiled
+    from sitl.kernels import compiled
 
     angle, axis = compiled(cable_angle), compiled(axis_zyx)
     rng = np.random.default_rng(2)
