@@ -253,6 +253,55 @@ def _impulse_matrix(
     return (A22 * e1 - A12 * e2) * idet, (A11 * e2 - A12 * e1) * idet
 
 
+def _impulse_response(
+    A1: float, A2: float, dirs: tuple[float, ...], c: Sequence[float]
+) -> tuple[float, ...]:
+    """What the cable impulses Λ = (A1, A2) along n_1, n_2 do (per unit of the quantity they
+    correct): the bar's translation (Λ_1 n_1 + Λ_2 n_2)/m (3), its rotation
+    δθ = S(n) (d_1 Λ_1 n_1 + d_2 Λ_2 n_2)/J (3), and each vehicle's Λ_i n_i/m_i (3 + 3,
+    to subtract)."""
+    nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z = dirs
+    _g, im, iJ, im1, im2, _l1, _l2, d1, d2 = c
+    hx = d1 * A1 * n1x + d2 * A2 * n2x
+    hy = d1 * A1 * n1y + d2 * A2 * n2y
+    hz = d1 * A1 * n1z + d2 * A2 * n2z
+    return (
+        (A1 * n1x + A2 * n2x) * im, (A1 * n1y + A2 * n2y) * im, (A1 * n1z + A2 * n2z) * im,
+        (ny * hz - nz * hy) * iJ, (nz * hx - nx * hz) * iJ, (nx * hy - ny * hx) * iJ,
+        A1 * n1x * im1, A1 * n1y * im1, A1 * n1z * im1,
+        A2 * n2x * im2, A2 * n2y * im2, A2 * n2z * im2,
+    )  # fmt: skip
+
+
+def _lengths_pass(q: tuple[float, ...], c: Sequence[float]) -> tuple[tuple[float, ...], bool]:
+    """One mass-weighted correction of the cable lengths: q = (p (3), n (3), p1 (3), p2 (3))
+    -> (the corrected q, whether the violation was large)."""
+    px, py, pz, nx, ny, nz, p1x, p1y, p1z, p2x, p2y, p2z = q
+    _g, _im, _iJ, _im1, _im2, l1, l2, d1, d2 = c
+    q1x = p1x - px - d1 * nx
+    q1y = p1y - py - d1 * ny
+    q1z = p1z - pz - d1 * nz
+    q2x = p2x - px - d2 * nx
+    q2y = p2y - py - d2 * ny
+    q2z = p2z - pz - d2 * nz
+    L1 = math.sqrt(q1x * q1x + q1y * q1y + q1z * q1z)
+    L2 = math.sqrt(q2x * q2x + q2y * q2y + q2z * q2z)
+    n1x, n1y, n1z = q1x / L1, q1y / L1, q1z / L1
+    n2x, n2y, n2z = q2x / L2, q2y / L2, q2z / L2
+    dirs = (nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z)
+    big = abs(L1 - l1) + abs(L2 - l2) > 1e-7
+    A1, A2 = _impulse_matrix(dirs, L1 - l1, L2 - l2, c)
+    r = _impulse_response(A1, A2, dirs, c)
+    tx, ty, tz = r[3], r[4], r[5]
+    nx, ny, nz = nx + (ty * nz - tz * ny), ny + (tz * nx - tx * nz), nz + (tx * ny - ty * nx)
+    s = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+    out = (
+        px + r[0], py + r[1], pz + r[2], nx * s, ny * s, nz * s,
+        p1x - r[6], p1y - r[7], p1z - r[8], p2x - r[9], p2y - r[10], p2z - r[11],
+    )  # fmt: skip
+    return out, big
+
+
 def project_flat(x: Sequence[float], c: Sequence[float]) -> list[float]:
     """Project a flat state onto the constraint set (1), in the kinetic-energy metric.
 
@@ -266,49 +315,15 @@ def project_flat(x: Sequence[float], c: Sequence[float]) -> list[float]:
         px, py, pz, vx, vy, vz, nx, ny, nz, wx, wy, wz,
         p1x, p1y, p1z, p2x, p2y, p2z, v1x, v1y, v1z, v2x, v2y, v2z,
     ) = x[:24]  # fmt: skip
-    _g, im, iJ, im1, im2, l1, l2, d1, d2 = c
+    _g, _im, _iJ, _im1, _im2, l1, l2, d1, d2 = c
     s = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
-    nx *= s
-    ny *= s
-    nz *= s
+    q: tuple[float, ...] = (px, py, pz, nx * s, ny * s, nz * s, p1x, p1y, p1z, p2x, p2y, p2z)
     # positions: cable lengths (one pass is second order; repeat for large violations)
     for _ in range(6):
-        q1x = p1x - px - d1 * nx
-        q1y = p1y - py - d1 * ny
-        q1z = p1z - pz - d1 * nz
-        q2x = p2x - px - d2 * nx
-        q2y = p2y - py - d2 * ny
-        q2z = p2z - pz - d2 * nz
-        L1 = math.sqrt(q1x * q1x + q1y * q1y + q1z * q1z)
-        L2 = math.sqrt(q2x * q2x + q2y * q2y + q2z * q2z)
-        n1x, n1y, n1z = q1x / L1, q1y / L1, q1z / L1
-        n2x, n2y, n2z = q2x / L2, q2y / L2, q2z / L2
-        dirs = (nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z)
-        big = abs(L1 - l1) + abs(L2 - l2) > 1e-7
-        A1, A2 = _impulse_matrix(dirs, L1 - l1, L2 - l2, c)
-        # bar translation, bar rotation δθ = Σ d_j Λ_j S(n) n_j / J, vehicles -Λ_i n_i / m_i
-        px += (A1 * n1x + A2 * n2x) * im
-        py += (A1 * n1y + A2 * n2y) * im
-        pz += (A1 * n1z + A2 * n2z) * im
-        hx = d1 * A1 * n1x + d2 * A2 * n2x
-        hy = d1 * A1 * n1y + d2 * A2 * n2y
-        hz = d1 * A1 * n1z + d2 * A2 * n2z
-        tx = (ny * hz - nz * hy) * iJ
-        ty = (nz * hx - nx * hz) * iJ
-        tz = (nx * hy - ny * hx) * iJ
-        nx, ny, nz = nx + (ty * nz - tz * ny), ny + (tz * nx - tx * nz), nz + (tx * ny - ty * nx)
-        s = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
-        nx *= s
-        ny *= s
-        nz *= s
-        p1x -= A1 * n1x * im1
-        p1y -= A1 * n1y * im1
-        p1z -= A1 * n1z * im1
-        p2x -= A2 * n2x * im2
-        p2y -= A2 * n2y * im2
-        p2z -= A2 * n2z * im2
+        q, big = _lengths_pass(q, c)
         if not big:
             break
+    px, py, pz, nx, ny, nz, p1x, p1y, p1z, p2x, p2y, p2z = q
     # velocities: nᵀω = 0, then the cables' velocity constraints
     wn = wx * nx + wy * ny + wz * nz
     wx -= wn * nx
@@ -327,24 +342,11 @@ def project_flat(x: Sequence[float], c: Sequence[float]) -> list[float]:
     e2 = (v2x - vx - d2 * sx) * n2x + (v2y - vy - d2 * sy) * n2y + (v2z - vz - d2 * sz) * n2z
     dirs = (nx, ny, nz, n1x, n1y, n1z, n2x, n2y, n2z)
     A1, A2 = _impulse_matrix(dirs, e1, e2, c)
-    vx += (A1 * n1x + A2 * n2x) * im
-    vy += (A1 * n1y + A2 * n2y) * im
-    vz += (A1 * n1z + A2 * n2z) * im
-    hx = d1 * A1 * n1x + d2 * A2 * n2x
-    hy = d1 * A1 * n1y + d2 * A2 * n2y
-    hz = d1 * A1 * n1z + d2 * A2 * n2z
-    wx += (ny * hz - nz * hy) * iJ
-    wy += (nz * hx - nx * hz) * iJ
-    wz += (nx * hy - ny * hx) * iJ
-    v1x -= A1 * n1x * im1
-    v1y -= A1 * n1y * im1
-    v1z -= A1 * n1z * im1
-    v2x -= A2 * n2x * im2
-    v2y -= A2 * n2y * im2
-    v2z -= A2 * n2z * im2
+    r = _impulse_response(A1, A2, dirs, c)
     return [
-        px, py, pz, vx, vy, vz, nx, ny, nz, wx, wy, wz,
-        p1x, p1y, p1z, p2x, p2y, p2z, v1x, v1y, v1z, v2x, v2y, v2z,
+        px, py, pz, vx + r[0], vy + r[1], vz + r[2], nx, ny, nz, wx + r[3], wy + r[4], wz + r[5],
+        p1x, p1y, p1z, p2x, p2y, p2z,
+        v1x - r[6], v1y - r[7], v1z - r[8], v2x - r[9], v2y - r[10], v2z - r[11],
     ]  # fmt: skip
 
 
@@ -443,7 +445,11 @@ def compiled_tensions() -> Callable[..., tuple[float, float]]:
 def compiled_project() -> Callable[..., list[float]]:
     """`project_flat` compiled (x (24,) array, c `plant_constants`) -> 24 floats."""
     impulses = compiled(_impulse_matrix, _tension_matrix=compiled(_tension_matrix))
-    return compiled(project_flat, _impulse_matrix=impulses)
+    response = compiled(_impulse_response)
+    lengths = compiled(_lengths_pass, _impulse_matrix=impulses, _impulse_response=response)
+    return compiled(
+        project_flat, _impulse_matrix=impulses, _impulse_response=response, _lengths_pass=lengths
+    )
 
 
 @functools.cache
