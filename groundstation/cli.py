@@ -160,14 +160,30 @@ def _add_params(sub: Any) -> None:
     p = _command(
         sub,
         "params",
-        "pull the vehicles' ArduCopter parameters, diff them with the config, save .param",
-        "groundstation params --config arena/paper_experiment.yaml --vehicle uav1 --write params/",
+        "pull the vehicles' ArduCopter parameters, diff them with the config, save .param, "
+        "set the config's values (--apply)",
+        "groundstation params --config arena/paper_experiment.yaml --vehicle uav1 --write params/\n"
+        "groundstation params --config arena/paper_experiment.yaml --apply",
         cmd_params,
     )
     _common(p)
     p.add_argument("--vehicle", action="append", default=[], help="only this one (repeatable)")
     p.add_argument("--all", action="store_true", help="every parameter, not just the checked")
-    p.add_argument("--write", type=Path, default=None, metavar="DIR", help="write DIR/NAME.param")
+    p.add_argument(
+        "--write",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write DIR/NAME.param (the vehicle's values, a backup) and DIR/NAME.config.param "
+        "(the config's values), for Mission Planner or MAVProxy",
+    )
+    p.add_argument(
+        "--apply",
+        action="store_true",
+        help="set the config's values on the vehicles (PARAM_SET, each read back; refused "
+        "while armed), after a confirmation",
+    )
+    p.add_argument("--yes", action="store_true", help="with --apply: no confirmation")
     p.add_argument("--timeout", type=float, default=None, help="s (default preflight's)")
 
 
@@ -516,7 +532,13 @@ def cmd_params(args: argparse.Namespace) -> int:
 
     config = load_config(args.config, args.overrides)
     return run_params_command(
-        config, args.vehicle, pull_all=args.all, write=args.write, timeout=args.timeout
+        config,
+        args.vehicle,
+        pull_all=args.all,
+        write=args.write,
+        timeout=args.timeout,
+        apply=args.apply,
+        yes=args.yes,
     )
 
 

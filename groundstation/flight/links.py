@@ -529,6 +529,21 @@ class MavlinkVehicleLink:
         """PARAM_REQUEST_LIST: the vehicle streams every PARAM_VALUE (see `params`)."""
         self._send(self._mav.param_request_list_send, self.target_sysid, 1)
 
+    def set_param(self, name: str, value: float) -> None:
+        """PARAM_SET of `name` to `value`, sent as REAL32 as every ground station sends it
+        (ArduPilot stores it as the parameter's own type and answers with a PARAM_VALUE of
+        what it stored, GCS_Param.cpp ``handle_param_set``). The name's value received so
+        far is forgotten, so `params` shows the answer once it arrives through `poll`."""
+        self._params.pop(name, None)
+        self._send(
+            self._mav.param_set_send,
+            self.target_sysid,
+            1,
+            name.encode()[:16],
+            float(value),
+            mavlink2.MAV_PARAM_TYPE_REAL32,
+        )
+
     def params(self) -> dict[str, float]:
         """Every parameter value received so far, by name."""
         return dict(self._params)

@@ -6,7 +6,8 @@ flight's failsafes rest on others (RC_OVERRIDE_TIME, FS_THR_*, SYSID_MYGCS). Non
 assumed: `read_params` asks each vehicle (PARAM_REQUEST_READ, or PARAM_REQUEST_LIST for all),
 `check_params` compares with the config and the rules below, one line per mismatch naming the
 config's value and the vehicle's. docs/mavlink.md, "Parameters", says where each comes from
-in the firmware.
+in the firmware. `set_params` makes a vehicle match its config (PARAM_SET, each value read
+back from the firmware's answer): ``groundstation params --apply``.
 
 Renamed on ArduPilot's master branch, read under either name: ANGLE_MAX (centidegrees) ->
 ATC_ANGLE_MAX (degrees), SYSID_MYGCS -> MAV_GCS_SYSID.
@@ -17,7 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from groundstation.config import Config
@@ -29,15 +30,19 @@ from sitl.model.arducopter_params import FIRMWARE_DEFAULTS, config_params
 
 __all__ = [
     "RENAMED",
+    "ParamChange",
     "ParamFinding",
     "check_params",
     "checked_names",
     "config_overrides",
+    "config_values",
     "expected_params",
     "format_param_file",
+    "planned_changes",
     "read_all_params",
     "read_param_file",
     "read_params",
+    "set_params",
 ]
 
 RENAMED = {"ANGLE_MAX": "ATC_ANGLE_MAX", "SYSID_MYGCS": "MAV_GCS_SYSID"}
@@ -188,6 +193,68 @@ def config_overrides(values: Mapping[str, float], k: int) -> list[str]:
     return out
 
 
+def config_values(
+    config: Config, k: int, vehicle: Mapping[str, float] | None = None
+) -> dict[str, float]:
+    """`expected_params` of vehicle k under the names the vehicle uses: master's name
+    (RENAMED; ATC_ANGLE_MAX in degrees) where `vehicle`'s values have only that one."""
+    have = vehicle or {}
+    out: dict[str, float] = {}
+    for name, x in expected_params(config, k).items():
+        new = RENAMED.get(name)
+        if new is not None and name not in have and new in have:
+            out[new] = x / 100.0 if name == "ANGLE_MAX" else x
+        else:
+            out[name] = x
+    return out
+
+
+@dataclass(frozen=True)
+class ParamChange:
+    """One parameter `--apply` sets on a vehicle, under the vehicle's name and in its units:
+    its value before, the config's, and what the firmware stored (None: not answered)."""
+
+    vehicle: str
+    name: str
+    before: float
+    wanted: float
+    after: float | None = None
+
+    def line(self) -> str:
+        """``MOT_THST_HOVER 0.39 -> 0.5``."""
+        return f"{self.name} {_fmt(self.before)} -> {_fmt(self.wanted)}"
+
+    def result(self) -> str:
+        """`line` with what the firmware made of it when it rounded or clamped the value, or
+        did not answer."""
+        text = self.line()
+        if self.after is None:
+            return f"{text}: no answer (not set?)"
+        if self.after != self.wanted and _differs(self.name, self.after, self.wanted):
+            return f"{text}: the firmware stored {_fmt(self.after)}"
+        return text
+
+
+def planned_changes(config: Config, k: int, values: Mapping[str, float]) -> list[ParamChange]:
+    """What `--apply` sets on vehicle k: each of the config's values (`config_values`) that
+    the vehicle has and that differs from it as `check_params` compares them."""
+    name_of = {n: n for n in values}
+    for old, new in RENAMED.items():
+        if new in values and old not in values:
+            name_of[old] = new
+    out: list[ParamChange] = []
+    for name, want in expected_params(config, k).items():
+        got = _value(values, name)
+        if got is None or not _differs(name, got, want):
+            continue
+        on_vehicle = name_of[name]
+        scale = 0.01 if on_vehicle != name and name == "ANGLE_MAX" else 1.0
+        out.append(
+            ParamChange(config.vehicles[k].name, on_vehicle, values[on_vehicle], want * scale)
+        )
+    return out
+
+
 # --- reading over MAVLink -------------------------------------------------------------------
 
 
@@ -199,8 +266,9 @@ def read_params(
     resend: float = 1.0,
     batch: int = 10,
 ) -> list[dict[str, float]]:
-    """PARAM_REQUEST_READ of `names[i]` on `links[i]`, all links at once, re-asked every
-    `resend` s, `batch` requests at a time (ArduPilot queues only a few, GCS_Param.cpp), until
+    """PARAM_REQUEST_READ of `names[i]` on `links[i]`, all links at once, `batch` requests at
+    a time (ArduPilot queues only a few, GCS_Param.cpp), the next batch when the last has
+    answered, the missing ones re-asked every `resend` s, until
     each name (or master's name for it, RENAMED) has arrived or `timeout` s pass. Returns
     what arrived per link; a name the firmware does not have is simply absent."""
     wanted = [list(dict.fromkeys(n)) for n in names]
@@ -211,14 +279,17 @@ def read_params(
 
     end = clock() + timeout
     next_ask = [-math.inf] * len(links)
+    asked: list[set[str]] = [set() for _ in links]
     while True:
         now = clock()
         todo = [missing(i) for i in range(len(links))]
         if not any(todo) or now >= end:
             break
         for i, link in enumerate(links):
-            if todo[i] and now >= next_ask[i]:
+            # the next batch once the last one has answered, or the same again after `resend`
+            if todo[i] and (now >= next_ask[i] or not asked[i].intersection(todo[i])):
                 next_ask[i] = now + resend
+                asked[i] = set(todo[i][:batch])
                 for n in todo[i][:batch]:
                     link.request_param(n)
                     if n in RENAMED:
@@ -265,6 +336,40 @@ def read_all_params(
             break
         time.sleep(0.01)
     return [link.params() for link in links]
+
+
+def set_params(
+    links: Sequence[MavlinkVehicleLink],
+    wanted: Sequence[Mapping[str, float]],
+    timeout: float = 5.0,
+    clock: Callable[[], float] = time.monotonic,
+    resend: float = 1.0,
+    batch: int = 10,
+) -> list[dict[str, float]]:
+    """PARAM_SET of `wanted[i]` on `links[i]`, all links at once, `batch` names at a time,
+    each re-sent every `resend` s until the vehicle's PARAM_VALUE for it arrives or `timeout`
+    s pass. Returns what each vehicle answered it stored (the firmware rounds integer
+    parameters and clamps some ranges); a name with no answer is absent."""
+    todo = [dict(w) for w in wanted]
+    answered: list[dict[str, float]] = [{} for _ in links]
+    sent: list[dict[str, float]] = [{} for _ in links]
+    end = clock() + timeout
+    while any(todo) and clock() < end:
+        now = clock()
+        for i, link in enumerate(links):
+            link.poll()
+            link.send_heartbeat_if_due()
+            got = link.params()
+            for name in [n for n in todo[i] if n in sent[i] and n in got]:
+                answered[i][name] = got[name]
+                del todo[i][name]
+            due = [n for n in todo[i] if now >= sent[i].get(n, -math.inf) + resend]
+            waiting = sum(1 for n in todo[i] if now < sent[i].get(n, -math.inf) + resend)
+            for name in due[: max(batch - waiting, 0)]:
+                link.set_param(name, todo[i][name])
+                sent[i][name] = now
+        time.sleep(0.01)
+    return answered
 
 
 # --- the .param file ------------------------------------------------------------------------
@@ -358,13 +463,19 @@ def run_params_command(
     write: Path | None = None,
     timeout: float | None = None,
     echo: Callable[[str], None] = print,
+    apply: bool = False,
+    yes: bool = False,
+    confirm: Callable[[str], bool] | None = None,
 ) -> int:
     """`groundstation params`: pull each vehicle's parameters (the checked ones, or all),
     show them against the config and the firmware defaults, print the pre-flight findings
     and the ``--set`` overrides that make the config describe the vehicle, and optionally
-    write ``<write>/<name>.param``. Exit 0 all as the config, 1 a mismatch fails the
-    pre-flight check, 2 a vehicle did not answer."""
+    write ``<write>/<name>.param`` (the vehicle's values, a backup) and
+    ``<write>/<name>.config.param`` (the config's). `apply`: then set the config's values on
+    the vehicles (`apply_config`). Exit 0 all as the config, 1 a mismatch fails the
+    pre-flight check (or `apply` was refused), 2 a vehicle did not answer."""
     ks = [k for k, v in enumerate(config.vehicles) if not vehicles or v.name in vehicles]
+    wait = timeout if timeout is not None else config.preflight.param_timeout
     links = open_links(config, time.monotonic)
     chosen = [links[k] for k in ks]
     try:
@@ -372,14 +483,29 @@ def run_params_command(
             if not link.wait_heartbeat(timeout=10.0):
                 echo(f"{link.name}: no heartbeat in 10 s")
                 return 2
-        wait = timeout if timeout is not None else config.preflight.param_timeout
         if pull_all:
             got = read_all_params(chosen, timeout=max(wait, 30.0))
         else:
             got = read_params(chosen, [checked_names(config.vehicles[k]) for k in ks], wait)
+        code = _report(config, ks, got, pull_all, write, wait, echo)
+        if apply and code != 2:
+            code = apply_config(config, ks, chosen, got, yes, confirm, echo, wait)
     finally:
         for link in links:
             call_quietly(link.close)
+    return code
+
+
+def _report(
+    config: Config,
+    ks: Sequence[int],
+    got: Sequence[Mapping[str, float]],
+    pull_all: bool,
+    write: Path | None,
+    wait: float,
+    echo: Callable[[str], None],
+) -> int:
+    """The table, findings and overrides of each vehicle, the files; the exit code."""
     code = 0
     for k, values in zip(ks, got, strict=True):
         v = config.vehicles[k]
@@ -400,5 +526,56 @@ def run_params_command(
             write.mkdir(parents=True, exist_ok=True)
             path = write / f"{v.name}.param"
             path.write_text(format_param_file(values, header=f"{v.name} (sysid {v.sysid})"))
-            echo(f"wrote {path}")
+            echo(f"wrote {path} (the vehicle's values)")
+            mine = write / f"{v.name}.config.param"
+            source = config.source_path or "the config"
+            where = f"{v.name} (sysid {v.sysid}): the values of {source}"
+            mine.write_text(format_param_file(config_values(config, k, values), header=where))
+            echo(f"wrote {mine} (the config's values)")
+    return code
+
+
+def apply_config(
+    config: Config,
+    ks: Sequence[int],
+    links: Sequence[MavlinkVehicleLink],
+    values: Sequence[Mapping[str, float]],
+    yes: bool = False,
+    confirm: Callable[[str], bool] | None = None,
+    echo: Callable[[str], None] = print,
+    timeout: float = 5.0,
+) -> int:
+    """``groundstation params --apply``: the config's values (`planned_changes`) set on
+    vehicles `ks` (`links`, whose parameters were read as `values`) after a confirmation
+    (`yes` skips it), never on an armed vehicle; prints each change as the firmware stored
+    it, then the pre-flight findings again. Exit 0 every vehicle now as the config, 1
+    refused or a mismatch remains, 2 a vehicle did not answer a PARAM_SET."""
+    plans = [planned_changes(config, k, x) for k, x in zip(ks, values, strict=True)]
+    for link, plan in zip(links, plans, strict=True):
+        echo(f"{link.name}: {len(plan) or 'no'} parameter(s) to set")
+        for change in plan:
+            echo(f"  {change.line()}")
+    if not any(plans):
+        return 0
+    armed = [link.name for link in links if link.health().armed]
+    if armed:
+        echo(f"refused: {', '.join(armed)} armed (parameters are set on the ground, disarmed)")
+        return 1
+    if not yes:
+        ask = confirm or (lambda q: input(q).strip().lower() in ("y", "yes"))
+        if not ask(f"set {sum(map(len, plans))} parameter(s) as the config says? [y/N] "):
+            echo("nothing set")
+            return 1
+    stored = set_params(links, [{c.name: c.wanted for c in plan} for plan in plans], timeout)
+    code = 0
+    for k, link, plan, answer, before in zip(ks, links, plans, stored, values, strict=True):
+        done = [replace(c, after=answer.get(c.name)) for c in plan]
+        for change in done:
+            echo(f"{link.name}: set {change.result()}")
+        if any(c.after is None for c in done):
+            code = 2
+        now = {**before, **answer}
+        for f in check_params(config, k, now):
+            echo(f"{link.name}: {'WARN' if f.passed else 'FAIL'}  {f.detail}")
+            code = max(code, 0 if f.passed else 1)
     return code
