@@ -5,19 +5,27 @@ ArduPilot's own firmware (ARDUPILOT_ARDUCOPTER)."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 
 from groundstation.cli import main
 from groundstation.config import load_config
+from groundstation.control.actuation import level_channels
+from groundstation.flight.arming import RcStreamer, arm_all, disarm_all
 from groundstation.flight.params import (
     ParamChange,
+    apply_config,
+    checked_names,
     planned_changes,
     read_param_file,
+    read_params,
     run_params_command,
 )
+from groundstation.pipeline import arducopter_params
 from sitl.model.arducopter_params import params_with
+from tests.groundstation.flight.test_arming import FAST, pair  # noqa: F401 - the fixture
 from tests.support.firmware import resting_firmware
 from tests.support.wire import WireSim
 
@@ -90,3 +98,22 @@ def test_apply_makes_a_fresh_firmware_match_the_config(tmp_path: Path, capsys) -
         assert "FAIL" not in capsys.readouterr().out
     assert read_param_file(tmp_path / "uav1.param")["RC3_MIN"] == 1000
     assert read_param_file(tmp_path / "uav1.config.param")["RC3_MIN"] == 1100
+
+
+def test_apply_is_refused_while_a_vehicle_is_armed(pair) -> None:  # noqa: F811
+    vehicles, links = pair
+    values = read_params(links, [checked_names(v) for v in CONFIG.vehicles], timeout=5.0)
+    streamer = RcStreamer(
+        links, [level_channels(arducopter_params(v)) for v in CONFIG.vehicles], time.monotonic
+    )
+    arm_all(streamer, FAST)
+    lines: list[str] = []
+    try:
+        assert streamer.run_until(lambda: all(k.health().armed for k in links), 3.0)
+        code = apply_config(CONFIG, [0, 1], links, values, yes=True, echo=lines.append)
+    finally:
+        assert disarm_all(streamer)
+    assert code == 1
+    assert lines[-1] == "refused: uav1, uav2 armed (parameters are set on the ground, disarmed)"
+    assert "  PILOT_Y_RATE 202.5 -> 180" in lines  # the plan was shown, nothing was set
+    assert vehicles[0].firmware.params["PILOT_Y_RATE"] == 202.5
