@@ -195,7 +195,13 @@ def cmd_params(args: argparse.Namespace) -> int:
 
     config = load_config(args.config, args.overrides)
     return run_params_command(
-        config, args.vehicle, pull_all=args.all, write=args.write, timeout=args.timeout
+        config,
+        args.vehicle,
+        pull_all=args.all,
+        write=args.write,
+        timeout=args.timeout,
+        apply=args.apply,
+        yes=args.yes,
     )
 
 
