@@ -1,5 +1,5 @@
 """The shipped wheel's dependencies alone (no extras) open every link kind a vehicle's
-`link` may name: udpout, udpin, tcp and a serial device (issue 13: pyserial is a core
+`link` may name: udpout, udpin, tcp and a serial device (pyserial is a core
 dependency; before, only the interop extra brought it in, through MAVProxy).
 
 Builds the wheel, installs it into a fresh venv (pip, from the local index / cache), and runs

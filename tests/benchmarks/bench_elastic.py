@@ -16,7 +16,7 @@ Reports, on configs/tognon_table1.yaml (elastic plant, admittance law, no log):
 - the first-run compile time of the kernels (a fresh numba cache) and the cached load.
 
 Times are min-of-N wall or process CPU time (which a shared, busy machine inflates less).
-The aim (issue 14): the Tognon simulation at >= 100x real time.
+The aim: the Tognon simulation at >= 100x real time.
 """
 
 from __future__ import annotations

@@ -48,7 +48,7 @@ def peak_rss_mb(duration: float, log: Path | None) -> float:
 
 
 def memory_report(durations: tuple[float, float] = (120.0, 1800.0)) -> None:
-    """Peak RSS of 2 and 30 simulated minutes (issue 14: within 20 MB of each other)."""
+    """Peak RSS of 2 and 30 simulated minutes (the aim: within 20 MB of each other)."""
     with tempfile.TemporaryDirectory(prefix="gs-mem-") as tmp:
         for with_log in (False, True):
             peaks = []

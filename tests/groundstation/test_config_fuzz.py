@@ -1,4 +1,4 @@
-"""Hostile configs (issue 12, item 6): a seeded fuzzer of 300+ mutations of the paper's setup.
+"""Hostile configs: a seeded fuzzer of 300+ mutations of the paper's setup.
 
 Every mutation either is rejected by the loader, the cross-checks or `check` with one line
 naming a key, or is accepted and then runs `check` and half a second of `sim` without a traceback:
@@ -159,7 +159,7 @@ def test_config_fuzzer(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     ],
 )
 def test_the_issues_configs_are_rejected(override: str, key: str) -> None:
-    """The configs of issue 12 that crashed `sim` or passed `check` absurdly."""
+    """The configs that once crashed `sim` or passed `check` absurdly."""
     with pytest.raises(ConfigError) as info:
         config = load_config(None, [override])
         check_mission_fits(config, load_mission(config.mission_path()))

@@ -1,4 +1,4 @@
-"""`frame_from_6d` (the 6D component read on floats) against the decode it replaced (issue 14):
+"""`frame_from_6d` (the 6D component read on floats) against the decode it replaced:
 qtm_rt's `get_6d` + `rotation_from_qtm` + `matrix_to_quat` in numpy, bit for bit, on real
 qtm_rt packets of random, half-turn, lost and missing bodies."""
 
@@ -20,7 +20,7 @@ _HEADER = struct.Struct("<II")  # the RT packet header the SDK's receiver strips
 
 
 def reference_frame_from_6d(packet, index, receive_time, capture_time):
-    """The decode before issue 14, kept as the reference."""
+    """The earlier numpy decode, kept as the reference."""
     got = packet.get_6d()
     if got is None:
         return None

@@ -1,4 +1,4 @@
-"""`decode_frame` (checks on floats, issue 14) against the decode it replaced: the same frames
+"""`decode_frame` (checks on floats) against the decode it replaced: the same frames
 bit for bit and the same drop reason and message, on random and hostile datagrams."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from mocap.udp import (
 
 
 def reference_decode_frame(data: bytes) -> DecodedFrame:
-    """The decode before issue 14, kept as the reference."""
+    """The earlier numpy decode, kept as the reference."""
     n = len(data)
     if n > MAX_DATAGRAM:
         raise DatagramError("oversized", f"{n} bytes")

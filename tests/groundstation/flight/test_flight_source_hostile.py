@@ -1,4 +1,4 @@
-"""The flight's mocap end against hostile datagrams over loopback UDP (issue 12, items 1-3):
+"""The flight's mocap end against hostile datagrams over loopback UDP:
 a UdpPoseSource behind FlightSource with the config's plausibility gate, fed by a sender
 thread at 100 Hz and an attacker on the same allowed address."""
 

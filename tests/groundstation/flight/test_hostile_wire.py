@@ -1,4 +1,4 @@
-"""A wire flight under fire (issue 12): `python -m sitl` and the real fly path on the UDP
+"""A wire flight under fire: `python -m sitl` and the real fly path on the UDP
 pose stream with MAVLink signing, while a fuzzer on loopback sends 20,000+ hostile datagrams
 of many kinds at the mocap port, the ground station's link ports and the vehicles.
 

@@ -1,4 +1,4 @@
-"""The link's fast paths (issue 14) over real loopback sockets: `send_rc` through its
+"""The link's fast paths over real loopback sockets: `send_rc` through its
 RC_CHANNELS_OVERRIDE frames (sitl.protocol.frames) sends the bytes pymavlink's own encoder
 makes (plain and signed), refuses what it refused before, `health()` is the LinkHealth
 dataclass, and `LinkSink` drains exactly the links with telemetry queued."""

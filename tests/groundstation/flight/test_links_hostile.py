@@ -1,4 +1,4 @@
-"""The ground station's links against hostile datagrams over loopback (issue 12, items 4-5):
+"""The ground station's links against hostile datagrams over loopback:
 only the link's peer is heard, and one wrongly signed frame does not take a signed link down."""
 
 from __future__ import annotations

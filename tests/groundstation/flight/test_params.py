@@ -1,4 +1,4 @@
-"""The pre-flight parameter check and the .param file (issue 13, item 3)."""
+"""The pre-flight parameter check and the .param file."""
 
 from __future__ import annotations
 
