@@ -133,6 +133,23 @@ def from_flat(x: Sequence[float]) -> RigidState:
     )
 
 
+def _cable_vectors(
+    p: tuple[float, float, float],
+    n: tuple[float, float, float],
+    p1: tuple[float, float, float],
+    p2: tuple[float, float, float],
+    c: Sequence[float],
+) -> tuple[float, ...]:
+    """q_i = p_i - (p + d_i n), from the bar's attachment point to vehicle i (3): (q_1 (3),
+    q_2 (3))."""
+    (px, py, pz), (nx, ny, nz), (p1x, p1y, p1z), (p2x, p2y, p2z) = p, n, p1, p2
+    _g, _im, _iJ, _im1, _im2, _l1, _l2, d1, d2 = c
+    return (
+        p1x - px - d1 * nx, p1y - py - d1 * ny, p1z - pz - d1 * nz,
+        p2x - px - d2 * nx, p2y - py - d2 * ny, p2z - pz - d2 * nz,
+    )  # fmt: skip
+
+
 def _tension_matrix(
     nx: float, ny: float, nz: float, n1x: float, n1y: float, n1z: float,
     n2x: float, n2y: float, n2z: float, c: Sequence[float],
@@ -164,12 +181,11 @@ def _tensions(x: Sequence[float], u: Sequence[float], c: Sequence[float]) -> tup
     # cable unit vectors n_i of (3)
     il1 = 1.0 / l1
     il2 = 1.0 / l2
-    n1x = (p1x - px - d1 * nx) * il1
-    n1y = (p1y - py - d1 * ny) * il1
-    n1z = (p1z - pz - d1 * nz) * il1
-    n2x = (p2x - px - d2 * nx) * il2
-    n2y = (p2y - py - d2 * ny) * il2
-    n2z = (p2z - pz - d2 * nz) * il2
+    q1x, q1y, q1z, q2x, q2y, q2z = _cable_vectors(
+        (px, py, pz), (nx, ny, nz), (p1x, p1y, p1z), (p2x, p2y, p2z), c
+    )
+    n1x, n1y, n1z = q1x * il1, q1y * il1, q1z * il1
+    n2x, n2y, n2z = q2x * il2, q2y * il2, q2z * il2
     # S(ω) n
     sx = wy * nz - wz * ny
     sy = wz * nx - wx * nz
@@ -277,13 +293,10 @@ def _lengths_pass(q: tuple[float, ...], c: Sequence[float]) -> tuple[tuple[float
     """One mass-weighted correction of the cable lengths: q = (p (3), n (3), p1 (3), p2 (3))
     -> (the corrected q, whether the violation was large)."""
     px, py, pz, nx, ny, nz, p1x, p1y, p1z, p2x, p2y, p2z = q
-    _g, _im, _iJ, _im1, _im2, l1, l2, d1, d2 = c
-    q1x = p1x - px - d1 * nx
-    q1y = p1y - py - d1 * ny
-    q1z = p1z - pz - d1 * nz
-    q2x = p2x - px - d2 * nx
-    q2y = p2y - py - d2 * ny
-    q2z = p2z - pz - d2 * nz
+    _g, _im, _iJ, _im1, _im2, l1, l2, _d1, _d2 = c
+    q1x, q1y, q1z, q2x, q2y, q2z = _cable_vectors(
+        (px, py, pz), (nx, ny, nz), (p1x, p1y, p1z), (p2x, p2y, p2z), c
+    )
     L1 = math.sqrt(q1x * q1x + q1y * q1y + q1z * q1z)
     L2 = math.sqrt(q2x * q2x + q2y * q2y + q2z * q2z)
     n1x, n1y, n1z = q1x / L1, q1y / L1, q1z / L1
@@ -329,12 +342,11 @@ def project_flat(x: Sequence[float], c: Sequence[float]) -> list[float]:
     wx -= wn * nx
     wy -= wn * ny
     wz -= wn * nz
-    n1x = (p1x - px - d1 * nx) / l1
-    n1y = (p1y - py - d1 * ny) / l1
-    n1z = (p1z - pz - d1 * nz) / l1
-    n2x = (p2x - px - d2 * nx) / l2
-    n2y = (p2y - py - d2 * ny) / l2
-    n2z = (p2z - pz - d2 * nz) / l2
+    q1x, q1y, q1z, q2x, q2y, q2z = _cable_vectors(
+        (px, py, pz), (nx, ny, nz), (p1x, p1y, p1z), (p2x, p2y, p2z), c
+    )
+    n1x, n1y, n1z = q1x / l1, q1y / l1, q1z / l1
+    n2x, n2y, n2z = q2x / l2, q2y / l2, q2z / l2
     sx = wy * nz - wz * ny
     sy = wz * nx - wx * nz
     sz = wx * ny - wy * nx
@@ -428,17 +440,21 @@ def step_flat(
 
 
 @functools.cache
+def _compiled_tensions_core() -> Callable[..., tuple[float, ...]]:
+    matrix = compiled(_tension_matrix)
+    return compiled(_tensions, _tension_matrix=matrix, _cable_vectors=compiled(_cable_vectors))
+
+
+@functools.cache
 def compiled_derivative() -> Callable[..., tuple[float, ...]]:
     """`derivative_flat` compiled (x (24,) array, u 6 floats, c `plant_constants`)."""
-    tensions = compiled(_tensions, _tension_matrix=compiled(_tension_matrix))
-    return compiled(derivative_flat, _tensions=tensions)
+    return compiled(derivative_flat, _tensions=_compiled_tensions_core())
 
 
 @functools.cache
 def compiled_tensions() -> Callable[..., tuple[float, float]]:
     """`tensions_flat` compiled."""
-    tensions = compiled(_tensions, _tension_matrix=compiled(_tension_matrix))
-    return compiled(tensions_flat, _tensions=tensions)
+    return compiled(tensions_flat, _tensions=_compiled_tensions_core())
 
 
 @functools.cache
@@ -446,9 +462,19 @@ def compiled_project() -> Callable[..., list[float]]:
     """`project_flat` compiled (x (24,) array, c `plant_constants`) -> 24 floats."""
     impulses = compiled(_impulse_matrix, _tension_matrix=compiled(_tension_matrix))
     response = compiled(_impulse_response)
-    lengths = compiled(_lengths_pass, _impulse_matrix=impulses, _impulse_response=response)
+    vectors = compiled(_cable_vectors)
+    lengths = compiled(
+        _lengths_pass,
+        _impulse_matrix=impulses,
+        _impulse_response=response,
+        _cable_vectors=vectors,
+    )
     return compiled(
-        project_flat, _impulse_matrix=impulses, _impulse_response=response, _lengths_pass=lengths
+        project_flat,
+        _impulse_matrix=impulses,
+        _impulse_response=response,
+        _lengths_pass=lengths,
+        _cable_vectors=vectors,
     )
 
 
