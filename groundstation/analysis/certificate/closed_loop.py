@@ -19,7 +19,9 @@ from groundstation.control.pid_law import (
     setpoint_frame,
 )
 from groundstation.signals import Setpoint, SystemState
+from sitl.kernels import bound
 from sitl.model.rigid import RigidParams, RigidState, derivative, equilibrium
+from sitl.model.rk4 import rk4_step
 
 __all__ = [
     "ClosedLoop",
@@ -307,8 +309,9 @@ def numerical_modes(loop: ClosedLoop) -> tuple[list[Mode], np.ndarray, np.ndarra
 def simulate(
     loop: ClosedLoop, q0: np.ndarray, t_end: float, dt: float = 0.01, every: int = 10
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Integrate the nonlinear closed loop q' = loop.rate(q) with fixed-step RK4 (the
-    coordinates are an exact chart, so nothing drifts off the constraint set). Returns
+    """Integrate the nonlinear closed loop q' = loop.rate(q) with fixed-step RK4 (the plants'
+    one RK4, sitl/model/rk4.py, on q as one row; the coordinates are an exact chart, so
+    nothing drifts off the constraint set). Returns
     (t, q) sampled every `every` steps; stops early if the state leaves the chart (a unit
     vector tilts past ~64 degrees from its reference) or stops being finite."""
     q = np.asarray(q0, float).copy()
@@ -318,12 +321,9 @@ def simulate(
     unit_slots = [slice(6, 8), slice(10, 12), slice(14, 16)]
     if loop.attitude_loop:
         unit_slots += [slice(18, 20), slice(20, 22)]
+    step = bound(rk4_step, derivative=lambda x, u, c: f(x[0])[None])
     for k in range(1, steps + 1):
-        k1 = f(q)
-        k2 = f(q + 0.5 * dt * k1)
-        k3 = f(q + 0.5 * dt * k2)
-        k4 = f(q + dt * k3)
-        q = q + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        q = step(q[None], None, None, None, dt, None)[0]
         bad = not np.all(np.isfinite(q)) or any(float(q[s] @ q[s]) > 0.81 for s in unit_slots)
         if k % every == 0 or bad:
             ts.append(k * dt)
