@@ -144,7 +144,8 @@ def _counter_lines(health: Mapping | None, links: Mapping[str, Mapping]) -> list
     out = []
     if health is not None:
         src = health.get("source", {})
-        dropped = {k: v for k, v in src.get("dropped", {}).items() if v}
+        # the UDP source counts its drops by reason, the Qualisys source as one number
+        dropped = src.get("dropped", {})
         gate = {k: v for k, v in health.get("gate", {}).items() if v}
         scalars = ", ".join(f"{k} {v}" for k, v in src.items() if not isinstance(v, Mapping))
         out.append(
@@ -154,8 +155,8 @@ def _counter_lines(health: Mapping | None, links: Mapping[str, Mapping]) -> list
         )
         if scalars:
             out.append(f"  source: {scalars}")
-        if "dropped" in src:
-            out.append(f"  source dropped: {_pairs(dropped)}")
+        if isinstance(dropped, Mapping):
+            out.append(f"  source dropped: {_pairs({k: v for k, v in dropped.items() if v})}")
         out.append(f"  plausibility: {_pairs(gate)}")
     for name in sorted(links):
         rec = links[name]

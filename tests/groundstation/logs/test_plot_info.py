@@ -350,3 +350,27 @@ def test_flight_log_plot_marks_supervisor_events_and_mission_phases(tmp_path: Pa
         )
     finally:
         plt.close(fig)
+
+
+def test_info_reads_the_mocap_counters_of_either_source(tmp_path: Path) -> None:
+    """``/mocap/health`` as each flight source records it: the Qualisys source counts its
+    drops as one number (`mocap.qualisys.QualisysStats`), the UDP source by reason
+    (`mocap.udp.UdpStats`); `info` reports both (a ``sim --wire`` log is a Qualisys one)."""
+    from mocap.qualisys import QualisysStats
+
+    qtm = QualisysStats(1200, 7, 3, 0, 2, 1, 0, True, ("bar", "uav1", "uav2"))
+    udp = {"received": 900, "accepted": 880, "dropped": {"nan": 15, "truncated": 5, "source": 0}}
+    texts = []
+    for name, source in (("qtm", vars(qtm)), ("udp", udp)):
+        path = tmp_path / f"{name}.mcap"
+        with Recorder(path) as rec:
+            health = {"frames": 1190, "timer_ticks": 4, "bad_frames": 1, "rate_limited": 0}
+            health |= {"gate": {"jump": 2, "arena": 0}, "source": source}
+            rec.write_json("/mocap/health", 1.0, health, "groundstation.MocapHealth")
+        texts.append(log_info(path))
+    qtm_text, udp_text = texts
+    assert "mocap: 1190 frames ticked, 4 timer ticks, 1 bad frames, 0 over the rate" in qtm_text
+    assert "  source: frames 1200, dropped 7, skipped 3," in qtm_text
+    assert "plausibility: jump 2" in qtm_text
+    assert "  source: received 900, accepted 880" in udp_text
+    assert "  source dropped: nan 15, truncated 5" in udp_text
