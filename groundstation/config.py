@@ -244,9 +244,9 @@ class Config:
     source_path: str = spec("", doc="set by the loader: the file this config came from")
 
     def validate(self, path: str) -> None:
-        names = [v.name for v in self.vehicles]
-        if names != ["uav1", "uav2"]:
-            raise ConfigError(f"vehicles: names must be uav1 and uav2, got {names}")
+        for k, v in enumerate(self.vehicles):
+            if v.name != f"uav{k + 1}":
+                raise ConfigError(f"vehicles.{k}.name: must be uav{k + 1}, got {v.name!r}")
         if self.vehicles[0].sysid == self.vehicles[1].sysid:
             raise ConfigError("vehicles.1.sysid: both vehicles have the same system id")
         self._check_lift()

@@ -1,7 +1,8 @@
 """Typed YAML configs: frozen dataclasses filled from nested mappings, with validation.
 
 A wrong, missing or out-of-range value raises `ConfigError` whose message is one line naming
-the dotted key path and the reason (``controller.gains.kp: expected 3 numbers, got 2``).
+the dotted key path and the reason, quoting the value as written
+(``controller.gains.kp: expected 3 numbers, got 2: [1, 2]``).
 Constraints ride on the dataclass fields' metadata: ``gt``, ``ge``, ``lt``, ``le``,
 ``choices``, ``length``. Both the simulator and the ground station use this loader; the
 world's sections (``system``, ``vehicles``, ``sim``, ``mocap``) are defined here because the
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -21,7 +23,7 @@ from typing import Any, Literal, cast
 
 import yaml
 
-from sitl.model.arducopter_params import params_with, vehicle_params
+from sitl.model.arducopter_params import ParamError, params_with, vehicle_params
 from sitl.paths import default_config_path
 
 __all__ = [
@@ -66,22 +68,28 @@ def spec(default: Any = dataclasses.MISSING, doc: str = "", **limits: Any) -> An
     return field(default=default, metadata=meta)
 
 
-def _check_limits(value: Any, meta: Mapping[str, Any], path: str) -> None:
+def _check_limits(value: Any, meta: Mapping[str, Any], path: str, written: Any = None) -> None:
+    """`value` within the field's limits, else a ConfigError quoting `written` (the value as
+    the config gave it, before conversion: an integer is not shown as a float)."""
     items = value if isinstance(value, tuple) else (value,)
-    for v in items:
+    given = written if isinstance(written, list | tuple) else (written,)
+    if len(given) != len(items):
+        given = items
+    for v, w in zip(items, given, strict=True):
         if isinstance(v, tuple):  # a nested tuple (e.g. 3-vectors): the same limits apply
-            _check_limits(v, {k: meta[k] for k in ("gt", "ge", "lt", "le") if k in meta}, path)
+            _check_limits(v, {k: meta[k] for k in ("gt", "ge", "lt", "le") if k in meta}, path, w)
             continue
         if not isinstance(v, int | float) or isinstance(v, bool):
             continue
+        shown = w if isinstance(w, int | float) and not isinstance(w, bool) else v
         if "gt" in meta and not v > meta["gt"]:
-            raise ConfigError(f"{path}: must be > {meta['gt']}, got {v}")
+            raise ConfigError(f"{path}: must be > {meta['gt']}, got {shown}")
         if "ge" in meta and not v >= meta["ge"]:
-            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {v}")
+            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {shown}")
         if "lt" in meta and not v < meta["lt"]:
-            raise ConfigError(f"{path}: must be < {meta['lt']}, got {v}")
+            raise ConfigError(f"{path}: must be < {meta['lt']}, got {shown}")
         if "le" in meta and not v <= meta["le"]:
-            raise ConfigError(f"{path}: must be <= {meta['le']}, got {v}")
+            raise ConfigError(f"{path}: must be <= {meta['le']}, got {shown}")
     if "choices" in meta and value not in meta["choices"]:
         raise ConfigError(f"{path}: must be one of {list(meta['choices'])}, got {value!r}")
 
@@ -107,7 +115,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             return tuple(_convert(args[0], v, f"{path}.{i}") for i, v in enumerate(value))
         if len(value) != len(args):
             noun = "numbers" if all(a is float for a in args) else "items"
-            raise ConfigError(f"{path}: expected {len(args)} {noun}, got {len(value)}")
+            raise ConfigError(f"{path}: expected {len(args)} {noun}, got {len(value)}: {value!r}")
         return tuple(
             _convert(a, v, f"{path}.{i}") for i, (a, v) in enumerate(zip(args, value, strict=True))
         )
@@ -123,6 +131,11 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             raise ConfigError(f"{path}: expected true or false, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str) and _number_text(value):
+            raise ConfigError(
+                f"{path}: expected a number, got the text {value!r} (YAML reads an exponent "
+                "as a number only with a point and a sign: 1.0e+3)"
+            )
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{path}: expected a number, got {value!r}")
         if not math.isfinite(value):
@@ -137,6 +150,15 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             raise ConfigError(f"{path}: expected a string, got {value!r}")
         return value
     raise ConfigError(f"{path}: unsupported type {tp!r}")  # pragma: no cover
+
+
+_EXPONENT_TEXT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
+def _number_text(text: str) -> bool:
+    """Whether `text` is a number in exponent notation that YAML 1.1 keeps as text (1e300,
+    1.5e3: its floats need a point and a signed exponent)."""
+    return _EXPONENT_TEXT.fullmatch(text.strip()) is not None
 
 
 def from_mapping(cls: type, data: Any, path: str = "") -> Any:
@@ -165,10 +187,11 @@ def from_mapping(cls: type, data: Any, path: str = "") -> Any:
         else:
             raise ConfigError(f"{key_path}: missing")
         if value is not None:
-            _check_limits(value, f.metadata, key_path)
+            _check_limits(value, f.metadata, key_path, data.get(name))
             if "length" in f.metadata and len(value) != f.metadata["length"]:
                 raise ConfigError(
-                    f"{key_path}: expected {f.metadata['length']} items, got {len(value)}"
+                    f"{key_path}: expected {f.metadata['length']} items, got {len(value)}: "
+                    f"{data.get(name)!r}"
                 )
         kwargs[name] = value
     obj = cls(**kwargs)
@@ -264,9 +287,17 @@ class RcChannelConfig:
     dead_zone: int = spec(20, ge=0, le=200)
 
     def validate(self, path: str) -> None:
-        if not self.min < self.trim < self.max:
+        lo, trim, hi = self.min, self.trim, self.max
+        if not lo < trim < hi:
+            # the culprit: the one furthest from its default (the others agree)
+            default = RcChannelConfig(channel=1)
+            bad = max(
+                ("min", "trim", "max"), key=lambda f: abs(getattr(self, f) - getattr(default, f))
+            )
+            raise ConfigError(f"{path}.{bad}: need min < trim < max, got {lo} < {trim} < {hi}")
+        if trim + self.dead_zone >= hi or trim - self.dead_zone <= lo:
             raise ConfigError(
-                f"{path}: need min < trim < max, got {self.min}/{self.trim}/{self.max}"
+                f"{path}.dead_zone: {self.dead_zone} us does not fit the range {lo}..{trim}..{hi}"
             )
 
 
@@ -280,9 +311,12 @@ class RcMapConfig:
     yaw: RcChannelConfig = spec(RcChannelConfig(channel=4))
 
     def validate(self, path: str) -> None:
-        chans = [self.roll.channel, self.pitch.channel, self.throttle.channel, self.yaw.channel]
-        if len(set(chans)) != 4:
-            raise ConfigError(f"{path}: roll, pitch, throttle and yaw need distinct channels")
+        sticks = ("roll", "pitch", "throttle", "yaw")
+        for k, stick in enumerate(sticks):
+            n = getattr(self, stick).channel
+            for other in sticks[:k]:
+                if getattr(self, other).channel == n:
+                    raise ConfigError(f"{path}.{stick}.channel: channel {n} is already {other}'s")
 
 
 @dataclass(frozen=True)
@@ -475,7 +509,9 @@ class SimVehicleConfig:
         if isinstance(hover, int | float) and not 0.125 <= hover <= 0.6875:
             raise ConfigError(f"{path}.params.MOT_THST_HOVER: must be 0.125..0.6875, got {hover}")
         try:
-            vehicle_params(params_with(self.params), self.thrust_max or 1.0)
+            vehicle_params(params_with(self.params), self.thrust_max or 1.0, self.params)
+        except ParamError as exc:
+            raise ConfigError(f"{path}.params.{exc.name}: {exc.reason}") from None
         except ValueError as exc:
             raise ConfigError(f"{path}.params: {exc}") from None
 

@@ -34,6 +34,7 @@ __all__ = [
     "PARAM_TYPES",
     "PARAM_UNITS",
     "RC_CHANNELS_SERVED",
+    "ParamError",
     "air_density_ratio",
     "config_params",
     "density_compensation_gain",
@@ -133,62 +134,131 @@ default RCMAP (a remapped vehicle also needs its mapped channels' RCn_*)."""
 
 _INT_TYPES = ("INT8", "INT16", "INT32")
 _INT_RANGE = {"INT8": (-128, 127), "INT16": (-32768, 32767), "INT32": (-(2**31), 2**31 - 1)}
+_FLOAT32_MAX = 3.4028234663852886e38
+
+
+class ParamError(ValueError):
+    """A parameter value the firmware or the vehicle model rejects: `name` is the parameter,
+    `reason` says why, quoting the value as it was given."""
+
+    def __init__(self, name: str, reason: str) -> None:
+        super().__init__(f"{name}: {reason}")
+        self.name = name
+        self.reason = reason
 
 
 def stored_value(name: str, value: float) -> float:
     """`value` as the firmware stores parameter `name`: integer types rounded toward zero and
-    clamped to their range (AP_Param::set_value casts the float), floats as float32."""
+    clamped to their range (AP_Param::set_value casts the float), floats as float32 (beyond
+    its range: infinite, as the C cast gives). An integer type needs a finite value."""
     kind = PARAM_TYPES[name]
     if kind in _INT_TYPES:
         lo, hi = _INT_RANGE[kind]
         return float(min(max(int(value), lo), hi))
+    if abs(value) > _FLOAT32_MAX:
+        return math.copysign(math.inf, value)
     return struct.unpack("<f", struct.pack("<f", float(value)))[0]
 
 
 def params_with(overrides: Mapping[str, float] | None = None) -> dict[str, float]:
     """The firmware defaults with `overrides` applied (stored as the firmware stores them).
 
-    Raises ValueError naming the parameter on an unknown name or a non-finite value.
+    Raises `ParamError` naming the parameter on an unknown name, a value that is not a
+    number, not finite or beyond the range of the parameter's type (a config that clamps
+    silently would not describe the vehicle).
     """
     table = dict(FIRMWARE_DEFAULTS)
-    for name, value in (overrides or {}).items():
+    overrides = overrides or {}
+    for name, value in overrides.items():
         if name not in table:
-            raise ValueError(f"{name}: not an ArduCopter parameter this vehicle has")
+            raise ParamError(name, "not an ArduCopter parameter this vehicle has")
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{name}: expected a number, got {value!r}")
+            raise ParamError(name, f"expected a number, got {value!r}")
         if not math.isfinite(value):
-            raise ValueError(f"{name}: must be finite, got {value!r}")
+            raise ParamError(name, f"must be finite, got {_given(table, overrides, name)}")
+        kind = PARAM_TYPES[name]
+        lo, hi = _INT_RANGE.get(kind, (-_FLOAT32_MAX, _FLOAT32_MAX))
+        if not lo <= value <= hi:
+            got = _given(table, overrides, name)
+            raise ParamError(name, f"must fit its type {kind} ({lo:g}..{hi:g}), got {got}")
         table[name] = stored_value(name, value)
     return table
 
 
-def _channel(params: Mapping[str, float], n: int) -> RcChannelMap:
+def _given(params: Mapping[str, float], written: Mapping[str, object], name: str) -> str:
+    """Parameter `name` as it was given: its written value if any, else the table's (a
+    whole number without the ".0" a config's float conversion added)."""
+    value = written.get(name, params[name])
+    if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
+        return str(int(value))
+    return repr(value)
+
+
+def _channel(
+    params: Mapping[str, float], stick: str, written: Mapping[str, object]
+) -> RcChannelMap:
+    """The channel map of `stick` (ROLL, PITCH, THROTTLE, YAW): RCMAP_<stick> picks the
+    channel n, RCn_* its range; a `ParamError` names the parameter that breaks it."""
+    key = f"RCMAP_{stick}"
+    n = int(params[key])
     if not 1 <= n <= RC_CHANNELS_SERVED:
-        raise ValueError(f"RCMAP: channel {n} is not one of RC1..RC{RC_CHANNELS_SERVED}")
+        why = f"channel must be one of 1..{RC_CHANNELS_SERVED}, got {_given(params, written, key)}"
+        raise ParamError(key, why)
+    names = {f: f"RC{n}_{f}" for f in ("MIN", "TRIM", "MAX", "DZ")}
+    lo, trim, hi = (int(params[names[f]]) for f in ("MIN", "TRIM", "MAX"))
+    if not lo < trim < hi:
+        # the culprit: the one furthest from its firmware default (the others agree)
+        bad = max(("MIN", "TRIM", "MAX"), key=lambda f: abs(params[names[f]] - _TABLE[names[f]][0]))
+        got = " < ".join(_given(params, written, names[f]) for f in ("MIN", "TRIM", "MAX"))
+        raise ParamError(names[bad], f"need RC{n}_MIN < RC{n}_TRIM < RC{n}_MAX, got {got}")
+    dz = abs(int(params[names["DZ"]]))
+    if trim + dz >= hi or trim - dz <= lo:
+        why = f"{_given(params, written, names['DZ'])} us does not fit the range {lo}..{trim}..{hi}"
+        raise ParamError(names["DZ"], why)
     return RcChannelMap(
         channel=n,
-        min=int(params[f"RC{n}_MIN"]),
-        trim=int(params[f"RC{n}_TRIM"]),
-        max=int(params[f"RC{n}_MAX"]),
+        min=lo,
+        trim=trim,
+        max=hi,
         reversed=params[f"RC{n}_REVERSED"] != 0,
-        dead_zone=abs(int(params[f"RC{n}_DZ"])),
+        dead_zone=dz,
     )
 
 
-def vehicle_params(params: Mapping[str, float], thrust_max: float) -> ArduCopterParams:
+def vehicle_params(
+    params: Mapping[str, float], thrust_max: float, written: Mapping[str, object] | None = None
+) -> ArduCopterParams:
     """The STABILIZE model's parameters (sitl/model/arducopter.py) of a parameter table.
 
     RCMAP_* pick the channels, RCn_* their ranges; ANGLE_MAX cdeg -> rad; MOT_THST_HOVER;
     PILOT_Y_RATE deg/s -> rad/s; ATC_ANGLE_BOOST. thrust_max: the true total thrust (N) at
-    motor throttle 1 with a full battery. Raises ValueError on values the model rejects.
+    motor throttle 1 with a full battery. Raises `ParamError` naming the parameter on
+    values the model rejects, quoting `written` (the values as a config gave them) where
+    it has the parameter, else the table's.
     """
+    written = written or {}
+    sticks = ("ROLL", "PITCH", "THROTTLE", "YAW")
+    maps = [_channel(params, s, written) for s in sticks]
+    for k in range(1, 4):
+        if maps[k].channel in [m.channel for m in maps[:k]]:
+            key = f"RCMAP_{sticks[k]}"
+            why = f"channel {_given(params, written, key)} is already another stick's"
+            raise ParamError(key, why)
+    angle = params["ANGLE_MAX"] / 100.0
+    if not 10.0 <= angle <= 80.0:
+        why = f"must be 1000..8000 cdeg (10..80 deg), got {_given(params, written, 'ANGLE_MAX')}"
+        raise ParamError("ANGLE_MAX", why)
+    hover = params["MOT_THST_HOVER"]
+    if not 0.0 < hover < 1.0:
+        why = f"must be in (0, 1), got {_given(params, written, 'MOT_THST_HOVER')}"
+        raise ParamError("MOT_THST_HOVER", why)
     return ArduCopterParams(
-        roll=_channel(params, int(params["RCMAP_ROLL"])),
-        pitch=_channel(params, int(params["RCMAP_PITCH"])),
-        throttle=_channel(params, int(params["RCMAP_THROTTLE"])),
-        yaw=_channel(params, int(params["RCMAP_YAW"])),
-        angle_max=math.radians(params["ANGLE_MAX"] / 100.0),
-        hover_throttle=params["MOT_THST_HOVER"],
+        roll=maps[0],
+        pitch=maps[1],
+        throttle=maps[2],
+        yaw=maps[3],
+        angle_max=math.radians(angle),
+        hover_throttle=hover,
         thrust_max=thrust_max,
         pilot_yaw_rate=math.radians(params["PILOT_Y_RATE"]),
         angle_boost=params["ATC_ANGLE_BOOST"] != 0,

@@ -51,7 +51,7 @@ def test_overrides() -> None:
         ("sim.plant=soft", "sim.plant: must be one of"),
         ("system.gravity=abc", "system.gravity: expected a number"),
         ("vehicles.1.sysid=1", "vehicles.1.sysid: both vehicles have the same system id"),
-        ("vehicles.0.rc.roll.trim=2000", "vehicles.0.rc.roll: need min < trim < max"),
+        ("vehicles.0.rc.roll.trim=2000", "vehicles.0.rc.roll.trim: need min < trim < max"),
         ("supervisor.stale_land=0.05", "supervisor.stale_land: must exceed stale_hold"),
         ("vehicles.5.sysid=1", "vehicles.5: no such list item"),
     ],
@@ -80,7 +80,9 @@ def test_cli_reports_bad_config_in_one_line() -> None:
         timeout=60,
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "config error: controller.gains.kd: expected 3 numbers, got 2"
+    assert proc.stderr.strip() == (
+        "config error: controller.gains.kd: expected 3 numbers, got 2: [1, 1]"
+    )
 
 
 def test_world_config_reads_only_world_sections() -> None:

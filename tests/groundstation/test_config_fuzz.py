@@ -7,6 +7,7 @@ whatever `sim` or `fly` would fail on, `check` rejects first.
 
 from __future__ import annotations
 
+import copy
 import random
 import re
 import subprocess
@@ -19,7 +20,9 @@ import pytest
 from groundstation.cli import main
 from groundstation.config import (
     ConfigError,
+    apply_overrides,
     check_mission_fits,
+    config_from_plain,
     load_config,
     load_mission,
     to_plain,
@@ -107,6 +110,15 @@ def _assert_one_line(message: str) -> None:
     assert _ONE_LINE_KEY.match(message.strip()), message
 
 
+def _assert_names_no_parent(message: str, sets: list[str]) -> None:
+    """A rejection names the mutated key itself, or another key (a cross-check), never the
+    section that holds the mutated key."""
+    named = message.removeprefix("config error: ").split(":")[0]
+    for s in sets:
+        key = s.partition("=")[0]
+        assert not key.startswith(named + "."), (s, message)
+
+
 def test_config_fuzzer(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """330 seeded mutations, in process: rejected in one line naming a key, or run clean."""
     rejected = accepted = 0
@@ -117,6 +129,7 @@ def test_config_fuzzer(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
             check_mission_fits(config, load_mission(config.mission_path()))
         except ConfigError as exc:
             _assert_one_line(str(exc))
+            _assert_names_no_parent(str(exc), sets)
             rejected += 1
             continue
         accepted += 1
@@ -192,3 +205,86 @@ def test_cli_rejects_hostile_configs_in_one_line(tmp_path: Path) -> None:
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("config error: "), (argv, r.stderr)
         _assert_one_line(lines[0])
+
+
+#: One value of each type YAML can give a leaf (and the numbers at the ends of the range).
+_KINDS: tuple[Any, ...] = (
+    "abc",
+    [],
+    {},
+    None,
+    True,
+    float("nan"),
+    1e300,
+    -1e300,
+    2**70,
+    -1,
+    0,
+    1,
+    1e-300,
+)
+
+
+def test_every_leaf_takes_a_value_of_every_type() -> None:
+    """Every leaf of the paper's config (the vehicles' firmware parameters included) set to
+    a value of each type: accepted, or rejected in one line naming that leaf itself (never
+    the section holding it) and quoting the value as written, or naming another key (a
+    cross-check). Nothing raises but ConfigError."""
+    plain = to_plain(load_config())
+    leaves = [k for k, _ in _leaves(plain) if k != "source_path"]
+    assert "sim.vehicles.1.params.RC1_TRIM" in leaves and len(leaves) > 200
+    rejected = 0
+    for key in leaves:
+        for value in _KINDS:
+            sets = [f"{key}={_yaml(value)}"]
+            try:
+                config_from_plain(apply_overrides(copy.deepcopy(plain), sets))
+            except ConfigError as exc:
+                message = str(exc)
+                _assert_one_line(message)
+                _assert_names_no_parent(message, sets)
+                rejected += 1
+                if message.split(":")[0] == key and not isinstance(value, list | dict):
+                    forms = {repr(value), str(value)}
+                    if isinstance(value, int | float) and not isinstance(value, bool):
+                        forms.add(repr(float(value)))
+                    assert any(f in message for f in forms), (sets, message)
+    assert rejected > 0.5 * len(leaves) * len(_KINDS), rejected
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "sim.vehicles.0.params.PILOT_Y_RATE=1.0e+300",
+            "sim.vehicles.0.params.PILOT_Y_RATE: must fit its type REAL32 "
+            "(-3.40282e+38..3.40282e+38), got 1e+300",
+        ),
+        (
+            "sim.vehicles.0.params.PILOT_Y_RATE=1e300",
+            "sim.vehicles.0.params.PILOT_Y_RATE: expected a number, got the text '1e300' (YAML "
+            "reads an exponent as a number only with a point and a sign: 1.0e+3)",
+        ),
+        (
+            "sim.vehicles.1.params.RC1_TRIM=-1500",
+            "sim.vehicles.1.params.RC1_TRIM: need RC1_MIN < RC1_TRIM < RC1_MAX, "
+            "got 1100 < -1500 < 1900",
+        ),
+        (
+            "sim.vehicles.1.params.RC1_TRIM=1000000",
+            "sim.vehicles.1.params.RC1_TRIM: must fit its type INT16 (-32768..32767), got 1000000",
+        ),
+        (
+            "sim.vehicles.1.params.RC1_TRIM=2500",
+            "sim.vehicles.1.params.RC1_TRIM: need RC1_MIN < RC1_TRIM < RC1_MAX, "
+            "got 1100 < 2500 < 1900",
+        ),
+        ("vehicles.1.name=uav3", "vehicles.1.name: must be uav2, got 'uav3'"),
+    ],
+)
+def test_the_findings_name_the_exact_key_and_the_value_as_written(
+    override: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """What `sim` says of the configs that raised or named the section: exit 2, one line."""
+    assert main(["sim", "--set", override, "--duration", "0.1"]) == 2
+    assert capsys.readouterr().err.strip() == f"config error: {message}"

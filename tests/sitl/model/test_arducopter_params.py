@@ -15,6 +15,7 @@ from sitl.model.arducopter_params import (
     FORCE_MAP_PARAMS,
     PARAM_TYPES,
     PARAM_UNITS,
+    ParamError,
     air_density_ratio,
     config_params,
     density_compensation_gain,
@@ -49,6 +50,41 @@ def test_stored_values_follow_the_parameter_types():
         params_with({"NO_SUCH": 1.0})
     with pytest.raises(ValueError, match=r"^ANGLE_MAX: must be finite"):
         params_with({"ANGLE_MAX": math.inf})
+
+
+def test_values_beyond_a_parameter_type_are_refused_and_stored_values_never_raise():
+    """A value the type cannot hold is a config error (quoted as given), never an
+    OverflowError; the firmware's own store (PARAM_SET) clamps, float32 overflows to inf."""
+    with pytest.raises(ParamError, match=r"^PILOT_Y_RATE: must fit its type REAL32 .*1e\+300$"):
+        params_with({"PILOT_Y_RATE": 1e300})
+    with pytest.raises(ParamError, match=r"^RC1_TRIM: must fit its type INT16 .*, got 40000$"):
+        params_with({"RC1_TRIM": 40000})
+    assert stored_value("PILOT_Y_RATE", 1e300) == math.inf
+    assert stored_value("PILOT_Y_RATE", -1e300) == -math.inf
+    assert stored_value("RC1_TRIM", 1e300) == 32767.0
+    fw = CopterFirmware({"MOT_THST_HOVER": 0.5})
+    assert fw.set_param("PILOT_Y_RATE", 1e300) == math.inf  # stored as the C cast gives
+
+
+@pytest.mark.parametrize(
+    "name, value, message",
+    [
+        ("RC1_TRIM", -1500, "RC1_TRIM: need RC1_MIN < RC1_TRIM < RC1_MAX, got 1100 < -1500 < 1900"),
+        ("RC1_MAX", 1000, "RC1_MAX: need RC1_MIN < RC1_TRIM < RC1_MAX, got 1100 < 1500 < 1000"),
+        ("RC2_MIN", 1600, "RC2_MIN: need RC2_MIN < RC2_TRIM < RC2_MAX, got 1600 < 1500 < 1900"),
+        ("RC3_DZ", 450, "RC3_DZ: 450 us does not fit the range 1100..1500..1900"),
+        ("RCMAP_YAW", 9, "RCMAP_YAW: channel must be one of 1..8, got 9"),
+        ("RCMAP_YAW", 2, "RCMAP_YAW: channel 2 is already another stick's"),
+        ("ANGLE_MAX", 9000, "ANGLE_MAX: must be 1000..8000 cdeg (10..80 deg), got 9000"),
+    ],
+)
+def test_the_model_names_the_parameter_that_breaks_it(name: str, value: float, message: str):
+    with pytest.raises(ParamError) as err:
+        vehicle_params(params_with({name: value}), 32.0, {name: value})
+    assert str(err.value) == message and err.value.name == name
+    with pytest.raises(ConfigError) as cerr:
+        load_world_config(None, [f"sim.vehicles.1.params.{name}={value}"])
+    assert str(cerr.value) == f"sim.vehicles.1.params.{message}"
 
 
 def test_an_unset_vehicle_gives_30_percent_less_thrust_at_mid_stick():
@@ -108,9 +144,9 @@ def test_sim_vehicles_config_is_validated_with_one_line_errors():
     with pytest.raises(ConfigError) as err:
         load_world_config(None, ["sim.vehicles.0.params.MOT_THST_HOVR=0.5"])
     assert str(err.value) == (
-        "sim.vehicles.0.params: MOT_THST_HOVR: not an ArduCopter parameter this vehicle has"
+        "sim.vehicles.0.params.MOT_THST_HOVR: not an ArduCopter parameter this vehicle has"
     )
-    with pytest.raises(ConfigError, match=r"^sim\.vehicles\.1\.params: need min < trim < max"):
+    with pytest.raises(ConfigError, match=r"^sim\.vehicles\.1\.params\.RC1_TRIM: need RC1_MIN <"):
         load_world_config(None, ["sim.vehicles.1.params.RC1_TRIM=2000"])
     with pytest.raises(ConfigError, match=r"^sim\.vehicles\.0\.receiver\.throttle: must be >="):
         load_world_config(None, ["sim.vehicles.0.receiver={throttle: 100}"])
