@@ -95,8 +95,15 @@ class FailsafeMachine:
         descent_rate: float = 0.15,
         floor_height: float = 0.0,
         airborne_height: float = 0.15,
+        start: float = -math.inf,
     ) -> None:
+        """`start`: when the flight starts (s, the loop's clock). Every body counts as seen
+        then (the pre-flight check saw them all), so the stale timers run from the start and
+        not from the first frame that holds the body: a flight's first frames may hold none
+        (the plausibility gate believes a body only after `confirm_frames` frames). Without
+        it a body never seen is stale at once, and lands nothing until one was seen."""
         self.limits = limits
+        self.start = start
         self.body_names = tuple(body_names)
         self.descent_rate = descent_rate
         self.floor_height = floor_height
@@ -203,10 +210,10 @@ class FailsafeMachine:
         return {n: t - self._last_seen.get(n, -math.inf) for n in self.body_names}
 
     def _stale_bodies(self, t: float, limit: float) -> list[str]:
-        seen = self._last_seen.get
+        seen, start = self._last_seen.get, self.start
         for n in self.body_names:  # every tick, twice: the list only when one is stale
-            if t - seen(n, _NEVER) > limit:
-                return [n for n in self.body_names if t - seen(n, _NEVER) > limit]
+            if t - seen(n, start) > limit:
+                return [n for n in self.body_names if t - seen(n, start) > limit]
         return _NONE_STALE
 
     def _check_land(
@@ -215,7 +222,7 @@ class FailsafeMachine:
         lim = self.limits
         reasons: list[str] = []
         stale = self._stale_bodies(t, lim.stale_land)
-        if stale and self._last_seen:
+        if stale and (self._last_seen or self.start > _NEVER):
             reasons.append(f"mocap lost > {lim.stale_land:g} s: {', '.join(stale)}")
         for name, st in links.items():
             if st.heartbeat_age > lim.heartbeat_timeout:

@@ -317,6 +317,7 @@ def _run_flight(
     recorder, sup = flight.recorder, flight.supervisor
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     hard_stop = end + 60.0
+    sup.sup.start = clock.now()  # the stale timers run from the loop's start
     try:
         result = flight.loop.run(until=hard_stop)
     except KeyboardInterrupt:

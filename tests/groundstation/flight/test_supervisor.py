@@ -77,6 +77,25 @@ def test_stale_body_holds_after_t1_and_lands_after_t2() -> None:
     assert next(v for t, v in trace if v.state == "land").land is True
 
 
+def test_the_stale_timers_run_from_the_flights_start() -> None:
+    """A flight's first frames hold no body until the plausibility gate has confirmed them
+    (`confirm_frames`, 20 ms at 100 Hz): no hold for that, since every body was seen at the
+    start; a mocap that never shows a body holds at T1 and lands at T2 from the start."""
+    gate_confirms = 0.02
+    sup = FailsafeMachine(LIMITS, start=10.0)
+    trace = _run(sup, 10.0, 10.0 + gate_confirms, lost=NAMES) + _run(sup, 10.02, 11.0)
+    assert all(v is FLYING for _, v in trace) and sup.state == "fly"
+    sup = FailsafeMachine(LIMITS, start=10.0)
+    trace = _run(sup, 10.0, 12.0, lost=NAMES)
+    hold = next(t for t, v in trace if v.state == "hold")
+    land = next(t for t, v in trace if v.state == "land")
+    assert hold - 10.0 == pytest.approx(LIMITS.stale_hold, abs=0.011)
+    assert land - 10.0 == pytest.approx(LIMITS.stale_land, abs=0.011)
+    assert (
+        "mocap lost > 1 s: bar, uav1, uav2" in next(v for _, v in trace if v.land).events[0].reason
+    )
+
+
 def test_short_loss_holds_then_flies_on() -> None:
     sup = FailsafeMachine(LIMITS)
     _run(sup, 0.0, 1.0)
