@@ -20,7 +20,9 @@ end, the pacing statistics.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -34,7 +36,7 @@ from sitl.paths import default_config_path, resolve_config_path
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from sitl.world.realtime import RealtimeWorld, vehicle_bind
 
-__all__ = ["main"]
+__all__ = ["main", "watch_parent"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -125,11 +127,36 @@ class FaultControl:
         return f"unknown command: {line.strip()!r}"
 
     def serve(self, stream, stop: threading.Event) -> None:
+        """Handle each line of `stream` until it ends; its end stops the simulator (the
+        program that controls it has closed its end, or is gone)."""
         for line in stream:
             if stop.is_set():
                 return
             if line.strip():
                 print(f"control: {self.handle(line)}", flush=True)
+        stop.set()
+        _say("control: stdin closed: stopping")
+
+
+def watch_parent(parent: int, stop: threading.Event, period: float = 0.25) -> None:
+    """Stop the simulator once the process that started it (pid `parent`) is gone, so a
+    simulator never outlives the ground station or test that started it: its parent pid
+    then changes (to init's or a subreaper's). (Polled: Linux's PR_SET_PDEATHSIG would fire
+    when the parent's starting thread ends, even while the parent still runs.)"""
+    while not stop.wait(period):
+        if os.getppid() != parent:
+            stop.set()
+            _say(f"parent {parent} gone: stopping")
+            return
+
+
+def _say(line: str) -> None:
+    """Print a line if anyone still reads stdout (a gone parent took its pipe along)."""
+    try:
+        print(line, flush=True)
+    except (BrokenPipeError, ValueError):  # ValueError: stdout already closed
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 def _gcs_section(path: Path, overrides: Sequence[str]) -> str | None:
@@ -141,6 +168,7 @@ def _gcs_section(path: Path, overrides: Sequence[str]) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the simulator; returns the exit status."""
+    parent = os.getppid()
     args = _parser().parse_args(argv)
     path = resolve_config_path(args.config) if args.config else default_config_path()
     try:
@@ -240,6 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     stop = threading.Event()
+    threading.Thread(target=watch_parent, args=(parent, stop), daemon=True).start()
     if qtm is not None:
         control.servers.append(qtm)
     if args.control_stdin:
@@ -256,10 +285,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for v in vehicles:
             v.close()
     lag_ms = stats.worst_lag * 1e3
-    print(f"stopped: {stats.steps} steps, {stats.skipped} skipped, worst lag {lag_ms:.1f} ms")
+    _say(f"stopped: {stats.steps} steps, {stats.skipped} skipped, worst lag {lag_ms:.1f} ms")
     for vehicle in vehicles:  # what each vehicle received and rejected (tests read this)
         counts = vars(vehicle.counters()).items()
-        print(f"{vehicle.name}: {', '.join(f'{k} {n}' for k, n in counts)}", flush=True)
+        _say(f"{vehicle.name}: {', '.join(f'{k} {n}' for k, n in counts)}")
     return 0
 
 
