@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -315,6 +317,9 @@ HANDLERS: dict[str, Handler] = {
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        # a file-size limit is then a write error (EFBIG) the recorder survives, not death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         code: int = HANDLERS[args.command](args)
         sys.stdout.flush()

@@ -73,6 +73,8 @@ def run_fly_command(
         f"{result.ticks} ticks, tick latency p50 {result.latency_p50 * 1e3:.2f} ms, "
         f"p99 {result.latency_p99 * 1e3:.2f} ms, {result.deadline_misses} deadline misses"
     )
+    if result.recording_stopped is not None:
+        print(result.recording_stopped.describe())
     print(f"log: {result.log_path}")
     failsafe = next((e for e in result.events if e.level == "error"), None)
     if dry_run and failsafe is not None:

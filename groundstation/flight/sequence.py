@@ -25,6 +25,7 @@ from groundstation.flight.failsafe import Event
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
 from groundstation.flight.params import check_params, checked_names, read_params
 from groundstation.flight.setpoints import liftoff_mission
+from groundstation.logs.recorder import RecordingStopped
 from groundstation.loop import Tick, WallClock
 from groundstation.pipeline import arducopter_params
 from groundstation.summary import PhaseSummary
@@ -163,6 +164,7 @@ class FlightResult:
     log_path: Path | None = None
     mission: Mission | None = None
     phases: list[PhaseSummary] | None = None  # the summary (None: no valid tick to sum up)
+    recording_stopped: RecordingStopped | None = None  # a write error stopped the log
 
 
 def fly(
@@ -336,6 +338,7 @@ def _run_flight(
         raise
     finally:
         flight.finish(clock.now())
+        sup.watch_recording(clock.now())  # the footer's write error, if that was the first
     lat = np.array(result.latencies) if result.latencies else np.array([math.nan])
     landed = sup.sup.state in ("land", "killed") or not any(k.health().armed for k in links)
     return FlightResult(
@@ -348,4 +351,5 @@ def _run_flight(
         log_path=log_path,
         mission=flight_mission,
         phases=flight.summary.phases(),
+        recording_stopped=recorder.stopped,
     )

@@ -58,6 +58,7 @@ class FlightSupervisor:
         self._ordered_disarm = False
         self._next_link_record = -math.inf
         self._next_land_request = -math.inf
+        self._recording_said = False
         self.spool_until = spool_until  # the integral waits for the motors' spool-up
         self._names = [link.name for link in self.links]
         self._attitudes: list[Any] = []  # the links' last ATTITUDE and its tilts (`decide`)
@@ -82,6 +83,14 @@ class FlightSupervisor:
                 self.recorder.write_event(e.t, e.level, e.state, e.reason)
             if self.echo is not None:
                 self.echo(format_event(e))
+
+    def watch_recording(self, t: float) -> None:
+        """Say once, as an event, that the recorder stopped on a write error (the flight goes
+        on without its log)."""
+        stopped = None if self._recording_said else getattr(self.recorder, "stopped", None)
+        if stopped is not None:
+            self._recording_said = True
+            self._log([Event(t, "warning", "log", f"{stopped.describe()}; the flight goes on")])
 
     def _operator(self, t: float, sp: Setpoint) -> None:
         for cmd in self.commands():
@@ -165,6 +174,7 @@ class FlightSupervisor:
                 break
         if self.recorder is not None and t >= self._next_link_record:
             self.link_status(t, healths=healths)  # recorded at its period
+            self.watch_recording(t)
         verdict = sup.step(t, frame, x, sp, dict(zip(self._names, healths, strict=True)))
         if verdict.events:
             self._log(verdict.events)

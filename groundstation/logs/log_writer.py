@@ -8,11 +8,20 @@ one the log time in ns), so a writer process can run them (groundstation/logs/tr
 Crash safety: small chunks, and every `flush_period` of log time the open chunk is finished
 and the file flushed, so a killed process loses at most the messages of the last
 `flush_period`; `groundstation.logs.read` reads such a file back.
+
+A write error cannot end the run that records: on an `OSError` of the file (ENOSPC, EFBIG,
+EIO ..., or the file removed from disk, which a flush checks) `run` stops the file where it
+is (no footer: the reader recovers what it holds) and says when and why
+(`RecordingStopped`); the transports then drop every later record.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import errno
 import json
+import os
 import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -49,7 +58,7 @@ from groundstation.logs.tick_record import tick_message
 if TYPE_CHECKING:
     from groundstation.logs.live import LiveServer
 
-__all__ = ["RECORDS", "ZSTD_LEVEL", "LogWriter"]
+__all__ = ["RECORDS", "ZSTD_LEVEL", "LogWriter", "RecordingStopped", "stopped_by"]
 
 #: zstd level of the chunks: level 1 writes these JSON records both faster and smaller than
 #: the library's default 3 (tests/benchmarks/bench_recorder.py measures 1 to 3)
@@ -81,6 +90,28 @@ def unpack_floats(numbers: bytes) -> tuple[float, ...]:
     n = len(numbers) >> 3
     unpack = _F64.get(n)
     return unpack.unpack(numbers) if unpack is not None else tuple(np.frombuffer(numbers).tolist())
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordingStopped:
+    """Why and when a recorder stopped recording: t, the log time (s) of the first record it
+    could not write; reason, the error (``EFBIG: File too large``)."""
+
+    t: float
+    reason: str
+
+    def describe(self) -> str:
+        """One line for the console and the summaries."""
+        return f"recording stopped at {self.t:.2f} s ({self.reason}): the log ends there"
+
+
+def stopped_by(ns: float, exc: BaseException | str) -> RecordingStopped:
+    """A `RecordingStopped` at log time `ns` for an error (an OSError names its errno)."""
+    if isinstance(exc, OSError) and exc.errno is not None:
+        why = f"{errno.errorcode.get(exc.errno, exc.errno)}: {exc.strerror}"
+    else:
+        why = str(exc)
+    return RecordingStopped(max(float(ns), 0.0) * 1e-9, why)
 
 
 class LogWriter:
@@ -157,10 +188,32 @@ class LogWriter:
     def flush(self) -> None:
         self._writer.flush()
         self._file.flush()
+        if os.fstat(self._file.fileno()).st_nlink == 0:  # its folder removed, or the file
+            raise OSError(errno.ENOENT, "the log file was removed from disk")
 
-    def close(self) -> None:
-        self._writer.finish()
-        self._file.close()
+    def run(self, name: str, args: Sequence) -> RecordingStopped | None:
+        """Record `name` with `args`; on a write error stop the file and say why."""
+        try:
+            getattr(self, name)(*args)
+        except OSError as exc:
+            return self.stop(stopped_by(args[0], exc))
+        return None
+
+    def stop(self, why: RecordingStopped) -> RecordingStopped:
+        """Stop writing after an error: the file closed as it is (no footer: the reader
+        recovers what it holds), nothing more written to it."""
+        with contextlib.suppress(OSError):
+            self._file.close()  # what the buffer still holds continues the file in order
+        return why
+
+    def close(self) -> RecordingStopped | None:
+        """Finish the file (summary, index, footer); a write error stops it instead."""
+        try:
+            self._writer.finish()
+            self._file.close()
+        except OSError as exc:
+            return self.stop(stopped_by(self._next_flush - self._flush_ns, exc))
+        return None
 
     # --- the records (plain values in, see the Recorder's write_* for what they mean) --------
 

@@ -14,6 +14,11 @@ written and publish_time = the record's own time (capture time for mocap).
 Crash safety: every `flush_period` of log time the open chunk is finished and the file
 flushed (`McapWriter.flush`), so a killed process loses at most the messages of the last
 `flush_period` (default 1 s); `groundstation.logs.read` reads such a file back.
+
+A write error cannot end the run that records: on any `OSError` of the file (ENOSPC, EFBIG,
+EIO ...), a log file removed from disk, or a writer process that is gone, the recorder stops
+recording, leaves what it wrote as it is (a file without its footer, which the reader
+recovers) and says so in `Recorder.stopped`; every later record is dropped.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from groundstation.logs.channels import (
 )
 from groundstation.logs.encode import ns as _ns
 from groundstation.logs.encode import plain
-from groundstation.logs.log_writer import LogWriter
+from groundstation.logs.log_writer import LogWriter, RecordingStopped, stopped_by
 from groundstation.logs.templates import (
     control_arrays,
     control_message,
@@ -45,7 +50,13 @@ from groundstation.logs.templates import (
     finite_or_none,
     pose_message,
 )
-from groundstation.logs.transport import InlineWriter, RecorderThread, Transport, WriterProcess
+from groundstation.logs.transport import (
+    InlineWriter,
+    RecorderThread,
+    Transport,
+    Unwritable,
+    WriterProcess,
+)
 from groundstation.signals import ControlOutput, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 
@@ -57,6 +68,7 @@ __all__ = [
     "PHASE_EVENT_NAME",
     "REQUIRED_TOPICS",
     "Recorder",
+    "RecordingStopped",
     "control_message",
     "finite_or_none",
     "load_schema",
@@ -135,7 +147,6 @@ class Recorder:
             inner = "process" if mode == "process" else "inline"
             mode = "thread"
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.writer = mode
         self._scene_rate = scene_rate
         self._attachments = tuple(attachments)
@@ -146,6 +157,11 @@ class Recorder:
         self._closed = False
         flush_ns = _ns(flush_period)
         self._transport: Transport
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # nothing can be recorded: the run goes on all the same
+            mode = "none"
+            self._transport = Unwritable(stopped_by(0, exc))
         if mode == "process":
             self._transport = WriterProcess(self.path, chunk_size, compression, flush_ns)
         elif mode == "thread":
@@ -160,9 +176,13 @@ class Recorder:
             for name in _QUEUED:
                 setattr(self, name, functools.partial(thread.call, name))
             self.write_tick = functools.partial(_queue_tick, thread)  # type: ignore[method-assign]
-        else:
-            sink = LogWriter(self.path, chunk_size, compression, flush_ns, live)
-            self._transport = InlineWriter(sink)
+        elif mode == "inline":
+            try:
+                self._transport = InlineWriter(
+                    LogWriter(self.path, chunk_size, compression, flush_ns, live)
+                )
+            except OSError as exc:
+                self._transport = Unwritable(stopped_by(0, exc))
         self._submit: Callable[..., None] = self._transport.submit
 
     # --- the loop's stages -----------------------------------------------------------------
@@ -399,6 +419,12 @@ class Recorder:
         self._submit("json", ns, topic, msg, schema_name, None if schema is None else dict(schema))
 
     # --- lifetime --------------------------------------------------------------------------
+
+    @property
+    def stopped(self) -> RecordingStopped | None:
+        """None while recording; once a write error stopped it, when and why (the records
+        after that are dropped, the file holds what came before)."""
+        return self._transport.stopped
 
     def close(self) -> None:
         """Finish the file (summary, index, footer). Idempotent."""

@@ -37,7 +37,7 @@ from groundstation.config import (
 from groundstation.logs.copy import log_channels
 from groundstation.logs.encode import ns
 from groundstation.logs.read import LogError
-from groundstation.logs.recorder import Recorder
+from groundstation.logs.recorder import Recorder, RecordingStopped
 from groundstation.logs.tick_record import TOPIC as TICK_TOPIC
 from groundstation.logs.tick_record import recorded_decision, recorded_setpoint, replayable
 from groundstation.loop import Decision, Tick
@@ -118,6 +118,7 @@ class ReplayResult:
     duration: float
     wall_time: float
     vehicles: tuple[VehicleComparison, ...]
+    recording_stopped: RecordingStopped | None = None  # a write error stopped the new log
 
     @property
     def identical(self) -> bool:
@@ -477,6 +478,7 @@ def replay_log(
         duration=last - first if first is not None and last is not None else 0.0,
         wall_time=wall,
         vehicles=tuple(vehicles),
+        recording_stopped=rec.stopped,
     )
 
 
@@ -509,6 +511,8 @@ def format_replay(result: ReplayResult) -> str:
                     f"{v.vehicle:8s} {missing} recorded commands not recomputed, "
                     f"{extra} recomputed commands not recorded"
                 )
+    if result.recording_stopped is not None:
+        lines.append(result.recording_stopped.describe())
     lines.append(f"replay log: {result.out}")
     return "\n".join(lines)
 

@@ -4,7 +4,8 @@ background thread (`RecorderThread`) or in a writer process on another core
 
 A record is a `LogWriter` method's name and its plain arguments (the log time in ns first);
 a transport's `submit` runs it now, or hands it on in call order; `close` finishes the file
-and raises the first error the writer met.
+and raises the first error the writer met but a write error: that stops the recording, never
+the run (`stopped` says when and why; every later record is dropped).
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
-from groundstation.logs.log_writer import RECORDS, LogWriter
+from groundstation.logs.log_writer import RECORDS, LogWriter, RecordingStopped, stopped_by
 
-__all__ = ["BATCH", "InlineWriter", "RecorderThread", "Transport", "WriterProcess"]
+__all__ = ["BATCH", "InlineWriter", "RecorderThread", "Transport", "Unwritable", "WriterProcess"]
 
 #: Records a writer process gets at once (the caller sends no later than that).
 BATCH = 64
@@ -35,6 +36,29 @@ class Transport(Protocol):
 
     def close(self) -> None: ...
 
+    @property
+    def stopped(self) -> RecordingStopped | None: ...
+
+
+def _drop(*args: Any) -> None:
+    """A record once recording has stopped."""
+
+
+_DROPPED: dict[str, Callable[..., None]] = dict.fromkeys(RECORDS, _drop)
+
+
+class Unwritable:
+    """A log that could not even be opened: every record dropped, `stopped` says why."""
+
+    def __init__(self, why: RecordingStopped) -> None:
+        self.stopped: RecordingStopped | None = why
+
+    def submit(self, name: str, *args: Any) -> None:
+        """Dropped."""
+
+    def close(self) -> None:
+        """Nothing to finish."""
+
 
 class InlineWriter:
     """Each record encoded and written in the call."""
@@ -42,12 +66,18 @@ class InlineWriter:
     def __init__(self, writer: LogWriter) -> None:
         self._writer = writer
         self._ops: dict[str, Callable[..., None]] = {n: getattr(writer, n) for n in RECORDS}
+        self.stopped: RecordingStopped | None = None
 
     def submit(self, name: str, *args: Any) -> None:
-        self._ops[name](*args)
+        try:
+            self._ops[name](*args)
+        except OSError as exc:  # the file cannot take more: stop recording, go on
+            self.stopped = self._writer.stop(stopped_by(args[0], exc))
+            self._ops = _DROPPED
 
     def close(self) -> None:
-        self._writer.close()
+        if self.stopped is None:
+            self.stopped = self._writer.close()
 
 
 class RecorderThread:
@@ -58,7 +88,7 @@ class RecorderThread:
     does)."""
 
     def __init__(self, inner: Any, inner_submit: Callable[..., None]) -> None:
-        self._inner = inner
+        self._inner = inner  # its `stopped`: this thread's
         self._inner_submit = inner_submit
         self._error: BaseException | None = None
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -79,6 +109,10 @@ class RecorderThread:
         self._inner.close()
         self._check()
 
+    @property
+    def stopped(self) -> RecordingStopped | None:
+        return self._inner.stopped
+
     def _check(self) -> None:
         if self._error is not None:
             raise RuntimeError("recorder thread failed") from self._error
@@ -86,7 +120,7 @@ class RecorderThread:
     def _drain(self) -> None:
         inner, submit = self._inner, self._inner_submit
         while (item := self._queue.get()) is not None:
-            if self._error is not None:
+            if self._error is not None or inner.stopped is not None:
                 continue
             call, record, args, kwargs = item
             try:
@@ -103,7 +137,9 @@ class WriterProcess:
     writes the records the caller hands over in batches of `BATCH`, at least every `send_ns`
     of log time; it flushes `send_ns` earlier than `flush_ns`, so a SIGKILL of either process
     still loses at most `flush_ns` of log time, and killing the caller alone loses only its
-    last batch (the writer process then finishes the file)."""
+    last batch (the writer process then finishes the file). The writer process reports a
+    write error at once; the caller hears it at its next batch and drops what follows, as
+    when the writer process is gone."""
 
     def __init__(self, path: Path, chunk_size: int, compression: str, flush_ns: int) -> None:
         self._send_ns = flush_ns // 10
@@ -119,8 +155,11 @@ class WriterProcess:
         self._process.start()
         theirs.close()
         self._conn: Any = mine
+        self.stopped: RecordingStopped | None = None
 
     def submit(self, name: str, *args: Any) -> None:
+        if self.stopped is not None:
+            return
         batch = self._batch
         batch.append((name, args))
         if len(batch) >= BATCH or args[0] >= self._next_send:
@@ -135,26 +174,55 @@ class WriterProcess:
                 self._stop()
 
     def _send(self) -> None:
-        if self._batch:
-            try:
-                self._conn.send_bytes(_pack(self._batch))
-            except (BrokenPipeError, OSError):  # the writer process is gone: say why
-                self._stop()
-                raise RuntimeError("recorder process ended early") from None
+        if not self._batch:
+            return
+        conn = self._conn
+        try:
+            conn.send_bytes(_pack(self._batch))
             self._batch = []
+            while conn.poll():  # the writer process's word, if it has one
+                self._heard(conn.recv())
+        except (EOFError, OSError):  # the writer process is gone
+            self._batch = []
+            self._stop()
+
+    def _heard(self, answer: tuple) -> str | None:
+        """Take the writer process's ``("stopped", t, reason)`` (recording stopped) or its
+        ``("end", error, stopped)``; returns the end's error text."""
+        if answer[0] == "stopped":
+            self._stopped(RecordingStopped(answer[1], answer[2]))
+            return None
+        _, error, stopped = answer
+        if stopped is not None:
+            self._stopped(RecordingStopped(*stopped))
+        return error or None
+
+    def _stopped(self, why: RecordingStopped) -> None:
+        if self.stopped is None:
+            self.stopped = why
+        self._batch = []
 
     def _stop(self) -> None:
-        """End the writer process (what it has is written, the file finished); raise its
-        error, if it had one."""
+        """End the writer process (what it has is written, the file finished or stopped
+        where a write error left it); raise its error other than a write error, if any."""
         conn, self._conn = self._conn, None
         if conn is None:
             return
+        error = None
         try:
-            if not conn.poll():
+            with contextlib.suppress(OSError):
                 conn.send_bytes(b"")
-            error = conn.recv()
-        except (EOFError, OSError) as exc:
-            error = f"the writer process ended without an answer ({exc})"
+            while (answer := conn.recv())[0] != "end":
+                self._heard(answer)
+            error = self._heard(answer)
+        except (EOFError, OSError):
+            self._process.join(timeout=5.0)
+            code = self._process.exitcode
+            how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit {code}"
+            at = max(self._next_send - self._send_ns, 0) * 1e-9
+            self._stopped(
+                RecordingStopped(at, f"the writer process ended without finishing the file ({how})")
+            )
         finally:
             conn.close()
             self._process.join()
@@ -178,17 +246,28 @@ def _unpack(data: bytes) -> list:
 def _serve(conn: Any, parent_end: Any, args: tuple, forked: bool) -> None:
     """The writer process: write every batch the recorder sends until it says stop (an empty
     message) or its end of the pipe closes (the recorder's process died: the file is then
-    finished all the same), and answer the first error (text) or None. A forked one first
-    closes every file it inherited but its pipe and stdio, so the sockets and files of the
-    recorder's process close when that process closes them."""
+    finished all the same). On a write error it says ``("stopped", t, reason)`` at once and
+    drops what follows; its last word is ``("end", error, stopped)``: the first other error
+    (text) or None, and how the recording stopped, if it did ((t, reason) or None). A forked
+    one first closes every file it inherited but its pipe and stdio, so the sockets and files
+    of the recorder's process close when that process closes them."""
     parent_end.close()
     if forked:
         keep = conn.fileno()
         os.closerange(3, keep)
         os.closerange(keep + 1, os.sysconf("SC_OPEN_MAX"))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the recorder's to handle
-    writer = LogWriter(*args)
+    if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     error: str | None = None
+    stopped: RecordingStopped | None = None
+    writer: LogWriter | None = None
+    try:
+        writer = LogWriter(*args)
+    except OSError as exc:
+        stopped = stopped_by(0, exc)
+        with contextlib.suppress(BrokenPipeError, OSError):
+            conn.send(("stopped", stopped.t, stopped.reason))
     try:
         while True:
             try:
@@ -197,14 +276,18 @@ def _serve(conn: Any, parent_end: Any, args: tuple, forked: bool) -> None:
                 break
             if not data:
                 break
-            if error is not None:
+            if error is not None or stopped is not None or writer is None:
                 continue
             try:
                 for name, values in _unpack(data):
-                    getattr(writer, name)(*values)
+                    stopped = writer.run(name, values)
+                    if stopped is not None:
+                        conn.send(("stopped", stopped.t, stopped.reason))
+                        break
             except Exception:
                 error = traceback.format_exc(limit=4)
     finally:
-        writer.close()
+        if writer is not None and stopped is None:
+            stopped = writer.close()
         with contextlib.suppress(BrokenPipeError, OSError):
-            conn.send(error)
+            conn.send(("end", error, None if stopped is None else (stopped.t, stopped.reason)))

@@ -15,7 +15,7 @@ import numpy as np
 
 from groundstation.config import Config, Mission
 from groundstation.logs.live import LiveServer, RealTimePacer
-from groundstation.logs.recorder import Recorder
+from groundstation.logs.recorder import Recorder, RecordingStopped
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from groundstation.sim.elastic import TognonRecorder, build_elastic_world
@@ -73,6 +73,7 @@ class SimResult:
     final_integral: tuple[float, float]
     max_position_error_after: float = math.nan
     history: dict = field(default_factory=dict)
+    recording_stopped: RecordingStopped | None = None  # a write error stopped the log
 
     @property
     def real_time_factor(self) -> float:
@@ -253,6 +254,7 @@ def run_assembled(a: SimAssembly, mission: Mission, keep_history: bool) -> SimRe
         if a.recorder is not None:
             a.recorder.close()
     wall = time.perf_counter() - started
+    stopped = a.recorder.stopped if a.recorder is not None else None
     last = a.history.stats.last  # (t, p, n, sp_p, sp_n, xi)
     xi = last[5] if last is not None else np.zeros(2)
     return SimResult(
@@ -263,6 +265,7 @@ def run_assembled(a: SimAssembly, mission: Mission, keep_history: bool) -> SimRe
         log_path=a.log_path,
         final_integral=(float(xi[0]), float(xi[1])),
         history=a.history.arrays() if keep_history else {},
+        recording_stopped=stopped,
     )
 
 
@@ -306,6 +309,8 @@ def format_summary(result: SimResult) -> str:
         f"simulated {result.duration:.1f} s in {result.wall_time:.2f} s wall "
         f"(real-time factor {result.real_time_factor:.0f}x, {result.ticks} ticks)"
     )
+    if result.recording_stopped is not None:
+        lines.append(result.recording_stopped.describe())
     if result.log_path is not None:
         lines.append(f"log: {result.log_path}")
     return "\n".join(lines)
