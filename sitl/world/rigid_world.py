@@ -8,6 +8,25 @@ toward the target direction r_d (from the roll/pitch targets and the held headin
 r' = k_θ S(S(r) r_d) r = k_θ (r_d − (r_dᵀ r) r), (36). The state is integrated with
 fixed-step RK4 on the flat state and projected onto (1) after every step (sitl/model/rigid.py
 `step_flat`). Battery flight time is the time since the world was created (t − t0).
+
+With a floor (`WorldParams.floor`, a height z) the bar and the vehicles rest on it. P&D's
+model holds while both cables are taut and the bar hangs free; on the floor the cables go
+slack, so the world switches models there (`World.grounded`):
+
+- the bar's lower end reaching the floor lays it down: it lies still on the floor, level,
+  its centre at the floor's height (an inelastic touchdown: its velocity is lost), and the
+  vehicles fly on as point masses, each tied to its attachment point by a cable of length
+  l_i that holds it (the outward part of its velocity and of its net force removed) but
+  never pushes; a vehicle whose thrust does not carry its weight rests on the floor at
+  `vehicle_rest_height`, held there by friction;
+- the bar lifts off when both cables are taut, their pull on it, upwards, exceeds its weight
+  and P&D's model, from the state projected onto (1) (the cables' impulse), accelerates it
+  upwards: from there that model goes on.
+
+The bar lifts off level (one end first is not modelled) and an impulse on the resting bar
+is taken by the floor; while airborne the vehicles are above the bar, and a vehicle below
+its own attachment (a cable angle past 90 deg, beyond every supervisor limit) does not meet
+the floor.
 """
 
 from __future__ import annotations
@@ -39,6 +58,7 @@ from sitl.model.rigid import (
     compiled_project,
     compiled_step,
     compiled_tensions,
+    derivative_flat,
     equilibrium,
     from_flat,
     plant_constants,
@@ -69,6 +89,7 @@ class WorldParams:
     battery: the drain model.  attitude_gain: k_θ of (36), 1/s.  headings: each vehicle's
     initial held yaw, rad (ENU, about world z from world x); it changes only at the RC yaw
     rate.  step: largest RK4 step, s.  impulses: disturbances, applied in time order.
+    floor, bar_length, vehicle_rest_height: the floor (module docstring).
     """
 
     rigid: RigidParams
@@ -78,6 +99,9 @@ class WorldParams:
     headings: tuple[float, float]
     step: float
     impulses: tuple[Impulse, ...] = ()
+    floor: float | None = None  # m, the floor's height (None: none, P&D's plant alone)
+    bar_length: float = 0.0  # m, between the bar's ends (where it meets the floor)
+    vehicle_rest_height: float = 0.1  # m, a vehicle's centre when it stands on the floor
 
 
 # The world's state, one float array (kernels read and write it in place): the plant's 24
@@ -88,6 +112,7 @@ _HEAD, _THR, _YAW, _TILT, _RD, _SIZE = 30, 32, 34, 36, 40, 46
 # The advance kernel's constants: `plant_constants` (9), k_θ, the largest step, t0, then per
 # vehicle `arducopter.thrust_constants` (5 each).
 _GAIN, _STEP, _T0, _THRUST = 9, 10, 11, 12
+_FLOOR_TOLERANCE = 1e-3  # m the bar may sink into the floor airborne (lifting off, it brushes it)
 
 
 class World:
@@ -138,8 +163,13 @@ class World:
             if b.body not in BODIES:
                 raise ValueError(f"impulse body {b.body!r} is not one of {BODIES}")
         self._next_impulse = self._impulses[0].t if self._impulses else math.inf
+        self.grounded = False  # the bar rests on the floor (the module docstring)
+        self.touchdowns = 0  # how often the bar came down on the floor
+        self.first_touchdown: float | None = None  # s, when it first did
         for i in (0, 1):
             self.set_rc(i, ())
+        if params.floor is not None and self._bar_low() < params.floor:
+            self._lay_down()
 
     @classmethod
     def airborne(
@@ -214,7 +244,11 @@ class World:
         land exactly on t_end, projection onto (1) after each step; impulses at their time as
         velocity jumps (bar: Δv = J/m at the centre of mass; vehicle i: Δv_i = J/m_i), then
         the velocities projected in the kinetic-energy metric (the cables' impulsive
-        tensions), which keeps the total momentum change equal to the impulse."""
+        tensions), which keeps the total momentum change equal to the impulse. With a floor,
+        the bar's touchdown (checked at t_end) and lift-off switch models (module docstring)."""
+        if self.grounded:
+            self._advance_grounded(t_end)
+            return
         if t_end >= self._next_impulse:
             while self._impulses and self._impulses[0].t <= t_end:
                 imp = self._impulses.pop(0)
@@ -222,6 +256,9 @@ class World:
                 self._apply_impulse(imp)
             self._next_impulse = self._impulses[0].t if self._impulses else math.inf
         self.t = self._advance(self._s, self._k, self.t, t_end)
+        floor = self.params.floor
+        if floor is not None and self._bar_low() < floor - _FLOOR_TOLERANCE:
+            self._lay_down()
 
     def _apply_impulse(self, imp: Impulse) -> None:
         rp = self.params.rigid
@@ -233,7 +270,132 @@ class World:
         x = self._s[:24].copy()
         for k in range(3):
             x[base + k] += float(imp.impulse[k]) / mass
+        if self.grounded:  # the floor takes the bar's; a vehicle's moves it alone
+            if base >= 18:
+                self._s[base : base + 3] = x[base : base + 3]
+            return
         self._s[:24] = compiled_project()(x, self._c)
+
+    # --- the floor ----------------------------------------------------------------------------
+    def _bar_low(self) -> float:
+        """Height of the bar's lower end (m)."""
+        s = self._s
+        return float(s[2] - 0.5 * self.params.bar_length * abs(s[8]))
+
+    def _lay_down(self) -> None:
+        """The bar's touchdown: it lies still on the floor, level, where it came down; each
+        vehicle kept within its cable's length of its attachment (and above the floor)."""
+        s, p = self._s, self.params
+        assert p.floor is not None
+        nx, ny = float(s[6]), float(s[7])
+        h = math.hypot(nx, ny)
+        nx, ny = (nx / h, ny / h) if h > 1e-9 else (1.0, 0.0)
+        s[2] = p.floor
+        s[3:6] = 0.0
+        s[6:9] = (nx, ny, 0.0)
+        s[9:12] = 0.0
+        self.grounded = True
+        self.touchdowns += 1
+        if self.first_touchdown is None:
+            self.first_touchdown = self.t
+        for i in (0, 1):
+            self._hold_vehicle(i, np.zeros(3))
+
+    def _attachment(self, i: int) -> tuple[float, float, float]:
+        s, d = self._s, self.params.rigid.attachments[i]
+        return (s[0] + d * s[6], s[1] + d * s[7], s[2] + d * s[8])
+
+    def _hold_vehicle(self, i: int, force: np.ndarray) -> float:
+        """Vehicle i against its cable and the floor: within its cable's length of its
+        attachment (its outward velocity removed), at or above its rest height; the outward
+        part of `force` (N, changed in place) taken by the cable. Returns that tension's
+        upward pull on the bar (N)."""
+        s, p = self._s, self.params
+        assert p.floor is not None
+        j, jv = 12 + 3 * i, 18 + 3 * i
+        a = self._attachment(i)
+        q = [s[j + c] - a[c] for c in range(3)]
+        dist = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+        length = p.rigid.cable_lengths[i]
+        pull = 0.0
+        if dist >= length - 1e-9 and dist > 0.0:
+            u = [c / dist for c in q]
+            if dist > length:
+                for c in range(3):
+                    s[j + c] = a[c] + length * u[c]
+            vr = sum(float(s[jv + c]) * u[c] for c in range(3))
+            if vr > 0.0:
+                for c in range(3):
+                    s[jv + c] -= vr * u[c]
+            tension = float(force @ u)
+            if tension > 0.0:
+                force -= tension * np.array(u)
+                pull = tension * u[2]
+        rest = p.floor + p.vehicle_rest_height
+        if s[j + 2] <= rest:
+            s[j + 2] = rest
+            if force[2] <= 0.0:  # it stands: the floor bears it, friction holds it
+                force[:] = 0.0
+                s[jv : jv + 3] = (0.0, 0.0, max(float(s[jv + 2]), 0.0))
+            elif s[jv + 2] < 0.0:
+                s[jv + 2] = 0.0
+        return pull
+
+    def _advance_grounded(self, t_end: float) -> None:
+        """`advance` with the bar on the floor: steps <= params.step of each vehicle as a
+        point mass (thrust along r_i turning by (36), gravity, its cable and the floor);
+        lift-off hands the rest of the interval to P&D's model."""
+        while self.t < t_end - 1e-12:
+            while self._impulses and self._impulses[0].t <= self.t + 1e-12:
+                self._apply_impulse(self._impulses.pop(0))
+            self._next_impulse = self._impulses[0].t if self._impulses else math.inf
+            t_next = min(t_end, self.t + self.params.step, max(self._next_impulse, self.t))
+            if self._grounded_step(self.t, t_next) and self._lifts_off():
+                self.advance(t_end)
+                return
+        self.t = max(self.t, t_end)
+
+    def _lifts_off(self) -> bool:
+        """Whether P&D's model, from the state projected onto (1) (the taut cables'
+        impulse), lifts the bar (its vertical acceleration (6) upward); if so it is taken."""
+        x = compiled_project()(self._s[:24].copy(), self._c)
+        u = [float(a) for a in self.forces().ravel()]
+        if derivative_flat(x, u, self._c)[5] <= 0.0:
+            return False
+        self._s[:24] = x
+        self.grounded = False
+        return True
+
+    def _grounded_step(self, t: float, t_next: float) -> bool:
+        """One step of the vehicles while the bar lies on the floor (semi-implicit Euler on
+        the forces at the step's middle); whether the bar lifts off at its end."""
+        s, kc, p = self._s, self._k, self.params
+        h = t_next - t
+        g = p.rigid.gravity
+        kh = float(kc[_GAIN]) * h
+        pull = 0.0
+        taut = 0
+        for i in (0, 1):
+            m = p.rigid.vehicle_masses[i]
+            j, jv, jr, jd = 12 + 3 * i, 18 + 3 * i, 24 + 3 * i, _RD + 3 * i
+            r0 = (float(s[jr]), float(s[jr + 1]), float(s[jr + 2]))
+            rd = (float(s[jd]), float(s[jd + 1]), float(s[jd + 2]))
+            rm = _turn(r0, rd, 0.5 * kh)
+            thrust = 0.5 * (_thrust(s, kc, i, t) + _thrust(s, kc, i, t_next))
+            force = np.array([thrust * rm[0], thrust * rm[1], thrust * rm[2] - m * g])
+            up = self._hold_vehicle(i, force)
+            pull += up
+            taut += up > 0.0
+            for c in range(3):
+                s[jv + c] += force[c] / m * h
+                s[j + c] += s[jv + c] * h
+            self._hold_vehicle(i, np.zeros(3))
+            s[jr : jr + 3] = _turn(r0, rd, kh)
+            if s[_YAW + i] != 0.0:
+                s[_HEAD + i] += s[_YAW + i] * h
+                _target_direction(s, i)
+        self.t = t_next
+        return taut == 2 and pull > p.rigid.bar_mass * g
 
     # --- outputs ----------------------------------------------------------------------------
     @property
