@@ -467,9 +467,11 @@ def thrust_fraction(t: float, loss_per_minute: float) -> float:
 
 def battery_voltage(t: float, battery: BatteryParams) -> float:
     """Pack voltage after t s: linear from voltage_full to voltage_empty over
-    capacity_minutes, then held at voltage_empty."""
-    frac = min(max(t, 0.0) / (60.0 * battery.capacity_minutes), 1.0)
-    return battery.voltage_full + (battery.voltage_empty - battery.voltage_full) * frac
+    capacity_minutes, and on at that rate after it (a pack drained past empty sags on, as its
+    thrust keeps falling: nothing holds it at voltage_empty), never below 0."""
+    frac = max(t, 0.0) / (60.0 * battery.capacity_minutes)
+    volts = battery.voltage_full + (battery.voltage_empty - battery.voltage_full) * frac
+    return max(volts, 0.0)
 
 
 def delivered_thrust(

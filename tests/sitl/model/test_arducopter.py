@@ -233,7 +233,8 @@ def test_battery_thrust_factor_is_linear() -> None:
     assert battery_voltage(0.0, BAT) == 16.8
     assert battery_voltage(300.0, BAT) == pytest.approx(15.4)
     assert battery_voltage(600.0, BAT) == pytest.approx(14.0)
-    assert battery_voltage(900.0, BAT) == pytest.approx(14.0)
+    assert battery_voltage(900.0, BAT) == pytest.approx(12.6)  # past empty: sagging on
+    assert battery_voltage(1e6, BAT) == 0.0
 
 
 def test_delivered_thrust_falls_with_battery() -> None:
