@@ -71,3 +71,4 @@ mocap:
 
 supervisor:                        # the Table I beam is short; its axis is pitched by pi/8
   max_bar_pitch: 1.2
+  geofence_max: [6.0, 6.0, 6.5]    # Section VI's transport (missions/tognon_transport.yaml) goes to (4.5, 4.5, 5) m

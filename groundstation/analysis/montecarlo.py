@@ -65,7 +65,8 @@ class McSample:
     vehicle_masses kg, attitude_gain 1/s, thrust_loss_per_minute, mocap_noise m,
     mocap_latency s).  position_error m / attitude_error rad: the worst over the phase ends;
     max_cable_angle rad over the flight.  certified: the linear certificate of this truth
-    passes.  error: why the simulation did not finish ("" if it did).  setup_time /
+    passes.  error: why the simulation did not finish ("" if it did: an exception, or the
+    supervisor's failsafe that ended it).  setup_time /
     flight_time: wall s in the worker for the draw, certificate and assembly / the loop;
     cpu_time: the worker's CPU s for the whole sample, which a busy machine inflates less
     (the times are not part of the result: equality and the per-run table ignore them)."""
@@ -225,15 +226,19 @@ def run_sample(
     att = max((ph.attitude_error for ph in result.phases), default=math.nan)
     cable = max((ph.max_cable_angle for ph in result.phases), default=math.nan)
     kicked = {d.t for d in mission.disturbances}
+    stopped = result.failsafe.describe() if result.failsafe is not None else ""
     ok = bool(
-        result.phases
+        not stopped
+        and result.phases
         and all(
             ph.position_error < ranges.position_tolerance
             and (ph.start in kicked or ph.attitude_error < ranges.attitude_tolerance)
             for ph in result.phases
         )
     )
-    return McSample(index, truth, ok, pos, att, cable, certified, "", setup, result.wall_time, cpu)
+    return McSample(
+        index, truth, ok, pos, att, cable, certified, stopped, setup, result.wall_time, cpu
+    )
 
 
 def _progress_bar(n: int, enabled: bool | None):

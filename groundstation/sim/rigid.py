@@ -8,7 +8,7 @@ import functools
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ from groundstation.logs.recorder import Recorder, RecordingStopped
 from groundstation.loop import Loop, Tick
 from groundstation.pipeline import build_pipeline, record_setup, recorder_for
 from groundstation.sim.elastic import TognonRecorder, build_elastic_world
+from groundstation.sim.supervisor import SimFailsafe, SimSupervisor
 from groundstation.summary import PhaseStats, PhaseSummary, format_phases
 from mocap.geometry import cable_angle
 from sitl.kernels import compiled
@@ -27,6 +28,7 @@ from sitl.world.lockstep import SimMocapSource, SimVehicleLinks
 from sitl.world.rigid_world import Impulse, World, WorldParams
 
 __all__ = [
+    "FloorContact",
     "SimAssembly",
     "SimResult",
     "assemble_simulation",
@@ -49,6 +51,9 @@ def world_params(config: Config, mission: Mission) -> WorldParams:
         headings=sim.headings,
         step=sim.step,
         impulses=tuple(Impulse(d.t, d.body, d.impulse) for d in mission.disturbances),
+        floor=0.0,  # the bar and the vehicles rest on it (sitl/world/rigid_world.py)
+        bar_length=config.system.bar_length,
+        vehicle_rest_height=sim.elastic.vehicle_rest_height,
     )
 
 
@@ -74,10 +79,34 @@ class SimResult:
     max_position_error_after: float = math.nan
     history: dict = field(default_factory=dict)
     recording_stopped: RecordingStopped | None = None  # a write error stopped the log
+    failsafe: SimFailsafe | None = None  # the supervisor's landing that ended the run
+    floor: FloorContact | None = None  # the bar came down on the floor
 
     @property
     def real_time_factor(self) -> float:
         return self.duration / self.wall_time if self.wall_time > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class FloorContact:
+    """The bar on the floor in a fast simulation (sitl/world/rigid_world.py): when it first
+    came down (s), how often, and whether it lies there at the end."""
+
+    first: float
+    count: int
+    resting: bool
+
+    def describe(self) -> str:
+        """One line for the summary (the floor is physics: `fly` has no failsafe for it)."""
+        then = (
+            "lies there at the end"
+            if self.resting
+            else "rested there until the vehicles lifted it again"
+        )
+        return (
+            f"floor: the bar came down on it at {self.first:.2f} s ({self.count}x) and {then}, "
+            "cables slack (no failsafe in fly either)"
+        )
 
 
 def bar_and_cable_angle(x: np.ndarray, d: np.ndarray, p: np.ndarray, n: np.ndarray) -> float:
@@ -187,6 +216,7 @@ class SimAssembly:
     loop: Loop
     duration: float
     log_path: Path | None
+    supervisor: SimSupervisor | None = None
 
 
 def assemble_simulation(
@@ -223,10 +253,12 @@ def assemble_simulation(
         record_setup(recorder, 0.0, config, mission)
         for ev in mission_events(mission, duration):
             recorder.write_event(*ev)
+    supervisor = SimSupervisor(config, world, recorder)
     loop = pipe.loop(
         source,
         SimVehicleLinks(world),
         recorder=recorder,
+        supervisor=supervisor,
         truth=world.truth if (recorder is not None and config.recorder.truth) else None,
         observers=(
             history,
@@ -240,7 +272,7 @@ def assemble_simulation(
         latency_clock=lambda: world.t,
         latency_from_receipt=True,
     )
-    return SimAssembly(world, source, recorder, history, loop, duration, log_path)
+    return SimAssembly(world, source, recorder, history, loop, duration, log_path, supervisor)
 
 
 def run_assembled(a: SimAssembly, mission: Mission, keep_history: bool) -> SimResult:
@@ -257,15 +289,26 @@ def run_assembled(a: SimAssembly, mission: Mission, keep_history: bool) -> SimRe
     stopped = a.recorder.stopped if a.recorder is not None else None
     last = a.history.stats.last  # (t, p, n, sp_p, sp_n, xi)
     xi = last[5] if last is not None else np.zeros(2)
+    phases = a.history.stats.phases()
+    failsafe = a.supervisor.failsafe if a.supervisor is not None else None
+    if failsafe is not None:  # the run ended there: so does its last phase
+        end = failsafe.event.t
+        phases = [replace(ph, end=min(ph.end, end)) for ph in phases if ph.start <= end]
+    first = getattr(a.world, "first_touchdown", None)  # the rigid world's floor
+    floor = None
+    if first is not None:
+        floor = FloorContact(first, a.world.touchdowns, a.world.grounded)
     return SimResult(
-        phases=tuple(a.history.stats.phases()),
-        duration=a.duration,
+        phases=tuple(phases),
+        duration=a.duration if failsafe is None else failsafe.event.t,
         wall_time=wall,
         ticks=result.ticks,
         log_path=a.log_path,
         final_integral=(float(xi[0]), float(xi[1])),
         history=a.history.arrays() if keep_history else {},
         recording_stopped=stopped,
+        failsafe=failsafe,
+        floor=floor,
     )
 
 
@@ -309,6 +352,10 @@ def format_summary(result: SimResult) -> str:
         f"simulated {result.duration:.1f} s in {result.wall_time:.2f} s wall "
         f"(real-time factor {result.real_time_factor:.0f}x, {result.ticks} ticks)"
     )
+    if result.floor is not None:
+        lines.append(result.floor.describe())
+    if result.failsafe is not None:
+        lines.append(result.failsafe.describe())
     if result.recording_stopped is not None:
         lines.append(result.recording_stopped.describe())
     if result.log_path is not None:

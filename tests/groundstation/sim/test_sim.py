@@ -51,10 +51,10 @@ def test_pd_alone_cannot_hold_the_bar_with_law_mass_zero() -> None:
     h = res.history
     z = h["p"][:, 2]
     t = h["t"]
-    # the bar sinks without bound: it keeps falling through the whole run
-    z10, z20, z30 = (z[np.searchsorted(t, tt) - 1] for tt in (10.0, 20.0, 29.9))
-    assert z10 < 0.4 - 0.5
-    assert z20 < z10 - 1.0 and z30 < z20 - 1.0
+    # the bar sinks to the floor, and the vehicles can never lift it again: it lies there
+    assert res.floor is not None and res.floor.resting and res.floor.count == 1
+    assert res.floor.first < 5.0 and res.failsafe is None
+    assert np.all(z[t > res.floor.first] == 0.0) and z.min() >= -1e-3
 
 
 def test_known_bar_mass_without_integral_has_the_drain_offset() -> None:
