@@ -22,6 +22,7 @@ from groundstation.analysis.identification.sensing import mocap_figures
 from groundstation.analysis.identification.smoothing import (
     DECIMATE,
     SMOOTH_WINDOW,
+    airborne,
     hann,
     smooth,
     spread_ok,
@@ -56,10 +57,6 @@ MIN_DRIFT_SPAN = 20.0  # s of flight before the force model fits a battery drift
 MIN_SWING = 0.002  # rms of tan(thrust tilt) - tan(cable angle) that separates bar and thrust
 
 MIN_THROTTLE_RANGE = 0.15  # motor-throttle spread (5-95 %) that excites the curve's shape
-
-AIRBORNE = 0.05  # m above a body's lowest logged height: off the floor
-
-FLOOR = 0.25  # m: a body whose lowest logged height is below this rested on the floor
 
 
 @dataclass(frozen=True)
@@ -123,8 +120,8 @@ def fit_samples(d: FlightData) -> Samples | None:
         control[i] = [throttle_control_in(int(v), p.throttle) for v in thr]
         if p.angle_boost:
             boost[i] = [angle_boost(1.0, tg.roll, tg.pitch) for tg in stick_targets(d, i, p)]
-    bar_air = _airborne(pbs[:, 2], d.pb[d.valid, 2])[idx]
-    veh_air = (_airborne(qz[0], d.q[0][d.valid, 2]) & _airborne(qz[1], d.q[1][d.valid, 2]))[idx]
+    bar_air = airborne(pbs[:, 2], d.pb[d.valid, 2])[idx]
+    veh_air = (airborne(qz[0], d.q[0][d.valid, 2]) & airborne(qz[1], d.q[1][d.valid, 2]))[idx]
     kappa = _attenuation(d, half, [r[idx] for r in rs], [c[idx] for c in nc], veh_air)
     return Samples(
         t=d.t[idx],
@@ -162,15 +159,6 @@ def _attenuation(
         ms = np.mean(reg[air] ** 2, axis=0) if air.any() else np.ones(2)
         kappa[i] = np.clip(1.0 - noise / np.maximum(ms, 1e-12), 0.05, 1.0)
     return kappa
-
-
-def _airborne(z: np.ndarray, logged: np.ndarray) -> np.ndarray:
-    """Off the floor: more than AIRBORNE above the lowest logged height when that is within
-    FLOOR of z = 0 (the body rested on the floor), else always (it never landed)."""
-    low = float(np.nanmin(logged)) if len(logged) else 0.0
-    if low > FLOOR:
-        return np.isfinite(z)
-    return np.nan_to_num(z, nan=-np.inf) > low + AIRBORNE
 
 
 @dataclass(frozen=True)

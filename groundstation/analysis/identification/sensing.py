@@ -15,6 +15,7 @@ from groundstation.analysis.identification.regression import inflation
 from groundstation.analysis.identification.smoothing import (
     DECIMATE,
     SMOOTH_WINDOW,
+    airborne,
     savgol,
     smooth,
     spread_ok,
@@ -29,10 +30,15 @@ __all__ = ["attitude_loop", "mocap_figures", "voltage_slope"]
 def mocap_figures(d: FlightData) -> tuple[float, float, float, float]:
     """(median latency s, its spread s, position noise m, angle noise rad) of one log: the
     noise is the rms of the poses about their Savitzky-Golay fit, divided by sqrt(1 - h0)
-    (h0 = the filter's centre weight, the share of white noise the fit keeps)."""
+    (h0 = the filter's centre weight, the share of white noise the fit keeps), over the
+    windows where every body is airborne (a touchdown or a cable going taut is no smooth
+    motion the fit follows: its residual is not noise)."""
     dt = float(np.median(np.diff(d.t)))
     half = max(2, round(0.5 * SMOOTH_WINDOW / dt))
-    ok = spread_ok(d.valid, half)
+    air = d.valid & airborne(d.pb[:, 2], d.pb[d.valid, 2])
+    for q in d.q:
+        air &= airborne(q[:, 2], q[d.valid, 2])
+    ok = spread_ok(air, half)
     k = np.arange(-half, half + 1, dtype=float)
     h0 = float(np.linalg.pinv(np.vander(k, 4, increasing=True))[0][half])
     pos = [d.pb, d.q[0], d.q[1]]

@@ -1,5 +1,6 @@
 """The smoothing of identify's signals: a Savitzky-Golay filter (the mocap noise), the Hann
-kernel every fit's signals go through, and the samples whose whole window is valid.
+kernel every fit's signals go through, the samples whose whole window is valid, and those
+where a body is off the floor.
 """
 
 from __future__ import annotations
@@ -8,11 +9,25 @@ import math
 
 import numpy as np
 
-__all__ = ["DECIMATE", "SMOOTH_WINDOW", "hann", "savgol", "smooth", "spread_ok"]
+__all__ = [
+    "AIRBORNE",
+    "DECIMATE",
+    "FLOOR",
+    "SMOOTH_WINDOW",
+    "airborne",
+    "hann",
+    "savgol",
+    "smooth",
+    "spread_ok",
+]
 
 SMOOTH_WINDOW = 1.0  # s, Savitzky-Golay window for poses and their derivatives
 
 DECIMATE = 0.1  # s between the samples the fit uses (about independent after smoothing)
+
+AIRBORNE = 0.05  # m above a body's lowest logged height: off the floor
+
+FLOOR = 0.25  # m: a body whose lowest logged height is below this rested on the floor
 
 
 def savgol(x: np.ndarray, half: int, dt: float, deriv: int = 0, order: int = 3) -> np.ndarray:
@@ -64,3 +79,12 @@ def spread_ok(valid: np.ndarray, half: int) -> np.ndarray:
     ok[:half] = False
     ok[len(ok) - half :] = False
     return ok
+
+
+def airborne(z: np.ndarray, logged: np.ndarray) -> np.ndarray:
+    """Off the floor: more than AIRBORNE above the lowest logged height when that is within
+    FLOOR of z = 0 (the body rested on the floor), else always (it never landed)."""
+    low = float(np.nanmin(logged)) if len(logged) else 0.0
+    if low > FLOOR:
+        return np.isfinite(z)
+    return np.nan_to_num(z, nan=-np.inf) > low + AIRBORNE
