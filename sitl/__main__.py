@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -34,7 +35,10 @@ from sitl.paths import default_config_path, resolve_config_path
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from sitl.world.realtime import RealtimeWorld, vehicle_bind
 
-__all__ = ["main"]
+__all__ = ["PILOT_MODES", "main"]
+
+PILOT_MODES = ("STABILIZE", "LAND")
+"""The modes a ``mode NAME MODE`` switch may select (the ones the simulated firmware flies)."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -78,6 +82,10 @@ class FaultControl:
     ``body NAME lost SECONDS`` (the mocap loses one body for a while);
     ``link NAME down`` / ``link NAME up`` (a vehicle's radio dies: it hears and sends
     nothing, and flies on its own failsafes);
+    ``link NAME uplink down`` / ``link NAME uplink up`` (only the ground station's side dies:
+    the vehicle hears nothing, its telemetry still arrives);
+    ``mode NAME MODE`` (a safety pilot flips the vehicle's mode switch: STABILIZE or LAND);
+    ``battery NAME VOLTS SECONDS`` (the vehicle's pack reads VOLTS for SECONDS, a sag);
     ``impulse BODY JX JY JZ`` (an impulse in N s, world frame, on bar, uav1 or uav2: a
     mission's disturbance, `RealtimeWorld.kick`).
     """
@@ -116,6 +124,25 @@ class FaultControl:
         if len(words) == 3 and words[0] == "link" and words[1] in self.vehicles:
             self.vehicles[words[1]].link_up = words[2] != "down"
             return f"link {words[1]} {'up' if self.vehicles[words[1]].link_up else 'down'}"
+        if words[:1] == ["link"] and words[2:3] == ["uplink"] and len(words) == 4:
+            vehicle = self.vehicles.get(words[1])
+            if vehicle is not None and words[3] in ("up", "down"):
+                vehicle.uplink_up = words[3] == "up"
+                return f"link {words[1]} uplink {words[3]}"
+        if len(words) == 3 and words[0] == "mode" and words[1] in self.vehicles:
+            if words[2] not in PILOT_MODES:
+                return f"mode {words[2]!r}: the simulated vehicle flies {', '.join(PILOT_MODES)}"
+            self.vehicles[words[1]].pilot_mode(words[2])
+            return f"{words[1]} mode switch to {words[2]}"
+        if len(words) == 4 and words[0] == "battery" and words[1] in self.vehicles:
+            try:
+                volts, seconds = float(words[2]), float(words[3])
+            except ValueError:
+                volts = seconds = math.nan
+            if not (math.isfinite(volts) and volts >= 0 and math.isfinite(seconds)):
+                return "battery NAME VOLTS SECONDS: VOLTS >= 0 and SECONDS finite"
+            self.vehicles[words[1]].battery_sag(volts, seconds)
+            return f"battery {words[1]} reads {volts:g} V for {seconds:g} s"
         if len(words) == 5 and words[0] == "impulse" and self.world is not None:
             try:
                 self.world.kick(words[1], [float(w) for w in words[2:]])

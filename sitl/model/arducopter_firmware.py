@@ -28,11 +28,24 @@ sockets (sitl/wire/mavlink_vehicle.py serves it on MAVLink) and no physics
   model's ``stabilize_targets``), LAND without a position source (``ModeLand::nogps_run``:
   level attitude plus the pilot's lean unless in radio failsafe, the 4 s pause, then
   ``land_run_vertical_control``'s descent at LAND_SPEED; no horizontal damping).
+- GCS failsafe: ``Copter::failsafe_gcs_check`` (events.cpp, in the 3.3 Hz
+  ``three_hz_loop``): FS_GCS_ENABLE != 0, the GCS seen once, then FS_GCS_TIMEOUT s without it;
+  "seen" is a HEARTBEAT or an RC_CHANNELS_OVERRIDE from SYSID_MYGCS (GCS_Common.cpp
+  ``handle_heartbeat``, ``handle_rc_channels_override``: ``sysid_mygcs_seen``), given by the
+  endpoint through `gcs_seen`. ``failsafe_gcs_on_event`` clears the overrides and takes the
+  FS_GCS_ENABLE action; "GCS Failsafe Cleared" when the GCS is back.
+- Battery failsafe: the pack voltage (`battery_sample`, every physics step) is read at 10 Hz
+  as the mean of its samples (``Copter::update_batt_compass``, ``AP_BattMonitor_Analog::read``
+  ``voltage_average``; what SYS_STATUS reports), judged by `sitl.model.battery_monitor`
+  (BATT_LOW_VOLT, BATT_CRT_VOLT, BATT_LOW_TIMER) while armed, and acted on as
+  ``Copter::handle_battery_failsafe`` does (BATT_FS_LOW_ACT / BATT_FS_CRT_ACT); the pre-arm
+  check refuses a low pack (``AP_BattMonitor_Backend::arming_checks``).
 - ``set_throttle_zero_flag`` (radio.cpp, 400 ms debounce), ``update_land_detector``
   (land_detector.cpp, 1 s at the lower throttle limit at rest), ``auto_disarm_check``
   (motors.cpp, DISARM_DELAY), ``update_auto_armed``.
 
-Beside it: the failsafe events (sitl/model/arducopter_failsafe.py), the motors' spool logic
+Beside it: the failsafe events (sitl/model/arducopter_failsafe.py), the battery failsafe's
+rule (sitl/model/battery_monitor.py), the motors' spool logic
 (sitl/model/arducopter_motors.py), the parameter table (sitl/model/arducopter_params.py) and
 a simulated vehicle's truth from a config (sitl/model/arducopter_vehicle.py).
 """
@@ -42,6 +55,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from sitl.model.arducopter import (
     ArduCopterParams,
@@ -53,11 +67,13 @@ from sitl.model.arducopter import (
     throttle_control_in,
 )
 from sitl.model.arducopter_failsafe import (
+    LAND_PRIORITY,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     FailsafeAction,
-    radio_failsafe_event,
+    battery_failsafe_event,
+    failsafe_event,
     should_disarm_on_failsafe,
 )
 from sitl.model.arducopter_motors import (
@@ -75,14 +91,31 @@ from sitl.model.arducopter_params import (
     vehicle_params,
 )
 from sitl.model.arducopter_vehicle import RC_CHANNEL_COUNT
+from sitl.model.battery_monitor import (
+    LEVEL_NAMES,
+    NONE,
+    BatteryFailsafe,
+    BatteryLimits,
+    action_priority,
+)
 
-__all__ = ["ARMING_DELAY_SEC", "LAND_WITH_DELAY", "MODES", "CopterFirmware", "FirmwareOutput"]
+__all__ = [
+    "ARMING_DELAY_SEC",
+    "BATTERY_READ_PERIOD",
+    "GCS_CHECK_PERIOD",
+    "LAND_WITH_DELAY",
+    "MODES",
+    "CopterFirmware",
+    "FirmwareOutput",
+]
 
 ARMING_DELAY_SEC = 2.0  # ArduCopter/config.h ARMING_DELAY_SEC: motors held after arming
 LAND_WITH_DELAY = 4.0  # ArduCopter/config.h LAND_WITH_DELAY_MS: the failsafe LAND's pause
 THROTTLE_ZERO_DEBOUNCE = 0.4  # radio.cpp THROTTLE_ZERO_DEBOUNCE_TIME_MS
 LAND_DETECTOR_TRIGGER = 1.0  # land_detector.cpp LAND_DETECTOR_TRIGGER_SEC
 FS_COUNTER = 3  # radio.cpp: low-throttle frames before the failsafe
+GCS_CHECK_PERIOD = 1.0 / 3.3  # s: Copter::three_hz_loop runs failsafe_gcs_check
+BATTERY_READ_PERIOD = 0.1  # s: Copter::update_batt_compass, 10 Hz
 _UINT16_MAX = 65535
 MODES = {"STABILIZE": 0, "RTL": 6, "LAND": 9}
 
@@ -170,6 +203,14 @@ class CopterFirmware:
         self._altitude = 0.0
         self._home_altitude = 0.0
         self._targets = (0.0, 0.0, 0.0)
+        self.failsafe_gcs = False
+        self._gcs_last_seen: float | None = None  # sysid_myggcs_last_seen_time_ms (0: never)
+        self._next_gcs_check = now
+        self.battery = BatteryFailsafe(BatteryLimits.from_params(self.params))
+        self.battery_voltage = 0.0  # V, the last 10 Hz reading (0: none yet)
+        self._volt_sum, self._volt_count = 0.0, 0
+        self._next_battery_read = now
+        self._battery_priority = math.inf  # AP_BattMonitor::_highest_failsafe_priority
 
     # --- parameters -------------------------------------------------------------------------
     def set_param(self, name: str, value: float) -> float | None:
@@ -184,6 +225,8 @@ class CopterFirmware:
         except ValueError:
             return None
         self.params, self._vp = trial, vp
+        if name.startswith("BATT_"):
+            self.battery.limits = BatteryLimits.from_params(trial)
         return trial[name]
 
     @property
@@ -301,10 +344,24 @@ class CopterFirmware:
         if self.failsafe_radio == on:
             return
         self.failsafe_radio = on
-        disarm = on and should_disarm_on_failsafe(
+        disarm = on and self._should_disarm()
+        event = failsafe_event(
+            "Radio", on, self.params["FS_THR_ENABLE"], disarm=disarm, **self._landing()
+        )
+        self._apply(event, now)
+
+    def _should_disarm(self) -> bool:
+        return should_disarm_on_failsafe(
             self.in_arming_delay, self.mode, self.throttle_zero, self.land_complete
         )
-        self._apply(radio_failsafe_event(on, self.params["FS_THR_ENABLE"], disarm), now)
+
+    def _landing(self) -> dict[str, Any]:
+        """What a failsafe event reads of a landing in progress (`failsafe_event`)."""
+        return {
+            "landing": self.mode == "LAND",  # flightmode->is_landing()
+            "battery_lands": self.battery.level != NONE and self._battery_priority <= LAND_PRIORITY,
+            "options": int(self.params["FS_OPTIONS"]),
+        }
 
     def _apply(self, action: FailsafeAction, now: float) -> None:
         """A failsafe event's announcement and action (sitl/model/arducopter_failsafe.py)."""
@@ -375,6 +432,9 @@ class CopterFirmware:
                 pre.append("RC not found")
             elif self._channel_pwm("throttle") < fs_value:
                 pre.append("Throttle below failsafe")
+        battery = self._battery_arming_failure()
+        if battery:
+            pre.append(battery)
         if pre:
             return pre
         # AP_Arming_Copter::arm_checks: in manual-throttle modes the throttle must be zero
@@ -387,6 +447,23 @@ class CopterFirmware:
                 if self._control_in(stick) != 0.0:
                     failed.append(f"{name} (RC{getattr(self._vp, stick).channel}) is not neutral")
         return failed
+
+    def _battery_arming_failure(self) -> str:
+        """AP_BattMonitor_Backend::arming_checks, voltage part (the first failing one, as
+        its chain of update_check reports it), or "" when the pack may arm."""
+        if not self.params["BATT_MONITOR"]:
+            return ""
+        v, lim = self.battery_voltage, self.battery.limits
+        arm_volt = self.params["BATT_ARM_VOLT"]
+        for failed, text in (
+            (arm_volt > 0 and v < arm_volt, "below minimum arming voltage"),
+            (0 < v < lim.low_voltage, "low voltage failsafe"),
+            (0 < v < lim.critical_voltage, "critical voltage failsafe"),
+            (0 < lim.low_voltage < lim.critical_voltage, "voltage failsafe critical > low"),
+        ):
+            if failed:
+                return f"Battery 1 {text}"
+        return ""
 
     def disarm(self, forced: bool = False) -> bool:
         """A GCS disarm (AP_Arming_Copter::disarm): refused while not landed unless forced."""
@@ -415,6 +492,12 @@ class CopterFirmware:
         self._on_ground = bool(on_ground)
         self._altitude = float(altitude)
         self._read_radio(now)
+        if now >= self._next_battery_read:
+            self._next_battery_read = max(self._next_battery_read + BATTERY_READ_PERIOD, now)
+            self._read_battery(now)
+        if now >= self._next_gcs_check:
+            self._next_gcs_check = max(self._next_gcs_check + GCS_CHECK_PERIOD, now)
+            self._failsafe_gcs_check(now)
         if self.in_arming_delay and (not self.armed or now - self._arm_time > ARMING_DELAY_SEC):
             self.in_arming_delay = False
         self._update_auto_armed()
@@ -427,6 +510,73 @@ class CopterFirmware:
         if self.mode == "LAND" and self.land_complete and self.spool == GROUND_IDLE:
             self._disarm()  # ModeLand::nogps_run: disarm once landed and idling
         self._auto_disarm_check(now)
+
+    # --- GCS and battery failsafes ------------------------------------------------------------
+    def gcs_seen(self, now: float) -> None:
+        """GCS::sysid_mygcs_seen: a HEARTBEAT or an RC override from SYSID_MYGCS arrived."""
+        self._gcs_last_seen = now
+
+    def _failsafe_gcs_check(self, now: float) -> None:
+        """Copter::failsafe_gcs_check: FS_GCS_ENABLE off or the GCS never seen -> nothing;
+        FS_GCS_TIMEOUT s without it -> failsafe_gcs_on_event (the overrides cleared, then its
+        action); seen again -> cleared."""
+        if not self.params["FS_GCS_ENABLE"] or self._gcs_last_seen is None:
+            return
+        quiet = now - self._gcs_last_seen
+        timeout = max(self.params["FS_GCS_TIMEOUT"], 0.0)
+        on = quiet > timeout
+        if on == self.failsafe_gcs or (not on and quiet >= timeout):
+            return
+        self.failsafe_gcs = on
+        if on:
+            self._ovr_value = [0] * RC_CHANNEL_COUNT  # RC_Channels::clear_overrides
+        disarm = on and self._should_disarm()
+        event = failsafe_event(
+            "GCS",
+            on,
+            self.params["FS_GCS_ENABLE"],
+            disarm=disarm,
+            armed=self.armed,
+            **self._landing(),
+        )
+        self._apply(event, now)
+
+    def battery_sample(self, voltage: float) -> None:
+        """One sample of the pack voltage (V) for the next 10 Hz reading (its mean)."""
+        self._volt_sum += voltage
+        self._volt_count += 1
+
+    def _read_battery(self, now: float) -> None:
+        """AP_BattMonitor::read: the reading (the samples' mean, AP_BattMonitor_Analog::read),
+        then check_failsafes (armed only) and Copter::handle_battery_failsafe."""
+        if self._volt_count:
+            self.battery_voltage = self._volt_sum / self._volt_count
+            self._volt_sum, self._volt_count = 0.0, 0
+        if not self.params["BATT_MONITOR"] or not self.armed:
+            return
+        level = self.battery.update(now, self.battery_voltage)
+        if level == NONE:
+            return
+        action = self.battery.limits.action(level)
+        priority = action_priority(action)
+        take = priority <= self._battery_priority  # as urgent as any taken before
+        if take:
+            self._battery_priority = priority
+        event = battery_failsafe_event(
+            LEVEL_NAMES[level],
+            self.battery_voltage,
+            action,
+            take=take,
+            disarm=self._should_disarm(),
+            landing=self.mode == "LAND",
+            options=int(self.params["FS_OPTIONS"]),
+        )
+        self._apply(event, now)
+
+    @property
+    def failsafe_battery(self) -> bool:
+        """A battery failsafe has fired (AP_BattMonitor::has_failsafed)."""
+        return self.battery.level != NONE
 
     def _update_auto_armed(self) -> None:
         """Copter::update_auto_armed (manual-throttle rules)."""

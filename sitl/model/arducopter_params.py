@@ -8,7 +8,8 @@ Defaults are ArduCopter 4.5's (read, not copied, from ``ArduCopter/Parameters.cp
 ``ArduCopter/config.h``, ``ArduCopter/radio.cpp`` ``default_dead_zones``,
 ``libraries/AP_Motors/AP_MotorsMulticopter.cpp`` and ``AP_Motors_Class.cpp`` var_info,
 ``libraries/RC_Channel/RC_Channel.cpp`` / ``RC_Channels_VarInfo.h``,
-``libraries/AC_AttitudeControl/AC_AttitudeControl.cpp``). Names and units are the firmware's
+``libraries/AC_AttitudeControl/AC_AttitudeControl.cpp``,
+``libraries/AP_BattMonitor/AP_BattMonitor_Params.cpp``). Names and units are the firmware's
 own: ``ANGLE_MAX`` in centidegrees, ``LAND_SPEED`` in cm/s, PWM in us (ArduPilot master
 renames some of them, e.g. ``ATC_ANGLE_MAX`` in degrees and ``MAV_GCS_SYSID``; this table is
 the 4.5 stable release's).
@@ -74,6 +75,7 @@ _TABLE: dict[str, tuple[float, str, str]] = {
     "FS_THR_VALUE": (975.0, "PWM", "INT16"),
     "FS_OPTIONS": (0.0, "", "INT32"),
     "FS_GCS_ENABLE": (0.0, "", "INT8"),
+    "FS_GCS_TIMEOUT": (5.0, "s", "REAL32"),
     "ANGLE_MAX": (3000.0, "cdeg", "INT16"),
     "PILOT_Y_RATE": (202.5, "deg/s", "REAL32"),
     "PILOT_Y_EXPO": (0.0, "", "REAL32"),
@@ -94,6 +96,16 @@ _TABLE: dict[str, tuple[float, str, str]] = {
     "FRAME_TYPE": (1.0, "", "INT8"),
     # AC_AttitudeControl var_info
     "ATC_ANGLE_BOOST": (1.0, "", "INT8"),
+    # AP_BattMonitor_Params var_info (BATT_MONITOR: HAL_BATT_MONITOR_DEFAULT of the Pixhawk
+    # boards and of SITL, analog voltage and current; the generic default is 0, none)
+    "BATT_MONITOR": (4.0, "", "INT8"),
+    "BATT_LOW_VOLT": (10.5, "V", "REAL32"),
+    "BATT_LOW_TIMER": (10.0, "s", "INT8"),
+    "BATT_CRT_VOLT": (0.0, "V", "REAL32"),
+    "BATT_FS_LOW_ACT": (0.0, "", "INT8"),
+    "BATT_FS_CRT_ACT": (0.0, "", "INT8"),
+    "BATT_FS_VOLTSRC": (0.0, "", "INT8"),
+    "BATT_ARM_VOLT": (0.0, "V", "REAL32"),
 }
 # RC_Channel.cpp var_info (1100/1500/1900, not reversed); dead zones as radio.cpp
 # default_dead_zones sets them on the default RCMAP channels (20 roll/pitch/yaw, 30 throttle).

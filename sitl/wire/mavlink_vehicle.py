@@ -9,13 +9,20 @@ streamed at the rates a GCS asks for (SET_MESSAGE_INTERVAL or REQUEST_DATA_STREA
 MAV_CMD_COMPONENT_ARM_DISARM with COMMAND_ACK and the firmware's refusal in a STATUSTEXT
 (GCS_MAVLINK::handle_command_component_arm_disarm); SET_MODE / MAV_CMD_DO_SET_MODE;
 RC_CHANNELS_OVERRIDE accepted only from SYSID_MYGCS (GCS_Common.cpp
-handle_rc_channels_override); the parameter protocol (PARAM_REQUEST_LIST / PARAM_REQUEST_READ
+handle_rc_channels_override); the GCS counted as seen (for the firmware's GCS failsafe) on
+each HEARTBEAT and accepted override from SYSID_MYGCS (GCS_Common.cpp handle_heartbeat,
+handle_rc_channels_override: sysid_mygcs_seen); the HEARTBEAT interval set by
+SET_MESSAGE_INTERVAL like any stream (GCS_MAVLINK::set_ap_message_interval keeps it among its
+deferred messages); the parameter protocol (PARAM_REQUEST_LIST / PARAM_REQUEST_READ
 / PARAM_SET answered with PARAM_VALUE, values cast to float as ArduPilot sends them, GCS_Param.cpp);
 optional MAVLink 2 signing (unsigned and wrongly signed messages rejected and counted).
 
 It owns no physics: a runner (sitl/world/realtime.py) reads `status()` (the firmware's
 motor targets, radio_in, mode, armed) and feeds back `set_state(...)` (attitude, on-ground
-flag, battery voltage, position).
+flag, battery voltage, position). SYS_STATUS reports the firmware's 10 Hz battery reading.
+Faults for tests and dry runs: `link_up` False (the radio is dead both ways), `uplink_up` False
+(the vehicle hears nothing, its telemetry still goes out), `pilot_mode` (a safety pilot's
+mode switch on the transmitter), `battery_sag` (the pack reads a voltage for a while).
 Like pymavlink's ``udpin:`` it binds a UDP port and replies to the last peer it heard from.
 
 ArduPilot's attitude is reported in its NED convention: the world frame (z up) is mapped to
@@ -26,6 +33,7 @@ FRD likewise, so roll is unchanged and pitch and yaw change sign (see `ned_euler
 from __future__ import annotations
 
 import contextlib
+import math
 import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -226,7 +234,12 @@ class SimArduCopter:
         self._n_rc = 0
         self._n_wrong_sysid = 0
         self._n_bad_data = 0
+        self._heartbeat_interval = 1.0
+        self._pilot_mode: str | None = None  # a mode switch to apply in the next service()
+        self._sag: tuple[float, float] = (0.0, -math.inf)  # (V, until s): the pack reads V
+        self.firmware.battery_sample(self._voltage)
         self.link_up = True  # False: the radio is dead (fault injection), the vehicle flies on
+        self.uplink_up = True  # False: it hears nothing, its telemetry still goes out
 
     # --- runner side ------------------------------------------------------------------------
     @property
@@ -300,7 +313,19 @@ class SimArduCopter:
         self._vel = tuple(float(a) for a in velocity_ned)
         self._attitude = tuple(float(a) for a in attitude_ned)
         self._on_ground = bool(on_ground)
-        self._voltage = float(battery_voltage)
+        volts, until = self._sag
+        self._voltage = volts if self._clock() < until else float(battery_voltage)
+        self.firmware.battery_sample(self._voltage)
+
+    def pilot_mode(self, mode: str) -> None:
+        """A safety pilot flips the transmitter's mode switch to `mode` (applied in the next
+        `service`, as the firmware's Copter::set_mode from RC; thread-safe)."""
+        self._pilot_mode = mode
+
+    def battery_sag(self, volts: float, seconds: float) -> None:
+        """The pack reads `volts` for `seconds` from now (a sag under load, a failing cell),
+        then its model's voltage again (thread-safe)."""
+        self._sag = (float(volts), self._clock() + float(seconds))
 
     def service(self, max_datagrams: int = 64) -> None:
         """Receive (non-blocking, bounded), apply timeouts and failsafes, send due streams."""
@@ -311,13 +336,16 @@ class SimArduCopter:
                 break
             except OSError:
                 break
-            if not self.link_up:
-                continue  # a dead radio: nothing heard
+            if not (self.link_up and self.uplink_up):
+                continue  # a dead radio or uplink: nothing heard
             for msg in self._mav.parse_buffer(data) or ():
                 if msg.get_type() != "BAD_DATA":
                     self._out.peer = peer  # reply to the last peer that spoke valid MAVLink
                 self._handle(msg)
         now = self._clock()
+        mode, self._pilot_mode = self._pilot_mode, None
+        if mode is not None:
+            self.firmware.set_mode(mode, now)
         self.firmware.update(now, self._on_ground, -self._pos[2])
         texts = self.firmware.drain_texts()
         if self.link_up:
@@ -336,7 +364,9 @@ class SimArduCopter:
             self._n_wrong_sysid += 1
             return
         values = [getattr(msg, f"chan{i + 1}_raw") for i in range(RC_CHANNEL_COUNT)]
-        self.firmware.rc_override(values, self._clock())
+        now = self._clock()
+        self.firmware.rc_override(values, now)
+        self.firmware.gcs_seen(now)
         self._n_rc += 1
 
     # --- commands ---------------------------------------------------------------------------
@@ -350,7 +380,10 @@ class SimArduCopter:
         target = getattr(msg, "target_system", None)
         if target not in (None, 0, self.sysid):
             return  # addressed to another system
-        if mtype == "RC_CHANNELS_OVERRIDE":
+        if mtype == "HEARTBEAT":
+            if msg.get_srcSystem() == self.gcs_sysid:
+                self.firmware.gcs_seen(self._clock())
+        elif mtype == "RC_CHANNELS_OVERRIDE":
             self._handle_rc_override(msg)
         elif mtype == "COMMAND_LONG":
             self._handle_command(msg)
@@ -442,7 +475,11 @@ class SimArduCopter:
 
     def _message_interval(self, msg_id: int, interval_us: float) -> int:
         if msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
-            return mavlink2.MAV_RESULT_ACCEPTED  # always 1 Hz
+            # a deferred message with its own interval (-1 off, 0 the default 1 s)
+            interval = {-1: 0.0, 0: 1.0}.get(int(interval_us), interval_us / 1e6)
+            self._heartbeat_interval = max(interval, 0.0)
+            self._next_heartbeat = self._clock()
+            return mavlink2.MAV_RESULT_ACCEPTED
         if msg_id not in _STREAMED:
             return mavlink2.MAV_RESULT_DENIED
         if interval_us == -1:
@@ -462,8 +499,9 @@ class SimArduCopter:
         self._mav.statustext_send(severity, text.encode()[:50])
 
     def _send_streams(self, now: float) -> None:
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = max(self._next_heartbeat + 1.0, now - 0.5)
+        hb = self._heartbeat_interval
+        if hb > 0.0 and now >= self._next_heartbeat:
+            self._next_heartbeat = max(self._next_heartbeat + hb, now - hb / 2)
             self._send_heartbeat()
         for mid, interval in self._intervals.items():
             if interval > 0.0 and now >= self._next_due[mid]:
@@ -478,7 +516,7 @@ class SimArduCopter:
             base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
         # GCS_MAVLINK_Copter::vehicle_system_status
         state = mavlink2.MAV_STATE_STANDBY if fw.land_complete else mavlink2.MAV_STATE_ACTIVE
-        if fw.failsafe_radio:
+        if fw.failsafe_radio or fw.failsafe_gcs or fw.failsafe_battery:  # any_failsafe_triggered
             state = mavlink2.MAV_STATE_CRITICAL
         self._mav.heartbeat_send(
             mavlink2.MAV_TYPE_QUADROTOR,
@@ -494,9 +532,10 @@ class SimArduCopter:
             sensors = (
                 mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
             )
-            remaining = int(np.clip((self._voltage - 10.5) / (12.6 - 10.5) * 100, 0, 100))
+            volts = self.firmware.battery_voltage if self.firmware.params["BATT_MONITOR"] else 0.0
+            remaining = int(np.clip((volts - 10.5) / (12.6 - 10.5) * 100, 0, 100))
             self._mav.sys_status_send(
-                sensors, sensors, sensors, 0, round(self._voltage * 1000), -1, remaining,
+                sensors, sensors, sensors, 0, round(volts * 1000), -1, remaining,
                 0, 0, 0, 0, 0, 0,
             )  # fmt: skip
         elif mid == mavlink2.MAVLINK_MSG_ID_ATTITUDE:

@@ -706,3 +706,89 @@ def test_realtime_world_climbs_then_lands_and_disarms_when_the_stream_stops():
             g.close()
         for s in sims:
             s.close()
+
+
+def test_the_heartbeat_interval_is_set_like_a_streams(rig):
+    """GCS_MAVLINK::set_ap_message_interval keeps HEARTBEAT among its deferred messages: a
+    SET_MESSAGE_INTERVAL sets its rate (the ground station asks 4 Hz), 0 the default 1 s."""
+    clock, make = rig
+    sim, gcs = make()
+    gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, m2.MAVLINK_MSG_ID_HEARTBEAT, 250_000)
+    assert ack_of(gcs, sim, m2.MAV_CMD_SET_MESSAGE_INTERVAL) == m2.MAV_RESULT_ACCEPTED
+    gcs.got.clear()
+    for _ in range(500):  # 5 s
+        clock.t += 0.01
+        sim.service()
+    gcs.read()
+    assert len(gcs.of("HEARTBEAT")) == 20
+    gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, m2.MAVLINK_MSG_ID_HEARTBEAT, 0)
+    ack_of(gcs, sim, m2.MAV_CMD_SET_MESSAGE_INTERVAL)
+    gcs.got.clear()
+    for _ in range(500):
+        clock.t += 0.01
+        sim.service()
+    gcs.read()
+    assert len(gcs.of("HEARTBEAT")) == 5
+
+
+def test_the_gcs_is_seen_by_its_heartbeats_from_sysid_mygcs_only(rig):
+    """GCS_Common.cpp handle_heartbeat: only SYSID_MYGCS's HEARTBEAT counts as the GCS seen.
+    FS_GCS_ENABLE 5 with a receiver (the overrides stopping are no radio failsafe): our 1 Hz
+    heartbeat keeps the GCS failsafe off; another sysid's does not."""
+    clock, make = rig
+    sim, gcs = make(params={"FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 2}, receiver={
+        "roll": 1500, "pitch": 1500, "throttle": 1500, "yaw": 1500})  # fmt: skip
+    fly(sim, gcs, clock)
+    other = Gcs(sim.address[1], sysid=254)
+    try:
+        for _ in range(400):  # 8 s of our heartbeat at 1 Hz, no overrides
+            if round(clock.t * 100) % 100 == 0:
+                gcs.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            clock.t += 0.02
+            sim.service()
+        assert not sim.firmware.failsafe_gcs and sim.mode == "STABILIZE"
+        for _ in range(150):  # 3 s of someone else's
+            other.mav.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            clock.t += 0.02
+            sim.service()
+        assert sim.firmware.failsafe_gcs and sim.mode == "LAND"
+        # (the vehicle answers the last peer that spoke: the other one now)
+        assert "GCS Failsafe" in texts(other)
+        assert other.of("HEARTBEAT")[-1].system_status == m2.MAV_STATE_CRITICAL
+    finally:
+        other.close()
+
+
+def test_faults_uplink_cut_pilot_mode_switch_and_battery_sag(rig):
+    """The fault controls a test drives (sitl.__main__.FaultControl): an uplink cut (the
+    vehicle hears nothing, its telemetry still goes out: the radio failsafe after
+    RC_FS_TIMEOUT), a safety pilot's mode switch, a battery sag in SYS_STATUS (the
+    firmware's 10 Hz reading)."""
+    from sitl.__main__ import FaultControl
+
+    clock, make = rig
+    sim, gcs = make()
+    control = FaultControl([sim], clock=clock)
+    fly(sim, gcs, clock)
+    assert control.handle("link uav1 uplink down") == "link uav1 uplink down"
+    gcs.got.clear()
+    stream(sim, gcs, clock, 1.1, (1500, 1500, 1600, 1500, 0, 0, 0, 0))
+    assert (sim.mode, sim.failsafe) == ("LAND", True)  # the overrides were not heard
+    assert "Radio Failsafe" in texts(gcs) and gcs.of("HEARTBEAT") and gcs.of("ATTITUDE")
+    assert control.handle("link uav1 uplink up") == "link uav1 uplink up"
+    assert control.handle("mode uav1 STABILIZE") == "uav1 mode switch to STABILIZE"
+    stream(sim, gcs, clock, 0.1, (1500, 1500, 1600, 1500, 0, 0, 0, 0))
+    assert sim.mode == "STABILIZE" and not sim.failsafe
+    assert control.handle("mode uav1 LOITER").startswith("mode 'LOITER': the simulated vehicle")
+    assert control.handle("battery uav1 9.6 0.5") == "battery uav1 reads 9.6 V for 0.5 s"
+    assert control.handle("battery uav1 nan 1").startswith("battery NAME VOLTS SECONDS")
+    gcs.got.clear()
+    for _ in range(100):  # 2 s, SYS_STATUS at 1 Hz
+        sim.set_state((0.0, 0.0, 0.0), on_ground=False, battery_voltage=12.0)
+        gcs.rc(1500, 1500, 1600, 1500, 0, 0, 0, 0)
+        clock.t += 0.02
+        sim.service()
+    gcs.read()
+    volts = [m.voltage_battery for m in gcs.of("SYS_STATUS")]
+    assert volts and min(volts) >= 9600 and volts[-1] == 12000
+    assert sim.firmware.battery_voltage == pytest.approx(12.0)
