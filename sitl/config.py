@@ -459,7 +459,10 @@ class SimVehicleConfig:
     params: dict[str, float] = spec({}, doc="ArduCopter parameters, firmware names and units")
     receiver: ReceiverConfig | None = spec(None, doc="null: no RC receiver fitted")
     thrust_max: float | None = spec(
-        None, doc="N at full throttle, full battery (null: vehicles[k].thrust_max)", gt=0.0
+        None,
+        doc="N at full throttle, full battery (null: vehicles[k].thrust_max)",
+        gt=0.0,
+        le=10_000.0,
     )
     thrust_expo: float | None = spec(
         None,
