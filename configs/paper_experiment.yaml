@@ -75,13 +75,14 @@ mocap:
 supervisor:
   stale_hold: 0.1                  # T1, s
   stale_land: 1.0                  # T2, s
-  heartbeat_timeout: 2.0
+  heartbeat_timeout: 2.0           # s without a vehicle's HEARTBEAT: it is silent, the pair reacts
+  silence_timeout: 0.5             # s without any message from a vehicle: the same
   geofence_min: [-3.0, -3.0, -0.1]
   geofence_max: [3.0, 3.0, 3.5]
   max_tilt: 0.7
   max_cable_angle: 1.0
   max_bar_pitch: 0.6
-  min_battery_voltage: 10.5
+  min_battery_voltage: 10.5        # V, pre-flight (in flight: each vehicle's BATT_LOW_VOLT, BATT_LOW_TIMER)
   deadline: 0.005
 
 recorder:

@@ -164,7 +164,15 @@ class SupervisorConfig:
 
     stale_hold: float = spec(0.1, doc="T1, s: a body older than this -> hold", gt=0.0, le=10.0)
     stale_land: float = spec(1.0, doc="T2, s: older than this -> both land", gt=0.0, le=60.0)
-    heartbeat_timeout: float = spec(2.0, doc="s", gt=0.0, le=60.0)
+    heartbeat_timeout: float = spec(
+        2.0, doc="s without a vehicle's HEARTBEAT -> it is silent: the pair reacts", gt=0.0, le=60.0
+    )
+    silence_timeout: float = spec(
+        0.5,
+        doc="s without any message from a vehicle (it sends about 12 a second) -> it is silent",
+        gt=0.0,
+        le=60.0,
+    )
     geofence_min: tuple[float, float, float] = spec(
         (-3.0, -3.0, -0.1), doc="m", ge=-1000.0, le=1000.0
     )
@@ -172,7 +180,13 @@ class SupervisorConfig:
     max_tilt: float = spec(0.7, doc="rad, vehicle tilt", gt=0.0, lt=1.5708)
     max_cable_angle: float = spec(1.0, doc="rad, from vertical", gt=0.0, le=3.1416)
     max_bar_pitch: float = spec(0.6, doc="rad", gt=0.0, lt=1.5708)
-    min_battery_voltage: float = spec(10.5, doc="V", ge=0.0, le=100.0)
+    min_battery_voltage: float = spec(
+        10.5,
+        doc="V: pre-flight minimum, and BATT_LOW_VOLT for a vehicle that did not report it "
+        "(in flight the battery failsafe is the vehicle's own: BATT_LOW_VOLT, BATT_LOW_TIMER)",
+        ge=0.0,
+        le=100.0,
+    )
     deadline: float = spec(0.005, doc="s, tick latency budget", gt=0.0, le=1.0)
     integral_warning: float = spec(
         0.2,

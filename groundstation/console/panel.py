@@ -93,7 +93,14 @@ def _xyz(p: Sequence[float]) -> str:
     return "  ".join(f"{a} {_num(v, '+.3f')}" for a, v in zip("xyz", p, strict=True))
 
 
-_STATE_COLOURS = {"fly": "32", "hold": "33", "descend": "33", "land": "1;31", "killed": "1;41"}
+_STATE_COLOURS = {
+    "fly": "32",
+    "hold": "33",
+    "descend": "33",
+    "follow": "1;31",
+    "land": "1;31",
+    "killed": "1;41",
+}
 EVENT_LINES = 5
 
 

@@ -12,14 +12,14 @@ the recorder, the supervisor, the mocap source, the observers and the loop.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from groundstation.config import Config, Mission, with_overrides
 from groundstation.flight.ends import LinkSink, MocapHealthRecorder, flight_source
-from groundstation.flight.failsafe import Event, FailsafeMachine
+from groundstation.flight.failsafe import Event, FailsafeMachine, VehicleLimits
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
 from groundstation.flight.status import StatusPublisher
@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 #: The supervisor states whose first event ends the flight's summary (the landing begins).
-LANDING_STATES = ("descend", "land", "killed")
+LANDING_STATES = ("descend", "follow", "land", "killed")
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,7 @@ def assemble_flight(
     console: Any = None,
     echo: Callable[[str], None] | None = None,
     observers: Sequence[Callable[[Tick], None]] = (),
+    vehicles: Mapping[str, VehicleLimits] | None = None,
 ) -> Flight:
     """The flight of `mission` (in flight time: `fly`'s lift-off mission, the bench's held
     target) on open `links` and mocap `raw_source` (Qualisys or UDP), on `clock` (s).
@@ -113,14 +114,16 @@ def assemble_flight(
     recorded at t0 (s, the flight's start on `clock`).  end_time: when the
     supervisor lands (s).  spool_until: no integral before it (the motors' spool-up).
     console: the operator's (its commands and status panel), or None (then the supervisor's
-    events go to `echo`).  observers: more tick observers, after the flight's own."""
+    events go to `echo`).  observers: more tick observers, after the flight's own.
+    vehicles: each vehicle's `VehicleLimits` (from its parameters read before the flight;
+    None: the firmware defaults)."""
     config = prepared.config
     setpoints = FlightSetpoints(mission, config)
     log_path.parent.mkdir(parents=True, exist_ok=True)
     recorder = recorder_for(config, log_path, threaded=True, live=live)
     record_setup(recorder, t0, config, mission)
     sup = FlightSupervisor(
-        FailsafeMachine(config.supervisor),
+        FailsafeMachine(config.supervisor, vehicles=vehicles),
         links,
         setpoints,
         config,

@@ -6,14 +6,27 @@ States and what triggers them (limits in the config's `supervisor` section):
 - ``hold``: a mocap body older than T1 (`stale_hold`), or the operator's hold: the set-point
   is frozen where it was and the integral stops (the paper's (43) would otherwise wind up on a
   stale error). Fresh poses (for mocap) or resume (for the operator) return to ``fly``.
+- ``follow``: the pair reaction. A vehicle left the plan: it is silent (no message for
+  `silence_timeout`, or no heartbeat for `heartbeat_timeout`), it reports a mode the ground
+  station did not command, it disarmed, it tilts past `max_tilt`, or its battery failsafe
+  fired (the firmware's own rule on its BATT_* parameters, `sitl.model.battery_monitor`).
+  It flies on its own now (its firmware's failsafe, a safety pilot), tied to the others by
+  the bar: the others stay on the law, the set-point held where it was with the bar level,
+  its height following the departed vehicle's measured height (and its vertical speed as
+  the set-point's rate), the integral frozen. When that vehicle descends faster than a
+  quarter of its LAND_SPEED (its firmware's LAND after any pause), or the bar rests on the
+  floor, the others switch to LAND too: both descend at the firmware's LAND speed. A silent
+  or tilted vehicle, or one whose battery failsafe has no action of its own, is asked to
+  LAND too.
 - ``land``: both vehicles are switched to ArduCopter's LAND mode (they are tied together: one
-  down means both down): a body older than T2 (`stale_land`), either link's heartbeat lost,
-  geofence, vehicle tilt, cable angle or bar pitch beyond limits, battery low, operator abort.
+  down means both down): a body older than T2 (`stale_land`), geofence, cable angle or bar
+  pitch beyond limits, operator abort, the end of a follow, or no vehicle left to follow with.
 - ``descend``: the operator's land: the ground station lowers the bar to the floor on the
   controller, then the vehicles land and disarm.
 - ``killed``: the operator's kill key: disarm both at once, in the same tick.
 
-Every transition is returned as an `Event` with its reason, for the log and the console.
+Every transition is returned as an `Event` with its reason (which vehicle did what, and what
+the pair does), for the log and the console.
 """
 
 from __future__ import annotations
@@ -29,10 +42,30 @@ from groundstation.config import SupervisorConfig
 from groundstation.signals import Setpoint, SystemState, direct_init
 from mocap.frames import PoseFrame
 from mocap.geometry import cable_angle
+from sitl.model.battery_monitor import (
+    CRITICAL,
+    LEVEL_NAMES,
+    NONE,
+    BatteryFailsafe,
+    BatteryLimits,
+)
 
-__all__ = ["FLYING", "STATES", "Event", "FailsafeMachine", "LinkReading", "LinkStatus", "Verdict"]
+__all__ = [
+    "FLYING",
+    "STATES",
+    "Departure",
+    "Event",
+    "FailsafeMachine",
+    "LinkReading",
+    "LinkStatus",
+    "VehicleLimits",
+    "Verdict",
+    "bar_resting",
+]
 
-STATES = ("fly", "hold", "descend", "land", "killed")
+STATES = ("fly", "hold", "descend", "follow", "land", "killed")
+COMMANDED_MODES = {"land": ("LAND", "STABILIZE")}  # STABILIZE until the LAND order arrives
+FLOWN_MODES = ("STABILIZE",)  # what the vehicles fly in every other state
 _NEVER = -math.inf  # the last sight of a body never seen
 
 
@@ -49,10 +82,15 @@ class Event:
 @direct_init
 @dataclass(frozen=True)
 class LinkStatus:
-    """What the supervisor needs of a vehicle link (`LinkHealth` of the links has it)."""
+    """What the supervisor needs of a vehicle link (`LinkHealth` of the links has it): s since
+    its last HEARTBEAT and its last message of any kind, its battery (V, SYS_STATUS), and
+    the armed flag and mode of its last HEARTBEAT."""
 
     heartbeat_age: float
     battery_voltage: float | None = None
+    last_message_age: float = 0.0
+    armed: bool = True
+    mode: str = "STABILIZE"
 
 
 class LinkReading(Protocol):
@@ -64,6 +102,57 @@ class LinkReading(Protocol):
 
     @property
     def battery_voltage(self) -> float | None: ...
+
+    @property
+    def last_message_age(self) -> float: ...
+
+    @property
+    def armed(self) -> bool: ...
+
+    @property
+    def mode(self) -> str: ...
+
+
+_DEFAULT_BATTERY = BatteryLimits()
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """What the supervisor knows of one vehicle's firmware, from its parameters read before
+    the flight: its battery failsafe (BATT_LOW_VOLT, BATT_CRT_VOLT, BATT_LOW_TIMER,
+    BATT_FS_LOW_ACT, BATT_FS_CRT_ACT) and its LAND_SPEED (m/s)."""
+
+    battery: BatteryLimits = _DEFAULT_BATTERY
+    land_speed: float = 0.5
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, float], limits: SupervisorConfig) -> VehicleLimits:
+        """A vehicle's limits from its parameters; one it did not report is its firmware
+        default, except BATT_LOW_VOLT: `supervisor.min_battery_voltage`."""
+        battery = BatteryLimits.from_params({"BATT_LOW_VOLT": limits.min_battery_voltage, **params})
+        return cls(battery, abs(float(params.get("LAND_SPEED", 50.0))) / 100.0)
+
+
+@dataclass(frozen=True)
+class Departure:
+    """A vehicle that left the plan: its name, what it did, and whether the ground station
+    asks it to LAND (a silent or tilted one may still hear; one whose firmware or pilot
+    chose its mode is left alone)."""
+
+    vehicle: str
+    why: str
+    land_it: bool
+
+
+class _Watch:
+    """The supervisor's running view of one vehicle (mutable, the machine's own)."""
+
+    def __init__(self, index: int, limits: VehicleLimits) -> None:
+        self.index = index
+        self.limits = limits
+        self.battery = BatteryFailsafe(limits.battery)
+        self.was_armed = False
+        self.left: Departure | None = None
 
 
 @direct_init
@@ -95,7 +184,11 @@ class FailsafeMachine:
         descent_rate: float = 0.15,
         floor_height: float = 0.0,
         airborne_height: float = 0.15,
+        vehicles: Mapping[str, VehicleLimits] | None = None,
     ) -> None:
+        """`vehicles`: each vehicle's `VehicleLimits` by name (the vehicles are
+        ``body_names[1:]``, uav1 = index 0); default: the firmware defaults with
+        `limits.min_battery_voltage` as BATT_LOW_VOLT."""
         self.limits = limits
         self.body_names = tuple(body_names)
         self.descent_rate = descent_rate
@@ -107,6 +200,16 @@ class FailsafeMachine:
         self._operator_hold = False
         self._operator_said: str | None = None  # the transition hold()/resume() reported
         self._descend_from: tuple[float, Setpoint] | None = None
+        given = vehicles or {}
+        fallback = VehicleLimits.from_params({}, limits)
+        self._watches = {
+            name: _Watch(i, given.get(name, fallback)) for i, name in enumerate(self.body_names[1:])
+        }
+        self.departures: dict[str, Departure] = {}
+        # the follow: (the departed vehicle's index and limits, the set-point it began from,
+        # that vehicle's height then, or None until a valid state), and its newest set-point
+        self._follow: tuple[_Watch, Setpoint, float | None] | None = None
+        self._follow_sp: Setpoint | None = None
 
     # --- operator commands (from the console; applied on the next step) -----------------
     def hold(self, t: float) -> Event | None:
@@ -136,12 +239,15 @@ class FailsafeMachine:
         out.append(Event(t, level, state, reason))
 
     def command(self, t: float, name: str, sp: Setpoint) -> list[Event]:
-        """Operator commands: "land" (controlled descent), "abort" (LAND now), "kill"."""
+        """Operator commands: "land" (controlled descent; while following, LAND now),
+        "abort" (LAND now), "kill"."""
         out: list[Event] = []
         if name == "kill" and self.state != "killed":
             self._to(t, "killed", "error", "operator: kill (disarm both)", out)
         elif name == "abort" and self.state not in ("land", "killed"):
             self._to(t, "land", "warning", "operator: abort (both land now)", out)
+        elif name == "land" and self.state == "follow":
+            self._to(t, "land", "warning", "operator: land (both land now)", out)
         elif name == "land" and self.state in ("fly", "hold"):
             self._descend_from = (t, sp)
             self._to(t, "descend", "info", "operator: land (bar to the floor)", out)
@@ -163,14 +269,19 @@ class FailsafeMachine:
         x: SystemState,
         sp: Setpoint,
         links: Mapping[str, LinkReading] | None = None,
+        tilts: Sequence[float] | None = None,
     ) -> Verdict:
+        """One tick: `links` each vehicle's link by name, `tilts` each vehicle's tilt from
+        level (rad, its ATTITUDE telemetry; None: all below `max_tilt`, the usual tick)."""
         events: list[Event] = []
         last_seen, tc = self._last_seen, frame.capture_time
         for b in frame.bodies:
             if b.valid:
                 last_seen[b.name] = tc
+        if self.state != "killed" and (links or tilts):
+            self._watch(t, x, sp, links or _NO_LINKS, tilts, events)
         if self.state not in ("land", "killed"):
-            self._check_land(t, x, links or _NO_LINKS, events)
+            self._check_land(t, x, events)
         state = self.state
         if state in ("fly", "hold"):
             stale = self._stale_bodies(t, self.limits.stale_hold)
@@ -186,6 +297,9 @@ class FailsafeMachine:
             elif not events:
                 return FLYING  # the usual tick: nothing new
             state = self.state
+        elif state == "follow":
+            self._follow_update(t, x, events)
+            state = self.state
         setpoint = None
         integrate = True
         if state == "hold":
@@ -193,6 +307,9 @@ class FailsafeMachine:
             integrate = False
         elif state == "descend":
             setpoint = self._descent_setpoint(t)
+            integrate = False
+        elif state == "follow":
+            setpoint = self._follow_sp
             integrate = False
         return Verdict(
             state, integrate, setpoint, state == "land", state == "killed", tuple(events)
@@ -209,19 +326,12 @@ class FailsafeMachine:
                 return [n for n in self.body_names if t - seen(n, _NEVER) > limit]
         return _NONE_STALE
 
-    def _check_land(
-        self, t: float, x: SystemState, links: Mapping[str, LinkReading], events: list[Event]
-    ) -> None:
+    def _check_land(self, t: float, x: SystemState, events: list[Event]) -> None:
         lim = self.limits
         reasons: list[str] = []
         stale = self._stale_bodies(t, lim.stale_land)
         if stale and self._last_seen:
             reasons.append(f"mocap lost > {lim.stale_land:g} s: {', '.join(stale)}")
-        for name, st in links.items():
-            if st.heartbeat_age > lim.heartbeat_timeout:
-                reasons.append(f"{name} link lost ({st.heartbeat_age:.1f} s without heartbeat)")
-            if st.battery_voltage is not None and st.battery_voltage < lim.min_battery_voltage:
-                reasons.append(f"{name} battery low ({st.battery_voltage:.2f} V)")
         if x.valid:  # plain floats: numpy's per-call cost on 3-vectors is most of a tick's
             p = x.p.tolist()
             airborne = p[2] > self.airborne_height  # cables are slack on the floor
@@ -243,13 +353,131 @@ class FailsafeMachine:
         if reasons:
             self._to(t, "land", "error", "; ".join(reasons), events)
 
-    def check_tilt(self, t: float, tilts: Sequence[float]) -> list[Event]:
-        """Vehicle tilt (rad, from ATTITUDE telemetry) beyond the limit -> land."""
-        out: list[Event] = []
-        for i, a in enumerate(tilts):
-            if a > self.limits.max_tilt and self.state not in ("land", "killed"):
-                self._to(t, "land", "error", f"uav{i + 1} tilt {math.degrees(a):.0f} deg", out)
-        return out
+    # --- the pair: each vehicle's reports -------------------------------------------------
+    def _watch(
+        self,
+        t: float,
+        x: SystemState,
+        sp: Setpoint,
+        links: Mapping[str, LinkReading],
+        tilts: Sequence[float] | None,
+        events: list[Event],
+    ) -> None:
+        """Each vehicle's link report and tilt against the plan: the first thing that shows
+        it left (silent, disarmed, a mode not commanded, its battery failsafe, tilt) is its
+        `Departure`, and the pair reacts (`_depart`)."""
+        lim = self.limits
+        modes = COMMANDED_MODES.get(self.state, FLOWN_MODES)
+        for name, st in links.items():
+            w = self._watches.get(name)
+            if w is None or w.left is not None:
+                continue
+            quiet, beat = st.last_message_age, st.heartbeat_age
+            if quiet > lim.silence_timeout or beat > lim.heartbeat_timeout:
+                why = (
+                    f"silent ({quiet:.1f} s without a message)"
+                    if quiet > lim.silence_timeout
+                    else f"link lost ({beat:.1f} s without heartbeat)"
+                )
+                self._depart(t, x, sp, Departure(name, why, True), events)
+                continue
+            if st.armed:
+                w.was_armed = True
+            elif w.was_armed and self.state != "land":  # LAND disarms on touchdown
+                self._depart(t, x, sp, Departure(name, "disarmed", False), events)
+                continue
+            mode = st.mode
+            if mode not in modes and mode != "UNKNOWN":
+                why = f"mode {mode}, not commanded"
+                self._depart(t, x, sp, Departure(name, why, False), events)
+                continue
+            volts = st.battery_voltage
+            level = w.battery.update(t, volts)
+            if level != NONE:
+                b = w.limits.battery
+                critical = level == CRITICAL
+                threshold = b.critical_voltage if critical else b.low_voltage
+                why = (
+                    f"battery {LEVEL_NAMES[level]}: {volts or 0.0:.2f} V below "
+                    f"{'BATT_CRT_VOLT' if critical else 'BATT_LOW_VOLT'} {threshold:g} V "
+                    f"for more than {b.timer:g} s"
+                )
+                # a firmware with an action of its own lands itself (after its pause)
+                self._depart(t, x, sp, Departure(name, why, b.action(level) == 0), events)
+        if tilts is not None:
+            names = list(self._watches)
+            for i, a in enumerate(tilts):
+                w = self._watches[names[i]] if i < len(names) else None
+                if w is not None and w.left is None and a > lim.max_tilt:
+                    why = f"tilt {math.degrees(a):.0f} deg"
+                    self._depart(t, x, sp, Departure(names[i], why, True), events)
+
+    def _depart(
+        self, t: float, x: SystemState, sp: Setpoint, d: Departure, events: list[Event]
+    ) -> None:
+        """`d.vehicle` left the plan: the others follow its height with the bar level, or,
+        with no other vehicle left to fly (or already landing), both land."""
+        w = self._watches[d.vehicle]
+        w.left = d
+        self.departures[d.vehicle] = d
+        state = self.state
+        if state in ("land", "killed"):  # landing already: say so, change nothing
+            events.append(Event(t, "warning", state, f"{d.vehicle} {d.why}"))
+            return
+        others = [n for n, o in self._watches.items() if o.left is None]
+        if not others or state == "follow":
+            self._to(t, "land", "error", f"{d.vehicle} {d.why}: both land", events)
+            return
+        if state == "hold":
+            base = self._held if self._held is not None else sp
+        elif state == "descend":
+            base = self._descent_setpoint(t)
+        else:
+            base = sp
+        base = replace(base, v=None, n_dot=None)
+        z0 = float(x.p_uav[w.index][2]) if x.valid else None
+        self._follow, self._follow_sp = (w, base, z0), base
+        why = (
+            f"{d.vehicle} {d.why}: {', '.join(others)} follows {d.vehicle}'s height, the bar level"
+        )
+        self._to(t, "follow", "error", why, events)
+
+    def _follow_update(self, t: float, x: SystemState, events: list[Event]) -> None:
+        """The follow's set-point this tick: the departed vehicle's height change since the
+        reaction moves the held set-point's height (never below the floor), its vertical
+        speed is the set-point's rate; it descending faster than `DESCENT_TRIGGER` of its
+        LAND_SPEED, or the bar on the floor, ends the follow: the others land with it."""
+        assert self._follow is not None
+        w, base, z0 = self._follow
+        if not x.valid:
+            return  # the last set-point holds; stale mocap lands both (`_check_land`)
+        z_k = float(x.p_uav[w.index][2])
+        if z0 is None:
+            z0 = z_k
+            self._follow = (w, base, z0)
+        p = base.p.tolist()
+        z = max(self.floor_height, p[2] + z_k - z0)
+        v_k = float(x.v_uav[w.index][2])
+        moving = z > self.floor_height
+        rate, n_dot = (np.array([0.0, 0.0, v_k]), _ZERO3) if moving else (None, None)
+        self._follow_sp = Setpoint(t, np.array([p[0], p[1], z]), base.n, rate, n_dot)
+        others = ", ".join(n for n, o in self._watches.items() if o.left is None)
+        if v_k < -DESCENT_TRIGGER * w.limits.land_speed:
+            why = f"{self.body_names[w.index + 1]} descends at {-v_k:.2f} m/s: "
+            self._to(t, "land", "error", f"{why}{others} lands with it", events)
+        elif bar_resting(x):
+            self._to(t, "land", "info", f"bar on the floor: {others} lands", events)
+
+    def wants_land(self, vehicle: str) -> bool:
+        """Whether the ground station asks `vehicle` to LAND now: every vehicle while landing
+        but one whose own firmware or pilot took it (a mode not commanded, disarmed); while
+        following, the departed vehicle if it is silent, tilted or low without a battery
+        action of its own."""
+        w = self._watches.get(vehicle)
+        left = w.left if w is not None else None
+        if self.state == "land":
+            return left is None or left.land_it
+        return self.state == "follow" and left is not None and left.land_it
 
     def _descent_setpoint(self, t: float) -> Setpoint:
         assert self._descend_from is not None
@@ -270,6 +498,16 @@ FLYING = Verdict("fly", True, None, False, False, ())
 """The usual tick's verdict (fly, nothing new): `step` returns this one instance."""
 _NO_LINKS: Mapping[str, LinkReading] = {}
 _NONE_STALE: list[str] = []  # never appended to
+_ZERO3 = np.zeros(3)  # a still direction n* (never written to)
+DESCENT_TRIGGER = 0.25
+"""The departed vehicle descending faster than this fraction of its LAND_SPEED is its LAND
+descent (after any failsafe pause): the others land with it. Its estimated vertical speed
+holds within 0.02 m/s of 0 while it holds altitude (a wire flight's log)."""
+
+
+def bar_resting(x: SystemState, floor: float = 0.08) -> bool:
+    """The bar (its estimated centre, m) rests on the floor."""
+    return bool(x.valid and x.p[2] < floor)
 
 
 def _unit_clamp(v: float) -> float:

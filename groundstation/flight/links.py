@@ -61,7 +61,10 @@ _DISARM_FORCE = 21196
 # ArduCopter custom_mode numbers (pymavlink's table), name -> number.
 ARDUCOPTER_MODES = {name: num for num, name in mavutil.mode_mapping_acm.items()}
 # What the ground station asks each vehicle to stream, Hz (see docs/mavlink.md, budget).
+# HEARTBEAT at 4 Hz: its mode and armed flag are how the supervisor sees a vehicle leave the
+# plan (GCS_MAVLINK::set_ap_message_interval sets the heartbeat's interval like a stream's).
 STREAM_RATES_HZ = {
+    "HEARTBEAT": 4.0,
     "SYS_STATUS": 1.0,
     "ATTITUDE": 5.0,
     "RC_CHANNELS": 2.0,
@@ -385,7 +388,7 @@ class MavlinkVehicleLink:
         """Ask for only the streams we use, at low rates (default `STREAM_RATES_HZ`).
 
         First REQUEST_DATA_STREAM(ALL, stop) cuts ArduPilot's default SRx streams, then
-        MAV_CMD_SET_MESSAGE_INTERVAL sets each wanted message (HEARTBEAT is always 1 Hz).
+        MAV_CMD_SET_MESSAGE_INTERVAL sets each wanted message (HEARTBEAT too: 1 Hz by default).
         Fire and forget: the acks are drained by `poll`; call again to repeat.
         """
         rates = STREAM_RATES_HZ if rates_hz is None else rates_hz

@@ -29,6 +29,8 @@ from sitl.config import VehicleConfig
 from sitl.model.arducopter_params import FIRMWARE_DEFAULTS, config_params
 
 __all__ = [
+    "BATTERY_PARAMS",
+    "FAILSAFE_ACTIONS",
     "RENAMED",
     "ParamChange",
     "ParamFinding",
@@ -37,7 +39,9 @@ __all__ = [
     "config_overrides",
     "config_values",
     "expected_params",
+    "failsafe_summary",
     "format_param_file",
+    "pair_findings",
     "planned_changes",
     "read_all_params",
     "read_param_file",
@@ -69,7 +73,35 @@ def checked_names(vehicle: VehicleConfig) -> list[str]:
     names += ["ANGLE_MAX", "ATC_ANGLE_BOOST", "SIMPLE", "SUPER_SIMPLE", "SYSID_MYGCS"]
     names += ["RC_OVERRIDE_TIME"]
     names += ["FS_THR_ENABLE", "FS_THR_VALUE", "DISARM_DELAY", *_INFO]
+    names += ["FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FS_OPTIONS", "LAND_SPEED", *BATTERY_PARAMS]
     return names
+
+
+BATTERY_PARAMS = (
+    "BATT_MONITOR",
+    "BATT_LOW_VOLT",
+    "BATT_LOW_TIMER",
+    "BATT_CRT_VOLT",
+    "BATT_FS_LOW_ACT",
+    "BATT_FS_CRT_ACT",
+    "BATT_FS_VOLTSRC",
+)
+"""The battery failsafe's parameters (libraries/AP_BattMonitor/AP_BattMonitor_Params.cpp): the
+supervisor judges each vehicle's SYS_STATUS voltage with them (sitl.model.battery_monitor)."""
+# Copter's failsafe actions (Copter.h FailsafeAction), as the pre-flight lines name them;
+# without a position estimate every RTL-like action ends in LAND with its 4 s pause.
+FAILSAFE_ACTIONS = {
+    0: "nothing",
+    1: "LAND (4 s pause)",
+    2: "RTL -> LAND (no position; 4 s pause)",
+    3: "SmartRTL -> RTL -> LAND (4 s pause)",
+    4: "SmartRTL -> LAND (4 s pause)",
+    5: "disarm (terminate)",
+    6: "DO_LAND_START -> RTL -> LAND (4 s pause)",
+    7: "brake -> LAND (4 s pause)",
+}
+# FS_GCS_ENABLE value -> FailsafeAction (ArduCopter/events.cpp failsafe_gcs_on_event)
+_GCS_ACTIONS = {1: 2, 2: 2, 3: 3, 4: 4, 5: 1, 6: 6, 7: 7}
 
 
 def expected_params(config: Config, k: int) -> dict[str, float]:
@@ -131,7 +163,13 @@ def check_params(config: Config, k: int, values: Mapping[str, float]) -> list[Pa
       ``set_throttle_and_failsafe``).
     - DISARM_DELAY 0 or longer than the arming delay plus 1 s: the vehicle sits at throttle
       minimum that long after arming (ArduCopter/motors.cpp ``auto_disarm_check``).
-    RC_FS_TIMEOUT, ARMING_CHECK, MOT_SPOOL_TIME differing from the defaults are warnings.
+    - BATT_MONITOR != 0, BATT_LOW_VOLT > 0, BATT_LOW_TIMER > 0: the battery failsafe is on
+      (AP_BattMonitor_Backend::update_failsafes; the supervisor judges SYS_STATUS with the
+      same parameters).
+    RC_FS_TIMEOUT, ARMING_CHECK, MOT_SPOOL_TIME differing from the defaults are warnings, and
+    so are an FS_GCS_ENABLE that is not an action, an FS_GCS_TIMEOUT below the firmware's 2 s
+    when the GCS failsafe is on, and BATT_FS_VOLTSRC 1 (the sag-compensated voltage: the
+    supervisor only sees the raw one).
     """
     v = config.vehicles[k]
     expected = expected_params(config, k)
@@ -157,14 +195,71 @@ def check_params(config: Config, k: int, values: Mapping[str, float]) -> list[Pa
             f"need 910 .. RC{v.rc.throttle.channel}_MIN - 10 ({thr_min - 10:g})",
         ),
         ("DISARM_DELAY", lambda x: x == 0 or x > ARMING_DELAY + 1.0, "need 0 or > 3 s"),
+        ("BATT_MONITOR", lambda x: x != 0, "need a battery monitor (the battery failsafe)"),
+        ("BATT_LOW_VOLT", lambda x: x > 0, "need > 0: the battery failsafe's threshold"),
+        ("BATT_LOW_TIMER", lambda x: x > 0, "need > 0: 0 turns the battery failsafe off"),
     ]
-    for name, rule, need in rules:
+    warnings: list[tuple[str, Callable[[float], bool], str]] = [
+        ("FS_GCS_ENABLE", lambda x: x in FAILSAFE_ACTIONS, "not an action (the firmware: RTL)"),
+        ("BATT_FS_VOLTSRC", lambda x: x == 0, "the supervisor judges the raw voltage"),
+    ]
+    if _value(values, "FS_GCS_ENABLE"):
+        need = "need >= 2 s, the firmware's range (GCS seen: our HEARTBEAT or RC override)"
+        warnings.append(("FS_GCS_TIMEOUT", lambda x: x >= 2, need))
+    checks = [(*r, False) for r in rules] + [(*w, True) for w in warnings]
+    for name, rule, need, warn in checks:
         got = _value(values, name)
+        why = "warning" if warn else FAILSAFE
         if got is None:
-            add(name, False, f"{name}: vehicle missing", FAILSAFE)
+            add(name, warn, f"{name}: vehicle missing", why)
         elif not rule(got):
-            add(name, False, f"{name}: vehicle {_fmt(got)}, {need}", FAILSAFE)
+            add(name, warn, f"{name}: vehicle {_fmt(got)}, {need}", why)
     return out
+
+
+def pair_findings(config: Config, values: Sequence[Mapping[str, float]]) -> list[ParamFinding]:
+    """What must agree between the vehicles: LAND_SPEED (within 1 cm/s): when the pair
+    lands, both descend in the firmware's LAND at their own LAND_SPEED, and a difference
+    tilts the bar by that much a second."""
+    speeds = [_value(v, "LAND_SPEED") for v in values]
+    known = [x for x in speeds if x is not None]
+    if len(known) < 2 or max(known) - min(known) <= 1.0:
+        return []
+    listed = ", ".join(f"{v.name} {_fmt(x)}" for v, x in zip(config.vehicles, speeds, strict=False))
+    return [
+        ParamFinding(
+            "pair",
+            "LAND_SPEED",
+            False,
+            f"LAND_SPEED: {listed} cm/s (the pair lands at one speed: the bar would tilt)",
+        )
+    ]
+
+
+def failsafe_summary(values: Mapping[str, float]) -> tuple[str, str]:
+    """A vehicle's own failsafes in words for the pre-flight lines: (GCS failsafe,
+    battery failsafe), from its parameters (firmware defaults where it did not report)."""
+    get = {**FIRMWARE_DEFAULTS, **values}.get
+    gcs = int(get("FS_GCS_ENABLE", 0))
+    if gcs == 0:
+        gcs_text = "off (FS_GCS_ENABLE 0)"
+    else:
+        action = FAILSAFE_ACTIONS.get(_GCS_ACTIONS.get(gcs, 2), "RTL")
+        gcs_text = (
+            f"{action} {get('FS_GCS_TIMEOUT', 5.0):g} s after our last HEARTBEAT or RC "
+            f"override (FS_GCS_ENABLE {gcs})"
+        )
+    low, timer = float(get("BATT_LOW_VOLT", 0.0)), float(get("BATT_LOW_TIMER", 0.0))
+    act = int(get("BATT_FS_LOW_ACT", 0))
+    battery_text = (
+        f"below BATT_LOW_VOLT {low:g} V for > {timer:g} s: the pair lands; the vehicle "
+        f"itself: {FAILSAFE_ACTIONS.get(act, str(act))} (BATT_FS_LOW_ACT {act})"
+    )
+    crt = float(get("BATT_CRT_VOLT", 0.0))
+    if crt > 0:
+        crt_act = int(get("BATT_FS_CRT_ACT", 0))
+        battery_text += f"; below BATT_CRT_VOLT {crt:g} V: {FAILSAFE_ACTIONS.get(crt_act, crt_act)}"
+    return gcs_text, battery_text
 
 
 def config_overrides(values: Mapping[str, float], k: int) -> list[str]:
@@ -519,6 +614,9 @@ def _report(
         for f in check_params(config, k, values):
             echo(f"{'WARN' if f.passed else 'FAIL'}  {f.detail}")
             code = max(code, 0 if f.passed else 1)
+        gcs, battery = failsafe_summary(values)
+        echo(f"gcs failsafe: {gcs}")
+        echo(f"battery failsafe: {battery}")
         made = _changed_overrides(values, expected_params(config, k), k)
         if made:
             echo(f"config from {v.name}: " + " ".join(f"--set {o}" for o in made))
@@ -532,6 +630,10 @@ def _report(
             where = f"{v.name} (sysid {v.sysid}): the values of {source}"
             mine.write_text(format_param_file(config_values(config, k, values), header=where))
             echo(f"wrote {mine} (the config's values)")
+    if len(ks) == len(config.vehicles):
+        for f in pair_findings(config, got):
+            echo(f"FAIL  {f.detail}")
+            code = max(code, 1)
     return code
 
 

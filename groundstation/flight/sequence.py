@@ -8,7 +8,7 @@ stop, `FlightSource` still ticks (with every body lost) so the supervisor can ho
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -21,9 +21,15 @@ from groundstation.control.actuation import level_channels
 from groundstation.flight.arming import ArmTiming, RcStreamer, arm_all, disarm_all
 from groundstation.flight.assemble import PreparedFlight, assemble_flight, prepare_flight
 from groundstation.flight.ends import call_quietly, open_links, open_source
-from groundstation.flight.failsafe import Event
+from groundstation.flight.failsafe import Event, VehicleLimits
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
-from groundstation.flight.params import check_params, checked_names, read_params
+from groundstation.flight.params import (
+    check_params,
+    checked_names,
+    failsafe_summary,
+    pair_findings,
+    read_params,
+)
 from groundstation.flight.setpoints import liftoff_mission
 from groundstation.loop import Tick, WallClock
 from groundstation.pipeline import arducopter_params
@@ -46,8 +52,10 @@ def preflight(
     links: Sequence[MavlinkVehicleLink],
     clock: Callable[[], float],
     window: float = 1.0,
+    params: Sequence[Mapping[str, float]] = (),
 ) -> tuple[list[CheckResult], PoseFrame | None]:
-    """Every check printed before arming: mocap, links, batteries, geometry, geofence."""
+    """Every check printed before arming: mocap, links, batteries (above each vehicle's
+    BATT_LOW_VOLT of `params`, else `supervisor.min_battery_voltage`), geometry, geofence."""
     results: list[CheckResult] = []
     # the previous flight's integral (read first: the window below keeps the links)
     previous = previous_integral_warning(config)
@@ -83,22 +91,19 @@ def preflight(
         age = (clock() - last.capture_time) if last else math.inf
         ok = ok and age < config.supervisor.stale_hold
         results.append(CheckResult(f"body {n}", ok, "seen, fresh" if ok else "lost or stale"))
-    for link in links:
+    for k, link in enumerate(links):
         h = link.health()
         up = h.heartbeat_age < config.supervisor.heartbeat_timeout
         results.append(
             CheckResult(f"link {link.name}", up, f"heartbeat {h.heartbeat_age:.1f} s ago")
         )
         v = h.battery_voltage
-        ok = v is not None and v > config.supervisor.min_battery_voltage
+        low = config.supervisor.min_battery_voltage
+        if k < len(params):  # the vehicle's own failsafe threshold, if higher
+            low = max(low, params[k].get("BATT_LOW_VOLT", 0.0))
+        ok = v is not None and v > low
         vtxt = f"{v:.2f} V" if v is not None else "unknown"
-        results.append(
-            CheckResult(
-                f"battery {link.name}",
-                ok,
-                f"{vtxt} (limit {config.supervisor.min_battery_voltage} V)",
-            )
-        )
+        results.append(CheckResult(f"battery {link.name}", ok, f"{vtxt} (limit {low:g} V)"))
     from groundstation.analysis.check import refusal_for_config
 
     refusal = refusal_for_config(config)
@@ -146,6 +151,22 @@ def param_checks(config: Config, values: Sequence[dict[str, float]]) -> list[Che
         if not found:
             n = len(values[k])
             out.append(CheckResult(f"params {v.name}", True, f"{n} read, as the config"))
+    for f in pair_findings(config, values):
+        out.append(CheckResult(f"param {f.vehicle}", f.passed, f.detail))
+    return out
+
+
+def failsafe_lines(config: Config, values: Sequence[Mapping[str, float]]) -> list[CheckResult]:
+    """Each vehicle's own failsafes as pre-flight lines (they pass; the parameter lines fail
+    what must not fly): its GCS failsafe (FS_GCS_ENABLE, FS_GCS_TIMEOUT) and its battery
+    failsafe (BATT_LOW_VOLT, BATT_LOW_TIMER, BATT_FS_LOW_ACT), in words."""
+    out: list[CheckResult] = []
+    for v, got in zip(config.vehicles, values, strict=False):
+        if not got:
+            continue
+        gcs, battery = failsafe_summary(got)
+        out.append(CheckResult(f"gcs failsafe {v.name}", True, gcs))
+        out.append(CheckResult(f"batt failsafe {v.name}", True, battery))
     return out
 
 
@@ -213,8 +234,8 @@ def fly(
             timeout=config.preflight.param_timeout,
             clock=clock.now,
         )
-        checks, last = preflight(config, raw_source, links, clock.now)
-        checks += param_checks(config, values)
+        checks, last = preflight(config, raw_source, links, clock.now, params=values)
+        checks += param_checks(config, values) + failsafe_lines(config, values)
         for c in checks:
             warned = c.warning or c.detail.endswith("(warning)")
             label = "FAIL" if not c.passed else "WARN" if warned else "PASS"
@@ -252,6 +273,7 @@ def fly(
             tuple(observers),
             live,
             spool_time=max(spool),
+            params=tuple(values),
         )
         return _run_flight(prepared, mission, log_path, last, ends, max_duration)
     finally:
@@ -274,6 +296,7 @@ class _FlightEnds:
     observers: tuple[Callable[[Tick], None], ...]
     live: Any = None
     spool_time: float = 0.5  # MOT_SPOOL_TIME, s: the motors reach full thrust after it
+    params: tuple[Mapping[str, float], ...] = ()  # each vehicle's, read before the flight
 
 
 def _run_flight(
@@ -313,6 +336,10 @@ def _run_flight(
         console=ends.console,
         echo=echo,
         observers=ends.observers,
+        vehicles={
+            v.name: VehicleLimits.from_params(p, prepared.config.supervisor)
+            for v, p in zip(prepared.config.vehicles, ends.params, strict=False)
+        },
     )
     recorder, sup = flight.recorder, flight.supervisor
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")

@@ -9,8 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.console.panel import EVENT_LINES, ConsoleStatus, VehicleEvents, format_event
-from groundstation.flight.failsafe import Event
+from groundstation.console.panel import EVENT_LINES, ConsoleStatus, format_event
 from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.loop import Tick
 from mocap.geometry import cable_angle
@@ -42,7 +41,6 @@ class StatusPublisher:
         self._frames: deque[float] = deque(maxlen=100)
         self._misses = 0
         self._next = -math.inf
-        self._vehicle_events = VehicleEvents()
 
     def __call__(self, tick: Tick) -> None:
         self._lat.append(tick.latency)
@@ -60,7 +58,6 @@ class StatusPublisher:
         links = {}
         for link in self.links:
             h = link.health()
-            self._vehicle_events.update(tick.t, link.name, h.mode, link.status_texts())
             links[link.name] = {
                 "heartbeat_age": h.heartbeat_age,
                 "loss_ratio": h.loss_ratio,
@@ -69,7 +66,7 @@ class StatusPublisher:
                 "battery_voltage": h.battery_voltage,
             }
         lat = np.array(self._lat)
-        news = sorted(self.sup.events[-EVENT_LINES:] + self._vehicle_events.events, key=_at)
+        news = self.sup.events[-EVENT_LINES:]  # the vehicles' news among them (supervisor)
         self.console.publish(
             ConsoleStatus(
                 t=tick.t,
@@ -93,7 +90,3 @@ class StatusPublisher:
                 events=tuple(map(format_event, news[-EVENT_LINES:])),
             )
         )
-
-
-def _at(event: Event) -> float:
-    return event.t

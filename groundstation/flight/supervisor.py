@@ -1,5 +1,13 @@
 """`FlightSupervisor`: the failsafe state machine plus the link actions it orders.
 
+Every tick it hands the machine each vehicle's link report (HEARTBEAT mode and armed flag,
+message ages, battery) and, when one is beyond `max_tilt`, the vehicles' tilts from their
+ATTITUDE; the machine decides the pair's reaction (groundstation/flight/failsafe.py) and this
+class carries it out: LAND to the vehicles the machine names, the follow's set-point, level
+sticks while landing. The vehicles' own news (each mode change, each STATUSTEXT) goes to the
+log's ``/events`` and the console with the supervisor's events, so the log says which vehicle
+did what, and why the pair reacted.
+
 The overrides never lapse while a vehicle is armed: with no receiver fitted, ArduCopter
 holds the last sticks when the overrides stop and then fires its radio failsafe
 (libraries/RC_Channel/RC_Channel.cpp ``RC_Channel::update``, ArduCopter/radio.cpp
@@ -16,9 +24,9 @@ from typing import Any
 
 from groundstation.config import Config
 from groundstation.console.keys import OperatorCommand, apply_command
-from groundstation.console.panel import format_event
+from groundstation.console.panel import VehicleEvents, format_event
 from groundstation.control.actuation import level_channels
-from groundstation.flight.failsafe import FLYING, Event, FailsafeMachine, LinkStatus
+from groundstation.flight.failsafe import FLYING, Event, FailsafeMachine, LinkStatus, bar_resting
 from groundstation.flight.links import LinkHealth, MavlinkVehicleLink
 from groundstation.flight.setpoints import FlightSetpoints
 from groundstation.logs.recorder import finite_or_none
@@ -57,11 +65,14 @@ class FlightSupervisor:
         self._ordered_land = False
         self._ordered_disarm = False
         self._next_link_record = -math.inf
-        self._next_land_request = -math.inf
+        self._next_land_request: dict[str, float] = {}  # by vehicle: when to ask LAND again
         self.spool_until = spool_until  # the integral waits for the motors' spool-up
         self._names = [link.name for link in self.links]
         self._attitudes: list[Any] = []  # the links' last ATTITUDE and its tilts (`decide`)
         self._tilt_values: list[float] = []
+        self._news = VehicleEvents()  # the vehicles' mode changes and STATUSTEXTs
+        self._next_news = -math.inf
+        self._modes: list[str] = []
         params = [arducopter_params(v) for v in config.vehicles]
         self._landing = tuple(
             RcCommand(0.0, v.name, level_channels(p, p.hover_throttle))
@@ -95,37 +106,31 @@ class FlightSupervisor:
         record = self.recorder is not None and (force or t >= self._next_link_record)
         if healths is None:
             healths = [k.health() for k in self.links]
+        out = {link.name: _status(h) for link, h in zip(self.links, healths, strict=True)}
         if not record:  # every tick
-            return {
-                link.name: LinkStatus(h.heartbeat_age, h.battery_voltage)
-                for link, h in zip(self.links, healths, strict=True)
-            }
-        out = {}
+            return out
         for link, h in zip(self.links, healths, strict=True):
-            out[link.name] = LinkStatus(h.heartbeat_age, h.battery_voltage)
-            if record:
-                self.recorder.write_json(
-                    f"/link/{link.name}",
-                    t,
-                    {
-                        "heartbeat_age": finite_or_none(h.heartbeat_age),
-                        "last_message_age": finite_or_none(h.last_message_age),
-                        "loss_ratio": h.loss_ratio,
-                        "armed": h.armed,
-                        "mode": h.mode,
-                        "battery_voltage": h.battery_voltage,
-                        "packets_received": h.packets_received,
-                        "packets_lost": h.packets_lost,
-                        "signature_rejects": h.signature_rejects,
-                        "bad_data": h.bad_data,
-                        "io_errors": h.io_errors,
-                        "foreign_datagrams": h.foreign_datagrams,
-                        "other_sysid": h.other_sysid,
-                    },
-                    "groundstation.LinkHealth",
-                )
-        if record:
-            self._next_link_record = t + 0.5
+            self.recorder.write_json(
+                f"/link/{link.name}",
+                t,
+                {
+                    "heartbeat_age": finite_or_none(h.heartbeat_age),
+                    "last_message_age": finite_or_none(h.last_message_age),
+                    "loss_ratio": h.loss_ratio,
+                    "armed": h.armed,
+                    "mode": h.mode,
+                    "battery_voltage": h.battery_voltage,
+                    "packets_received": h.packets_received,
+                    "packets_lost": h.packets_lost,
+                    "signature_rejects": h.signature_rejects,
+                    "bad_data": h.bad_data,
+                    "io_errors": h.io_errors,
+                    "foreign_datagrams": h.foreign_datagrams,
+                    "other_sysid": h.other_sysid,
+                },
+                "groundstation.LinkHealth",
+            )
+        self._next_link_record = t + 0.5
         return out
 
     @staticmethod
@@ -143,6 +148,16 @@ class FlightSupervisor:
             out.append(tilt)
         return out
 
+    def _vehicle_news(self, t: float, healths: Sequence[LinkHealth]) -> None:
+        """Each vehicle's new mode and STATUSTEXTs as events, logged once (at 10 Hz)."""
+        self._next_news = t + 0.1
+        news = self._news
+        for link, h in zip(self.links, healths, strict=True):
+            news.update(t, link.name, h.mode, link.status_texts())
+        if news.events:
+            self._log(list(news.events))
+            news.events.clear()
+
     def decide(self, t: float, frame: PoseFrame, x: SystemState, sp: Setpoint) -> Decision:
         # every tick at the mocap rate: one pass over the links, the tilts only recomputed
         # when an ATTITUDE arrived, the usual word a shared constant (a cold tick costs
@@ -153,19 +168,22 @@ class FlightSupervisor:
         if t >= self.end_time and sup.state in ("fly", "hold"):
             self._log(sup.command(t, "land", sp))
         healths = [link.health() for link in self.links]
+        modes = [h.mode for h in healths]
+        if t >= self._next_news or modes != self._modes:  # a new mode: said before the reaction
+            self._modes = modes
+            self._vehicle_news(t, healths)
         attitudes = [h.attitude for h in healths]
         if attitudes != self._attitudes:  # equal attitudes, equal tilts
             self._attitudes, self._tilt_values = attitudes, self._tilts(healths)
         tilts, max_tilt = self._tilt_values, sup.limits.max_tilt
+        tilted = None
         for a in tilts:
-            if a > max_tilt:  # else check_tilt has nothing to say
-                tilted = sup.check_tilt(t, tilts)
-                if tilted:
-                    self._log(tilted)
+            if a > max_tilt:  # else the machine has nothing to check
+                tilted = tilts
                 break
         if self.recorder is not None and t >= self._next_link_record:
             self.link_status(t, healths=healths)  # recorded at its period
-        verdict = sup.step(t, frame, x, sp, dict(zip(self._names, healths, strict=True)))
+        verdict = sup.step(t, frame, x, sp, dict(zip(self._names, healths, strict=True)), tilted)
         if verdict.events:
             self._log(verdict.events)
         if verdict is FLYING:
@@ -176,22 +194,20 @@ class FlightSupervisor:
                     link.request_disarm(force=True)
                 self._ordered_disarm = True
             return Decision(integrate=False, commands=self._level(t, self._low), stop=True)
-        if self.sup.state == "descend" and self.sup.descent_done(t) and _bar_down(x):
+        if self.sup.state == "descend" and self.sup.descent_done(t) and bar_resting(x):
             self._log(self.sup.touchdown(t))
             verdict = replace(verdict, land=True, state="land")
+        if verdict.land or verdict.state == "follow":
+            self._request_land(t, healths)
         if verdict.land:
             if not self._ordered_land:
                 self._ordered_land = True
                 self._landing_since = t
-            if t >= self._next_land_request:  # again until each heartbeat says LAND
-                self._next_land_request = t + 0.5
-                for link in self.links:
-                    h = link.health()
-                    if h.mode != "LAND" and (h.armed or t == self._landing_since):
-                        link.request_mode("LAND")
-            timeout = self.config.supervisor.heartbeat_timeout
-            disarmed = all(
-                not h.armed or h.heartbeat_age > timeout  # a dead link lands on its own
+            lim = self.config.supervisor
+            disarmed = all(  # a silent vehicle lands on its own
+                not h.armed
+                or h.heartbeat_age > lim.heartbeat_timeout
+                or h.last_message_age > lim.silence_timeout
                 for h in (link.health() for link in self.links)
             )
             done = disarmed and self._landing_since is not None and t - self._landing_since > 1.0
@@ -199,6 +215,22 @@ class FlightSupervisor:
                 self.link_status(t, force=True)  # the log ends with the disarmed vehicles
             return Decision(integrate=False, commands=self._level(t, self._landing), stop=done)
         return Decision(verdict.integrate and t >= self.spool_until, verdict.setpoint)
+
+    def _request_land(self, t: float, healths: Sequence[LinkHealth]) -> None:
+        """LAND to each vehicle the machine asks it of: at once, then every 0.5 s until its
+        heartbeat says LAND (a vehicle that left on its own mode, or disarmed, is not asked)."""
+        first = not self._ordered_land
+        for link, h in zip(self.links, healths, strict=True):
+            name = link.name
+            if not self.sup.wants_land(name) or h.mode == "LAND" or not (h.armed or first):
+                continue
+            if t >= self._next_land_request.get(name, -math.inf):
+                self._next_land_request[name] = t + 0.5
+                link.request_mode("LAND")
+
+
+def _status(h: LinkHealth) -> LinkStatus:
+    return LinkStatus(h.heartbeat_age, h.battery_voltage, h.last_message_age, h.armed, h.mode)
 
 
 _INTEGRATE = Decision(True, None)  # the usual words (Decision is frozen: shared)
@@ -210,7 +242,3 @@ def _tilt(attitude: Sequence[float]) -> float:
     against the vertical, cos(tilt) = cos(roll) cos(pitch)."""
     c = math.cos(attitude[0]) * math.cos(attitude[1])
     return math.acos(max(-1.0, min(1.0, c)))
-
-
-def _bar_down(x: SystemState, floor: float = 0.08) -> bool:
-    return bool(x.valid and x.p[2] < floor)

@@ -105,18 +105,24 @@ def test_lift_off_hold_and_mocap_faults(tmp_path: Path) -> None:
 
 
 def test_one_link_dies_both_land(tmp_path: Path) -> None:
+    """uav2's radio dies both ways: within `silence_timeout` of its last message (it sends
+    about 12 a second) the pair follows it (asked to LAND, it cannot hear); its own radio
+    failsafe lands it after RC_FS_TIMEOUT and the 4 s pause, and uav1 lands with it."""
     with WireSim() as wire:
         down = At(20.0, lambda tick: wire.inject("link uav2 down"))
-        config, _, log = fly_wire(wire, tmp_path, observers=(down,))
-    lands = [e for e in log_events(log) if e["name"] == "land"]
-    assert lands, "no landing after the link died"
-    assert "uav2 link lost" in lands[0]["message"]
-    delay = stamp_seconds(lands[0]) - down.fired_at
-    # the last heartbeat came up to 1 s (its period) before the link died
-    timeout = config.supervisor.heartbeat_timeout
-    assert timeout - 1.1 < delay < timeout + 0.5
+        config, result, log = fly_wire(wire, tmp_path, observers=(down,))
+    events = log_events(log)
+    follow = next(e for e in events if e["name"] == "follow")
+    assert follow["message"].startswith("uav2 silent (0.5 s without a message): uav1 follows")
+    delay = stamp_seconds(follow) - down.fired_at
+    # the last message came up to ~0.25 s (a HEARTBEAT period) before the link died
+    silence = config.supervisor.silence_timeout
+    assert silence - 0.3 < delay < silence + 0.3 and delay < 1.0
+    lands = [e for e in events if e["name"] == "land"]
+    assert lands and stamp_seconds(lands[0]) > stamp_seconds(follow)
     modes = _link_modes(log, "uav1")
     assert any(mode == "LAND" for t, mode, _ in modes if t > stamp_seconds(lands[0]))
+    assert modes[-1][2] is False and result.exit_code == 0
 
 
 def test_kill_key_disarms_both_within_one_tick(tmp_path: Path) -> None:
@@ -192,7 +198,8 @@ def test_flight_on_the_udp_pose_stream_and_serial_radios(tmp_path: Path) -> None
     late = [e for t, e in errors if 28.0 <= t - t0 <= 32.0]
     assert late and max(late) < 0.05  # lifted and holding the first set-point
     assert result.exit_code == 0
-    assert [e["name"] for e in log_events(log)][-1] == "land"
+    supervisor = [e["name"] for e in log_events(log) if e["name"] not in ("uav1", "uav2")]
+    assert supervisor[-1] == "land"  # (the vehicles' own news follows: LAND, disarmed)
     assert_overridden_until_disarmed(log)
     # a flight's worth of overrides and telemetry went through each radio, within its line rate
     for radio in (radio1, radio2):

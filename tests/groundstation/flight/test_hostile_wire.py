@@ -287,7 +287,8 @@ def test_a_wire_flight_survives_a_fuzzer(tmp_path: Path) -> None:
     # the flight completed: no failsafe, landed at the end
     events = log_events(log)
     assert [e for e in events if e["level"] >= 4] == [], events  # no ERROR event
-    assert result.exit_code == 0 and events[-1]["name"] == "land"
+    supervisor = [e["name"] for e in events if e["name"] not in ("uav1", "uav2")]
+    assert result.exit_code == 0 and supervisor[-1] == "land"  # (then the vehicles' news)
     t0 = errors[0][0]
     held = [e for t, e in errors if 30.0 <= t - t0 <= DURATION - 2.0]
     assert held and max(held) < 0.05, max(held)
@@ -330,8 +331,8 @@ def test_a_wire_flight_survives_a_fuzzer(tmp_path: Path) -> None:
 
 def test_a_dry_run_that_lands_on_a_failsafe_exits_non_zero(tmp_path: Path) -> None:
     """`sim --wire` whose battery drops below the 10.5 V limit 7 s after the simulator
-    starts: the supervisor lands on the failsafe, and the dry run exits 1 saying why in one
-    line."""
+    starts: BATT_LOW_TIMER (10 s) later the supervisor reacts on the battery failsafe, and the
+    dry run exits 1 saying why in one line."""
     r = subprocess.run(
         [
             sys.executable,

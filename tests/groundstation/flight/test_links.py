@@ -307,9 +307,9 @@ def test_stream_plan_fits_the_radio_budget():
     }
     size = {k: len(m.pack(mav)) for k, m in frames.items()}
     assert size == {"HEARTBEAT": 21, "SYS_STATUS": 43, "ATTITUDE": 40, "RC_CHANNELS": 54}
-    rates = {"HEARTBEAT": 1.0, **STREAM_RATES_HZ}
+    rates = STREAM_RATES_HZ  # HEARTBEAT at 4 Hz: the vehicle's mode within 0.25 s
     downlink = sum(size[k] * rates[k] for k in rates)
-    assert downlink == pytest.approx(21 + 43 + 200 + 108)
+    assert downlink == pytest.approx(84 + 43 + 200 + 108)
     assert downlink < 0.1 * 5760
 
 

@@ -13,10 +13,12 @@ from groundstation.flight.params import (
     check_params,
     config_overrides,
     expected_params,
+    failsafe_summary,
     format_param_file,
+    pair_findings,
     read_param_file,
 )
-from groundstation.flight.sequence import param_checks
+from groundstation.flight.sequence import failsafe_lines, param_checks
 from sitl.model.arducopter_params import FIRMWARE_DEFAULTS, params_with
 
 CONFIG = load_config(None)
@@ -84,6 +86,21 @@ def test_hover_throttle_and_rc_range_mismatches_name_both_values() -> None:
             "FS_THR_VALUE: vehicle 1095, need 910 .. RC3_MIN - 10 (1090) (changes the failsafes)",
         ),
         ({"DISARM_DELAY": 2}, "DISARM_DELAY: vehicle 2, need 0 or > 3 s (changes the failsafes)"),
+        (
+            {"BATT_MONITOR": 0},
+            "BATT_MONITOR: vehicle 0, need a battery monitor (the battery failsafe) "
+            "(changes the failsafes)",
+        ),
+        (
+            {"BATT_LOW_TIMER": 0},
+            "BATT_LOW_TIMER: vehicle 0, need > 0: 0 turns the battery failsafe off "
+            "(changes the failsafes)",
+        ),
+        (
+            {"BATT_LOW_VOLT": 0},
+            "BATT_LOW_VOLT: vehicle 0, need > 0: the battery failsafe's threshold "
+            "(changes the failsafes)",
+        ),
     ],
 )
 def test_force_map_and_failsafe_mismatches_fail(changes: dict, expect: str) -> None:
@@ -99,6 +116,62 @@ def test_warnings_do_not_fail_and_missing_values_do() -> None:
     assert _failures(values) == [
         "MOT_THST_HOVER: config 0.5, vehicle missing (changes the force map)",
         "FS_THR_ENABLE: vehicle missing (changes the failsafes)",
+    ]
+
+
+def test_the_gcs_failsafes_settings_and_the_voltage_source_are_warnings() -> None:
+    found = check_params(
+        CONFIG, 0, _vehicle_as_config(FS_GCS_ENABLE=5, FS_GCS_TIMEOUT=1, BATT_FS_VOLTSRC=1)
+    )
+    assert [(f.name, f.passed) for f in found] == [
+        ("BATT_FS_VOLTSRC", True),
+        ("FS_GCS_TIMEOUT", True),
+    ]
+    assert found[1].detail == (
+        "FS_GCS_TIMEOUT: vehicle 1, need >= 2 s, the firmware's range (GCS seen: our "
+        "HEARTBEAT or RC override) (warning)"
+    )
+    assert check_params(CONFIG, 0, _vehicle_as_config(FS_GCS_TIMEOUT=1)) == []  # GCS fs off
+    assert [f.name for f in check_params(CONFIG, 0, _vehicle_as_config(FS_GCS_ENABLE=9))] == [
+        "FS_GCS_ENABLE"
+    ]
+
+
+def test_the_pair_must_land_at_one_speed() -> None:
+    same = [_vehicle_as_config(), _vehicle_as_config(LAND_SPEED=50.5)]
+    assert pair_findings(CONFIG, same) == []
+    lines = param_checks(CONFIG, [_vehicle_as_config(), _vehicle_as_config(LAND_SPEED=30)])
+    assert [(c.name, c.passed, c.detail) for c in lines][-1] == (
+        "param pair",
+        False,
+        "LAND_SPEED: uav1 50, uav2 30 cm/s (the pair lands at one speed: the bar would tilt)",
+    )
+
+
+def test_each_vehicles_own_failsafes_are_said_in_words() -> None:
+    assert failsafe_summary(_vehicle_as_config()) == (
+        "off (FS_GCS_ENABLE 0)",
+        "below BATT_LOW_VOLT 10.5 V for > 10 s: the pair lands; the vehicle itself: nothing "
+        "(BATT_FS_LOW_ACT 0)",
+    )
+    gcs, battery = failsafe_summary(
+        _vehicle_as_config(
+            FS_GCS_ENABLE=1, FS_GCS_TIMEOUT=3, BATT_FS_LOW_ACT=1, BATT_CRT_VOLT=10.0,
+            BATT_FS_CRT_ACT=5,
+        )
+    )  # fmt: skip
+    assert gcs == (
+        "RTL -> LAND (no position; 4 s pause) 3 s after our last HEARTBEAT or RC override "
+        "(FS_GCS_ENABLE 1)"
+    )
+    assert battery.endswith(
+        "the vehicle itself: LAND (4 s pause) (BATT_FS_LOW_ACT 1); below BATT_CRT_VOLT 10 V: "
+        "disarm (terminate)"
+    )
+    lines = failsafe_lines(CONFIG, [_vehicle_as_config(), {}])
+    assert [(c.name, c.passed) for c in lines] == [
+        ("gcs failsafe uav1", True),
+        ("batt failsafe uav1", True),
     ]
 
 

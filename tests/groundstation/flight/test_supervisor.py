@@ -4,18 +4,20 @@ same behaviour over the wire is in test_flight_wire.py)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from groundstation.config import load_config, load_mission
 from groundstation.console.keys import OperatorCommand
-from groundstation.flight.failsafe import FLYING, FailsafeMachine, LinkStatus
+from groundstation.flight.failsafe import FLYING, FailsafeMachine, LinkStatus, VehicleLimits
 from groundstation.flight.links import LinkHealth
 from groundstation.flight.setpoints import FlightSetpoints, liftoff_mission
 from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
+from sitl.model.battery_monitor import BatteryLimits
 
 LIMITS = load_config().supervisor
 NAMES = ("bar", "uav1", "uav2")
@@ -89,8 +91,6 @@ def test_short_loss_holds_then_flies_on() -> None:
 @pytest.mark.parametrize(
     ("links", "state", "reason"),
     [
-        ({"uav1": LinkStatus(0.2, 12.4), "uav2": LinkStatus(2.5, 12.4)}, {}, "uav2 link lost"),
-        ({"uav1": LinkStatus(0.2, 10.2), "uav2": LinkStatus(0.2, 12.4)}, {}, "uav1 battery low"),
         (UP, {"p": (0.0, 3.5, 0.4)}, "geofence: bar"),
         (UP, {"cable_z": math.cos(1.2)}, "cable 1 angle 69 deg"),
         (UP, {"n": (0.0, math.cos(0.7), math.sin(0.7))}, "bar pitch 40 deg"),
@@ -159,6 +159,9 @@ class _FakeLink:
 
     def request_disarm(self, force: bool = False) -> None:
         pass
+
+    def status_texts(self) -> tuple[int, tuple[str, ...]]:
+        return 0, ()
 
 
 def test_flight_supervisor_refuses_an_operator_step_in_hold() -> None:
@@ -264,6 +267,9 @@ class _Link:
     def request_disarm(self, force: bool = False) -> None:
         self.sent.append(("disarm", force))
 
+    def status_texts(self) -> tuple[int, tuple[str, ...]]:
+        return 0, ()
+
 
 def _flight_supervisor(spool_until: float = -math.inf, commands=None):
     config = load_config()
@@ -310,9 +316,10 @@ def test_kill_sends_the_throttle_low_with_the_forced_disarm() -> None:
     assert all(k.sent == [("disarm", True)] for k in links)
 
 
-def test_a_vehicle_tilted_past_max_tilt_lands_both() -> None:
+def test_a_vehicle_tilted_past_max_tilt_is_asked_to_land_and_the_pair_follows_it() -> None:
     """supervisor.max_tilt (0.7 rad) is enforced in flight from the ATTITUDE telemetry:
-    uav2 rolled 0.5 rad and pitched 0.6 rad (tilt 0.76 rad) -> both land."""
+    uav2 rolled 0.5 rad and pitched 0.6 rad (tilt 0.76 rad) -> uav2 is asked to LAND, uav1
+    holds the bar level at uav2's height (the follow), the integral frozen."""
     sup, links = _flight_supervisor()
     assert sup.decide(1.0, _frame(1.0), _state(1.0), SP).integrate
     assert sup.sup.state == "fly"
@@ -322,14 +329,16 @@ def test_a_vehicle_tilted_past_max_tilt_lands_both() -> None:
 
     links[1].health = tilted  # type: ignore[method-assign]
     d = sup.decide(1.1, _frame(1.1), _state(1.1), SP)
-    assert sup.sup.state == "land" and not d.integrate
-    assert any(e.reason == "uav2 tilt 44 deg" for e in sup.events), sup.events
-    assert all(k.sent == [("mode", "LAND")] for k in links)
+    assert sup.sup.state == "follow" and not d.integrate and d.setpoint is not None
+    assert [e.reason for e in sup.events] == [
+        "uav2 tilt 44 deg: uav1 follows uav2's height, the bar level"
+    ]
+    assert links[0].sent == [] and links[1].sent == [("mode", "LAND")]
 
 
 def test_the_links_health_trips_as_their_status_and_the_usual_tick_is_flying() -> None:
     """`step` reads a link's LinkHealth as it reads its LinkStatus (the flight passes its
-    links' LinkHealth as they are): a heartbeat just past the timeout lands both, in the
+    links' LinkHealth as they are): a heartbeat just past the timeout is a departure in the
     same tick; a tick with nothing new returns the shared FLYING verdict."""
 
     def health(age: float, volts: float = 12.4) -> LinkHealth:
@@ -340,12 +349,10 @@ def test_the_links_health_trips_as_their_status_and_the_usual_tick_is_flying() -
         sup = FailsafeMachine(LIMITS)
         assert sup.step(1.0, _frame(1.0), _state(1.0), SP, {"uav1": health(0.2)}) is FLYING
         v = sup.step(1.01, _frame(1.01), _state(1.01), SP, {"uav1": health(0.2), "uav2": lost})
-        assert v.land and [e.reason for e in v.events] == [
-            f"uav2 link lost ({timeout + 1e-9:.1f} s without heartbeat)"
+        assert v.state == "follow" and [e.reason for e in v.events] == [
+            f"uav2 link lost ({timeout + 1e-9:.1f} s without heartbeat): uav1 follows uav2's "
+            "height, the bar level"
         ]
-    sup = FailsafeMachine(LIMITS)
-    v = sup.step(1.0, _frame(1.0), _state(1.0), SP, {"uav1": health(0.2, volts=9.0)})
-    assert v.land and v.events[0].reason == "uav1 battery low (9.00 V)"
 
 
 def test_the_tilt_is_checked_on_every_new_attitude() -> None:
@@ -363,5 +370,190 @@ def test_the_tilt_is_checked_on_every_new_attitude() -> None:
         assert sup.sup.state == "fly"
     attitude[0] = (0.75, 0.0, 0.0)
     sup.decide(1.02, _frame(1.02), _state(1.02), SP)
-    assert sup.sup.state == "land"
-    assert [e.reason for e in sup.events] == ["uav1 tilt 43 deg"]
+    assert sup.sup.state == "follow"
+    assert [e.reason for e in sup.events] == [
+        "uav1 tilt 43 deg: uav2 follows uav1's height, the bar level"
+    ]
+
+
+# --- the pair: a vehicle that leaves the plan -------------------------------------------------
+
+
+def _pair_state(t: float, z1: float = 1.8, vz1: float = 0.0, p=(0.0, 0.0, 0.4)) -> SystemState:
+    """The bar hanging level at `p`, uav1 at height `z1` moving up at `vz1` m/s."""
+    x = _state(t, p=p)
+    p_uav = np.array([[0.0, 1.0, z1], [0.0, -1.0, 1.8]])
+    v_uav = np.array([[0.0, 0.0, vz1], [0.0, 0.0, 0.0]])
+    return replace(x, p_uav=p_uav, v_uav=v_uav)
+
+
+def _links(uav1: LinkStatus | None = None, uav2: LinkStatus | None = None) -> dict:
+    ok = LinkStatus(0.1, 12.4, 0.01, True, "STABILIZE")
+    return {"uav1": uav1 or ok, "uav2": uav2 or ok}
+
+
+def test_a_mode_the_ground_station_did_not_command_starts_the_follow() -> None:
+    """uav1 reports LAND (its radio failsafe, or a safety pilot's switch): uav2 holds the
+    set-point with the bar level, its height following uav1's measured height and vertical
+    speed, the integral frozen; uav1 is not asked anything (its firmware has it); uav1
+    descending faster than a quarter of its LAND_SPEED (0.5 m/s) ends the follow: uav2
+    lands."""
+    sup = FailsafeMachine(LIMITS)
+    assert sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links()) is FLYING
+    land1 = LinkStatus(0.1, 12.4, 0.01, True, "LAND")
+    v = sup.step(1.01, _frame(1.01), _pair_state(1.01), SP, _links(land1))
+    assert v.state == "follow" and not v.integrate and not v.land
+    assert [(e.level, e.reason) for e in v.events] == [
+        ("error", "uav1 mode LAND, not commanded: uav2 follows uav1's height, the bar level")
+    ]
+    assert v.setpoint.p == pytest.approx(SP.p) and v.setpoint.n == pytest.approx(SP.n)
+    assert not sup.wants_land("uav1") and not sup.wants_land("uav2")
+    # uav1 sinks 0.12 m at 0.1 m/s (its pause's altitude hold drifting): so does the set-point
+    v = sup.step(1.02, _frame(1.02), _pair_state(1.02, z1=1.68, vz1=-0.1), SP, _links(land1))
+    assert v.state == "follow" and v.events == ()
+    assert v.setpoint.p == pytest.approx([0.0, 0.0, 0.4 - 0.12])
+    assert v.setpoint.v == pytest.approx([0.0, 0.0, -0.1])
+    # its LAND descent: faster than 0.125 m/s, uav2 lands with it
+    v = sup.step(1.03, _frame(1.03), _pair_state(1.03, z1=1.6, vz1=-0.13), SP, _links(land1))
+    assert v.state == "land" and v.land
+    assert [e.reason for e in v.events] == ["uav1 descends at 0.13 m/s: uav2 lands with it"]
+    assert sup.wants_land("uav2") and not sup.wants_land("uav1")
+
+
+def test_the_follow_stops_at_the_floor_and_the_bar_on_the_floor_lands_the_other() -> None:
+    sup = FailsafeMachine(LIMITS)
+    land1 = LinkStatus(0.1, 12.4, 0.01, True, "LAND")
+    sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links(land1))
+    v = sup.step(1.1, _frame(1.1), _pair_state(1.1, z1=1.0, vz1=-0.1), SP, _links(land1))
+    assert v.setpoint.p[2] == 0.0 and v.setpoint.v is None  # never below the floor
+    x = _pair_state(1.2, z1=1.0, vz1=-0.1, p=(0.0, 0.0, 0.05))
+    v = sup.step(1.2, _frame(1.2), x, SP, _links(land1))
+    assert v.state == "land" and [e.reason for e in v.events] == ["bar on the floor: uav2 lands"]
+
+
+def test_a_silent_vehicle_is_seen_within_silence_timeout_and_asked_to_land() -> None:
+    """No message at all for `silence_timeout` (0.5 s; the vehicle sends about 12 a
+    second): the pair follows it and it is asked to LAND (it may still hear us)."""
+    assert LIMITS.silence_timeout == 0.5
+    sup = FailsafeMachine(LIMITS)
+    quiet = LinkStatus(0.45, 12.4, 0.49, True, "STABILIZE")
+    assert sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links(uav2=quiet)) is FLYING
+    quiet = LinkStatus(0.47, 12.4, 0.51, True, "STABILIZE")
+    v = sup.step(1.02, _frame(1.02), _pair_state(1.02), SP, _links(uav2=quiet))
+    assert v.state == "follow"
+    assert v.events[0].reason.startswith("uav2 silent (0.5 s without a message): uav1 follows")
+    assert sup.wants_land("uav2") and not sup.wants_land("uav1")
+    assert sup.departures["uav2"].land_it
+
+
+def test_a_disarm_leaves_the_plan_only_after_the_vehicle_was_seen_armed() -> None:
+    sup = FailsafeMachine(LIMITS)  # a vehicle never armed (a bench on the floor): nothing
+    off = LinkStatus(0.1, 12.4, 0.01, False, "STABILIZE")
+    assert sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links(off, off)) is FLYING
+    sup = FailsafeMachine(LIMITS)
+    sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links())
+    v = sup.step(1.01, _frame(1.01), _pair_state(1.01), SP, _links(uav2=off))
+    assert v.state == "follow" and v.events[0].reason.startswith("uav2 disarmed: uav1 follows")
+    assert not sup.wants_land("uav2")
+
+
+def test_a_second_vehicle_leaving_lands_both() -> None:
+    sup = FailsafeMachine(LIMITS)
+    land1 = LinkStatus(0.1, 12.4, 0.01, True, "LAND")
+    sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links(land1))
+    quiet = LinkStatus(0.6, 12.4, 0.6, True, "STABILIZE")
+    v = sup.step(1.01, _frame(1.01), _pair_state(1.01), SP, _links(land1, quiet))
+    assert v.state == "land"
+    assert [e.reason for e in v.events] == ["uav2 silent (0.6 s without a message): both land"]
+    assert sup.wants_land("uav2") and not sup.wants_land("uav1")
+
+
+def test_while_landing_a_mode_not_commanded_is_reported_and_left_alone() -> None:
+    """Landing, STABILIZE is tolerated until the LAND order arrives; another mode (a pilot's
+    switch) is said once and that vehicle is no longer asked to LAND; a disarm is the
+    landing's end, not news."""
+    sup = FailsafeMachine(LIMITS)
+    sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links())
+    sup.command(1.0, "abort", SP)
+    v = sup.step(1.01, _frame(1.01), _pair_state(1.01), SP, _links())
+    assert v.state == "land" and sup.wants_land("uav1")
+    pilot = LinkStatus(0.1, 12.4, 0.01, True, "ALT_HOLD")
+    v = sup.step(1.02, _frame(1.02), _pair_state(1.02), SP, _links(pilot))
+    assert [(e.state, e.level, e.reason) for e in v.events] == [
+        ("land", "warning", "uav1 mode ALT_HOLD, not commanded")
+    ]
+    assert not sup.wants_land("uav1") and sup.wants_land("uav2")
+    off = LinkStatus(0.1, 12.4, 0.01, False, "LAND")
+    v = sup.step(1.03, _frame(1.03), _pair_state(1.03), SP, _links(pilot, off))
+    assert v.events == ()
+
+
+def test_the_operator_land_while_following_lands_both_now() -> None:
+    sup = FailsafeMachine(LIMITS)
+    land1 = LinkStatus(0.1, 12.4, 0.01, True, "LAND")
+    sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links(land1))
+    assert [e.reason for e in sup.command(1.1, "land", SP)] == ["operator: land (both land now)"]
+    assert sup.state == "land"
+
+
+def _battery_machine(action: int) -> FailsafeMachine:
+    limits = VehicleLimits(BatteryLimits(low_voltage=10.5, timer=2.0, low_action=action))
+    return FailsafeMachine(LIMITS, vehicles={"uav1": limits, "uav2": limits})
+
+
+@pytest.mark.parametrize(("action", "land_it"), [(0, True), (1, False)])
+def test_battery_dips_fly_on_and_a_sustained_low_leaves_after_batt_low_timer(
+    action: int, land_it: bool
+) -> None:
+    """SYS_STATUS at 1 Hz (each value held until the next): one low sample at a time (a sag
+    under load) never fires; readings below BATT_LOW_VOLT without a break for more than
+    BATT_LOW_TIMER (2 s here) are uav1's battery failsafe, as its firmware judges it
+    (AP_BattMonitor_Backend::update_failsafes): the pair follows it. With BATT_FS_LOW_ACT 0
+    its firmware does nothing, so it is asked to LAND; with 1 it lands itself."""
+    sup = _battery_machine(action)
+    t, dt = 0.0, 0.01
+    sample = 12.4
+    for k in range(2000):  # 20 s: a 9.5 V sample every 3 s
+        t = k * dt
+        if k % 100 == 0:
+            sample = 9.5 if k % 300 == 0 else 12.3
+        v = sup.step(t, _frame(t), _pair_state(t), SP, _links(LinkStatus(0.1, sample, 0.01)))
+        assert v is FLYING, t
+    start = t + dt
+    fired = None
+    for k in range(1, 400):
+        t = start + (k - 1) * dt
+        v = sup.step(t, _frame(t), _pair_state(t), SP, _links(LinkStatus(0.1, 10.3, 0.01)))
+        if v.state != "fly":
+            fired = t
+            break
+    assert fired is not None and 2.0 < fired - start <= 2.0 + dt + 1e-9
+    assert v.events[0].reason.startswith(
+        "uav1 battery low: 10.30 V below BATT_LOW_VOLT 10.5 V for more than 2 s: uav2 follows"
+    )
+    assert sup.departures["uav1"].land_it is land_it and sup.wants_land("uav1") is land_it
+
+
+def test_vehicle_limits_come_from_the_vehicles_parameters() -> None:
+    params = {"BATT_LOW_VOLT": 14.2, "BATT_LOW_TIMER": 5, "BATT_FS_LOW_ACT": 1, "LAND_SPEED": 30}
+    lim = VehicleLimits.from_params(params, LIMITS)
+    assert lim.battery == BatteryLimits(14.2, 0.0, 5.0, 1, 0)
+    assert lim.land_speed == pytest.approx(0.3)
+    fallback = VehicleLimits.from_params({}, replace(LIMITS, min_battery_voltage=13.0))
+    assert fallback.battery.low_voltage == 13.0 and fallback.battery.timer == 10.0
+
+
+def test_the_vehicles_news_goes_to_the_events_once() -> None:
+    """Each mode change and each STATUSTEXT of a vehicle is an event of the supervisor's
+    (the log's /events and the console), named by the vehicle, once."""
+    sup, links = _flight_supervisor()
+    texts: list[str] = []
+    links[0].status_texts = lambda: (len(texts), tuple(texts))  # type: ignore[method-assign]
+    sup.decide(1.0, _frame(1.0), _state(1.0), SP)
+    texts.append("Radio Failsafe")
+    links[0].mode = "LAND"
+    sup.decide(1.2, _frame(1.2), _state(1.2), SP)
+    sup.decide(1.4, _frame(1.4), _state(1.4), SP)
+    news = [(e.state, e.reason) for e in sup.events if e.state == "uav1"]
+    assert news == [("uav1", "mode STABILIZE -> LAND"), ("uav1", "Radio Failsafe")]
+    assert sup.sup.state == "follow"
