@@ -13,7 +13,7 @@ from groundstation.config import with_overrides
 from groundstation.logs.replay import replay_log
 from groundstation.signals import Setpoint, SystemState
 from groundstation.sim.rigid import format_summary, run_simulation
-from groundstation.sim.supervisor import TELEMETRY_HZ, SimSupervisor
+from groundstation.sim.supervisor import FLY_WOULD_FOLLOW, TELEMETRY_HZ, SimSupervisor
 from mocap.frames import BodyPose, PoseFrame
 from sitl.model.arducopter import battery_voltage
 from sitl.model.params import battery_params
@@ -80,18 +80,20 @@ def test_a_geofence_breach_ends_the_run_where_fly_would_land(paper: tuple, tmp_p
 @pytest.mark.slow
 def test_thirty_minutes_end_in_the_battery_failsafe(paper: tuple) -> None:
     """`sim --duration 1800`: the pack reaches the supervisor's 10.5 V when its 12 minutes
-    are up (linear from 12.6 V), and sags on below: the supervisor lands both at the first
-    SYS_STATUS (1 Hz, as `fly` reads it) past 720 s; no phase reports a distance beyond the
-    arena (the plant without a floor and a supervisor said 557 km)."""
+    are up (linear from 12.6 V), and sags on below: after BATT_LOW_TIMER (10 s) of readings
+    below it (SYS_STATUS at 1 Hz, as `fly` reads it) both vehicles' battery failsafes land
+    the pair in the same tick; no phase reports a distance beyond the arena (the plant
+    without a floor and a supervisor said 557 km)."""
     config, mission = paper
     result = run_simulation(config, mission, duration=1800.0)
     fs = result.failsafe
-    assert fs is not None and "uav1 battery low" in fs.event.reason
-    assert "uav2 battery low" in fs.event.reason
+    assert fs is not None and "uav1 battery low" in fs.reason
+    assert "uav2 battery low" in fs.reason and fs.events[-1].state == "land"
     battery = battery_params(config.sim)
-    assert battery_voltage(fs.event.t, battery) < config.supervisor.min_battery_voltage
-    assert battery_voltage(fs.event.t - 1.0, battery) >= config.supervisor.min_battery_voltage
-    assert 720.0 < fs.event.t < 721.0 and result.duration == fs.event.t
+    below = fs.event.t - 10.0  # BATT_LOW_TIMER: low for more than 10 s
+    assert battery_voltage(below, battery) < config.supervisor.min_battery_voltage
+    assert battery_voltage(below - 1.0, battery) >= config.supervisor.min_battery_voltage
+    assert 730.0 < fs.event.t < 732.0 and result.duration == fs.event.t
     assert max(ph.position_error for ph in result.phases) < _arena_diagonal(config)
     assert result.phases[-1].end == fs.event.t
 
@@ -104,7 +106,8 @@ class _TiltedWorld:
 
 
 def test_a_vehicle_tilted_past_the_limit_lands_both(paper: tuple) -> None:
-    """The flight's tilt limit on the world's thrust direction (what ATTITUDE reports)."""
+    """The flight's tilt limit on the world's thrust direction (what ATTITUDE reports): uav1
+    leaves the plan, where `fly` would have uav2 follow it down; the run ends there."""
     config, _ = paper
     sup = SimSupervisor(config, _TiltedWorld())
     bodies = tuple(
@@ -119,7 +122,8 @@ def test_a_vehicle_tilted_past_the_limit_lands_both(paper: tuple) -> None:
     )  # fmt: skip
     decision = sup.decide(1.0, frame, x, Setpoint(1.0, x.p, x.n))
     assert decision.stop and sup.failsafe is not None
-    assert sup.failsafe.event.reason == "uav1 tilt 45 deg"
+    assert sup.failsafe.event.reason.startswith("uav1 tilt 45 deg: uav2 follows")
+    assert sup.failsafe.action == FLY_WOULD_FOLLOW
     volts = battery_voltage(1.0, battery_params(config.sim))
     assert [r.battery_voltage for r in sup.readings.values()] == [volts, volts]
 
