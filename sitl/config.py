@@ -548,6 +548,12 @@ class SimConfig:
     field_elevation: float = spec(
         0.0, doc="m AMSL of the flying site (air density: the motors' compensation)", ge=-500.0
     )
+    floor: float | None = spec(
+        0.0,
+        doc="m, world z of the floor the bar and vehicles rest on (null: none, P&D's plant)",
+        ge=-10.0,
+        le=10.0,
+    )
 
 
 @dataclass(frozen=True)

@@ -177,6 +177,10 @@ def measure_loop_wire(
         SitlProcess(config, ["--freeze"]) as sitl,
     ):
         links = sitl_links(config, sitl.ports)
+        for link in links:  # as `fly`: the telemetry the pair supervisor watches
+            if not link.wait_heartbeat(timeout=10.0):
+                raise RuntimeError(f"no heartbeat from {link.name} in 10 s")
+            link.request_streams()
         assert sitl.ports.qtm is not None
         source = QualisysSource(
             LOOPBACK,

@@ -20,7 +20,9 @@ States and what triggers them (limits in the config's `supervisor` section):
   LAND too.
 - ``land``: both vehicles are switched to ArduCopter's LAND mode (they are tied together: one
   down means both down): a body older than T2 (`stale_land`), geofence, cable angle or bar
-  pitch beyond limits, operator abort, the end of a follow, or no vehicle left to follow with.
+  pitch beyond limits, the bar down on the floor unplanned (after it has flown, resting more
+  than `BAR_DROP` below the plan's height), operator abort, the end of a follow, or no
+  vehicle left to follow with.
 - ``descend``: the operator's land: the ground station lowers the bar to the floor on the
   controller, then the vehicles land and disarm.
 - ``killed``: the operator's kill key: disarm both at once, in the same tick.
@@ -186,6 +188,7 @@ class FailsafeMachine:
         airborne_height: float = 0.15,
         start: float = -math.inf,
         vehicles: Mapping[str, VehicleLimits] | None = None,
+        bar_down: bool = True,
     ) -> None:
         """`start`: when the flight starts (s, the loop's clock). Every body counts as seen
         then (the pre-flight check saw them all), so the stale timers run from the start and
@@ -194,8 +197,10 @@ class FailsafeMachine:
         it a body never seen is stale at once, and lands nothing until one was seen.
         `vehicles`: each vehicle's `VehicleLimits` by name (the vehicles are
         ``body_names[1:]``, uav1 = index 0); default: the firmware defaults with
-        `limits.min_battery_voltage` as BATT_LOW_VOLT."""
+        `limits.min_battery_voltage` as BATT_LOW_VOLT. `bar_down`: land when the bar comes
+        down on the floor unplanned (`BAR_DROP`; off only in a simulation without a floor)."""
         self.limits = limits
+        self.bar_down = bar_down
         self.start = start
         self.body_names = tuple(body_names)
         self.descent_rate = descent_rate
@@ -207,6 +212,8 @@ class FailsafeMachine:
         self._operator_hold = False
         self._operator_said: str | None = None  # the transition hold()/resume() reported
         self._descend_from: tuple[float, Setpoint] | None = None
+        self._bar_flew = False  # the bar has hung on its cables (above airborne_height)
+        self._bar_down_since: float | None = None  # since when it rests, the plan above
         given = vehicles or {}
         fallback = VehicleLimits.from_params({}, limits)
         self._watches = {
@@ -288,7 +295,7 @@ class FailsafeMachine:
         if self.state != "killed" and (links or tilts):
             self._watch(t, x, sp, links or _NO_LINKS, tilts, events)
         if self.state not in ("land", "killed"):
-            self._check_land(t, x, events)
+            self._check_land(t, x, sp, events)
         state = self.state
         if state in ("fly", "hold"):
             stale = self._stale_bodies(t, self.limits.stale_hold)
@@ -333,7 +340,7 @@ class FailsafeMachine:
                 return [n for n in self.body_names if t - seen(n, start) > limit]
         return _NONE_STALE
 
-    def _check_land(self, t: float, x: SystemState, events: list[Event]) -> None:
+    def _check_land(self, t: float, x: SystemState, sp: Setpoint, events: list[Event]) -> None:
         lim = self.limits
         reasons: list[str] = []
         stale = self._stale_bodies(t, lim.stale_land)
@@ -342,6 +349,22 @@ class FailsafeMachine:
         if x.valid:  # plain floats: numpy's per-call cost on 3-vectors is most of a tick's
             p = x.p.tolist()
             airborne = p[2] > self.airborne_height  # cables are slack on the floor
+            if airborne:
+                self._bar_flew = True
+            elif self._bar_flew and self.bar_down and self.state in ("fly", "hold"):
+                planned = float((self._held or sp).p[2]) if self.state == "hold" else sp.p[2]
+                down = self.floor_height + BAR_RESTING
+                if p[2] < down and planned > down + BAR_DROP:
+                    if self._bar_down_since is None:
+                        self._bar_down_since = t
+                    elif t - self._bar_down_since > BAR_DOWN_TIME:
+                        reasons.append(
+                            f"bar down: on the floor (z {p[2]:.2f} m) for "
+                            f"{t - self._bar_down_since:.1f} s where the plan holds it at "
+                            f"{planned:.2f} m"
+                        )
+                else:
+                    self._bar_down_since = None
             lo0, lo1, lo2 = lim.geofence_min
             hi0, hi1, hi2 = lim.geofence_max
             p_uav = x.p_uav.tolist()
@@ -512,7 +535,19 @@ descent (after any failsafe pause): the others land with it. Its estimated verti
 holds within 0.02 m/s of 0 while it holds altitude (a wire flight's log)."""
 
 
-def bar_resting(x: SystemState, floor: float = 0.08) -> bool:
+BAR_RESTING = 0.08
+"""m above the floor: the bar's estimated centre below this rests on the floor."""
+BAR_DROP = 0.2
+"""m: the bar resting on the floor for more than `BAR_DOWN_TIME` while the plan holds it more
+than this above that height has come down unplanned (a heavy bar, a thrust shortfall): both
+land. A planned landing lowers the set-point with the bar, a lift-off starts with the bar on
+the floor (it has not flown yet)."""
+BAR_DOWN_TIME = 2.0
+"""s the bar may rest on the floor unplanned before both land: a brief touch of a sag that
+the integral (43) recovers is no failure."""
+
+
+def bar_resting(x: SystemState, floor: float = BAR_RESTING) -> bool:
     """The bar (its estimated centre, m) rests on the floor."""
     return bool(x.valid and x.p[2] < floor)
 

@@ -51,7 +51,7 @@ def world_params(config: Config, mission: Mission) -> WorldParams:
         headings=sim.headings,
         step=sim.step,
         impulses=tuple(Impulse(d.t, d.body, d.impulse) for d in mission.disturbances),
-        floor=0.0,  # the bar and the vehicles rest on it (sitl/world/rigid_world.py)
+        floor=sim.floor,  # the bar and the vehicles rest on it (sitl/world/rigid_world.py)
         bar_length=config.system.bar_length,
         vehicle_rest_height=sim.elastic.vehicle_rest_height,
     )
@@ -97,7 +97,8 @@ class FloorContact:
     resting: bool
 
     def describe(self) -> str:
-        """One line for the summary (the floor is physics: `fly` has no failsafe for it)."""
+        """One line for the summary (the floor is physics; the supervisor's "bar down" lands
+        a run whose bar comes down unplanned, groundstation/flight/failsafe.py)."""
         then = (
             "lies there at the end"
             if self.resting
@@ -105,7 +106,7 @@ class FloorContact:
         )
         return (
             f"floor: the bar came down on it at {self.first:.2f} s ({self.count}x) and {then}, "
-            "cables slack (no failsafe in fly either)"
+            "cables slack"
         )
 
 

@@ -84,7 +84,10 @@ class SimSupervisor:
     `events` the machine's, `failsafe` the one that ended the run (None: none did)."""
 
     def __init__(self, config: Config, world: Any, recorder: Any = None) -> None:
-        self.machine = FailsafeMachine(config.supervisor)
+        floor = config.sim.floor  # the world's floor is the supervisor's (None: no floor)
+        self.machine = FailsafeMachine(
+            config.supervisor, floor_height=floor or 0.0, bar_down=floor is not None
+        )
         self.world = world
         self.recorder = recorder
         self.battery = battery_params(config.sim)

@@ -45,7 +45,16 @@ targets:
 TRUE_HOVER = 0.5  # MOT_THST_HOVER of the simulated firmware
 # the config believes 10 % more; the law assumes no bar (controller.bar_mass 0, the
 # paper's), the true bar is 0.33 kg (sim.bar_mass), the battery loses 2 %/min
-WRONG = ["vehicles.0.hover_throttle=0.55", "vehicles.1.hover_throttle=0.55"]
+# A wrong map's sag, as the fast sim starts airborne where fly lifts off: flown on P&D's
+# airborne plant (no floor) with the geofence opened, so the supervisor, which would land
+# the bar's first sag, lets identify see the flight.
+UNFENCED = [
+    "sim.floor=null",
+    "supervisor.geofence_min=[-1000.0, -1000.0, -1000.0]",
+    "supervisor.geofence_max=[1000.0, 1000.0, 1000.0]",
+]
+# a hover throttle configured 10 % high
+WRONG = ["vehicles.0.hover_throttle=0.55", "vehicles.1.hover_throttle=0.55", *UNFENCED]
 
 
 def _truth(hover: float = TRUE_HOVER) -> list[str]:
@@ -241,6 +250,7 @@ def test_other_truths(
         f"sim.battery.thrust_loss_per_minute={loss}",
         f"sim.mocap.latency={latency}",
         *_truth(),
+        *UNFENCED,  # the divergence identify must see
     ]
     ident = identify([_sim(missions["main"], tmp_path / "x.mcap", sets, ("--allow-unstable",))])
     _covers(ident, "bar mass (force balance)", bar, 0.03)

@@ -576,3 +576,36 @@ def test_the_vehicles_news_goes_to_the_events_once() -> None:
     news = [(e.state, e.reason) for e in sup.events if e.state == "uav1"]
     assert news == [("uav1", "mode STABILIZE -> LAND"), ("uav1", "Radio Failsafe")]
     assert sup.sup.state == "follow"
+
+
+def _bar_at(sup: FailsafeMachine, t0: float, t1: float, z: float, sp_z: float) -> list:
+    sp = Setpoint(0.0, np.array([0.0, 0.0, sp_z]), np.array([0.0, 1.0, 0.0]))
+    return [
+        sup.step(t, _frame(t), _state(t, p=(0.0, 0.0, z)), sp, UP)
+        for t in np.arange(round((t1 - t0) * 100)) / 100 + t0
+    ]
+
+
+def test_a_bar_that_comes_down_unplanned_lands_both_after_bar_down_time() -> None:
+    """Lift-off (the bar on the floor, the plan rising) and a planned landing (the plan
+    lowered with the bar) are no failure; the bar resting on the floor after it has flown,
+    while the plan holds it 0.4 m up, lands both after BAR_DOWN_TIME, a brief touch does not."""
+    from groundstation.flight.failsafe import BAR_DOWN_TIME
+
+    sup = FailsafeMachine(LIMITS)
+    assert all(v is FLYING for v in _bar_at(sup, 0.0, 5.0, 0.02, 0.4))  # lift-off: not flown
+    assert all(v is FLYING for v in _bar_at(sup, 5.0, 6.0, 0.4, 0.4))  # flying
+    assert all(v is FLYING for v in _bar_at(sup, 6.0, 7.5, 0.02, 0.4))  # a touch, < 2 s
+    assert all(v is FLYING for v in _bar_at(sup, 7.5, 8.0, 0.4, 0.4))
+    assert all(v is FLYING for v in _bar_at(sup, 8.0, 20.0, 0.02, 0.1))  # planned landing
+    assert all(v is FLYING for v in _bar_at(sup, 20.0, 21.0, 0.4, 0.4))
+    verdicts = _bar_at(sup, 21.0, 21.0 + BAR_DOWN_TIME + 0.05, 0.02, 0.4)
+    assert all(v is FLYING for v in verdicts[:-5]) and verdicts[-1].land
+    (event,) = next(v.events for v in verdicts if v is not FLYING)
+    assert event.reason == (
+        f"bar down: on the floor (z 0.02 m) for {BAR_DOWN_TIME + 0.01:.1f} s where the plan "
+        "holds it at 0.40 m"
+    )
+    off = FailsafeMachine(LIMITS, bar_down=False)  # a simulation without a floor
+    _bar_at(off, 0.0, 1.0, 0.4, 0.4)
+    assert all(v is FLYING for v in _bar_at(off, 1.0, 5.0, 0.02, 0.4))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import with_overrides
+from groundstation.flight.failsafe import BAR_DOWN_TIME
 from groundstation.logs.replay import replay_log
 from groundstation.signals import Setpoint, SystemState
 from groundstation.sim.rigid import format_summary, run_simulation
@@ -35,18 +36,35 @@ def test_the_paper_experiment_meets_no_limit_and_no_floor(paper: tuple) -> None:
     assert "failsafe" not in text and "floor" not in text
 
 
-def test_a_heavy_bar_with_a_cold_integral_rests_on_the_floor_then_flies(paper: tuple) -> None:
+def test_a_heavy_bar_with_a_cold_integral_comes_down_and_lands_both(paper: tuple) -> None:
     """0.6 kg, the integral from 0: the bar sinks to the floor (no longer through it: the
-    1,183 m of the plant without a floor), the integral builds while it rests there, as in
-    `fly`'s lift-off, and the vehicles lift it and fly the mission; no limit is met."""
+    1,183 m of the plant without a floor) and rests there while the plan holds it 0.4 m up:
+    after BAR_DOWN_TIME the supervisor's "bar down" lands both, the run ends there and says
+    what `fly` would have done; no phase reports a distance outside the arena."""
     config, mission = paper
     result = run_simulation(with_overrides(config, COLD_HEAVY), mission)
-    assert result.failsafe is None and result.floor is not None
+    fs = result.failsafe
+    assert fs is not None and fs.event.state == "land"
+    assert fs.reason.startswith("bar down: on the floor (z ")
+    assert fs.reason.endswith(f"for {BAR_DOWN_TIME:.1f} s where the plan holds it at 0.40 m")
     # from 0.4 m, the law's thrust short of the bar's weight: down within the first second
-    assert 0.5 < result.floor.first < 1.0 and result.floor.count == 1
-    assert not result.floor.resting
-    assert all(ph.position_error < 0.02 for ph in result.phases), result.phases
-    assert "floor: the bar came down on it at" in format_summary(result)
+    floor = result.floor
+    assert floor is not None and 0.5 < floor.first < 1.0 and floor.resting
+    # resting (its centre below BAR_RESTING) within 0.1 s of the touchdown, then BAR_DOWN_TIME
+    assert abs(fs.event.t - (floor.first + BAR_DOWN_TIME)) < 0.1
+    assert result.duration == fs.event.t
+    assert max(ph.position_error for ph in result.phases) < 0.5
+    text = format_summary(result)
+    assert "failsafe at" in text and "fly would switch both vehicles to LAND" in text
+
+
+def test_without_a_floor_the_heavy_cold_bar_falls_through_as_in_p_and_d(paper: tuple) -> None:
+    """`sim.floor: null` is P&D's airborne plant alone (identify's diverging truths use it):
+    nothing to come down on, so no "bar down"; the geofence lands the falling bar."""
+    config, mission = paper
+    result = run_simulation(with_overrides(config, [*COLD_HEAVY, "sim.floor=null"]), mission)
+    assert result.floor is None and result.failsafe is not None
+    assert result.failsafe.reason.startswith("geofence: bar at (")
 
 
 def test_a_geofence_breach_ends_the_run_where_fly_would_land(paper: tuple, tmp_path) -> None:
