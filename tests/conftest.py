@@ -41,6 +41,9 @@ def pytest_configure(config: pytest.Config) -> None:
         os.environ[LEFTOVERS_DIR] = tempfile.mkdtemp(prefix="gs-leftovers-")
 
 
+_ENDS_WITH_PARENT = "multiprocessing.resource_tracker"
+
+
 def _marked_processes(mark: str) -> list[tuple[int, str]]:
     """(pid, command line) of every live process but this one whose environment carries
     `SESSION_MARK` = `mark` (Linux /proc; elsewhere none are found)."""
@@ -57,8 +60,11 @@ def _marked_processes(mark: str) -> list[tuple[int, str]]:
             cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
         except (OSError, IndexError):  # gone meanwhile, or not ours to read
             continue
-        if state not in ("Z", "X"):  # an exited child not yet reaped runs no more
-            found.append((pid, cmdline.strip()))
+        if state in ("Z", "X"):  # an exited child not yet reaped runs no more
+            continue
+        if _ENDS_WITH_PARENT in cmdline:  # multiprocessing's: it reads a pipe from its
+            continue  # parent (this worker) and ends when the worker does
+        found.append((pid, cmdline.strip()))
     return found
 
 

@@ -189,6 +189,7 @@ class FailsafeMachine:
         start: float = -math.inf,
         vehicles: Mapping[str, VehicleLimits] | None = None,
         bar_down: bool = True,
+        bar_down_from: float = -math.inf,
     ) -> None:
         """`start`: when the flight starts (s, the loop's clock). Every body counts as seen
         then (the pre-flight check saw them all), so the stale timers run from the start and
@@ -198,9 +199,12 @@ class FailsafeMachine:
         `vehicles`: each vehicle's `VehicleLimits` by name (the vehicles are
         ``body_names[1:]``, uav1 = index 0); default: the firmware defaults with
         `limits.min_battery_voltage` as BATT_LOW_VOLT. `bar_down`: land when the bar comes
-        down on the floor unplanned (`BAR_DROP`; off only in a simulation without a floor)."""
+        down on the floor unplanned (`BAR_DROP`; off only in a simulation without a floor),
+        armed once the bar has flown at or after `bar_down_from` (s, the loop's clock: `fly`
+        sets the mission's start, after its lift-off, whose first tug may bounce the bar)."""
         self.limits = limits
         self.bar_down = bar_down
+        self.bar_down_from = bar_down_from
         self.start = start
         self.body_names = tuple(body_names)
         self.descent_rate = descent_rate
@@ -350,7 +354,7 @@ class FailsafeMachine:
             p = x.p.tolist()
             airborne = p[2] > self.airborne_height  # cables are slack on the floor
             if airborne:
-                self._bar_flew = True
+                self._bar_flew = self._bar_flew or t >= self.bar_down_from
             elif self._bar_flew and self.bar_down and self.state in ("fly", "hold"):
                 planned = float((self._held or sp).p[2]) if self.state == "hold" else sp.p[2]
                 down = self.floor_height + BAR_RESTING

@@ -347,6 +347,7 @@ def _run_flight(
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     hard_stop = end + 60.0
     sup.sup.start = clock.now()  # the stale timers run from the loop's start
+    sup.sup.bar_down_from = t0 + offset  # "bar down" once the bar flies the mission
     try:
         result = flight.loop.run(until=hard_stop)
     except KeyboardInterrupt:

@@ -606,6 +606,11 @@ def test_a_bar_that_comes_down_unplanned_lands_both_after_bar_down_time() -> Non
         f"bar down: on the floor (z 0.02 m) for {BAR_DOWN_TIME + 0.01:.1f} s where the plan "
         "holds it at 0.40 m"
     )
+    liftoff = FailsafeMachine(LIMITS, bar_down_from=10.0)  # fly: the mission from 10 s
+    _bar_at(liftoff, 0.0, 1.5, 0.2, 0.4)  # the lift-off's first tug bounces the bar up
+    assert all(v is FLYING for v in _bar_at(liftoff, 1.5, 12.0, 0.02, 0.4))  # and down
+    _bar_at(liftoff, 12.0, 13.0, 0.4, 0.4)  # lifted, in the mission
+    assert _bar_at(liftoff, 13.0, 13.0 + BAR_DOWN_TIME + 0.05, 0.02, 0.4)[-1].land
     off = FailsafeMachine(LIMITS, bar_down=False)  # a simulation without a floor
     _bar_at(off, 0.0, 1.0, 0.4, 0.4)
     assert all(v is FLYING for v in _bar_at(off, 1.0, 5.0, 0.02, 0.4))

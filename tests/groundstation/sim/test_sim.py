@@ -52,8 +52,10 @@ def test_pd_alone_cannot_hold_the_bar_with_law_mass_zero() -> None:
     z = h["p"][:, 2]
     t = h["t"]
     # the bar sinks to the floor, and the vehicles can never lift it again: it lies there
+    # until the supervisor's "bar down" lands both
     assert res.floor is not None and res.floor.resting and res.floor.count == 1
-    assert res.floor.first < 5.0 and res.failsafe is None
+    assert res.floor.first < 5.0 and res.failsafe is not None
+    assert res.failsafe.reason.startswith("bar down: on the floor")
     assert np.all(z[t > res.floor.first] == 0.0) and z.min() >= -1e-3
 
 
