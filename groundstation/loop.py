@@ -122,6 +122,7 @@ class Tick:
     commands: tuple[RcCommand, ...]
     decision: Decision
     latency: float  # s of wall time from frame receipt to commands sent
+    missed: bool = False  # the tick's latency was over the loop's deadline
 
 
 class TickObserver(Protocol):
@@ -130,23 +131,14 @@ class TickObserver(Protocol):
 
 class TickRecorder(Protocol):
     """Where the loop records each tick, in one call (`Recorder.write_tick`, a replay's tap):
-    its frame, state, set-point, output, the commands sent, the tick's latency (s) and
-    deadline miss, the supervisor's word, the world's truth (simulation) and whether the
-    scene is due (every `Loop.scene_period` of loop time, valid states only)."""
+    the `Tick` (its frame, state, set-point, output, the commands sent, the supervisor's word,
+    latency and deadline miss), the world's truth (simulation) and whether the scene is due
+    (every `Loop.scene_period` of loop time, valid states only)."""
 
     def write_tick(
         self,
-        t: float,
-        frame: PoseFrame,
-        state: SystemState,
-        setpoint: Setpoint,
-        out: ControlOutput,
-        commands: Sequence[RcCommand],
-        latency: float,
-        missed: bool,
+        tick: Tick,
         *,
-        integrate: bool = True,
-        own_commands: Sequence[RcCommand] | None = None,
         truth: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
         rc_prefix: str = "/rc",
         scene: bool = False,
@@ -238,11 +230,11 @@ class Loop:
             record_latency(latency)
             missed = latency > deadline
             misses += missed
-            sent = commands if commands is not None else ()
-            if record is not None:
-                record(t, frame, x, sp, out, sent, latency, missed, decision)
-            if observers:
-                tick = Tick(t, frame, x, sp, out, tuple(sent), decision, latency)
+            if record is not None or observers:
+                sent = tuple(commands) if commands is not None else ()
+                tick = Tick(t, frame, x, sp, out, sent, decision, latency, missed)
+                if record is not None:
+                    record(tick)
                 for obs in observers:
                     obs(tick)
             if decision.stop or (until is not None and t >= until):
@@ -260,25 +252,12 @@ class Loop:
         rc_prefix, period = self.rc_prefix, self.scene_period
         next_scene = 0.0
 
-        def record(
-            t: float,
-            frame: PoseFrame,
-            x: SystemState,
-            sp: Setpoint,
-            out: ControlOutput,
-            sent: Sequence[RcCommand],
-            latency: float,
-            missed: bool,
-            decision: Decision,
-        ) -> None:
+        def record(tick: Tick) -> None:
             nonlocal next_scene
-            scene = t >= next_scene and x.valid
+            scene = tick.t >= next_scene and tick.state.valid
             if scene:
-                next_scene = t + period
-            write_tick(
-                t, frame, x, sp, out, sent, latency, missed, integrate=decision.integrate,
-                own_commands=decision.commands, truth=truth, rc_prefix=rc_prefix, scene=scene,
-            )  # fmt: skip
+                next_scene = tick.t + period
+            write_tick(tick, truth=truth, rc_prefix=rc_prefix, scene=scene)
 
         return record
 

@@ -89,23 +89,37 @@ def quat_axis(
     return (sign * col[0], sign * col[1], sign * col[2])
 
 
-def matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(r, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
+def shepperd(
+    m00: float,
+    m01: float,
+    m02: float,
+    m10: float,
+    m11: float,
+    m12: float,
+    m20: float,
+    m21: float,
+    m22: float,
+) -> tuple[float, float, float, float]:
+    """Shepperd's method: the quaternion (x, y, z, w), not yet normalised, of the rotation
+    matrix with entries m[r][c] (the one copy `matrix_to_quat`, `quat_from_axes_xz` and the
+    Qualisys source share; each normalises as its callers need)."""
+    tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(1.0 + tr)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    out = np.array(q)
+        return ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+    if m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        return (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    if m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        return ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+    return ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+
+
+def matrix_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (`shepperd`)."""
+    out = np.array(shepperd(*np.asarray(r, dtype=float).ravel().tolist()))
     out /= np.linalg.norm(out)
     return -out if out[3] < 0.0 else out
 
@@ -141,24 +155,11 @@ def quat_from_yaw(yaw: float) -> tuple[float, float, float, float]:
 
 def quat_from_axes_xz(x: Sequence[float], z: Sequence[float]) -> tuple[float, float, float, float]:
     """Quaternion (x, y, z, w), w >= 0, of the frame with unit axes x ⊥ z (y = z × x);
-    plain floats (Shepperd's method, as `matrix_to_quat`)."""
+    plain floats (`shepperd`, as `matrix_to_quat`)."""
     x0, x1, x2 = x
     z0, z1, z2 = z
     y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
-    # columns x, y, z: m[r][c]
-    tr = x0 + y1 + z2
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = ((y2 - z1) / s, (z0 - x2) / s, (x1 - y0) / s, 0.25 * s)
-    elif x0 > y1 and x0 > z2:
-        s = 2.0 * math.sqrt(1.0 + x0 - y1 - z2)
-        q = (0.25 * s, (y0 + x1) / s, (z0 + x2) / s, (y2 - z1) / s)
-    elif y1 > z2:
-        s = 2.0 * math.sqrt(1.0 + y1 - x0 - z2)
-        q = ((y0 + x1) / s, 0.25 * s, (z1 + y2) / s, (z0 - x2) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + z2 - x0 - y1)
-        q = ((z0 + x2) / s, (z1 + y2) / s, 0.25 * s, (x1 - y0) / s)
+    q = shepperd(x0, y0, z0, x1, y1, z1, x2, y2, z2)  # columns x, y, z
     k = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if q[3] < 0.0:
         k = -k

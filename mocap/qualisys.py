@@ -39,6 +39,7 @@ from qtm_rt.packet import (
 )
 
 from mocap.frames import BodyPose, PoseFrame
+from mocap.geometry import shepperd
 from mocap.udp import DEFAULT_BODY_NAMES, CaptureClockMap
 
 __all__ = [
@@ -155,19 +156,7 @@ def _quat_from_qtm(v: Sequence[float]) -> np.ndarray:
     ``sqrt(q . q)`` with numpy's dot, as `np.linalg.norm` computes it.
     """
     m00, m10, m20, m01, m11, m21, m02, m12, m22 = v[3:12]
-    tr = m00 + m11 + m22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+    q = shepperd(m00, m01, m02, m10, m11, m12, m20, m21, m22)
     a = np.array(q)
     n = math.sqrt(a.dot(a))
     x, y, z, w = q[0] / n, q[1] / n, q[2] / n, q[3] / n

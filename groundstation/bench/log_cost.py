@@ -106,14 +106,8 @@ def recorder_cost(
         cpu0 = time.process_time()
         t0 = clock()
         for tick, truth in ticks:  # what the loop records of a tick (groundstation/loop.py)
-            t = tick.t
-            decision = tick.decision
-            rec.write_tick(
-                t, tick.frame, tick.state, tick.setpoint, tick.output, tick.commands,
-                tick.latency, False, integrate=decision.integrate,
-                own_commands=decision.commands, truth=functools.partial(dict, truth),
-            )  # fmt: skip
-            rec.write_scene(t, tick.state, tick.setpoint)
+            rec.write_tick(tick, truth=functools.partial(dict, truth))
+            rec.write_scene(tick.t, tick.state, tick.setpoint)
         hot_cpu = time.process_time() - cpu0
         t1 = clock()
         rec.close()

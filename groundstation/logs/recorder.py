@@ -62,6 +62,7 @@ from mocap.frames import PoseFrame
 
 if TYPE_CHECKING:
     from groundstation.logs.live import LiveServer
+    from groundstation.loop import Tick
 
 __all__ = [
     "LOG_LEVELS",
@@ -229,29 +230,22 @@ class Recorder:
 
     def write_tick(
         self,
-        t: float,
-        frame: PoseFrame,
-        state: SystemState,
-        setpoint: Setpoint,
-        out: ControlOutput,
-        commands: Sequence[RcCommand],
-        latency: float,
-        missed: bool,
+        tick: Tick,
         *,
-        integrate: bool = True,
-        own_commands: Sequence[RcCommand] | None = None,
         truth: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
         rc_prefix: str = "/rc",
         scene: bool = False,
     ) -> None:
-        """Everything the loop records of one tick, in one call (its one recording call): the
+        """Everything the loop records of one `tick`, in one call (its one recording call): the
         messages of `write_frame`, `write_truth` (of `truth()`, called only when
         `truth_rate` keeps it), `write_rc` per sent command (on `rc_prefix`), `write_control`
         and the ``/loop/tick`` record (groundstation/logs/tick_record.py: latency s, deadline
-        miss, valid, the supervisor's integrate flag and its `own_commands` (a release), the
+        miss, valid, the supervisor's integrate flag and its own commands (a release), the
         set-point the law used: what a replay re-applies), in that order; then, if `scene`,
         `write_scene`. The numbers of the state, set-point and output (float64 arrays)
         travel as one packed buffer."""
+        t, frame, state, setpoint, out = tick.t, tick.frame, tick.state, tick.setpoint, tick.output
+        integrate, own_commands = tick.decision.integrate, tick.decision.commands
         names, valid, arrays = _frame_arrays(frame)
         arrays += control_arrays(state, setpoint, out)
         v, n_dot = setpoint.v, setpoint.n_dot
@@ -276,9 +270,9 @@ class Recorder:
              names, valid),
             b"".join([a.tobytes() for a in arrays]),
             (v is not None, n_dot is not None),
-            (float(out.t), float(state.capture_time), float(latency)),
-            (bool(missed), bool(state.valid), bool(integrate)),
-            [(_ns(c.t), c.vehicle, tuple(c.channels)) for c in commands],
+            (float(out.t), float(state.capture_time), float(tick.latency)),
+            (bool(tick.missed), bool(state.valid), bool(integrate)),
+            [(_ns(c.t), c.vehicle, tuple(c.channels)) for c in tick.commands],
             rc_prefix,
             own,
             truth_names,

@@ -42,7 +42,7 @@ from groundstation.logs.tick_record import TOPIC as TICK_TOPIC
 from groundstation.logs.tick_record import recorded_decision, recorded_setpoint, replayable
 from groundstation.loop import Decision, Tick
 from groundstation.pipeline import build_pipeline, recorder_for
-from groundstation.signals import RC_CHANNEL_COUNT, ControlOutput, RcCommand, Setpoint, SystemState
+from groundstation.signals import RC_CHANNEL_COUNT, RcCommand, Setpoint, SystemState
 from mocap.frames import PoseFrame
 from mocap.mcap_source import McapPoseSource, RawMessage, iter_raw
 from sitl.config import apply_overrides, from_mapping
@@ -196,32 +196,24 @@ class _ReplayTap:
         self.first: float | None = None  # s, the first and the last frame's time
         self.last: float | None = None
 
-    def write_tick(
-        self,
-        t: float,
-        frame: PoseFrame,
-        state: SystemState,
-        setpoint: Setpoint,
-        out: ControlOutput,
-        commands: Sequence[RcCommand],
-        *_: Any,
-        rc_prefix: str = "/rc",
-        **__: Any,
-    ) -> None:
+    def write_tick(self, tick: Tick, *, rc_prefix: str = "/rc", **_: Any) -> None:
         """`TickRecorder.write_tick`: the tick's latency, the supervisor's word, the truth
         and the scene are the original's, copied."""
+        t = tick.t
         if self.first is None:
             self.first = t
         self.last = t
         self._copy_until(ns(t))
-        for cmd in commands:
+        for cmd in tick.commands:
             ch = cmd.channels  # the actuation's: a tuple of ints already
             self.replayed.setdefault(cmd.vehicle, {})[ns(cmd.t)] = (
                 ch if type(ch) is tuple else tuple(map(int, ch))
             )
             self._rec.write_rc(cmd, rc_prefix)
         if self._control:
-            self._rec.write_control(t, state, setpoint, out, topic=REPLAY_CONTROL_TOPIC)
+            self._rec.write_control(
+                t, tick.state, tick.setpoint, tick.output, topic=REPLAY_CONTROL_TOPIC
+            )
 
 
 class _NoSink:

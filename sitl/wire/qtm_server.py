@@ -34,7 +34,15 @@ import numpy as np
 
 from mocap.geometry import matrix_to_quat, quat_to_matrix, skew
 
-__all__ = ["NO_FAULTS", "MocapFaults", "MocapSampler", "QtmServer", "Truth", "encode_data_packet"]
+__all__ = [
+    "NO_FAULTS",
+    "MocapFaults",
+    "MocapSampler",
+    "QtmServer",
+    "SampledServer",
+    "Truth",
+    "encode_data_packet",
+]
 
 LOG = logging.getLogger(__name__)
 
@@ -199,6 +207,22 @@ def _packet(ptype: int, text: str) -> bytes:
     return PACKET.pack(PACKET.size + len(raw), ptype) + raw
 
 
+class SampledServer:
+    """A mocap emulator that serves a `MocapSampler`'s frames: its injected faults, settable
+    while it runs (`faults`)."""
+
+    _sampler: MocapSampler
+
+    @property
+    def faults(self) -> MocapFaults:
+        """The injected faults in force."""
+        return self._sampler.faults
+
+    @faults.setter
+    def faults(self, value: MocapFaults) -> None:
+        self._sampler.faults = value
+
+
 @dataclass(eq=False)
 class _Client:
     writer: asyncio.StreamWriter
@@ -209,7 +233,7 @@ class _Client:
     dropped: int = 0
 
 
-class QtmServer:
+class QtmServer(SampledServer):
     """The emulated QTM: a TCP server in a background thread streaming `truth` as 6D.
 
     Parameters
@@ -256,15 +280,6 @@ class QtmServer:
     def bodies(self) -> tuple[str, ...]:
         """The 6D body names."""
         return self._sampler.bodies
-
-    @property
-    def faults(self) -> MocapFaults:
-        """The injected faults in force."""
-        return self._sampler.faults
-
-    @faults.setter
-    def faults(self, value: MocapFaults) -> None:
-        self._sampler.faults = value
 
     @property
     def client_count(self) -> int:

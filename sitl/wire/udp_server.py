@@ -15,14 +15,14 @@ import numpy as np
 
 from mocap.frames import BodyPose
 from mocap.udp import encode_frame
-from sitl.wire.qtm_server import NO_FAULTS, MocapFaults, MocapSampler, Truth
+from sitl.wire.qtm_server import NO_FAULTS, MocapFaults, MocapSampler, SampledServer, Truth
 
 __all__ = ["UdpPoseServer"]
 
 LOG = logging.getLogger(__name__)
 
 
-class UdpPoseServer:
+class UdpPoseServer(SampledServer):
     """A thread sending one pose datagram per frame to `target`.
 
     Parameters
@@ -61,15 +61,6 @@ class UdpPoseServer:
         self._thread: threading.Thread | None = None
         self.frame_number = 0
         self.frames_sent = 0
-
-    @property
-    def faults(self) -> MocapFaults:
-        """The injected faults in force."""
-        return self._sampler.faults
-
-    @faults.setter
-    def faults(self, value: MocapFaults) -> None:
-        self._sampler.faults = value
 
     @property
     def address(self) -> tuple[str, int]:

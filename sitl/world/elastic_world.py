@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mocap.geometry import quat_from_axes_xz, quat_from_z_heading
+from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, shepperd
 from sitl.kernels import compiled, uncompiled
 from sitl.model import elastic, elastic_kernels
 from sitl.model.arducopter import (
@@ -53,7 +53,7 @@ from sitl.model.arducopter import (
 )
 from sitl.model.elastic_kernels import step_flat
 from sitl.model.rigid import RigidParams
-from sitl.world.rigid_world import BODIES, Impulse
+from sitl.world.rigid_world import BODIES, Impulse, TruthPoses, write_poses
 
 __all__ = ["ElasticWorld", "ElasticWorldParams", "ElasticWorldState", "world_kernels"]
 
@@ -134,7 +134,7 @@ class ElasticWorldState:
     plant: elastic.ElasticState
 
 
-class ElasticWorld:
+class ElasticWorld(TruthPoses):
     """The elastic plant and its vehicles, advanced only by `advance` (lockstep).
 
     t: simulated time, s. Each vehicle's RC override holds from `set_rc` until the next;
@@ -326,23 +326,11 @@ class ElasticWorld:
         return elastic_kernels.compiled_cable_forces()(self._x, self._c).reshape(2, 3)
 
     def truth_array(self) -> np.ndarray:
-        """A new (3, 7) array of the true poses, rows bar, uav1, uav2: position (m) then
-        quaternion (x, y, z, w, body to world), as `truth` (the mocap source's fast path)."""
+        """A new (3, 7) array of the true poses (`TruthPoses`; the mocap source's fast
+        path). The bar's quaternion is R_L (body x = the load axis, roll included)."""
         out = np.empty((3, 7))
         self._truth(self._x, self._s, out)
         return out
-
-    def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
-        """As `truth`, in plain floats. A vehicle's body z is along r_i, its body x in the
-        vertical plane of its heading."""
-        a = self.truth_array().tolist()
-        return {k: (tuple(row[:3]), tuple(row[3:])) for k, row in zip(BODIES, a, strict=True)}
-
-    def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """ "bar", "uav1", "uav2" -> (position (3,) m, quaternion (4,) x, y, z, w body to
-        world). The bar's quaternion is R_L (body x = the load axis, roll included); a
-        vehicle's body z is its thrust direction r_i and its yaw its heading."""
-        return {k: (np.array(p), np.array(q)) for k, (p, q) in self.truth_floats().items()}
 
 
 # --- the world's kernels ---------------------------------------------------------------------
@@ -410,14 +398,7 @@ def _truth_poses(x: np.ndarray, s: np.ndarray, out: np.ndarray) -> None:
     q = quat_from_axes_xz((x[6], x[9], x[12]), (x[8], x[11], x[14]))
     q1 = quat_from_z_heading((x[30], x[31], x[32]), s[_HEAD])
     q2 = quat_from_z_heading((x[33], x[34], x[35]), s[_HEAD + 1])
-    for j in range(3):
-        out[0, j] = x[j]
-        out[1, j] = x[18 + j]
-        out[2, j] = x[21 + j]
-    for j in range(4):
-        out[0, 3 + j] = q[j]
-        out[1, 3 + j] = q1[j]
-        out[2, 3 + j] = q2[j]
+    write_poses(out, x, 0, 18, 21, q, q1, q2)
 
 
 Kernels = tuple[Callable[..., np.ndarray], Callable[..., None], Callable[..., None]]
@@ -443,10 +424,11 @@ def _compiled_kernels() -> Kernels:
         _direction=direction,
     )
     set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _direction=direction)
-    axes = compiled(quat_from_axes_xz)
+    axes = compiled(quat_from_axes_xz, shepperd=compiled(shepperd))
     truth = compiled(
         _truth_poses,
         quat_from_axes_xz=axes,
         quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
+        write_poses=compiled(write_poses),
     )
     return step, set_rc, truth

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, quat_of_axis
+from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, quat_of_axis, shepperd
 from sitl.kernels import compiled, uncompiled
 from sitl.model.arducopter import (
     ArduCopterParams,
@@ -66,7 +66,15 @@ from sitl.model.rigid import (
     to_flat,
 )
 
-__all__ = ["Impulse", "Kernels", "World", "WorldParams", "world_kernels"]
+__all__ = [
+    "Impulse",
+    "Kernels",
+    "TruthPoses",
+    "World",
+    "WorldParams",
+    "world_kernels",
+    "write_poses",
+]
 
 BODIES = ("bar", "uav1", "uav2")
 
@@ -115,7 +123,27 @@ _GAIN, _STEP, _T0, _THRUST = 9, 10, 11, 12
 _FLOOR_TOLERANCE = 1e-3  # m the bar may sink into the floor airborne (lifting off, it brushes it)
 
 
-class World:
+class TruthPoses:
+    """The true poses of a world (what the mocap emulators serve) from its `truth_array`:
+    (3, 7) rows bar, uav1, uav2, position (m) then quaternion (x, y, z, w, body to world);
+    a vehicle's body z is its thrust direction r_i and its yaw its heading."""
+
+    def truth_array(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+        """As `truth`, in plain floats."""
+        a = self.truth_array().tolist()
+        return {k: (tuple(row[:3]), tuple(row[3:])) for k, row in zip(BODIES, a, strict=True)}
+
+    def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """ "bar", "uav1", "uav2" -> (position (3,) m, quaternion (4,) x, y, z, w body to
+        world)."""
+        a = self.truth_array()
+        return {k: (a[i, :3], a[i, 3:]) for i, k in enumerate(BODIES)}
+
+
+class World(TruthPoses):
     """The plant, the vehicles and the disturbances, advanced only by `advance` (lockstep).
 
     t: simulated time, s.  The RC override of each vehicle is held from `set_rc` until the
@@ -453,27 +481,11 @@ class World:
         return tuple(self._s[:24].tolist())
 
     def truth_array(self) -> np.ndarray:
-        """A new (3, 7) array of the true poses, rows bar, uav1, uav2: position (m) then
-        quaternion (x, y, z, w, body to world), as `truth` (the mocap source's fast path)."""
+        """A new (3, 7) array of the true poses (`TruthPoses`; the mocap source's fast
+        path). The bar's body x is n with no roll (mocap.geometry.quat_of_axis)."""
         out = np.empty((3, 7))
         self._truth(self._s, out)
         return out
-
-    def truth_floats(self) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
-        """As `truth`, in plain floats."""
-        a = self.truth_array().tolist()
-        return {k: (tuple(row[:3]), tuple(row[3:])) for k, row in zip(BODIES, a, strict=True)}
-
-    def truth(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """ "bar", "uav1", "uav2" -> (position (3,) m, quaternion (4,) x, y, z, w body to
-        world). The bar's body x is n with no roll (mocap.geometry.quat_from_axis_yaw); a
-        vehicle's body z is its thrust direction r_i and its yaw its heading."""
-        a = self.truth_array()
-        return {
-            "bar": (a[0, :3], a[0, 3:]),
-            "uav1": (a[1, :3], a[1, 3:]),
-            "uav2": (a[2, :3], a[2, 3:]),
-        }
 
 
 def _target_direction(s: np.ndarray, i: int) -> None:
@@ -564,10 +576,25 @@ def _truth_poses(s: np.ndarray, out: np.ndarray) -> None:
     q = quat_of_axis((s[6], s[7], s[8]))
     q1 = quat_from_z_heading((s[24], s[25], s[26]), s[_HEAD])
     q2 = quat_from_z_heading((s[27], s[28], s[29]), s[_HEAD + 1])
+    write_poses(out, s, 0, 12, 15, q, q1, q2)
+
+
+def write_poses(
+    out: np.ndarray,
+    x: np.ndarray,
+    i0: int,
+    i1: int,
+    i2: int,
+    q: Sequence[float],
+    q1: Sequence[float],
+    q2: Sequence[float],
+) -> None:
+    """out (3, 7), rows bar, uav1, uav2: the positions x[i0:i0 + 3], x[i1:...], x[i2:...]
+    and the quaternions q, q1, q2 (what the worlds' truth kernels share)."""
     for j in range(3):
-        out[0, j] = s[j]
-        out[1, j] = s[12 + j]
-        out[2, j] = s[15 + j]
+        out[0, j] = x[i0 + j]
+        out[1, j] = x[i1 + j]
+        out[2, j] = x[i2 + j]
     for j in range(4):
         out[0, 3 + j] = q[j]
         out[1, 3 + j] = q1[j]
@@ -596,11 +623,12 @@ def _compiled_kernels() -> Kernels:
     world_step = compiled(_world_step, _turn=compiled(_turn), step_flat=compiled_step())
     thrust = compiled(_thrust, thrust_floats=compiled_thrust())
     step = compiled(_step, _thrust=thrust, _world_step=world_step, _target_direction=direction)
-    axes = compiled(quat_from_axes_xz)
+    axes = compiled(quat_from_axes_xz, shepperd=compiled(shepperd))
     truth = compiled(
         _truth_poses,
         quat_of_axis=compiled(quat_of_axis, quat_from_axes_xz=axes),
         quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
+        write_poses=compiled(write_poses),
     )
     set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _target_direction=direction)
     pair = compiled(_set_rc_pair, _set_rc=set_rc)

@@ -22,8 +22,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from groundstation.logs.read import read_messages
 from groundstation.logs.recorder import Recorder
+from groundstation.loop import Decision, Tick
 from mocap.mcap_source import McapPoseSource, iter_raw
 from tests.support import recorder_synth as syn
+
+NO_WORD = Decision()  # the supervisor's usual word: integrate, the actuation's commands
 
 TICKS = 3000
 
@@ -57,9 +60,8 @@ def recorder_cost(path: Path, writer: str, ticks: int = TICKS) -> dict[str, floa
         scene = t >= next_scene
         if scene:
             next_scene = t + 0.05
-        rec.write_tick(
-            t, frame, x, sp, out, rcs, lat, lat > 0.005, truth=lambda p=truth: p, scene=scene
-        )
+        tick = Tick(t, frame, x, sp, out, tuple(rcs), NO_WORD, lat, lat > 0.005)
+        rec.write_tick(tick, truth=lambda p=truth: p, scene=scene)
     caller = time.thread_time() - caller0
     rec.close()
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0

@@ -43,12 +43,12 @@ def _cases(rng: np.random.Generator) -> dict[str, tuple]:
 @pytest.mark.parametrize("name", sorted(_cases(np.random.default_rng(0))))
 def test_compiled_helper_equals_plain(name: str) -> None:
     f = getattr(g, name)
-    axes_xz = compiled(g.quat_from_axes_xz)
-    c = (
-        compiled(f, quat_from_axes_xz=axes_xz)
-        if "quat_from_axes_xz" in f.__code__.co_names
-        else compiled(f)
-    )
+    shepperd = compiled(g.shepperd)
+    kernels = {
+        "shepperd": shepperd,
+        "quat_from_axes_xz": compiled(g.quat_from_axes_xz, shepperd=shepperd),
+    }
+    c = compiled(f, **{k: v for k, v in kernels.items() if k in f.__code__.co_names})
     rng = np.random.default_rng(1)
     for _ in range(200):
         args = _cases(rng)[name]

@@ -21,6 +21,7 @@ from groundstation.logs.channels import REQUIRED_TOPICS, load_schema
 from groundstation.logs.read import is_complete, read_config, read_messages
 from groundstation.logs.recorder import Recorder
 from groundstation.logs.templates import finite_or_none
+from groundstation.loop import Decision, Tick
 from groundstation.signals import Setpoint, SystemState
 from mocap.mcap_source import iter_raw
 from tests.support import REPO
@@ -724,12 +725,14 @@ def test_write_tick_writes_what_the_per_record_calls_write(tmp_path: Path) -> No
         with Recorder(path, truth_rate=20.0, writer=writer, threaded=threaded) as rec:
             for k in range(250):
                 t, frame, x, sp, out, sent, own = _tick_inputs(k)
+                lat = syn.latency(k)
+                word = Decision(integrate=k % 5 != 0, commands=own)
                 rec.write_tick(
-                    t, frame, x, sp, out, sent, syn.latency(k), syn.latency(k) > 0.005,
-                    integrate=k % 5 != 0, own_commands=own,
-                    truth=lambda k=k, r=reads: r.append(k) or syn.truth(k), rc_prefix="/replay/rc",
+                    Tick(t, frame, x, sp, out, tuple(sent), word, lat, lat > 0.005),
+                    truth=lambda k=k, r=reads: r.append(k) or syn.truth(k),
+                    rc_prefix="/replay/rc",
                     scene=k % 4 == 0,
-                )  # fmt: skip
+                )
         assert _messages(path) == want, (writer, threaded)
         assert len(reads) == (51 if not threaded else 250)
 
