@@ -34,6 +34,7 @@ from typing import Any
 from sitl.config import ConfigError, WorldConfig, apply_overrides, load_world_config, load_yaml
 from sitl.model.arducopter_vehicle import simulated_vehicle
 from sitl.paths import default_config_path, resolve_config_path
+from sitl.protocol.signing import read_signing_key
 from sitl.wire.mavlink_vehicle import SimArduCopter
 from sitl.world.realtime import RealtimeWorld, vehicle_bind
 
@@ -209,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     vehicles: list[SimArduCopter] = []
     try:
         if key_file is not None:
-            key = _read_key(key_file)
+            key = read_signing_key(key_file)
         for k, vc in enumerate(cfg.vehicles, start=1):
             true_vehicle = simulated_vehicle(cfg, k - 1)
             vehicles.append(
@@ -341,24 +342,6 @@ def _endpoints(
         "signing": key is not None,
         "step": world.step_size,
     }
-
-
-def _read_key(path: Path) -> bytes:
-    """The 32-byte signing key (same formats as groundstation.flight.links.read_signing_key)."""
-    import base64
-    import binascii
-
-    data = Path(path).read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.strip()
-    try:
-        key = binascii.unhexlify(text) if len(text) == 64 else base64.b64decode(text, validate=True)
-    except (binascii.Error, ValueError):
-        key = b""
-    if len(key) != 32:
-        raise ValueError(f"{path}: not a signing key (32 raw bytes, 64 hex digits or base64)")
-    return key
 
 
 if __name__ == "__main__":

@@ -33,13 +33,14 @@ from __future__ import annotations
 import hashlib
 import types
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["FrozenKernel", "bound", "compiled", "freeze", "uncompiled"]
+__all__ = ["FrozenKernel", "bound", "compiled", "freeze", "uncompiled", "uncompiled_if"]
 
 _FLOAT64 = np.dtype(np.float64)
+KernelSet = TypeVar("KernelSet", bound=tuple[Any, ...])
 
 
 def bound(f: Callable[..., Any], **deps: Callable[..., Any]) -> Callable[..., Any]:
@@ -64,6 +65,13 @@ def compiled(f: Callable[..., Any], **deps: Callable[..., Any]) -> Callable[...,
     except ImportError:  # pragma: no cover - numba is a dependency; kept for odd platforms
         return copy
     return numba.njit(cache=True)(copy)  # the copy itself when NUMBA_DISABLE_JIT=1
+
+
+def uncompiled_if(kernels: KernelSet, plain: bool) -> KernelSet:
+    """A set of kernels as it is, or (`plain`) each one's `uncompiled` self."""
+    if plain:
+        return tuple(uncompiled(k) for k in kernels)  # type: ignore[return-value]
+    return kernels
 
 
 def uncompiled(kernel: Callable[..., Any]) -> Callable[..., Any]:

@@ -3,7 +3,8 @@
 - `sitl` never imports `groundstation`; `mocap` imports neither.
 - The flight path (every `groundstation` module but the simulation commands: groundstation/sim,
   groundstation/bench, the Monte-Carlo sweep, and the CLI's dispatch to them) loads from `sitl`
-  only sitl.kernels, sitl.model, sitl.config, sitl.paths and sitl.protocol, also through other
+  only sitl.kernels, sitl.model, sitl.config (and its loader sitl.typed_config), sitl.paths and
+  sitl.protocol, also through other
   modules and function-local imports.
 - No module imports another module's private (``_name``) names (tests included).
 - No import cycles, counting function-local imports (so none can hide one).
@@ -18,7 +19,14 @@ from tests.support import REPO
 
 PACKAGES = ("groundstation", "mocap", "sitl")
 SIMULATION = ("groundstation.sim", "groundstation.bench", "groundstation.analysis.montecarlo")
-FLIGHT_MAY_LOAD = ("sitl.kernels", "sitl.model", "sitl.config", "sitl.paths", "sitl.protocol")
+FLIGHT_MAY_LOAD = (
+    "sitl.kernels",
+    "sitl.model",
+    "sitl.config",
+    "sitl.typed_config",
+    "sitl.paths",
+    "sitl.protocol",
+)
 
 
 def _module_name(path: Path) -> str:

@@ -19,8 +19,6 @@ by `release_rc`, on purpose.
 
 from __future__ import annotations
 
-import base64
-import binascii
 import functools
 import math
 import select
@@ -37,6 +35,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from groundstation.signals import direct_init
 from sitl.protocol.frames import MessageFrames
 from sitl.protocol.signing import SignedMAVLink
+from sitl.protocol.signing import read_signing_key as signing_key
 
 __all__ = [
     "ARDUCOPTER_MODES",
@@ -120,28 +119,11 @@ def _sendto(
 
 
 def read_signing_key(path: Path) -> bytes:
-    """The 32-byte MAVLink 2 secret key in `path`.
-
-    Accepted formats: exactly 32 raw bytes; or text holding 64 hex digits; or text holding
-    the base64 of 32 bytes (whitespace around the text ignored). Anything else raises
-    LinkError naming the file (never printing its content).
-    """
-    data = Path(path).read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.strip()
-    if len(text) == 64:
-        try:
-            return binascii.unhexlify(text)
-        except (binascii.Error, ValueError):
-            pass
+    """`sitl.protocol.signing.read_signing_key`, its refusal a LinkError naming the file."""
     try:
-        key = base64.b64decode(text, validate=True)
-    except (binascii.Error, ValueError):
-        key = b""
-    if len(key) == 32:
-        return key
-    raise LinkError(f"{path}: not a signing key (need 32 raw bytes, 64 hex digits or base64)")
+        return signing_key(path)
+    except ValueError as exc:
+        raise LinkError(str(exc)) from None
 
 
 class MavlinkVehicleLink:

@@ -12,11 +12,14 @@ with a valid signature"). Used by the ground station's links and the simulated v
 
 from __future__ import annotations
 
+import base64
+import binascii
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega
 
-__all__ = ["SignedMAVLink", "VerifyFirstSigning"]
+__all__ = ["SignedMAVLink", "VerifyFirstSigning", "read_signing_key"]
 
 _ABSENT = object()
 
@@ -46,3 +49,23 @@ class VerifyFirstSigning:
 
 class SignedMAVLink(VerifyFirstSigning, ardupilotmega.MAVLink):
     """The ardupilotmega MAVLink 2 parser/encoder with the verify-first signature check."""
+
+
+def read_signing_key(path: Path) -> bytes:
+    """The 32-byte MAVLink 2 secret key in `path`.
+
+    Accepted formats: exactly 32 raw bytes; or text holding 64 hex digits; or text holding
+    the base64 of 32 bytes (whitespace around the text ignored). Anything else raises
+    ValueError naming the file (never printing its content).
+    """
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    try:
+        key = binascii.unhexlify(text) if len(text) == 64 else base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"{path}: not a signing key (need 32 raw bytes, 64 hex digits or base64)")
+    return key

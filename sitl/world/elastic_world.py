@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, shepperd
-from sitl.kernels import compiled, uncompiled
+from sitl.kernels import compiled, uncompiled_if
 from sitl.model import elastic, elastic_kernels
 from sitl.model.arducopter import (
     ArduCopterParams,
@@ -53,7 +53,8 @@ from sitl.model.arducopter import (
 )
 from sitl.model.elastic_kernels import step_flat
 from sitl.model.rigid import RigidParams
-from sitl.world.rigid_world import BODIES, Impulse, TruthPoses, write_poses
+from sitl.world.rigid_kernels import write_poses
+from sitl.world.rigid_world import BODIES, Impulse, TruthPoses
 
 __all__ = ["ElasticWorld", "ElasticWorldParams", "ElasticWorldState", "world_kernels"]
 
@@ -408,10 +409,7 @@ def world_kernels(plain: bool = False) -> Kernels:
     """The world's kernels: rk4_step (x, u, s, c, t, h) -> the new x before the projection,
     set_rc (s, u, x, vc, i, raw roll, pitch, throttle, yaw) and truth (x, s, out (3, 7)):
     compiled (built on first use), or their uncompiled selves (`sitl.kernels.uncompiled`)."""
-    kernels = _compiled_kernels()
-    if plain:
-        return tuple(uncompiled(k) for k in kernels)  # type: ignore[return-value]
-    return kernels
+    return uncompiled_if(_compiled_kernels(), plain)
 
 
 @functools.cache

@@ -31,50 +31,45 @@ the floor.
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from mocap.geometry import quat_from_axes_xz, quat_from_z_heading, quat_of_axis, shepperd
-from sitl.kernels import compiled, uncompiled
 from sitl.model.arducopter import (
     ArduCopterParams,
     BatteryParams,
-    compiled_stabilize,
-    compiled_thrust,
     delivered_thrust,
     stabilize_constants,
-    stabilize_floats,
     thrust_constants,
-    thrust_direction_floats,
-    thrust_floats,
 )
 from sitl.model.rigid import (
     RigidParams,
     RigidState,
     compiled_project,
-    compiled_step,
     compiled_tensions,
     derivative_flat,
     equilibrium,
     from_flat,
     plant_constants,
-    step_flat,
     to_flat,
 )
+from sitl.world.rigid_kernels import (
+    GAIN,
+    HEAD,
+    RD,
+    SIZE,
+    THR,
+    TILT,
+    YAW,
+    target_direction,
+    turn,
+    vehicle_thrust,
+    world_kernels,
+)
 
-__all__ = [
-    "Impulse",
-    "Kernels",
-    "TruthPoses",
-    "World",
-    "WorldParams",
-    "world_kernels",
-    "write_poses",
-]
+__all__ = ["Impulse", "TruthPoses", "World", "WorldParams"]
 
 BODIES = ("bar", "uav1", "uav2")
 
@@ -112,14 +107,6 @@ class WorldParams:
     vehicle_rest_height: float = 0.1  # m, a vehicle's centre when it stands on the floor
 
 
-# The world's state, one float array (kernels read and write it in place): the plant's 24
-# floats (`sitl.model.rigid.to_flat` order) and the thrust directions r_1, r_2, then per vehicle
-# its heading (rad, ENU), motor throttle, heading rate (rad/s, ENU), roll/pitch targets (rad,
-# ArduPilot NED) and target direction r_d.
-_HEAD, _THR, _YAW, _TILT, _RD, _SIZE = 30, 32, 34, 36, 40, 46
-# The advance kernel's constants: `plant_constants` (9), k_θ, the largest step, t0, then per
-# vehicle `arducopter.thrust_constants` (5 each).
-_GAIN, _STEP, _T0, _THRUST = 9, 10, 11, 12
 _FLOOR_TOLERANCE = 1e-3  # m the bar may sink into the floor airborne (lifting off, it brushes it)
 
 
@@ -167,11 +154,11 @@ class World(TruthPoses):
         dirs = np.array([[0.0, 0.0, 1.0]] * 2) if thrust_dirs is None else thrust_dirs
         dirs = np.asarray(dirs, dtype=float).reshape(2, 3)
         dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        s = np.zeros(_SIZE)
+        s = np.zeros(SIZE)
         s[:24] = compiled_project()(np.array(to_flat(initial)), self._c)
         s[24:30] = dirs.ravel()
-        s[_HEAD : _HEAD + 2] = params.headings
-        s[_RD : _RD + 6] = (0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+        s[HEAD : HEAD + 2] = params.headings
+        s[RD : RD + 6] = (0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
         self._s = s
         self._view = s[:24]
         self._view.flags.writeable = False
@@ -216,9 +203,9 @@ class World(TruthPoses):
         world = cls(params, state, t0=t0, thrust_dirs=forces / mags[:, None], plain=plain)
         s = world._s
         for i in (0, 1):
-            s[_THR + i] = _throttle_for(float(mags[i]), 0.0, params, i)
-            s[_RD + 3 * i : _RD + 3 * i + 3] = [float(a) for a in forces[i] / mags[i]]
-            s[_TILT + 2 * i : _TILT + 2 * i + 2] = math.nan  # the first set_rc recomputes r_d
+            s[THR + i] = _throttle_for(float(mags[i]), 0.0, params, i)
+            s[RD + 3 * i : RD + 3 * i + 3] = [float(a) for a in forces[i] / mags[i]]
+            s[TILT + 2 * i : TILT + 2 * i + 2] = math.nan  # the first set_rc recomputes r_d
         return world
 
     # --- inputs -----------------------------------------------------------------------------
@@ -400,16 +387,16 @@ class World(TruthPoses):
         s, kc, p = self._s, self._k, self.params
         h = t_next - t
         g = p.rigid.gravity
-        kh = float(kc[_GAIN]) * h
+        kh = float(kc[GAIN]) * h
         pull = 0.0
         taut = 0
         for i in (0, 1):
             m = p.rigid.vehicle_masses[i]
-            j, jv, jr, jd = 12 + 3 * i, 18 + 3 * i, 24 + 3 * i, _RD + 3 * i
+            j, jv, jr, jd = 12 + 3 * i, 18 + 3 * i, 24 + 3 * i, RD + 3 * i
             r0 = (float(s[jr]), float(s[jr + 1]), float(s[jr + 2]))
             rd = (float(s[jd]), float(s[jd + 1]), float(s[jd + 2]))
-            rm = _turn(r0, rd, 0.5 * kh)
-            thrust = 0.5 * (_thrust(s, kc, i, t) + _thrust(s, kc, i, t_next))
+            rm = turn(r0, rd, 0.5 * kh)
+            thrust = 0.5 * (vehicle_thrust(s, kc, i, t) + vehicle_thrust(s, kc, i, t_next))
             force = np.array([thrust * rm[0], thrust * rm[1], thrust * rm[2] - m * g])
             up = self._hold_vehicle(i, force)
             pull += up
@@ -418,10 +405,10 @@ class World(TruthPoses):
                 s[jv + c] += force[c] / m * h
                 s[j + c] += s[jv + c] * h
             self._hold_vehicle(i, np.zeros(3))
-            s[jr : jr + 3] = _turn(r0, rd, kh)
-            if s[_YAW + i] != 0.0:
-                s[_HEAD + i] += s[_YAW + i] * h
-                _target_direction(s, i)
+            s[jr : jr + 3] = turn(r0, rd, kh)
+            if s[YAW + i] != 0.0:
+                s[HEAD + i] += s[YAW + i] * h
+                target_direction(s, i)
         self.t = t_next
         return taut == 2 and pull > p.rigid.bar_mass * g
 
@@ -439,24 +426,24 @@ class World(TruthPoses):
     @property
     def headings(self) -> tuple[float, float]:
         """Each vehicle's current heading, rad (ENU yaw)."""
-        return (float(self._s[_HEAD]), float(self._s[_HEAD + 1]))
+        return (float(self._s[HEAD]), float(self._s[HEAD + 1]))
 
     @property
     def throttles(self) -> tuple[float, float]:
         """Each vehicle's motor throttle now (0..1, STABILIZE's output)."""
-        return (float(self._s[_THR]), float(self._s[_THR + 1]))
+        return (float(self._s[THR]), float(self._s[THR + 1]))
 
     @property
     def target_directions(self) -> np.ndarray:
         """(2, 3) each vehicle's target thrust direction r_d of (36), unit, world frame."""
-        return self._s[_RD : _RD + 6].reshape(2, 3).copy()
+        return self._s[RD : RD + 6].reshape(2, 3).copy()
 
     def _thrusts(self, t: float) -> tuple[float, float]:
         ft = t - self.t0
         p = self.params
         return (
-            float(delivered_thrust(float(self._s[_THR]), ft, p.vehicles[0], p.battery)),
-            float(delivered_thrust(float(self._s[_THR + 1]), ft, p.vehicles[1], p.battery)),
+            float(delivered_thrust(float(self._s[THR]), ft, p.vehicles[0], p.battery)),
+            float(delivered_thrust(float(self._s[THR + 1]), ft, p.vehicles[1], p.battery)),
         )
 
     def forces(self) -> np.ndarray:
@@ -486,218 +473,6 @@ class World(TruthPoses):
         out = np.empty((3, 7))
         self._truth(self._s, out)
         return out
-
-
-def _target_direction(s: np.ndarray, i: int) -> None:
-    """r_d of vehicle i (`arducopter.thrust_direction_floats` of its tilt targets and
-    heading) into s."""
-    k = _RD + 3 * i
-    s[k], s[k + 1], s[k + 2] = thrust_direction_floats(
-        s[_TILT + 2 * i], s[_TILT + 2 * i + 1], s[_HEAD + i]
-    )
-
-
-def _set_rc(s: np.ndarray, vc: np.ndarray, i: int, r: int, p: int, t: int, y: int) -> None:
-    """`World.set_rc`'s arithmetic: STABILIZE's targets of the raw roll, pitch, throttle and
-    yaw fields (`arducopter.stabilize_floats` with vehicle i's constants vc[i]) into s; r_d
-    recomputed when the tilt targets changed (compiled in `_kernels`)."""
-    roll, pitch, throttle, yaw_rate = stabilize_floats(r, p, t, y, vc[i])
-    s[_THR + i] = throttle
-    s[_YAW + i] = -yaw_rate  # StabilizeTargets.yaw_rate is NED (clockwise from above)
-    k = _TILT + 2 * i
-    if roll != s[k] or pitch != s[k + 1]:
-        s[k] = roll
-        s[k + 1] = pitch
-        _target_direction(s, i)
-
-
-def _set_rc_pair(
-    s: np.ndarray,
-    vc: np.ndarray,
-    r0: int,
-    p0: int,
-    t0: int,
-    y0: int,
-    r1: int,
-    p1: int,
-    t1: int,
-    y1: int,
-) -> None:
-    """`_set_rc` of vehicle 0, then of vehicle 1."""
-    _set_rc(s, vc, 0, r0, p0, t0, y0)
-    _set_rc(s, vc, 1, r1, p1, t1, y1)
-
-
-def _thrust(s: np.ndarray, kc: np.ndarray, i: int, t: float) -> float:
-    """Vehicle i's delivered thrust (N) at time t (`arducopter.delivered_thrust`)."""
-    k = _THRUST + 5 * i
-    ft = t - kc[_T0]
-    return thrust_floats(s[_THR + i], ft, kc[k], kc[k + 1], kc[k + 2], kc[k + 3], kc[k + 4])
-
-
-def _step(s: np.ndarray, kc: np.ndarray, t: float, t_next: float) -> float:
-    """One step from t to t_next: the attitude loop (36) in closed form (`_turn`), the plant
-    by RK4 with u_i = T_i r_i at the stage times, thrust linear over the step (battery);
-    then each heading at its RC rate (r_d follows). Returns t_next."""
-    h = t_next - t
-    c = (kc[0], kc[1], kc[2], kc[3], kc[4], kc[5], kc[6], kc[7], kc[8])
-    rd0 = (s[_RD], s[_RD + 1], s[_RD + 2])
-    rd1 = (s[_RD + 3], s[_RD + 4], s[_RD + 5])
-    Ta0, Ta1 = _thrust(s, kc, 0, t), _thrust(s, kc, 1, t)
-    Tb0, Tb1 = _thrust(s, kc, 0, t_next), _thrust(s, kc, 1, t_next)
-    x = _world_step(s[:30], rd0, rd1, Ta0, Ta1, Tb0, Tb1, kc[_GAIN], h, c)
-    for j in range(30):
-        s[j] = x[j]
-    for i in range(2):
-        if s[_YAW + i] != 0.0:
-            s[_HEAD + i] += s[_YAW + i] * h
-            _target_direction(s, i)
-    return t_next
-
-
-def _advance(s: np.ndarray, kc: np.ndarray, t: float, t_end: float) -> float:
-    """`World.advance` between impulses: from t to t_end in steps <= the largest step, the
-    last one shortened to land on t_end; returns the new time (t when already there, up to
-    rounding of the callers' event times)."""
-    step = kc[_STEP]
-    span = t_end - t
-    if span <= 1e-12:
-        return t_end if t_end > t else t
-    n = max(1, math.ceil(span / step - 1e-9))
-    t_start = t
-    for k in range(1, n):
-        t = _step(s, kc, t, t_start + k * step)
-    return _step(s, kc, t, t_end)
-
-
-def _truth_poses(s: np.ndarray, out: np.ndarray) -> None:
-    """`World.truth_array` into out (3, 7): the bar's pose of n (`quat_of_axis`), each
-    vehicle's of its thrust direction and heading (`quat_from_z_heading`)."""
-    q = quat_of_axis((s[6], s[7], s[8]))
-    q1 = quat_from_z_heading((s[24], s[25], s[26]), s[_HEAD])
-    q2 = quat_from_z_heading((s[27], s[28], s[29]), s[_HEAD + 1])
-    write_poses(out, s, 0, 12, 15, q, q1, q2)
-
-
-def write_poses(
-    out: np.ndarray,
-    x: np.ndarray,
-    i0: int,
-    i1: int,
-    i2: int,
-    q: Sequence[float],
-    q1: Sequence[float],
-    q2: Sequence[float],
-) -> None:
-    """out (3, 7), rows bar, uav1, uav2: the positions x[i0:i0 + 3], x[i1:...], x[i2:...]
-    and the quaternions q, q1, q2 (what the worlds' truth kernels share)."""
-    for j in range(3):
-        out[0, j] = x[i0 + j]
-        out[1, j] = x[i1 + j]
-        out[2, j] = x[i2 + j]
-    for j in range(4):
-        out[0, 3 + j] = q[j]
-        out[1, 3 + j] = q1[j]
-        out[2, 3 + j] = q2[j]
-
-
-Kernels = tuple[Callable[..., float], Callable[..., None], Callable[..., None], Callable[..., None]]
-
-
-def world_kernels(plain: bool = False) -> Kernels:
-    """The world's kernels: advance (state, constants, t, t_end) -> t, set_rc (state,
-    stabilize constants, i, raw roll, pitch, throttle, yaw), set_rc_pair (both vehicles' raw
-    fields) and truth (state, out (3, 7)): compiled (built on first use), or their uncompiled
-    selves (`sitl.kernels.uncompiled`)."""
-    kernels = _compiled_kernels()
-    if plain:
-        return tuple(uncompiled(k) for k in kernels)  # type: ignore[return-value]
-    return kernels
-
-
-@functools.cache
-def _compiled_kernels() -> Kernels:
-    direction = compiled(
-        _target_direction, thrust_direction_floats=compiled(thrust_direction_floats)
-    )
-    world_step = compiled(_world_step, _turn=compiled(_turn), step_flat=compiled_step())
-    thrust = compiled(_thrust, thrust_floats=compiled_thrust())
-    step = compiled(_step, _thrust=thrust, _world_step=world_step, _target_direction=direction)
-    axes = compiled(quat_from_axes_xz, shepperd=compiled(shepperd))
-    truth = compiled(
-        _truth_poses,
-        quat_of_axis=compiled(quat_of_axis, quat_from_axes_xz=axes),
-        quat_from_z_heading=compiled(quat_from_z_heading, quat_from_axes_xz=axes),
-        write_poses=compiled(write_poses),
-    )
-    set_rc = compiled(_set_rc, stabilize_floats=compiled_stabilize(), _target_direction=direction)
-    pair = compiled(_set_rc_pair, _set_rc=set_rc)
-    return compiled(_advance, _step=step), set_rc, pair, truth
-
-
-def _world_step(
-    x: np.ndarray,
-    rd0: Sequence[float],
-    rd1: Sequence[float],
-    Ta0: float,
-    Ta1: float,
-    Tb0: float,
-    Tb1: float,
-    k: float,
-    h: float,
-    c: Sequence[float],
-) -> np.ndarray:
-    """`World._step`'s arithmetic on the flat state x (30,): (36) in closed form for each
-    thrust direction (`_turn`, at the step's middle and end), u_i = T_i r_i at the three RK4
-    stage times with thrust Ta at the start, Tb at the end (linear between), one RK4 step of
-    (6) and the projection onto (1). Returns the new (30,) state (compiled below)."""
-    r00 = (x[24], x[25], x[26])
-    r01 = (x[27], x[28], x[29])
-    rm0 = _turn(r00, rd0, k * 0.5 * h)
-    rm1 = _turn(r01, rd1, k * 0.5 * h)
-    r10 = _turn(r00, rd0, k * h)
-    r11 = _turn(r01, rd1, k * h)
-    T1m = 0.5 * (Ta0 + Tb0)
-    T2m = 0.5 * (Ta1 + Tb1)
-    y = step_flat(
-        x[:24],
-        (Ta0 * r00[0], Ta0 * r00[1], Ta0 * r00[2], Ta1 * r01[0], Ta1 * r01[1], Ta1 * r01[2]),
-        (T1m * rm0[0], T1m * rm0[1], T1m * rm0[2], T2m * rm1[0], T2m * rm1[1], T2m * rm1[2]),
-        (Tb0 * r10[0], Tb0 * r10[1], Tb0 * r10[2], Tb1 * r11[0], Tb1 * r11[1], Tb1 * r11[2]),
-        h,
-        c,
-    )
-    out = np.empty(30)
-    out[:24] = y
-    out[24], out[25], out[26] = r10
-    out[27], out[28], out[29] = r11
-    return out
-
-
-def _turn(r: Sequence[float], rd: Sequence[float], kt: float) -> tuple[float, float, float]:
-    """The solution of (36), r' = k (r_d − (r_dᵀ r) r), after time t with kt = k t, r_d fixed.
-
-    r stays in the plane of r(0) and r_d, its angle θ to r_d obeying θ' = −k sin θ, so
-    tan(θ/2) = tan(θ0/2) e^{−kt}. With c0 = r_dᵀ r(0), w = r(0) − c0 r_d and
-    s² = e^{−2kt} (1 − c0)/(1 + c0): r = (r_d (1 − s²) + 2 e^{−kt} w / (1 + c0)) / (1 + s²).
-    (Undefined only for r(0) = −r_d, as (36) itself.)
-    """
-    r0, r1, r2 = r
-    d0, d1, d2 = rd
-    c0 = d0 * r0 + d1 * r1 + d2 * r2
-    if c0 >= 1.0:
-        return (d0, d1, d2)
-    e = math.exp(-kt)
-    ip = 1.0 / (1.0 + c0)
-    s2 = e * e * (1.0 - c0) * ip
-    a = 1.0 - s2
-    b = 2.0 * e * ip
-    q = 1.0 / (1.0 + s2)
-    x0 = (a * d0 + b * (r0 - c0 * d0)) * q
-    x1 = (a * d1 + b * (r1 - c0 * d1)) * q
-    x2 = (a * d2 + b * (r2 - c0 * d2)) * q
-    n = 1.0 / math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-    return (x0 * n, x1 * n, x2 * n)
 
 
 def _throttle_for(thrust: float, t: float, params: WorldParams, index: int) -> float:
