@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Mapping
 
 from groundstation.bench.table import Aim, Row
-from groundstation.config import Config, Mission, load_config, load_mission
+from groundstation.config import Config, Mission, load_config, load_mission, with_overrides
 from sitl.paths import configs_dir
 
 __all__ = [
@@ -231,11 +231,16 @@ def scale_rows(
     )
     say("memory and log size of longer simulations ...")
     short, long = float(sizes.get("mem", 120.0)), float(sizes.get("mem_long", 240.0))
-    fp = sim_footprint(config, mission, (short, long))
+    # a pack that lasts: the default one's battery failsafe ends a sim at 731 s
+    lasting = with_overrides(
+        config,
+        ["sim.battery.thrust_loss_per_minute=0.0", "sim.battery.capacity_minutes=1000.0"],
+    )
+    fp = sim_footprint(lasting, mission, (short, long))
     how = "measured" if long == 1800.0 else "extended linearly to 1800 s"
     aims.append(Aim("30-min sim peak RSS over a 2-min one", fp["rss_growth"], "MB", "<", 20.0))
     aims.append(Aim("30-min sim log", fp["log_at"], "MB", "<", 200.0))
-    span = f"fresh processes flying {short:g} s and {long:g} s with the log"
+    span = f"fresh processes flying {short:g} s and {long:g} s with the log (a pack that lasts)"
     rows.append(
         (
             "sim peak RSS growth",
