@@ -4,8 +4,9 @@ config show.
 One function per command: ``cmd_<name>`` runs it, its options are
 `groundstation.cli_parser`'s ``_add_<name>``; adding a command is an edit in each.
 
-Exit codes: 0 done, 1 refused or failed (check fails, pre-flight fails), 2 bad input (config,
-log, a missing optional dependency: one line on stderr), 130 interrupted.
+Exit codes: 0 done, 1 refused or failed (check fails, pre-flight fails; a refusal prints its
+reason alone, no summary), 2 bad input (config, log, a bad option such as ``--forward``, a
+missing optional dependency: one line on stderr), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -70,6 +71,18 @@ def _refusal(config: Config) -> str | None:
     return refusal_for_config(config)
 
 
+def _forwards_ok(args: argparse.Namespace, config: Config) -> bool:
+    """Whether `--forward` and `--forward-allow` are good; if not, says why on stderr."""
+    from groundstation.flight.command import ForwardOptionError, forward_options
+
+    try:
+        forward_options(args, config)
+    except ForwardOptionError as exc:
+        print(f"{args.command}: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
 # --- the commands ---------------------------------------------------------------------------
 
 
@@ -84,7 +97,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.wire:
         from groundstation.flight.command import run_wire_dry_run
 
+        if not _forwards_ok(args, config):  # refused before the child starts
+            return 2
         return run_wire_dry_run(config, mission, args)
+    if args.forward or args.forward_allow:
+        print("sim: --forward needs --wire (the fast simulation has no MAVLink)", file=sys.stderr)
+        return 2
     log = new_log_path(args.log, config.recorder.directory, "sim")
     live = start_live(args.live)
     try:
@@ -183,6 +201,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
             "in your config (or --set mocap.source=qualisys); a dry run is `sim --wire`",
             file=sys.stderr,
         )
+        return 2
+    if not _forwards_ok(args, config):
         return 2
     return run_fly_command(config, mission, args)
 

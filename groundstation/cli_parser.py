@@ -75,13 +75,36 @@ def _live_arg(text: str) -> LiveEndpoint:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _forward_options(p: argparse.ArgumentParser, note: str = "") -> None:
+    p.add_argument(
+        "--forward",
+        action="append",
+        default=[],
+        metavar="VEHICLE=udpout:HOST:PORT",
+        help="relay VEHICLE's MAVLink to a second ground station (QGroundControl, Mission "
+        "Planner) as MAVProxy's --out; udpin:HOST:PORT listens instead; repeatable, one or "
+        "more per vehicle" + note + ". What the station sends back passes only if it reads "
+        "(heartbeats, parameter and mission reads, stream requests)",
+    )
+    p.add_argument(
+        "--forward-allow",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="let a second station's NAME through anyway: a message (PARAM_SET, SET_MODE, "
+        "RC_CHANNELS_OVERRIDE) or a command (MAV_CMD_COMPONENT_ARM_DISARM); repeatable; "
+        "never allowed by default",
+    )
+
+
 def _add_sim(sub: Any) -> None:
     p = _command(
         sub,
         "sim",
         "dry-run a mission in simulation (fast, or over the wire with --wire)",
         "groundstation sim --duration 30 --seed 1\n"
-        "groundstation sim --wire --yes --duration 20 --live 8765",
+        "groundstation sim --wire --yes --duration 20 --live 8765\n"
+        "groundstation sim --wire --yes --forward uav1=udpout:127.0.0.1:14550",
     )
     _common(p)
     _mission(p)
@@ -96,6 +119,7 @@ def _add_sim(sub: Any) -> None:
     p.add_argument(
         "--no-console", action="store_true", help="with --wire: plain text, no key console"
     )
+    _forward_options(p, " (with --wire)")
     p.add_argument(
         "--realtime",
         action="store_true",
@@ -120,6 +144,7 @@ def _add_fly(sub: Any) -> None:
     p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
     p.add_argument("--duration", type=float, default=None, help="land after this many s")
     p.add_argument("--no-console", action="store_true", help="plain text, no key console")
+    _forward_options(p)
     _live_option(p)
 
 

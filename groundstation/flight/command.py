@@ -11,7 +11,8 @@ from groundstation.config import Config, Mission
 from groundstation.console.panel import format_event
 from groundstation.console.style import styled_printer
 from groundstation.flight.ends import call_quietly
-from groundstation.flight.sequence import fly
+from groundstation.flight.forward import ForwardSpec, check_allow, parse_forward
+from groundstation.flight.sequence import flight_refusal, fly
 from groundstation.flight.setpoints import liftoff_mission
 from groundstation.logs.live import start_live
 from groundstation.logs.names import new_log_path
@@ -29,10 +30,17 @@ def run_fly_command(
 ) -> int:
     """`groundstation fly` (and the second half of `sim --wire`, `dry_run`: there a landing
     on a failsafe is a failed run, exit 1 with the reason on one line; `observers` such as
-    its `MissionKicks`)."""
+    its `MissionKicks`). A refused flight prints its reason alone on stderr and exits 1, a
+    flight that never started its loop prints no summary; `args.forward` and
+    `args.forward_allow` (already checked, `forward_options`) are the second stations."""
 
     from groundstation.summary import format_phases
 
+    refused = flight_refusal(config, mission)
+    if refused is not None:
+        print(f"refused: {refused}", file=sys.stderr)
+        return 1
+    forwards, allow = forward_options(args, config)
     log = new_log_path(args.log, config.recorder.directory, "fly")
     console = None
     if not getattr(args, "no_console", False) and sys.stdin.isatty() and sys.stdout.isatty():
@@ -56,6 +64,8 @@ def run_fly_command(
             max_duration=args.duration,
             observers=observers,
             live=live,
+            forwards=forwards,
+            forward_allow=allow,
         )
     finally:
         if console is not None:
@@ -64,6 +74,8 @@ def run_fly_command(
             live.close()
     if result is None:
         return 1
+    if result.log_path is None:  # refused or failed before the loop: its lines were its reason
+        return result.exit_code or 1
     if console is not None:  # the panel showed them; without it they were echoed as they came
         for e in result.events:
             echo(format_event(e))
@@ -84,7 +96,12 @@ def run_fly_command(
 
 
 def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
-    """`groundstation sim --wire`: `python -m sitl` as a child on loopback, then `fly` at it."""
+    """`groundstation sim --wire`: `python -m sitl` as a child on loopback, then `fly` at it
+    (a flight `fly` refuses is refused before the child starts)."""
+    refused = flight_refusal(config, mission)
+    if refused is not None:
+        print(f"refused: {refused}", file=sys.stderr)
+        return 1
     with SitlProcess(config) as sitl:
         ports = sitl.ports
         print(
@@ -97,6 +114,37 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
         return run_fly_command(
             wired, mission, args, ", over the wire", dry_run=True, observers=(kicks,)
         )
+
+
+class ForwardOptionError(ValueError):
+    """A ``--forward`` or ``--forward-allow`` the command refuses: the message names the
+    option, its value and the reason (one line)."""
+
+
+def forward_options(args: Any, config: Config) -> tuple[list[ForwardSpec], list[str]]:
+    """`args.forward` (``VEHICLE=udpout:HOST:PORT``, repeatable) and `args.forward_allow`
+    (message or MAV_CMD names) checked against `config`'s vehicles; ForwardOptionError."""
+    names = [v.name for v in config.vehicles]
+    specs = []
+    for text in getattr(args, "forward", None) or ():
+        try:
+            spec = parse_forward(text)
+        except ValueError as exc:
+            raise ForwardOptionError(f"--forward {text}: {exc}") from None
+        if spec.vehicle not in names:
+            raise ForwardOptionError(
+                f"--forward {text}: no vehicle {spec.vehicle!r} in the config ({', '.join(names)})"
+            )
+        specs.append(spec)
+    allow = []
+    for name in getattr(args, "forward_allow", None) or ():
+        try:
+            allow.append(check_allow(name))
+        except ValueError as exc:
+            raise ForwardOptionError(f"--forward-allow {name}: {exc}") from None
+    if allow and not specs:
+        raise ForwardOptionError(f"--forward-allow {allow[0]}: no --forward to allow it on")
+    return specs, allow
 
 
 class MissionKicks:

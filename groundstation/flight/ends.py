@@ -14,6 +14,7 @@ import numpy as np
 
 from groundstation.config import Config
 from groundstation.control.actuation import release_channels
+from groundstation.flight.forward import Forwarder, ForwardSpec
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.signals import RcCommand
 from mocap.frames import BodyPose, PoseFrame
@@ -208,23 +209,32 @@ def open_source(config: Config, clock: Callable[[], float]) -> Any:
     raise ValueError(f"mocap.source {m.source!r} cannot fly (use qualisys or udp)")
 
 
-def open_links(config: Config, clock: Callable[[], float]) -> list[MavlinkVehicleLink]:
-    """Both vehicles' links; when one cannot open, the ones already open are closed."""
+def open_links(
+    config: Config,
+    clock: Callable[[], float],
+    forwards: Sequence[ForwardSpec] = (),
+    forward_allow: Sequence[str] = (),
+) -> list[MavlinkVehicleLink]:
+    """Both vehicles' links, each with its `forwards` to second stations (what they send
+    filtered, `forward_allow` let through: groundstation/flight/forward.py); when one cannot
+    open, the ones already open are closed."""
     key = Path(config.gcs.signing_key_file) if config.gcs.signing_key_file else None
     links: list[MavlinkVehicleLink] = []
     try:
         for v in config.vehicles:
-            links.append(
-                MavlinkVehicleLink(
-                    v.link,
-                    v.sysid,
-                    gcs_sysid=config.gcs.sysid,
-                    baud=v.baud,
-                    signing_key_file=key,
-                    clock=clock,
-                    name=v.name,
-                )
+            link = MavlinkVehicleLink(
+                v.link,
+                v.sysid,
+                gcs_sysid=config.gcs.sysid,
+                baud=v.baud,
+                signing_key_file=key,
+                clock=clock,
+                name=v.name,
             )
+            links.append(link)
+            mine = [f for f in forwards if f.vehicle == v.name]
+            if mine:
+                link.attach_forwarder(Forwarder(mine, link.pass_on, forward_allow))
     except BaseException:
         for link in links:
             call_quietly(link.close)
@@ -235,23 +245,28 @@ def open_links(config: Config, clock: Callable[[], float]) -> list[MavlinkVehicl
 class LinkSink:
     """Sends each tick's overrides on both links, drains their telemetry, keeps heartbeats.
 
-    One poll(2) over every link's transport tells which links have telemetry queued; only
-    those are drained (a link without a file descriptor is always drained).
+    One poll(2) over every link's transport and every forward's port tells which have
+    something queued; only those are drained (a link without a file descriptor is always
+    polled, its forwards with it).
     """
 
     def __init__(self, links: Sequence[MavlinkVehicleLink]) -> None:
         self.links = list(links)
         self._release = release_channels()
         self._poller = select.poll()
-        self._by_fd: dict[int, MavlinkVehicleLink] = {}
+        self._by_fd: dict[int, Callable[[int], None]] = {}
         self._no_fd: list[MavlinkVehicleLink] = []
         for link in self.links:
             fd = link.fileno()
             if fd is None:
                 self._no_fd.append(link)
-            else:
-                self._poller.register(fd, select.POLLIN)
-                self._by_fd[fd] = link
+                continue
+            self._by_fd[fd] = _drain_link(link)
+            forwarder = link.forwarder()
+            if forwarder is not None:
+                self._by_fd.update(dict.fromkeys(forwarder.fds(), forwarder.drain))
+        for fd in self._by_fd:
+            self._poller.register(fd, select.POLLIN)
 
     def send(self, commands: Sequence[RcCommand]) -> None:
         release = self._release
@@ -264,11 +279,16 @@ class LinkSink:
 
     def service(self) -> None:
         for fd, _ in self._poller.poll(0):
-            self._by_fd[fd].drain()
+            self._by_fd[fd](fd)
         for link in self._no_fd:
             link.poll()
         for link in self.links:
             link.send_heartbeat_if_due()
+
+
+def _drain_link(link: MavlinkVehicleLink) -> Callable[[int], None]:
+    """`link.drain` as the sink calls a readable descriptor's reader (with the descriptor)."""
+    return lambda _fd: link.drain()
 
 
 def call_quietly(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:

@@ -32,6 +32,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from groundstation.flight.forward import Forwarder
 from groundstation.signals import direct_init
 from sitl.protocol.frames import MessageFrames
 from sitl.protocol.signing import SignedMAVLink
@@ -171,6 +172,7 @@ class MavlinkVehicleLink:
         if signing_key_file is not None:
             key = read_signing_key(signing_key_file)
             self._conn.setup_signing(key, sign_outgoing=True, link_id=target_sysid & 0xFF)
+        self._signed = signing_key_file is not None
         self._fd = getattr(self._conn, "fd", None)
         # `poll` asks the kernel first (one poll(2), no exception) whether anything arrived
         self._readable: Callable[[int], list[tuple[int, int]]] | None = None
@@ -189,6 +191,9 @@ class MavlinkVehicleLink:
             # udpout: what mavudp.write does for it (sendto the resolved address on the same
             # socket) without its per-call checks; an error is counted, not dropped unseen
             write = functools.partial(_sendto, self._conn.port.sendto, self._peer)
+        self._write = write
+        self._forwarder: Forwarder | None = None
+        self._relay: Callable[[bytearray], None] | None = None
         # RC_CHANNELS_OVERRIDE frames packed from pymavlink's definitions on this link's
         # sequence numbers and signing state (`sitl.protocol.frames`: pymavlink's bytes at a
         # fraction of its per-message cost); every other message goes through pymavlink.
@@ -227,7 +232,10 @@ class MavlinkVehicleLink:
         return self._fd
 
     def poll(self, max_reads: int = 32) -> None:
-        """Drain what has arrived (non-blocking, at most `max_reads` reads) and update health."""
+        """Drain what has arrived (non-blocking, at most `max_reads` reads) and update health;
+        the forwards' stations too (`attach_forwarder`)."""
+        if self._forwarder is not None:
+            self._forwarder.poll()
         readable = self._readable
         if readable is not None and not readable(0):
             return  # nothing queued (the common tick): one system call
@@ -282,6 +290,8 @@ class MavlinkVehicleLink:
         if m.get_srcSystem() != self.target_sysid:
             self._other_sysid += 1
             return
+        if self._relay is not None:
+            self._relay(m.get_msgbuf())  # to the second stations, as received
         comp = m.get_srcComponent()
         seq = m.get_seq()
         last = self._last_seq.get(comp)
@@ -543,6 +553,30 @@ class MavlinkVehicleLink:
             return []
         return [i for i in range(self._param_count) if i not in self._param_indices]
 
+    # --- forwarding to a second station ----------------------------------------------------
+    def attach_forwarder(self, forwarder: Forwarder) -> None:
+        """Relay every message accepted from the vehicle through `forwarder`; `poll` drains
+        its stations (and `close` closes it). The messages it lets pass come to `pass_on`."""
+        self._forwarder = forwarder
+        self._relay = forwarder.relay
+
+    def forwarder(self) -> Forwarder | None:
+        """The attached `Forwarder`, or None."""
+        return self._forwarder
+
+    def forward_counters(self) -> dict[str, Any] | None:
+        """The forwards' counts (`Forwarder.counters`), None without forwards."""
+        return None if self._forwarder is None else self._forwarder.counters()
+
+    def pass_on(self, m: mavlink2.MAVLink_message) -> None:
+        """A second station's message to the vehicle: its bytes as received, or re-packed
+        on this link's sequence and signed when the link signs (the vehicle drops unsigned
+        messages then)."""
+        if self._signed:
+            self._send(self._mav.send, m)
+        else:
+            self._send(self._write, bytes(m.get_msgbuf()))
+
     # --- state ------------------------------------------------------------------------------
     def status_texts(self) -> tuple[int, tuple[str, ...]]:
         """(STATUSTEXT messages received so far, the newest few: arming refusals, failsafe
@@ -579,5 +613,8 @@ class MavlinkVehicleLink:
         return h
 
     def close(self) -> None:
-        """Close the transport (does not release the RC channels: call `release_rc` first)."""
+        """Close the transport and the forwards (does not release the RC channels: call
+        `release_rc` first)."""
+        if self._forwarder is not None:
+            self._forwarder.close()
         self._conn.close()

@@ -22,6 +22,7 @@ from groundstation.flight.arming import ArmTiming, RcStreamer, arm_all, disarm_a
 from groundstation.flight.assemble import PreparedFlight, assemble_flight, prepare_flight
 from groundstation.flight.ends import call_quietly, open_links, open_source
 from groundstation.flight.failsafe import Event, VehicleLimits
+from groundstation.flight.forward import ForwardSpec
 from groundstation.flight.links import LinkError, MavlinkVehicleLink
 from groundstation.flight.params import (
     check_params,
@@ -33,7 +34,7 @@ from groundstation.flight.params import (
 from groundstation.flight.setpoints import liftoff_mission
 from groundstation.logs.recorder import RecordingStopped
 from groundstation.loop import Tick, WallClock
-from groundstation.pipeline import arducopter_params
+from groundstation.pipeline import arducopter_params, check_mission
 from groundstation.summary import PhaseSummary
 from mocap.frames import PoseFrame
 from mocap.geometry import body_axis, quat_axis
@@ -188,6 +189,20 @@ class FlightResult:
     recording_stopped: RecordingStopped | None = None  # a write error stopped the log
 
 
+def flight_refusal(config: Config, mission: Mission) -> str | None:
+    """Why `fly` refuses this config and mission before opening anything, or None."""
+    if config.controller.type != "pid":
+        return (
+            "fly has a lift-off and landing sequence for the PID law (43) only; "
+            "the admittance law is simulation-only for now (docs/tognon.md)"
+        )
+    try:
+        check_mission(config, mission)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 def fly(
     config: Config,
     mission: Mission,
@@ -199,14 +214,16 @@ def fly(
     max_duration: float | None = None,
     observers: Sequence[Callable[[Tick], None]] = (),
     live: Any = None,
+    forwards: Sequence[ForwardSpec] = (),
+    forward_allow: Sequence[str] = (),
 ) -> FlightResult:
     """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted).
-    `live`: a `LiveServer` the log is teed into (the live Foxglove view)."""
-    if config.controller.type != "pid":
-        echo(
-            "refused: fly has a lift-off and landing sequence for the PID law (43) only; "
-            "the admittance law is simulation-only for now (docs/tognon.md)"
-        )
+    `live`: a `LiveServer` the log is teed into (the live Foxglove view). `forwards`: second
+    stations each vehicle's telemetry is relayed to (`forward_allow`: what they may command,
+    groundstation/flight/forward.py)."""
+    refused = flight_refusal(config, mission)
+    if refused is not None:
+        echo(f"refused: {refused}")
         return FlightResult(1, [])
     try:  # before any link opens (`prepare_flight`)
         prepared = prepare_flight(config, mission)
@@ -219,7 +236,7 @@ def fly(
     raw_source = None
     try:
         try:
-            links = open_links(config, clock.now)
+            links = open_links(config, clock.now, forwards, forward_allow)
             raw_source = open_source(config, clock.now)
         except (OSError, ValueError, LinkError) as exc:
             echo(f"cannot open the {'mocap source' if links else 'vehicle links'}: {exc}")

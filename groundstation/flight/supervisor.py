@@ -136,6 +136,7 @@ class FlightSupervisor:
                     "io_errors": h.io_errors,
                     "foreign_datagrams": h.foreign_datagrams,
                     "other_sysid": h.other_sysid,
+                    **_forward_record(link),
                 },
                 "groundstation.LinkHealth",
             )
@@ -252,3 +253,10 @@ def _tilt(attitude: Sequence[float]) -> float:
     against the vertical, cos(tilt) = cos(roll) cos(pitch)."""
     c = math.cos(attitude[0]) * math.cos(attitude[1])
     return math.acos(max(-1.0, min(1.0, c)))
+
+
+def _forward_record(link: MavlinkVehicleLink) -> dict[str, Any]:
+    """The link's forwards' counters as the ``/link/<name>`` record's ``forward`` (none
+    without forwards)."""
+    counters = link.forward_counters()
+    return {} if counters is None else {"forward": counters}

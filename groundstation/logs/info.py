@@ -34,6 +34,7 @@ _LINK_COUNTERS = (
     "foreign_datagrams",
     "other_sysid",
 )
+_FORWARD_COUNTERS = ("sent", "received", "passed", "malformed", "foreign", "io_errors")
 
 
 def _get(tree: Mapping, dotted: str) -> Any:
@@ -163,7 +164,20 @@ def _counter_lines(health: Mapping | None, links: Mapping[str, Mapping]) -> list
         counts = [f"{k} {rec[k]}" for k in _LINK_COUNTERS if k in rec]
         if counts:
             out.append(f"link {name}: {', '.join(counts)}")
+        fwd = rec.get("forward")
+        if isinstance(fwd, Mapping):
+            out.append(_forward_line(name, fwd))
     return out
+
+
+def _forward_line(name: str, fwd: Mapping[str, Any]) -> str:
+    """The forwards' counters of one vehicle (the ``/link/<name>`` record's ``forward``)."""
+    counts = ", ".join(f"{k} {fwd[k]}" for k in _FORWARD_COUNTERS if k in fwd)
+    refused = fwd.get("refused", {})
+    return (
+        f"  forward {name} to {', '.join(fwd.get('endpoints', []))}: {counts}; "
+        f"refused: {_pairs(refused) if isinstance(refused, Mapping) else refused}"
+    )
 
 
 def _pairs(d: Mapping[str, Any]) -> str:

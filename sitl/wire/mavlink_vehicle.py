@@ -69,6 +69,10 @@ _PARAM_TYPE_IDS = {
     "INT32": mavlink2.MAV_PARAM_TYPE_INT32,
     "REAL32": mavlink2.MAV_PARAM_TYPE_REAL32,
 }
+# Messages that command the vehicle (counted when they come from another system than the GCS).
+_COMMANDING = frozenset(
+    {"RC_CHANNELS_OVERRIDE", "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET"}
+)
 _PARAMS_PER_SERVICE = 32  # PARAM_REQUEST_LIST answers go out this many per service() call
 _SIGNING_EPOCH = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing epoch
 # REQUEST_DATA_STREAM stream ids -> the streamed messages this vehicle has (ArduPilot groups).
@@ -130,6 +134,9 @@ class VehicleCounters:
     rc_wrong_sysid: overrides ignored because the sender was not SYSID_MYGCS.
     unsigned_rejected / bad_signature_rejected: with signing on, messages dropped.
     bad_data: undecodable bytes (bad CRC, bad prefix).
+    other_sysid: accepted messages from a system other than SYSID_MYGCS (a second station).
+    other_sysid_commands: of those, the ones that command (RC_CHANNELS_OVERRIDE,
+    COMMAND_LONG / COMMAND_INT, SET_MODE, PARAM_SET), whether the firmware acts on them or not.
     """
 
     received: int
@@ -138,6 +145,8 @@ class VehicleCounters:
     unsigned_rejected: int
     bad_signature_rejected: int
     bad_data: int
+    other_sysid: int = 0
+    other_sysid_commands: int = 0
 
 
 class _LastPeer:
@@ -234,6 +243,8 @@ class SimArduCopter:
         self._n_rc = 0
         self._n_wrong_sysid = 0
         self._n_bad_data = 0
+        self._n_other = 0
+        self._n_other_commands = 0
         self._heartbeat_interval = 1.0
         self._pilot_mode: str | None = None  # a mode switch to apply in the next service()
         self._sag: tuple[float, float] = (0.0, -math.inf)  # (V, until s): the pack reads V
@@ -296,6 +307,8 @@ class SimArduCopter:
             unsigned_rejected=s.reject_count - s.badsig_count,
             bad_signature_rejected=s.badsig_count,
             bad_data=self._n_bad_data,
+            other_sysid=self._n_other,
+            other_sysid_commands=self._n_other_commands,
         )
 
     def set_state(
@@ -377,6 +390,9 @@ class SimArduCopter:
                 self._n_bad_data += 1
             return
         self._n_received += 1
+        if msg.get_srcSystem() != self.gcs_sysid:
+            self._n_other += 1
+            self._n_other_commands += mtype in _COMMANDING
         target = getattr(msg, "target_system", None)
         if target not in (None, 0, self.sysid):
             return  # addressed to another system
