@@ -5,8 +5,6 @@ disarmed and never hears a command from it."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
 import time
 
@@ -15,6 +13,7 @@ import pytest
 from groundstation.flight.forward import Forwarder, ForwardSpec
 from groundstation.flight.links import MavlinkVehicleLink
 from sitl.wire.mavlink_vehicle import SimArduCopter
+from tests.support.mavproxy import start_mavproxy
 
 pytestmark = pytest.mark.interop
 
@@ -38,17 +37,12 @@ def test_mavproxy_on_the_forward_sees_the_vehicle_and_cannot_arm_it(tmp_path) ->
 
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
-    args = [sys.executable, "-m", "MAVProxy.mavproxy"]
-    args += [f"--master=udpout:127.0.0.1:{port}", "--source-system=254", "--mav20"]
-    args += ["--non-interactive", "--default-modules=arm,mode,cmdlong,rc,param"]
-    args += ["--cmd=rc 3 1000; arm throttle", f"--state-basedir={tmp_path}"]
-    proc = subprocess.Popen(
-        args,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        stdin=subprocess.DEVNULL,
-        text=True,
-        cwd=tmp_path,
+    proc = start_mavproxy(
+        f"udpout:127.0.0.1:{port}",
+        254,
+        "arm,mode,cmdlong,rc,param",
+        "rc 3 1000; arm throttle",
+        tmp_path,
     )
     try:
         end = time.monotonic() + 30.0

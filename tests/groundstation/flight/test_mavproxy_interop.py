@@ -5,14 +5,13 @@ throttle-low override first ("Arm: RC not found" otherwise)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
 import time
 
 import pytest
 
 from sitl.wire.mavlink_vehicle import SimArduCopter
+from tests.support.mavproxy import start_mavproxy
 
 pytestmark = pytest.mark.interop
 
@@ -29,18 +28,12 @@ def test_mavproxy_sees_the_heartbeat_and_arms_the_vehicle(tmp_path):
 
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
-    args = [sys.executable, "-m", "MAVProxy.mavproxy"]
-    args += [f"--master=udpout:127.0.0.1:{sim.address[1]}", "--source-system=255", "--mav20"]
-    args += ["--non-interactive", "--default-modules=arm,mode,cmdlong,rc"]
-    args += ["--cmd=rc 3 1000; arm throttle"]
-    args += [f"--state-basedir={tmp_path}"]
-    proc = subprocess.Popen(
-        args,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        stdin=subprocess.DEVNULL,
-        text=True,
-        cwd=tmp_path,
+    proc = start_mavproxy(
+        f"udpout:127.0.0.1:{sim.address[1]}",
+        255,
+        "arm,mode,cmdlong,rc",
+        "rc 3 1000; arm throttle",
+        tmp_path,
     )
     try:
         end = time.monotonic() + 30.0
