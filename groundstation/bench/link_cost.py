@@ -1,10 +1,14 @@
 """`groundstation bench`: the links to ``python -m sitl``'s simulated ArduCopters, and the
-link work per tick for both vehicles (2 x send_rc + 2 x poll)."""
+link work per tick for both vehicles (2 x send_rc + 2 x poll), plain, signed and forwarding
+each vehicle's telemetry to a second station (`groundstation.flight.forward`), and the
+forward's relay per message."""
 
 from __future__ import annotations
 
+import socket
 import tempfile
 import time
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -12,10 +16,11 @@ import numpy as np
 
 from groundstation.bench.table import Aim, Row
 from groundstation.config import Config
+from groundstation.flight.forward import Forwarder, ForwardSpec
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.sim.sitl_process import LOOPBACK, SitlPorts, SitlProcess
 
-__all__ = ["link_rows", "link_tick_cost", "sitl_links"]
+__all__ = ["link_rows", "link_tick_cost", "relay_cost", "sitl_links"]
 
 _SIGNING_KEY = bytes(range(7, 39))
 
@@ -41,14 +46,27 @@ def sitl_links(config: Config, ports: SitlPorts, key_file: Path | None = None) -
     return links
 
 
+def _station(stack: ExitStack) -> int:
+    """A second station's UDP port on loopback (it receives, never reads: the forwards' cost
+    is the ground station's alone); closed with `stack`."""
+    sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+    sock.bind(("127.0.0.1", 0))
+    return int(sock.getsockname()[1])
+
+
 def link_tick_cost(
-    config: Config, ticks: int = 1000, rate_hz: float | None = 100.0, signed: bool = False
+    config: Config,
+    ticks: int = 1000,
+    rate_hz: float | None = 100.0,
+    signed: bool = False,
+    forward: bool = False,
 ) -> dict[str, float]:
     """us per tick of the link work for both vehicles (`LinkSink.send`: 2 x send_rc of the
     flight's 18 channels + 2 x poll, heartbeats when due) against two simulated ArduCopters in
     a child process streaming what the links request, over `ticks` ticks at `rate_hz` (None:
-    back to back). Returns p50_us, p90_us, p99_us, max_us and messages_received."""
-    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+    back to back); `forward`: each link also relays to a second station on loopback (its port
+    polled too). Returns p50_us, p90_us, p99_us, max_us, mean_us, messages_received."""
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp, ExitStack() as stations:
         key_file = None
         if signed:
             key_file = Path(tmp) / "signing.key"
@@ -58,6 +76,10 @@ def link_tick_cost(
         )
         with SitlProcess(config, args) as sitl:
             links = sitl_links(config, sitl.ports, key_file)
+            if forward:
+                for link in links:
+                    spec = ForwardSpec(link.name, "udpout", LOOPBACK, _station(stations))
+                    link.attach_forwarder(Forwarder([spec], link.pass_on))
             try:
                 costs = _send_ticks(links, ticks, rate_hz)
                 received = sum(link.health().packets_received for link in links)
@@ -71,8 +93,29 @@ def link_tick_cost(
         "p90_us": float(np.percentile(us, 90)),
         "p99_us": float(np.percentile(us, 99)),
         "max_us": float(us.max()),
+        "mean_us": float(us.mean()),
         "messages_received": float(received),
     }
+
+
+def relay_cost(messages: int = 20000) -> float:
+    """us per message of `Forwarder.relay` (one ATTITUDE, as received, to one station on
+    loopback): what forwarding adds for each message a vehicle sends."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    vehicle = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    buf = bytearray(vehicle.attitude_encode(0, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(vehicle))
+    with ExitStack() as stack:
+        fwd = Forwarder([ForwardSpec("uav1", "udpout", LOOPBACK, _station(stack))], print)
+        try:
+            relay = fwd.relay
+            t0 = time.perf_counter()
+            for _ in range(messages):
+                relay(buf)
+            dt = time.perf_counter() - t0
+        finally:
+            fwd.close()
+    return dt / messages * 1e6
 
 
 def _send_ticks(links: list[Any], ticks: int, rate_hz: float | None) -> np.ndarray:
@@ -97,10 +140,13 @@ def _send_ticks(links: list[Any], ticks: int, rate_hz: float | None) -> np.ndarr
 
 
 def link_rows(config: Config, ticks: int, aims: list[Aim]) -> list[Row]:
-    """The link work per tick at 100 Hz, plain and signed (its aim appended to `aims`)."""
+    """The link work per tick at 100 Hz, plain, signed and forwarding (its aim appended to
+    `aims`), and the forward's relay per message."""
     rows = []
+    plain: dict[str, float] = {}
     for signed in (False, True):
         c = link_tick_cost(config, ticks=ticks, rate_hz=100.0, signed=signed)
+        plain = plain or c
         if not signed:
             aims.append(Aim("link work per tick p50, both vehicles", c["p50_us"], "us", "<", 60))
         rows.append(
@@ -113,4 +159,22 @@ def link_rows(config: Config, ticks: int, aims: list[Aim]) -> list[Row]:
                 + " (aim: < 60 us)",
             )
         )
+    c = link_tick_cost(config, ticks=ticks, rate_hz=100.0, forward=True)
+    rows.append(
+        (
+            "link work per tick, forwarding: p50 / p99 / mean",
+            f"{c['p50_us']:.0f} / {c['p99_us']:.0f} / {c['mean_us']:.1f}",
+            "us",
+            "as the plain row, each vehicle also relayed to a second station on loopback "
+            f"(plain mean {plain['mean_us']:.1f} us)",
+        )
+    )
+    rows.append(
+        (
+            "forward relay per message",
+            f"{relay_cost():.2f}",
+            "us",
+            "Forwarder.relay: one message as received to one station (loopback sendto)",
+        )
+    )
     return rows

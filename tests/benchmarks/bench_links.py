@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from groundstation.bench.link_cost import link_tick_cost
+from groundstation.bench.link_cost import link_tick_cost, relay_cost
 from groundstation.config import Config, load_config
 from groundstation.sim.sitl_process import LOOPBACK, SitlProcess
 
@@ -73,6 +73,12 @@ def report() -> str:
             f"p90 {r['p90_us']:.1f} us, p99 {r['p99_us']:.1f} us, max {r['max_us']:.1f} us "
             f"({r['messages_received']:.0f} messages received)"
         )
+    r = link_tick_cost(config, 1000, rate_hz=100.0, forward=True)
+    lines.append(
+        f"  unsigned, 100 Hz, each vehicle forwarded to a second station: median "
+        f"{r['p50_us']:.1f} us, p99 {r['p99_us']:.1f} us, mean {r['mean_us']:.1f} us; "
+        f"relay {relay_cost():.2f} us per message"
+    )
     for rate in (100.0, None):
         how = "100 Hz" if rate else "back to back"
         lines.append(
