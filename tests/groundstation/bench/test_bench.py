@@ -75,6 +75,8 @@ def test_bench_table(paper) -> None:
         "fast simulation RTF, with log",
         "link work per tick: p50 / p99",
         "link work per tick, signed: p50 / p99",
+        "link work per tick, forwarding: p50 / p99 / mean",
+        "forward relay per message",
         "mocap decode per frame, QTM",
         "mocap receive+decode per frame, UDP",
         "replay speed",
