@@ -134,10 +134,12 @@ class _Port:
     """One forward's non-blocking UDP socket and the station it talks to."""
 
     def __init__(self, spec: ForwardSpec) -> None:
+        """OSError naming the forward (``--forward uav1=udpin:...: Address already in use``)
+        when its host does not resolve or its port cannot be bound."""
         self.spec = spec
-        addr = (socket.gethostbyname(spec.host), spec.port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
+            addr = (socket.gethostbyname(spec.host), spec.port)
             self.sock.setblocking(False)
             if spec.scheme == "udpin":
                 self.sock.bind(addr)
@@ -147,9 +149,10 @@ class _Port:
                 self.sock.bind(("0.0.0.0", 0))  # the station answers to this port
                 self.peer = addr
                 self.fixed = True
-        except OSError:
+        except OSError as exc:
             self.sock.close()
-            raise
+            reason = exc.strerror or str(exc)
+            raise OSError(f"--forward {spec.vehicle}={spec.url}: {reason}") from None
         self.sendto = self.sock.sendto
 
 

@@ -14,6 +14,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from groundstation.config import load_config
 from groundstation.flight.command import ForwardOptionError, forward_options
 from groundstation.flight.forward import Forwarder, ForwardSpec, check_allow, parse_forward
+from groundstation.flight.links import MavlinkVehicleLink
+from sitl.wire.mavlink_vehicle import SimArduCopter
 
 
 def _station(sysid: int = 254) -> tuple[socket.socket, mavlink2.MAVLink]:
@@ -184,4 +186,70 @@ def test_udpin_answers_the_station_that_spoke() -> None:
         assert station.recvfrom(16)[0] == b"\xfe\x01"
     finally:
         fwd.close()
+        station.close()
+
+
+def test_a_port_that_cannot_open_names_the_forward() -> None:
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    port = taken.getsockname()[1]
+    try:
+        with pytest.raises(OSError, match=rf"^--forward uav1=udpin:127.0.0.1:{port}: "):
+            Forwarder([ForwardSpec("uav1", "udpin", "127.0.0.1", port)], lambda m: None)
+    finally:
+        taken.close()
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_a_link_relays_its_vehicle_and_passes_on_reads(signed, tmp_path) -> None:
+    """On a real link to a simulated vehicle: the vehicle's heartbeat reaches the station with
+    the vehicle's sysid, the station's PARAM_REQUEST_READ reaches the vehicle (as received, or
+    re-packed and signed when the link signs: the vehicle drops unsigned messages then) and
+    its answer comes back; the station's arm command never reaches it."""
+    key = bytes(range(32))
+    sim = SimArduCopter(1, ("127.0.0.1", 0), signing_key=key if signed else None)
+    key_file = tmp_path / "key"
+    key_file.write_bytes(key)
+    link = MavlinkVehicleLink(
+        f"udpout:127.0.0.1:{sim.address[1]}", 1, signing_key_file=key_file if signed else None
+    )
+    station, smav = _station()
+    link.attach_forwarder(
+        Forwarder(
+            [ForwardSpec("uav1", "udpout", "127.0.0.1", station.getsockname()[1])], link.pass_on
+        )
+    )
+    station.settimeout(0.01)
+    got: list[mavlink2.MAVLink_message] = []
+
+    def step() -> None:
+        sim.service()
+        link.send_heartbeat_if_due()
+        link.poll()
+        try:
+            data, ours = station.recvfrom(4096)
+        except TimeoutError:
+            return
+        got.extend(smav.parse_buffer(data) or [])
+        if not any(m.get_type() == "PARAM_VALUE" for m in got):
+            arm = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+            station.sendto(smav.command_long_encode(1, 1, arm, 0, 1, *[0] * 6).pack(smav), ours)
+            read = smav.param_request_read_encode(1, 1, b"SYSID_MYGCS", -1)
+            station.sendto(read.pack(smav), ours)
+
+    try:
+        _wait(lambda: (step(), {"HEARTBEAT", "PARAM_VALUE"} <= {m.get_type() for m in got})[1], 5)
+        types = {m.get_type() for m in got}
+        assert "HEARTBEAT" in types and "PARAM_VALUE" in types, types
+        assert {m.get_srcSystem() for m in got} == {1}
+        assert "COMMAND_ACK" not in types and not sim.armed
+        c = link.forward_counters()
+        assert c is not None and c["refused"]["MAV_CMD_COMPONENT_ARM_DISARM"] >= 1
+        counters = sim.counters()
+        assert counters.other_sysid_commands == 0
+        # as received: the vehicle saw the station's sysid; signed: ours (re-packed)
+        assert (counters.other_sysid > 0) is not signed
+    finally:
+        link.close()
+        sim.close()
         station.close()
