@@ -236,7 +236,7 @@ class Forwarder:
     def _datagram(self, data: bytes) -> None:
         try:
             msgs = self._parser.parse_buffer(data) or []
-            whole = self._parser.buf_len() == 0 and msgs
+            whole = bool(msgs) and self._parser.buf_len() == 0
         except Exception:  # pymavlink raises on some malformed input even when robust
             msgs, whole = [], False
         if not whole or any(m.get_type() == "BAD_DATA" for m in msgs):

@@ -241,6 +241,10 @@ def fly(
         except (OSError, ValueError, LinkError) as exc:
             echo(f"cannot open the {'mocap source' if links else 'vehicle links'}: {exc}")
             return FlightResult(1, [])
+        for f in forwards:
+            echo(f"forwarding {f.vehicle} to {f.url}: its reads pass, its commands are refused")
+        if forward_allow:
+            echo(f"allowed from the forwards anyway: {', '.join(forward_allow)}")
         echo("waiting for both vehicles' heartbeats ...")
         for link in links:
             if not link.wait_heartbeat(timeout=10.0):

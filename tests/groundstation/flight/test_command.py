@@ -39,3 +39,9 @@ def test_a_bad_forward_is_refused_on_one_line(extra, reason, capsys) -> None:
     out, err = capsys.readouterr()
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith("sim: --forward") and reason in err
+
+
+def test_forward_without_wire_is_refused(capsys) -> None:
+    assert main(["sim", "--forward", "uav1=udpout:127.0.0.1:14550"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == "sim: --forward needs --wire (the fast simulation has no MAVLink)\n"
