@@ -556,7 +556,7 @@ class MavlinkVehicleLink:
     # --- forwarding to a second station ----------------------------------------------------
     def attach_forwarder(self, forwarder: Forwarder) -> None:
         """Relay every message accepted from the vehicle through `forwarder`; `poll` drains
-        its stations (and `close` closes it). The messages it lets pass come to `pass_on`."""
+        its stations (and `close` closes it). Build it with `pass_on` as its `to_vehicle`."""
         self._forwarder = forwarder
         self._relay = forwarder.relay
 
