@@ -312,6 +312,8 @@ class MavlinkVehicleLink:
         elif mtype == "ATTITUDE":
             self._attitude = (m.roll, m.pitch, m.yaw)
         elif mtype == "COMMAND_ACK":
+            if m.target_system not in (0, self._mav.srcSystem):
+                return  # a second station's answer (`attach_forwarder`), relayed to it
             self._acks.append((m.command, m.result))
             self._last_ack[m.command] = m.result
         elif mtype == "PARAM_VALUE":

@@ -136,7 +136,8 @@ class VehicleCounters:
     bad_data: undecodable bytes (bad CRC, bad prefix).
     other_sysid: accepted messages from a system other than SYSID_MYGCS (a second station).
     other_sysid_commands: of those, the ones that command (RC_CHANNELS_OVERRIDE,
-    COMMAND_LONG / COMMAND_INT, SET_MODE, PARAM_SET), whether the firmware acts on them or not.
+    COMMAND_LONG / COMMAND_INT but MAV_CMD_REQUEST_MESSAGE, SET_MODE, PARAM_SET), whether the
+    firmware acts on them or not.
     """
 
     received: int
@@ -392,7 +393,9 @@ class SimArduCopter:
         self._n_received += 1
         if msg.get_srcSystem() != self.gcs_sysid:
             self._n_other += 1
-            self._n_other_commands += mtype in _COMMANDING
+            self._n_other_commands += mtype in _COMMANDING and not (
+                mtype == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE
+            )
         target = getattr(msg, "target_system", None)
         if target not in (None, 0, self.sysid):
             return  # addressed to another system

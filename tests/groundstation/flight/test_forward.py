@@ -221,6 +221,7 @@ def test_a_link_relays_its_vehicle_and_passes_on_reads(signed, tmp_path) -> None
     )
     station.settimeout(0.01)
     got: list[mavlink2.MAVLink_message] = []
+    request, attitude = mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_ATTITUDE
 
     def step() -> None:
         sim.service()
@@ -236,13 +237,19 @@ def test_a_link_relays_its_vehicle_and_passes_on_reads(signed, tmp_path) -> None
             station.sendto(smav.command_long_encode(1, 1, arm, 0, 1, *[0] * 6).pack(smav), ours)
             read = smav.param_request_read_encode(1, 1, b"SYSID_MYGCS", -1)
             station.sendto(read.pack(smav), ours)
+            ask = smav.command_long_encode(1, 1, request, 0, attitude, *[0] * 6)
+            station.sendto(ask.pack(smav), ours)
 
     try:
-        _wait(lambda: (step(), {"HEARTBEAT", "PARAM_VALUE"} <= {m.get_type() for m in got})[1], 5)
+        wanted = {"HEARTBEAT", "PARAM_VALUE", "COMMAND_ACK"}
+        _wait(lambda: (step(), wanted <= {m.get_type() for m in got})[1], 5)
         types = {m.get_type() for m in got}
-        assert "HEARTBEAT" in types and "PARAM_VALUE" in types, types
+        assert wanted <= types, types
         assert {m.get_srcSystem() for m in got} == {1}
-        assert "COMMAND_ACK" not in types and not sim.armed
+        acks = {m.command for m in got if m.get_type() == "COMMAND_ACK"}
+        assert acks == {request} and not sim.armed  # the request passed, the arm did not
+        # the station's ack is the station's: the link's own command waits never see it
+        assert (link.ack(request) is None) is not signed
         c = link.forward_counters()
         assert c is not None and c["refused"]["MAV_CMD_COMPONENT_ARM_DISARM"] >= 1
         counters = sim.counters()
