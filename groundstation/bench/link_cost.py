@@ -20,7 +20,14 @@ from groundstation.flight.forward import Forwarder, ForwardSpec
 from groundstation.flight.links import MavlinkVehicleLink
 from groundstation.sim.sitl_process import LOOPBACK, SitlPorts, SitlProcess
 
-__all__ = ["link_rows", "link_tick_cost", "relay_cost", "sitl_links"]
+__all__ = [
+    "attach_stations",
+    "link_rows",
+    "link_tick_cost",
+    "relay_cost",
+    "sitl_links",
+    "station_port",
+]
 
 _SIGNING_KEY = bytes(range(7, 39))
 
@@ -46,12 +53,19 @@ def sitl_links(config: Config, ports: SitlPorts, key_file: Path | None = None) -
     return links
 
 
-def _station(stack: ExitStack) -> int:
+def station_port(stack: ExitStack) -> int:
     """A second station's UDP port on loopback (it receives, never reads: the forwards' cost
     is the ground station's alone); closed with `stack`."""
     sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
     sock.bind(("127.0.0.1", 0))
     return int(sock.getsockname()[1])
+
+
+def attach_stations(links: list[Any], stack: ExitStack) -> None:
+    """Each link forwarded (`Forwarder`, ``udpout:``) to its own `station_port`."""
+    for link in links:
+        spec = ForwardSpec(link.name, "udpout", LOOPBACK, station_port(stack))
+        link.attach_forwarder(Forwarder([spec], link.pass_on))
 
 
 def link_tick_cost(
@@ -77,9 +91,7 @@ def link_tick_cost(
         with SitlProcess(config, args) as sitl:
             links = sitl_links(config, sitl.ports, key_file)
             if forward:
-                for link in links:
-                    spec = ForwardSpec(link.name, "udpout", LOOPBACK, _station(stations))
-                    link.attach_forwarder(Forwarder([spec], link.pass_on))
+                attach_stations(links, stations)
             try:
                 costs = _send_ticks(links, ticks, rate_hz)
                 received = sum(link.health().packets_received for link in links)
@@ -106,7 +118,7 @@ def relay_cost(messages: int = 20000) -> float:
     vehicle = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     buf = bytearray(vehicle.attitude_encode(0, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(vehicle))
     with ExitStack() as stack:
-        fwd = Forwarder([ForwardSpec("uav1", "udpout", LOOPBACK, _station(stack))], print)
+        fwd = Forwarder([ForwardSpec("uav1", "udpout", LOOPBACK, station_port(stack))], print)
         try:
             relay = fwd.relay
             t0 = time.perf_counter()

@@ -21,19 +21,27 @@ import math
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from groundstation.bench.link_cost import sitl_links
+from groundstation.bench.link_cost import attach_stations, sitl_links
 from groundstation.bench.table import Row, format_rows
 from groundstation.config import Config, Mission, MissionTarget, with_overrides
 from groundstation.loop import Loop
 from groundstation.sim.sitl_process import LOOPBACK, SitlProcess
 
-__all__ = ["LoopWireResult", "format_loop_wire", "hold_mission", "loop_rows", "measure_loop_wire"]
+__all__ = [
+    "LoopWireResult",
+    "format_loop_wire",
+    "forward_rows",
+    "hold_mission",
+    "loop_rows",
+    "measure_loop_wire",
+]
 
 
 @dataclass(frozen=True)
@@ -159,12 +167,14 @@ def measure_loop_wire(
     log_dir: Path | None = None,
     live: Any = None,
     instrument: Callable[[Loop], Loop] | None = None,
+    forward: bool = False,
 ) -> LoopWireResult:
     """The flight's loop against ``python -m sitl`` at `rate_hz` for `duration` s (after
     `warmup` s not counted). See the module docstring; `log_dir`: where the threaded
     recorder writes (default: a temporary folder, removed); `live`: a `LiveServer` the
     recorder tees into; `instrument`: the loop as it will run, returned as it should
-    (tests/benchmarks/bench_tick_stages.py times each stage)."""
+    (tests/benchmarks/bench_tick_stages.py times each stage); `forward`: each vehicle also
+    forwarded to a second station on loopback (`--forward`)."""
     from groundstation.flight.assemble import assemble_flight, prepare_flight
     from mocap.qualisys import QualisysSource
 
@@ -175,8 +185,11 @@ def measure_loop_wire(
     with (
         tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp,
         SitlProcess(config, ["--freeze"]) as sitl,
+        ExitStack() as stations,
     ):
         links = sitl_links(config, sitl.ports)
+        if forward:
+            attach_stations(links, stations)
         for link in links:  # as `fly`: the telemetry the pair supervisor watches
             if not link.wait_heartbeat(timeout=10.0):
                 raise RuntimeError(f"no heartbeat from {link.name} in 10 s")
@@ -321,3 +334,21 @@ def loop_rows(results: Sequence[LoopWireResult]) -> list[Row]:
             )
         )
     return rows
+
+
+def forward_rows(
+    config: Config, mission: Mission, duration: float, without: LoopWireResult
+) -> list[Row]:
+    """The 100 Hz loop over loopback with each vehicle forwarded to a second station, beside
+    `without` (the same loop, no forwards)."""
+    r = measure_loop_wire(config, mission, 100.0, duration, forward=True)
+    return [
+        (
+            "loop tick latency, 100 Hz, forwarding: p50 / p99 / max",
+            f"{r.latency_p50 * 1e3:.3f} / {r.latency_p99 * 1e3:.3f} / {r.latency_max * 1e3:.3f}",
+            "ms",
+            "each vehicle also relayed to a second station on loopback (--forward), without: "
+            f"{without.latency_p50 * 1e3:.3f} / {without.latency_p99 * 1e3:.3f} ms; send p50 "
+            f"{r.send_p50 * 1e6:.0f} us (without {without.send_p50 * 1e6:.0f})",
+        )
+    ]

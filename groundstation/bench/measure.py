@@ -6,11 +6,12 @@ by its own module:
 1. the flight loop over loopback at 100, 200 and 500 Hz: the flight `fly` flies against
    ``python -m sitl``, its tick latency and its split (`groundstation.bench.loop_wire`);
 2. the same at 100 Hz with the log teed to a live Foxglove client
-   (`groundstation.bench.live_client`);
+   (`groundstation.bench.live_client`), and with each vehicle forwarded to a second station
+   (`groundstation.bench.loop_wire.forward_rows`);
 3. the fast simulation's real-time factor with and without the log, and where a tick's time
    goes (`groundstation.bench.sim_speed`);
-4. the link work per tick for both vehicles, plain and signed
-   (`groundstation.bench.link_cost`);
+4. the link work per tick for both vehicles, plain, signed and forwarding, and the forward's
+   relay per message (`groundstation.bench.link_cost`);
 5. the mocap decode cost per frame, QTM and UDP (`groundstation.bench.mocap_cost`);
 6. the estimator's velocity error against the simulation's truth
    (`groundstation.bench.estimator_error`);
@@ -32,7 +33,7 @@ from groundstation.bench.estimator_error import estimator_rows
 from groundstation.bench.link_cost import link_rows
 from groundstation.bench.live_client import live_client_rows
 from groundstation.bench.log_cost import recorder_rows, replay_rows
-from groundstation.bench.loop_wire import loop_rows, measure_loop_wire
+from groundstation.bench.loop_wire import forward_rows, loop_rows, measure_loop_wire
 from groundstation.bench.mocap_cost import mocap_rows
 from groundstation.bench.scale import scale_rows
 from groundstation.bench.sim_speed import sim_rows
@@ -97,6 +98,8 @@ def run_bench(
     aims.append(Aim("tick compute p50, 100 Hz", loops[0].compute_p50 * 1e6, "us", "<", 100.0))
     say("loop over loopback at 100 Hz with a live Foxglove client ...")
     rows += live_client_rows(config, mission, sizes["loop"], loops[0])
+    say("loop over loopback at 100 Hz forwarding to second stations ...")
+    rows += forward_rows(config, mission, sizes["loop"], loops[0])
     say("fast simulation ...")
     rows += sim_rows(config, mission, sizes["sim_rtf"] or None, sizes["sim"], aims)
     say("link work per tick ...")

@@ -85,6 +85,7 @@ def test_bench_table(paper) -> None:
         "recorder per tick, process",
         "recorder per tick, process, threaded (flight)",
         "loop tick latency, 100 Hz, live client: p50 / p99",
+        "loop tick latency, 100 Hz, forwarding: p50 / p99 / max",
         "log size, 30 min at the mocap rate",
         "plant kernels: first run / cached",
         "Tognon simulation RTF",
