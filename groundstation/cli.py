@@ -94,6 +94,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if refusal is not None and not args.allow_unstable:
         print(f"refused: {refusal} (use --allow-unstable to simulate anyway)", file=sys.stderr)
         return 1
+    if args.firmware is not None and not args.wire:
+        print("sim: --firmware needs --wire (the firmware flies over the wire)", file=sys.stderr)
+        return 2
     if args.wire:
         from groundstation.flight.command import run_wire_dry_run
 

@@ -115,6 +115,14 @@ def _add_sim(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed (sets sim.seed)")
     p.add_argument("--allow-unstable", action="store_true", help="fly gains that fail check")
     p.add_argument("--wire", action="store_true", help="over loopback against python -m sitl")
+    p.add_argument(
+        "--firmware",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="with --wire: ArduPilot's own arducopter SITL binary at PATH flies the world, "
+        "one process per vehicle (docs/firmware-in-the-loop.md)",
+    )
     p.add_argument("--yes", action="store_true", help="answer the arming confirmation")
     p.add_argument(
         "--no-console", action="store_true", help="with --wire: plain text, no key console"

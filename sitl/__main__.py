@@ -27,9 +27,9 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from sitl.config import ConfigError, WorldConfig, apply_overrides, load_world_config, load_yaml
 from sitl.model.arducopter_vehicle import simulated_vehicle
@@ -75,7 +75,29 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="read fault-injection commands from stdin (see `FaultControl`)",
     )
+    p.add_argument(
+        "--firmware",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="fly ArduPilot's own arducopter SITL binary at PATH (one process per vehicle) on "
+        "the world's 6-DoF bodies instead of the simulated vehicles (sitl/firmware/)",
+    )
+    p.add_argument(
+        "--firmware-defaults",
+        type=Path,
+        default=None,
+        metavar="F",
+        help="with --firmware: its default parameter file (default: ArduPilot's copter.parm "
+        "beside the binary)",
+    )
     return p
+
+
+class Kickable(Protocol):
+    """A world that takes impulse disturbances (`RealtimeWorld`, `FirmwareWorld`)."""
+
+    def kick(self, body: str, impulse: Sequence[float]) -> None: ...
 
 
 class FaultControl:
@@ -94,7 +116,7 @@ class FaultControl:
     """
 
     def __init__(
-        self, vehicles: Sequence[SimArduCopter], clock=None, world: RealtimeWorld | None = None
+        self, vehicles: Sequence[SimArduCopter], clock=None, world: Kickable | None = None
     ) -> None:
         import time
 
@@ -205,6 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
+    if args.firmware is not None:
+        return _run_firmware(args, cfg)
     key_file = args.signing_key_file or (Path(key_name) if key_name else None)
     key = None
     vehicles: list[SimArduCopter] = []
@@ -233,46 +257,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     world = RealtimeWorld(cfg, vehicles)
     control = FaultControl(vehicles, world=world)
-    names = dict(cfg.mocap.bodies)
-
-    def truth(t: float) -> dict:
-        return {
-            names[k]: pose
-            for k, pose in world.truth(t).items()
-            if k in names and not control.body_lost(k)
-        }
-
-    udp = None
-    if args.udp_target:
-        from sitl.wire.udp_server import UdpPoseServer
-
-        host, _, port_text = args.udp_target.rpartition(":")
-        udp = UdpPoseServer(
-            (host, int(port_text)),
-            [names[k] for k in ("bar", "uav1", "uav2")],
-            truth,
-            rate_hz=cfg.mocap.rate,
-        ).start()
-        control.servers.append(udp)
-    qtm = None
-    if not args.no_qtm:
-        from sitl.wire.qtm_server import QtmServer
-
-        port = cfg.mocap.qualisys.port if args.qtm_port is None else args.qtm_port
-        qtm = QtmServer(
-            [names[k] for k in ("bar", "uav1", "uav2")],
-            truth,
-            host=cfg.mocap.qualisys.host,
-            port=port,
-            rate_hz=cfg.mocap.rate,
-        )
-        try:
-            qtm.start()
-        except OSError as exc:
-            print(f"cannot serve QTM on port {port}: {exc}", file=sys.stderr)
-            for v in vehicles:
-                v.close()
-            return 1
+    try:
+        qtm, udp = _mocap_servers(args, cfg, world.truth, control)
+    except OSError as exc:
+        print(f"cannot serve QTM: {exc}", file=sys.stderr)
+        for v in vehicles:
+            v.close()
+        return 1
     print(
         json.dumps(
             _endpoints(vehicles, qtm, args.udp_target, cfg, vehicles[0].gcs_sysid, key, world)
@@ -306,18 +297,155 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         stats = world.run(stop, args.duration, frozen=args.freeze)
     finally:
-        if qtm is not None:
-            qtm.stop()
-        if udp is not None:
-            udp.stop()
-        for v in vehicles:
-            v.close()
+        _stop(qtm, udp, *vehicles)
     lag_ms = stats.worst_lag * 1e3
     _say(f"stopped: {stats.steps} steps, {stats.skipped} skipped, worst lag {lag_ms:.1f} ms")
     for vehicle in vehicles:  # what each vehicle received and rejected (tests read this)
         counts = vars(vehicle.counters()).items()
         _say(f"{vehicle.name}: {', '.join(f'{k} {n}' for k, n in counts)}")
     return 0
+
+
+def _mocap_servers(
+    args: argparse.Namespace,
+    cfg: WorldConfig,
+    world_truth: Callable[[float], Mapping[str, Any]],
+    control: FaultControl,
+) -> tuple[Any, Any]:
+    """The emulated QTM server (unless --no-qtm) and the UDP pose sender (with --udp-target)
+    of the world's truth, the bodies `control` says are lost left out; started. OSError when
+    the QTM port cannot be served."""
+    names = dict(cfg.mocap.bodies)
+
+    def truth(t: float) -> dict:
+        return {
+            names[k]: pose
+            for k, pose in world_truth(t).items()
+            if k in names and not control.body_lost(k)
+        }
+
+    bodies = [names[k] for k in ("bar", "uav1", "uav2")]
+    udp = None
+    if args.udp_target:
+        from sitl.wire.udp_server import UdpPoseServer
+
+        host, _, port_text = args.udp_target.rpartition(":")
+        udp = UdpPoseServer((host, int(port_text)), bodies, truth, rate_hz=cfg.mocap.rate)
+        udp.start()
+        control.servers.append(udp)
+    qtm = None
+    if not args.no_qtm:
+        from sitl.wire.qtm_server import QtmServer
+
+        port = cfg.mocap.qualisys.port if args.qtm_port is None else args.qtm_port
+        qtm = QtmServer(
+            bodies, truth, host=cfg.mocap.qualisys.host, port=port, rate_hz=cfg.mocap.rate
+        )
+        try:
+            qtm.start()
+        except OSError:
+            if udp is not None:
+                udp.stop()
+            raise
+    return qtm, udp
+
+
+def _stop(*parts: Any) -> None:
+    """Stop the servers (`stop`) and close the rest (`close`), skipping the Nones."""
+    for part in parts:
+        if part is not None:
+            (part.stop if hasattr(part, "stop") else part.close)()
+
+
+def _run_firmware(args: argparse.Namespace, cfg: WorldConfig) -> int:
+    """``--firmware PATH``: one ArduPilot arducopter process per vehicle (sysid from the
+    config, its MAVLink a UDP client of a free loopback port the ground station listens on
+    with ``udpin:``), the firmware world (sitl/world/firmware_world.py) serving both JSON
+    interfaces in lockstep, the QTM emulator (and UDP pose stream) of the same world."""
+    from sitl.firmware.json_link import JsonPort
+    from sitl.firmware.process import FirmwareError, FirmwareProcess, free_udp_port
+    from sitl.world.firmware_world import FirmwareWorld
+
+    world = FirmwareWorld(cfg)
+    ports = [JsonPort() for _ in cfg.vehicles]
+    links = [free_udp_port() for _ in cfg.vehicles]
+    fw = cfg.sim.firmware
+    home = (fw.home[0], fw.home[1], cfg.sim.field_elevation, 0.0)
+    processes = [
+        FirmwareProcess(
+            args.firmware,
+            v.sysid,
+            links[k],
+            ports[k].port,
+            defaults=args.firmware_defaults,
+            rate_hz=fw.rate_hz,
+            home=home,
+        )
+        for k, v in enumerate(cfg.vehicles)
+    ]
+    control = FaultControl([], world=world)
+    qtm = udp = None
+    stop = threading.Event()
+    try:
+        for p in processes:
+            p.start()
+        qtm, udp = _mocap_servers(args, cfg, world.truth, control)
+        endpoints = {
+            "vehicles": {
+                v.name: {
+                    "sysid": v.sysid,
+                    "host": "127.0.0.1",
+                    "port": links[k],
+                    "link": f"udpin:127.0.0.1:{links[k]}",
+                }
+                for k, v in enumerate(cfg.vehicles)
+            },
+            "qtm": None
+            if qtm is None
+            else {"host": qtm.host, "port": qtm.port, "rate_hz": qtm.rate_hz},
+            "udp": None
+            if args.udp_target is None
+            else {"target": args.udp_target, "rate_hz": cfg.mocap.rate},
+            "gcs_sysid": 255,
+            "signing": False,
+            "step": world.frame,
+            "firmware": str(args.firmware),
+        }
+        print(json.dumps(endpoints))
+        for k, v in enumerate(cfg.vehicles):
+            print(
+                f"{v.name}: ArduCopter firmware {args.firmware}, sysid {v.sysid}, MAVLink to "
+                f"udp 127.0.0.1:{links[k]} (GCS: udpin:127.0.0.1:{links[k]})"
+            )
+        if qtm is not None:
+            print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")
+        print(
+            f"world: elastic cables, 6-DoF vehicles, on the floor, {world.rate} Hz lockstep "
+            f"({world.substeps} steps of {world.frame / world.substeps * 1e3:g} ms)",
+            flush=True,
+        )
+        if args.control_stdin:
+            threading.Thread(target=control.serve, args=(sys.stdin, stop), daemon=True).start()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+
+        def alive() -> bool:
+            return all(p.exit_status() is None for p in processes)
+
+        stats = world.serve(ports, stop, args.duration, alive=alive)
+        exited = [(v.name, p.exit_status()) for v, p in zip(cfg.vehicles, processes, strict=True)]
+    except (FirmwareError, OSError) as exc:
+        print(f"cannot start the firmware world: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        _stop(qtm, udp, *processes, *ports)
+    for line in stats.lines():
+        print(line)
+    for (name, status), p in zip(exited, processes, strict=True):
+        if status is not None:
+            tail = " | ".join(p.output.strip().splitlines()[-3:])
+            print(f"{name}: the firmware exited with status {status}: {tail}", flush=True)
+    return 0 if all(status is None for _, status in exited) else 1
 
 
 def _endpoints(

@@ -26,6 +26,7 @@ __all__ = [
     "ConfigError",
     "ElasticInitialConfig",
     "ElasticSimConfig",
+    "FirmwareSimConfig",
     "MocapConfig",
     "PlausibilityConfig",
     "QualisysConfig",
@@ -295,6 +296,57 @@ class SimVehicleConfig:
             raise ConfigError(f"{path}.params: {exc}") from None
 
 
+_FIRMWARE_PARAMS = {
+    "FRAME_CLASS": 1,  # quad
+    "FRAME_TYPE": 1,  # X (ArduPilot's copter.parm flies its own plus-frame model: 0)
+    "SIM_RC_FAIL": 1,  # no RC receiver fitted: no pulses (sim.vehicles[k].receiver null)
+    "MOT_PWM_MIN": 1000,  # the motors' PWM range, whatever the RC calibration
+    "MOT_PWM_MAX": 2000,
+    "MOT_BAT_VOLT_MAX": 0,  # no voltage compensation: the JSON interface carries no battery
+    "GPS1_TYPE": 0,  # no GPS indoors: LAND without a position source, as the simulated vehicle
+}
+
+
+@dataclass(frozen=True)
+class FirmwareSimConfig:
+    """The world ArduPilot's own firmware flies (``--firmware``, docs/firmware-in-the-loop.md):
+    each vehicle a 6-DoF rigid body with four rotors, quad X (sitl/model/quad6dof.py), its
+    mass from `sim`/`system`, its rotors' thrust from `vehicles[k].thrust_max` (or
+    `sim.thrust_max`), its thrust curve from `sim.vehicles[k].thrust_expo`; and the
+    ArduCopter parameters the ground station sets before a firmware flight beyond those
+    `vehicles[k]` describes."""
+
+    rate_hz: int = spec(
+        800,
+        doc="SIM_RATE_HZ, the physics rate: the firmware refuses to arm below 1.8 times its "
+        "400 Hz loop rate ('PreArm: Gyro 0 rate 400Hz < loop ratex1.8 720Hz')",
+        ge=720,
+        le=2000,
+    )
+    diagonal: float = spec(0.35, doc="m, motor-to-motor diagonal", gt=0.05, le=5.0)
+    inertia: tuple[float, float, float] | None = spec(
+        None,
+        doc="kg m^2, body FRD diagonal (null: half the mass on the rotor ring, "
+        "m r^2 / 4, m r^2 / 4, m r^2 / 2 with r the half diagonal, as ArduPilot's SIM_Frame)",
+        gt=0.0,
+        le=100.0,
+    )
+    motor_time_constant: float = spec(0.02, doc="s, each rotor's thrust lag", gt=0.0, le=1.0)
+    yaw_torque_ratio: float = spec(
+        0.016, doc="m: a rotor's drag torque (N m) per newton of its thrust", ge=0.0, le=0.5
+    )
+    gyro_noise: float = spec(0.001, doc="rad/s, std per axis per physics step", ge=0.0, le=1.0)
+    accel_noise: float = spec(0.02, doc="m/s^2, std per axis per physics step", ge=0.0, le=10.0)
+    home: tuple[float, float] = spec(
+        (59.35, 18.07), doc="lat, lon (deg) of the arena's origin", ge=-180.0, le=180.0
+    )
+    params: dict[str, float] = spec(
+        _FIRMWARE_PARAMS,
+        doc="ArduCopter parameters (firmware names and units) the ground station sets on the "
+        "firmware before the flight, beyond what vehicles[k] describes",
+    )
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """What the simulator treats as truth; unset values fall back to `system`."""
@@ -330,6 +382,7 @@ class SimConfig:
         ge=-10.0,
         le=10.0,
     )
+    firmware: FirmwareSimConfig = spec(FirmwareSimConfig())
 
 
 @dataclass(frozen=True)

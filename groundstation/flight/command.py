@@ -97,23 +97,36 @@ def run_fly_command(
 
 def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
     """`groundstation sim --wire`: `python -m sitl` as a child on loopback, then `fly` at it
-    (a flight `fly` refuses is refused before the child starts)."""
+    (a flight `fly` refuses is refused before the child starts); with `args.firmware`,
+    ArduPilot's own firmware flies the world (`prepare_firmware`)."""
     refused = flight_refusal(config, mission)
     if refused is not None:
         print(f"refused: {refused}", file=sys.stderr)
         return 1
-    with SitlProcess(config) as sitl:
+    firmware = getattr(args, "firmware", None)
+    sitl_args = [] if firmware is None else ["--firmware", str(firmware)]
+    with SitlProcess(config, sitl_args) as sitl:
         ports = sitl.ports
         print(
             f"sitl: uav1 udp {ports.vehicles['uav1']}, uav2 udp {ports.vehicles['uav2']}, "
-            f"qtm tcp {ports.qtm}",
+            f"qtm tcp {ports.qtm}" + (f", firmware {firmware}" if firmware else ""),
             flush=True,
         )
         wired = sitl.flight_config(config)
+        if firmware is not None:
+            from groundstation.sim.firmware import prepare_firmware
+
+            if not prepare_firmware(wired, lambda line: print(line, flush=True)):
+                return 1
         kicks = MissionKicks(mission, lambda line: call_quietly(sitl.inject, line))
-        return run_fly_command(
+        code = run_fly_command(
             wired, mission, args, ", over the wire", dry_run=True, observers=(kicks,)
         )
+    if firmware is not None:  # the lockstep's statistics, as the world printed them at its end
+        for line in sitl.final_output.splitlines():
+            if line.startswith(("lockstep:", "firmware ", "uav")):
+                print(line)
+    return code
 
 
 class ForwardOptionError(ValueError):

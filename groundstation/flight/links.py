@@ -57,6 +57,7 @@ _RC_PAD = tuple(
 )
 _GCS_COMPONENT = mavlink2.MAV_COMP_ID_MISSIONPLANNER
 _DISARM_FORCE = 21196
+_PREARM = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
 # ArduCopter custom_mode numbers (pymavlink's table), name -> number.
 ARDUCOPTER_MODES = {name: num for num, name in mavutil.mode_mapping_acm.items()}
 # What the ground station asks each vehicle to stream, Hz (see docs/mavlink.md, budget).
@@ -177,6 +178,7 @@ class MavlinkVehicleLink:
         self._armed = False
         self._mode = "UNKNOWN"
         self._voltage: float | None = None
+        self._prearm: bool | None = None
         self._attitude: tuple[float, float, float] | None = None
         self._acks: list[tuple[int, int]] = []
         self._last_ack: dict[int, int] = {}
@@ -270,6 +272,8 @@ class MavlinkVehicleLink:
             self._mode = mavutil.mode_mapping_acm.get(m.custom_mode, str(m.custom_mode))
         elif mtype == "SYS_STATUS":
             self._voltage = m.voltage_battery / 1000.0 if m.voltage_battery != _UINT16_MAX else None
+            if m.onboard_control_sensors_present & _PREARM:
+                self._prearm = bool(m.onboard_control_sensors_health & _PREARM)
         elif mtype == "ATTITUDE":
             self._attitude = (m.roll, m.pitch, m.yaw)
         elif mtype == "COMMAND_ACK":
@@ -541,6 +545,12 @@ class MavlinkVehicleLink:
             self._send(self._write, bytes(m.get_msgbuf()))
 
     # --- state ------------------------------------------------------------------------------
+    def prearm_checks_passed(self) -> bool | None:
+        """Whether the vehicle's own pre-arm checks pass, from SYS_STATUS's
+        MAV_SYS_STATUS_PREARM_CHECK health bit (ArduPilot runs them once a second while
+        disarmed, GCS_Common.cpp ``update_sensor_status_flags``); None before it said."""
+        return self._prearm
+
     def status_texts(self) -> tuple[int, tuple[str, ...]]:
         """(STATUSTEXT messages received so far, the newest few: arming refusals, failsafe
         reasons such as "Radio Failsafe - Landing") for the console's events."""

@@ -336,9 +336,10 @@ def _run_flight(
     n_bar = np.array(quat_axis(bar.orientation, *body_axis(prepared.config.mocap.bar_axis)))
     t0 = clock.now()
     flight_mission, offset = liftoff_mission(mission, bar.position, n_bar)
-    flight_mission = replace(
+    flight_mission = replace(  # on the flight's clock: the phases of its summary too
         flight_mission,
         targets=tuple(replace(tg, t=tg.t + t0) for tg in flight_mission.targets),
+        disturbances=tuple(replace(d, t=d.t + t0) for d in flight_mission.disturbances),
     )
     end = t0 + flight_mission.duration
     if max_duration is not None:

@@ -23,7 +23,8 @@ def liftoff_mission(
     The set-point starts at the bar's resting pose (so p_i* = p + d_i n + l_i e3 puts each
     vehicle straight above its attachment with the cable just taut) and rises smoothly to
     the mission's first target; the integral builds while the bar still rests on the floor
-    (errata, "properties"). Returns the mission in flight time and the mission's offset.
+    (errata, "properties"). Returns the mission in flight time (its targets and disturbances
+    moved by the offset) and the mission's offset.
     """
     n = np.array([bar_direction[0], bar_direction[1], 0.0])
     n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-6 else np.array([1.0, 0.0, 0.0])
@@ -36,7 +37,11 @@ def liftoff_mission(
     start = MissionTarget(offset, first.position, first.direction)  # marks the mission's start
     later = tuple(replace(t, t=t.t + offset) for t in mission.targets[1:])
     targets = (rest, up, start, *later)
-    return replace(mission, targets=targets, duration=mission.duration + offset), offset
+    kicks = tuple(replace(d, t=d.t + offset) for d in mission.disturbances)
+    return (
+        replace(mission, targets=targets, disturbances=kicks, duration=mission.duration + offset),
+        offset,
+    )
 
 
 class FlightSetpoints:

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
@@ -33,10 +33,12 @@ LOOPBACK = "127.0.0.1"
 @dataclass(frozen=True)
 class SitlPorts:
     """Where the child listens on loopback: each vehicle's UDP port by name, the QTM
-    emulator's TCP port (None with ``--no-qtm``)."""
+    emulator's TCP port (None with ``--no-qtm``), and each vehicle's link when it is not
+    ``udpout:`` to that port (the firmware's: ``udpin:``, it sends to the ground station)."""
 
     vehicles: Mapping[str, int]
     qtm: int | None
+    links: Mapping[str, str] = field(default_factory=dict)
 
     @classmethod
     def from_json(cls, line: str) -> SitlPorts:
@@ -46,6 +48,7 @@ class SitlPorts:
         return cls(
             vehicles={name: int(v["port"]) for name, v in data["vehicles"].items()},
             qtm=None if qtm is None else int(qtm["port"]),
+            links={name: v["link"] for name, v in data["vehicles"].items() if "link" in v},
         )
 
 
@@ -110,7 +113,8 @@ class SitlProcess:
         if self.ports.qtm is not None:
             at.append(f"mocap.qualisys.port={self.ports.qtm}")
         for k, v in enumerate(config.vehicles):
-            at.append(f"vehicles.{k}.link=udpout:{LOOPBACK}:{self.ports.vehicles[v.name]}")
+            link = f"udpout:{LOOPBACK}:{self.ports.vehicles[v.name]}"
+            at.append(f"vehicles.{k}.link={self.ports.links.get(v.name, link)}")
         return with_overrides(config, [*at, *extra])
 
     def inject(self, line: str) -> None:

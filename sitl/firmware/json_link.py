@@ -25,6 +25,8 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 __all__ = ["MAGIC", "JsonPort", "ServoFrame", "parse_servo", "sensor_json"]
 
 MAGIC = 18458
@@ -51,26 +53,27 @@ def parse_servo(data: bytes) -> ServoFrame | None:
     return ServoFrame(rate, count, tuple(pwm))
 
 
-def _vec(v: Sequence[float]) -> str:
-    return "[" + ",".join(f"{float(x):.9g}" for x in v) + "]"
+Vector = Sequence[float] | np.ndarray
+
+_REPLY = (
+    '\n{"timestamp":%.9f,"imu":{"gyro":[%.9g,%.9g,%.9g],"accel_body":[%.9g,%.9g,%.9g]},'
+    '"position":[%.9g,%.9g,%.9g],"velocity":[%.9g,%.9g,%.9g],"quaternion":[%.9g,%.9g,%.9g,%.9g]}\n'
+)
 
 
 def sensor_json(
     t: float,
-    gyro: Sequence[float],
-    accel: Sequence[float],
-    position: Sequence[float],
-    velocity: Sequence[float],
-    quaternion: Sequence[float],
+    gyro: Vector,
+    accel: Vector,
+    position: Vector,
+    velocity: Vector,
+    quaternion: Vector,
 ) -> bytes:
     """The reply to one servo frame (see the module docstring): time s; gyro rad/s and
     specific force m/s^2, body FRD; position m and velocity m/s, NED; quaternion (w, x, y,
     z) body FRD -> NED."""
-    return (
-        f'\n{{"timestamp":{t:.9f},"imu":{{"gyro":{_vec(gyro)},"accel_body":{_vec(accel)}}},'
-        f'"position":{_vec(position)},"velocity":{_vec(velocity)},'
-        f'"quaternion":{_vec(quaternion)}}}\n'
-    ).encode()
+    values = (t, *gyro, *accel, *position, *velocity, *quaternion)
+    return (_REPLY % tuple(float(v) for v in values)).encode()
 
 
 class JsonPort:

@@ -15,6 +15,7 @@ from sitl.config import RcChannelConfig, SimConfig, SystemConfig, VehicleConfig
 from sitl.model.arducopter import ArduCopterParams, BatteryParams, RcChannelMap
 from sitl.model.arducopter_vehicle import simulated_vehicle
 from sitl.model.elastic import ElasticParams
+from sitl.model.quad6dof import QuadParams
 from sitl.model.rigid import RigidParams
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "battery_params",
     "elastic_params",
     "elastic_step",
+    "quad_params",
     "rigid_params",
     "vehicle_params",
 ]
@@ -68,6 +70,45 @@ def vehicle_params(cfg: WorldSections) -> tuple[ArduCopterParams, ArduCopterPara
     """The simulated vehicles' truth: each vehicle's firmware model from `sim.vehicles`
     (`arducopter_vehicle.simulated_vehicle`: its parameters, thrust and air density)."""
     return simulated_vehicle(cfg, 0).model, simulated_vehicle(cfg, 1).model
+
+
+def quad_params(cfg: WorldSections, index: int) -> QuadParams:
+    """Vehicle `index` as the 6-DoF body the firmware flies (sitl/model/quad6dof.py): its mass
+    (`sim.vehicle_masses` or `system`), `sim.firmware` (diagonal, inertia, rotor lag, yaw
+    torque ratio), its true thrust and thrust curve (`simulated_vehicle`), MOT_SPIN_MIN/MAX
+    (`sim.firmware.params`, else the vehicle's `sim.vehicles[k].params`), the motors' PWM range
+    MOT_PWM_MIN/MAX of `sim.firmware.params` (else the throttle channel's RCn_MIN/MAX, as
+    AP_MotorsMulticopter::get_pwm_output_min), the battery's drain; the landing gear a
+    tilt spring of the weight on a 0.1 m lever, critically damped."""
+    fw = cfg.sim.firmware
+    mass = (cfg.sim.vehicle_masses or cfg.system.vehicle_masses)[index]
+    r = 0.5 * fw.diagonal
+    inertia = fw.inertia or (0.25 * mass * r * r, 0.25 * mass * r * r, 0.5 * mass * r * r)
+    truth = simulated_vehicle(cfg, index)
+    extra = fw.params
+    throttle = cfg.vehicles[index].rc.throttle
+    pwm_min, pwm_max = extra.get("MOT_PWM_MIN", 0.0), extra.get("MOT_PWM_MAX", 0.0)
+    if not 0.0 < pwm_min < pwm_max:
+        pwm_min, pwm_max = float(throttle.min), float(throttle.max)
+    stiffness = mass * cfg.system.gravity * 0.1
+    return QuadParams(
+        mass=mass,
+        inertia=inertia,
+        arm=r,
+        thrust_max=truth.thrust_max,
+        expo=truth.model.thrust_expo
+        if truth.model.true_thrust_expo is None
+        else truth.model.true_thrust_expo,
+        spin_min=extra.get("MOT_SPIN_MIN", truth.params["MOT_SPIN_MIN"]),
+        spin_max=extra.get("MOT_SPIN_MAX", truth.params["MOT_SPIN_MAX"]),
+        pwm_min=pwm_min,
+        pwm_max=pwm_max,
+        tau=fw.motor_time_constant,
+        yaw_ratio=fw.yaw_torque_ratio,
+        loss_per_minute=cfg.sim.battery.thrust_loss_per_minute,
+        gear_stiffness=stiffness,
+        gear_damping=2.0 * (stiffness * min(inertia[0], inertia[1])) ** 0.5,
+    )
 
 
 def battery_params(sim: SimConfig) -> BatteryParams:

@@ -16,7 +16,7 @@ import pytest
 from sitl.firmware.json_link import JsonPort, sensor_json
 from sitl.firmware.process import FirmwareProcess, free_udp_port
 
-__all__ = ["RestingPeer", "arducopter_binary", "resting_firmware"]
+__all__ = ["RestingPeer", "arducopter_binary", "firmware_processes", "resting_firmware"]
 
 ENV = "ARDUPILOT_ARDUCOPTER"
 
@@ -85,3 +85,19 @@ def resting_firmware(sysid: int = 1) -> Iterator[tuple[FirmwareProcess, str]]:
     finally:
         fw.close()
         peer.stop()
+
+
+def firmware_processes() -> list[int]:
+    """The pids of firmware processes started here that are still alive (their working
+    directory is one of `FirmwareProcess`'s, ``gs-arducopter-*``)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cwd = os.readlink(entry / "cwd")
+        except OSError:
+            continue
+        if Path(cwd).name.startswith("gs-arducopter-"):
+            out.append(int(entry.name))
+    return out
