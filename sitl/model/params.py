@@ -79,8 +79,10 @@ def quad_params(cfg: WorldSections, index: int) -> QuadParams:
     (`sim.firmware.params`, else the vehicle's `sim.vehicles[k].params`), the motors' PWM range
     MOT_PWM_MIN/MAX of `sim.firmware.params` (else the throttle channel's RCn_MIN/MAX, as
     AP_MotorsMulticopter::get_pwm_output_min), the battery's drain; the landing gear a
-    tilt spring of the weight on a 0.1 m lever, critically damped."""
+    tilt spring of the weight on a 0.1 m lever, critically damped, resting at the elastic
+    plant's vehicle rest height on its floor's stiffness."""
     fw = cfg.sim.firmware
+    plant = elastic_params(cfg, ground=True)
     mass = (cfg.sim.vehicle_masses or cfg.system.vehicle_masses)[index]
     r = 0.5 * fw.diagonal
     inertia = fw.inertia or (0.25 * mass * r * r, 0.25 * mass * r * r, 0.5 * mass * r * r)
@@ -108,6 +110,8 @@ def quad_params(cfg: WorldSections, index: int) -> QuadParams:
         loss_per_minute=cfg.sim.battery.thrust_loss_per_minute,
         gear_stiffness=stiffness,
         gear_damping=2.0 * (stiffness * min(inertia[0], inertia[1])) ** 0.5,
+        rest_height=plant.vehicle_rest_height,
+        ground_stiffness=plant.ground_stiffness,
     )
 
 

@@ -5,17 +5,17 @@ interface of one firmware process per vehicle (sitl/firmware/json_link.py) in lo
 world step when both have sent their frame, then each its sensors.
 
 The vehicles' translation is the elastic plant's own robot equation, m v' = T r - f - d v +
-contact (`elastic.derivative_flat`, r the body's up axis and T the sum of its rotors'
+contact (`elastic_kernels.derivative_flat`, r the body's up axis and T the sum of its rotors'
 thrusts), so the bar, the cables and the floor are the same equations as the Python vehicles'
-world; the rotation and the rotors are the body's. The whole step is one compiled kernel
-(`world_step`): the rotors' commands from the PWM, RK4 over the frame in `substeps`, the
-quaternions renormalised and R_L brought back to SO(3) (one Newton step of the polar
-decomposition, R (3 I - R^T R) / 2), then the IMU.
+world; the rotation and the rotors are the body's. The whole frame is one compiled kernel
+(`world_step`): the rotors' commands from the PWM, the one RK4 (sitl/model/rk4.py) over the
+frame in `substeps`, the quaternions renormalised, then the IMU; R_L is brought back to SO(3)
+after it by the elastic plant's own projection (`elastic.project_rotation`).
 
 State (one float array, `N_STATE`): the elastic plant's first 30 floats (`elastic.to_flat`:
-load, robot positions and velocities, world ENU), then per vehicle its body (q FRD -> NED,
-w FRD, rotor thrusts; `quad6dof.N_BODY`). The firmware sees NED about the arena's origin and
-body FRD; the mocap sees world ENU and the body FLU (x forward, z up).
+load, robot positions and velocities, world ENU), then per vehicle its body (q (x, y, z, w)
+FRD -> NED, w FRD, rotor thrusts; `quad6dof.N_BODY`). The firmware sees NED about the arena's
+origin and body FRD; the mocap sees world ENU and the body FLU (x forward, z up).
 """
 
 from __future__ import annotations
@@ -30,12 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap.geometry import matrix_to_quat, quat_from_axes_xz
+from mocap.geometry import matrix_to_quat, quat_from_axes_xz, quat_to_matrix
 from sitl.config import WorldConfig
 from sitl.firmware.json_link import JsonPort, sensor_json
-from sitl.model import elastic
-from sitl.model.compiled import compiled
-from sitl.model.elastic import derivative_flat
+from sitl.kernels import compiled, uncompiled
+from sitl.model import elastic, elastic_kernels
+from sitl.model.elastic_kernels import derivative_flat
 from sitl.model.params import MAX_CONTACT_STEP, elastic_params, quad_params
 from sitl.model.quad6dof import (
     N_BODY,
@@ -43,30 +43,46 @@ from sitl.model.quad6dof import (
     body_derivative,
     body_up,
     compiled_body,
+    gear_share,
     level_quaternion,
     quad_constants,
     rotor_thrust,
     specific_force,
 )
+from sitl.model.rk4 import rk4_step
 
-__all__ = ["N_STATE", "FirmwareWorld", "LockstepStats", "world_derivative", "world_step"]
+__all__ = [
+    "N_STATE",
+    "FirmwareWorld",
+    "LockstepStats",
+    "compiled_world_step",
+    "world_constants",
+    "world_derivative",
+    "world_step",
+]
 
 _BODY = 30  # offset of vehicle 0's body; vehicle k's at _BODY + N_BODY k
 N_STATE = _BODY + 2 * N_BODY
 """Floats in the world's state."""
+_PLANT = elastic_kernels.N_CONSTANTS  # offset of vehicle 0's body constants
 _NED_OF_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 _FRD_OF_FLU = np.diag([1.0, -1.0, -1.0])
 
 
-def world_derivative(
-    s: np.ndarray, cmd: np.ndarray, ce: np.ndarray, cq: np.ndarray, d: np.ndarray
-) -> None:
-    """d = the time derivative of the world state s with the rotors driven toward cmd (8,
-    N, vehicle 0's four then vehicle 1's); ce: `elastic.plant_constants`, cq: (2, N_CONST)
-    `quad6dof.quad_constants`."""
-    xe = np.empty(36)
-    ue = np.zeros(14)
-    for i in range(30):
+def world_constants(plant: np.ndarray, bodies: Sequence[np.ndarray]) -> np.ndarray:
+    """The world kernels' constants: `elastic.plant_constants` (elastic_kernels.N_CONSTANTS),
+    then each vehicle's `quad6dof.quad_constants` (N_CONST)."""
+    return np.concatenate([plant, *bodies]).astype(float)
+
+
+def world_derivative(s: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The time derivative of the world state s (a new array) with the rotors driven toward
+    u (8, N: vehicle 0's four then vehicle 1's); c: `world_constants`. The translation is
+    the elastic plant's (its robot k's thrust the sum of the rotors', its direction r_k the
+    body's up axis, held: r_d = r), the rotation and the rotors the bodies'."""
+    xe = np.empty(elastic_kernels.N_STATE)
+    ue = np.zeros(elastic_kernels.N_INPUTS)
+    for i in range(_BODY):
         xe[i] = s[i]
     for k in range(2):
         o = _BODY + N_BODY * k
@@ -74,17 +90,16 @@ def world_derivative(
         xe[30 + 3 * k], xe[31 + 3 * k], xe[32 + 3 * k] = ux, uy, uz
         ue[2 + 3 * k], ue[3 + 3 * k], ue[4 + 3 * k] = ux, uy, uz
         ue[k] = ((s[o + 7] + s[o + 8]) + s[o + 9]) + s[o + 10]
-    de = derivative_flat(xe, ue, ce)
-    for i in range(30):
+    de = derivative_flat(xe, ue, c)
+    d = np.empty(s.shape[0])
+    for i in range(_BODY):
         d[i] = de[i]
-    g = ce[0]
+    g = c[0]
     for k in range(2):
-        depth = ce[29] - s[20 + 3 * k]  # below the landing gear's rest height
-        gear = 0.0
-        if depth > 0.0:
-            gear = ce[25] * depth / (cq[k, 0] * g)
-            gear = 1.0 if gear > 1.0 else gear
-        body_derivative(s, _BODY + N_BODY * k, cmd, 4 * k, cq[k], gear, d)
+        oc = _PLANT + N_CONST * k
+        gear = gear_share(s[20 + 3 * k], g, c, oc)
+        body_derivative(s, _BODY + N_BODY * k, u, 4 * k, c, oc, gear, d)
+    return d
 
 
 def world_step(
@@ -93,87 +108,56 @@ def world_step(
     t: float,
     h: float,
     substeps: int,
-    ce: np.ndarray,
-    cq: np.ndarray,
+    c: np.ndarray,
     imu: np.ndarray,
 ) -> np.ndarray:
     """One firmware frame of h s from time t: the rotors' commands from pwm (8, us; held over
-    the frame), `substeps` RK4 steps, the quaternions renormalised, R_L projected; returns
-    the new state and writes imu (12,): per vehicle its gyro (rad/s) and specific force
-    (m/s^2), body FRD, at the frame's end."""
-    n = s.size
+    the frame), `substeps` steps of the one RK4 (sitl/model/rk4.py), the quaternions
+    renormalised after each; R_L is NOT projected onto SO(3) (the caller's
+    `elastic.project_rotation`, as the elastic plant's). Returns the new state and writes
+    imu (12,): per vehicle its gyro (rad/s) and specific force (m/s^2), body FRD, at the
+    frame's end."""
     cmd = np.empty(8)
     for k in range(2):
         for i in range(4):
-            cmd[4 * k + i] = rotor_thrust(pwm[4 * k + i], t, cq[k])
-    x = s.copy()
-    y = np.empty(n)
-    k1, k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+            cmd[4 * k + i] = rotor_thrust(pwm[4 * k + i], t, c, _PLANT + N_CONST * k)
+    x = s
     dt = h / substeps
     for _ in range(substeps):
-        world_derivative(x, cmd, ce, cq, k1)
-        for i in range(n):
-            y[i] = x[i] + 0.5 * dt * k1[i]
-        world_derivative(y, cmd, ce, cq, k2)
-        for i in range(n):
-            y[i] = x[i] + 0.5 * dt * k2[i]
-        world_derivative(y, cmd, ce, cq, k3)
-        for i in range(n):
-            y[i] = x[i] + dt * k3[i]
-        world_derivative(y, cmd, ce, cq, k4)
-        for i in range(n):
-            x[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        x = rk4_step(x, cmd, cmd, cmd, dt, c)
         for k in range(2):
             o = _BODY + N_BODY * k
             norm = math.sqrt(x[o] ** 2 + x[o + 1] ** 2 + x[o + 2] ** 2 + x[o + 3] ** 2)
             for i in range(4):
                 x[o + i] = x[o + i] / norm
-        _project(x)
-    world_derivative(x, cmd, ce, cq, k1)
+    d = world_derivative(x, cmd, c)
     for k in range(2):
         o = _BODY + N_BODY * k
         imu[6 * k], imu[6 * k + 1], imu[6 * k + 2] = x[o + 4], x[o + 5], x[o + 6]
         a = 24 + 3 * k
-        fx, fy, fz = specific_force(x, o, k1[a], k1[a + 1], k1[a + 2], ce[0])
+        fx, fy, fz = specific_force(x, o, d[a], d[a + 1], d[a + 2], c[0])
         imu[6 * k + 3], imu[6 * k + 4], imu[6 * k + 5] = fx, fy, fz
     return x
 
 
-def _project(x: np.ndarray) -> None:
-    """R_L (x[6:15], row-major) <- R (3 I - R^T R) / 2: one Newton step toward the nearest
-    rotation (the polar factor), exact to second order in R's error."""
-    m = np.empty(9)
-    for i in range(3):
-        for j in range(3):
-            m[3 * i + j] = x[6 + i] * x[6 + j] + x[9 + i] * x[9 + j] + x[12 + i] * x[12 + j]
-    r = np.empty(9)
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                a = (3.0 if k == j else 0.0) - m[3 * k + j]
-                acc += x[6 + 3 * i + k] * a
-            r[3 * i + j] = 0.5 * acc
-    for i in range(9):
-        x[6 + i] = r[i]
-
-
 @functools.cache
 def compiled_world_step() -> Callable[..., np.ndarray]:
-    """`world_step` compiled, with the plant's and the bodies' kernels."""
+    """`world_step` compiled, with the elastic plant's and the bodies' kernels and the one
+    RK4."""
     body = compiled_body()
     derivative = compiled(
         world_derivative,
         body_up=body.body_up,
+        gear_share=body.gear_share,
         body_derivative=body.body_derivative,
-        derivative_flat=elastic.compiled_derivative(),
+        derivative_flat=elastic_kernels.compiled_derivative(),
     )
     return compiled(
         world_step,
         rotor_thrust=body.rotor_thrust,
+        rk4_step=compiled(rk4_step, derivative=derivative),
         world_derivative=derivative,
         specific_force=body.specific_force,
-        _project=compiled(_project),
     )
 
 
@@ -221,7 +205,7 @@ class FirmwareWorld:
     cables slack, `elastic.on_floor_state`), stepped only by `advance` (one firmware frame).
 
     cfg: the world config (`sim.firmware` for the bodies and the physics rate).
-    plain: run the kernel's plain Python (the same equations, for tests).
+    plain: run the kernel's uncompiled self (`sitl.kernels.uncompiled`, for tests).
     """
 
     def __init__(self, cfg: WorldConfig, plain: bool = False) -> None:
@@ -231,9 +215,9 @@ class FirmwareWorld:
         self.plant = elastic_params(cfg, ground=True)
         self.substeps = max(1, math.ceil(self.frame / MAX_CONTACT_STEP - 1e-9))
         self.bodies = (quad_params(cfg, 0), quad_params(cfg, 1))
-        self._ce = elastic.plant_constants(self.plant)
-        self._cq = np.array([quad_constants(b) for b in self.bodies])
-        assert self._cq.shape[1] == N_CONST
+        self._c = world_constants(
+            elastic.plant_constants(self.plant), [quad_constants(b) for b in self.bodies]
+        )
         s = np.zeros(N_STATE)
         s[:30] = elastic.to_flat(elastic.on_floor_state(self.plant))[:30]
         for k, heading in enumerate(cfg.sim.headings):
@@ -246,7 +230,8 @@ class FirmwareWorld:
         sg, sa = fw.gyro_noise, fw.accel_noise
         self._noise = np.array([sg, sg, sg, sa, sa, sa]) if sg > 0.0 or sa > 0.0 else None
         self._rng = np.random.default_rng(cfg.sim.seed)
-        self._step = world_step if plain else compiled_world_step()
+        step = compiled_world_step()
+        self._step = uncompiled(step) if plain else step
         self._kicks: list[tuple[str, tuple[float, float, float]]] = []
         self._lock = threading.Lock()
         for _ in range(self.rate // 2):  # 0.5 s with the motors off: settled on the gear
@@ -276,7 +261,9 @@ class FirmwareWorld:
                 k = int(body[-1]) - 1
                 s[24 + 3 * k : 27 + 3 * k] += np.array(j) / self.bodies[k].mass
         u = np.array([float(p) for motors in pwm for p in motors[:4]])
-        self.s = self._step(s, u, self.t, self.frame, self.substeps, self._ce, self._cq, self._imu)
+        x = self._step(s, u, self.t, self.frame, self.substeps, self._c, self._imu)
+        elastic.project_rotation(x)
+        self.s = x
         self.t += self.frame
 
     def sensors(self, k: int) -> bytes:
@@ -295,7 +282,7 @@ class FirmwareWorld:
             imu[3:].tolist(),
             (p[1], p[0], -p[2]),
             (v[1], v[0], -v[2]),
-            s[o : o + 4].tolist(),
+            (s[o + 3], s[o], s[o + 1], s[o + 2]),
         )
 
     def truth(self, t: float = 0.0) -> Mapping[str, tuple[tuple[float, ...], tuple[float, ...]]]:
@@ -311,15 +298,7 @@ class FirmwareWorld:
         }
         for k in range(2):
             o = _BODY + N_BODY * k
-            w, x, y, z = s[o : o + 4]
-            r_ned = np.array(
-                [
-                    [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-                ]
-            )
-            r_enu = _NED_OF_ENU @ r_ned @ _FRD_OF_FLU
+            r_enu = _NED_OF_ENU @ quat_to_matrix(s[o : o + 4]) @ _FRD_OF_FLU
             q = matrix_to_quat(r_enu)
             out[f"uav{k + 1}"] = (
                 tuple(float(a) for a in s[18 + 3 * k : 21 + 3 * k]),

@@ -37,18 +37,18 @@ def test_the_firmwares_throttle_is_the_thrust_fraction() -> None:
     demand h (through its PWM) gives h thrust_max / 4 per rotor (to float rounding)."""
     c = quad_constants(quad_params(CFG, 0))
     for h in (0.0, 0.2, 0.5, 0.8, 1.0):
-        assert rotor_thrust(_pwm_for(h), 0.0, c) == pytest.approx(h * 32.0 / 4, abs=1e-9)
-    assert rotor_thrust(1100.0, 0.0, c) == 0.0  # below MOT_SPIN_MIN (armed idle 1100)
-    assert rotor_thrust(0.0, 0.0, c) == 0.0  # output off
+        assert rotor_thrust(_pwm_for(h), 0.0, c, 0) == pytest.approx(h * 32.0 / 4, abs=1e-9)
+    assert rotor_thrust(1100.0, 0.0, c, 0) == 0.0  # below MOT_SPIN_MIN (armed idle 1100)
+    assert rotor_thrust(0.0, 0.0, c, 0) == 0.0  # output off
     # the battery's drain: 2 % of thrust a minute
-    assert rotor_thrust(_pwm_for(0.5), 60.0, c) == pytest.approx(0.98 * 4.0, rel=1e-12)
+    assert rotor_thrust(_pwm_for(0.5), 60.0, c, 0) == pytest.approx(0.98 * 4.0, rel=1e-12)
 
 
 def test_motor_order_and_spin_are_ardupilots_quad_x() -> None:
     """AP_MotorsMatrix.cpp setup_quad_matrix, X: 1 front right, 2 back left, 3 front left,
     4 back right; 1 and 2 counter-clockwise (their drag yaws the body right)."""
     c = quad_constants(quad_params(CFG, 0))
-    xy = [(c[15 + 2 * i], c[16 + 2 * i]) for i in range(4)]
+    xy = [(c[17 + 2 * i], c[18 + 2 * i]) for i in range(4)]
     assert [(x > 0, y > 0) for x, y in xy] == [(True, True), (False, False), (True, False),
                                                (False, True)]  # fmt: skip
     assert MOTOR_ANGLES == (45.0, -135.0, -45.0, 135.0) and YAW_FACTORS == (1, 1, -1, -1)
@@ -115,11 +115,15 @@ def test_hover_thrust_holds_the_vehicle_and_its_imu_reads_the_thrust() -> None:
     assert r["imu"]["accel_body"][2] == pytest.approx(-G, abs=0.1)
 
 
-def test_the_compiled_kernel_is_its_plain_python() -> None:
+def test_the_compiled_kernel_is_its_uncompiled_self() -> None:
+    """The world's frame kernel compiled against `uncompiled` of it (numba's py_func all the
+    way down), 40 frames with uneven rotors and both bodies off the floor: the same IEEE
+    operations, but the C library's sqrt/pow may differ from CPython's in the last bit and
+    RK4 carries it along, so 1e-12 relative (1e-12 absolute near zero)."""
     plain, fast = FirmwareWorld(CFG, plain=True), FirmwareWorld(CFG)
+    assert plain.s == pytest.approx(fast.s, rel=1e-12, abs=1e-12)  # the 0.5 s settling too
     pwm = [[1700, 1650, 1720, 1600], [1500, 1560, 1480, 1530]]
     for _ in range(40):
         plain.advance(pwm)
         fast.advance(pwm)
-    # the same arithmetic; numba may fuse or reorder a few operations: 1e-12 relative
     assert fast.s == pytest.approx(plain.s, rel=1e-12, abs=1e-12)
