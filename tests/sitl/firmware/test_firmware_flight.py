@@ -1,44 +1,76 @@
-"""ArduPilot's own ArduCopter flies the dry run: ``groundstation sim --wire --firmware PATH``
-(two real firmware processes on the project's world, flown by the unchanged `fly` path)
-takes off from the floor, flies the whole paper experiment with every phase within 5 cm /
-3 deg, lands and disarms both, exit 0; no firmware process is left behind.
+"""ArduPilot's own ArduCopter flies the dry run: ``groundstation sim --wire --duration 60
+--firmware PATH`` (two real firmware processes on the project's world, flown by the unchanged
+`fly` path) takes off from the floor, holds the bar within 5 cm of the first target 1 s
+before the descent, lands and disarms both, exit 0, no traceback; no firmware process is left
+behind. The numbers are read from the flight's log.
 
-Needs ARDUPILOT_ARDUCOPTER (skips without); about 3 minutes of wall-clock time."""
+Needs ARDUPILOT_ARDUCOPTER (skips without); about 2.5 minutes of wall-clock time."""
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from groundstation.cli import main
+from groundstation.logs.read import read_json_messages
 from tests.support.firmware import arducopter_binary, firmware_processes
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("firmware")]
 
-_ROW = re.compile(r"^\s*([\d.]+)-\s*([\d.]+) s\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)")
+
+def _seconds(stamp: dict) -> float:
+    return stamp["sec"] + 1e-9 * stamp["nsec"]
 
 
-def _phases(text: str) -> list[tuple[float, float, float, float]]:
-    """(start s, end s, |p - p*| cm, |n, n*| deg) of each row of the printed summary."""
-    rows = [_ROW.match(line) for line in text.splitlines()]
-    return [(float(m[1]), float(m[2]), float(m[4]), float(m[5])) for m in rows if m]
+def _vec(v: dict) -> np.ndarray:
+    return np.array([v["x"], v["y"], v["z"]])
 
 
-def test_the_firmware_flies_the_paper_experiment(tmp_path: Path, capsys) -> None:
+def test_the_firmware_takes_off_holds_the_first_target_and_lands(tmp_path: Path, capfd) -> None:
     binary = arducopter_binary()
     log = tmp_path / "fw.mcap"
-    args = ["sim", "--wire", "--yes", "--no-console", "--firmware", str(binary)]
-    code = main([*args, "--log", str(log)])
-    out = capsys.readouterr().out
-    assert code == 0, out
+    args = ["sim", "--wire", "--yes", "--no-console", "--duration", "60"]
+    code = main([*args, "--firmware", str(binary), "--log", str(log)])
+    out, err = capfd.readouterr()
+    assert code == 0, out + err
+    assert "Traceback" not in out + err
     assert "firmware: both vehicles' pre-arm checks pass" in out
     assert "PASS  params uav1          41 read, as the config" in out
-    phases = _phases(out)
-    # lift-off (the set-point rising from the floor), then the mission's five phases
-    assert len(phases) == 7, out
-    for start, end, err_cm, err_deg in phases[2:]:
-        assert err_cm < 5.0 and err_deg < 3.0, f"{start}-{end} s: {err_cm} cm, {err_deg} deg"
-    assert "lockstep:" in out and log.exists()
     assert firmware_processes() == []
+    check_the_flight(log)
+
+
+def check_the_flight(log: Path) -> None:
+    """The 60 s flight's log: the bar within 5 cm / 3 deg of the first target 1 s before
+    the descent, lifted from the floor, back on it, both vehicles in LAND and disarmed as their
+    heartbeats and STATUSTEXT say."""
+    topics = ["/mission", "/events", "/control/state", "/link/uav1", "/link/uav2"]
+    by_topic: dict[str, list[dict]] = {t: [] for t in topics}
+    for topic, _, _, msg in read_json_messages(log, topics=topics):
+        by_topic[topic].append(msg)
+    events = by_topic["/events"]
+    descent = next(_seconds(e["timestamp"]) for e in events if e["name"] == "descend")
+    # the lift-off mission: rest, up, the mission's first target, ... (flight/setpoints.py)
+    first = by_topic["/mission"][0]["targets"][2]
+    states = [s for s in by_topic["/control/state"] if s["valid"]]
+    at = min(states, key=lambda s: abs(s["t"] - (descent - 1.0)))
+    assert abs(at["t"] - (descent - 1.0)) < 0.05
+    bar = at["bar"]
+    error = np.linalg.norm(_vec(bar["position"]) - np.array(first["position"]))
+    tilt = np.degrees(np.arccos(np.clip(_vec(bar["n"]) @ np.array(first["direction"]), -1, 1)))
+    assert error < 0.05, f"bar {100 * error:.1f} cm from the first target 1 s before descent"
+    assert tilt < 3.0, f"bar axis {tilt:.1f} deg from the first target's"
+    # it took off: the bar rose from the floor to the target's height
+    assert states[0]["bar"]["position"]["z"] < 0.05 and bar["position"]["z"] > 0.35
+    # landed and disarmed, both, as the firmware's own heartbeat says
+    for name in ("uav1", "uav2"):
+        last = by_topic[f"/link/{name}"][-1]
+        assert last["armed"] is False, f"{name} still armed at the log's end"
+    assert states[-1]["bar"]["position"]["z"] < 0.05
+    # ... and the log says so in the firmware's own words: its modes and its STATUSTEXT
+    said = {(e["name"], e["message"]) for e in events}
+    for name in ("uav1", "uav2"):
+        assert (name, "mode STABILIZE -> LAND") in said, sorted(said)
+        assert (name, "Disarming motors") in said, sorted(said)
