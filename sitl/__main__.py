@@ -380,6 +380,7 @@ def _run_firmware(args: argparse.Namespace, cfg: WorldConfig) -> int:
             defaults=args.firmware_defaults,
             rate_hz=fw.rate_hz,
             home=home,
+            params=fw.params,  # from boot: no RC receiver ever seen, the body's frame
         )
         for k, v in enumerate(cfg.vehicles)
     ]

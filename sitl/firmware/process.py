@@ -19,7 +19,7 @@ import signal
 import socket
 import subprocess
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 __all__ = ["FirmwareError", "FirmwareProcess", "free_udp_port", "sitl_defaults"]
@@ -63,7 +63,10 @@ class FirmwareProcess:
     json_port: the world's UDP port for the JSON physics interface.  defaults: a parameter
     file (default: `sitl_defaults` of the binary; FirmwareError when there is none).
     rate_hz: SIM_RATE_HZ (``--rate``; None: the firmware's 1200 Hz).  home: lat, lon (deg),
-    altitude AMSL (m), heading (deg).  extra_args: more of the firmware's options.
+    altitude AMSL (m), heading (deg).  params: parameters the firmware boots with on top of
+    the defaults (written as ``boot.parm`` in its working directory, the last of
+    ``--defaults``' comma-separated files), e.g. SIM_RC_FAIL 1 so that it never sees the
+    simulator's own RC receiver.  extra_args: more of the firmware's options.
     """
 
     def __init__(
@@ -76,6 +79,7 @@ class FirmwareProcess:
         rate_hz: int | None = None,
         home: tuple[float, float, float, float] = (*HOME, 0.0, 0.0),
         extra_args: Sequence[str] = (),
+        params: Mapping[str, float] | None = None,
     ) -> None:
         self.binary = Path(binary)
         self.sysid = sysid
@@ -85,6 +89,7 @@ class FirmwareProcess:
         self.rate_hz = rate_hz
         self.home = home
         self.extra_args = list(extra_args)
+        self.params = dict(params or {})
         self.workdir: Path | None = None
         self.child: subprocess.Popen[bytes] | None = None
         self.output = ""  # what the firmware printed, read at `close`
@@ -98,7 +103,10 @@ class FirmwareProcess:
                 "Tools/autotest/default_params/copter.parm): name one"
             )
         cmd = [str(self.binary), "--model", "JSON:127.0.0.1", "--speedup", "1"]
-        cmd += ["--sysid", str(self.sysid), "--defaults", str(defaults)]
+        files = [str(defaults)]
+        if self.params and self.workdir is not None:
+            files.append(str(self.workdir / "boot.parm"))
+        cmd += ["--sysid", str(self.sysid), "--defaults", ",".join(files)]
         cmd += ["--home", ",".join(f"{x:g}" for x in self.home)]
         cmd += ["--serial0", f"udpclient:127.0.0.1:{self.mavlink_port}"]
         cmd += ["--serial1", "none", "--serial2", "none"]
@@ -111,8 +119,15 @@ class FirmwareProcess:
         """Start the firmware in a fresh working directory (FirmwareError if it cannot)."""
         if not os.access(self.binary, os.X_OK) or not self.binary.is_file():
             raise FirmwareError(f"{self.binary}: not an executable file")
-        cmd = self.command()
         self.workdir = Path(tempfile.mkdtemp(prefix=f"gs-arducopter-{self.sysid}-"))
+        if self.params:
+            lines = [f"{name} {value:.9g}\n" for name, value in self.params.items()]
+            (self.workdir / "boot.parm").write_text("".join(lines))
+        try:
+            cmd = self.command()
+        except FirmwareError:
+            self.close()
+            raise
         log = open(self.workdir / "firmware.out", "wb")  # noqa: SIM115 - the child writes it
         try:
             self.child = subprocess.Popen(

@@ -184,6 +184,7 @@ class CopterFirmware(FirmwareInputs):
         self.mode = "STABILIZE"
         self.land_pause = False
         self._land_start = now
+        self._descent_start = now  # when LAND's descent began (after its pause)
         self.land_complete = True
         self._landed_since: float | None = None
         self._auto_disarm_begin = now
@@ -261,7 +262,7 @@ class CopterFirmware(FirmwareInputs):
 
     def _enter_mode(self, name: str, now: float) -> None:
         if name == "LAND" and self.mode != "LAND":  # ModeLand::init
-            self._land_start = now
+            self._land_start = self._descent_start = now
             self.land_pause = False
         self.mode = name
 
@@ -387,6 +388,7 @@ class CopterFirmware(FirmwareInputs):
         self._output_logic(desired, dt)
         if self.mode == "LAND" and self.land_pause and now - self._land_start >= LAND_WITH_DELAY:
             self.land_pause = False
+            self._descent_start = now
         self._update_land_detector(now)
         if self.mode == "LAND" and self.land_complete and self.spool == GROUND_IDLE:
             self._disarm()  # ModeLand::nogps_run: disarm once landed and idling
@@ -497,7 +499,7 @@ class CopterFirmware(FirmwareInputs):
         if self.mode == "STABILIZE":
             throttle = min(self._throttle * self.compensation, limit)
         elif self.armed and self._desired_spool() == UNLIMITED:
-            climb = 0.0 if self.land_pause else -self._land_descent_speed()
+            climb = 0.0 if self.land_pause else -self._land_descent_ramp()
         return FirmwareOutput(
             armed=self.armed,
             mode=self.mode,
@@ -514,6 +516,18 @@ class CopterFirmware(FirmwareInputs):
     def note_throttle(self, throttle: float) -> None:
         """The altitude controller's throttle (LAND), for the spool-up and land detector."""
         self._throttle = min(max(throttle, 0.0), 1.0)
+
+    def _land_descent_ramp(self) -> float:
+        """LAND's descent speed target (m/s) as the vertical position controller shapes it
+        from rest: ModeLand::init limits it to WPNAV_ACCEL_Z (``set_max_speed_accel_U_cm``
+        with ``get_accel_U_cmss``) and AC_PosControl's ``shape_vel_accel`` ramps the
+        acceleration at PSC_JERK_Z, so the speed rises as j t^2 / 2 until the acceleration
+        reaches its limit a, then as a t, up to `_land_descent_speed`."""
+        t = max(self._now - self._descent_start, 0.0)
+        a = max(self.params["WPNAV_ACCEL_Z"], 1.0) / 100.0
+        j = max(self.params["PSC_JERK_Z"], 0.1)
+        ramp = 0.5 * j * t * t if t < a / j else a * (t - 0.5 * a / j)
+        return min(ramp, self._land_descent_speed())
 
     def _land_descent_speed(self) -> float:
         """Mode::land_run_vertical_control: LAND_SPEED below LAND_ALT_LOW (m/s), above it

@@ -93,6 +93,8 @@ _TABLE: dict[str, tuple[float, str, str]] = {
     "LAND_ALT_LOW": (1000.0, "cm", "INT16"),
     "LAND_REPOSITION": (1.0, "", "INT8"),
     "WPNAV_SPEED_DN": (150.0, "cm/s", "REAL32"),
+    "WPNAV_ACCEL_Z": (100.0, "cm/s/s", "REAL32"),
+    "PSC_JERK_Z": (5.0, "m/s/s/s", "REAL32"),
     "FRAME_CLASS": (1.0, "", "INT8"),
     "FRAME_TYPE": (1.0, "", "INT8"),
     # AC_AttitudeControl var_info

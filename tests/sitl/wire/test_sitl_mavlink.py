@@ -323,7 +323,15 @@ def test_no_receiver_radio_failsafe_after_rc_fs_timeout_then_land_after_its_paus
     assert sim.status().output.climb_rate == 0.0
     clock.t = last + 1.0 + 4.01
     sim.service()
-    assert sim.status().output.climb_rate == pytest.approx(-0.5)  # LAND_SPEED 50 cm/s
+    # the descent starts from rest, shaped as AC_PosControl does (PSC_JERK_Z 5 m/s^3, then
+    # WPNAV_ACCEL_Z 1 m/s^2): LAND_SPEED 50 cm/s after 0.6 s
+    assert sim.status().output.climb_rate == 0.0
+    clock.t += 0.1
+    sim.service()
+    assert sim.status().output.climb_rate == pytest.approx(-0.025)  # 5 * 0.1^2 / 2
+    clock.t += 0.5
+    sim.service()
+    assert sim.status().output.climb_rate == pytest.approx(-0.5)
     # new overrides clear the failsafe (set_throttle_and_failsafe) but LAND stays
     gcs.rc(*NEUTRAL)
     sim.service()
@@ -351,9 +359,9 @@ def test_gcs_land_descends_at_once_and_takes_the_pilots_lean(rig):
     fly(sim, gcs, clock)
     gcs.command(m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
     assert ack_of(gcs, sim, m2.MAV_CMD_DO_SET_MODE) == m2.MAV_RESULT_ACCEPTED
-    stream(sim, gcs, clock, 0.1, (1500, 1600, 1500, 1500, 0, 0, 0, 0))
+    stream(sim, gcs, clock, 0.7, (1500, 1600, 1500, 1500, 0, 0, 0, 0))
     out = sim.status().output
-    assert (out.mode, out.climb_rate) == ("LAND", pytest.approx(-0.5))
+    assert (out.mode, out.climb_rate) == ("LAND", pytest.approx(-0.5))  # shaped: 0.6 s
     assert out.pitch > 0.05  # the stick's lean
     stream(sim, gcs, clock, 0.1, NEUTRAL)
     out = sim.status().output
