@@ -190,7 +190,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from groundstation.bench.measure import run_bench
 
     config, mission = _load(args)
-    print(run_bench(config, mission, quick=args.quick))
+    print(run_bench(config, mission, quick=args.quick, firmware=args.firmware))
     return 0
 
 

@@ -299,6 +299,13 @@ def _add_bench(sub: Any) -> None:
     )
     _common(p)
     p.add_argument("--quick", action="store_true", help="fewer and shorter measurements")
+    p.add_argument(
+        "--firmware",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="also measure the firmware world with two ArduPilot arducopter SITL processes",
+    )
 
 
 def _add_configs(sub: Any) -> None:

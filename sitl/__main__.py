@@ -363,27 +363,15 @@ def _run_firmware(args: argparse.Namespace, cfg: WorldConfig) -> int:
     with ``udpin:``), the firmware world (sitl/world/firmware_world.py) serving both JSON
     interfaces in lockstep, the QTM emulator (and UDP pose stream) of the same world."""
     from sitl.firmware.json_link import JsonPort
-    from sitl.firmware.process import FirmwareError, FirmwareProcess, free_udp_port
+    from sitl.firmware.process import FirmwareError, free_udp_port, vehicle_processes
     from sitl.world.firmware_world import FirmwareWorld
 
     world = FirmwareWorld(cfg)
     ports = [JsonPort() for _ in cfg.vehicles]
     links = [free_udp_port() for _ in cfg.vehicles]
-    fw = cfg.sim.firmware
-    home = (fw.home[0], fw.home[1], cfg.sim.field_elevation, 0.0)
-    processes = [
-        FirmwareProcess(
-            args.firmware,
-            v.sysid,
-            links[k],
-            ports[k].port,
-            defaults=args.firmware_defaults,
-            rate_hz=fw.rate_hz,
-            home=home,
-            params=fw.params,  # from boot: no RC receiver ever seen, the body's frame
-        )
-        for k, v in enumerate(cfg.vehicles)
-    ]
+    processes = vehicle_processes(
+        cfg, args.firmware, [p.port for p in ports], links, defaults=args.firmware_defaults
+    )
     control = FaultControl([], world=world)
     qtm = udp = None
     stop = threading.Event()

@@ -18,7 +18,9 @@ by its own module:
 7. the replay's speed and the recorder's cost per tick for each writer
    (`groundstation.bench.log_cost`);
 8. the plant kernels' compile time, the Tognon simulation, the Monte Carlo sweep, and the
-   peak memory and log size of longer simulations (`groundstation.bench.scale`).
+   peak memory and log size of longer simulations (`groundstation.bench.scale`);
+9. with a firmware binary, the firmware world's step, lockstep wait and headroom with two
+   ArduPilot processes (`groundstation.bench.firmware_lockstep`).
 
 A closing table sets each of the project's aims beside its measured number
 (`groundstation.bench.table.format_aims`; the aims: docs/benchmarks.md).
@@ -27,9 +29,11 @@ A closing table sets each of the project's aims beside its measured number
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from types import MappingProxyType
 
 from groundstation.bench.estimator_error import estimator_rows
+from groundstation.bench.firmware_lockstep import firmware_rows
 from groundstation.bench.link_cost import link_rows
 from groundstation.bench.live_client import live_client_rows
 from groundstation.bench.log_cost import recorder_rows, replay_rows
@@ -45,7 +49,7 @@ __all__ = ["FULL_SIZES", "QUICK_SIZES", "run_bench"]
 QUICK_SIZES: Mapping[str, float] = MappingProxyType(
     {"loop": 1.5, "sim": 20.0, "sim_rtf": 0.0, "replay": 20.0, "link_ticks": 200,
      "decode": 5000, "rec": 3.0, "tognon": 5.0, "mc_runs": 2, "mem": 120.0, "mem_long": 240.0,
-     "compile": 0}
+     "compile": 0, "firmware": 10.0}
 )  # fmt: skip
 """`run_bench(quick=True)`: s of each loop rate, simulated s of the instrumented fast
 simulation and of the estimator's error, simulated s of the fast simulation's real-time
@@ -55,13 +59,13 @@ without a cold compile)."""
 FULL_SIZES: Mapping[str, float] = MappingProxyType(
     {"loop": 5.0, "sim": 120.0, "sim_rtf": 0.0, "replay": 60.0, "link_ticks": 500,
      "decode": 20000, "rec": 10.0, "tognon": 20.0, "mc_runs": 8, "mem": 120.0,
-     "mem_long": 1800.0, "compile": 1}
+     "mem_long": 1800.0, "compile": 1, "firmware": 30.0}
 )  # fmt: skip
 """`run_bench()`: the same, full length (tognon: simulated s of the elastic plant; mc_runs:
 Monte Carlo runs of the whole mission; mem, mem_long: the simulated s of the two fresh
 processes of the memory and log-size rows: 2 and 30 minutes, the aim measured as it is
 stated; the quick bench extends 2 and 4 minutes to 30; compile 1: the kernels' compile in
-an empty numba cache too)."""
+an empty numba cache too; firmware: wall s of the firmware world's lockstep)."""
 
 
 def _progress(line: str) -> None:
@@ -76,12 +80,15 @@ def run_bench(
     quick: bool = False,
     echo: Callable[[str], None] | None = _progress,
     sizes: Mapping[str, float] | None = None,
+    firmware: Path | None = None,
 ) -> str:
     """Every measurement of the module docstring, as `groundstation bench` prints it: a
     header line with the date, CPUs and load, the table, a blank line and the table of the
     aims (`format_aims`).
 
     quick: `QUICK_SIZES` instead of `FULL_SIZES`; sizes: replaces some of them (tests).
+    firmware: ArduPilot's arducopter SITL binary for the firmware world's rows (None: a row
+    saying they were skipped).
     echo: called with a line as each measurement starts (default: stderr), or None.
     """
     say = echo or (lambda _s: None)
@@ -113,4 +120,6 @@ def run_bench(
     say("recorder ...")
     rows += recorder_rows(config, mission, sizes["rec"], aims)
     rows += scale_rows(config, mission, sizes, say, aims)
+    say("firmware world ...")
+    rows += firmware_rows(config, firmware, sizes["firmware"])
     return header + "\n" + format_rows(rows) + "\n\n" + format_aims(aims)

@@ -124,20 +124,14 @@ class FirmwareBench(Bench):
     def __init__(self, config: Config, binary: Path, echo: Callable[[str], None] = print):
         from groundstation.sim.firmware import prepare_links
         from sitl.firmware.json_link import JsonPort
-        from sitl.firmware.process import FirmwareProcess, free_udp_port
+        from sitl.firmware.process import free_udp_port, vehicle_processes
         from sitl.world.firmware_world import FirmwareWorld
 
         cfg = _world_config(config)
         self.world = FirmwareWorld(cfg)
         self.ports = [JsonPort() for _ in cfg.vehicles]
         udp = [free_udp_port() for _ in cfg.vehicles]
-        fw = cfg.sim.firmware
-        home = (fw.home[0], fw.home[1], cfg.sim.field_elevation, 0.0)
-        self.processes = [
-            FirmwareProcess(binary, v.sysid, udp[k], self.ports[k].port, rate_hz=fw.rate_hz,
-                            home=home, params=fw.params)
-            for k, v in enumerate(cfg.vehicles)
-        ]  # fmt: skip
+        self.processes = vehicle_processes(cfg, binary, [p.port for p in self.ports], udp)
         self.links = []
         self._stop = threading.Event()
         self.stats: Any = None  # the lockstep's statistics, once it ends

@@ -22,7 +22,15 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-__all__ = ["FirmwareError", "FirmwareProcess", "free_udp_port", "sitl_defaults"]
+from sitl.config import WorldConfig
+
+__all__ = [
+    "FirmwareError",
+    "FirmwareProcess",
+    "free_udp_port",
+    "sitl_defaults",
+    "vehicle_processes",
+]
 
 HOME = (59.35, 18.07)
 """lat, lon (deg) of the simulated arena's origin (the firmware's home; any place will do)."""
@@ -169,3 +177,31 @@ class FirmwareProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def vehicle_processes(
+    cfg: WorldConfig,
+    binary: Path,
+    json_ports: Sequence[int],
+    mavlink_ports: Sequence[int],
+    defaults: Path | None = None,
+) -> list[FirmwareProcess]:
+    """One firmware per configured vehicle (not started): `vehicles[k].sysid`, its JSON
+    physics on json_ports[k], its MAVLink to the ground station's mavlink_ports[k], the
+    physics rate `sim.firmware.rate_hz`, home at `sim.firmware.home` and the field's
+    elevation, booted with `sim.firmware.params` on top of `defaults`."""
+    fw = cfg.sim.firmware
+    home = (fw.home[0], fw.home[1], cfg.sim.field_elevation, 0.0)
+    return [
+        FirmwareProcess(
+            binary,
+            v.sysid,
+            mavlink_ports[k],
+            json_ports[k],
+            defaults=defaults,
+            rate_hz=fw.rate_hz,
+            home=home,
+            params=fw.params,  # from boot: no RC receiver ever seen, the body's frame
+        )
+        for k, v in enumerate(cfg.vehicles)
+    ]
