@@ -222,8 +222,9 @@ class FlightSupervisor:
                 for h in (link.health() for link in self.links)
             )
             done = disarmed and self._landing_since is not None and t - self._landing_since > 1.0
-            if done:
-                self.link_status(t, force=True)  # the log ends with the disarmed vehicles
+            if done:  # the log ends with the disarmed vehicles and their last words
+                self.link_status(t, force=True)
+                self._vehicle_news(t, [link.health() for link in self.links])
             return Decision(integrate=False, commands=self._level(t, self._landing), stop=done)
         return Decision(verdict.integrate and t >= self.spool_until, verdict.setpoint)
 

@@ -328,6 +328,21 @@ def test_integral_waits_for_the_spool_up_and_landing_streams_level_sticks() -> N
     assert d.stop and all(c.channels[:4] == (1500, 1500, 1500, 1500) for c in d.commands)
 
 
+def test_the_vehicles_last_words_before_the_flight_ends_are_logged() -> None:
+    """A STATUSTEXT that arrives just before both heartbeats say disarmed (the firmware's
+    "Disarming motors") is an event of the flight, though the 10 Hz news had not polled."""
+    sup, links = _flight_supervisor(commands=lambda: [OperatorCommand("abort")])
+    sup.decide(2.0, _frame(2.0), _state(2.0), SP)  # LAND ordered
+    sup.commands = lambda: []
+    for k in links:
+        k.mode, k.armed = "LAND", False
+    sup.decide(3.05, _frame(3.05), _state(3.05), SP)
+    links[1].status_texts = lambda: (1, ("Disarming motors",))  # type: ignore[method-assign]
+    d = sup.decide(3.1, _frame(3.1), _state(3.1), SP)  # within 0.1 s of the last news
+    assert d.stop
+    assert ("uav2", "Disarming motors") in [(e.state, e.reason) for e in sup.events]
+
+
 def test_kill_sends_the_throttle_low_with_the_forced_disarm() -> None:
     sup, links = _flight_supervisor(commands=lambda: [OperatorCommand("kill")])
     d = sup.decide(1.0, _frame(1.0), _state(1.0), SP)

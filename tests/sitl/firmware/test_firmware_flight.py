@@ -8,6 +8,7 @@ Needs ARDUPILOT_ARDUCOPTER (skips without); about 2.5 minutes of wall-clock time
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,9 @@ def test_the_firmware_takes_off_holds_the_first_target_and_lands(tmp_path: Path,
     assert code == 0, out + err
     assert "Traceback" not in out + err
     assert "firmware: both vehicles' pre-arm checks pass" in out
-    assert "PASS  params uav1          41 read, as the config" in out
+    # fly's own pre-flight parameter check finds both firmwares as the config says
+    assert re.search(r"PASS  params uav1 +\d+ read, as the config", out), out
+    assert re.search(r"PASS  params uav2 +\d+ read, as the config", out), out
     assert firmware_processes() == []
     check_the_flight(log)
 
