@@ -365,10 +365,12 @@ def fly_scenarios(
     moving = [t for t, z, vz in after if vz < -0.2]
     if moving:
         out.pause = moving[0] - land
-        down = [(t, z) for t, z, _ in after if moving[0] + 0.3 <= t and z > z0 + 0.1]
+        # the steady descent: past the position controller's ramp from rest, above the
+        # floor; the median of the true vertical speed (a step the real-time world skipped
+        # under load moves a fit of the heights, not the median)
+        down = [-vz for t, z, vz in after if moving[0] + 0.5 <= t and z > z0 + 0.1]
         if len(down) > 5:
-            ts, zs = np.array(down).T
-            out.descent = float(-np.polyfit(ts, zs, 1)[0])
+            out.descent = float(np.median(down))
     touchdown = next((t for t, z, _ in after if z < z0 + 0.01), math.nan)
     out.disarm = disarmed - touchdown if not link.health().armed else math.nan
     echo(f"{bench.name}: {out}")

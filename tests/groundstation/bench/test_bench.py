@@ -99,6 +99,9 @@ def test_bench_table(paper) -> None:
         value = row[cols[0] : cols[1]].strip()
         unit = row[cols[1] : cols[2]].strip()
         meaning = row[cols[2] :].strip()
+        if meaning.startswith("skipped: groundstation bench --firmware"):  # not asked for
+            assert name == "firmware lockstep" and value == "-", row
+            continue
         assert value and unit and meaning, row
         numbers = [float(x) for x in NUMBER.findall(value)]
         assert numbers and all(math.isfinite(x) for x in numbers), row
