@@ -21,7 +21,7 @@ def firmware_rows(config: Config, binary: Path | None, seconds: float) -> list[R
     """The rows (module docstring) of `seconds` of lockstep with the firmware at `binary`;
     one row saying how to get them without a binary."""
     if binary is None:
-        return [("firmware lockstep", "-", "-", "skipped: groundstation bench --firmware PATH")]
+        return [("firmware lockstep", "-", "", "skipped: groundstation bench --firmware PATH")]
     from sitl.firmware.json_link import JsonPort
     from sitl.firmware.process import free_udp_port, vehicle_processes
     from sitl.world.firmware_world import FirmwareWorld
