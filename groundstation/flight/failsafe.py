@@ -201,7 +201,9 @@ class FailsafeMachine:
         `limits.min_battery_voltage` as BATT_LOW_VOLT. `bar_down`: land when the bar comes
         down on the floor unplanned (`BAR_DROP`; off only in a simulation without a floor),
         armed once the bar has flown at or after `bar_down_from` (s, the loop's clock: `fly`
-        sets the mission's start, after its lift-off, whose first tug may bounce the bar)."""
+        sets the mission's start, after its lift-off, whose first tug may bounce the bar).
+        The links' silence and heartbeat timers run from `start` too: the arming saw both
+        vehicles speak, and nothing reads a link between it and the loop's first tick."""
         self.limits = limits
         self.bar_down = bar_down
         self.bar_down_from = bar_down_from
@@ -406,7 +408,8 @@ class FailsafeMachine:
             w = self._watches.get(name)
             if w is None or w.left is not None:
                 continue
-            quiet, beat = st.last_message_age, st.heartbeat_age
+            since = t - self.start  # no older than the loop: the arming heard both
+            quiet, beat = min(st.last_message_age, since), min(st.heartbeat_age, since)
             if quiet > lim.silence_timeout or beat > lim.heartbeat_timeout:
                 why = (
                     f"silent ({quiet:.1f} s without a message)"

@@ -177,6 +177,8 @@ class FlightSupervisor:
         sup = self.sup
         if t >= self.end_time and sup.state in ("fly", "hold"):
             self._log(sup.command(t, "land", sp))
+        for link in self.links:  # what is queued now counts: silent means nothing came,
+            link.poll()  # not that this process was late to read it
         healths = [link.health() for link in self.links]
         modes = [h.mode for h in healths]
         if t >= self._next_news or modes != self._modes:  # a new mode: said before the reaction

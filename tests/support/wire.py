@@ -109,4 +109,7 @@ def fly_wire(wire: WireSim, tmp_path: Path, observers=(), console=None, duration
     )
     if result.ticks == 0:
         pytest.fail("no flight:\n" + "\n".join(said))
+    # pytest shows these when a test fails: what fly said and the log's events
+    print("\n".join(said))
+    print("\n".join(f"{stamp_seconds(e):.2f} {e['name']}: {e['message']}" for e in log_events(log)))
     return config, result, log

@@ -194,8 +194,10 @@ def test_flight_on_the_udp_pose_stream_and_serial_radios(tmp_path: Path) -> None
         extra += [f"vehicles.0.link={radio1.device}", f"vehicles.1.link={radio2.device}"]
         extra += ["vehicles.0.baud=57600", "vehicles.1.baud=57600"]
         _, result, log = fly_wire(wire, tmp_path, observers=(watch,), duration=32.0, extra=extra)
+    # the flight ends at 32 s of the loop (its landing's set-point comes down from there);
+    # the first valid tick may come a few frames after the loop's first
     t0 = errors[0][0]
-    late = [e for t, e in errors if 28.0 <= t - t0 <= 32.0]
+    late = [e for t, e in errors if 27.0 <= t - t0 <= 31.0]
     assert late and max(late) < 0.05  # lifted and holding the first set-point
     assert result.exit_code == 0
     supervisor = [e["name"] for e in log_events(log) if e["name"] not in ("uav1", "uav2")]

@@ -170,6 +170,9 @@ class _FakeLink:
         self.name = name
         self.modes: list[str] = []
 
+    def poll(self) -> None:
+        pass
+
     def health(self) -> LinkHealth:
         return LinkHealth(0.2, 0.01, 100, 0, 0.0, True, "STABILIZE", 12.4, (0.0, 0.0, 0.0))
 
@@ -276,9 +279,15 @@ class _Link:
         self.name = name
         self.armed, self.mode = True, "STABILIZE"
         self.sent: list[tuple] = []
+        self.age = 0.1  # s since the last message read
+        self.queued = False  # a message waits in the socket
+
+    def poll(self) -> None:
+        if self.queued:
+            self.age, self.queued = 0.0, False
 
     def health(self):
-        return LinkHealth(0.1, 0.01, 10, 0, 0.0, self.armed, self.mode, 12.4, None)
+        return LinkHealth(0.1, self.age, 10, 0, 0.0, self.armed, self.mode, 12.4, None)
 
     def request_mode(self, mode: str) -> None:
         self.sent.append(("mode", mode))
@@ -303,6 +312,21 @@ def _flight_supervisor(spool_until: float = -math.inf, commands=None):
         spool_until=spool_until,
     )
     return sup, links
+
+
+def test_the_supervisor_reads_what_is_queued_before_it_judges_a_silence() -> None:
+    """A tick late by more than `silence_timeout` (a loaded machine) finds the vehicles'
+    messages waiting in the socket: the supervisor drains the links first, so the vehicle
+    is heard, not silent; a link with nothing queued is silent."""
+    sup, links = _flight_supervisor()
+    sup.decide(1.0, _frame(1.0), _state(1.0), SP)
+    assert sup.sup.state == "fly"
+    for link in links:
+        link.age = 0.8  # nothing read for 0.8 s ...
+    links[0].queued = True  # ... but uav1's messages are waiting
+    sup.decide(1.8, _frame(1.8), _state(1.8), SP)
+    assert sup.sup.state == "follow"
+    assert [e.reason for e in sup.events][-1].startswith("uav2 silent (0.8 s without")
 
 
 def test_integral_waits_for_the_spool_up_and_landing_streams_level_sticks() -> None:
@@ -478,6 +502,22 @@ def test_a_silent_vehicle_is_seen_within_silence_timeout_and_asked_to_land() -> 
     assert v.events[0].reason.startswith("uav2 silent (0.5 s without a message): uav1 follows")
     assert sup.wants_land("uav2") and not sup.wants_land("uav1")
     assert sup.departures["uav2"].land_it
+
+
+def test_the_silence_timers_run_from_the_loops_start() -> None:
+    """Nothing reads the links between the arming (which heard both) and the first tick: a
+    loaded machine may take longer than `silence_timeout` to assemble the flight. A link's
+    ages count from `start` at most, and a link still quiet `silence_timeout` later is
+    silent."""
+    sup = FailsafeMachine(LIMITS, start=1.0)
+    stale = LinkStatus(0.9, 12.4, 0.9, True, "STABILIZE")  # last read during the arming
+    assert sup.step(1.0, _frame(1.0), _pair_state(1.0), SP, _links(stale, stale)) is FLYING
+    fresh = LinkStatus(0.1, 12.4, 0.01, True, "STABILIZE")
+    quiet = LinkStatus(1.4, 12.4, 1.4, True, "STABILIZE")
+    assert sup.step(1.49, _frame(1.49), _pair_state(1.49), SP, _links(fresh, quiet)) is FLYING
+    v = sup.step(1.52, _frame(1.52), _pair_state(1.52), SP, _links(fresh, quiet))
+    assert v.state == "follow"
+    assert v.events[0].reason.startswith("uav2 silent (0.5 s without a message): uav1 follows")
 
 
 def test_a_disarm_leaves_the_plan_only_after_the_vehicle_was_seen_armed() -> None:
