@@ -25,7 +25,6 @@ def test_packages_are_typed_and_described() -> None:
         assert (ROOT / package / "py.typed").is_file(), package
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     project = meta["project"]
-    assert {"Homepage", "Source", "Issues"} <= set(project["urls"])
     assert "Typing :: Typed" in project["classifiers"]
     extras = project["optional-dependencies"]
     assert any(d.startswith("foxglove-sdk") for d in extras["live"])

@@ -395,7 +395,7 @@ TOLERANCES = {
     "k_theta": 1.0,  # 1/s
     "failsafe": 0.3,  # s
     "pause": 0.6,  # s
-    "descent": 0.06,  # m/s
+    "descent": 0.08,  # m/s: the firmware's own runs, 0.53-0.57 (docs/firmware-in-the-loop.md)
     "disarm": 1.0,  # s
 }
 """How far the simulated vehicle may be from the firmware in each numeric scenario

@@ -143,11 +143,15 @@ class RealtimeWorld:
     def _altitude_controller(self, i: int, climb_rate: float, cos_tilt: float) -> float:
         """ArduCopter's vertical position controller as a PI on vertical speed (m/s, up)
         toward `climb_rate`; thrust (N) along the tilted axis, divided by the tilt's cosine
-        (the throttle's angle boost), the integral starting at the last manual thrust."""
+        (the throttle's angle boost), the integral starting at the last manual thrust. The
+        velocity gain is the firmware's PSC_VELZ_P default, 5 1/s (POSCONTROL_VEL_Z_P,
+        libraries/AC_AttitudeControl/AC_PosControl.cpp); its faster acceleration loop is
+        taken as exact. (With 3 1/s LAND's 0.5 m/s was still a transient over a 0.8 m
+        descent: 0.42-0.49 m/s against the firmware's 0.53-0.57.)"""
         m, g = self.params.robot_masses[i], self.params.gravity
         err = climb_rate - float(self.state.v_robots[i][2])
         self._land_i[i] += 2.0 * m * err * self.step_size
-        vertical = max(m * (g + 3.0 * err) + self._land_i[i], 0.0)
+        vertical = max(m * (g + 5.0 * err) + self._land_i[i], 0.0)
         return vertical / max(cos_tilt, 0.1)
 
     def advance(self) -> None:
