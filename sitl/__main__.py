@@ -100,6 +100,15 @@ class Kickable(Protocol):
     def kick(self, body: str, impulse: Sequence[float]) -> None: ...
 
 
+class RadioSwitch(Protocol):
+    """A vehicle's radio the fault controls cut (`SimArduCopter`; the firmware's
+    `sitl.firmware.radio.Radio`)."""
+
+    name: str
+    link_up: bool
+    uplink_up: bool
+
+
 class FaultControl:
     """Fault injection for dry runs and tests, one command per line on stdin:
 
@@ -113,15 +122,25 @@ class FaultControl:
     ``battery NAME VOLTS SECONDS`` (the vehicle's pack reads VOLTS for SECONDS, a sag);
     ``impulse BODY JX JY JZ`` (an impulse in N s, world frame, on bar, uav1 or uav2: a
     mission's disturbance, `RealtimeWorld.kick`).
+
+    radios: the radios the ``link`` commands cut (default: the simulated vehicles'; the
+    firmware's vehicles have only their radio, `sitl.firmware.radio.Radio`).
     """
 
     def __init__(
-        self, vehicles: Sequence[SimArduCopter], clock=None, world: Kickable | None = None
+        self,
+        vehicles: Sequence[SimArduCopter],
+        clock=None,
+        world: Kickable | None = None,
+        radios: Sequence[RadioSwitch] | None = None,
     ) -> None:
         import time
 
         self.world = world
         self.vehicles = {v.name: v for v in vehicles}
+        self.radios: dict[str, RadioSwitch] = {
+            r.name: r for r in (vehicles if radios is None else radios)
+        }
         self.clock = clock or time.monotonic
         self.lost_until: dict[str, float] = {}
         self.servers: list = []  # the mocap servers (QTM, UDP) whose faults we switch
@@ -146,13 +165,13 @@ class FaultControl:
         if len(words) == 4 and words[0] == "body" and words[2] == "lost":
             self.lost_until[words[1]] = self.clock() + float(words[3])
             return f"body {words[1]} lost for {float(words[3]):g} s"
-        if len(words) == 3 and words[0] == "link" and words[1] in self.vehicles:
-            self.vehicles[words[1]].link_up = words[2] != "down"
-            return f"link {words[1]} {'up' if self.vehicles[words[1]].link_up else 'down'}"
+        if len(words) == 3 and words[0] == "link" and words[1] in self.radios:
+            self.radios[words[1]].link_up = words[2] != "down"
+            return f"link {words[1]} {'up' if self.radios[words[1]].link_up else 'down'}"
         if words[:1] == ["link"] and words[2:3] == ["uplink"] and len(words) == 4:
-            vehicle = self.vehicles.get(words[1])
-            if vehicle is not None and words[3] in ("up", "down"):
-                vehicle.uplink_up = words[3] == "up"
+            radio = self.radios.get(words[1])
+            if radio is not None and words[3] in ("up", "down"):
+                radio.uplink_up = words[3] == "up"
                 return f"link {words[1]} uplink {words[3]}"
         if len(words) == 3 and words[0] == "mode" and words[1] in self.vehicles:
             if words[2] not in PILOT_MODES:
@@ -359,23 +378,32 @@ def _stop(*parts: Any) -> None:
 
 def _run_firmware(args: argparse.Namespace, cfg: WorldConfig) -> int:
     """``--firmware PATH``: one ArduPilot arducopter process per vehicle (sysid from the
-    config, its MAVLink a UDP client of a free loopback port the ground station listens on
-    with ``udpin:``), the firmware world (sitl/world/firmware_world.py) serving both JSON
-    interfaces in lockstep, the QTM emulator (and UDP pose stream) of the same world."""
+    config, its MAVLink through the world's radio, `sitl.firmware.radio.Radio`, to a free
+    loopback port the ground station listens on with ``udpin:``), the firmware world
+    (sitl/world/firmware_world.py) serving both JSON interfaces in lockstep, the QTM emulator
+    (and UDP pose stream) of the same world; the ``link`` fault controls cut the radios."""
     from sitl.firmware.json_link import JsonPort
     from sitl.firmware.process import FirmwareError, free_udp_port, vehicle_processes
+    from sitl.firmware.radio import Radio
     from sitl.world.firmware_world import FirmwareWorld
 
     world = FirmwareWorld(cfg)
     ports = [JsonPort() for _ in cfg.vehicles]
     links = [free_udp_port() for _ in cfg.vehicles]
+    radios = [Radio(v.name, links[k]) for k, v in enumerate(cfg.vehicles)]
     processes = vehicle_processes(
-        cfg, args.firmware, [p.port for p in ports], links, defaults=args.firmware_defaults
+        cfg,
+        args.firmware,
+        [p.port for p in ports],
+        [r.port for r in radios],
+        defaults=args.firmware_defaults,
     )
-    control = FaultControl([], world=world)
+    control = FaultControl([], world=world, radios=radios)
     qtm = udp = None
     stop = threading.Event()
     try:
+        for r in radios:
+            r.start()
         for p in processes:
             p.start()
         qtm, udp = _mocap_servers(args, cfg, world.truth, control)
@@ -403,8 +431,8 @@ def _run_firmware(args: argparse.Namespace, cfg: WorldConfig) -> int:
         print(json.dumps(endpoints))
         for k, v in enumerate(cfg.vehicles):
             print(
-                f"{v.name}: ArduCopter firmware {args.firmware}, sysid {v.sysid}, MAVLink to "
-                f"udp 127.0.0.1:{links[k]} (GCS: udpin:127.0.0.1:{links[k]})"
+                f"{v.name}: ArduCopter firmware {args.firmware}, sysid {v.sysid}, MAVLink through "
+                f"the world's radio to udp 127.0.0.1:{links[k]} (GCS: udpin:127.0.0.1:{links[k]})"
             )
         if qtm is not None:
             print(f"qtm: tcp {qtm.host}:{qtm.port} at {qtm.rate_hz:g} Hz")
@@ -427,9 +455,11 @@ def _run_firmware(args: argparse.Namespace, cfg: WorldConfig) -> int:
         print(f"cannot start the firmware world: {exc}", file=sys.stderr)
         return 1
     finally:
-        _stop(qtm, udp, *processes, *ports)
+        _stop(qtm, udp, *processes, *ports, *radios)
     for line in stats.lines():
         print(line)
+    for r in radios:
+        print(r.counts())
     for (name, status), p in zip(exited, processes, strict=True):
         if status is not None:
             tail = " | ".join(p.output.strip().splitlines()[-3:])

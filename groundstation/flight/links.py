@@ -184,6 +184,7 @@ class MavlinkVehicleLink:
         self._last_ack: dict[int, int] = {}
         self._texts: list[str] = []
         self._texts_received = 0
+        self._texts_before_command = 0  # STATUSTEXTs received before the last command
         self._params: dict[str, float] = {}
         self._param_indices: set[int] = set()
         self._param_count: int | None = None
@@ -413,7 +414,7 @@ class MavlinkVehicleLink:
         self, what: str, command: int, params: Sequence[float], timeout: float, retries: int
     ) -> None:
         """Send COMMAND_LONG, wait for its COMMAND_ACK, retry on silence, raise on refusal."""
-        self._texts.clear()
+        self._texts_before_command = self._texts_received
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         for attempt in range(max(retries, 1)):
             self._acks.clear()
@@ -428,7 +429,8 @@ class MavlinkVehicleLink:
                 ):
                     continue
                 self.poll()  # a STATUSTEXT reason may follow the ack
-                reason = f" ({'; '.join(self._texts)})" if self._texts else ""
+                texts = self.recent_texts()
+                reason = f" ({'; '.join(texts)})" if texts else ""
                 raise LinkError(
                     f"{self.name} (sysid {self.target_sysid}): {what} refused: "
                     f"{_RESULT_NAMES.get(result, result)}{reason}"
@@ -466,7 +468,7 @@ class MavlinkVehicleLink:
         """MAV_CMD_COMPONENT_ARM_DISARM(1) without waiting: the answer arrives through `poll`
         (see `ack`), so a caller can keep streaming RC overrides to every vehicle meanwhile."""
         self._last_ack.pop(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, None)
-        self._texts.clear()
+        self._texts_before_command = self._texts_received
         self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     def ack(self, command: int) -> int | None:
@@ -475,8 +477,11 @@ class MavlinkVehicleLink:
         return self._last_ack.get(command)
 
     def recent_texts(self) -> list[str]:
-        """The vehicle's STATUSTEXT lines since the last command (at most 8), oldest first."""
-        return list(self._texts)
+        """The vehicle's STATUSTEXT lines since the last command (at most 8), oldest first.
+        The command only marks where they start: `status_texts` (the console's and the log's
+        events) keeps every line, the ones before the command too."""
+        new = min(self._texts_received - self._texts_before_command, len(self._texts))
+        return self._texts[len(self._texts) - new :] if new > 0 else []
 
     # --- parameters (MAVLink parameter protocol) -------------------------------------------
     def request_param(self, name: str) -> None:

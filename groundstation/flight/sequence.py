@@ -31,6 +31,7 @@ from groundstation.flight.params import (
     pair_findings,
     read_params,
 )
+from groundstation.flight.refusal import record_refusal
 from groundstation.flight.setpoints import liftoff_mission
 from groundstation.logs.recorder import RecordingStopped
 from groundstation.loop import Tick, WallClock
@@ -284,7 +285,9 @@ def fly(
             echo(f"arming failed: {exc}")
             if not disarm_all(low):
                 echo("warning: a vehicle did not report disarmed")
-            return FlightResult(1, [])
+            reason = f"arming failed: {exc}"
+            events = record_refusal(config, mission, log_path, links, clock.now(), reason, echo)
+            return FlightResult(1, events, log_path=log_path)
         echo("armed: lifting off")
         spool = [x.get("MOT_SPOOL_TIME", 0.5) for x in values]
         ends = _FlightEnds(

@@ -90,13 +90,21 @@ def stamp_seconds(msg: dict) -> float:
     return ts["sec"] + ts["nsec"] * 1e-9
 
 
-def fly_wire(wire: WireSim, tmp_path: Path, observers=(), console=None, duration=45.0, extra=()):
-    """Fly the config's mission against `wire` (yes; what fly said is shown if no flight
-    happened); (config, result, log)."""
+def fly_wire(
+    wire: WireSim,
+    tmp_path: Path,
+    observers=(),
+    console=None,
+    duration=45.0,
+    extra=(),
+    said: list[str] | None = None,
+):
+    """Fly the config's mission against `wire` (yes; what fly said, its console's lines, go
+    to `said` and are shown if no flight happened); (config, result, log)."""
     config = wire.config(extra)
     mission = load_mission(config.mission_path())
     log = tmp_path / "flight.mcap"
-    said: list[str] = []
+    said = [] if said is None else said
     result = fly(
         config,
         mission,

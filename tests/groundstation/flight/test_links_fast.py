@@ -205,3 +205,37 @@ def test_link_sink_drains_only_the_links_with_telemetry() -> None:
             link.close()
         for p in peers:
             p.close()
+
+
+def test_an_arm_command_keeps_the_vehicles_earlier_words_for_the_log() -> None:
+    """`request_arm` marks where its answer's STATUSTEXTs begin (`recent_texts`, the refusal's
+    reason) and loses nothing the console and the log have not taken yet (`status_texts`):
+    the pre-arm line before the command, the refusal after it."""
+    peer = _Peer()
+    link = MavlinkVehicleLink(peer.url, 1, name="uav1")
+    mav = m2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def say(text: bytes) -> None:
+        assert peer.addr is not None
+        peer.sock.sendto(mav.statustext_encode(m2.MAV_SEVERITY_CRITICAL, text).pack(mav), peer.addr)
+        time.sleep(0.05)
+        link.poll()
+
+    try:
+        link.send_rc(LEVEL)
+        assert _override(peer) is not None
+        say(b"PreArm: Battery 1 below minimum arming voltage")
+        link.request_arm()
+        assert link.recent_texts() == []
+        say(b"Arm: Battery 1 below minimum arming voltage")
+        assert link.recent_texts() == ["Arm: Battery 1 below minimum arming voltage"]
+        assert link.status_texts() == (
+            2,
+            (
+                "PreArm: Battery 1 below minimum arming voltage",
+                "Arm: Battery 1 below minimum arming voltage",
+            ),
+        )
+    finally:
+        link.close()
+        peer.close()
