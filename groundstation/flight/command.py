@@ -76,7 +76,7 @@ def run_fly_command(
         return 1
     if result.log_path is None:  # refused or failed before the loop: its lines were its reason
         return result.exit_code or 1
-    if not result.ticks:  # the vehicles refused to arm: no summary, the log says why
+    if result.mission is None:  # the vehicles refused to arm: no summary, the log says why
         print(f"log: {result.log_path}")
         return result.exit_code or 1
     if console is not None:  # the panel showed them; without it they were echoed as they came

@@ -86,6 +86,7 @@ def test_an_arming_refusal_is_the_firmwares_own_words_on_the_console_and_in_the_
     events = [(e["name"], e["message"]) for e in log_events(log)]
     assert ("uav1", REFUSAL) in events and ("uav2", REFUSAL) in events, events
     assert events[-1] == ("arm", failed.group(0))
+    print(failed.group(0))  # with -s
 
 
 def test_the_radio_failsafe_is_the_firmwares_own_and_the_pair_follows_it(tmp_path: Path) -> None:
@@ -121,6 +122,11 @@ def test_the_radio_failsafe_is_the_firmwares_own_and_the_pair_follows_it(tmp_pat
         first(name, "Disarming motors", stamp_seconds(follow))
         last = [m for _, _, _, m in read_messages(log, [f"/link/{name}"])][-1]
         assert last["armed"] is False and last["mode"] == "LAND"
+    print(  # the docs' numbers, with -s
+        f"cut at {cut.fired_at:.2f} s: {failsafe['message']!r} +{delay:.2f} s, LAND "
+        f"+{stamp_seconds(land) - cut.fired_at:.2f} s, follow "
+        f"+{stamp_seconds(follow) - cut.fired_at:.2f} s"
+    )
     # the console said the same, in the same order: the firmware's words, then the reaction
     lines = [s.split(None, 2) for s in said if re.match(r"\s*\d+\.\d\d [A-Z]", s)]
     words = [(state, text) for _, state, text in (w for w in lines if len(w) == 3)]
