@@ -59,18 +59,6 @@ def _load(args: argparse.Namespace) -> tuple[Config, Mission]:
     return config, mission
 
 
-def _refusal(config: Config) -> str | None:
-    """Why the gains must not fly, or None (groundstation check)."""
-    if config.controller.type == "admittance":
-        from groundstation.analysis.tognon import admittance_check_report
-
-        _, ok = admittance_check_report(config)
-        return None if ok else "desired load pose not stable (Tognon et al., Theorem 3)"
-    from groundstation.analysis.check import refusal_for_config
-
-    return refusal_for_config(config)
-
-
 def _forwards_ok(args: argparse.Namespace, config: Config) -> bool:
     """Whether `--forward` and `--forward-allow` are good; if not, says why on stderr."""
     from groundstation.flight.command import ForwardOptionError, forward_options
@@ -88,9 +76,10 @@ def _forwards_ok(args: argparse.Namespace, config: Config) -> bool:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     config, mission = _load(args)
+    from groundstation.analysis.check import gains_refusal
     from groundstation.sim.rigid import format_summary, run_simulation
 
-    refusal = _refusal(config)
+    refusal = gains_refusal(config)
     if refusal is not None and not args.allow_unstable:
         print(f"refused: {refusal} (use --allow-unstable to simulate anyway)", file=sys.stderr)
         return 1

@@ -107,6 +107,11 @@ class AdmittanceConfig:
         16.0, doc="1/s^2, attitude-loop vehicles track the filter", gt=0.0, le=1e4
     )
     tracking_kd: float = spec(8.0, doc="1/s", gt=0.0, le=1000.0)
+    start: Literal["setpoint", "rest"] = spec(
+        "setpoint",
+        doc="pi_A at the first tick: 'setpoint' its pi_A-bar (the paper's study); 'rest' the "
+        "input that holds the vehicles where they stand, then (19) to the set-point (fly)",
+    )
 
     def validate(self, path: str) -> None:
         if self.stiffness[1] != 0.0 or self.stiffness[0] <= 0.0:

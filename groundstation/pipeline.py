@@ -113,6 +113,11 @@ class TargetSetpoints:
         """Held targets have no rate (the law does not use one)."""
         return None
 
+    @property
+    def settled_at(self) -> float:
+        """The last target's time (s): the set-point is still from then on."""
+        return self.times[-1]
+
 
 class PidController:
     """The law (43) with its integral's starting value; v_i* from the set-point's own rate."""
@@ -199,9 +204,8 @@ def check_mission(config: Config, mission: Mission) -> None:
 def build_pipeline(config: Config, mission: Mission | None) -> Pipeline:
     """Estimator, controller, actuation and set-points exactly as the config says, their
     kernels loaded (`warm_flight_kernels`, the one warm-up). Without a mission (a flight: its
-    set-points start where the bar rests, `groundstation.flight.assemble`) the PID law's
-    pipeline has no set-points;
-    the admittance law's controller needs its mission."""
+    set-points start where the bar rests, `groundstation.flight.assemble`) the pipeline has
+    no set-points."""
     c = config.controller
     warm_flight_kernels(config.controller.type)
     estimator = Estimator(
@@ -230,9 +234,8 @@ def build_pipeline(config: Config, mission: Mission | None) -> Pipeline:
             xi0 = law.steady_integral(c.integral_init_bar_mass)
         controller: Any = PidController(law, xi0)
     else:
-        if mission is None:
-            raise ValueError("the admittance law is built with its mission's set-points")
-        setpoints = TargetSetpoints(mission)  # held targets: the law's (19) moves pi_A
+        # held targets: the law's (19) moves pi_A (a flight's come with its lift-off)
+        setpoints = None if mission is None else TargetSetpoints(mission)
         controller = build_admittance_controller(config, setpoints)
     actuation = Actuation([arducopter_params(v) for v in config.vehicles])
     return Pipeline(estimator, controller, actuation, setpoints)

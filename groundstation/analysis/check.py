@@ -179,6 +179,18 @@ def refusal_for_config(config: Config, mission: Mission | None = None) -> str | 
     return refusal_message(certify(_inputs(config, mission)))
 
 
+def gains_refusal(config: Config) -> str | None:
+    """Why the config's law must not fly, or None: the PID law's certificate
+    (`refusal_for_config`), the admittance law's Theorem 3 at the mission's first target
+    (`groundstation.analysis.tognon.admittance_check_report`)."""
+    if config.controller.type == "admittance":
+        from groundstation.analysis.tognon import admittance_check_report
+
+        _, ok = admittance_check_report(config)
+        return None if ok else "desired load pose not stable (Tognon et al., Theorem 3)"
+    return refusal_for_config(config)
+
+
 def format_suggestion(sug: YawSuggestion) -> str:
     """`check --suggest k_psi`'s lines: the suggested gain, its slowest mode against the
     paper's law, and the margin to the unstable end (numerical and, under Assumption 2,

@@ -383,15 +383,24 @@ class AdmittanceLaw:
         s = transport_profile((t - state.blend_start) / self.params.transport_time)
         return self._forcing(state.pi_from, state.pi_to, s)
 
-    def initial_state(self, x: SystemState, sp: Setpoint) -> AdmittanceState:
-        """Filter started at the vehicles' measured state, π_A at the set-point's π̄_A
-        (no transport at start)."""
+    def initial_state(
+        self, x: SystemState, sp: Setpoint, from_rest: bool = False
+    ) -> AdmittanceState:
+        """Filter started at the vehicles' measured state, π_A at the set-point's π̄_A (no
+        transport at start); `from_rest`: π_A starts at K_A p_R + f, the input of (3) that
+        holds the vehicles at rest where they stand with their measured cable forces (0 for
+        slack cables on the floor), and (19) carries it to π̄_A over `transport_time` (the
+        lift-off: the slave's pull, hence each cable's tension, grows with the blend)."""
         pi = forcing_input(self.params, sp.p, sp.n, self.params.internal_force)
+        start = pi
+        if from_rest:
+            f = measured_cable_forces(self.params, x.p, x.n, x.p_uav)
+            start = np.asarray(self.params.virtual_stiffness) * np.asarray(x.p_uav) + f
         return AdmittanceState(
             t=x.t,
             p_ref=np.array(x.p_uav, dtype=float),
             v_ref=np.array(x.v_uav, dtype=float),
-            pi_from=pi,
+            pi_from=start,
             pi_to=pi,
             blend_start=x.t,
             target_p=np.array(sp.p, dtype=float),
@@ -402,16 +411,18 @@ class AdmittanceLaw:
         self, state: AdmittanceState, x: SystemState, sp: Setpoint, dt: float
     ) -> tuple[AdmittanceState, ControlOutput]:
         """Advance the filter by dt (s, semi-implicit Euler with f_i held) and return the
-        vehicles' forces (N, world). A new set-point starts a transport (19) from the
-        current π_A."""
+        vehicles' forces (N, world). A new held set-point (no rate: `sp.v` None) starts a
+        transport (19) from the current π_A; a moving one (with a rate: the supervisor's
+        descent or follow, already smooth) sets π_A = π̄_A of it at once, as (19) would
+        restart every tick and barely move π_A."""
         prm = self.params
         sp_p, sp_n = np.asarray(sp.p).tolist(), np.asarray(sp.n).tolist()
         if sp_p != state.target_p.tolist() or sp_n != state.target_n.tolist():  # a new target
-            now = self.forcing(state, x.t)
+            target = forcing_input(prm, sp.p, sp.n, prm.internal_force)
             state = replace(
                 state,
-                pi_from=now,
-                pi_to=forcing_input(prm, sp.p, sp.n, prm.internal_force),
+                pi_from=self.forcing(state, x.t) if sp.v is None else target,
+                pi_to=target,
                 blend_start=x.t,
                 target_p=np.array(sp.p, dtype=float),
                 target_n=np.array(sp.n, dtype=float),
@@ -495,9 +506,10 @@ class AdmittanceController:
     that tick's set-point). `integrate` is ignored (the law has no integral); a supervisor's
     hold set-point starts a transport (19) like any new set-point."""
 
-    def __init__(self, law: AdmittanceLaw, setpoints: Any = None) -> None:
+    def __init__(self, law: AdmittanceLaw, setpoints: Any = None, from_rest: bool = False) -> None:
         self.law = law
         self.setpoints = setpoints
+        self.from_rest = from_rest  # the flight's lift-off (`AdmittanceLaw.initial_state`)
 
     def initial_state(self) -> AdmittanceState | None:
         return None
@@ -511,11 +523,13 @@ class AdmittanceController:
         integrate: bool = True,
     ) -> tuple[AdmittanceState, ControlOutput]:
         if state is None:
-            state = self.law.initial_state(x, sp)
+            state = self.law.initial_state(x, sp, self.from_rest)
         return self.law.step(state, x, sp, dt)
 
 
 def build_admittance_controller(config: Config, setpoints: Any = None) -> AdmittanceController:
     """The loop's controller for ``controller.type: admittance`` (groundstation/pipeline.py).
-    `setpoints` should hold each mission target (no blending): the law moves π_A by (19)."""
-    return AdmittanceController(AdmittanceLaw(admittance_params(config)), setpoints)
+    `setpoints` should hold each mission target (no blending): the law moves π_A by (19).
+    ``controller.admittance.start: rest`` starts π_A where the vehicles stand (fly)."""
+    law = AdmittanceLaw(admittance_params(config))
+    return AdmittanceController(law, setpoints, config.controller.admittance.start == "rest")

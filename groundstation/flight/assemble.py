@@ -63,7 +63,9 @@ def prepare_flight(config: Config, mission: Mission) -> PreparedFlight:
     """The flight's config (the integral from zero: `controller.integral_init_bar_mass`
     null) and pipeline, built once; ConfigError if the law cannot fly the mission."""
     check_mission(config, mission)
-    flown = with_overrides(config, ["controller.integral_init_bar_mass=null"])
+    # the admittance law lifts off by its own (19) from where the vehicles stand
+    start = ["controller.admittance.start=rest"] if config.controller.type == "admittance" else []
+    flown = with_overrides(config, ["controller.integral_init_bar_mass=null", *start])
     return PreparedFlight(flown, build_pipeline(flown, None))
 
 
@@ -123,7 +125,7 @@ def assemble_flight(
     recorder = recorder_for(config, log_path, threaded=True, live=live)
     record_setup(recorder, t0, config, mission)
     sup = FlightSupervisor(
-        FailsafeMachine(config.supervisor, vehicles=vehicles),
+        FailsafeMachine(config.supervisor, vehicles=vehicles, level_time=level_time(config)),
         links,
         setpoints,
         config,
@@ -153,6 +155,15 @@ def assemble_flight(
         latency_from_receipt=True,
     )
     return Flight(config, mission, loop, source, sup, recorder, health, summary)
+
+
+def level_time(config: Config) -> float:
+    """s the landing first levels the bar before lowering it: the admittance law's
+    transport (19) and 5 s to settle (its slowest mode at Table I, -0.25 1/s, docs/tognon.md);
+    0 for the PID law (its n* is level)."""
+    if config.controller.type != "admittance":
+        return 0.0
+    return config.controller.admittance.transport_time + 5.0
 
 
 class FlightSummary:

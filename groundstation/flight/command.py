@@ -13,7 +13,7 @@ from groundstation.console.style import styled_printer
 from groundstation.flight.ends import call_quietly
 from groundstation.flight.forward import ForwardSpec, check_allow, parse_forward
 from groundstation.flight.sequence import flight_refusal, fly
-from groundstation.flight.setpoints import liftoff_mission
+from groundstation.flight.setpoints import flight_mission, liftoff_mission
 from groundstation.logs.live import start_live
 from groundstation.logs.names import new_log_path
 from groundstation.loop import Tick
@@ -66,6 +66,7 @@ def run_fly_command(
             live=live,
             forwards=forwards,
             forward_allow=allow,
+            allow_unstable=dry_run and getattr(args, "allow_unstable", False),
         )
     finally:
         if console is not None:
@@ -121,7 +122,7 @@ def run_wire_dry_run(config: Config, mission: Mission, args: Any) -> int:
 
             if not prepare_firmware(wired, lambda line: print(line, flush=True)):
                 return 1
-        kicks = MissionKicks(mission, lambda line: call_quietly(sitl.inject, line))
+        kicks = MissionKicks(mission, lambda line: call_quietly(sitl.inject, line), wired)
         code = run_fly_command(
             wired, mission, args, ", over the wire", dry_run=True, observers=(kicks,)
         )
@@ -167,11 +168,15 @@ class MissionKicks:
     """A tick observer that gives the mission's disturbances (simulation only) to the
     simulated world over the wire: at mission time d.t it sends ``impulse BODY JX JY JZ``
     (`sitl.__main__.FaultControl`) through `send`. The mission's clock starts where the
-    flight's does, `liftoff_mission`'s offset after the first valid tick (the bar at rest)."""
+    flight's does, `flight_mission`'s offset after the first valid tick (the bar at rest;
+    `config`: the flight's law, default the PID law's lift-off)."""
 
-    def __init__(self, mission: Mission, send: Callable[[str], None]) -> None:
+    def __init__(
+        self, mission: Mission, send: Callable[[str], None], config: Config | None = None
+    ) -> None:
         self.pending = sorted(mission.disturbances, key=lambda d: d.t)
         self.mission = mission
+        self.config = config
         self.send = send
         self.start: float | None = None
         self.sent: list[tuple[float, str]] = []  # (flight time s, line)
@@ -180,7 +185,10 @@ class MissionKicks:
         if self.start is None:
             if not tick.state.valid:
                 return
-            _, offset = liftoff_mission(self.mission, tick.state.p, tick.state.n)
+            if self.config is None:
+                _, offset = liftoff_mission(self.mission, tick.state.p, tick.state.n)
+            else:
+                _, offset = flight_mission(self.config, self.mission, tick.state.p, tick.state.n)
             self.start = tick.t + offset
         while self.pending and tick.t >= self.start + self.pending[0].t:
             d = self.pending.pop(0)

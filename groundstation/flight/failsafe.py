@@ -190,6 +190,7 @@ class FailsafeMachine:
         vehicles: Mapping[str, VehicleLimits] | None = None,
         bar_down: bool = True,
         bar_down_from: float = -math.inf,
+        level_time: float = 0.0,
     ) -> None:
         """`start`: when the flight starts (s, the loop's clock). Every body counts as seen
         then (the pre-flight check saw them all), so the stale timers run from the start and
@@ -203,8 +204,11 @@ class FailsafeMachine:
         armed once the bar has flown at or after `bar_down_from` (s, the loop's clock: `fly`
         sets the mission's start, after its lift-off, whose first tug may bounce the bar).
         The links' silence and heartbeat timers run from `start` too: the arming saw both
-        vehicles speak, and nothing reads a link between it and the loop's first tick."""
+        vehicles speak, and nothing reads a link between it and the loop's first tick.
+        `level_time`: s the descent first holds the bar where it is with its axis levelled
+        (the admittance law's (19) turns a tilted load level; 0: the PID law's n* is level)."""
         self.limits = limits
+        self.level_time = level_time
         self.bar_down = bar_down
         self.bar_down_from = bar_down_from
         self.start = start
@@ -519,6 +523,11 @@ class FailsafeMachine:
     def _descent_setpoint(self, t: float) -> Setpoint:
         assert self._descend_from is not None
         t0, sp0 = self._descend_from
+        if self.level_time > 0.0:  # level first: a held set-point, then the descent
+            t0 += self.level_time
+            sp0 = replace(sp0, n=_level(sp0.n))
+            if t < t0:
+                return replace(sp0, t=t, v=None, n_dot=None)
         z = max(self.floor_height, float(sp0.p[2]) - self.descent_rate * (t - t0))
         p = np.array([sp0.p[0], sp0.p[1], z])
         v = np.array([0.0, 0.0, -self.descent_rate]) if z > self.floor_height else None
@@ -552,6 +561,13 @@ the floor (it has not flown yet)."""
 BAR_DOWN_TIME = 2.0
 """s the bar may rest on the floor unplanned before both land: a brief touch of a sag that
 the integral (43) recovers is no failure."""
+
+
+def _level(n: np.ndarray) -> np.ndarray:
+    """The unit axis n with its vertical part removed (x if n is vertical)."""
+    h = np.array([n[0], n[1], 0.0], dtype=float)
+    norm = float(np.linalg.norm(h))
+    return h / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
 
 
 def bar_resting(x: SystemState, floor: float = BAR_RESTING) -> bool:

@@ -32,7 +32,7 @@ from groundstation.flight.params import (
     read_params,
 )
 from groundstation.flight.refusal import record_refusal
-from groundstation.flight.setpoints import liftoff_mission
+from groundstation.flight.setpoints import flight_mission as flight_mission_of
 from groundstation.logs.recorder import RecordingStopped
 from groundstation.loop import Tick, WallClock
 from groundstation.pipeline import arducopter_params, check_mission
@@ -56,9 +56,12 @@ def preflight(
     clock: Callable[[], float],
     window: float = 1.0,
     params: Sequence[Mapping[str, float]] = (),
+    allow_unstable: bool = False,
 ) -> tuple[list[CheckResult], PoseFrame | None]:
     """Every check printed before arming: mocap, links, batteries (above each vehicle's
-    BATT_LOW_VOLT of `params`, else `supervisor.min_battery_voltage`), geometry, geofence."""
+    BATT_LOW_VOLT of `params`, else `supervisor.min_battery_voltage`), the law's gains
+    (`allow_unstable`: a failed certificate only warns, a dry run's `--allow-unstable`),
+    geometry, geofence."""
     results: list[CheckResult] = []
     # the previous flight's integral (read first: the window below keeps the links)
     previous = previous_integral_warning(config)
@@ -107,11 +110,15 @@ def preflight(
         ok = v is not None and v > low
         vtxt = f"{v:.2f} V" if v is not None else "unknown"
         results.append(CheckResult(f"battery {link.name}", ok, f"{vtxt} (limit {low:g} V)"))
-    from groundstation.analysis.check import refusal_for_config
+    from groundstation.analysis.check import gains_refusal
 
-    refusal = refusal_for_config(config)
+    refusal = gains_refusal(config)
+    allowed = refusal is not None and allow_unstable
+    detail = f"{refusal} (allowed: --allow-unstable)" if allowed else refusal
     results.append(
-        CheckResult("gains certified", refusal is None, refusal or "all conditions pass")
+        CheckResult(
+            "gains certified", refusal is None or allowed, detail or "all conditions pass", allowed
+        )
     )
     if last is not None and all(last.body(n).valid for n in names):
         bar = last.body("bar")
@@ -192,11 +199,6 @@ class FlightResult:
 
 def flight_refusal(config: Config, mission: Mission) -> str | None:
     """Why `fly` refuses this config and mission before opening anything, or None."""
-    if config.controller.type != "pid":
-        return (
-            "fly has a lift-off and landing sequence for the PID law (43) only; "
-            "the admittance law is simulation-only for now (docs/tognon.md)"
-        )
     try:
         check_mission(config, mission)
     except ConfigError as exc:
@@ -217,11 +219,13 @@ def fly(
     live: Any = None,
     forwards: Sequence[ForwardSpec] = (),
     forward_allow: Sequence[str] = (),
+    allow_unstable: bool = False,
 ) -> FlightResult:
     """The whole flight. Returns its exit code (0 landed normally, 1 refused or aborted).
     `live`: a `LiveServer` the log is teed into (the live Foxglove view). `forwards`: second
     stations each vehicle's telemetry is relayed to (`forward_allow`: what they may command,
-    groundstation/flight/forward.py)."""
+    groundstation/flight/forward.py). `allow_unstable`: gains that fail their certificate
+    fly anyway (a dry run's `sim --wire --allow-unstable` only)."""
     refused = flight_refusal(config, mission)
     if refused is not None:
         echo(f"refused: {refused}")
@@ -258,7 +262,9 @@ def fly(
             timeout=config.preflight.param_timeout,
             clock=clock.now,
         )
-        checks, last = preflight(config, raw_source, links, clock.now, params=values)
+        checks, last = preflight(
+            config, raw_source, links, clock.now, params=values, allow_unstable=allow_unstable
+        )
         checks += param_checks(config, values) + failsafe_lines(config, values)
         for c in checks:
             warned = c.warning or c.detail.endswith("(warning)")
@@ -338,7 +344,7 @@ def _run_flight(
     bar = last.body("bar")
     n_bar = np.array(quat_axis(bar.orientation, *body_axis(prepared.config.mocap.bar_axis)))
     t0 = clock.now()
-    flight_mission, offset = liftoff_mission(mission, bar.position, n_bar)
+    flight_mission, offset = flight_mission_of(prepared.config, mission, bar.position, n_bar)
     flight_mission = replace(  # on the flight's clock: the phases of its summary too
         flight_mission,
         targets=tuple(replace(tg, t=tg.t + t0) for tg in flight_mission.targets),

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.config import Config, Mission, MissionTarget
-from groundstation.pipeline import MissionSetpoints
+from groundstation.pipeline import MissionSetpoints, TargetSetpoints
 from groundstation.signals import Setpoint
 from mocap.geometry import rotate_z
 
@@ -44,18 +44,55 @@ def liftoff_mission(
     )
 
 
+def admittance_liftoff_mission(
+    mission: Mission, transport_time: float, settle: float = 10.0
+) -> tuple[Mission, float]:
+    """The mission preceded by the admittance law's lift-off: its first target held from the
+    start, where the law's own transport (19) carries π_A from the input that holds the
+    vehicles at rest on the floor to the target's π̄_A over `transport_time` (s;
+    `AdmittanceLaw.initial_state` with `from_rest`), then `settle` s. Returns the mission in
+    flight time and its offset (transport_time + settle)."""
+    offset = transport_time + settle
+    first = mission.targets[0]
+    later = tuple(replace(t, t=t.t + offset) for t in mission.targets[1:])
+    targets = (replace(first, t=0.0), replace(first, t=offset), *later)
+    kicks = tuple(replace(d, t=d.t + offset) for d in mission.disturbances)
+    return (
+        replace(mission, targets=targets, disturbances=kicks, duration=mission.duration + offset),
+        offset,
+    )
+
+
+def flight_mission(
+    config: Config, mission: Mission, bar_position: np.ndarray, bar_direction: np.ndarray
+) -> tuple[Mission, float]:
+    """The mission as `fly` flies it from the bar at rest: `liftoff_mission` for the PID law,
+    `admittance_liftoff_mission` for the admittance law; and the mission's offset (s)."""
+    if config.controller.type == "admittance":
+        return admittance_liftoff_mission(mission, config.controller.admittance.transport_time)
+    return liftoff_mission(mission, bar_position, bar_direction)
+
+
+def _planned(mission: Mission, config: Config) -> MissionSetpoints | TargetSetpoints:
+    """The PID law's blended set-points, the admittance law's held targets ((19) blends)."""
+    if config.controller.type == "admittance":
+        return TargetSetpoints(mission)
+    return MissionSetpoints(mission, config)
+
+
 class FlightSetpoints:
     """The mission's set-points plus the operator's: a step or yaw command appends a target
-    now (blended by the same minimum-jerk shaper); resume returns to the mission."""
+    now (blended by the same minimum-jerk shaper for the PID law, held for the admittance law,
+    whose (19) blends); resume returns to the mission."""
 
     def __init__(self, mission: Mission, config: Config) -> None:
         self.config = config
-        self.mission = MissionSetpoints(mission, config)
-        self.manual: MissionSetpoints | None = None
+        self.mission = _planned(mission, config)
+        self.manual: MissionSetpoints | TargetSetpoints | None = None
         self._manual_targets: list[MissionTarget] = []
         self._return_at = math.inf
 
-    def _source(self, t: float) -> MissionSetpoints:
+    def _source(self, t: float) -> MissionSetpoints | TargetSetpoints:
         if self.manual is not None and t >= self._return_at:
             # back on the mission (a target that moved during the blend is joined here)
             self.manual, self._manual_targets, self._return_at = None, [], math.inf
@@ -79,7 +116,7 @@ class FlightSetpoints:
             )
         )
         mission = Mission(duration=math.inf, targets=tuple(self._manual_targets))
-        self.manual = MissionSetpoints(mission, self.config)
+        self.manual = _planned(mission, self.config)
         self._return_at = math.inf
 
     def step(self, t: float, delta: Sequence[float]) -> None:

@@ -23,12 +23,18 @@ __all__ = ["At", "ScriptedConsole", "WireSim"]
 
 
 class WireSim:
-    """`SitlProcess` for tests: the default config with `overrides`, and `endpoints` by name
-    ("uav1", "uav2", "qtm")."""
+    """`SitlProcess` for tests: the config at `path` (default: the default config) with
+    `overrides`, and `endpoints` by name ("uav1", "uav2", "qtm")."""
 
-    def __init__(self, overrides: Sequence[str] = (), sitl_args: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        overrides: Sequence[str] = (),
+        sitl_args: Sequence[str] = (),
+        path: str | Path | None = None,
+    ) -> None:
         self.overrides = list(overrides)
-        self.sitl = SitlProcess(load_config(None, self.overrides), sitl_args)
+        self.path = path
+        self.sitl = SitlProcess(load_config(path, self.overrides), sitl_args)
         self.endpoints: dict[str, int] = {}
 
     def __enter__(self) -> WireSim:
@@ -37,7 +43,7 @@ class WireSim:
         return self
 
     def config(self, extra: Sequence[str] = ()) -> Config:
-        return self.sitl.flight_config(load_config(None, self.overrides), extra)
+        return self.sitl.flight_config(load_config(self.path, self.overrides), extra)
 
     def inject(self, line: str) -> None:
         self.sitl.inject(line)
@@ -98,11 +104,14 @@ def fly_wire(
     duration=45.0,
     extra=(),
     said: list[str] | None = None,
+    mission=None,
+    allow_unstable=False,
 ):
-    """Fly the config's mission against `wire` (yes; what fly said, its console's lines, go
-    to `said` and are shown if no flight happened); (config, result, log)."""
+    """Fly `mission` (default: the config's) against `wire` (yes; what fly said, its
+    console's lines, go to `said` and are shown if no flight happened); (config, result,
+    log)."""
     config = wire.config(extra)
-    mission = load_mission(config.mission_path())
+    mission = load_mission(config.mission_path()) if mission is None else mission
     log = tmp_path / "flight.mcap"
     said = [] if said is None else said
     result = fly(
@@ -114,6 +123,7 @@ def fly_wire(
         echo=said.append,
         max_duration=duration,
         observers=tuple(observers),
+        allow_unstable=allow_unstable,
     )
     if result.ticks == 0:
         pytest.fail("no flight:\n" + "\n".join(said))

@@ -303,6 +303,37 @@ def test_setpoint_change_starts_a_smooth_transport() -> None:
     np.testing.assert_allclose(pi1[1], pi0[1], atol=1e-15)  # the slave's input is unchanged
 
 
+def test_from_rest_the_filter_holds_the_vehicles_then_19_carries_pi_to_the_target() -> None:
+    """`from_rest` (fly's lift-off): on the floor with slack cables π_A starts at K_A p_R, so
+    the filter (3) has no acceleration where the vehicles stand (each vehicle commands its
+    weight only); (19) brings π_A to π̄_A of the set-point after t_f, the slave's from 0."""
+    law = adm.AdmittanceLaw(LAW)
+    floor = el.on_floor_state(replace(PLANT, ground=True))
+    sp = Setpoint(0.0, DESIRED.position, AXIS)
+    s = law.initial_state(_sense(0.0, floor), sp, from_rest=True)
+    s2, out = law.step(s, _sense(0.0, floor), sp, 0.01)
+    m = np.array(LAW.robot_masses)[:, None]
+    np.testing.assert_allclose(out.force, m * G * np.array([0, 0, 1.0]), atol=1e-12)
+    np.testing.assert_allclose(s2.v_ref, 0.0, atol=1e-14)
+    np.testing.assert_allclose(law.forcing(s2, 0.0)[1], 0.0, atol=1e-15)  # slave: no pull
+    pi = adm.forcing_input(LAW, DESIRED.position, AXIS, 1.5)
+    np.testing.assert_allclose(law.forcing(s2, LAW.transport_time), pi, atol=1e-12)
+
+
+def test_a_moving_setpoint_sets_pi_at_once() -> None:
+    """A set-point with a rate (the supervisor's descent) is smooth already: π_A is π̄_A of
+    it at once, where a held one starts (19) from the current π_A."""
+    law = adm.AdmittanceLaw(LAW)
+    x = ana.equilibrium_state(ana.equilibria(LAW, DESIRED, 1.5)[0])
+    s = law.initial_state(_sense(0.0, x), Setpoint(0.0, DESIRED.position, AXIS))
+    lower = DESIRED.position - np.array([0.0, 0.0, 0.01])
+    moving = Setpoint(1.0, lower, AXIS, v=np.array([0.0, 0.0, -0.15]), n_dot=np.zeros(3))
+    s, _ = law.step(s, _sense(1.0, x), moving, 0.01)
+    np.testing.assert_allclose(
+        law.forcing(s, 1.0), adm.forcing_input(LAW, lower, AXIS, 1.5), atol=1e-12
+    )
+
+
 def test_slave_stiffness_must_be_zero() -> None:
     with pytest.raises(ValueError, match="K_A2"):
         adm.table1_law(virtual_stiffness=((15.0, 15.0, 15.0), (1.0, 1.0, 1.0)))

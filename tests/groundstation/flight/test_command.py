@@ -9,21 +9,27 @@ from groundstation.cli import main
 from sitl.paths import configs_dir
 
 TOGNON = str(configs_dir() / "tognon_table1.yaml")
+TILTED = str(configs_dir() / "missions" / "tognon_table1.yaml")  # n* pitched by pi/8
+UNSTABLE = ["--config", TOGNON, "--set", "controller.admittance.internal_force=-1"]
 
 
 @pytest.mark.parametrize(
-    "argv",
+    ("argv", "reason"),
     [
-        ["sim", "--wire", "--yes", "--config", TOGNON],
-        ["fly", "--yes", "--config", TOGNON, "--set", "mocap.source=udp"],
+        (["sim", "--wire", "--yes", "--mission", TILTED], "refused: targets.0.direction: the PID"),
+        (
+            ["fly", "--yes", "--mission", TILTED, "--set", "mocap.source=udp"],
+            "refused: targets.0.direction: the PID",
+        ),
+        (["sim", "--wire", "--yes", *UNSTABLE], "refused: desired load pose not stable"),
     ],
 )
-def test_a_refused_flight_prints_only_its_reason(argv, capsys) -> None:
+def test_a_refused_flight_prints_only_its_reason(argv, reason, capsys) -> None:
     code = main(argv)
     out, err = capsys.readouterr()
     assert code == 1
     assert out == ""  # no "sitl: ..." line, no "0 ticks", no "log: None"
-    assert err.count("\n") == 1 and err.startswith("refused: fly has a lift-off and landing")
+    assert err.count("\n") == 1 and err.startswith(reason)
 
 
 @pytest.mark.parametrize(

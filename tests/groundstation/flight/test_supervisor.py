@@ -18,6 +18,7 @@ from groundstation.flight.supervisor import FlightSupervisor
 from groundstation.signals import Setpoint, SystemState
 from mocap.frames import BodyPose, PoseFrame
 from sitl.model.battery_monitor import BatteryLimits
+from sitl.paths import configs_dir
 
 LIMITS = load_config().supervisor
 NAMES = ("bar", "uav1", "uav2")
@@ -140,6 +141,42 @@ def test_kill_disarms_at_once_and_land_descends() -> None:
     v = sup.step(1.1, _frame(1.1), _state(1.1), SP, UP)
     assert v.state == "descend" and v.setpoint.p[2] == pytest.approx(0.4 - 0.2 * 1.0)
     assert not sup.descent_done(1.1) and sup.descent_done(3.2)
+
+
+def test_the_descent_levels_the_bar_first_with_level_time() -> None:
+    """`level_time` (the admittance law's landing): the descent holds the position with the
+    axis levelled (a held set-point, no rate) for level_time, then lowers it level."""
+    tilted = Setpoint(0.0, np.array([0.0, 0.0, 0.4]), np.array([0.6, 0.0, -0.8]))
+    sup = FailsafeMachine(LIMITS, descent_rate=0.2, level_time=5.0)
+    _run(sup, 0.0, 0.1)
+    sup.command(0.1, "land", tilted)
+    v = sup.step(2.0, _frame(2.0), _state(2.0), tilted, UP)
+    assert v.state == "descend" and v.setpoint.v is None
+    np.testing.assert_allclose(v.setpoint.p, tilted.p)
+    np.testing.assert_allclose(v.setpoint.n, [1.0, 0.0, 0.0], atol=1e-15)
+    v = sup.step(6.1, _frame(6.1), _state(6.1), tilted, UP)
+    assert v.setpoint.p[2] == pytest.approx(0.4 - 0.2 * 1.0)
+    np.testing.assert_allclose(v.setpoint.n, [1.0, 0.0, 0.0], atol=1e-15)
+    assert not sup.descent_done(6.1) and sup.descent_done(7.2)
+
+
+def test_the_admittance_flight_holds_its_targets() -> None:
+    """The admittance law's flight: the first target held from the start (the law's own
+    (19) lifts off), the mission after transport_time + 10 s, the set-point jumping."""
+    from groundstation.flight.setpoints import flight_mission
+
+    config = load_config(configs_dir() / "tognon_table1.yaml")
+    mission = load_mission(config.mission_path())
+    flown, offset = flight_mission(config, mission, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    assert offset == pytest.approx(config.controller.admittance.transport_time + 10.0)
+    assert flown.duration == pytest.approx(mission.duration + offset)
+    sp = FlightSetpoints(flown, config)
+    first = mission.targets[0]
+    for t in (0.0, 3.0, offset + 1.0):
+        np.testing.assert_allclose(sp(t).p, first.position)
+        assert sp(t).v is None
+    sp.step(offset + 2.0, (0.1, 0.0, 0.0))  # the operator's step: a jump, (19) blends it
+    np.testing.assert_allclose(sp(offset + 2.0).p, np.add(first.position, (0.1, 0.0, 0.0)))
 
 
 def test_flight_setpoints_step_and_resume_return_to_the_mission() -> None:
