@@ -13,6 +13,7 @@ import pytest
 from groundstation.analysis.tognon import LoadPose, equilibria
 from groundstation.config import load_config, load_mission
 from groundstation.control.admittance import admittance_params
+from groundstation.logs.replay import replay_log
 from groundstation.sim.rigid import run_simulation
 from sitl.paths import configs_dir
 from tests.support.wire import WireSim, fly_wire, log_events
@@ -64,12 +65,16 @@ def test_admittance_flight_lifts_off_holds_table1_and_lands(tmp_path: Path) -> N
     wire_error = float(np.linalg.norm(p - target))
     fast = run_simulation(load_config(CONFIG), mission, log_path=tmp_path / "fast.mcap")
     fast_error = fast.phases[-1].position_error
+    print(f"t_L = 1.5 N: load error wire {wire_error * 1e2:.2f} cm, fast {fast_error * 1e2:.2f} cm")
     assert wire_error < 0.02 and abs(wire_error - fast_error) < 0.02, (wire_error, fast_error)
     desired = LoadPose.from_euler(target, *mission.targets[0].euler_zyx)
     assert np.degrees(np.arccos(min(1.0, float(n @ desired.axis)))) < 1.0
     heights = [float(r[1][2]) for r in track.rows]
     assert heights[0] < 0.05 and max(heights) > 0.15  # from the floor, up to 0.2 m
     assert heights[-1] < 0.08  # down again
+    # the log's config has the law's start ("rest"): a replay recomputes the same commands
+    same = replay_log(log, out=tmp_path / "same.mcap", progress=False, commands_only=True)
+    assert same.identical and same.ticks > 3000
 
 
 def test_negative_internal_force_turns_the_load_over_in_flight(tmp_path: Path) -> None:
@@ -95,5 +100,6 @@ def test_negative_internal_force_turns_the_load_over_in_flight(tmp_path: Path) -
     desired = LoadPose.from_euler(np.asarray(first.position), *first.euler_zyx)
     _, mirrored = equilibria(admittance_params(config), desired, t_L)
     p, n = track.at(duration - 0.5)
+    print(f"t_L = -1 N: load at {np.round(p, 3)}, X- at {np.round(mirrored.pose.position, 3)}")
     assert float(np.linalg.norm(p - mirrored.pose.position)) < 0.05
     assert np.degrees(np.arccos(min(1.0, float(n @ mirrored.pose.axis)))) < 5.0
