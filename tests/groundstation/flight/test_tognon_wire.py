@@ -80,12 +80,18 @@ def test_admittance_flight_lifts_off_holds_table1_and_lands(tmp_path: Path) -> N
 def test_negative_internal_force_turns_the_load_over_in_flight(tmp_path: Path) -> None:
     """t_L = -1 N, Table I's attitude 1 m up (its X- lies above the floor): the load turns
     over to the mirrored equilibrium of Theorem 3 (0.87 m from the desired pose, axis
-    reversed), within 5 cm and 5 deg; then the pair lands."""
+    reversed), within 5 cm and 5 deg; then the pair lands. The turn-over swings the beam
+    about B_1 through the vertical: the supervisor's bar-pitch and cable-angle limits (a
+    real flight's, 69 and 57 deg) are lifted for this dry run of an unstable law."""
     t_L = -1.0
     duration = LIFTOFF + 40.0
     track = BarTrack()
     mission = load_mission(LIFTED)
-    overrides = [f"controller.admittance.internal_force={t_L}"]
+    overrides = [
+        f"controller.admittance.internal_force={t_L}",
+        "supervisor.max_bar_pitch=1.5707",
+        "supervisor.max_cable_angle=3.14",
+    ]
     with WireSim(overrides, path=CONFIG) as wire:
         config, result, log = fly_wire(
             wire,
