@@ -13,7 +13,7 @@ from groundstation.console.style import styled_printer
 from groundstation.flight.ends import call_quietly
 from groundstation.flight.forward import ForwardSpec, check_allow, parse_forward
 from groundstation.flight.sequence import flight_refusal, fly
-from groundstation.flight.setpoints import flight_mission, liftoff_mission
+from groundstation.flight.setpoints import flight_mission
 from groundstation.logs.live import start_live
 from groundstation.logs.names import new_log_path
 from groundstation.loop import Tick
@@ -168,12 +168,10 @@ class MissionKicks:
     """A tick observer that gives the mission's disturbances (simulation only) to the
     simulated world over the wire: at mission time d.t it sends ``impulse BODY JX JY JZ``
     (`sitl.__main__.FaultControl`) through `send`. The mission's clock starts where the
-    flight's does, `flight_mission`'s offset after the first valid tick (the bar at rest;
-    `config`: the flight's law, default the PID law's lift-off)."""
+    flight's does, `flight_mission`'s offset (the lift-off of `config`'s law) after the first
+    valid tick (the bar at rest)."""
 
-    def __init__(
-        self, mission: Mission, send: Callable[[str], None], config: Config | None = None
-    ) -> None:
+    def __init__(self, mission: Mission, send: Callable[[str], None], config: Config) -> None:
         self.pending = sorted(mission.disturbances, key=lambda d: d.t)
         self.mission = mission
         self.config = config
@@ -185,10 +183,7 @@ class MissionKicks:
         if self.start is None:
             if not tick.state.valid:
                 return
-            if self.config is None:
-                _, offset = liftoff_mission(self.mission, tick.state.p, tick.state.n)
-            else:
-                _, offset = flight_mission(self.config, self.mission, tick.state.p, tick.state.n)
+            _, offset = flight_mission(self.config, self.mission, tick.state.p, tick.state.n)
             self.start = tick.t + offset
         while self.pending and tick.t >= self.start + self.pending[0].t:
             d = self.pending.pop(0)

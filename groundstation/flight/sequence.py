@@ -377,8 +377,6 @@ def _run_flight(
     recorder, sup = flight.recorder, flight.supervisor
     recorder.write_event(t0, "info", "fly", f"armed; mission starts at +{offset:.1f} s")
     hard_stop = end + 60.0
-    for link in links:  # what the vehicles said while the flight was assembled
-        link.poll()
     sup.sup.start = clock.now()  # the stale timers run from the loop's start
     sup.sup.bar_down_from = t0 + offset  # "bar down" once the bar flies the mission
     try:

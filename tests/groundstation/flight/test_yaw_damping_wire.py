@@ -94,11 +94,12 @@ def test_mission_kicks_follow_the_mission_clock() -> None:
     """`MissionKicks` (unit, with stand-in ticks): the mission starts `liftoff_mission`'s
     offset after the first valid tick (15.5 s for a bar resting 0.4 m below its first
     target), and each disturbance is sent once, at its mission time."""
-    mission = load_mission(load_config().mission_path())
+    config = load_config()
+    mission = load_mission(config.mission_path())
     assert [d.t for d in mission.disturbances] == [90.0, 100.0]
     mission = replace(mission, disturbances=(*mission.disturbances, Disturbance(5.0, "bar")))
     sent: list[str] = []
-    kicks = MissionKicks(mission, sent.append)
+    kicks = MissionKicks(mission, sent.append, config)
 
     def tick(t: float, valid: bool = True) -> SimpleNamespace:
         state = SimpleNamespace(valid=valid, p=np.zeros(3), n=np.array([1.0, 0.0, 0.0]))
